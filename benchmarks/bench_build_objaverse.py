@@ -1,0 +1,71 @@
+"""build-objaverse throughput on the 1000 pybullet random_urdfs meshes, beside a baseline.
+
+Baseline (in this process): trimesh.load + trimesh.sample.sample_surface, no colours, no store.
+Project: the whole `mvpdata build-objaverse` command as a subprocess (start-up, colours, normals,
+filter, normalisation, zarr store, hashes, manifest), with 1 and 2 workers. Run:
+
+    python benchmarks/bench_build_objaverse.py [--points 20000] [--repeats 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from mvpdata.sources import builtin
+
+
+def baseline(files: list[Path], points: int) -> float:
+    t = time.perf_counter()
+    for f in files:
+        mesh = trimesh.load(f, force="mesh")
+        try:
+            trimesh.sample.sample_surface(mesh, points)
+        except IndexError:  # 168.obj has NaN vertices: nothing to sample
+            pass
+    return time.perf_counter() - t
+
+
+def project(n_workers: int, points: int, tmp: Path) -> float:
+    out = tmp / f"bench-{n_workers}.zarr"
+    shutil.rmtree(out, ignore_errors=True)
+    uids = tmp / "uids.txt"
+    uids.write_text("\n".join(f"random_urdfs/{i:03d}" for i in range(1000)))
+    cmd = [sys.executable, "-m", "mvpdata.cli", "build-objaverse", "--source", "builtin:pybullet", "--out", str(out),
+           "--points", str(points), "--workers", str(n_workers), "--uids", str(uids), "--quiet"]
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--points", type=int, default=20000)
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args()
+    root = builtin.data_path() / "random_urdfs"
+    files = [root / f"{i:03d}" / f"{i:03d}.obj" for i in range(1000)]
+    n = len(files)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = {"baseline": [], "mvpdata 1 worker": [], "mvpdata 2 workers": []}
+        for _ in range(args.repeats):  # interleaved, so drifts in machine load hit all alike
+            rows["baseline"].append(baseline(files, args.points))
+            rows["mvpdata 1 worker"].append(project(1, args.points, Path(tmp)))
+            rows["mvpdata 2 workers"].append(project(2, args.points, Path(tmp)))
+    base = n / np.median(rows["baseline"])
+    print(f"{n} objects, {args.points} points each, median of {args.repeats}")
+    for name, times in rows.items():
+        ops = n / np.median(times)
+        print(f"{name:<20} {ops:7.1f} objects/s  {ops * args.points / 1e6:6.2f} M points/s  ratio {ops / base:4.2f}x")
+
+
+if __name__ == "__main__":
+    main()

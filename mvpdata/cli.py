@@ -1,0 +1,118 @@
+"""The `mvpdata` command: parse options, call one stage function, print the result.
+
+This is the only module that imports click.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from mvpdata import __version__
+
+
+def _fail(exc: Exception) -> None:
+    click.echo(f"mvpdata: error: {exc}", err=True)
+    sys.exit(1)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="mvpdata")
+def main() -> None:
+    """Offline data pipelines for 3D multi-view pretraining for manipulation (3D-MVP).
+
+    Mesh corpora become point clouds (build-objaverse), point clouds become RVT's ten-channel
+    virtual views (render-views); every output store carries a manifest (manifest show/verify)."""
+
+
+@main.command("build-objaverse")
+@click.option("--source", required=True, help="builtin:pybullet, an Objaverse download root, or a folder of meshes.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Output zarr store (a folder).")
+@click.option("--points", default=20000, show_default=True, help="Points sampled per object.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=1, show_default=True, help="Worker processes (the output does not depend on it).")
+@click.option("--shard", default=None, help="Build only slice I of N (I/N), e.g. for cluster array jobs.")
+@click.option("--uids", "uids_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="A file with one uid per line: build only these.")
+@click.option("--license", "licenses", default=None, help="Comma-separated Objaverse licences to keep (e.g. by,by-sa,cc0).")
+@click.option("--up", type=click.Choice(["auto", "y", "z"]), default="auto", show_default=True,
+              help="Up axis of mesh files (auto: y for glTF/GLB, z otherwise). Objaverse is y-up.")
+@click.option("--download", is_flag=True, help="Fetch --uids missing from an Objaverse root through the objaverse package.")
+@click.option("--fill", default=0.8, show_default=True, help="Longest side of an object as a fraction of the 1 m workspace.")
+@click.option("--random-yaw", is_flag=True, help="Rotate each object by a random yaw drawn from (seed, uid).")
+@click.option("--scale-jitter", default=0.0, show_default=True, help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
+@click.option("--voxel-size", default=None, type=float, help="Open3D voxel down-sampling, in metres (after normalising).")
+@click.option("--min-faces", default=4, show_default=True)
+@click.option("--max-faces", default=2_000_000, show_default=True)
+@click.option("--require-texture", is_flag=True, help="Reject objects without a texture.")
+@click.option("--objects-per-shard", default=32, show_default=True, help="Objects per zarr shard (one worker task).")
+@click.option("--max-failures", default=None, type=int, help="Stop once more objects than this have failed.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing store built with other settings.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def build_objaverse(source, out, points, seed, workers, shard, uids_file, licenses, up, download, fill, random_yaw,
+                    scale_jitter, voxel_size, min_faces, max_faces, require_texture, objects_per_shard,
+                    max_failures, overwrite, quiet):
+    """Sample coloured point clouds with normals from a mesh corpus into a zarr store.
+
+    Each object is loaded with every node transform, coloured as glTF defines it, sampled
+    area-weighted, filtered for quality, and normalised into the RVT workspace. Kill it at any
+    time and rerun the same command: it resumes."""
+    from mvpdata.parallel import parse_shard
+    from mvpdata.stages.build_points import PointParams, build_points
+
+    try:
+        uids = [u.strip() for u in uids_file.read_text().splitlines() if u.strip()] if uids_file else None
+        params = PointParams(points=points, seed=seed, fill=fill, random_yaw=random_yaw, scale_jitter=scale_jitter,
+                             voxel_size=voxel_size, min_faces=min_faces, max_faces=max_faces,
+                             require_texture=require_texture, objects_per_shard=objects_per_shard)
+        man = build_points(source, out, params=params, workers=workers, shard=parse_shard(shard), uids=uids,
+                           licenses=licenses.split(",") if licenses else None, up=up, download=download,
+                           max_failures=max_failures, overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['ok']} objects ok, {s['failed']} failed, {s['points']} points")
+
+
+@main.group("manifest")
+def manifest_group() -> None:
+    """Show or verify the manifest of a built store."""
+
+
+@manifest_group.command("show")
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the raw JSON.")
+def manifest_show(path, as_json):
+    """Print a store's manifest readably."""
+    import json
+
+    from mvpdata.manifest import format_manifest, read_manifest
+
+    try:
+        man = read_manifest(path)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    click.echo(json.dumps(man, indent=1) if as_json else format_manifest(man))
+
+
+@manifest_group.command("verify")
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+def manifest_verify(path):
+    """Recompute every output hash; name what differs and exit 1 if anything does."""
+    from mvpdata.manifest import verify
+
+    try:
+        problems = verify(path, progress=True)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    if problems:
+        for p in problems:
+            click.echo(f"{path}: {p}", err=True)
+        sys.exit(1)
+    click.echo(f"{path}: ok, every output matches its manifest")
+
+
+if __name__ == "__main__":
+    main()

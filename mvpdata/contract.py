@@ -1,0 +1,123 @@
+"""The data contract: the one place where workspace, views, channels and store names are written.
+
+Every stage imports these names instead of repeating them. This module imports nothing of mvpdata.
+
+Frames and units
+----------------
+* World frame: metres, z up, as in RLBench/PerAct.
+* Cube frame: the scene bounds mapped onto [-1, 1]^3 (RVT's ``place_with_mean: False``):
+  ``cube = (world - SCENE_CENTER) * CUBE_SCALE``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --------------------------------------------------------------------------- workspace
+#: Scene bounds in world metres: (x_min, y_min, z_min, x_max, y_max, z_max).
+SCENE_BOUNDS: tuple[float, float, float, float, float, float] = (-0.3, -0.5, 0.6, 0.7, 0.5, 1.6)
+BOUNDS_MIN = np.array(SCENE_BOUNDS[:3], dtype=np.float64)
+BOUNDS_MAX = np.array(SCENE_BOUNDS[3:], dtype=np.float64)
+#: Centre of the scene bounds in world metres.
+SCENE_CENTER = (BOUNDS_MIN + BOUNDS_MAX) / 2.0  # (0.2, 0.0, 1.1)
+#: Side of the (cubic) workspace in metres.
+SCENE_SIZE = float((BOUNDS_MAX - BOUNDS_MIN).max())  # 1.0
+#: Cube units per metre.
+CUBE_SCALE = 2.0 / SCENE_SIZE
+
+
+def world_to_cube(xyz: np.ndarray) -> np.ndarray:
+    """Map world points (..., 3) in metres to cube coordinates in [-1, 1]."""
+    return (np.asarray(xyz, dtype=np.float64) - SCENE_CENTER) * CUBE_SCALE
+
+
+def cube_to_world(cube: np.ndarray) -> np.ndarray:
+    """Map cube coordinates (..., 3) back to world metres."""
+    return np.asarray(cube, dtype=np.float64) / CUBE_SCALE + SCENE_CENTER
+
+
+def in_bounds(xyz: np.ndarray) -> np.ndarray:
+    """Boolean mask (N,) of world points (N, 3) that are finite and inside the scene bounds."""
+    xyz = np.asarray(xyz)
+    ok = np.isfinite(xyz).all(axis=-1)
+    ok &= (xyz >= BOUNDS_MIN).all(axis=-1) & (xyz <= BOUNDS_MAX).all(axis=-1)
+    return ok
+
+
+# --------------------------------------------------------------------------- virtual views
+#: The five orthographic virtual cameras of RVT-1, in tensor order.
+VIEWS: tuple[str, ...] = ("top", "front", "back", "left", "right")
+#: RVT-1 image size in pixels.
+IMAGE_SIZE = 220
+#: Per view: (axis, sign) of the image's right direction a, of its up direction b, and of the
+#: depth d = 1 - sign * cube[axis] (0 at the camera's face of the cube, 2 at the far face).
+#: Read off rvt-conventions.md's table: e.g. front: a = -x, b = +z, depth = 1 - y.
+VIEW_AXES: dict[str, tuple[tuple[int, int], tuple[int, int], tuple[int, int]]] = {
+    "top": ((0, +1), (1, +1), (2, +1)),
+    "front": ((0, -1), (2, +1), (1, +1)),
+    "back": ((0, +1), (2, +1), (1, -1)),
+    "left": ((1, +1), (2, +1), (0, +1)),
+    "right": ((1, -1), (2, +1), (0, -1)),
+}
+#: Disc radius of a rendered point in NDC units (about 1.3 px at 220 px).
+POINT_RADIUS_NDC = 0.012
+#: Points composited per pixel (the K nearest).
+POINTS_PER_PIXEL = 5
+
+
+def view_matrix(view: str) -> np.ndarray:
+    """(3, 3) matrix M so that M @ cube_xyz = (a, b, depth - 1) for one view.
+
+    a grows to the right of the image, b grows upwards; depth = 1 + (M @ xyz)[2]."""
+    (ax, asg), (bx, bsg), (dx, dsg) = VIEW_AXES[view]
+    m = np.zeros((3, 3))
+    m[0, ax] = asg
+    m[1, bx] = bsg
+    m[2, dx] = -dsg
+    return m
+
+
+def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project cube points (N, 3) into one view: (column, row, depth), floats.
+
+    column = (1 + a) * S/2 - 0.5, row = (1 - b) * S/2 - 0.5 (pixel centres at integers,
+    (0, 0) the top-left pixel); depth in [0, 2]."""
+    abd = np.asarray(cube, dtype=np.float64) @ view_matrix(view).T
+    s = image_size
+    col = (1.0 + abd[:, 0]) * s / 2.0 - 0.5
+    row = (1.0 - abd[:, 1]) * s / 2.0 - 0.5
+    return col, row, 1.0 + abd[:, 2]
+
+
+# --------------------------------------------------------------------------- channels
+#: The ten channels of a virtual image, in order.
+CHANNELS: tuple[str, ...] = ("x", "y", "z", "r", "g", "b", "depth", "view_loc", "row_loc", "col_loc")
+CH_XYZ = slice(0, 3)
+CH_RGB = slice(3, 6)
+CH_DEPTH = 6
+CH_LOC = slice(7, 10)
+NUM_CHANNELS = len(CHANNELS)
+#: Value of the depth channel on empty pixels (RVT).
+EMPTY_DEPTH = -1.0
+
+# --------------------------------------------------------------------------- stores
+#: Schema names and versions, written into each store's attributes and checked by readers.
+POINTS_SCHEMA = "mvpdata.points"
+POINTS_SCHEMA_VERSION = 1
+VIEWS_SCHEMA = "mvpdata.views"
+VIEWS_SCHEMA_VERSION = 1
+DEMOS_SCHEMA = "mvpdata.demos"
+DEMOS_SCHEMA_VERSION = 1
+
+#: Point-cloud store arrays (see docs/points.md).
+POINTS_ARRAYS = {
+    "xyz": "float32 (P, 3): concatenated world points in metres",
+    "rgb": "uint8 (P, 3): sRGB colours",
+    "normals": "float32 (P, 3): unit surface normals in the world frame",
+    "offsets": "int64 (M, 2): [start, stop) of object i in the point arrays",
+    "uids": "str (M,): object ids",
+    "status": "uint8 (M,): 1 ok, 0 failed (the manifest holds the reason)",
+}
+MANIFEST_NAME = "manifest.json"
+#: Folder inside a store where finished work units are recorded (the resume ledger).
+LEDGER_DIR = "_ledger"

@@ -1,0 +1,193 @@
+"""Manifests: what a stage read, how it was called, what came of each item, and output hashes.
+
+Every stage writes ``manifest.json`` at the top of its output store. An output array's content hash
+is independent of how it is chunked or compressed on disk:
+``sha256( sha256(block_0) || sha256(block_1) || ... )`` over consecutive blocks of ``block_rows``
+rows along axis 0, each block hashed as its little-endian C-order bytes (strings: UTF-8, NUL
+separated). Writers hash each block while it is in memory; `verify` re-reads the store block by
+block.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mvpdata import __version__, contract
+
+MANIFEST_VERSION = 1
+
+
+def block_digest(block: np.ndarray) -> bytes:
+    """sha256 digest (32 bytes) of one block of an array."""
+    block = np.asarray(block)
+    if block.dtype.kind in "OUT":
+        data = "\0".join(str(x) for x in block.reshape(-1)).encode("utf-8")
+    else:
+        data = np.ascontiguousarray(block, dtype=block.dtype.newbyteorder("<")).tobytes()
+    return hashlib.sha256(data).digest()
+
+
+def combine_digests(digests: list[bytes]) -> str:
+    """The array hash from its blocks' digests, in block order."""
+    h = hashlib.sha256()
+    for d in digests:
+        h.update(d)
+    return h.hexdigest()
+
+
+def array_hash(arr, block_rows: int) -> str:
+    """Content hash of an array (numpy or zarr) read in blocks of block_rows rows."""
+    n = arr.shape[0]
+    block_rows = max(1, int(block_rows))
+    return combine_digests([block_digest(arr[i : i + block_rows]) for i in range(0, n, block_rows)] or [block_digest(arr[:0])])
+
+
+def git_commit() -> str | None:
+    """The git commit of the mvpdata checkout, or None when not run from one."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if out.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return None
+
+
+def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | None = None) -> dict:
+    """The header of a stage's manifest; the stage fills inputs, items and outputs."""
+    return {
+        "manifest_version": MANIFEST_VERSION,
+        "stage": stage,
+        "mvpdata_version": __version__,
+        "git_commit": git_commit(),
+        "command": [Path(sys.argv[0]).name] + sys.argv[1:],
+        "params": params,
+        "seed": seed,
+        "source": source,
+        "python": sys.version.split()[0],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "inputs": [],
+        "items": [],
+        "summary": {},
+        "outputs": {},
+    }
+
+
+def write_manifest(store: str | Path, manifest: dict) -> Path:
+    """Write manifest.json atomically into a store folder."""
+    path = Path(store) / contract.MANIFEST_NAME
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def read_manifest(path: str | Path) -> dict:
+    """Read the manifest of a store folder (or a manifest.json path itself)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / contract.MANIFEST_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no manifest (was the stage finished?)")
+    try:
+        return json.loads(path.read_text())
+    except ValueError as exc:
+        raise ValueError(f"{path}: manifest is not valid JSON: {exc}") from None
+
+
+def output_record(arr, digest: str, block_rows: int) -> dict:
+    return {"shape": list(arr.shape), "dtype": str(arr.dtype), "block_rows": int(block_rows), "sha256": digest}
+
+
+def verify(store: str | Path, *, progress: bool = False) -> list[str]:
+    """Recompute every output hash of a store against its manifest; return what differs."""
+    import zarr
+
+    store = Path(store)
+    man = read_manifest(store)
+    problems = []
+    import warnings
+
+    warnings.filterwarnings("ignore", message=".*not recognized as a component.*")
+    try:
+        root = zarr.open_group(str(store), mode="r")
+    except Exception as exc:
+        return [f"{store}: cannot open as a zarr store: {exc}"]
+    outputs = man.get("outputs", {})
+    names = list(outputs)
+    try:
+        from tqdm import tqdm
+
+        names_iter = tqdm(names, desc="verify", unit="array", disable=not progress)
+    except ImportError:
+        names_iter = names
+    for name in names_iter:
+        rec = outputs[name]
+        try:
+            arr = root[name]
+        except KeyError:
+            problems.append(f"{name}: missing from the store")
+            continue
+        if list(arr.shape) != rec["shape"]:
+            problems.append(f"{name}: shape {list(arr.shape)} != manifest {rec['shape']}")
+            continue
+        try:
+            got = array_hash(arr, rec["block_rows"])
+        except Exception as exc:
+            problems.append(f"{name}: unreadable: {type(exc).__name__}: {exc}")
+            continue
+        if got != rec["sha256"]:
+            problems.append(f"{name}: content hash {got[:16]}... != manifest {rec['sha256'][:16]}...")
+    for name in root.array_keys():
+        if name not in outputs:
+            problems.append(f"{name}: in the store but not in the manifest")
+    return problems
+
+
+def format_manifest(man: dict, *, max_failures: int = 20) -> str:
+    """A readable summary of a manifest."""
+    lines = [
+        f"stage        {man.get('stage')}",
+        f"mvpdata      {man.get('mvpdata_version')}  (git {man.get('git_commit') or 'unknown'})",
+        f"created      {man.get('created')}",
+        f"command      {' '.join(man.get('command', []))}",
+        f"seed         {man.get('seed')}",
+    ]
+    if man.get("source"):
+        lines.append("source       " + ", ".join(f"{k}={v}" for k, v in man["source"].items()))
+    lines.append("params       " + ", ".join(f"{k}={v}" for k, v in man.get("params", {}).items()))
+    items = man.get("items", [])
+    failed = [it for it in items if it.get("status") != "ok"]
+    lines.append(f"items        {len(items)} ({len(items) - len(failed)} ok, {len(failed)} failed)")
+    inputs = man.get("inputs", [])
+    lines.append(f"inputs       {len(inputs)} files, {sum(r.get('size', 0) for r in inputs) / 1e6:.1f} MB")
+    for k, v in man.get("summary", {}).items():
+        lines.append(f"{k:<12} {v}")
+    lines.append("outputs")
+    for name, rec in man.get("outputs", {}).items():
+        lines.append(f"  {name:<10} {rec['dtype']:<8} {str(tuple(rec['shape'])):<18} sha256 {rec['sha256'][:16]}")
+    if failed:
+        lines.append("failures")
+        for it in failed[:max_failures]:
+            lines.append(f"  {it.get('uid')}: {it.get('reason')}")
+        if len(failed) > max_failures:
+            lines.append(f"  ... and {len(failed) - max_failures} more")
+    return "\n".join(lines)
+
+
+def params_match(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """Names of parameters that differ between two runs."""
+    keys = sorted(set(old) | set(new))
+    return [k for k in keys if old.get(k) != new.get(k)]

@@ -1,0 +1,115 @@
+"""How a stage maps a function over work units: worker processes, a resume ledger, progress.
+
+A work unit is whatever one worker writes as whole shards (a group of objects, say). When a unit is
+done its result is written, atomically, to ``<ledger>/<unit>.json``; a rerun skips units that have
+a ledger entry, so a build killed at any moment resumes where it stopped. Units are independent
+and their outputs depend only on their inputs, so the bytes do not depend on the worker count.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from tqdm import tqdm
+
+
+class TooManyFailures(RuntimeError):
+    """Raised when a stage passes its --max-failures; finished units stay in the ledger."""
+
+
+def slice_of(key: str, shard: tuple[int, int]) -> bool:
+    """Whether key falls in slice I of N (shard = (I, N)): a stable hash of the key, mod N."""
+    import hashlib
+
+    i, n = shard
+    if n == 1:
+        return True
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little") % n == i
+
+
+def parse_shard(text: str | None) -> tuple[int, int]:
+    """'I/N' -> (I, N) with 0 <= I < N."""
+    if not text:
+        return (0, 1)
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise ValueError(f"--shard must look like I/N (e.g. 0/4), not {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise ValueError(f"--shard {text}: need 0 <= I < N")
+    return (i, n)
+
+
+def read_ledger(ledger: Path) -> dict[int, dict]:
+    done = {}
+    if ledger.is_dir():
+        for f in ledger.glob("*.json"):
+            try:
+                done[int(f.stem)] = json.loads(f.read_text())
+            except (ValueError, OSError):
+                continue  # a torn write from a kill: redo that unit
+    return done
+
+
+def _write_entry(ledger: Path, unit: int, result: dict) -> None:
+    tmp = ledger / f".{unit:08d}.tmp"
+    tmp.write_text(json.dumps(result))
+    os.replace(tmp, ledger / f"{unit:08d}.json")
+
+
+def _context():
+    # fork starts workers in milliseconds and the build path imports no threads-heavy library
+    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+
+
+def run_units(
+    fn: Callable[[tuple], dict],
+    units: list[tuple],
+    *,
+    ledger: Path,
+    workers: int = 1,
+    desc: str = "units",
+    unit_size: Callable[[tuple], int] = lambda u: 1,
+    max_failures: int | None = None,
+    on_result: Callable[[dict], None] | None = None,
+    progress: bool = True,
+) -> dict[int, dict]:
+    """Run fn over units (each a tuple whose first element is its integer id), resuming from ledger.
+
+    fn returns a JSON-serialisable dict, with "n_failed" counting failed items in it. Returns
+    {unit id: result} for all units. on_result sees each new result in the main process."""
+    ledger.mkdir(parents=True, exist_ok=True)
+    done = read_ledger(ledger)
+    todo = [u for u in units if u[0] not in done]
+    total = sum(unit_size(u) for u in units)
+    failures = sum(r.get("n_failed", 0) for r in done.values())
+    bar = tqdm(total=total, initial=total - sum(unit_size(u) for u in todo), desc=desc, unit="obj",
+               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+
+    def results() -> Iterable[dict]:
+        if workers <= 1 or len(todo) <= 1:
+            for u in todo:
+                yield fn(u)
+        else:
+            with _context().Pool(min(workers, len(todo))) as pool:
+                yield from pool.imap_unordered(fn, todo)
+
+    try:
+        for res in results():
+            _write_entry(ledger, res["unit"], res)
+            done[res["unit"]] = res
+            failures += res.get("n_failed", 0)
+            bar.update(res.get("n_items", 1))
+            if on_result:
+                on_result(res)
+            if max_failures is not None and failures > max_failures:
+                raise TooManyFailures(f"{failures} failures exceed --max-failures {max_failures}; "
+                                      "finished work is kept, rerun to resume")
+    finally:
+        bar.close()
+    return done

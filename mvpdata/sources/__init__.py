@@ -1,0 +1,53 @@
+"""Where objects come from. `resolve` turns a --source string into a sorted list of Items."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mvpdata.sources import builtin, meshdir, objaverse
+from mvpdata.sources.base import Item, LoadError, load_item
+
+__all__ = ["Item", "LoadError", "load_item", "resolve", "describe"]
+
+
+def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] | None = None,
+            up: str = "auto", download: bool = False) -> list[Item]:
+    """Items of a source: `builtin:pybullet`, an Objaverse root, or a folder of meshes.
+
+    uids restricts the items to those ids (for any source); licenses filters Objaverse objects by
+    their annotated licence."""
+    if source in ("builtin:pybullet", "builtin"):
+        found = builtin.items()
+    elif source.startswith("builtin:"):
+        raise LoadError(f"unknown builtin source {source!r} (known: builtin:pybullet)")
+    else:
+        root = Path(source)
+        if not root.is_dir():
+            raise LoadError(f"{source}: no such folder")
+        if objaverse.find_base(root) is not None:
+            return objaverse.items(root, uids=uids, licenses=licenses, download_missing=download)
+        found = meshdir.items(root, up=up)
+    if licenses is not None:
+        raise LoadError("--license needs an Objaverse root with annotations")
+    if uids is not None:
+        wanted = set(uids)
+        found = [it for it in found if it.uid in wanted]
+    return found
+
+
+def describe(source: str) -> dict:
+    """What the manifest says about a source."""
+    if source.startswith("builtin:"):
+        return {"kind": "builtin", "name": source, "pybullet": _dist_version("pybullet")}
+    root = Path(source)
+    kind = "objaverse" if objaverse.find_base(root) is not None else "mesh-folder"
+    return {"kind": kind, "root": str(root.resolve())}
+
+
+def _dist_version(name: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None

@@ -1,0 +1,194 @@
+"""What a source yields: items with a uid and a way to load them, plus file hashing helpers.
+
+Sources know nothing of sampling; loading runs inside the workers, so each item is plain data
+(picklable) and `load_item` is a module-level function.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata.geometry import Y_UP_TO_Z_UP, GeometryError, SubMesh, submeshes_from_trimesh
+
+#: Mesh formats a mesh folder is searched for (lower-case extensions).
+MESH_EXTENSIONS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
+GLTF_TYPES = ("glb", "gltf")
+
+
+class LoadError(GeometryError):
+    """A file that cannot be read or parsed; the message is the one-line reason."""
+
+
+@dataclass
+class Item:
+    """One object of a source.
+
+    uid: the object's id in the store; path: the main file (a mesh or a URDF); kind: "mesh" or
+    "urdf"; up: "y" or "z", the up axis of the file's frame; license: the object's licence if known;
+    default_rgb: sRGB floats for surfaces with no material (a URDF's rgba, say)."""
+
+    uid: str
+    path: str
+    kind: str = "mesh"
+    up: str = "z"
+    license: str | None = None
+    default_rgb: tuple[float, float, float] | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def file_record(path: str | Path, data: bytes | None = None) -> dict:
+    """{"path", "size", "sha256"} of one input file (data: its bytes, if already read)."""
+    if data is None:
+        data = Path(path).read_bytes()
+    return {"path": str(path), "size": len(data), "sha256": sha256_bytes(data)}
+
+
+def _obj_sidecars(path: Path, data: bytes) -> list[Path]:
+    """The mtl files an OBJ names and the texture maps those name, that exist on disk."""
+    out = []
+    text = data.decode("utf-8", errors="replace")
+    for lib in re.findall(r"^\s*mtllib\s+(.+?)\s*$", text, flags=re.M):
+        mtl = path.parent / lib
+        if mtl.is_file():
+            out.append(mtl)
+            mtext = mtl.read_text(errors="replace")
+            for tex in re.findall(r"^\s*map_\w+\s+(?:-\S+\s+\S+\s+)*(.+?)\s*$", mtext, flags=re.M):
+                p = mtl.parent / tex
+                if p.is_file() and p not in out:
+                    out.append(p)
+    return out
+
+
+def _gltf_sidecars(path: Path, data: bytes) -> list[Path]:
+    import json
+
+    try:
+        doc = json.loads(data)
+    except ValueError:
+        return []
+    out = []
+    for entry in doc.get("buffers", []) + doc.get("images", []):
+        uri = entry.get("uri", "")
+        if uri and not uri.startswith("data:") and (path.parent / uri).is_file():
+            out.append(path.parent / uri)
+    return out
+
+
+def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh], list[dict]]:
+    """Read one mesh file (and the files it names) into SubMeshes in the file's own frame.
+
+    Returns the sub-meshes and the input-file records (path, size, sha256). Raises LoadError with
+    a reason naming the file."""
+    import trimesh
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise LoadError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    ext = path.suffix.lower().lstrip(".")
+    if "." + ext not in MESH_EXTENSIONS:
+        raise LoadError(f"{path}: unsupported format '.{ext}'")
+    if len(data) == 0:
+        raise LoadError(f"{path}: empty file")
+    sidecars = _obj_sidecars(path, data) if ext == "obj" else _gltf_sidecars(path, data) if ext == "gltf" else []
+    records = [file_record(path, data)] + [file_record(p) for p in sidecars]
+    if ext == "obj":
+        for lib in re.findall(r"^\s*mtllib\s+(.+?)\s*$", data.decode("utf-8", "replace"), flags=re.M):
+            mtl = path.parent / lib
+            if mtl.is_file():
+                for tex in re.findall(r"^\s*map_Kd\s+(?:-\S+\s+\S+\s+)*(.+?)\s*$", mtl.read_text(errors="replace"), flags=re.M):
+                    if not (mtl.parent / tex).is_file():
+                        raise LoadError(f"{path}: missing texture file {mtl.parent / tex} (named by {mtl.name})")
+    resolver = trimesh.resolvers.FilePathResolver(str(path.parent))
+    try:
+        scene = trimesh.load(
+            io.BytesIO(data), file_type=ext, resolver=resolver, process=False, force="scene"
+        )
+    except Exception as exc:  # trimesh raises many types for bad files
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise LoadError(f"{path}: cannot parse {ext}: {msg[:200]}") from None
+    subs = submeshes_from_trimesh(scene, gltf=ext in GLTF_TYPES, **({"default_rgb": default_rgb} if default_rgb else {}))
+    return subs, records
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def load_urdf_visuals(path: str | Path) -> tuple[list[SubMesh], list[dict]]:
+    """The visual meshes of a single-body URDF, each with its origin and scale applied.
+
+    A visual's material rgba colours its untextured surfaces, as pybullet shows them."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+        root = ET.fromstring(data)
+    except (OSError, ET.ParseError) as exc:
+        raise LoadError(f"{path}: cannot read URDF: {exc}") from None
+    records = [file_record(path, data)]
+    subs: list[SubMesh] = []
+    for visual in root.iter("visual"):
+        mesh = visual.find("geometry/mesh")
+        if mesh is None:
+            continue
+        origin = visual.find("origin")
+        xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
+        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()])
+        color = visual.find("material/color")
+        rgb = tuple(float(v) for v in color.get("rgba").split()[:3]) if color is not None else None
+        mesh_subs, mesh_records = load_mesh_file(path.parent / mesh.get("filename"), default_rgb=rgb)
+        rot = _rpy_matrix(rpy)
+        for s in mesh_subs:
+            s.vertices = (s.vertices * scale) @ rot.T + xyz
+        subs += mesh_subs
+        records += [r for r in mesh_records if r not in records]
+    return subs, records
+
+
+def load_item(item: Item) -> tuple[list[SubMesh], list[dict]]:
+    """Load an item into z-up SubMeshes and its input-file records."""
+    if item.kind == "urdf":
+        subs, records = load_urdf_visuals(item.path)
+    else:
+        subs, records = load_mesh_file(item.path, default_rgb=item.default_rgb)
+    if item.up == "y":
+        for s in subs:
+            s.vertices = s.vertices @ Y_UP_TO_Z_UP.T
+    if item.license is not None:
+        for r in records[:1]:
+            r["license"] = item.license
+    return subs, records
+
+
+def relpath_uid(path: Path, root: Path) -> str:
+    return path.relative_to(root).as_posix()
+
+
+def walk_meshes(root: Path) -> list[Path]:
+    """Every mesh file below root (recursively), sorted by relative path."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames.sort()
+        for name in filenames:
+            if Path(name).suffix.lower() in MESH_EXTENSIONS:
+                out.append(Path(dirpath) / name)
+    return sorted(out, key=lambda p: p.relative_to(root).as_posix())

@@ -1,0 +1,202 @@
+"""build-objaverse (and the other point-cloud sources): objects -> one point store + manifest.
+
+Callable from Python: ``build_points("builtin:pybullet", "data/points.zarr", points=20000)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract, geometry
+from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, params_match, write_manifest
+from mvpdata.parallel import run_units, slice_of
+from mvpdata.sources import Item, describe, load_item, resolve
+from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
+
+BUILD_FILE = "_build.json"
+
+
+class StageError(RuntimeError):
+    """A stage that cannot start or finish; the message says why and what to do."""
+
+
+@dataclass(frozen=True)
+class PointParams:
+    """Everything that decides a point store's bytes (written to the manifest)."""
+
+    points: int = 20000
+    seed: int = 0
+    fill: float = 0.8
+    random_yaw: bool = False
+    scale_jitter: float = 0.0
+    voxel_size: float | None = None
+    min_faces: int = 4
+    max_faces: int = 2_000_000
+    require_texture: bool = False
+    objects_per_shard: int = 32
+
+
+def item_rng(seed: int, *keys: str | int) -> np.random.Generator:
+    """An RNG seeded by (seed, keys...): the same object gets the same draws in any worker or order."""
+    h = hashlib.sha256(json.dumps([seed, *keys]).encode()).digest()
+    return np.random.default_rng([int.from_bytes(h[i:i + 8], "little") for i in range(0, 32, 8)])
+
+
+def object_to_cloud(subs: list[geometry.SubMesh], uid: str, p: PointParams) -> tuple[geometry.PointCloud, dict]:
+    """The maths of one object: quality filter, sampling, optional voxel filter, normalisation."""
+    geometry.check_quality(subs, min_faces=p.min_faces, max_faces=p.max_faces, require_texture=p.require_texture)
+    rng = item_rng(p.seed, uid)
+    yaw = float(rng.uniform(0.0, 2.0 * np.pi)) if p.random_yaw else 0.0
+    jitter = float(rng.uniform(1.0 - p.scale_jitter, 1.0 + p.scale_jitter)) if p.scale_jitter else 1.0
+    pc = geometry.sample_surface(subs, p.points, rng)
+    pc, tf = geometry.normalise_into_workspace(pc, fill=p.fill, rotation=geometry.yaw_matrix(yaw), scale_factor=jitter)
+    if p.voxel_size:
+        pc = geometry.voxel_downsample(pc, p.voxel_size)
+    return pc, {"yaw": yaw, "scale": tf["scale"], "translation": tf["translation"]}
+
+
+def _process_group(unit: tuple) -> dict:
+    """Worker: load, sample and write one group of objects (one shard of each point array)."""
+    gid, items, out, pdict = unit
+    p = PointParams(**pdict)
+    clouds, records = [], []
+    for it in items:
+        item = Item(**it)
+        rec = {"uid": item.uid, "path": item.path}
+        try:
+            if item.extra.get("error"):
+                raise geometry.GeometryError(item.extra["error"])
+            if not Path(item.path).exists():
+                raise geometry.GeometryError(f"{item.path}: not found (not downloaded?)")
+            subs, inputs = load_item(item)
+            rec["inputs"] = inputs
+            try:
+                pc, tf = object_to_cloud(subs, item.uid, p)
+            except geometry.GeometryError as exc:
+                raise geometry.GeometryError(f"{item.path}: {exc}") from None
+            rec.update(status="ok", n_points=len(pc), **tf)
+            clouds.append(pc)
+        except geometry.GeometryError as exc:
+            rec.update(status="failed", reason=str(exc))
+            clouds.append(None)
+        except Exception as exc:  # a bug or a library error on one object must not stop the build
+            rec.update(status="failed", reason=f"{item.path}: {type(exc).__name__}: {exc}"[:300])
+            clouds.append(None)
+        records.append(rec)
+    offsets, digests = write_points_group(out, gid, clouds)
+    for rec, off in zip(records, offsets):
+        rec["offsets"] = list(off)
+    return {"unit": gid, "records": records, "digests": {k: v.hex() for k, v in digests.items()},
+            "n_items": len(items), "n_failed": sum(r["status"] != "ok" for r in records)}
+
+
+def build_points(
+    source: str,
+    out: str | Path,
+    *,
+    params: PointParams = PointParams(),
+    workers: int = 1,
+    shard: tuple[int, int] = (0, 1),
+    uids: list[str] | None = None,
+    licenses: list[str] | None = None,
+    up: str = "auto",
+    download: bool = False,
+    max_failures: int | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    stage: str = "build-objaverse",
+    items: list[Item] | None = None,
+    source_info: dict | None = None,
+) -> dict:
+    """Build (or resume, or find up to date) a point store from a source; returns its manifest.
+
+    items/source_info let other stages (3D-FRONT crops, robot scenes) reuse this writer."""
+    out = Path(out)
+    if items is None:
+        items = resolve(source, uids=uids, licenses=licenses, up=up, download=download)
+        source_info = describe(source)
+    items = sorted((it for it in items if slice_of(it.uid, shard)), key=lambda it: it.uid)
+    if not items:
+        raise StageError(f"{source}: no objects to build (empty source, or nothing matches --uids/--license/--shard)")
+    uid_list = [it.uid for it in items]
+    if len(set(uid_list)) != len(uid_list):
+        raise StageError(f"{source}: duplicate uids in the source")
+    pdict = asdict(params)
+    identity = {**pdict, "source": source, "shard": list(shard), "stage": stage,
+                "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
+
+    build_file = out / BUILD_FILE
+    if out.exists() and not overwrite:
+        prev = None
+        if build_file.is_file():
+            prev = json.loads(build_file.read_text())
+        elif (out / contract.MANIFEST_NAME).is_file():
+            man = json.loads((out / contract.MANIFEST_NAME).read_text())
+            prev = man.get("identity")
+            if prev == identity:
+                return man  # up to date
+        if prev is None:
+            raise StageError(f"{out}: exists and is not an unfinished build of this stage; pass --overwrite to replace it")
+        diff = params_match(prev, identity)
+        if diff:
+            raise StageError(f"{out}: an earlier build used other settings ({', '.join(diff)}); "
+                             "pass --overwrite to start again, or choose another --out")
+        resuming = True
+    else:
+        if out.exists():
+            shutil.rmtree(out)
+        resuming = False
+    if not resuming:
+        create_points_store(out, n_objects=len(items), points_per_object=params.points,
+                            objects_per_shard=params.objects_per_shard, attrs={"stage": stage})
+        build_file.write_text(json.dumps(identity, indent=1))
+
+    b = params.objects_per_shard
+    units = [(g, [asdict(it) for it in items[g * b:(g + 1) * b]], str(out), pdict) for g in range(-(-len(items) // b))]
+
+    def report(res: dict) -> None:
+        for rec in res["records"]:
+            if rec["status"] != "ok":
+                from tqdm import tqdm
+
+                tqdm.write(f"mvpdata: failed {rec['uid']}: {rec['reason']}", file=sys.stderr)
+
+    done = run_units(_process_group, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc=stage,
+                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress)
+
+    records = [rec for g in range(len(units)) for rec in done[g]["records"]]
+    offsets = np.array([rec["offsets"] for rec in records], dtype=np.int64)
+    status = np.array([rec["status"] == "ok" for rec in records], dtype=np.uint8)
+    index = finalize_points_store(out, uids=uid_list, offsets=offsets, status=status)
+
+    import zarr
+
+    root = zarr.open_group(str(out), mode="r")
+    region = params.points * b
+    outputs = {}
+    for name in POINT_ARRAYS:
+        digest = combine_digests([bytes.fromhex(done[g]["digests"][name]) for g in range(len(units))])
+        outputs[name] = output_record(root[name], digest, region)
+    for name, arr in index.items():
+        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+
+    man = new_manifest(stage, pdict, seed=params.seed, source=source_info)
+    man["identity"] = identity
+    man["outputs"] = outputs
+    man["params"].update({"shard": f"{shard[0]}/{shard[1]}", "workers": workers})
+    man["inputs"] = [dict(r, uid=rec["uid"]) for rec in records for r in rec.get("inputs", [])]
+    man["items"] = [{k: v for k, v in rec.items() if k not in ("inputs", "path")} for rec in records]
+    n_ok = int(status.sum())
+    man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
+                      "points": int((offsets[:, 1] - offsets[:, 0]).sum())}
+    write_manifest(out, man)
+    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
+    build_file.unlink(missing_ok=True)
+    return man

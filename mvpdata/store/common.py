@@ -1,0 +1,51 @@
+"""Helpers shared by the store layouts: codecs, array creation, string arrays, schema checks."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+
+def codec(level: int = 1, cname: str = "lz4"):
+    """The compressor used for numeric arrays: blosc (lz4 by default: fast to write), byte-shuffled."""
+    from zarr.codecs import BloscCodec, BloscShuffle
+
+    return BloscCodec(cname=cname, clevel=level, shuffle=BloscShuffle.shuffle)
+
+
+def create_array(group, name: str, *, shape, dtype, chunks, shards=None, level: int = 1, fill_value=0):
+    """A zarr v3 array in group, sharded where shards is given."""
+    kwargs = dict(name=name, shape=tuple(shape), dtype=dtype, chunks=tuple(chunks), fill_value=fill_value,
+                  compressors=[codec(level)], overwrite=True)
+    if shards is not None:
+        kwargs["shards"] = tuple(shards)
+    return group.create_array(**kwargs)
+
+
+def write_strings(group, name: str, values: list[str]):
+    """A 1-D array of variable-length UTF-8 strings (one chunk)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arr = group.create_array(name=name, shape=(len(values),), dtype=str, chunks=(max(1, len(values)),),
+                                 overwrite=True)
+        if values:
+            arr[:] = np.array(values, dtype=object)
+    return arr
+
+
+def read_strings(arr) -> list[str]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return [str(x) for x in arr[:]] if arr.shape[0] else []
+
+
+def check_schema(group, path: str | Path, schema: str, version: int) -> None:
+    """Raise a clear error if a store is not of the expected schema."""
+    attrs = dict(group.attrs)
+    got = attrs.get("schema")
+    if got != schema:
+        raise ValueError(f"{path}: not a {schema} store (schema {got!r})")
+    if attrs.get("schema_version", 0) > version:
+        raise ValueError(f"{path}: {schema} version {attrs.get('schema_version')} is newer than this mvpdata reads ({version})")

@@ -1,0 +1,154 @@
+"""The point-cloud store: ragged, shard-aligned arrays of coloured points with normals.
+
+Layout (zarr v3 group, see docs/points.md):
+  xyz      float32 (G*B*N, 3)  world metres      \
+  rgb      uint8   (G*B*N, 3)  sRGB               > one shard per group of B objects, one chunk
+  normals  float32 (G*B*N, 3)  unit vectors      /  per N points (N = points per object)
+  offsets  int64   (M, 2)      [start, stop) of object i's points
+  status   uint8   (M,)        1 ok, 0 failed
+  uids     str     (M,)
+Object i belongs to group i // B, whose points are packed from row (i // B) * B * N; the rest of
+the group's region stays zero-filled. Because a group's region is fixed in advance, every writer
+writes whole shards and never waits for another.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.manifest import block_digest
+from mvpdata.store.common import check_schema, create_array, read_strings, write_strings
+
+POINT_ARRAYS = ("xyz", "rgb", "normals")
+_DTYPES = {"xyz": np.float32, "rgb": np.uint8, "normals": np.float32}
+
+
+def _chunk_objects(objects_per_shard: int) -> int:
+    """Objects per inner chunk: 4 (fewer, larger chunks write faster; a reader fetches 4 at most)."""
+    for k in (4, 2):
+        if objects_per_shard % k == 0:
+            return k
+    return 1
+
+
+def create_points_store(path: str | Path, *, n_objects: int, points_per_object: int, objects_per_shard: int,
+                        attrs: dict | None = None):
+    """Create an empty point store for n_objects objects of at most points_per_object points."""
+    import zarr
+
+    n_groups = max(1, -(-n_objects // objects_per_shard))
+    region = objects_per_shard * points_per_object
+    root = zarr.open_group(str(path), mode="w", zarr_format=3)
+    for name in POINT_ARRAYS:
+        create_array(root, name, shape=(n_groups * region, 3), dtype=_DTYPES[name],
+                     chunks=(points_per_object * _chunk_objects(objects_per_shard), 3), shards=(region, 3))
+    root.attrs.update({
+        "schema": contract.POINTS_SCHEMA, "schema_version": contract.POINTS_SCHEMA_VERSION,
+        "n_objects": n_objects, "points_per_object": points_per_object, "objects_per_shard": objects_per_shard,
+        "n_groups": n_groups, "complete": False, **(attrs or {}),
+    })
+    return root
+
+
+def write_points_group(path: str | Path, group_index: int, clouds: list) -> tuple[list[tuple[int, int]], dict[str, bytes]]:
+    """Write one group's clouds (PointCloud or None for a failed object) as whole shards.
+
+    Returns each object's [start, stop) rows and the block digest of each array's region."""
+    import zarr
+
+    root = zarr.open_group(str(path), mode="r+")
+    n = int(root.attrs["points_per_object"])
+    b = int(root.attrs["objects_per_shard"])
+    region = n * b
+    base = group_index * region
+    bufs = {name: np.zeros((region, 3), _DTYPES[name]) for name in POINT_ARRAYS}
+    offsets = []
+    pos = 0
+    for pc in clouds:
+        k = 0 if pc is None else len(pc)
+        if k > n:
+            raise ValueError(f"cloud of {k} points exceeds the store's {n} points per object")
+        if k:
+            bufs["xyz"][pos:pos + k] = pc.xyz
+            bufs["rgb"][pos:pos + k] = pc.rgb
+            bufs["normals"][pos:pos + k] = pc.normals
+        offsets.append((base + pos, base + pos + k))
+        pos += k
+    digests = {}
+    for name in POINT_ARRAYS:
+        root[name][base:base + region] = bufs[name]
+        digests[name] = block_digest(bufs[name])
+    return offsets, digests
+
+
+def finalize_points_store(path: str | Path, *, uids: list[str], offsets: np.ndarray, status: np.ndarray) -> dict:
+    """Write the per-object index arrays and mark the store complete; returns the index arrays."""
+    import zarr
+
+    root = zarr.open_group(str(path), mode="r+")
+    m = len(uids)
+    off = np.asarray(offsets, dtype=np.int64).reshape(m, 2)
+    st = np.asarray(status, dtype=np.uint8).reshape(m)
+    create_array(root, "offsets", shape=(m, 2), dtype=np.int64, chunks=(max(1, m), 2))[:] = off
+    create_array(root, "status", shape=(m,), dtype=np.uint8, chunks=(max(1, m),))[:] = st
+    write_strings(root, "uids", list(uids))
+    root.attrs["complete"] = True
+    return {"offsets": off, "status": st, "uids": np.array(uids, dtype=object)}
+
+
+class PointsStore(Sequence):
+    """A read-only sequence over a point store's objects.
+
+    Item i is (uid, xyz (N, 3) float32 world metres, rgb (N, 3) uint8). By default only objects
+    that were built successfully are listed (`include_failed=True` lists all, failed ones empty).
+    `normals(i)` gives the (N, 3) float32 normals of item i."""
+
+    def __init__(self, path: str | Path, *, include_failed: bool = False):
+        import zarr
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise FileNotFoundError(f"{self.path}: no such point store")
+        self._root = zarr.open_group(str(self.path), mode="r")
+        check_schema(self._root, self.path, contract.POINTS_SCHEMA, contract.POINTS_SCHEMA_VERSION)
+        if not self._root.attrs.get("complete"):
+            raise ValueError(f"{self.path}: the build is not finished (run the same command again to resume it)")
+        self.attrs = dict(self._root.attrs)
+        self._offsets = self._root["offsets"][:]
+        self._status = self._root["status"][:]
+        self._uids = read_strings(self._root["uids"])
+        self._index = np.arange(len(self._uids)) if include_failed else np.nonzero(self._status == 1)[0]
+        self._arrays = {name: self._root[name] for name in POINT_ARRAYS}
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    @property
+    def uids(self) -> list[str]:
+        return [self._uids[j] for j in self._index]
+
+    def _rows(self, i: int) -> tuple[int, int]:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} objects")
+        a, b = self._offsets[self._index[i]]
+        return int(a), int(b)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        a, b = self._rows(i)
+        uid = self._uids[self._index[i]]
+        return uid, self._arrays["xyz"][a:b], self._arrays["rgb"][a:b]
+
+    def normals(self, i: int) -> np.ndarray:
+        a, b = self._rows(i)
+        return self._arrays["normals"][a:b]
+
+
+def open_points(path: str | Path, *, include_failed: bool = False) -> PointsStore:
+    """Open a point store written by build-objaverse, build-3dfront or build-scenes."""
+    return PointsStore(path, include_failed=include_failed)
