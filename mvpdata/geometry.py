@@ -161,21 +161,21 @@ def submeshes_from_trimesh(obj, *, gltf: bool = False, default_rgb=(0.8, 0.8, 0.
 
 # --------------------------------------------------------------------------- quality
 def check_quality(
-    subs: list[SubMesh], *, min_faces: int = 1, max_faces: int = 2_000_000, require_texture: bool = False
+    subs: list[SubMesh], *, min_faces: int = 2, max_faces: int = 2_000_000, require_texture: bool = False
 ) -> None:
     """Raise GeometryError with a one-line reason if the object should not be used."""
     if not subs:
         raise GeometryError("empty: no triangle geometry (empty scene, or points/lines only)")
-    n_faces = sum(len(s.faces) for s in subs)
-    if n_faces < min_faces:
-        raise GeometryError(f"too few faces: {n_faces} < {min_faces}")
-    if n_faces > max_faces:
-        raise GeometryError(f"too many faces: {n_faces} > face limit {max_faces}")
     for s in subs:
         if not np.isfinite(s.vertices).all():
             raise GeometryError("non-finite (NaN or inf) vertex coordinates")
         if len(s.faces) and (s.faces.min() < 0 or s.faces.max() >= len(s.vertices)):
             raise GeometryError("face indices out of range")
+    n_faces = sum(len(s.faces) for s in subs)
+    if n_faces < min_faces:
+        raise GeometryError(f"too few faces: {n_faces} < {min_faces}")
+    if n_faces > max_faces:
+        raise GeometryError(f"too many faces: {n_faces} > face limit {max_faces}")
     if require_texture and not any(s.textured for s in subs):
         raise GeometryError("untextured (a texture was required)")
 

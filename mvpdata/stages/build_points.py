@@ -37,7 +37,7 @@ class PointParams:
     random_yaw: bool = False
     scale_jitter: float = 0.0
     voxel_size: float | None = None
-    min_faces: int = 4
+    min_faces: int = 2
     max_faces: int = 2_000_000
     require_texture: bool = False
     objects_per_shard: int = 32

@@ -1,0 +1,206 @@
+"""build-objaverse end to end: real files -> real zarr store, manifest, failures, resume, workers."""
+
+import gzip
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import zarr
+from click.testing import CliRunner
+
+from meshes import quad, write_glb
+from mvpdata import contract
+from mvpdata.cli import main
+from mvpdata.manifest import read_manifest, verify
+from mvpdata.stages.build_points import PointParams, StageError, build_points
+from mvpdata.store import open_points
+
+SMALL = PointParams(points=500, objects_per_shard=4)
+
+
+def _hashes(path):
+    return {k: v["sha256"] for k, v in read_manifest(path)["outputs"].items()}
+
+
+@pytest.fixture(scope="module")
+def built(corpus, tmp_path_factory):
+    root, what = corpus
+    out = tmp_path_factory.mktemp("b") / "points.zarr"
+    man = build_points(str(root), out, params=SMALL, workers=1, progress=False)
+    return out, man, what
+
+
+def test_store_holds_every_good_object_and_reasons_for_the_bad(built):
+    out, man, what = built
+    items = {it["uid"]: it for it in man["items"]}
+    assert set(items) == set(what)
+    for uid, expect in what.items():
+        assert items[uid]["status"] == expect, (uid, items[uid])
+    reasons = {uid: items[uid]["reason"] for uid in what if what[uid] == "failed"}
+    assert "cannot parse" in reasons["corrupt.glb"] and "corrupt.glb" in reasons["corrupt.glb"]
+    assert "empty" in reasons["empty.obj"]
+    assert "empty" in reasons["points_only.glb"]
+    assert "non-finite" in reasons["nan.glb"]
+    assert "missing texture" in reasons["missing_tex/m.obj"] and "nowhere.png" in reasons["missing_tex/m.obj"]
+    pts = open_points(out)
+    assert len(pts) == sum(v == "ok" for v in what.values())
+    for uid, xyz, rgb in pts:
+        assert what[uid] == "ok"
+        assert xyz.shape == (500, 3) and xyz.dtype == np.float32 and rgb.shape == (500, 3) and rgb.dtype == np.uint8
+        assert contract.in_bounds(xyz).all()
+        lo, hi = xyz.min(0), xyz.max(0)
+        assert np.allclose((lo + hi) / 2, contract.SCENE_CENTER, atol=1e-4)
+        assert np.isclose((hi - lo).max(), 0.8, atol=1e-4)
+
+
+def test_colours_survive_into_the_store(built):
+    out, _, _ = built
+    pts = open_points(out)
+    by_uid = {uid: rgb for uid, _, rgb in pts}
+    assert np.all(np.abs(by_uid["textured.glb"].astype(int) - [200, 100, 50]) <= 1)
+    assert np.all(by_uid["factor.glb"] == [0, 255, 0])
+    assert np.all(np.abs(by_uid["vcolor.ply"].astype(int) - [10, 200, 30]) <= 1)
+    assert np.all(np.abs(by_uid["objdir/tile.obj"].astype(int) - [30, 60, 90]) <= 1)
+    i = pts.uids.index("sub/box.ply")
+    assert np.allclose(np.linalg.norm(pts.normals(i), axis=1), 1, atol=1e-5)
+
+
+def test_gltf_is_turned_z_up(built):
+    # the glb quad lies in its xy plane; y-up -> z-up turns that into the world's xz plane
+    out, _, _ = built
+    xyz = {uid: x for uid, x, _ in open_points(out)}["factor.glb"]
+    assert np.ptp(xyz[:, 1]) < 1e-5 and np.ptp(xyz[:, 2]) > 0.7
+
+
+def test_manifest_records_inputs_params_and_hashes(built):
+    out, man, _ = built
+    assert man["stage"] == "build-objaverse" and man["seed"] == 0 and man["params"]["points"] == 500
+    files = {os.path.basename(r["path"]): r for r in man["inputs"]}
+    assert {"tile.obj", "tile.mtl", "tile.png", "textured.glb"} <= set(files)
+    assert all(len(r["sha256"]) == 64 and r["size"] > 0 for r in man["inputs"])
+    assert set(man["outputs"]) == {"xyz", "rgb", "normals", "offsets", "status", "uids"}
+    assert verify(out) == []
+
+
+def test_verify_names_a_corrupted_array(built, tmp_path):
+    out, _, _ = built
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(out, copy)
+    arr = zarr.open_group(str(copy), mode="r+")["rgb"]
+    arr[3] = arr[3] + 1
+    problems = verify(copy)
+    assert len(problems) == 1 and problems[0].startswith("rgb:")
+    res = CliRunner().invoke(main, ["manifest", "verify", str(copy)])
+    assert res.exit_code == 1 and "rgb" in res.output
+
+
+def test_same_bytes_for_any_worker_count_and_shards_partition(corpus, tmp_path, built):
+    root, what = corpus
+    ref, _, _ = built
+    two = build_points(str(root), tmp_path / "w2.zarr", params=SMALL, workers=2, progress=False)
+    assert _hashes(tmp_path / "w2.zarr") == _hashes(ref)
+    parts = [build_points(str(root), tmp_path / f"s{i}.zarr", params=SMALL, shard=(i, 3), progress=False) for i in range(3)]
+    uids = [it["uid"] for m in parts for it in m["items"]]
+    assert sorted(uids) == sorted(what) and len(set(uids)) == len(uids)
+    assert two["summary"] == read_manifest(ref)["summary"]
+
+
+def test_rerun_is_up_to_date_and_other_settings_are_refused(corpus, built):
+    root, _ = corpus
+    out, man, _ = built
+    again = build_points(str(root), out, params=SMALL, progress=False)
+    assert again["created"] == man["created"]  # nothing rebuilt
+    with pytest.raises(StageError, match="points"):
+        build_points(str(root), out, params=PointParams(points=600, objects_per_shard=4), progress=False)
+
+
+def test_max_failures_stops_the_build(corpus, tmp_path):
+    root, _ = corpus
+    with pytest.raises(RuntimeError, match="max-failures"):
+        build_points(str(root), tmp_path / "mf.zarr", params=PointParams(points=100, objects_per_shard=1),
+                     max_failures=0, progress=False)
+
+
+def test_kill_minus_nine_then_resume_gives_the_same_hashes(tmp_path):
+    src = tmp_path / "many"
+    src.mkdir()
+    v, f, uv = quad()
+    for i in range(40):
+        write_glb(src / f"q{i:02d}.glb", vertices=v * (1 + i), faces=f, factor=(i / 40, 0.5, 0.2, 1.0))
+    args = ["build-objaverse", "--source", str(src), "--points", "20000", "--objects-per-shard", "1", "--quiet"]
+    ref = tmp_path / "ref.zarr"
+    assert CliRunner().invoke(main, args + ["--out", str(ref)]).exit_code == 0
+    out = tmp_path / "killed.zarr"
+    proc = subprocess.Popen([sys.executable, "-m", "mvpdata.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ledger = out / contract.LEDGER_DIR
+    deadline = time.time() + 60
+    while time.time() < deadline and not (ledger.is_dir() and len(list(ledger.glob("*.json"))) >= 5):
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / contract.MANIFEST_NAME).exists(), "build finished before the kill; make it longer"
+    with pytest.raises(ValueError, match="not finished"):
+        open_points(out)
+    res = CliRunner().invoke(main, args + ["--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert _hashes(out) == _hashes(ref)
+    assert verify(out) == []
+
+
+def test_objaverse_layout_with_licences_and_missing_objects(tmp_path):
+    base = tmp_path / "objaverse" / "hf-objaverse-v1"
+    v, f, _ = quad()
+    paths, ann = {}, {}
+    for i, lic in enumerate(["by", "by-nc", "cc0"]):
+        uid = f"{i:032x}"
+        rel = f"glbs/000-000/{uid}.glb"
+        (base / "glbs" / "000-000").mkdir(parents=True, exist_ok=True)
+        write_glb(base / rel, vertices=v, faces=f, factor=(1, 1, 1, 1))
+        paths[uid] = rel
+        ann[uid] = {"name": f"obj{i}", "license": lic}
+    paths["f" * 32] = "glbs/000-001/" + "f" * 32 + ".glb"  # listed but never downloaded
+    (base / "metadata").mkdir()
+    with gzip.open(base / "object-paths.json.gz", "wt") as fh:
+        json.dump(paths, fh)
+    with gzip.open(base / "metadata" / "000-000.json.gz", "wt") as fh:
+        json.dump(ann, fh)
+    man = build_points(str(tmp_path / "objaverse"), tmp_path / "o.zarr", params=SMALL, licenses=["by", "cc0"], progress=False)
+    assert [it["uid"] for it in man["items"]] == [f"{0:032x}", f"{2:032x}"]
+    assert {r["license"] for r in man["inputs"]} == {"by", "cc0"}
+    uids = tmp_path / "uids.txt"
+    uids.write_text(f"{1:032x}\n" + "f" * 32 + "\n")
+    res = CliRunner().invoke(main, ["build-objaverse", "--source", str(tmp_path / "objaverse"), "--out",
+                                    str(tmp_path / "u.zarr"), "--points", "200", "--uids", str(uids), "--quiet"])
+    assert res.exit_code == 0, res.output
+    items = {it["uid"]: it for it in read_manifest(tmp_path / "u.zarr")["items"]}
+    assert items[f"{1:032x}"]["status"] == "ok"
+    assert items["f" * 32]["status"] == "failed" and "not found" in items["f" * 32]["reason"]
+
+
+def test_builtin_pybullet_slice(tmp_path):
+    uids = tmp_path / "uids.txt"
+    uids.write_text("duck\nmug\nrandom_urdfs/000\nrandom_urdfs/168\n")
+    res = CliRunner().invoke(main, ["build-objaverse", "--source", "builtin:pybullet", "--out", str(tmp_path / "b.zarr"),
+                                    "--points", "2000", "--uids", str(uids), "--workers", "2", "--quiet"])
+    assert res.exit_code == 0, res.output
+    man = read_manifest(tmp_path / "b.zarr")
+    status = {it["uid"]: it["status"] for it in man["items"]}
+    assert status == {"duck": "ok", "mug": "ok", "random_urdfs/000": "ok", "random_urdfs/168": "failed"}
+    rgb = {uid: c for uid, _, c in open_points(tmp_path / "b.zarr")}
+    assert np.median(rgb["mug"], axis=0).tolist() == [255, 51, 51]  # the URDF colour, rgba 1 0.2 0.2
+    assert rgb["random_urdfs/000"][:, 2].mean() > 200  # its URDF colours it blue
+    assert len(np.unique(rgb["duck"], axis=0)) > 20  # textured
+    res = CliRunner().invoke(main, ["manifest", "show", str(tmp_path / "b.zarr")])
+    assert res.exit_code == 0 and "random_urdfs/168" in res.output and "non-finite" in res.output
+
+
+def test_cli_lists_the_stages():
+    res = CliRunner().invoke(main, ["--help"])
+    assert res.exit_code == 0 and "build-objaverse" in res.output and "manifest" in res.output
