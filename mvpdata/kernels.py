@@ -55,3 +55,97 @@ def interpolate(values, faces, fidx, bary, out):
         for c in range(values.shape[1]):
             out[i, c] = (bary[i, 0] * values[faces[f, 0], c] + bary[i, 1] * values[faces[f, 1], c]
                          + bary[i, 2] * values[faces[f, 2], c])
+
+
+@nb.njit(cache=True, parallel=True)
+def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out):
+    """The numba rasteriser behind mvpdata.render.render_views for one cloud (see its docstring).
+
+    cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
+    (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values;
+    writes all ten channels of out (V, 10, s, s). Arithmetic is in
+    float32, as in the torch path, so both keep the same fragments."""
+    n_views = axes.shape[0]
+    half = np.float32(s / 2.0)
+    r_px = np.float32(radius) * half
+    r2 = r_px * r_px
+    one = np.float32(1.0)
+    for v in nb.prange(n_views):
+        cnt = np.zeros((s, s), dtype=np.int32)
+        zb = np.empty((s, s, k), dtype=np.float32)
+        idx = np.empty((s, s, k), dtype=np.int32)
+        wt = np.empty((s, s, k), dtype=np.float32)
+        a_ax, a_sg = axes[v, 0, 0], np.float32(axes[v, 0, 1])
+        b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
+        d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])
+        for i in range(cube.shape[0]):
+            d = one - d_sg * cube[i, d_ax]
+            colf = (one + a_sg * cube[i, a_ax]) * half - np.float32(0.5)
+            rowf = (one - b_sg * cube[i, b_ax]) * half - np.float32(0.5)
+            c0 = int(np.round(colf))
+            r0 = int(np.round(rowf))
+            for rr in range(max(r0 - w, 0), min(r0 + w + 1, s)):
+                dy = np.float32(rr) - rowf
+                for cc in range(max(c0 - w, 0), min(c0 + w + 1, s)):
+                    dx = np.float32(cc) - colf
+                    d2 = dx * dx + dy * dy
+                    if d2 >= r2:
+                        continue
+                    m = cnt[rr, cc]
+                    if m == k and d >= zb[rr, cc, k - 1]:
+                        continue
+                    j = m if m < k else k - 1
+                    while j > 0 and zb[rr, cc, j - 1] > d:
+                        zb[rr, cc, j] = zb[rr, cc, j - 1]
+                        idx[rr, cc, j] = idx[rr, cc, j - 1]
+                        wt[rr, cc, j] = wt[rr, cc, j - 1]
+                        j -= 1
+                    zb[rr, cc, j] = d
+                    idx[rr, cc, j] = i
+                    wt[rr, cc, j] = one - d2 / r2
+                    if m < k:
+                        cnt[rr, cc] = m + 1
+        dsum = 0.0
+        dcount = 0
+        for rr in range(s):
+            for cc in range(s):
+                m = cnt[rr, cc]
+                if m == 0:
+                    for c in range(6):
+                        out[v, c, rr, cc] = 0.0
+                    continue
+                wsum = np.float32(0.0)
+                acc0 = np.float32(0.0)
+                acc1 = np.float32(0.0)
+                acc2 = np.float32(0.0)
+                acc3 = np.float32(0.0)
+                acc4 = np.float32(0.0)
+                acc5 = np.float32(0.0)
+                for j in range(m):
+                    p = idx[rr, cc, j]
+                    ww = wt[rr, cc, j]
+                    wsum += ww
+                    acc0 += ww * cube[p, 0]
+                    acc1 += ww * cube[p, 1]
+                    acc2 += ww * cube[p, 2]
+                    acc3 += ww * rgb[p, 0]
+                    acc4 += ww * rgb[p, 1]
+                    acc5 += ww * rgb[p, 2]
+                out[v, 0, rr, cc] = acc0 / wsum
+                out[v, 1, rr, cc] = acc1 / wsum
+                out[v, 2, rr, cc] = acc2 / wsum
+                out[v, 3, rr, cc] = acc3 / wsum
+                out[v, 4, rr, cc] = acc4 / wsum
+                out[v, 5, rr, cc] = acc5 / wsum
+                dsum += zb[rr, cc, 0]
+                dcount += 1
+        mean = np.float32(dsum / dcount) if dcount > 0 else np.float32(0.0)
+        for rr in range(s):
+            for cc in range(s):
+                if cnt[rr, cc] > 0:
+                    out[v, 6, rr, cc] = zb[rr, cc, 0] - mean
+                else:
+                    out[v, 6, rr, cc] = -1.0
+                out[v, 7, rr, cc] = loc_view[v]
+                out[v, 8, rr, cc] = loc_lin[rr]
+                out[v, 9, rr, cc] = loc_lin[cc]

@@ -1,0 +1,232 @@
+"""Point clouds to RVT's ten-channel orthographic virtual views: pure tensors, CPU and CUDA.
+
+`render_views(xyz, rgb)` follows docs/conventions.md (and mvpdata.contract) to the letter:
+
+* world points (metres) are mapped to the cube [-1, 1]^3; points outside it or NaN are dropped;
+* five orthographic cameras, in the order top, front, back, left, right; a point at cube (x, y, z)
+  lands at column (1 + a) * S/2 - 0.5 and row (1 - b) * S/2 - 0.5 with (a, b, depth) per view as in
+  contract.VIEW_AXES;
+* each point is a disc of radius 0.012 NDC; for each pixel the K = 5 nearest points (smallest
+  depth) whose projection lies within the radius of the pixel centre are composited as
+  sum(w_k f_k) / sum(w_k), w_k = 1 - d_k^2 / r^2;
+* channels: 0-2 cube xyz, 3-5 RGB in [0, 1], 6 depth (the nearest point's depth, minus its mean
+  over the image's non-empty pixels; -1 where empty), 7-9 pixel location (view, row, column as
+  linspace(-1, 1)). Empty pixels are 0 in channels 0-5.
+
+On CPU tensors a compiled numba kernel does the work; on CUDA (or with backend="torch") a
+sort-based torch implementation does the same, fragment for fragment (ties in depth go to the
+point that comes first in the cloud in both).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from mvpdata import contract
+
+#: (V, 3, 2) int: per view, (axis, sign) of a, b and depth, as in contract.VIEW_AXES.
+_AXES = {name: np.array(contract.VIEW_AXES[name], dtype=np.int64) for name in contract.VIEWS}
+
+
+def view_axes(views: Sequence[str]) -> np.ndarray:
+    """(V, 3, 2) int64 table of (axis, sign) for a, b and depth of each named view."""
+    unknown = [v for v in views if v not in _AXES]
+    if unknown:
+        raise ValueError(f"unknown view(s) {unknown}; known: {contract.VIEWS}")
+    return np.stack([_AXES[v] for v in views])
+
+
+def location_channels(views: Sequence[str], image_size: int, device=None) -> torch.Tensor:
+    """(V, 3, H, W) float32: the constant pixel-location channels 7-9 for these views."""
+    idx = torch.tensor([contract.VIEWS.index(v) for v in views], dtype=torch.float32, device=device)
+    view_val = torch.linspace(-1, 1, len(contract.VIEWS), device=device)[idx.long()]
+    lin = torch.linspace(-1, 1, image_size, device=device)
+    s = image_size
+    out = torch.empty(len(views), 3, s, s, device=device)
+    out[:, 0] = view_val[:, None, None]
+    out[:, 1] = lin[None, :, None]
+    out[:, 2] = lin[None, None, :]
+    return out
+
+
+def _as_tensor(x, dtype=torch.float32, device=None) -> torch.Tensor:
+    if isinstance(x, torch.Tensor):
+        return x.to(dtype=dtype, device=device if device is not None else x.device)
+    return torch.as_tensor(np.asarray(x), dtype=dtype, device=device)
+
+
+def _rgb01(rgb, device) -> torch.Tensor:
+    if isinstance(rgb, torch.Tensor):
+        return (rgb.to(torch.float32) / 255.0 if not rgb.is_floating_point() else rgb.to(torch.float32)).to(device)
+    rgb = np.asarray(rgb)
+    t = torch.as_tensor(rgb, device=device)
+    return t.to(torch.float32) / 255.0 if rgb.dtype.kind in "ui" else t.to(torch.float32)
+
+
+def render_views(
+    xyz,
+    rgb,
+    *,
+    image_size: int = contract.IMAGE_SIZE,
+    views: Sequence[str] = contract.VIEWS,
+    radius: float = contract.POINT_RADIUS_NDC,
+    points_per_pixel: int = contract.POINTS_PER_PIXEL,
+    lengths=None,
+    backend: str = "auto",
+) -> torch.Tensor:
+    """Render world-frame clouds into (V, 10, H, W) float32 virtual images.
+
+    xyz: (N, 3) or (B, N, 3) metres (numpy or torch; CPU or CUDA); rgb: the same shape, uint8 or
+    float in [0, 1]. lengths: (B,) valid points per cloud of a padded batch. Returns (V, 10, S, S)
+    or (B, V, 10, S, S) on xyz's device. backend: "auto" (numba on CPU, torch on CUDA), "numba",
+    or "torch"."""
+    device = xyz.device if isinstance(xyz, torch.Tensor) else torch.device("cpu")
+    if backend == "auto":
+        backend = "torch" if device.type != "cpu" else "numba"
+    if backend not in ("numba", "torch"):
+        raise ValueError(f"unknown backend {backend!r} (auto, numba, torch)")
+    if backend == "numba" and device.type != "cpu":
+        raise ValueError("the numba backend runs on CPU tensors only")
+    axes = view_axes(views)
+    if backend == "numba":
+        return _render_numba(xyz, rgb, lengths, axes, views, image_size, radius, points_per_pixel)
+    pts = _as_tensor(xyz, device=device)
+    col = _rgb01(rgb, device)
+    single = pts.dim() == 2
+    if single:
+        pts, col = pts[None], col[None]
+    _check_shapes(pts.shape, col.shape)
+    b, n, _ = pts.shape
+    valid = torch.ones(b, n, dtype=torch.bool, device=device)
+    if lengths is not None:
+        valid = torch.arange(n, device=device)[None] < _as_tensor(lengths, torch.int64, device)[:, None]
+    center = torch.as_tensor(contract.SCENE_CENTER, dtype=torch.float32, device=device)
+    cube = (pts - center) * contract.CUBE_SCALE
+    valid &= torch.isfinite(cube).all(-1) & (cube.abs() <= 1.0).all(-1)
+    cube = torch.where(valid[..., None], cube, torch.zeros((), device=device))
+    out = _render_torch(cube, col, valid, axes, image_size, radius, points_per_pixel)
+    out[:, :, contract.CH_LOC] = location_channels(views, image_size, device)[None]
+    return out[0] if single else out
+
+
+@functools.lru_cache(maxsize=16)
+def _location_values(views: tuple[str, ...], s: int) -> tuple[np.ndarray, np.ndarray]:
+    loc = location_channels(views, s)
+    return np.ascontiguousarray(loc[:, 0, 0, 0].numpy()), np.ascontiguousarray(loc[0, 1, :, 0].numpy())
+
+
+def _check_shapes(xyz_shape, rgb_shape) -> None:
+    if tuple(xyz_shape) != tuple(rgb_shape) or len(xyz_shape) not in (2, 3) or xyz_shape[-1] != 3:
+        raise ValueError(f"xyz {tuple(xyz_shape)} and rgb {tuple(rgb_shape)} must both be (N, 3) or (B, N, 3)")
+
+
+def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
+    from mvpdata import kernels
+
+    pts = xyz.numpy() if isinstance(xyz, torch.Tensor) else np.asarray(xyz)
+    if isinstance(rgb, torch.Tensor):
+        col = rgb.numpy()
+    else:
+        col = np.asarray(rgb)
+    _check_shapes(pts.shape, col.shape)
+    single = pts.ndim == 2
+    if single:
+        pts, col = pts[None], col[None]
+    scale = np.float32(1 / 255) if col.dtype.kind in "ui" else np.float32(1)
+    loc_view, loc_lin = _location_values(tuple(views), s)
+    out = torch.empty(pts.shape[0], len(axes), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
+    out_np = out.numpy()
+    center = contract.SCENE_CENTER.astype(np.float32)
+    for i in range(pts.shape[0]):
+        n = pts.shape[1] if lengths is None else int(lengths[i])
+        cube = (pts[i, :n].astype(np.float32, copy=False) - center) * np.float32(contract.CUBE_SCALE)
+        m = np.isfinite(cube).all(axis=1) & (np.abs(cube) <= 1.0).all(axis=1)
+        c = np.ascontiguousarray(cube[m])
+        f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
+        kernels.raster_views(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i])
+    return out[0] if single else out
+
+
+def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
+    """Sort-based rasteriser: every (point, nearby pixel) fragment, K nearest per pixel kept."""
+    device = cube.device
+    b, n, _ = cube.shape
+    v = len(axes)
+    ax = torch.as_tensor(axes, device=device)
+    # (B, V, N) image-plane coordinates and depth
+    a = cube[:, None, :, :].expand(b, v, n, 3).gather(3, ax[None, :, 0, 0, None, None].expand(b, v, n, 1))[..., 0]
+    a = a * ax[None, :, 0, 1, None]
+    bb = cube[:, None, :, :].expand(b, v, n, 3).gather(3, ax[None, :, 1, 0, None, None].expand(b, v, n, 1))[..., 0]
+    bb = bb * ax[None, :, 1, 1, None]
+    dd = cube[:, None, :, :].expand(b, v, n, 3).gather(3, ax[None, :, 2, 0, None, None].expand(b, v, n, 1))[..., 0]
+    depth = 1.0 - dd * ax[None, :, 2, 1, None]
+    half = s / 2.0
+    colf = (1.0 + a) * half - 0.5
+    rowf = (1.0 - bb) * half - 0.5
+    r_px = radius * half
+    r2 = r_px * r_px
+    c0 = torch.round(colf)
+    r0 = torch.round(rowf)
+    w = window(s, radius)
+    offs = torch.arange(-w, w + 1, device=device, dtype=torch.float32)
+    cc = c0[..., None, None] + offs[None, None, None, None, :]  # (B, V, N, 1, 2w+1)
+    rr = r0[..., None, None] + offs[None, None, None, :, None]  # (B, V, N, 2w+1, 1)
+    d2 = (cc - colf[..., None, None]) ** 2 + (rr - rowf[..., None, None]) ** 2  # (B, V, N, 2w+1, 2w+1)
+    inside = (d2 < r2) & (cc >= 0) & (cc < s) & (rr >= 0) & (rr < s) & valid[:, None, :, None, None]
+    bi, vi, pi, ri, ci = torch.nonzero(inside, as_tuple=True)
+    row = rr.expand_as(d2)[bi, vi, pi, ri, ci].long()
+    colm = cc.expand_as(d2)[bi, vi, pi, ri, ci].long()
+    frag_d = depth[bi, vi, pi]
+    frag_w = 1.0 - d2[bi, vi, pi, ri, ci] / r2
+    key = ((bi * v + vi) * s + row) * s + colm
+    # order fragments by (pixel, depth, point index): the K nearest of each pixel come first.
+    # nonzero() lists fragments by point index within an image, and both sorts are stable.
+    order = torch.argsort(frag_d, stable=True)
+    order = order[torch.argsort(key[order], stable=True)]
+    ks = key[order]
+    first = torch.searchsorted(ks, ks)
+    rank = torch.arange(len(ks), device=device) - first
+    keep = order[rank < k]
+    near = order[rank == 0]
+    npix = b * v * s * s
+    wsum = torch.zeros(npix, device=device).index_add_(0, key[keep], frag_w[keep])
+    feats = torch.cat([cube[bi[keep], pi[keep]], col[bi[keep], pi[keep]]], dim=1) * frag_w[keep, None]
+    acc = torch.zeros(npix, 6, device=device).index_add_(0, key[keep], feats)
+    zbuf = torch.full((npix,), -1.0, device=device)
+    zbuf[key[near]] = frag_d[near]
+    filled = wsum > 0
+    acc = torch.where(filled[:, None], acc / wsum.clamp_min(1e-12)[:, None], torch.zeros((), device=device))
+    zimg = zbuf.view(b, v, s * s)
+    has = zimg >= 0
+    mean = (zimg * has).sum(-1) / has.sum(-1).clamp_min(1)
+    dch = torch.where(has, zimg - mean[..., None], torch.full_like(zimg, contract.EMPTY_DEPTH))
+    out = torch.empty(b, v, contract.NUM_CHANNELS, s, s, device=device)
+    out[:, :, :6] = acc.view(b, v, s, s, 6).permute(0, 1, 4, 2, 3)
+    out[:, :, contract.CH_DEPTH] = dch.view(b, v, s, s)
+    return out
+
+
+def augment_views(views: torch.Tensor, *, noise: float = 0.1, generator: torch.Generator | None = None) -> torch.Tensor:
+    """RVT's image augmentation: uniform noise of up to +-noise on channels 0-6, clamped to [-1, 1]."""
+    out = views.clone()
+    sl = out[..., : contract.CH_DEPTH + 1, :, :]
+    u = torch.rand(sl.shape, generator=generator, device=views.device) * 2 - 1
+    out[..., : contract.CH_DEPTH + 1, :, :] = (sl + noise * u).clamp(-1, 1)
+    return out
+
+
+def radius_pixels(image_size: int = contract.IMAGE_SIZE, radius: float = contract.POINT_RADIUS_NDC) -> float:
+    """The disc radius in pixels (about 1.32 at 220 px)."""
+    return radius * image_size / 2.0
+
+
+def window(image_size: int, radius: float) -> int:
+    """Half-width w of the pixel window around a point's nearest pixel that holds its whole disc.
+
+    Pixel centres within r of a projection lie within r + 0.5 of its nearest pixel centre."""
+    return int(math.floor(radius_pixels(image_size, radius) + 0.5))
