@@ -76,6 +76,86 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
     click.echo(f"{out}: {s['ok']} objects ok, {s['failed']} failed, {s['points']} points")
 
 
+@main.command("render-views")
+@click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
+@click.option("--image-size", default=220, show_default=True, help="Pixels per side (RVT-1: 220).")
+@click.option("--views", default=",".join(("top", "front", "back", "left", "right")), show_default=True,
+              help="Comma-separated views, in tensor order.")
+@click.option("--renders", default=1, show_default=True, help="Augmented renders per object (or scene).")
+@click.option("--objects-per-scene", default=1, show_default=True,
+              help="M > 1 places M objects on a table plane per sample (tabletop-like).")
+@click.option("--scenes", default=None, type=int, help="Number of scenes (default: objects / M).")
+@click.option("--scale-min", default=0.75, show_default=True, help="Object scale augmentation, lower end.")
+@click.option("--scale-max", default=1.0, show_default=True, help="Object scale augmentation, upper end.")
+@click.option("--no-yaw", is_flag=True, help="No random yaw.")
+@click.option("--table-points", default=20000, show_default=True, help="Points on the table plane of a scene.")
+@click.option("--xyz", "xyz_mode", type=click.Choice(["depth", "composite"]), default="depth", show_default=True,
+              help="depth: xyz channels recomputed from stored depth (compact); composite: store RVT's "
+                   "composited xyz as float16 (about 4x larger).")
+@click.option("--limit", default=None, type=int, help="Render only the first N objects of the store.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=1, show_default=True)
+@click.option("--samples-per-shard", default=16, show_default=True)
+@click.option("--max-failures", default=None, type=int)
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw,
+                     table_points, xyz_mode, limit, seed, workers, samples_per_shard, max_failures, overwrite, quiet):
+    """Render a point store into RVT's ten-channel virtual views (a views store).
+
+    Each object is rendered --renders times under augmentation drawn from (seed, uid, k)."""
+    from mvpdata.stages.render_views import ViewParams, render_views_stage
+
+    try:
+        params = ViewParams(image_size=image_size, views=tuple(v.strip() for v in views.split(",")), renders=renders,
+                            seed=seed, objects_per_scene=objects_per_scene, yaw=not no_yaw, scale_min=scale_min,
+                            scale_max=scale_max, table_points=table_points, xyz_mode=xyz_mode,
+                            samples_per_shard=samples_per_shard)
+        man = render_views_stage(points, out, params=params, workers=workers, scenes=scenes, limit=limit,
+                                 overwrite=overwrite, progress=not quiet, max_failures=max_failures)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['ok']} samples ok, {s['failed']} failed")
+
+
+@main.command("preview")
+@click.argument("store", type=click.Path(exists=True, path_type=Path))
+@click.option("--index", default=0, show_default=True, help="Sample (views store) or object (point store) index.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="PNG file to write.")
+@click.option("--scale", default=1, show_default=True, help="Enlarge each pixel this many times.")
+def preview(store, index, out, scale):
+    """Write a PNG grid of a sample's views (RGB and depth per view).
+
+    A views store shows its stored sample; a point store renders object --index on the fly."""
+    import zarr
+
+    from mvpdata import contract
+
+    try:
+        kind = zarr.open_group(str(store), mode="r").attrs.get("schema")
+        from mvpdata.preview import save_views_png
+
+        if kind == contract.VIEWS_SCHEMA:
+            from mvpdata.store import open_views
+
+            ds = open_views(store)
+            item = ds[index]
+            save_views_png(item["views"], ds.views, out, title=f"{item['uid']} (render {item['render']})", scale=scale)
+        elif kind == contract.POINTS_SCHEMA:
+            from mvpdata.render import render_views
+            from mvpdata.store import open_points
+
+            uid, xyz, rgb = open_points(store)[index]
+            save_views_png(render_views(xyz, rgb), contract.VIEWS, out, title=uid, scale=scale)
+        else:
+            raise ValueError(f"{store}: not a views or point store (schema {kind!r})")
+    except (ValueError, OSError, IndexError) as exc:
+        _fail(exc)
+    click.echo(f"wrote {out}")
+
+
 @main.group("manifest")
 def manifest_group() -> None:
     """Show or verify the manifest of a built store."""

@@ -58,12 +58,13 @@ def interpolate(values, faces, fidx, bary, out):
 
 
 @nb.njit(cache=True, parallel=True)
-def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out):
+def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means):
     """The numba rasteriser behind mvpdata.render.render_views for one cloud (see its docstring).
 
     cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
     (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values;
-    writes all ten channels of out (V, 10, s, s). Arithmetic is in
+    writes all ten channels of out (V, 10, s, s) and each view's mean depth into means (V,).
+    Arithmetic is in
     float32, as in the torch path, so both keep the same fragments."""
     n_views = axes.shape[0]
     half = np.float32(s / 2.0)
@@ -140,6 +141,7 @@ def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out):
                 dsum += zb[rr, cc, 0]
                 dcount += 1
         mean = np.float32(dsum / dcount) if dcount > 0 else np.float32(0.0)
+        means[v] = mean
         for rr in range(s):
             for cc in range(s):
                 if cnt[rr, cc] > 0:

@@ -78,13 +78,46 @@ def render_views(
     points_per_pixel: int = contract.POINTS_PER_PIXEL,
     lengths=None,
     backend: str = "auto",
+    xyz_mode: str = "composite",
 ) -> torch.Tensor:
     """Render world-frame clouds into (V, 10, H, W) float32 virtual images.
 
     xyz: (N, 3) or (B, N, 3) metres (numpy or torch; CPU or CUDA); rgb: the same shape, uint8 or
     float in [0, 1]. lengths: (B,) valid points per cloud of a padded batch. Returns (V, 10, S, S)
     or (B, V, 10, S, S) on xyz's device. backend: "auto" (numba on CPU, torch on CUDA), "numba",
-    or "torch"."""
+    or "torch". xyz_mode: "composite" (RVT: channels 0-2 are the weighted mean of the K points'
+    cube xyz) or "depth" (the pixel centre unprojected at the nearest point's depth: what a views
+    store keeps, since it is recomputed from the stored depth)."""
+    out, means = render_views_and_means(xyz, rgb, image_size=image_size, views=views, radius=radius,
+                                        points_per_pixel=points_per_pixel, lengths=lengths, backend=backend)
+    if xyz_mode == "depth":
+        filled = out[..., contract.CH_DEPTH, :, :] > contract.EMPTY_DEPTH
+        absolute = out[..., contract.CH_DEPTH, :, :] + means[..., None, None]
+        out[..., contract.CH_XYZ, :, :] = depth_to_xyz(absolute, filled, views)
+    elif xyz_mode != "composite":
+        raise ValueError(f"unknown xyz_mode {xyz_mode!r} (composite, depth)")
+    return out
+
+
+def depth_to_xyz(depth: torch.Tensor, filled: torch.Tensor, views: Sequence[str]) -> torch.Tensor:
+    """Cube xyz (..., V, 3, H, W) of the pixel centres unprojected at depth (..., V, H, W) (absolute,
+    in [0, 2]); 0 where not filled."""
+    s = depth.shape[-1]
+    centre = (2.0 * torch.arange(s, dtype=torch.float32, device=depth.device) + 1.0) / s - 1.0
+    out = torch.zeros(*depth.shape[:-2], 3, s, s, dtype=torch.float32, device=depth.device)
+    for vi, name in enumerate(views):
+        (ax, asg), (bx, bsg), (dx, dsg) = contract.VIEW_AXES[name]
+        out[..., vi, ax, :, :] = asg * centre[None, :]
+        out[..., vi, bx, :, :] = -bsg * centre[:, None]
+        out[..., vi, dx, :, :] = dsg * (1.0 - depth[..., vi, :, :])
+    return torch.where(filled[..., None, :, :], out, torch.zeros((), device=depth.device))
+
+
+def render_views_and_means(xyz, rgb, *, image_size: int = contract.IMAGE_SIZE, views: Sequence[str] = contract.VIEWS,
+                           radius: float = contract.POINT_RADIUS_NDC, points_per_pixel: int = contract.POINTS_PER_PIXEL,
+                           lengths=None, backend: str = "auto") -> tuple[torch.Tensor, torch.Tensor]:
+    """render_views in RVT's composite mode, plus each image's mean depth (V,) or (B, V): the value
+    subtracted from channel 6, so that absolute depth = channel 6 + mean on filled pixels."""
     device = xyz.device if isinstance(xyz, torch.Tensor) else torch.device("cpu")
     if backend == "auto":
         backend = "torch" if device.type != "cpu" else "numba"
@@ -109,9 +142,9 @@ def render_views(
     cube = (pts - center) * contract.CUBE_SCALE
     valid &= torch.isfinite(cube).all(-1) & (cube.abs() <= 1.0).all(-1)
     cube = torch.where(valid[..., None], cube, torch.zeros((), device=device))
-    out = _render_torch(cube, col, valid, axes, image_size, radius, points_per_pixel)
+    out, means = _render_torch(cube, col, valid, axes, image_size, radius, points_per_pixel)
     out[:, :, contract.CH_LOC] = location_channels(views, image_size, device)[None]
-    return out[0] if single else out
+    return (out[0], means[0]) if single else (out, means)
 
 
 @functools.lru_cache(maxsize=16)
@@ -140,7 +173,8 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
     scale = np.float32(1 / 255) if col.dtype.kind in "ui" else np.float32(1)
     loc_view, loc_lin = _location_values(tuple(views), s)
     out = torch.empty(pts.shape[0], len(axes), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
-    out_np = out.numpy()
+    means = torch.zeros(pts.shape[0], len(axes), dtype=torch.float32)
+    out_np, means_np = out.numpy(), means.numpy()
     center = contract.SCENE_CENTER.astype(np.float32)
     for i in range(pts.shape[0]):
         n = pts.shape[1] if lengths is None else int(lengths[i])
@@ -148,8 +182,9 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
         m = np.isfinite(cube).all(axis=1) & (np.abs(cube) <= 1.0).all(axis=1)
         c = np.ascontiguousarray(cube[m])
         f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
-        kernels.raster_views(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i])
-    return out[0] if single else out
+        kernels.raster_views(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i],
+                             means_np[i])
+    return (out[0], means[0]) if single else (out, means)
 
 
 def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
@@ -208,7 +243,7 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     out = torch.empty(b, v, contract.NUM_CHANNELS, s, s, device=device)
     out[:, :, :6] = acc.view(b, v, s, s, 6).permute(0, 1, 4, 2, 3)
     out[:, :, contract.CH_DEPTH] = dch.view(b, v, s, s)
-    return out
+    return out, mean
 
 
 def augment_views(views: torch.Tensor, *, noise: float = 0.1, generator: torch.Generator | None = None) -> torch.Tensor:

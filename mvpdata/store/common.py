@@ -15,10 +15,11 @@ def codec(level: int = 1, cname: str = "lz4"):
     return BloscCodec(cname=cname, clevel=level, shuffle=BloscShuffle.shuffle)
 
 
-def create_array(group, name: str, *, shape, dtype, chunks, shards=None, level: int = 1, fill_value=0):
+def create_array(group, name: str, *, shape, dtype, chunks, shards=None, level: int = 1, cname: str = "lz4",
+                 fill_value=0):
     """A zarr v3 array in group, sharded where shards is given."""
     kwargs = dict(name=name, shape=tuple(shape), dtype=dtype, chunks=tuple(chunks), fill_value=fill_value,
-                  compressors=[codec(level)], overwrite=True)
+                  compressors=[codec(level, cname)], overwrite=True)
     if shards is not None:
         kwargs["shards"] = tuple(shards)
     return group.create_array(**kwargs)

@@ -1,0 +1,259 @@
+"""render-views: a point store -> a views store of RVT ten-channel virtual views + manifest.
+
+Each object is rendered K times (`renders`) under augmentation drawn from (seed, uid, k): a yaw,
+a scale, and a placement that keeps it inside the scene bounds. With `objects_per_scene` M > 1,
+each sample is a tabletop instead: M objects drawn from the store, scaled to table-top sizes,
+standing on a table plane of points inside the workspace.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, params_match, read_manifest, write_manifest
+from mvpdata.parallel import run_units
+from mvpdata.stages.build_points import StageError, item_rng
+from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
+
+BUILD_FILE = "_build.json"
+#: Height of the table top in world metres (RLBench's table is at about 0.75 m).
+TABLE_Z = 0.76
+
+
+@dataclass(frozen=True)
+class ViewParams:
+    """Everything that decides a views store's bytes."""
+
+    image_size: int = contract.IMAGE_SIZE
+    views: tuple[str, ...] = contract.VIEWS
+    renders: int = 1
+    seed: int = 0
+    objects_per_scene: int = 1
+    yaw: bool = True
+    scale_min: float = 0.75
+    scale_max: float = 1.0
+    table_points: int = 20000
+    xyz_mode: str = "depth"
+    samples_per_shard: int = 16
+
+
+def yaw_rotate(xyz: np.ndarray, yaw: float, about: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    rel = xyz - about
+    out = rel.copy()
+    out[:, 0] = c * rel[:, 0] - s * rel[:, 1]
+    out[:, 1] = s * rel[:, 0] + c * rel[:, 1]
+    return out + about
+
+
+def augment_object(xyz: np.ndarray, rng: np.random.Generator, p: ViewParams) -> tuple[np.ndarray, list[float]]:
+    """Yaw about the object's centre, scale, and a random placement that stays inside the bounds.
+
+    xyz (N, 3) world metres -> (N, 3) float32, and [yaw, scale, tx, ty, tz]."""
+    centre = (xyz.min(0) + xyz.max(0)) / 2
+    yaw = float(rng.uniform(0, 2 * np.pi)) if p.yaw else 0.0
+    scale = float(rng.uniform(p.scale_min, p.scale_max))
+    moved = (yaw_rotate(xyz.astype(np.float64), yaw, centre) - centre) * scale
+    lo, hi = moved.min(0), moved.max(0)
+    slack_lo = contract.BOUNDS_MIN - lo  # translation range that keeps the object inside
+    slack_hi = contract.BOUNDS_MAX - hi
+    t = np.where(slack_hi > slack_lo, rng.uniform(0, 1, 3) * (slack_hi - slack_lo) + slack_lo, contract.SCENE_CENTER)
+    return (moved + t).astype(np.float32), [yaw, scale, *map(float, t)]
+
+
+def compose_scene(clouds: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator, p: ViewParams):
+    """M clouds on a table: each scaled to a longest side of 0.12-0.3 m, turned, placed on a grid
+    cell of the table (so they do not overlap), standing on it; plus a table plane of points.
+
+    Returns xyz (N, 3) float32, rgb (N, 3) uint8, and per object [yaw, scale, tx, ty, tz]."""
+    m = len(clouds)
+    cols = int(np.ceil(np.sqrt(m)))
+    rows = int(np.ceil(m / cols))
+    x0, x1 = contract.BOUNDS_MIN[0] + 0.1, contract.BOUNDS_MAX[0] - 0.1
+    y0, y1 = contract.BOUNDS_MIN[1] + 0.1, contract.BOUNDS_MAX[1] - 0.1
+    cell = min((x1 - x0) / rows, (y1 - y0) / cols)
+    cells = rng.permutation(rows * cols)[:m]
+    xs, cs, augs = [], [], []
+    for (xyz, rgb), c in zip(clouds, cells):
+        centre = (xyz.min(0) + xyz.max(0)) / 2
+        yaw = float(rng.uniform(0, 2 * np.pi)) if p.yaw else 0.0
+        rotated = yaw_rotate(xyz.astype(np.float64), yaw, centre) - centre
+        extent = float(np.ptp(rotated, axis=0).max()) or 1.0
+        scale = float(min(rng.uniform(0.12, 0.3), 0.9 * cell)) / extent
+        obj = rotated * scale
+        r, k = divmod(int(c), cols)
+        cx = x0 + (r + 0.5) * (x1 - x0) / rows + rng.uniform(-0.2, 0.2) * cell * 0.3
+        cy = y0 + (k + 0.5) * (y1 - y0) / cols + rng.uniform(-0.2, 0.2) * cell * 0.3
+        t = np.array([cx, cy, TABLE_Z - obj[:, 2].min()])
+        xs.append(obj + t)
+        cs.append(rgb)
+        augs.append([yaw, scale, *map(float, t)])
+    if p.table_points:
+        tp = np.column_stack([rng.uniform(contract.BOUNDS_MIN[0], contract.BOUNDS_MAX[0], p.table_points),
+                              rng.uniform(contract.BOUNDS_MIN[1], contract.BOUNDS_MAX[1], p.table_points),
+                              np.full(p.table_points, TABLE_Z)])
+        colour = rng.integers(60, 230, 3)
+        xs.append(tp)
+        cs.append(np.clip(colour + rng.integers(-12, 13, (p.table_points, 3)), 0, 255).astype(np.uint8))
+    return np.concatenate(xs).astype(np.float32), np.concatenate(cs).astype(np.uint8), augs
+
+
+def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: ViewParams):
+    """The maths of one sample: augment (or compose a scene), render, encode.
+
+    clouds: [(uid, xyz, rgb)] of its M objects. Returns (encoded arrays, augs (M, 5))."""
+    from mvpdata.render import render_views_and_means
+
+    key = "+".join(u for u, _, _ in clouds)
+    rng = item_rng(p.seed, key, k)
+    if len(clouds) == 1:
+        uid, xyz, rgb = clouds[0]
+        if len(xyz) == 0:
+            raise ValueError("empty cloud")
+        xyz, aug = augment_object(xyz, rng, p)
+        augs = [aug]
+    else:
+        xyz, rgb, augs = compose_scene([(x, c) for _, x, c in clouds], rng, p)
+    if not contract.in_bounds(xyz).any():
+        raise ValueError("every point is outside the scene bounds")
+    views, means = render_views_and_means(xyz, rgb, image_size=p.image_size, views=p.views)
+    return encode_sample(views.numpy(), means.numpy(), p.xyz_mode), np.array(augs, np.float32)
+
+
+def _process_group(unit: tuple) -> dict:
+    gid, samples, points_path, out, pdict, single_thread = unit
+    if single_thread:
+        import numba
+
+        numba.set_num_threads(1)
+    from mvpdata.store.points import open_points
+
+    p = ViewParams(**{**pdict, "views": tuple(pdict["views"])})
+    pts = open_points(points_path)
+    b, v, s, m = p.samples_per_shard, len(p.views), p.image_size, p.objects_per_scene
+    arrays = {"rgb": np.zeros((b, v, 3, s, s), np.uint8), "depth": np.zeros((b, v, s, s), np.uint16),
+              "members": np.full((b, m), -1, np.int64), "aug": np.zeros((b, m, 5), np.float32),
+              "render": np.zeros(b, np.int32)}
+    if p.xyz_mode == "composite":
+        arrays["xyz"] = np.zeros((b, v, 3, s, s), np.float16)
+    records = []
+    for row, (members, k) in enumerate(samples):
+        clouds = [pts[i] for i in members]
+        uid = "+".join(c[0] for c in clouds)
+        rec = {"uid": uid, "render": k, "members": list(members)}
+        arrays["members"][row] = members
+        arrays["render"][row] = k
+        try:
+            enc, augs = render_sample(clouds, k, p)
+            for name, val in enc.items():
+                arrays[name][row] = val
+            arrays["aug"][row] = augs
+            rec["status"] = "ok"
+        except ValueError as exc:
+            rec.update(status="failed", reason=f"{uid} render {k}: {exc}")
+        records.append(rec)
+    digests = write_views_group(out, gid, arrays)
+    return {"unit": gid, "records": records, "digests": {k: d.hex() for k, d in digests.items()},
+            "n_items": len(samples), "n_failed": sum(r["status"] != "ok" for r in records)}
+
+
+def plan_samples(n_objects: int, p: ViewParams, scenes: int | None = None) -> list[tuple[list[int], int]]:
+    """(member object indices, render index) of every sample, in store order."""
+    if p.objects_per_scene <= 1:
+        return [([i], k) for i in range(n_objects) for k in range(p.renders)]
+    n_scenes = scenes if scenes is not None else -(-n_objects // p.objects_per_scene)
+    out = []
+    for j in range(n_scenes):
+        rng = item_rng(p.seed, "scene", j)
+        members = sorted(rng.choice(n_objects, size=p.objects_per_scene, replace=n_objects < p.objects_per_scene).tolist())
+        out += [(members, k) for k in range(p.renders)]
+    return out
+
+
+def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParams = ViewParams(), workers: int = 1,
+                       scenes: int | None = None, limit: int | None = None, overwrite: bool = False,
+                       progress: bool = True, max_failures: int | None = None) -> dict:
+    """Render a point store into a views store (or resume, or find it up to date); returns the manifest."""
+    from mvpdata.store.points import open_points
+
+    if params.xyz_mode not in XYZ_MODES:
+        raise StageError(f"--xyz must be one of {XYZ_MODES}")
+    points, out = Path(points), Path(out)
+    pts = open_points(points)
+    n_obj = len(pts) if limit is None else min(limit, len(pts))
+    if n_obj == 0:
+        raise StageError(f"{points}: no objects to render")
+    src_man = read_manifest(points)
+    samples = plan_samples(n_obj, params, scenes)
+    pdict = asdict(params)
+    pdict["views"] = list(params.views)
+    identity = {**pdict, "points": str(points.resolve()), "scenes": scenes, "limit": limit,
+                "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
+    build_file = out / BUILD_FILE
+    if out.exists() and not overwrite:
+        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
+        if prev is None and (out / contract.MANIFEST_NAME).is_file():
+            man = read_manifest(out)
+            if man.get("identity") == identity:
+                return man
+            prev = man.get("identity")
+        if prev is None:
+            raise StageError(f"{out}: exists and is not an unfinished render; pass --overwrite to replace it")
+        diff = params_match(prev, identity)
+        if diff:
+            raise StageError(f"{out}: an earlier render used other settings ({', '.join(diff)}); pass --overwrite")
+    else:
+        if out.exists():
+            shutil.rmtree(out)
+        create_views_store(out, n_samples=len(samples), views=params.views, image_size=params.image_size,
+                           members=params.objects_per_scene, samples_per_shard=params.samples_per_shard,
+                           xyz_mode=params.xyz_mode, attrs={"points": str(points)})
+        build_file.write_text(json.dumps(identity, indent=1))
+
+    b = params.samples_per_shard
+    n_groups = -(-len(samples) // b)
+    units = [(g, samples[g * b:(g + 1) * b], str(points), str(out), pdict, workers > 1) for g in range(n_groups)]
+
+    def report(res):
+        from tqdm import tqdm
+
+        for rec in res["records"]:
+            if rec["status"] != "ok":
+                tqdm.write(f"mvpdata: failed {rec['reason']}", file=sys.stderr)
+
+    done = run_units(_process_group, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc="render-views",
+                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress)
+    records = [r for g in range(n_groups) for r in done[g]["records"]]
+    status = np.array([r["status"] == "ok" for r in records], np.uint8)
+    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status)
+
+    import zarr
+
+    root = zarr.open_group(str(out), mode="r")
+    outputs = {}
+    for name in GROUP_ARRAYS:
+        if name in root:
+            digest = combine_digests([bytes.fromhex(done[g]["digests"][name]) for g in range(n_groups)])
+            outputs[name] = output_record(root[name], digest, b)
+    for name, arr in index.items():
+        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+    man = new_manifest("render-views", pdict, seed=params.seed,
+                       source={"kind": "points", "path": str(points.resolve()), "stage": src_man.get("stage")})
+    man["identity"] = identity
+    man["params"].update({"workers": workers, "scenes": scenes, "limit": limit})
+    man["inputs"] = [{"path": str(points / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
+    man["items"] = records
+    n_ok = int(status.sum())
+    man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok}
+    write_manifest(out, man)
+    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
+    build_file.unlink(missing_ok=True)
+    return man

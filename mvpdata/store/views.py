@@ -1,0 +1,174 @@
+"""The views store: RVT ten-channel virtual views, kept as only what cannot be recomputed.
+
+Layout (zarr v3 group, see docs/views.md), for S samples of V views of H x W pixels:
+  rgb     uint8   (S, V, 3, H, W)  composited RGB x 255, rounded
+  depth   uint16  (S, V, H, W)     nearest point's depth d in [0, 2] as round(d * 32767) + 1; 0 empty
+  xyz     float16 (S, V, 3, H, W)  only in xyz_mode "composite": RVT's composited cube xyz
+  uid     str (S,), object uid ('+'-joined for a scene); render int32 (S,); status uint8 (S,)
+  members int64 (S, M) point-store indices of the sample's objects; aug float32 (S, M, 5) yaw (rad),
+          scale, translation xyz (m) of each
+One chunk per sample, `samples_per_shard` samples per shard: each writer writes whole shards.
+What the reader recomputes: the pixel-location channels (constants), the depth channel (depth
+minus its mean over filled pixels, -1 where empty) and, in xyz_mode "depth", channels 0-2 as
+the pixel centres unprojected at the stored depth (`mvpdata.render.depth_to_xyz`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mvpdata import contract
+from mvpdata.manifest import block_digest
+from mvpdata.store.common import check_schema, create_array, read_strings, write_strings
+
+DEPTH_SCALE = 32767.0
+XYZ_MODES = ("depth", "composite")
+
+
+def encode_sample(views: np.ndarray, means: np.ndarray, xyz_mode: str) -> dict[str, np.ndarray]:
+    """(V, 10, H, W) float32 views and their (V,) mean depths -> the stored arrays of one sample."""
+    filled = views[:, contract.CH_DEPTH] > contract.EMPTY_DEPTH
+    absolute = views[:, contract.CH_DEPTH] + means[:, None, None]
+    depth = np.where(filled, np.rint(np.clip(absolute, 0, 2) * DEPTH_SCALE) + 1, 0).astype(np.uint16)
+    out = {"rgb": np.rint(np.clip(views[:, contract.CH_RGB], 0, 1) * 255).astype(np.uint8), "depth": depth}
+    if xyz_mode == "composite":
+        out["xyz"] = views[:, contract.CH_XYZ].astype(np.float16)
+    return out
+
+
+def decode_sample(rgb: torch.Tensor, depth: torch.Tensor, xyz: torch.Tensor | None, views: tuple[str, ...]) -> torch.Tensor:
+    """Stored arrays of one or more samples (..., V, 3, H, W) uint8, (..., V, H, W) uint16 (as int32)
+    -> (..., V, 10, H, W) float32 views, as render_views gives them."""
+    from mvpdata.render import depth_to_xyz, location_channels
+
+    filled = depth > 0
+    absolute = (depth.to(torch.float32) - 1.0) / DEPTH_SCALE
+    s = depth.shape[-1]
+    out = torch.empty(*depth.shape[:-2], contract.NUM_CHANNELS, s, s, dtype=torch.float32)
+    out[..., contract.CH_RGB, :, :] = rgb.to(torch.float32) / 255.0
+    n = filled.sum((-1, -2)).clamp_min(1)
+    mean = torch.where(filled, absolute, torch.zeros(())).sum((-1, -2)) / n
+    out[..., contract.CH_DEPTH, :, :] = torch.where(filled, absolute - mean[..., None, None],
+                                                   torch.full((), contract.EMPTY_DEPTH))
+    if xyz is None:
+        out[..., contract.CH_XYZ, :, :] = depth_to_xyz(absolute, filled, views)
+    else:
+        out[..., contract.CH_XYZ, :, :] = xyz.to(torch.float32)
+    out[..., contract.CH_LOC, :, :] = location_channels(views, s)
+    return out
+
+
+def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ...], image_size: int, members: int,
+                       samples_per_shard: int, xyz_mode: str, attrs: dict | None = None):
+    import zarr
+
+    v, s, b = len(views), image_size, samples_per_shard
+    n_groups = max(1, -(-n_samples // b))
+    rows = n_groups * b
+    root = zarr.open_group(str(path), mode="w", zarr_format=3)
+    create_array(root, "rgb", shape=(rows, v, 3, s, s), dtype=np.uint8, chunks=(1, v, 3, s, s), shards=(b, v, 3, s, s),
+                 level=5, cname="zstd")
+    create_array(root, "depth", shape=(rows, v, s, s), dtype=np.uint16, chunks=(1, v, s, s), shards=(b, v, s, s),
+                 level=5, cname="zstd")
+    if xyz_mode == "composite":
+        create_array(root, "xyz", shape=(rows, v, 3, s, s), dtype=np.float16, chunks=(1, v, 3, s, s),
+                     shards=(b, v, 3, s, s), level=5, cname="zstd")
+    create_array(root, "members", shape=(rows, members), dtype=np.int64, chunks=(b, members), shards=None, fill_value=-1)
+    create_array(root, "aug", shape=(rows, members, 5), dtype=np.float32, chunks=(b, members, 5), shards=None)
+    create_array(root, "render", shape=(rows,), dtype=np.int32, chunks=(b,), shards=None)
+    root.attrs.update({
+        "schema": contract.VIEWS_SCHEMA, "schema_version": contract.VIEWS_SCHEMA_VERSION, "n_samples": n_samples,
+        "views": list(views), "image_size": image_size, "channels": list(contract.CHANNELS),
+        "samples_per_shard": b, "members": members, "xyz_mode": xyz_mode, "complete": False,
+        "scene_bounds": list(contract.SCENE_BOUNDS), **(attrs or {}),
+    })
+    return root
+
+
+GROUP_ARRAYS = ("rgb", "depth", "xyz", "members", "aug", "render")
+
+
+def write_views_group(path: str | Path, group_index: int, arrays: dict[str, np.ndarray]) -> dict[str, bytes]:
+    """Write one group's padded arrays (each with samples_per_shard rows) as whole shards."""
+    import zarr
+
+    root = zarr.open_group(str(path), mode="r+")
+    b = int(root.attrs["samples_per_shard"])
+    digests = {}
+    for name, arr in arrays.items():
+        if name not in root:
+            continue
+        root[name][group_index * b:(group_index + 1) * b] = arr
+        digests[name] = block_digest(arr)
+    return digests
+
+
+def finalize_views_store(path: str | Path, *, uids: list[str], status: np.ndarray) -> dict:
+    import zarr
+
+    root = zarr.open_group(str(path), mode="r+")
+    st = np.asarray(status, np.uint8)
+    create_array(root, "status", shape=st.shape, dtype=np.uint8, chunks=(max(1, len(st)),))[:] = st
+    write_strings(root, "uid", list(uids))
+    root.attrs["complete"] = True
+    return {"status": st, "uid": np.array(uids, dtype=object)}
+
+
+class ViewsDataset(torch.utils.data.Dataset):
+    """A torch Dataset over a views store. Item i is a dict:
+
+    views (V, 10, H, W) float32 (as render_views gives them), uid (str), index (int: the sample's
+    row in the store), render (int). Only successful samples are listed. Works with DataLoader
+    workers: each worker opens the store itself and reads only sample i's chunks."""
+
+    def __init__(self, path: str | Path):
+        import zarr
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise FileNotFoundError(f"{self.path}: no such views store")
+        root = zarr.open_group(str(self.path), mode="r")
+        check_schema(root, self.path, contract.VIEWS_SCHEMA, contract.VIEWS_SCHEMA_VERSION)
+        if not root.attrs.get("complete"):
+            raise ValueError(f"{self.path}: the render is not finished (run the same command again to resume it)")
+        self.attrs = dict(root.attrs)
+        self.views = tuple(self.attrs["views"])
+        self.xyz_mode = self.attrs["xyz_mode"]
+        self._uids = read_strings(root["uid"])
+        self._render = root["render"][:]
+        self._index = np.nonzero(root["status"][:] == 1)[0]
+        self._root = None  # opened lazily in each process
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def _arrays(self):
+        if self._root is None:
+            import zarr
+
+            self._root = zarr.open_group(str(self.path), mode="r")
+        return self._root
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_root"] = None
+        return state
+
+    def __getitem__(self, i: int) -> dict:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} samples")
+        j = int(self._index[i])
+        root = self._arrays()
+        rgb = torch.from_numpy(root["rgb"][j])
+        depth = torch.from_numpy(root["depth"][j].astype(np.int32))
+        xyz = torch.from_numpy(root["xyz"][j]) if self.xyz_mode == "composite" else None
+        return {"views": decode_sample(rgb, depth, xyz, self.views), "uid": self._uids[j], "index": j,
+                "render": int(self._render[j])}
+
+
+def open_views(path: str | Path) -> ViewsDataset:
+    """Open a views store written by render-views as a torch Dataset."""
+    return ViewsDataset(path)
