@@ -57,8 +57,7 @@ def interpolate(values, faces, fidx, bary, out):
                          + bary[i, 2] * values[faces[f, 2], c])
 
 
-@nb.njit(cache=True, parallel=True)
-def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means):
+def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means):
     """The numba rasteriser behind mvpdata.render.render_views for one cloud (see its docstring).
 
     cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
@@ -151,3 +150,10 @@ def raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means
                 out[v, 7, rr, cc] = loc_view[v]
                 out[v, 8, rr, cc] = loc_lin[rr]
                 out[v, 9, rr, cc] = loc_lin[cc]
+
+
+#: Views rendered in parallel threads (one per view).
+raster_views = nb.njit(cache=True, parallel=True)(_raster_views)
+#: The same kernel on one thread: for worker processes, where numba's thread pool, inherited
+#: through fork, is not safe to use.
+raster_views_serial = nb.njit(cache=True)(_raster_views)

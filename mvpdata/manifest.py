@@ -126,6 +126,8 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     except Exception as exc:
         return [f"{store}: cannot open as a zarr store: {exc}"]
     outputs = man.get("outputs", {})
+    if not outputs:
+        problems.append("the manifest lists no outputs")
     names = list(outputs)
     try:
         from tqdm import tqdm

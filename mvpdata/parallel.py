@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor, as_completed
 import os
 import sys
 from collections.abc import Callable, Iterable
@@ -62,9 +63,12 @@ def _write_entry(ledger: Path, unit: int, result: dict) -> None:
     os.replace(tmp, ledger / f"{unit:08d}.json")
 
 
-def _context():
-    # fork starts workers in milliseconds and the build path imports no threads-heavy library
-    return mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+def _context(start: str):
+    """fork starts workers in milliseconds, but is only safe before torch or numba have started
+    thread pools in this process; stages that render use "spawn"."""
+    if start == "fork" and not sys.platform.startswith("linux"):
+        start = "spawn"
+    return mp.get_context(start)
 
 
 def run_units(
@@ -78,6 +82,7 @@ def run_units(
     max_failures: int | None = None,
     on_result: Callable[[dict], None] | None = None,
     progress: bool = True,
+    start: str = "fork",
 ) -> dict[int, dict]:
     """Run fn over units (each a tuple whose first element is its integer id), resuming from ledger.
 
@@ -95,9 +100,17 @@ def run_units(
         if workers <= 1 or len(todo) <= 1:
             for u in todo:
                 yield fn(u)
-        else:
-            with _context().Pool(min(workers, len(todo))) as pool:
-                yield from pool.imap_unordered(fn, todo)
+            return
+        # a worker that dies (a segfault in a library, the OOM killer) raises BrokenProcessPool
+        # here instead of hanging; what finished is in the ledger
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start)) as pool:
+            futures = [pool.submit(fn, u) for u in todo]
+            try:
+                for fut in as_completed(futures):
+                    yield fut.result()
+            finally:
+                for fut in futures:
+                    fut.cancel()
 
     try:
         for res in results():

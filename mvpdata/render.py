@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -158,9 +159,15 @@ def _check_shapes(xyz_shape, rgb_shape) -> None:
         raise ValueError(f"xyz {tuple(xyz_shape)} and rgb {tuple(rgb_shape)} must both be (N, 3) or (B, N, 3)")
 
 
+_IMPORT_PID = os.getpid()
+
+
 def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
     from mvpdata import kernels
 
+    # numba's thread pool does not survive fork: a forked worker (a stage's process, a DataLoader
+    # worker) renders on one thread
+    kernel = kernels.raster_views if os.getpid() == _IMPORT_PID else kernels.raster_views_serial
     pts = xyz.numpy() if isinstance(xyz, torch.Tensor) else np.asarray(xyz)
     if isinstance(rgb, torch.Tensor):
         col = rgb.numpy()
@@ -182,7 +189,7 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
         m = np.isfinite(cube).all(axis=1) & (np.abs(cube) <= 1.0).all(axis=1)
         c = np.ascontiguousarray(cube[m])
         f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
-        kernels.raster_views(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i],
+        kernel(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i],
                              means_np[i])
     return (out[0], means[0]) if single else (out, means)
 

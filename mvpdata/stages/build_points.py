@@ -169,7 +169,8 @@ def build_points(
                 tqdm.write(f"mvpdata: failed {rec['uid']}: {rec['reason']}", file=sys.stderr)
 
     done = run_units(_process_group, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc=stage,
-                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress)
+                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress,
+                     start="spawn" if "torch" in sys.modules else "fork")  # fork is unsafe once torch runs
 
     records = [rec for g in range(len(units)) for rec in done[g]["records"]]
     offsets = np.array([rec["offsets"] for rec in records], dtype=np.int64)

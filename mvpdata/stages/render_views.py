@@ -129,11 +129,7 @@ def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: V
 
 
 def _process_group(unit: tuple) -> dict:
-    gid, samples, points_path, out, pdict, single_thread = unit
-    if single_thread:
-        import numba
-
-        numba.set_num_threads(1)
+    gid, samples, points_path, out, pdict = unit
     from mvpdata.store.points import open_points
 
     p = ViewParams(**{**pdict, "views": tuple(pdict["views"])})
@@ -220,7 +216,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
 
     b = params.samples_per_shard
     n_groups = -(-len(samples) // b)
-    units = [(g, samples[g * b:(g + 1) * b], str(points), str(out), pdict, workers > 1) for g in range(n_groups)]
+    units = [(g, samples[g * b:(g + 1) * b], str(points), str(out), pdict) for g in range(n_groups)]
 
     def report(res):
         from tqdm import tqdm
@@ -230,7 +226,8 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
                 tqdm.write(f"mvpdata: failed {rec['reason']}", file=sys.stderr)
 
     done = run_units(_process_group, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc="render-views",
-                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress)
+                     unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress,
+                     start="spawn")
     records = [r for g in range(n_groups) for r in done[g]["records"]]
     status = np.array([r["status"] == "ok" for r in records], np.uint8)
     index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status)
@@ -248,6 +245,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     man = new_manifest("render-views", pdict, seed=params.seed,
                        source={"kind": "points", "path": str(points.resolve()), "stage": src_man.get("stage")})
     man["identity"] = identity
+    man["outputs"] = outputs
     man["params"].update({"workers": workers, "scenes": scenes, "limit": limit})
     man["inputs"] = [{"path": str(points / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
     man["items"] = records

@@ -1,0 +1,167 @@
+"""render-views end to end: point store -> views store, the reader against the renderer, resume."""
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from mvpdata import contract
+from mvpdata.cli import main
+from mvpdata.geometry import PointCloud
+from mvpdata.manifest import read_manifest, verify
+from mvpdata.render import render_views_and_means
+from mvpdata.stages.build_points import PointParams, build_points
+from mvpdata.stages.render_views import ViewParams, augment_object, render_sample, render_views_stage
+from mvpdata.stages.build_points import item_rng
+from mvpdata.store import open_points, open_views
+from mvpdata.store.points import create_points_store, finalize_points_store, write_points_group
+
+SMALL = ViewParams(image_size=64, renders=2, samples_per_shard=4)
+
+
+@pytest.fixture(scope="module")
+def points(tmp_path_factory):
+    uids = tmp_path_factory.mktemp("u") / "uids.txt"
+    uids.write_text("duck\nmug\nlego\nrandom_urdfs/001\nrandom_urdfs/002\nteddy\n")
+    out = tmp_path_factory.mktemp("p") / "points.zarr"
+    build_points("builtin:pybullet", out, params=PointParams(points=3000, objects_per_shard=4),
+                 uids=uids.read_text().split(), progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def views(points, tmp_path_factory):
+    out = tmp_path_factory.mktemp("v") / "views.zarr"
+    man = render_views_stage(points, out, params=SMALL, workers=1, progress=False)
+    return out, man
+
+
+def test_reader_matches_the_renderer(points, views):
+    out, man = views
+    ds = open_views(out)
+    assert len(ds) == 12 and man["summary"] == {"samples": 12, "ok": 12, "failed": 0}
+    pts = open_points(points)
+    for i in (0, 5, 11):
+        item = ds[i]
+        assert item["views"].shape == (5, 10, 64, 64) and item["views"].dtype == torch.float32
+        rec = man["items"][item["index"]]
+        uid, xyz, rgb = pts[rec["members"][0]]
+        assert uid == item["uid"]
+        placed, aug = augment_object(xyz, item_rng(0, uid, item["render"]), SMALL)
+        ref, means = render_views_and_means(placed, rgb, image_size=64)
+        got = item["views"]
+        filled = ref[:, 6] > -1
+        assert torch.equal(got[:, 6] > -1, filled)
+        assert (got[:, 3:6] - ref[:, 3:6]).abs().max() <= 0.5 / 255 + 1e-6  # RGB stored as uint8
+        assert (got[:, 6] - ref[:, 6]).abs().max() < 2 ** -11  # within float16 rounding
+        assert torch.equal(got[:, 7:], ref[:, 7:])
+        # xyz (xyz_mode "depth"): the pixel centre at the nearest depth, within float16 rounding
+        ref_depth = render_views_and_means(placed, rgb, image_size=64)[0]
+        from mvpdata.render import render_views
+
+        ref_xyz = render_views(placed, rgb, image_size=64, xyz_mode="depth")[:, :3]
+        assert (got[:, :3] - ref_xyz).abs().max() < 2 ** -11
+        assert ref_depth.shape == ref.shape
+
+
+def test_composite_mode_keeps_rvt_xyz(points, tmp_path):
+    out = tmp_path / "c.zarr"
+    p = ViewParams(image_size=64, renders=1, samples_per_shard=4, xyz_mode="composite")
+    render_views_stage(points, out, params=p, limit=2, progress=False)
+    item = open_views(out)[1]
+    uid, xyz, rgb = open_points(points)[1]
+    placed, _ = augment_object(xyz, item_rng(0, uid, 0), p)
+    ref, _ = render_views_and_means(placed, rgb, image_size=64)
+    assert (item["views"][:, :3] - ref[:, :3]).abs().max() < 2 ** -11
+
+
+def test_same_bytes_for_any_worker_count_and_resume(points, views, tmp_path):
+    out, _ = views
+    two = tmp_path / "two.zarr"
+    render_views_stage(points, two, params=SMALL, workers=2, progress=False)
+    ref = {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()}
+    assert {k: v["sha256"] for k, v in read_manifest(two)["outputs"].items()} == ref
+    # a half-finished render (ledger of the first group only) resumes to the same bytes
+    partial = tmp_path / "partial.zarr"
+    import mvpdata.stages.render_views as rv
+
+    calls = {"n": 0}
+    original = rv._process_group
+
+    def dying(unit):
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise KeyboardInterrupt
+        return original(unit)
+
+    rv._process_group = dying
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
+    finally:
+        rv._process_group = original
+    assert len(list((partial / contract.LEDGER_DIR).glob("*.json"))) == 1
+    render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
+    assert {k: v["sha256"] for k, v in read_manifest(partial)["outputs"].items()} == ref
+    assert verify(partial) == []
+
+
+def test_bad_clouds_are_recorded_not_fatal(tmp_path):
+    store = tmp_path / "bad.zarr"
+    create_points_store(store, n_objects=3, points_per_object=10, objects_per_shard=4)
+    good = PointCloud(xyz=np.tile(contract.SCENE_CENTER, (10, 1)).astype(np.float32) + np.linspace(0, 0.1, 30).reshape(10, 3).astype(np.float32),
+                      rgb=np.full((10, 3), 9, np.uint8), normals=np.zeros((10, 3), np.float32))
+    nan = PointCloud(xyz=np.full((10, 3), np.nan, np.float32), rgb=good.rgb, normals=good.normals)
+    empty = PointCloud(xyz=np.zeros((0, 3), np.float32), rgb=np.zeros((0, 3), np.uint8), normals=np.zeros((0, 3), np.float32))
+    offsets, _ = write_points_group(store, 0, [good, nan, empty])
+    finalize_points_store(store, uids=["good", "nan", "empty"], offsets=np.array(offsets), status=np.ones(3))
+    from mvpdata.manifest import new_manifest, write_manifest
+
+    write_manifest(store, dict(new_manifest("test", {}, seed=0), outputs={}))
+    man = render_views_stage(store, tmp_path / "v.zarr", params=ViewParams(image_size=32, samples_per_shard=2), progress=False)
+    status = {it["uid"]: it for it in man["items"]}
+    assert status["good"]["status"] == "ok"
+    assert "outside the scene bounds" in status["nan"]["reason"]
+    assert "empty cloud" in status["empty"]["reason"]
+    assert [it["uid"] for it in open_views(tmp_path / "v.zarr")] == ["good"]
+
+
+def test_scenes_stand_on_the_table(points, tmp_path):
+    p = ViewParams(image_size=64, objects_per_scene=3, samples_per_shard=2, table_points=2000)
+    pts = open_points(points)
+    sample, augs = render_sample([pts[0], pts[1], pts[2]], 0, p)
+    assert augs.shape == (3, 5)
+    man = render_views_stage(points, tmp_path / "s.zarr", params=p, scenes=3, progress=False)
+    assert man["summary"]["samples"] == 3
+    item = open_views(tmp_path / "s.zarr")[0]
+    assert item["uid"].count("+") == 2
+    # the front view sees the table plane as a line of filled pixels at the table's height
+    table_b = (0.76 - contract.SCENE_CENTER[2]) * contract.CUBE_SCALE
+    row = int(round((1 - table_b) * 32 - 0.5))
+    front = item["views"][1]
+    assert (front[6, row] > -1).float().mean() > 0.9
+    assert (front[6, row + 3:] > -1).sum() == 0  # nothing below the table
+
+
+def test_dataloader_with_two_workers(views):
+    out, _ = views
+    loader = torch.utils.data.DataLoader(open_views(out), batch_size=4, num_workers=2)
+    batches = list(loader)
+    assert sum(len(b["uid"]) for b in batches) == 12
+    assert batches[0]["views"].shape == (4, 5, 10, 64, 64)
+
+
+def test_cli_render_and_preview(points, tmp_path):
+    out = tmp_path / "cli.zarr"
+    r = CliRunner().invoke(main, ["render-views", "--points", str(points), "--out", str(out), "--image-size", "48",
+                                  "--renders", "1", "--limit", "2", "--quiet"])
+    assert r.exit_code == 0, r.output
+    png = tmp_path / "v.png"
+    r = CliRunner().invoke(main, ["preview", str(out), "--index", "1", "--out", str(png)])
+    assert r.exit_code == 0, r.output
+    from PIL import Image
+
+    img = np.asarray(Image.open(png))
+    assert img.shape[0] > 96 and img.shape[1] > 5 * 48 and img.std() > 10
+    r = CliRunner().invoke(main, ["manifest", "verify", str(out)])
+    assert r.exit_code == 0, r.output
