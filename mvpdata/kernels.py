@@ -9,6 +9,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+# workqueue: numba's own pool, always available (TBB here is too old; OpenMP is not fork-safe)
+nb.config.THREADING_LAYER = "workqueue"
+
 
 @nb.njit(cache=True, nogil=True)
 def sample_triangles(vertices, faces, fidx, r, xyz, normals, bary):
@@ -57,12 +60,14 @@ def interpolate(values, faces, fidx, bary, out):
                          + bary[i, 2] * values[faces[f, 2], c])
 
 
-def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means):
+def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means, cnt_buf, zb_buf, idx_buf, wt_buf):
     """The numba rasteriser behind mvpdata.render.render_views for one cloud (see its docstring).
 
     cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
     (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values;
     writes all ten channels of out (V, 10, s, s) and each view's mean depth into means (V,).
+    cnt_buf (V, s, s) int32, zb_buf / wt_buf (V, s, s, k) float32 and idx_buf (V, s, s, k) int32 are
+    scratch space, passed in because allocating ~15 MB per call costs more than the work.
     Arithmetic is in
     float32, as in the torch path, so both keep the same fragments."""
     n_views = axes.shape[0]
@@ -71,10 +76,11 @@ def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, mean
     r2 = r_px * r_px
     one = np.float32(1.0)
     for v in nb.prange(n_views):
-        cnt = np.zeros((s, s), dtype=np.int32)
-        zb = np.empty((s, s, k), dtype=np.float32)
-        idx = np.empty((s, s, k), dtype=np.int32)
-        wt = np.empty((s, s, k), dtype=np.float32)
+        cnt = cnt_buf[v]
+        cnt[:] = 0
+        zb = zb_buf[v]
+        idx = idx_buf[v]
+        wt = wt_buf[v]
         a_ax, a_sg = axes[v, 0, 0], np.float32(axes[v, 0, 1])
         b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
         d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from collections.abc import Sequence
 
 import numpy as np
@@ -160,6 +161,17 @@ def _check_shapes(xyz_shape, rgb_shape) -> None:
 
 
 _IMPORT_PID = os.getpid()
+_LOCAL = threading.local()
+
+
+def _scratch(v: int, s: int, k: int) -> tuple[np.ndarray, ...]:
+    """Per-thread scratch buffers of the numba kernel, kept between calls."""
+    key = (v, s, k)
+    if getattr(_LOCAL, "key", None) != key:
+        _LOCAL.key = key
+        _LOCAL.bufs = (np.zeros((v, s, s), np.int32), np.zeros((v, s, s, k), np.float32),
+                       np.zeros((v, s, s, k), np.int32), np.zeros((v, s, s, k), np.float32))
+    return _LOCAL.bufs
 
 
 def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
@@ -190,7 +202,7 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
         c = np.ascontiguousarray(cube[m])
         f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
         kernel(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i],
-                             means_np[i])
+               means_np[i], *_scratch(len(axes), s, k))
     return (out[0], means[0]) if single else (out, means)
 
 

@@ -1,0 +1,155 @@
+"""Render throughput, bytes on disk, and reader throughput for render-views.
+
+Side by side in one process, on 20K-point clouds of the builtin corpus, 5 views at 220 x 220:
+  * mvpdata.render.render_views (numba kernel on CPU: discs, K = 5 compositing, ten channels);
+  * baseline (a): a plain per-view torch scatter, one point per pixel (z-buffered by sorting),
+    no discs, no compositing, RGB + depth only;
+  * baseline (b): Open3D's tensor PointCloud.project_to_rgbd_image (pinhole: Open3D has no
+    orthographic camera) for each of the five views.
+Then the views store: bytes per sample against the naive float32 layout and a plain float16 copy
+of the seven varying channels, and the reader's samples/s with 2 DataLoader workers.
+
+    python benchmarks/bench_render.py [--objects 40] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mvpdata import contract
+from mvpdata.render import render_views
+from mvpdata.stages.build_points import PointParams, build_points
+from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.store import open_points, open_views
+
+S = contract.IMAGE_SIZE
+
+
+def plain_scatter(xyz: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
+    """Per view: project, keep the nearest point of each pixel (sort by depth, scatter), RGB-D."""
+    cube = (xyz - torch.as_tensor(contract.SCENE_CENTER, dtype=torch.float32)) * contract.CUBE_SCALE
+    out = torch.zeros(len(contract.VIEWS), 4, S, S)
+    for v, name in enumerate(contract.VIEWS):
+        (ax, asg), (bx, bsg), (dx, dsg) = contract.VIEW_AXES[name]
+        col = ((1 + asg * cube[:, ax]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
+        row = ((1 - bsg * cube[:, bx]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
+        depth = 1 - dsg * cube[:, dx]
+        order = torch.argsort(depth, descending=True)  # far first: the nearest writes last
+        pix = (row * S + col)[order]
+        img = out[v].view(4, -1)
+        img[:3].index_put_((torch.arange(3)[:, None], pix[None]), rgb[order].T, accumulate=False)
+        img[3].index_put_((pix,), depth[order], accumulate=False)
+    return out
+
+
+def open3d_projection(clouds_o3d, cams) -> None:
+    import open3d as o3d
+
+    for pc in clouds_o3d:
+        for intr, extr in cams:
+            pc.project_to_rgbd_image(S, S, intr, extr, depth_scale=1.0, depth_max=3.0)
+
+
+def make_cams():
+    import open3d as o3d
+
+    f = S / 2 / np.tan(np.deg2rad(30))
+    intr = o3d.core.Tensor([[f, 0, S / 2], [0, f, S / 2], [0, 0, 1]], dtype=o3d.core.Dtype.Float64)
+    cams = []
+    for eye in ([0.2, 0, 2.8], [0.2, 1.7, 1.1], [0.2, -1.7, 1.1], [1.9, 0, 1.1], [-1.5, 0, 1.1]):
+        eye = np.array(eye)
+        target = contract.SCENE_CENTER
+        z = (target - eye) / np.linalg.norm(target - eye)
+        up = np.array([0, 0, 1.0]) if abs(z[2]) < 0.9 else np.array([0, 1.0, 0])
+        x = np.cross(z, up)
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        r = np.stack([x, y, z])
+        extr = np.eye(4)
+        extr[:3, :3] = r
+        extr[:3, 3] = -r @ eye
+        cams.append((intr, o3d.core.Tensor(extr, dtype=o3d.core.Dtype.Float64)))
+    return cams
+
+
+def timed(fn, n):
+    t = time.perf_counter()
+    fn()
+    return n / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--objects", type=int, default=40)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    import open3d as o3d
+
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        uids = [f"random_urdfs/{i:03d}" for i in range(args.objects - 4)] + ["duck", "teddy", "mug", "lego"]
+        build_points("builtin:pybullet", tmp / "p.zarr", params=PointParams(points=20000), uids=uids, progress=False)
+        pts = open_points(tmp / "p.zarr")
+        clouds = [(torch.from_numpy(x), torch.from_numpy(c)) for _, x, c in pts]
+        clouds_f = [(x, c.float() / 255) for x, c in clouds]
+        o3d_clouds = []
+        for x, c in clouds_f:
+            pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(x.numpy()))
+            pc.point.colors = o3d.core.Tensor(c.numpy())
+            o3d_clouds.append(pc)
+        cams = make_cams()
+        n = len(clouds)
+        render_views(*clouds[0])  # compile / load the kernel cache
+        rows = {"mvpdata render_views": [], "(a) plain torch scatter": [], "(b) open3d projection": []}
+        for _ in range(args.repeats):
+            rows["mvpdata render_views"].append(timed(lambda: [render_views(x, c) for x, c in clouds], n))
+            rows["(a) plain torch scatter"].append(timed(lambda: [plain_scatter(x, c) for x, c in clouds_f], n))
+            rows["(b) open3d projection"].append(timed(lambda: open3d_projection(o3d_clouds, cams), n))
+        base = np.median(rows["(a) plain torch scatter"])
+        print(f"render: {n} clouds of 20000 points, 5 views at {S}x{S}, {torch.get_num_threads()} threads, median of {args.repeats}")
+        for name, vals in rows.items():
+            sps = np.median(vals)
+            print(f"  {name:<26} {sps:7.1f} samples/s  {sps * 20000 / 1e6:6.2f} M points/s  {sps / base:5.2f}x plain scatter")
+
+        # bytes on disk
+        render_views_stage(tmp / "p.zarr", tmp / "v.zarr", params=ViewParams(renders=1), workers=2, progress=False)
+        size = sum(f.stat().st_size for f in (tmp / "v.zarr").rglob("*") if f.is_file() and f.name != "manifest.json")
+        per = size / n
+        import zarr
+
+        g = zarr.open_group(str(tmp / "f16.zarr"), mode="w")
+        arr = g.create_array("v", shape=(n, 5, 7, S, S), dtype="float16", chunks=(1, 5, 7, S, S))
+        for i, (x, c) in enumerate(clouds):
+            arr[i] = render_views(x, c)[:, :7].numpy().astype(np.float16)
+        f16 = sum(f.stat().st_size for f in (tmp / "f16.zarr").rglob("*") if f.is_file()) / n
+        naive = 5 * 10 * S * S * 4
+        print(f"storage: {per / 1e6:.3f} MB/sample (naive float32 {naive / 1e6:.2f} MB: {naive / per:.0f}x smaller; "
+              f"plain float16 of 7 channels, zarr default codec {f16 / 1e6:.3f} MB: {f16 / per:.1f}x smaller); "
+              f"400K samples: {per * 4e5 / 1e9:.0f} GB")
+
+        # reader
+        ds = open_views(tmp / "v.zarr")
+        loader = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=2, shuffle=True,
+                                             generator=torch.Generator().manual_seed(0))
+        for _ in loader:  # warm the workers' page cache
+            pass
+        t = time.perf_counter()
+        for _ in range(3):
+            for _ in loader:
+                pass
+        rate = 3 * len(ds) / (time.perf_counter() - t)
+        print(f"reader: {rate:.0f} samples/s with 2 DataLoader workers (batch 4, shuffled)")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
