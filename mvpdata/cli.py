@@ -76,6 +76,53 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
     click.echo(f"{out}: {s['ok']} objects ok, {s['failed']} failed, {s['points']} points")
 
 
+@main.command("build-3dfront")
+@click.option("--front", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Folder of 3D-FRONT house JSON files.")
+@click.option("--future", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="The 3D-FUTURE-model folder (<jid>/raw_model.obj).")
+@click.option("--out", required=True, type=click.Path(path_type=Path))
+@click.option("--points", default=20000, show_default=True)
+@click.option("--crop", type=click.Choice(["furniture", "random", "room"]), default="furniture", show_default=True,
+              help="furniture: a cube around each furniture item; random: --crops-per-room random cubes; room: the whole room.")
+@click.option("--crop-size", default=1.0, show_default=True, help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
+@click.option("--crops-per-room", default=4, show_default=True)
+@click.option("--arch", default="floor,wall", show_default=True,
+              help="Architecture kinds to keep: any of floor, wall, ceiling, other (or 'none').")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=1, show_default=True)
+@click.option("--shard", default=None, help="Build only slice I of N (I/N).")
+@click.option("--voxel-size", default=None, type=float)
+@click.option("--objects-per-shard", default=32, show_default=True)
+@click.option("--max-failures", default=None, type=int)
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, arch, seed, workers, shard, voxel_size,
+                  objects_per_shard, max_failures, overwrite, quiet):
+    """Cut 3D-FRONT rooms into crops and sample them into a point store (as build-objaverse)."""
+    from mvpdata.parallel import parse_shard
+    from mvpdata.sources import front3d
+    from mvpdata.stages.build_points import PointParams, build_points
+
+    try:
+        kinds = () if arch == "none" else tuple(a.strip() for a in arch.split(","))
+        bad = [k for k in kinds if k not in front3d.ARCH_KINDS]
+        if bad:
+            raise ValueError(f"--arch: unknown kind(s) {bad}")
+        items = front3d.items(front, future, crop=crop, crops_per_room=crops_per_room, arch=kinds, crop_size=crop_size)
+        params = PointParams(points=points, seed=seed, voxel_size=voxel_size, objects_per_shard=objects_per_shard)
+        source = f"3dfront:{front}"
+        man = build_points(source, out, params=params, workers=workers, shard=parse_shard(shard), items=items,
+                           source_info={"kind": "3d-front", "front": str(front.resolve()), "future": str(future.resolve()),
+                                        "crop": crop, "crop_size": crop_size, "crops_per_room": crops_per_room,
+                                        "arch": list(kinds)},
+                           max_failures=max_failures, overwrite=overwrite, progress=not quiet, stage="build-3dfront")
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
+
+
 @main.command("render-views")
 @click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")

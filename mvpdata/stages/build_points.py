@@ -75,12 +75,21 @@ def _process_group(unit: tuple) -> dict:
                 raise geometry.GeometryError(item.extra["error"])
             if not Path(item.path).exists():
                 raise geometry.GeometryError(f"{item.path}: not found (not downloaded?)")
-            subs, inputs = load_item(item)
-            rec["inputs"] = inputs
-            try:
-                pc, tf = object_to_cloud(subs, item.uid, p)
-            except geometry.GeometryError as exc:
-                raise geometry.GeometryError(f"{item.path}: {exc}") from None
+            if item.kind == "front3d":  # a crop of a 3D-FRONT room
+                from mvpdata.sources.front3d import crop_cloud
+
+                pc, tf, inputs, more = crop_cloud(item, p, item_rng(p.seed, item.uid))
+                rec["inputs"] = inputs
+                rec.update(more)
+                if p.voxel_size:
+                    pc = geometry.voxel_downsample(pc, p.voxel_size)
+            else:
+                subs, inputs = load_item(item)
+                rec["inputs"] = inputs
+                try:
+                    pc, tf = object_to_cloud(subs, item.uid, p)
+                except geometry.GeometryError as exc:
+                    raise geometry.GeometryError(f"{item.path}: {exc}") from None
             rec.update(status="ok", n_points=len(pc), **tf)
             clouds.append(pc)
         except geometry.GeometryError as exc:
@@ -129,7 +138,7 @@ def build_points(
     if len(set(uid_list)) != len(uid_list):
         raise StageError(f"{source}: duplicate uids in the source")
     pdict = asdict(params)
-    identity = {**pdict, "source": source, "shard": list(shard), "stage": stage,
+    identity = {**pdict, "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
                 "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
 
     build_file = out / BUILD_FILE
