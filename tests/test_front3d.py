@@ -30,7 +30,12 @@ def make_future_model(future, jid, src_obj, src_mtl=None, texture=None):
 
 @pytest.fixture(scope="module")
 def house(tmp_path_factory):
-    root = tmp_path_factory.mktemp("front")
+    return write_house(tmp_path_factory.mktemp("front"))
+
+
+def write_house(root, copies: int = 1):
+    """A 3D-FRONT folder with house-a (and copies-1 more like it) plus a broken JSON; and a
+    3D-FUTURE folder made from pybullet_data meshes. Returns (front, future)."""
     data = builtin.data_path()
     future = root / "3D-FUTURE-model"
     make_future_model(future, "cube-jid", data / "cube.obj")  # a 1 m cube, [-0.5, 0.5]^3
@@ -57,6 +62,8 @@ def house(tmp_path_factory):
         ]}]},
     }
     (front / "house-a.json").write_text(json.dumps(house))
+    for i in range(1, copies):
+        (front / f"house-a{i}.json").write_text(json.dumps(house))
     (front / "broken.json").write_text("{not json")
     return front, future
 
