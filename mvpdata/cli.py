@@ -226,12 +226,18 @@ def manifest_show(path, as_json):
 
 @manifest_group.command("verify")
 @click.argument("path", type=click.Path(exists=True, path_type=Path))
-def manifest_verify(path):
-    """Recompute every output hash; name what differs and exit 1 if anything does."""
-    from mvpdata.manifest import verify
+@click.option("--against", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Also require the outputs to equal those of this (committed) manifest, e.g. manifests/*.json.")
+def manifest_verify(path, against):
+    """Recompute every output hash; name what differs and exit 1 if anything does.
+
+    With --against, the store must also reproduce a reference manifest's outputs byte for byte."""
+    from mvpdata.manifest import compare_outputs, read_manifest, verify
 
     try:
         problems = verify(path, progress=True)
+        if against:
+            problems += [f"against {against}: {p}" for p in compare_outputs(read_manifest(path), read_manifest(against))]
     except (ValueError, OSError) as exc:
         _fail(exc)
     if problems:

@@ -158,6 +158,20 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     return problems
 
 
+def compare_outputs(store_manifest: dict, reference: dict) -> list[str]:
+    """What differs between the outputs of a store's manifest and a reference (committed) one."""
+    ours, theirs = store_manifest.get("outputs", {}), reference.get("outputs", {})
+    problems = []
+    for name in sorted(set(ours) | set(theirs)):
+        if name not in ours:
+            problems.append(f"{name}: in the reference manifest but not in the store")
+        elif name not in theirs:
+            problems.append(f"{name}: in the store but not in the reference manifest")
+        elif ours[name]["sha256"] != theirs[name]["sha256"] or ours[name]["shape"] != theirs[name]["shape"]:
+            problems.append(f"{name}: differs from the reference ({ours[name]['sha256'][:16]}... != {theirs[name]['sha256'][:16]}...)")
+    return problems
+
+
 def format_manifest(man: dict, *, max_failures: int = 20) -> str:
     """A readable summary of a manifest."""
     lines = [

@@ -204,3 +204,14 @@ def test_builtin_pybullet_slice(tmp_path):
 def test_cli_lists_the_stages():
     res = CliRunner().invoke(main, ["--help"])
     assert res.exit_code == 0 and "build-objaverse" in res.output and "manifest" in res.output
+
+
+def test_verify_against_a_committed_manifest(built, tmp_path, corpus):
+    out, man, _ = built
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps(man))
+    assert CliRunner().invoke(main, ["manifest", "verify", str(out), "--against", str(ref)]).exit_code == 0
+    man["outputs"]["xyz"]["sha256"] = "0" * 64
+    ref.write_text(json.dumps(man))
+    res = CliRunner().invoke(main, ["manifest", "verify", str(out), "--against", str(ref)])
+    assert res.exit_code == 1 and "xyz: differs from the reference" in res.output
