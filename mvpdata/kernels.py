@@ -9,9 +9,6 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-# workqueue: numba's own pool, always available (TBB here is too old; OpenMP is not fork-safe)
-nb.config.THREADING_LAYER = "workqueue"
-
 
 @nb.njit(cache=True, nogil=True)
 def sample_triangles(vertices, faces, fidx, r, xyz, normals, bary):
@@ -60,24 +57,28 @@ def interpolate(values, faces, fidx, bary, out):
                          + bary[i, 2] * values[faces[f, 2], c])
 
 
-def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, means, cnt_buf, zb_buf, idx_buf, wt_buf):
-    """The numba rasteriser behind mvpdata.render.render_views for one cloud (see its docstring).
+@nb.njit(cache=True, nogil=True)
+def raster_rows(cube, rgb, axes, s, radius, k, w, row_lo, row_hi, loc_view, loc_lin, out, sums, counts,
+                cnt_buf, zb_buf, idx_buf, wt_buf):
+    """The numba rasteriser behind mvpdata.render.render_views, for image rows [row_lo, row_hi).
 
     cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
-    (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values;
-    writes all ten channels of out (V, 10, s, s) and each view's mean depth into means (V,).
-    cnt_buf (V, s, s) int32, zb_buf / wt_buf (V, s, s, k) float32 and idx_buf (V, s, s, k) int32 are
-    scratch space, passed in because allocating ~15 MB per call costs more than the work.
-    Arithmetic is in
-    float32, as in the torch path, so both keep the same fragments."""
+    (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values.
+    Writes channels 0-5 and 7-9 of out (V, 10, s, s) in those rows, channel 6 as the absolute
+    nearest depth (-1 where empty), and each view's depth sum and filled-pixel count into sums
+    and counts (V,): the caller subtracts the mean once all rows are done, so that threads can
+    share the rows of an image. cnt_buf (V, s, s) int32, zb_buf / wt_buf (V, s, s, k) float32 and
+    idx_buf (V, s, s, k) int32 are scratch space, passed in because allocating them per call costs
+    more than the work. Arithmetic is in float32, as in the torch path, so both keep the same
+    fragments; ties in depth go to the point that comes first."""
     n_views = axes.shape[0]
     half = np.float32(s / 2.0)
     r_px = np.float32(radius) * half
     r2 = r_px * r_px
     one = np.float32(1.0)
-    for v in nb.prange(n_views):
+    for v in range(n_views):
         cnt = cnt_buf[v]
-        cnt[:] = 0
+        cnt[row_lo:row_hi] = 0
         zb = zb_buf[v]
         idx = idx_buf[v]
         wt = wt_buf[v]
@@ -85,12 +86,14 @@ def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, mean
         b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
         d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])
         for i in range(cube.shape[0]):
+            rowf = (one - b_sg * cube[i, b_ax]) * half - np.float32(0.5)
+            r0 = int(np.floor(rowf + np.float32(0.5)))
+            if r0 + w < row_lo or r0 - w >= row_hi:
+                continue
             d = one - d_sg * cube[i, d_ax]
             colf = (one + a_sg * cube[i, a_ax]) * half - np.float32(0.5)
-            rowf = (one - b_sg * cube[i, b_ax]) * half - np.float32(0.5)
-            c0 = int(np.round(colf))
-            r0 = int(np.round(rowf))
-            for rr in range(max(r0 - w, 0), min(r0 + w + 1, s)):
+            c0 = int(np.floor(colf + np.float32(0.5)))
+            for rr in range(max(r0 - w, row_lo), min(r0 + w + 1, row_hi)):
                 dy = np.float32(rr) - rowf
                 for cc in range(max(c0 - w, 0), min(c0 + w + 1, s)):
                     dx = np.float32(cc) - colf
@@ -113,12 +116,16 @@ def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, mean
                         cnt[rr, cc] = m + 1
         dsum = 0.0
         dcount = 0
-        for rr in range(s):
+        for rr in range(row_lo, row_hi):
             for cc in range(s):
+                out[v, 7, rr, cc] = loc_view[v]
+                out[v, 8, rr, cc] = loc_lin[rr]
+                out[v, 9, rr, cc] = loc_lin[cc]
                 m = cnt[rr, cc]
                 if m == 0:
                     for c in range(6):
                         out[v, c, rr, cc] = 0.0
+                    out[v, 6, rr, cc] = -1.0
                     continue
                 wsum = np.float32(0.0)
                 acc0 = np.float32(0.0)
@@ -143,23 +150,26 @@ def _raster_views(cube, rgb, axes, s, radius, k, w, loc_view, loc_lin, out, mean
                 out[v, 3, rr, cc] = acc3 / wsum
                 out[v, 4, rr, cc] = acc4 / wsum
                 out[v, 5, rr, cc] = acc5 / wsum
+                out[v, 6, rr, cc] = zb[rr, cc, 0]
                 dsum += zb[rr, cc, 0]
                 dcount += 1
-        mean = np.float32(dsum / dcount) if dcount > 0 else np.float32(0.0)
+        sums[v] = dsum
+        counts[v] = dcount
+
+
+@nb.njit(cache=True, nogil=True)
+def subtract_mean_depth(out, sums, counts, means):
+    """Channel 6 of out (V, 10, s, s): absolute depth -> depth minus its image's mean (empty stays
+    -1). sums, counts (T, V) are the row blocks' partial sums; writes means (V,)."""
+    for v in range(out.shape[0]):
+        total = 0.0
+        n = 0
+        for t in range(sums.shape[0]):
+            total += sums[t, v]
+            n += counts[t, v]
+        mean = np.float32(total / n) if n > 0 else np.float32(0.0)
         means[v] = mean
-        for rr in range(s):
-            for cc in range(s):
-                if cnt[rr, cc] > 0:
-                    out[v, 6, rr, cc] = zb[rr, cc, 0] - mean
-                else:
-                    out[v, 6, rr, cc] = -1.0
-                out[v, 7, rr, cc] = loc_view[v]
-                out[v, 8, rr, cc] = loc_lin[rr]
-                out[v, 9, rr, cc] = loc_lin[cc]
-
-
-#: Views rendered in parallel threads (one per view).
-raster_views = nb.njit(cache=True, parallel=True)(_raster_views)
-#: The same kernel on one thread: for worker processes, where numba's thread pool, inherited
-#: through fork, is not safe to use.
-raster_views_serial = nb.njit(cache=True)(_raster_views)
+        for rr in range(out.shape[2]):
+            for cc in range(out.shape[3]):
+                if out[v, 6, rr, cc] >= 0:
+                    out[v, 6, rr, cc] = out[v, 6, rr, cc] - mean

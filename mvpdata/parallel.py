@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import shutil
 from concurrent.futures import ProcessPoolExecutor, as_completed
 import os
 import sys
@@ -126,3 +127,52 @@ def run_units(
     finally:
         bar.close()
     return done
+
+
+BUILD_FILE = "_build.json"
+
+
+class StageError(RuntimeError):
+    """A stage that cannot start or finish; the message says why and what to do."""
+
+
+def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None]) -> dict | None:
+    """Decide what a stage does with its output folder.
+
+    Returns the finished manifest when out already holds this exact build (nothing to do);
+    otherwise resumes an unfinished build with the same identity, or (for a new out, or with
+    overwrite) calls create() to make a fresh store. Refuses an out built with other settings."""
+    from mvpdata import contract
+    from mvpdata.manifest import params_match
+
+    build_file = out / BUILD_FILE
+    if out.exists() and not overwrite:
+        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
+        if prev is None and (out / contract.MANIFEST_NAME).is_file():
+            man = json.loads((out / contract.MANIFEST_NAME).read_text())
+            if man.get("identity") == identity:
+                return man  # up to date
+            prev = man.get("identity")
+        if prev is None:
+            raise StageError(f"{out}: exists and is not an unfinished run of this stage; pass --overwrite to replace it")
+        diff = params_match(prev, identity)
+        if diff:
+            raise StageError(f"{out}: an earlier run used other settings ({', '.join(diff)}); "
+                             "pass --overwrite to start again, or choose another --out")
+        return None
+    if out.exists():
+        shutil.rmtree(out)
+    create()
+    build_file.write_text(json.dumps(identity, indent=1))
+    return None
+
+
+def finish_output(out: Path, manifest: dict) -> dict:
+    """Write the manifest, then drop the resume ledger and the build file."""
+    from mvpdata import contract
+    from mvpdata.manifest import write_manifest
+
+    write_manifest(out, manifest)
+    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
+    (out / BUILD_FILE).unlink(missing_ok=True)
+    return manifest

@@ -13,9 +13,10 @@
   over the image's non-empty pixels; -1 where empty), 7-9 pixel location (view, row, column as
   linspace(-1, 1)). Empty pixels are 0 in channels 0-5.
 
-On CPU tensors a compiled numba kernel does the work; on CUDA (or with backend="torch") a
-sort-based torch implementation does the same, fragment for fragment (ties in depth go to the
-point that comes first in the cloud in both).
+On CPU tensors a compiled numba kernel does the work, blocks of image rows on parallel threads
+(one thread inside forked workers); on CUDA (or with backend="torch") a sort-based torch
+implementation does the same, fragment for fragment (ties in depth go to the point that comes
+first in the cloud in both).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import functools
 import math
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Sequence
 
 import numpy as np
@@ -162,10 +164,16 @@ def _check_shapes(xyz_shape, rgb_shape) -> None:
 
 _IMPORT_PID = os.getpid()
 _LOCAL = threading.local()
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _threads() -> int:
+    # in a forked worker (a stage's process, a DataLoader worker) the processes share the cores
+    return 1 if os.getpid() != _IMPORT_PID else max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
 
 
 def _scratch(v: int, s: int, k: int) -> tuple[np.ndarray, ...]:
-    """Per-thread scratch buffers of the numba kernel, kept between calls."""
+    """Scratch buffers of the numba kernel, kept between calls (one set per calling thread)."""
     key = (v, s, k)
     if getattr(_LOCAL, "key", None) != key:
         _LOCAL.key = key
@@ -174,35 +182,48 @@ def _scratch(v: int, s: int, k: int) -> tuple[np.ndarray, ...]:
     return _LOCAL.bufs
 
 
-def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> torch.Tensor:
+def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.Tensor, torch.Tensor]:
+    """numba kernel, the image rows split into blocks rendered by threads (the kernel drops the GIL)."""
+    global _POOL
     from mvpdata import kernels
 
-    # numba's thread pool does not survive fork: a forked worker (a stage's process, a DataLoader
-    # worker) renders on one thread
-    kernel = kernels.raster_views if os.getpid() == _IMPORT_PID else kernels.raster_views_serial
     pts = xyz.numpy() if isinstance(xyz, torch.Tensor) else np.asarray(xyz)
-    if isinstance(rgb, torch.Tensor):
-        col = rgb.numpy()
-    else:
-        col = np.asarray(rgb)
+    col = rgb.numpy() if isinstance(rgb, torch.Tensor) else np.asarray(rgb)
     _check_shapes(pts.shape, col.shape)
     single = pts.ndim == 2
     if single:
         pts, col = pts[None], col[None]
     scale = np.float32(1 / 255) if col.dtype.kind in "ui" else np.float32(1)
     loc_view, loc_lin = _location_values(tuple(views), s)
-    out = torch.empty(pts.shape[0], len(axes), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
-    means = torch.zeros(pts.shape[0], len(axes), dtype=torch.float32)
+    nv = len(axes)
+    out = torch.empty(pts.shape[0], nv, contract.NUM_CHANNELS, s, s, dtype=torch.float32)
+    means = torch.zeros(pts.shape[0], nv, dtype=torch.float32)
     out_np, means_np = out.numpy(), means.numpy()
     center = contract.SCENE_CENTER.astype(np.float32)
+    n_threads = _threads()
+    bounds = np.linspace(0, s, n_threads + 1).astype(int)
+    scratch = _scratch(nv, s, k)  # blocks of rows are disjoint: the threads share one set
+    w = window(s, radius)
+    if n_threads > 1 and _POOL is None:
+        _POOL = ThreadPoolExecutor(n_threads, thread_name_prefix="mvpdata-render")
     for i in range(pts.shape[0]):
         n = pts.shape[1] if lengths is None else int(lengths[i])
         cube = (pts[i, :n].astype(np.float32, copy=False) - center) * np.float32(contract.CUBE_SCALE)
         m = np.isfinite(cube).all(axis=1) & (np.abs(cube) <= 1.0).all(axis=1)
         c = np.ascontiguousarray(cube[m])
         f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
-        kernel(c, f, axes, s, np.float32(radius), k, window(s, radius), loc_view, loc_lin, out_np[i],
-               means_np[i], *_scratch(len(axes), s, k))
+        sums = np.zeros((n_threads, nv), np.float64)
+        counts = np.zeros((n_threads, nv), np.int64)
+
+        def block(t, c=c, f=f, sums=sums, counts=counts, o=out_np[i]):
+            kernels.raster_rows(c, f, axes, s, np.float32(radius), k, w, bounds[t], bounds[t + 1], loc_view, loc_lin,
+                                o, sums[t], counts[t], *scratch)
+
+        if n_threads > 1:
+            list(_POOL.map(block, range(n_threads)))
+        else:
+            block(0)
+        kernels.subtract_mean_depth(out_np[i], sums, counts, means_np[i])
     return (out[0], means[0]) if single else (out, means)
 
 
@@ -224,8 +245,8 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     rowf = (1.0 - bb) * half - 0.5
     r_px = radius * half
     r2 = r_px * r_px
-    c0 = torch.round(colf)
-    r0 = torch.round(rowf)
+    c0 = torch.floor(colf + 0.5)  # as the numba kernel: nearest pixel, halves up
+    r0 = torch.floor(rowf + 0.5)
     w = window(s, radius)
     offs = torch.arange(-w, w + 1, device=device, dtype=torch.float32)
     cc = c0[..., None, None] + offs[None, None, None, None, :]  # (B, V, N, 1, 2w+1)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -15,16 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract, geometry
-from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, params_match, write_manifest
-from mvpdata.parallel import run_units, slice_of
+from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record
+from mvpdata.parallel import StageError, finish_output, prepare_output, run_units, slice_of
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 
-BUILD_FILE = "_build.json"
-
-
-class StageError(RuntimeError):
-    """A stage that cannot start or finish; the message says why and what to do."""
 
 
 @dataclass(frozen=True)
@@ -141,31 +135,11 @@ def build_points(
     identity = {**pdict, "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
                 "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
 
-    build_file = out / BUILD_FILE
-    if out.exists() and not overwrite:
-        prev = None
-        if build_file.is_file():
-            prev = json.loads(build_file.read_text())
-        elif (out / contract.MANIFEST_NAME).is_file():
-            man = json.loads((out / contract.MANIFEST_NAME).read_text())
-            prev = man.get("identity")
-            if prev == identity:
-                return man  # up to date
-        if prev is None:
-            raise StageError(f"{out}: exists and is not an unfinished build of this stage; pass --overwrite to replace it")
-        diff = params_match(prev, identity)
-        if diff:
-            raise StageError(f"{out}: an earlier build used other settings ({', '.join(diff)}); "
-                             "pass --overwrite to start again, or choose another --out")
-        resuming = True
-    else:
-        if out.exists():
-            shutil.rmtree(out)
-        resuming = False
-    if not resuming:
-        create_points_store(out, n_objects=len(items), points_per_object=params.points,
-                            objects_per_shard=params.objects_per_shard, attrs={"stage": stage})
-        build_file.write_text(json.dumps(identity, indent=1))
+    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: create_points_store(
+        out, n_objects=len(items), points_per_object=params.points, objects_per_shard=params.objects_per_shard,
+        attrs={"stage": stage}))
+    if done_man is not None:
+        return done_man
 
     b = params.objects_per_shard
     units = [(g, [asdict(it) for it in items[g * b:(g + 1) * b]], str(out), pdict) for g in range(-(-len(items) // b))]
@@ -206,7 +180,4 @@ def build_points(
     n_ok = int(status.sum())
     man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
                       "points": int((offsets[:, 1] - offsets[:, 0]).sum())}
-    write_manifest(out, man)
-    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
-    build_file.unlink(missing_ok=True)
-    return man
+    return finish_output(out, man)

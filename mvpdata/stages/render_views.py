@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -18,12 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, params_match, read_manifest, write_manifest
-from mvpdata.parallel import run_units
-from mvpdata.stages.build_points import StageError, item_rng
+from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
+from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
 
-BUILD_FILE = "_build.json"
 #: Height of the table top in world metres (RLBench's table is at about 0.75 m).
 TABLE_Z = 0.76
 
@@ -193,26 +191,12 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     pdict["views"] = list(params.views)
     identity = {**pdict, "points": str(points.resolve()), "scenes": scenes, "limit": limit,
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    build_file = out / BUILD_FILE
-    if out.exists() and not overwrite:
-        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
-        if prev is None and (out / contract.MANIFEST_NAME).is_file():
-            man = read_manifest(out)
-            if man.get("identity") == identity:
-                return man
-            prev = man.get("identity")
-        if prev is None:
-            raise StageError(f"{out}: exists and is not an unfinished render; pass --overwrite to replace it")
-        diff = params_match(prev, identity)
-        if diff:
-            raise StageError(f"{out}: an earlier render used other settings ({', '.join(diff)}); pass --overwrite")
-    else:
-        if out.exists():
-            shutil.rmtree(out)
-        create_views_store(out, n_samples=len(samples), views=params.views, image_size=params.image_size,
-                           members=params.objects_per_scene, samples_per_shard=params.samples_per_shard,
-                           xyz_mode=params.xyz_mode, attrs={"points": str(points)})
-        build_file.write_text(json.dumps(identity, indent=1))
+    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: create_views_store(
+        out, n_samples=len(samples), views=params.views, image_size=params.image_size,
+        members=params.objects_per_scene, samples_per_shard=params.samples_per_shard, xyz_mode=params.xyz_mode,
+        attrs={"points": str(points)}))
+    if done_man is not None:
+        return done_man
 
     b = params.samples_per_shard
     n_groups = -(-len(samples) // b)
@@ -251,7 +235,4 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     man["items"] = records
     n_ok = int(status.sum())
     man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok}
-    write_manifest(out, man)
-    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
-    build_file.unlink(missing_ok=True)
-    return man
+    return finish_output(out, man)
