@@ -46,7 +46,13 @@ def view_axes(views: Sequence[str]) -> np.ndarray:
 
 
 def location_channels(views: Sequence[str], image_size: int, device=None) -> torch.Tensor:
-    """(V, 3, H, W) float32: the constant pixel-location channels 7-9 for these views."""
+    """(V, 3, H, W) float32: the constant pixel-location channels 7-9 for these views (a cached
+    tensor: do not write into it)."""
+    return _location_channels(tuple(views), image_size, str(torch.device(device or "cpu")))
+
+
+@functools.lru_cache(maxsize=16)
+def _location_channels(views: tuple[str, ...], image_size: int, device: str) -> torch.Tensor:
     idx = torch.tensor([contract.VIEWS.index(v) for v in views], dtype=torch.float32, device=device)
     view_val = torch.linspace(-1, 1, len(contract.VIEWS), device=device)[idx.long()]
     lin = torch.linspace(-1, 1, image_size, device=device)

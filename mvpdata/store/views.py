@@ -163,7 +163,7 @@ class ViewsDataset(torch.utils.data.Dataset):
         j = int(self._index[i])
         root = self._arrays()
         rgb = torch.from_numpy(root["rgb"][j])
-        depth = torch.from_numpy(root["depth"][j].astype(np.int32))
+        depth = torch.from_numpy(root["depth"][j].astype(np.int32))  # torch has no uint16 arithmetic
         xyz = torch.from_numpy(root["xyz"][j]) if self.xyz_mode == "composite" else None
         return {"views": decode_sample(rgb, depth, xyz, self.views), "uid": self._uids[j], "index": j,
                 "render": int(self._render[j])}
