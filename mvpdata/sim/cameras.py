@@ -1,0 +1,108 @@
+"""RLBench's four cameras in pybullet: front, left_shoulder, right_shoulder, wrist.
+
+Each frame gives RGB uint8 (H, W, 3), metric depth float32 (H, W) in metres, the intrinsics K
+(3, 3) and the extrinsics (4, 4): the camera-to-world pose, OpenCV axes (x right, y down, z
+forward), and the world-frame point cloud (H, W, 3). Rendering is headless (TinyRenderer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mvpdata.sim.scene import HAND_LINK, Scene
+
+CAMERAS = ("front", "left_shoulder", "right_shoulder", "wrist")
+IMAGE_SIZE = 128
+NEAR, FAR = 0.01, 4.5
+#: Fixed cameras: eye and target in world metres, vertical field of view in degrees.
+FIXED = {
+    "front": ((1.35, 0.0, 1.58), (0.2, 0.0, 0.85), 40.0),
+    "left_shoulder": ((-0.25, 0.55, 1.55), (0.35, 0.0, 0.8), 50.0),
+    "right_shoulder": ((-0.25, -0.55, 1.55), (0.35, 0.0, 0.8), 50.0),
+}
+WRIST_FOV = 60.0
+
+
+@dataclass
+class CameraFrame:
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32 metres along the optical axis
+    intrinsics: np.ndarray  # (3, 3)
+    extrinsics: np.ndarray  # (4, 4) camera-to-world, OpenCV axes
+    points: np.ndarray  # (H, W, 3) float32 world metres
+
+
+def intrinsics(fov_deg: float, size: int = IMAGE_SIZE) -> np.ndarray:
+    f = (size / 2) / np.tan(np.deg2rad(fov_deg) / 2)
+    return np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
+
+
+def look_at(eye, target, up=(0, 0, 1.0)) -> np.ndarray:
+    """Camera-to-world (4, 4) with OpenCV axes: z toward the target, x right, y down."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, (1.0, 0.0, 0.0))
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([x, y, z], axis=1)
+    pose[:3, 3] = eye
+    return pose
+
+
+def camera_pose(scene: Scene, name: str, offset: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """(camera-to-world pose, fov) of a camera now; offset (4, 4) perturbs a fixed camera."""
+    import pybullet as p
+
+    if name == "wrist":
+        state = p.getLinkState(scene.robot, HAND_LINK, computeForwardKinematics=True, physicsClientId=scene.client)
+        rot = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        pose = np.eye(4)
+        pose[:3, :3] = rot  # the hand's z axis points out of the gripper: the optical axis
+        pose[:3, 3] = np.asarray(state[4]) - 0.1 * rot[:, 2] + 0.05 * rot[:, 0]
+        return pose, WRIST_FOV
+    eye, target, fov = FIXED[name]
+    pose = look_at(eye, target)
+    if offset is not None:
+        pose = pose @ offset
+    return pose, fov
+
+
+def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_SIZE) -> CameraFrame:
+    """Render one camera (pose camera-to-world, OpenCV axes) with pybullet's TinyRenderer."""
+    import pybullet as p
+
+    eye = pose[:3, 3]
+    forward, down = pose[:3, 2], pose[:3, 1]
+    view = p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), (-down).tolist())
+    proj = p.computeProjectionMatrixFOV(fov, 1.0, NEAR, FAR)
+    _, _, rgba, zbuf, _ = p.getCameraImage(size, size, view, proj, renderer=p.ER_TINY_RENDERER,
+                                           physicsClientId=scene.client)
+    rgb = np.asarray(rgba, np.uint8).reshape(size, size, 4)[:, :, :3]
+    zbuf = np.asarray(zbuf, np.float64).reshape(size, size)
+    depth = (FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)).astype(np.float32)
+    k = intrinsics(fov, size)
+    return CameraFrame(rgb=rgb, depth=depth, intrinsics=k, extrinsics=pose, points=unproject(depth, k, pose))
+
+
+def unproject(depth: np.ndarray, k: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """World points (H, W, 3) of a depth image (metres along the optical axis)."""
+    h, w = depth.shape
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    x = (u - k[0, 2]) / k[0, 0] * depth
+    y = (v - k[1, 2]) / k[1, 1] * depth
+    cam = np.stack([x, y, depth], axis=-1)
+    return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+
+
+def render_all(scene: Scene, names=CAMERAS, size: int = IMAGE_SIZE, offsets: dict | None = None) -> dict[str, CameraFrame]:
+    out = {}
+    for name in names:
+        pose, fov = camera_pose(scene, name, (offsets or {}).get(name))
+        out[name] = render_camera(scene, pose, fov, size)
+    return out
