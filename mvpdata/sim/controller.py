@@ -1,0 +1,103 @@
+"""One controller for the expert and a learned policy: execute a keyframe action.
+
+An action is (gripper position (3,) m, quaternion xyzw (4,), gripper open (bool), ignore
+collisions (bool)), as RLBench's planning action mode takes it. The controller solves IK for the
+target pose, interpolates the joints from where they are, steps the simulation, then opens or
+closes the gripper. Each simulation frame's joint state is recorded (the cameras are rendered
+later, for the frames chosen). An unreachable pose is an ActionError, not a crash.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, HAND_LINK, Scene, gripper_pose, joint_state
+
+FINGER_OPEN, FINGER_CLOSED = 0.04, 0.0
+
+
+class ActionError(RuntimeError):
+    """An action the robot cannot execute (unreachable pose, a collision it may not ignore)."""
+
+
+@dataclass
+class Recorder:
+    """Per-frame state: joint positions and velocities (9,), gripper pose, gripper open."""
+
+    joints: list = field(default_factory=list)
+    velocities: list = field(default_factory=list)
+    gripper_pos: list = field(default_factory=list)
+    gripper_quat: list = field(default_factory=list)
+    gripper_open: list = field(default_factory=list)
+
+    def record(self, scene: Scene, is_open: bool) -> None:
+        q, dq = joint_state(scene)
+        pos, quat = gripper_pose(scene)
+        self.joints.append(q)
+        self.velocities.append(dq)
+        self.gripper_pos.append(pos)
+        self.gripper_quat.append(quat)
+        self.gripper_open.append(bool(is_open))
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+
+def solve_ik(scene: Scene, pos, quat, *, tolerance: float = 0.01, iterations: int = 200) -> np.ndarray:
+    """Arm joint angles (7,) that put the gripper at pos/quat, or ActionError."""
+    import pybullet as p
+
+    cid = scene.client
+    saved = [s[0] for s in p.getJointStates(scene.robot, ARM_JOINTS, physicsClientId=cid)]
+    lower = [p.getJointInfo(scene.robot, j, physicsClientId=cid)[8] for j in ARM_JOINTS]
+    upper = [p.getJointInfo(scene.robot, j, physicsClientId=cid)[9] for j in ARM_JOINTS]
+    sol = p.calculateInverseKinematics(scene.robot, HAND_LINK, list(pos), list(quat), lowerLimits=lower,
+                                       upperLimits=upper, jointRanges=[u - l for l, u in zip(lower, upper)],
+                                       restPoses=saved, maxNumIterations=iterations, residualThreshold=1e-5,
+                                       physicsClientId=cid)
+    q = np.asarray(sol[:7])
+    # check the solution by forward kinematics, then restore the arm
+    for j, v in zip(ARM_JOINTS, q):
+        p.resetJointState(scene.robot, j, v, physicsClientId=cid)
+    got, got_q = gripper_pose(scene)
+    for j, v in zip(ARM_JOINTS, saved):
+        p.resetJointState(scene.robot, j, v, physicsClientId=cid)
+    err = float(np.linalg.norm(got - np.asarray(pos)))
+    ang = 2 * np.arccos(min(1.0, abs(float(np.dot(got_q, np.asarray(quat) / np.linalg.norm(quat))))))
+    if err > tolerance or ang > 0.1 or np.any(q < np.array(lower) - 1e-3) or np.any(q > np.array(upper) + 1e-3):
+        raise ActionError(f"pose {np.round(pos, 3).tolist()} unreachable (IK error {err * 100:.1f} cm, {np.degrees(ang):.0f} deg)")
+    return q
+
+
+def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 20) -> None:
+    """Move to a keyframe action (pos, quat, gripper_open, ignore_collisions), recording frames.
+
+    speed: the largest joint step per frame is speed * frame time (rad); frames at 60 Hz
+    (4 physics steps of 1/240 s each)."""
+    import pybullet as p
+
+    pos, quat, want_open, ignore_collisions = action
+    cid = scene.client
+    target = solve_ik(scene, pos, quat)
+    q0, _ = joint_state(scene)
+    start = q0[:7]
+    n = max(2, int(np.ceil(np.abs(target - start).max() / (speed / 60))))
+    is_open = bool(joint_state(scene)[0][7] > 0.02)
+    for t in np.linspace(0, 1, n)[1:]:
+        goal = start + (target - start) * (0.5 - 0.5 * np.cos(np.pi * t))  # ease in and out
+        p.setJointMotorControlArray(scene.robot, ARM_JOINTS, p.POSITION_CONTROL, targetPositions=goal,
+                                    forces=[240.0] * 7, physicsClientId=cid)
+        for _ in range(4):
+            p.stepSimulation(physicsClientId=cid)
+        if recorder is not None:
+            recorder.record(scene, is_open)
+    finger = FINGER_OPEN if want_open else FINGER_CLOSED
+    p.setJointMotorControlArray(scene.robot, FINGER_JOINTS, p.POSITION_CONTROL, targetPositions=[finger] * 2,
+                                forces=[40.0] * 2, physicsClientId=cid)
+    for _ in range(settle):
+        for _ in range(4):
+            p.stepSimulation(physicsClientId=cid)
+        if recorder is not None:
+            recorder.record(scene, bool(want_open))
