@@ -53,15 +53,18 @@ def solve_ik(scene: Scene, pos, quat, *, tolerance: float = 0.01, iterations: in
     saved = [s[0] for s in p.getJointStates(scene.robot, ARM_JOINTS, physicsClientId=cid)]
     lower = [p.getJointInfo(scene.robot, j, physicsClientId=cid)[8] for j in ARM_JOINTS]
     upper = [p.getJointInfo(scene.robot, j, physicsClientId=cid)[9] for j in ARM_JOINTS]
-    sol = p.calculateInverseKinematics(scene.robot, HAND_LINK, list(pos), list(quat), lowerLimits=lower,
-                                       upperLimits=upper, jointRanges=[u - l for l, u in zip(lower, upper)],
-                                       restPoses=saved, maxNumIterations=iterations, residualThreshold=1e-5,
-                                       physicsClientId=cid)
-    q = np.asarray(sol[:7])
-    # check the solution by forward kinematics, then restore the arm
-    for j, v in zip(ARM_JOINTS, q):
-        p.resetJointState(scene.robot, j, v, physicsClientId=cid)
-    got, got_q = gripper_pose(scene)
+    # pybullet's IK stops short from far away: refine from each solution (set on the arm) a few times
+    for _ in range(8):
+        sol = p.calculateInverseKinematics(scene.robot, HAND_LINK, list(pos), list(quat), lowerLimits=lower,
+                                           upperLimits=upper, jointRanges=[u - l for l, u in zip(lower, upper)],
+                                           restPoses=saved, maxNumIterations=iterations, residualThreshold=1e-5,
+                                           physicsClientId=cid)
+        q = np.asarray(sol[:7])
+        for j, v in zip(ARM_JOINTS, q):
+            p.resetJointState(scene.robot, j, v, physicsClientId=cid)
+        got, got_q = gripper_pose(scene)
+        if np.linalg.norm(got - np.asarray(pos)) < tolerance / 10:
+            break
     for j, v in zip(ARM_JOINTS, saved):
         p.resetJointState(scene.robot, j, v, physicsClientId=cid)
     err = float(np.linalg.norm(got - np.asarray(pos)))
@@ -71,11 +74,13 @@ def solve_ik(scene: Scene, pos, quat, *, tolerance: float = 0.01, iterations: in
     return q
 
 
-def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 20) -> None:
+def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 20,
+            on_frame=None) -> None:
     """Move to a keyframe action (pos, quat, gripper_open, ignore_collisions), recording frames.
 
     speed: the largest joint step per frame is speed * frame time (rad); frames at 60 Hz
-    (4 physics steps of 1/240 s each)."""
+    (4 physics steps of 1/240 s each). on_frame() is called after every frame (a task tracks
+    events, a recorder of object poses listens)."""
     import pybullet as p
 
     pos, quat, want_open, ignore_collisions = action
@@ -93,6 +98,8 @@ def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: fl
             p.stepSimulation(physicsClientId=cid)
         if recorder is not None:
             recorder.record(scene, is_open)
+        if on_frame is not None:
+            on_frame()
     finger = FINGER_OPEN if want_open else FINGER_CLOSED
     p.setJointMotorControlArray(scene.robot, FINGER_JOINTS, p.POSITION_CONTROL, targetPositions=[finger] * 2,
                                 forces=[40.0] * 2, physicsClientId=cid)
@@ -101,3 +108,5 @@ def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: fl
             p.stepSimulation(physicsClientId=cid)
         if recorder is not None:
             recorder.record(scene, bool(want_open))
+        if on_frame is not None:
+            on_frame()

@@ -14,7 +14,7 @@ import numpy as np
 TABLE_TOP_Z = 0.752
 TABLE_CENTER_XY = (0.25, 0.0)
 TABLE_HALF_EXTENTS = (0.6, 0.65, TABLE_TOP_Z / 2)
-ROBOT_BASE = (-0.45, 0.0, TABLE_TOP_Z)
+ROBOT_BASE = (-0.3, 0.0, TABLE_TOP_Z)
 #: The Panda's rest pose: 7 arm joints (rad), then the two fingers (m, open).
 REST_JOINTS = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785, 0.04, 0.04)
 ARM_JOINTS = tuple(range(7))

@@ -1,0 +1,81 @@
+"""What a task is: a scene set-up drawn from an RNG, an instruction, a scripted expert, a success
+check on the simulator state. Objects are built from primitives here (no assets to download)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mvpdata.sim.scene import TABLE_TOP_Z, Scene
+
+#: RLBench's colour names and RGB values used for variations.
+COLOURS = {
+    "red": (1.0, 0.0, 0.0), "maroon": (0.5, 0.0, 0.0), "lime": (0.0, 1.0, 0.0), "green": (0.0, 0.5, 0.0),
+    "blue": (0.0, 0.0, 1.0), "navy": (0.0, 0.0, 0.5), "yellow": (1.0, 1.0, 0.0), "cyan": (0.0, 1.0, 1.0),
+    "magenta": (1.0, 0.0, 1.0), "silver": (0.75, 0.75, 0.75), "gray": (0.5, 0.5, 0.5), "orange": (1.0, 0.5, 0.0),
+    "olive": (0.5, 0.5, 0.0), "purple": (0.5, 0.0, 0.5), "teal": (0, 0.5, 0.5), "azure": (0.0, 0.5, 1.0),
+    "violet": (0.5, 0.0, 1.0), "rose": (1.0, 0.0, 0.5), "black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0),
+}
+COLOUR_NAMES = tuple(COLOURS)
+#: The gripper pointing straight down, fingers along y (quaternion xyzw).
+DOWN = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass
+class Episode:
+    """What set-up drew: the variation, its instruction, the bodies that matter and their roles."""
+
+    variation: int
+    instruction: str
+    bodies: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+
+class Task:
+    """Base class. name: RLBench's task name; n_variations: how many variations it has."""
+
+    name: str = ""
+    n_variations: int = 1
+
+    def setup(self, scene: Scene, rng: np.random.Generator, variation: int) -> Episode:
+        raise NotImplementedError
+
+    def expert(self, scene: Scene, ep: Episode) -> list[tuple]:
+        """Keyframe actions (pos, quat, gripper_open, ignore_collisions) that solve the episode."""
+        raise NotImplementedError
+
+    def success(self, scene: Scene, ep: Episode) -> bool:
+        raise NotImplementedError
+
+    def on_frame(self, scene: Scene, ep: Episode) -> None:
+        """Called after every simulated frame: tasks whose success is an event (a button pressed)
+        record it here."""
+
+
+def add_box(scene: Scene, half_extents, pos, rgba, *, mass: float = 0.1, yaw: float = 0.0, friction: float = 1.0) -> int:
+    import pybullet as p
+
+    cid = scene.client
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents, physicsClientId=cid)
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half_extents, rgbaColor=rgba, physicsClientId=cid)
+    body = p.createMultiBody(mass, col, vis, basePosition=pos, baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+                             physicsClientId=cid)
+    p.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=cid)
+    return body
+
+
+def free_spots(rng: np.random.Generator, n: int, *, x=(0.0, 0.45), y=(-0.3, 0.3), min_dist: float = 0.1) -> np.ndarray:
+    """n table-top (x, y) positions at least min_dist apart (rejection sampling)."""
+    out: list[np.ndarray] = []
+    for _ in range(1000):
+        c = np.array([rng.uniform(*x), rng.uniform(*y)])
+        if all(np.linalg.norm(c - o) >= min_dist for o in out):
+            out.append(c)
+            if len(out) == n:
+                return np.array(out)
+    raise RuntimeError(f"no room for {n} objects")
+
+
+def table_z(height: float) -> float:
+    return TABLE_TOP_Z + height
