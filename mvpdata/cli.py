@@ -123,6 +123,34 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
     click.echo(f"{out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
 
 
+@main.command("collect-demos")
+@click.option("--tasks", required=True, help="Comma-separated RLBench task names, or 'all'.")
+@click.option("--episodes", default=20, show_default=True, help="Episodes per task.")
+@click.option("--out", required=True, type=click.Path(path_type=Path))
+@click.option("--seed", default=0, show_default=True)
+@click.option("--split", default="train", show_default=True, help="train or test: derives other episode seeds.")
+@click.option("--camera-every", default=10, show_default=True, help="Render the cameras every Nth frame (and at keyframes).")
+@click.option("--max-retries", default=5, show_default=True, help="Retries of a failed expert episode, with the next seed.")
+@click.option("--workers", default=1, show_default=True)
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, workers, overwrite, quiet):
+    """Collect seeded expert demonstrations in pybullet into a demos store.
+
+    The same command regenerates the same bytes, for any worker count."""
+    from mvpdata.sim.tasks import TASKS
+    from mvpdata.stages.collect_demos import DemoParams, collect_demos
+
+    try:
+        names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
+        params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries)
+        man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['ok']} episodes ok, {s['failed']} failed, {s['retries']} retries, {s['keyframes']} keyframes")
+
+
 @main.command("render-views")
 @click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
@@ -171,8 +199,9 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
 @click.argument("store", type=click.Path(exists=True, path_type=Path))
 @click.option("--index", default=0, show_default=True, help="Sample (views store) or object (point store) index.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="PNG file to write.")
+@click.option("--episode", default=None, type=int, help="Demos store: the episode to show (cameras at each keyframe).")
 @click.option("--scale", default=1, show_default=True, help="Enlarge each pixel this many times.")
-def preview(store, index, out, scale):
+def preview(store, index, out, scale, episode):
     """Write a PNG grid of a sample's views (RGB and depth per view).
 
     A views store shows its stored sample; a point store renders object --index on the fly."""
@@ -190,6 +219,10 @@ def preview(store, index, out, scale):
             ds = open_views(store)
             item = ds[index]
             save_views_png(item["views"], ds.views, out, title=f"{item['uid']} (render {item['render']})", scale=scale)
+        elif kind == contract.DEMOS_SCHEMA:
+            from mvpdata.preview import save_episode_png
+
+            save_episode_png(store, index if episode is None else episode, out)
         elif kind == contract.POINTS_SCHEMA:
             from mvpdata.render import render_views
             from mvpdata.store import open_points

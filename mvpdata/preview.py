@@ -44,3 +44,57 @@ def save_views_png(views, names, out: str | Path, *, title: str = "", scale: int
     arr = views.numpy() if hasattr(views, "numpy") else np.asarray(views)
     views_grid(arr, tuple(names), title=title, scale=scale).save(out)
     return out
+
+
+def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
+    """A demos-store episode: a row per keyframe of the four cameras, and the keyframe path drawn
+    over the front camera of the first row."""
+    import json
+
+    import zarr
+    from PIL import Image, ImageDraw
+
+    from mvpdata.store.common import read_strings
+
+    root = zarr.open_group(str(store), mode="r")
+    metas = [json.loads(m) for m in read_strings(root["episodes"])]
+    if not 0 <= episode < len(metas):
+        raise IndexError(f"episode {episode} out of range for {len(metas)} episodes")
+    c0 = int(root["cam_ends"][episode - 1]) if episode else 0
+    c1 = int(root["cam_ends"][episode])
+    k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
+    k1 = int(root["keyframe_ends"][episode])
+    cam_frame = root["cam_frame"][c0:c1]
+    kf = root["keyframe"][k0:k1]
+    actions = root["action"][k0:k1]
+    rows = [int(np.searchsorted(cam_frame, f)) for f in kf if f in set(cam_frame.tolist())]
+    names = root.attrs["cameras"]
+    s = int(root.attrs["image_size"])
+    pad, top = 4, 16
+    img = Image.new("RGB", (len(names) * (s + pad) + pad, top + max(1, len(rows)) * (s + top) + pad), (255, 255, 255))
+    draw = ImageDraw.Draw(img)
+    meta = metas[episode]
+    draw.text((pad, 2), f"{meta['task']} #{meta['index']}: {meta['instruction']} ({'success' if meta['success'] else 'failed'})",
+              fill=(0, 0, 0))
+    for r, row in enumerate(rows):
+        rgb = root["rgb"][c0 + row]
+        y = top + r * (s + top) + top
+        for v, name in enumerate(names):
+            x = pad + v * (s + pad)
+            img.paste(Image.fromarray(rgb[v]), (x, y))
+            draw.text((x, y - 13), f"{name} kf {r}", fill=(0, 0, 0))
+    if rows:  # the keyframe path over the first front view
+        intr = root["intrinsics"][c0 + rows[0]][0]
+        extr = root["extrinsics"][c0 + rows[0]][0]
+        world_to_cam = np.linalg.inv(extr)
+        pts = actions[:, :3] @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
+        uv = pts[:, :2] / pts[:, 2:3] * [intr[0, 0], intr[1, 1]] + [intr[0, 2], intr[1, 2]]
+        xy = [(pad + u, top + top + v) for u, v in uv]
+        if len(xy) > 1:
+            draw.line(xy, fill=(255, 0, 255), width=2)
+        for p in xy:
+            draw.ellipse([p[0] - 2, p[1] - 2, p[0] + 2, p[1] + 2], fill=(255, 0, 255))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out

@@ -74,7 +74,7 @@ def solve_ik(scene: Scene, pos, quat, *, tolerance: float = 0.01, iterations: in
     return q
 
 
-def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 20,
+def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 10,
             on_frame=None) -> None:
     """Move to a keyframe action (pos, quat, gripper_open, ignore_collisions), recording frames.
 
@@ -100,6 +100,8 @@ def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: fl
             recorder.record(scene, is_open)
         if on_frame is not None:
             on_frame()
+    if bool(want_open) == is_open:
+        return  # no gripper change: the arm moves on at once, as a planned path would
     finger = FINGER_OPEN if want_open else FINGER_CLOSED
     p.setJointMotorControlArray(scene.robot, FINGER_JOINTS, p.POSITION_CONTROL, targetPositions=[finger] * 2,
                                 forces=[40.0] * 2, physicsClientId=cid)

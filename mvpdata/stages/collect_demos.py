@@ -1,0 +1,164 @@
+"""collect-demos: seeded expert demonstrations in pybullet -> a demos store + manifest.
+
+Each episode's scene comes from a seed derived from (seed, split, task, variation, episode index,
+attempt): the same command regenerates the same bytes, for any worker count. A failed expert
+episode is retried with the next attempt's seed (up to max_retries) and the retries are counted.
+Workers stage finished episodes as .npz files (atomically); the main process then writes the
+store in episode order, so a kill loses at most the episodes in flight.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.manifest import array_hash, new_manifest, output_record
+from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.store.common import create_array, write_strings
+from mvpdata.store.demos import CAMERA_FIELDS, FRAME_FIELDS, keyframe_actions, statistics
+
+STAGING = "_staging"
+
+
+@dataclass(frozen=True)
+class DemoParams:
+    """Everything that decides a demos store's bytes."""
+
+    episodes: int = 20
+    seed: int = 0
+    split: str = "train"
+    camera_every: int = 10
+    max_retries: int = 5
+    image_size: int = 128
+
+
+def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
+    h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
+    return int.from_bytes(h[:8], "little") % (2 ** 63)
+
+
+def _collect(unit: tuple) -> dict:
+    """Worker: one episode (with retries), staged as an .npz."""
+    uid, task_name, index, pdict, staging = unit
+    from mvpdata.sim.episode import run_episode
+    from mvpdata.sim.tasks import get_task
+
+    p = DemoParams(**pdict)
+    task = get_task(task_name)
+    variation = index % task.n_variations
+    errors = []
+    for attempt in range(p.max_retries + 1):
+        seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
+        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size, render=False)
+        if res.success:
+            break
+        errors.append(res.error or "the expert did not succeed")
+    if res.success:  # render the cameras only for the episode that is kept
+        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size)
+    else:  # a failed episode keeps its state and keyframes, no camera frames
+        res.camera_frames = res.camera_frames[:0]
+        res.cams = {k: v[:0] for k, v in res.cams.items()}
+    arrays = {**{f"frame_{k}": v for k, v in res.frames.items()}, **{f"cam_{k}": v for k, v in res.cams.items()},
+              "cam_frame": res.camera_frames, "keyframe": res.keyframes,
+              "action": keyframe_actions(res.frames, res.keyframes)}
+    tmp = Path(staging) / f".{uid:06d}.npz"
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    os.replace(tmp, Path(staging) / f"{uid:06d}.npz")
+    meta = {"task": task_name, "variation": variation, "index": index, "seed": seed, "instruction": res.instruction,
+            "success": res.success, "retries": attempt, "split": p.split, "perturbation": None,
+            "n_frames": int(len(res.frames["joints"])), "n_camera_frames": int(len(res.camera_frames)),
+            "n_keyframes": int(len(res.keyframes))}
+    if not res.success:
+        meta["reason"] = f"{task_name} episode {index}: failed {attempt + 1} attempts: {errors[-1]}"
+    return {"unit": uid, "meta": meta, "n_items": 1, "n_failed": int(not res.success)}
+
+
+def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = DemoParams(), workers: int = 1,
+                  overwrite: bool = False, progress: bool = True) -> dict:
+    """Collect demonstrations of tasks into a demos store (or resume, or find it up to date)."""
+    import zarr
+
+    from mvpdata.sim import cameras
+    from mvpdata.sim.tasks import get_task
+
+    out = Path(out)
+    for t in tasks:
+        get_task(t)  # unknown names fail here, before any work
+    units = [(u, t, i) for u, (t, i) in enumerate((t, i) for t in tasks for i in range(params.episodes))]
+    pdict = asdict(params)
+    identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}
+    done_man = prepare_output(out, identity, overwrite=overwrite,
+                              create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
+    if done_man is not None:
+        return done_man
+    staging = out / STAGING
+    staging.mkdir(exist_ok=True)
+    done = run_units(_collect, [(u, t, i, pdict, str(staging)) for u, t, i in units], ledger=out / contract.LEDGER_DIR,
+                     workers=workers, desc="collect-demos", unit_size=lambda u: 1, progress=progress, start="spawn")
+    metas = [done[u]["meta"] for u, _, _ in units]
+    staged = [np.load(staging / f"{u:06d}.npz") for u, _, _ in units]
+
+    root = zarr.open_group(str(out), mode="r+")
+    s, n_cam = params.image_size, len(cameras.CAMERAS)
+    totals = {"frame": sum(len(z["frame_joints"]) for z in staged), "cam": sum(len(z["cam_frame"]) for z in staged),
+              "kf": sum(len(z["keyframe"]) for z in staged)}
+    specs = {f"{k}": ("frame", z_key, 4096) for k, z_key in ((k, f"frame_{k}") for k in FRAME_FIELDS)}
+    specs.update({k: ("cam", f"cam_{k}", 1) for k in CAMERA_FIELDS})
+    specs.update({"cam_frame": ("cam", "cam_frame", 4096), "keyframe": ("kf", "keyframe", 4096), "action": ("kf", "action", 4096)})
+    arrays = {}
+    for name, (kind, key, chunk) in specs.items():
+        sample = staged[0][key]
+        shape = (totals[kind], *sample.shape[1:])
+        shards = (16, *sample.shape[1:]) if chunk == 1 else None
+        arrays[name] = create_array(root, name, shape=shape, dtype=sample.dtype, chunks=(chunk, *sample.shape[1:]),
+                                    shards=shards, level=3, cname="zstd")
+    offsets = {"frame": 0, "cam": 0, "kf": 0}
+    ends = {"frame": [], "cam": [], "kf": []}
+    for z in staged:
+        n = {"frame": len(z["frame_joints"]), "cam": len(z["cam_frame"]), "kf": len(z["keyframe"])}
+        for name, (kind, key, _) in specs.items():
+            val = z[key]
+            if name in ("cam_frame", "keyframe"):
+                val = val + offsets["frame"]  # global frame indices
+            if n[kind]:
+                arrays[name][offsets[kind]:offsets[kind] + n[kind]] = val
+        for kind in offsets:
+            offsets[kind] += n[kind]
+            ends[kind].append(offsets[kind])
+    for name, kind in (("episode_ends", "frame"), ("cam_ends", "cam"), ("keyframe_ends", "kf")):
+        e = np.asarray(ends[kind], np.int64)
+        create_array(root, name, shape=e.shape, dtype=np.int64, chunks=(max(1, len(e)),))[:] = e
+    write_strings(root, "episodes", [json.dumps(m, sort_keys=True) for m in metas])
+    stats = statistics({k: np.concatenate([z[f"frame_{k}"] for z in staged]) for k in ("joints", "gripper_pos", "gripper_quat")}
+                       | {"action": np.concatenate([z["action"] for z in staged])})
+    root.attrs.update({"schema": contract.DEMOS_SCHEMA, "schema_version": contract.DEMOS_SCHEMA_VERSION,
+                       "cameras": list(cameras.CAMERAS), "image_size": s, "stats": stats, "complete": True})
+    outputs = {}
+    for name in list(specs) + ["episode_ends", "cam_ends", "keyframe_ends", "episodes"]:
+        arr = root[name]
+        block = 16 if specs.get(name, ("", "", 0))[2] == 1 else max(1, arr.shape[0])
+        outputs[name] = output_record(arr, array_hash(arr, block), block)
+    man = new_manifest("collect-demos", pdict, seed=params.seed, source={"kind": "pybullet", "tasks": list(tasks)})
+    man["identity"] = identity
+    man["outputs"] = outputs
+    man["params"]["workers"] = workers
+    man["items"] = [dict(m, uid=f"{m['task']}/{m['index']}", status="ok" if m["success"] else "failed") for m in metas]
+    ok = sum(m["success"] for m in metas)
+    man["summary"] = {"episodes": len(metas), "ok": ok, "failed": len(metas) - ok,
+                      "retries": sum(m["retries"] for m in metas), "frames": totals["frame"],
+                      "camera_frames": totals["cam"], "keyframes": totals["kf"]}
+    import shutil
+
+    shutil.rmtree(staging, ignore_errors=True)
+    return finish_output(out, man)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit("use: mvpdata collect-demos")

@@ -1,0 +1,75 @@
+"""collect-demos end to end on the real simulator: store, reader, determinism, preview."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from mvpdata.cli import main
+from mvpdata.manifest import read_manifest, verify
+from mvpdata.sim.episode import run_episode
+from mvpdata.sim.tasks import get_task
+from mvpdata.stages.collect_demos import DemoParams, collect_demos
+from mvpdata.store import open_demos
+
+SMALL = DemoParams(episodes=3, camera_every=25)
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("d") / "demos.zarr"
+    man = collect_demos(["push_buttons"], out, params=SMALL, workers=1, progress=False)
+    return out, man
+
+
+def test_the_expert_solves_push_buttons_and_keyframes_are_found():
+    task = get_task("push_buttons")
+    for seed, variation in [(1, 0), (2, 4), (3, 8)]:
+        res = run_episode(task, seed, variation, render=False)
+        assert res.success, res.error
+        n_buttons = 1 + variation % 3
+        assert res.keyframes[-1] == len(res.frames["joints"]) - 1
+        assert len(res.keyframes) >= n_buttons + 1
+        assert res.instruction.count("then") == n_buttons - 1
+
+
+def test_store_and_reader(demos):
+    out, man = demos
+    assert man["summary"]["ok"] == 3 and man["summary"]["failed"] == 0
+    assert verify(out) == []
+    ds = open_demos(out)
+    assert len(ds) > 0
+    item = ds[0]
+    assert item["rgb"].shape == (4, 128, 128, 3) and item["rgb"].dtype == torch.uint8
+    assert item["points"].shape == (4, 128, 128, 3) and item["proprio"].shape == (4,) and item["action"].shape == (9,)
+    assert item["task"] == "push_buttons" and item["instruction"].startswith("push the")
+    # the action is a keyframe's gripper pose: a unit quaternion, a position above the table
+    assert abs(torch.linalg.norm(item["action"][3:7]) - 1) < 1e-4 and item["action"][2] > 0.75
+    assert item["proprio"][3] == 1.0  # time at the first keyframe step
+    import zarr
+
+    root = zarr.open_group(str(out), mode="r")
+    metas = [json.loads(m) for m in root["episodes"][:]]
+    assert [m["seed"] for m in metas] == [it["seed"] for it in man["items"]]
+    assert root.attrs["cameras"] == ["front", "left_shoulder", "right_shoulder", "wrist"]
+    assert set(root.attrs["stats"]) >= {"joints", "gripper_pos", "action"}
+
+
+def test_same_bytes_for_any_worker_count(demos, tmp_path):
+    out, man = demos
+    collect_demos(["push_buttons"], tmp_path / "w2.zarr", params=SMALL, workers=2, progress=False)
+    ref = {k: v["sha256"] for k, v in man["outputs"].items()}
+    assert {k: v["sha256"] for k, v in read_manifest(tmp_path / "w2.zarr")["outputs"].items()} == ref
+
+
+def test_cli_and_preview(demos, tmp_path):
+    out, _ = demos
+    res = CliRunner().invoke(main, ["preview", str(out), "--episode", "1", "--out", str(tmp_path / "ep.png")])
+    assert res.exit_code == 0, res.output
+    from PIL import Image
+
+    assert Image.open(tmp_path / "ep.png").size[0] > 4 * 128
+    res = CliRunner().invoke(main, ["collect-demos", "--tasks", "no_such_task", "--out", str(tmp_path / "x.zarr")])
+    assert res.exit_code == 1 and "unknown task" in res.output
