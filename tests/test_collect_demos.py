@@ -73,3 +73,12 @@ def test_cli_and_preview(demos, tmp_path):
     assert Image.open(tmp_path / "ep.png").size[0] > 4 * 128
     res = CliRunner().invoke(main, ["collect-demos", "--tasks", "no_such_task", "--out", str(tmp_path / "x.zarr")])
     assert res.exit_code == 1 and "unknown task" in res.output
+
+
+def test_the_expert_stacks_blocks():
+    task = get_task("stack_blocks")
+    for seed, variation in [(5, 0), (6, 1), (7, 2)]:  # 2, 3 and 4 blocks
+        res = run_episode(task, seed, variation, render=False)
+        assert res.success, (res.instruction, res.error)
+        closes = int(np.sum(np.diff(res.frames["gripper_open"].astype(int)) < 0))
+        assert closes == 2 + variation  # one grasp per block stacked

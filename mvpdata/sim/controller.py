@@ -74,7 +74,7 @@ def solve_ik(scene: Scene, pos, quat, *, tolerance: float = 0.01, iterations: in
     return q
 
 
-def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 10,
+def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: float = 0.6, settle: int = 15,
             on_frame=None) -> None:
     """Move to a keyframe action (pos, quat, gripper_open, ignore_collisions), recording frames.
 
@@ -89,7 +89,7 @@ def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: fl
     q0, _ = joint_state(scene)
     start = q0[:7]
     n = max(2, int(np.ceil(np.abs(target - start).max() / (speed / 60))))
-    is_open = bool(joint_state(scene)[0][7] > 0.02)
+    is_open = scene.gripper_open
     for t in np.linspace(0, 1, n)[1:]:
         goal = start + (target - start) * (0.5 - 0.5 * np.cos(np.pi * t))  # ease in and out
         p.setJointMotorControlArray(scene.robot, ARM_JOINTS, p.POSITION_CONTROL, targetPositions=goal,
@@ -102,9 +102,10 @@ def execute(scene: Scene, action, recorder: Recorder | None = None, *, speed: fl
             on_frame()
     if bool(want_open) == is_open:
         return  # no gripper change: the arm moves on at once, as a planned path would
+    scene.gripper_open = bool(want_open)
     finger = FINGER_OPEN if want_open else FINGER_CLOSED
     p.setJointMotorControlArray(scene.robot, FINGER_JOINTS, p.POSITION_CONTROL, targetPositions=[finger] * 2,
-                                forces=[40.0] * 2, physicsClientId=cid)
+                                forces=[60.0] * 2, physicsClientId=cid)
     for _ in range(settle):
         for _ in range(4):
             p.stepSimulation(physicsClientId=cid)

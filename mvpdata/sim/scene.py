@@ -31,6 +31,7 @@ class Scene:
     table: int
     plane: int
     bodies: dict = field(default_factory=dict)
+    gripper_open: bool = True  # the last gripper command (the fingers' width cannot tell: a grasp stops them)
 
     def close(self) -> None:
         import pybullet as p
@@ -55,6 +56,13 @@ def make_scene(*, table_rgba=(0.62, 0.5, 0.38, 1.0), time_step: float = 1 / 240)
                        flags=p.URDF_USE_SELF_COLLISION, physicsClientId=cid)
     for j, q in zip(ARM_JOINTS + FINGER_JOINTS, REST_JOINTS):
         p.resetJointState(robot, j, q, physicsClientId=cid)
+    # the fingers move together, as the real gripper's do (a gear between them)
+    gear = p.createConstraint(robot, FINGER_JOINTS[0], robot, FINGER_JOINTS[1], jointType=p.JOINT_GEAR,
+                              jointAxis=(1, 0, 0), parentFramePosition=(0, 0, 0), childFramePosition=(0, 0, 0),
+                              physicsClientId=cid)
+    p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=cid)
+    for j in FINGER_JOINTS:
+        p.changeDynamics(robot, j, lateralFriction=1.5, physicsClientId=cid)
     return Scene(client=cid, robot=robot, table=table, plane=plane)
 
 

@@ -2,8 +2,9 @@
 
 from mvpdata.sim.tasks.base import Episode, Task
 from mvpdata.sim.tasks.push_buttons import PushButtons
+from mvpdata.sim.tasks.stack_blocks import StackBlocks
 
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PushButtons,)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PushButtons, StackBlocks)}
 
 
 def get_task(name: str) -> Task:

@@ -1,0 +1,53 @@
+"""collect-demos: expert success over 100 seeded episodes per task, demos per minute on 2 cores,
+and where the time goes (simulation, rendering, writing). Run:
+
+    python benchmarks/bench_demos.py [--episodes 100] [--tasks all]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--tasks", default="all")
+    args = ap.parse_args()
+    from mvpdata.sim.episode import run_episode
+    from mvpdata.sim.tasks import TASKS, get_task
+    from mvpdata.stages.collect_demos import DemoParams, collect_demos, episode_seed
+
+    names = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")
+    for name in names:
+        task = get_task(name)
+        # expert success on first attempts (no retries), simulation only
+        t = time.perf_counter()
+        ok = 0
+        for i in range(args.episodes):
+            v = i % task.n_variations
+            ok += run_episode(task, episode_seed(0, "train", name, v, i, 0), v, render=False).success
+        sim = time.perf_counter() - t
+        # one episode's rendering cost
+        res_t = time.perf_counter()
+        res = run_episode(task, episode_seed(0, "train", name, 0, 0, 0), 0)
+        render_one = time.perf_counter() - res_t - sim / args.episodes
+        # the whole stage, 2 workers
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            man = collect_demos([name], Path(tmp) / "d.zarr", params=DemoParams(episodes=args.episodes), workers=2,
+                                progress=False)
+            total = time.perf_counter() - t
+        print(f"{name}: expert success {ok}/{args.episodes} on first attempts ({man['summary']['retries']} retries in the "
+              f"stage); stage with 2 workers: {args.episodes} demos in {total / 60:.1f} min = "
+              f"{args.episodes / total * 60:.1f} demos/min; per episode (1 core): simulation {sim / args.episodes:.2f} s, "
+              f"rendering {len(res.camera_frames)} camera frames {render_one:.2f} s")
+
+
+if __name__ == "__main__":
+    main()

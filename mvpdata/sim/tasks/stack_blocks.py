@@ -1,0 +1,74 @@
+"""stack_blocks: stack N blocks of the named colour on the green platform (RLBench: N in 2-4,
+with distractor blocks of another colour)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mvpdata.sim.scene import TABLE_TOP_Z
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_box, free_spots
+
+HALF = 0.02  # blocks are 4 cm cubes
+PLATFORM_HALF = (0.05, 0.05, 0.003)
+
+
+def down_quat(yaw: float) -> tuple:
+    import pybullet as p
+
+    return p.getQuaternionFromEuler((np.pi, 0.0, yaw))
+
+
+class StackBlocks(Task):
+    name = "stack_blocks"
+    n_variations = 60  # 20 colours x (2, 3, 4 blocks)
+
+    def setup(self, scene, rng, variation):
+        colour = COLOUR_NAMES[(variation // 3) % len(COLOUR_NAMES)]
+        count = 2 + variation % 3
+        other = COLOUR_NAMES[(variation // 3 + 10) % len(COLOUR_NAMES)]
+        spots = free_spots(rng, 7, x=(0.0, 0.4), y=(-0.28, 0.28), min_dist=0.09)
+        platform = add_box(scene, PLATFORM_HALF, (spots[0][0], spots[0][1], TABLE_TOP_Z + PLATFORM_HALF[2]),
+                           (0.0, 0.6, 0.0, 1.0), mass=0.0)
+        blocks = [add_box(scene, (HALF,) * 3, (x, y, TABLE_TOP_Z + HALF), (*COLOURS[colour], 1.0), mass=0.05,
+                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[1:5]]
+        distractors = [add_box(scene, (HALF,) * 3, (x, y, TABLE_TOP_Z + HALF), (*COLOURS[other], 1.0), mass=0.05,
+                               yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[5:7]]
+        ep = Episode(variation=variation, instruction=f"stack {count} {colour} blocks",
+                     bodies={"platform": platform, "blocks": blocks, "distractors": distractors},
+                     info={"count": count, "colour": colour})
+        scene.bodies.update(ep.bodies)
+        return ep
+
+    def expert(self, scene, ep):
+        import pybullet as p
+
+        cid = scene.client
+        target, _ = p.getBasePositionAndOrientation(ep.bodies["platform"], physicsClientId=cid)
+        base_z = TABLE_TOP_Z + 2 * PLATFORM_HALF[2]
+        actions = []
+        for level, block in enumerate(ep.bodies["blocks"][: ep.info["count"]]):
+            pos, orn = p.getBasePositionAndOrientation(block, physicsClientId=cid)
+            yaw = p.getEulerFromQuaternion(orn)[2]
+            q = down_quat(yaw)
+            above = (pos[0], pos[1], TABLE_TOP_Z + 0.15)
+            grasp = (pos[0], pos[1], pos[2])
+            place_z = base_z + (2 * level + 1) * HALF + 0.005
+            over = (target[0], target[1], place_z + 0.12)
+            place = (target[0], target[1], place_z)
+            qp = down_quat(0.0)
+            actions += [(above, q, True, False), (grasp, q, True, False), (grasp, q, False, False),
+                        (above, q, False, True), (over, qp, False, True), (place, qp, False, False),
+                        (place, qp, True, False), (over, qp, True, True)]
+        return actions
+
+    def success(self, scene, ep):
+        import pybullet as p
+
+        cid = scene.client
+        target, _ = p.getBasePositionAndOrientation(ep.bodies["platform"], physicsClientId=cid)
+        on = 0
+        for block in ep.bodies["blocks"]:
+            pos, _ = p.getBasePositionAndOrientation(block, physicsClientId=cid)
+            if np.hypot(pos[0] - target[0], pos[1] - target[1]) < 0.03:
+                on += 1
+        return on >= ep.info["count"]
