@@ -123,6 +123,37 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
     click.echo(f"{out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
 
 
+@main.command("build-scenes")
+@click.option("--demos", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A demos store written by collect-demos.")
+@click.option("--out", required=True, type=click.Path(path_type=Path))
+@click.option("--points", default=20000, show_default=True)
+@click.option("--every", default="keyframe", show_default=True,
+              help="'keyframe': one sample per keyframe; N: every Nth camera frame.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=1, show_default=True)
+@click.option("--objects-per-shard", default=32, show_default=True)
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, overwrite, quiet):
+    """Fuse the camera point clouds of collected demonstrations into a point store (robot scenes)."""
+    from mvpdata.sources import scenes
+    from mvpdata.stages.build_points import PointParams, build_points
+
+    try:
+        if every != "keyframe" and not every.isdigit():
+            raise ValueError("--every takes 'keyframe' or a number")
+        items = scenes.items(demos, every=every)
+        params = PointParams(points=points, seed=seed, objects_per_shard=objects_per_shard)
+        man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items,
+                           source_info={"kind": "robot-scenes", "demos": str(demos.resolve()), "every": every},
+                           overwrite=overwrite, progress=not quiet, stage="build-scenes")
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['ok']} scenes ok, {s['failed']} failed, {s['points']} points")
+
+
 @main.command("collect-demos")
 @click.option("--tasks", required=True, help="Comma-separated RLBench task names, or 'all'.")
 @click.option("--episodes", default=20, show_default=True, help="Episodes per task.")
@@ -164,6 +195,7 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 @click.option("--scale-min", default=0.75, show_default=True, help="Object scale augmentation, lower end.")
 @click.option("--scale-max", default=1.0, show_default=True, help="Object scale augmentation, upper end.")
 @click.option("--no-yaw", is_flag=True, help="No random yaw.")
+@click.option("--keep-pose", is_flag=True, help="No augmentation: render clouds where they are (robot scenes).")
 @click.option("--table-points", default=20000, show_default=True, help="Points on the table plane of a scene.")
 @click.option("--xyz", "xyz_mode", type=click.Choice(["depth", "composite"]), default="depth", show_default=True,
               help="depth: xyz channels recomputed from stored depth (compact); composite: store RVT's "
@@ -175,7 +207,7 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 @click.option("--max-failures", default=None, type=int)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw,
+def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw, keep_pose,
                      table_points, xyz_mode, limit, seed, workers, samples_per_shard, max_failures, overwrite, quiet):
     """Render a point store into RVT's ten-channel virtual views (a views store).
 
@@ -186,7 +218,7 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
         params = ViewParams(image_size=image_size, views=tuple(v.strip() for v in views.split(",")), renders=renders,
                             seed=seed, objects_per_scene=objects_per_scene, yaw=not no_yaw, scale_min=scale_min,
                             scale_max=scale_max, table_points=table_points, xyz_mode=xyz_mode,
-                            samples_per_shard=samples_per_shard)
+                            samples_per_shard=samples_per_shard, keep_pose=keep_pose)
         man = render_views_stage(points, out, params=params, workers=workers, scenes=scenes, limit=limit,
                                  overwrite=overwrite, progress=not quiet, max_failures=max_failures)
     except (ValueError, RuntimeError, OSError) as exc:

@@ -171,5 +171,5 @@ def subtract_mean_depth(out, sums, counts, means):
         means[v] = mean
         for rr in range(out.shape[2]):
             for cc in range(out.shape[3]):
-                if out[v, 6, rr, cc] >= 0:
+                if out[v, 6, rr, cc] >= 0:  # filled (absolute depth >= 0); empty pixels hold -1
                     out[v, 6, rr, cc] = out[v, 6, rr, cc] - mean

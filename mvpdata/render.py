@@ -98,10 +98,9 @@ def render_views(
     or "torch". xyz_mode: "composite" (RVT: channels 0-2 are the weighted mean of the K points'
     cube xyz) or "depth" (the pixel centre unprojected at the nearest point's depth: what a views
     store keeps, since it is recomputed from the stored depth)."""
-    out, means = render_views_and_means(xyz, rgb, image_size=image_size, views=views, radius=radius,
-                                        points_per_pixel=points_per_pixel, lengths=lengths, backend=backend)
+    out, means, filled = render_views_and_means(xyz, rgb, image_size=image_size, views=views, radius=radius,
+                                                points_per_pixel=points_per_pixel, lengths=lengths, backend=backend)
     if xyz_mode == "depth":
-        filled = out[..., contract.CH_DEPTH, :, :] > contract.EMPTY_DEPTH
         absolute = out[..., contract.CH_DEPTH, :, :] + means[..., None, None]
         out[..., contract.CH_XYZ, :, :] = depth_to_xyz(absolute, filled, views)
     elif xyz_mode != "composite":
@@ -125,9 +124,11 @@ def depth_to_xyz(depth: torch.Tensor, filled: torch.Tensor, views: Sequence[str]
 
 def render_views_and_means(xyz, rgb, *, image_size: int = contract.IMAGE_SIZE, views: Sequence[str] = contract.VIEWS,
                            radius: float = contract.POINT_RADIUS_NDC, points_per_pixel: int = contract.POINTS_PER_PIXEL,
-                           lengths=None, backend: str = "auto") -> tuple[torch.Tensor, torch.Tensor]:
-    """render_views in RVT's composite mode, plus each image's mean depth (V,) or (B, V): the value
-    subtracted from channel 6, so that absolute depth = channel 6 + mean on filled pixels."""
+                           lengths=None, backend: str = "auto") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """render_views in RVT's composite mode, plus each image's mean depth (V,) or (B, V) (the value
+    subtracted from channel 6: absolute depth = channel 6 + mean on filled pixels) and the filled
+    mask (V, H, W) or (B, V, H, W). The mask cannot be read off channel 6: a filled pixel much nearer
+    than its image's mean depth has a value below -1 there, like RVT's empty pixels."""
     device = xyz.device if isinstance(xyz, torch.Tensor) else torch.device("cpu")
     if backend == "auto":
         backend = "torch" if device.type != "cpu" else "numba"
@@ -152,9 +153,9 @@ def render_views_and_means(xyz, rgb, *, image_size: int = contract.IMAGE_SIZE, v
     cube = (pts - center) * contract.CUBE_SCALE
     valid &= torch.isfinite(cube).all(-1) & (cube.abs() <= 1.0).all(-1)
     cube = torch.where(valid[..., None], cube, torch.zeros((), device=device))
-    out, means = _render_torch(cube, col, valid, axes, image_size, radius, points_per_pixel)
+    out, means, filled = _render_torch(cube, col, valid, axes, image_size, radius, points_per_pixel)
     out[:, :, contract.CH_LOC] = location_channels(views, image_size, device)[None]
-    return (out[0], means[0]) if single else (out, means)
+    return (out[0], means[0], filled[0]) if single else (out, means, filled)
 
 
 @functools.lru_cache(maxsize=16)
@@ -188,7 +189,7 @@ def _scratch(v: int, s: int, k: int) -> tuple[np.ndarray, ...]:
     return _LOCAL.bufs
 
 
-def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.Tensor, torch.Tensor]:
+def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """numba kernel, the image rows split into blocks rendered by threads (the kernel drops the GIL)."""
     global _POOL
     from mvpdata import kernels
@@ -204,7 +205,8 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.T
     nv = len(axes)
     out = torch.empty(pts.shape[0], nv, contract.NUM_CHANNELS, s, s, dtype=torch.float32)
     means = torch.zeros(pts.shape[0], nv, dtype=torch.float32)
-    out_np, means_np = out.numpy(), means.numpy()
+    filled = torch.zeros(pts.shape[0], nv, s, s, dtype=torch.bool)
+    out_np, means_np, filled_np = out.numpy(), means.numpy(), filled.numpy()
     center = contract.SCENE_CENTER.astype(np.float32)
     n_threads = _threads()
     bounds = np.linspace(0, s, n_threads + 1).astype(int)
@@ -229,8 +231,9 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.T
             list(_POOL.map(block, range(n_threads)))
         else:
             block(0)
+        filled_np[i] = out_np[i, :, contract.CH_DEPTH] >= 0  # absolute depth here, -1 where empty
         kernels.subtract_mean_depth(out_np[i], sums, counts, means_np[i])
-    return (out[0], means[0]) if single else (out, means)
+    return (out[0], means[0], filled[0]) if single else (out, means, filled)
 
 
 def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
@@ -289,7 +292,7 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     out = torch.empty(b, v, contract.NUM_CHANNELS, s, s, device=device)
     out[:, :, :6] = acc.view(b, v, s, s, 6).permute(0, 1, 4, 2, 3)
     out[:, :, contract.CH_DEPTH] = dch.view(b, v, s, s)
-    return out, mean
+    return out, mean, has.view(b, v, s, s)
 
 
 def augment_views(views: torch.Tensor, *, noise: float = 0.1, generator: torch.Generator | None = None) -> torch.Tensor:

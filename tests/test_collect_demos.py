@@ -82,3 +82,41 @@ def test_the_expert_stacks_blocks():
         assert res.success, (res.instruction, res.error)
         closes = int(np.sum(np.diff(res.frames["gripper_open"].astype(int)) < 0))
         assert closes == 2 + variation  # one grasp per block stacked
+
+
+def test_build_scenes_from_demos(demos, tmp_path):
+    out, man = demos
+    res = CliRunner().invoke(main, ["build-scenes", "--demos", str(out), "--out", str(tmp_path / "s.zarr"),
+                                    "--points", "4000", "--quiet"])
+    assert res.exit_code == 0, res.output
+    from mvpdata import contract
+    from mvpdata.sim.scene import TABLE_TOP_Z
+    from mvpdata.store import open_points
+
+    pts = open_points(tmp_path / "s.zarr")
+    assert len(pts) == man["summary"]["keyframes"]  # one sample per keyframe
+    uid, xyz, rgb = pts[0]
+    assert uid.startswith("push_buttons/0000/") and xyz.shape == (4000, 3)
+    assert contract.in_bounds(xyz).all()
+    # the table top is the largest surface the cameras see
+    assert np.mean(np.abs(xyz[:, 2] - TABLE_TOP_Z) < 0.01) > 0.4
+    assert np.allclose(np.linalg.norm(pts.normals(0), axis=1), 1, atol=1e-4)
+    assert verify(tmp_path / "s.zarr") == []
+
+
+def test_robot_scenes_render_where_they_are(demos, tmp_path):
+    out, _ = demos
+    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.sources import scenes
+    from mvpdata.stages.render_views import ViewParams, render_views_stage
+    from mvpdata.store import open_points, open_views
+    from mvpdata.render import render_views
+
+    build_points("demos", tmp_path / "s.zarr", params=PointParams(points=3000), items=scenes.items(out)[:2],
+                 source_info={"kind": "robot-scenes"}, progress=False, stage="build-scenes")
+    render_views_stage(tmp_path / "s.zarr", tmp_path / "v.zarr", params=ViewParams(image_size=64, keep_pose=True),
+                       progress=False)
+    uid, xyz, rgb = open_points(tmp_path / "s.zarr")[0]
+    got = open_views(tmp_path / "v.zarr")[0]["views"]
+    ref = render_views(xyz, rgb, image_size=64, xyz_mode="depth")
+    assert (got - ref).abs().max() < 2 ** -8

@@ -39,7 +39,7 @@ def test_a_point_lands_where_the_conventions_say_in_every_view(backend):
         assert torch.allclose(out[v, :3, row, col], torch.tensor(cube, dtype=torch.float32), atol=1e-5)
         assert torch.allclose(out[v, 3:6, row, col], torch.tensor([1.0, 128 / 255, 0.0]), atol=1e-6)
         assert abs(out[v, 6, row, col].item()) < 1e-6  # one depth value: minus its own mean
-        _, means = render_views_and_means(world([cube]), np.array([[255, 128, 0]], np.uint8), backend=backend)
+        _, means, _ = render_views_and_means(world([cube]), np.array([[255, 128, 0]], np.uint8), backend=backend)
         assert abs(means[v].item() - depth) < 1e-5
         assert out[v, 7, 0, 0] == torch.linspace(-1, 1, 5)[v]
         assert torch.equal(out[v, 8, :, 0], torch.linspace(-1, 1, S)) and torch.equal(out[v, 9, 0, :], torch.linspace(-1, 1, S))
@@ -72,7 +72,7 @@ def test_nearer_points_hide_farther_ones():
     red = [[c, c, 0.5]] * 5
     pts = world(red + [[c, c, -0.5]])
     colours = np.array([[255, 0, 0]] * 5 + [[0, 0, 255]], np.uint8)
-    out, means = render_views_and_means(pts, colours)
+    out, means, _ = render_views_and_means(pts, colours)
     assert torch.allclose(out[0, 3:6, 119, 100], torch.tensor([1.0, 0.0, 0.0]))
     assert abs(out[0, 6, 119, 100].item() + means[0].item() - 0.5) < 1e-5
     # with only one red point in front, the blue one shows through the composite
@@ -120,3 +120,17 @@ def test_depth_mode_unprojects_pixel_centres_at_the_nearest_depth():
     xyz = world([[c + 0.004, c, 0.3]])  # off the pixel centre by less than a pixel
     out = render_views(xyz, np.full((1, 3), 255, np.uint8), xyz_mode="depth")
     assert torch.allclose(out[0, :3, 159, 60], torch.tensor([c, c, 0.3]), atol=1e-5)
+
+
+def test_the_filled_mask_covers_pixels_far_nearer_than_the_mean():
+    # a wide far plane and a few near points: the near pixels' channel 6 is below -1, yet filled
+    rng = np.random.default_rng(0)
+    far = np.column_stack([rng.uniform(-0.95, 0.95, (20000, 2)), np.full(20000, -0.95)])
+    near = np.array([[0.0, 0.0, 0.95]])
+    for backend in ("numba", "torch"):
+        out, means, filled = render_views_and_means(world(np.concatenate([far, near])),
+                                                    np.full((20001, 3), 200, np.uint8), backend=backend)
+        col, row, _ = expected_pixel([0.0, 0.0, 0.95], "top")
+        r, c = int(np.floor(row + 0.5)), int(np.floor(col + 0.5))
+        assert filled[0, r, c] and out[0, 6, r, c] < -1
+        assert torch.equal(filled, out[:, 3] > 0)  # every filled pixel has colour here

@@ -48,9 +48,9 @@ def test_reader_matches_the_renderer(points, views):
         uid, xyz, rgb = pts[rec["members"][0]]
         assert uid == item["uid"]
         placed, aug = augment_object(xyz, item_rng(0, uid, item["render"]), SMALL)
-        ref, means = render_views_and_means(placed, rgb, image_size=64)
+        ref, means, ref_filled = render_views_and_means(placed, rgb, image_size=64)
         got = item["views"]
-        filled = ref[:, 6] > -1
+        filled = ref_filled
         assert torch.equal(got[:, 6] > -1, filled)
         assert (got[:, 3:6] - ref[:, 3:6]).abs().max() <= 0.5 / 255 + 1e-6  # RGB stored as uint8
         assert (got[:, 6] - ref[:, 6]).abs().max() < 2 ** -11  # within float16 rounding
@@ -71,7 +71,7 @@ def test_composite_mode_keeps_rvt_xyz(points, tmp_path):
     item = open_views(out)[1]
     uid, xyz, rgb = open_points(points)[1]
     placed, _ = augment_object(xyz, item_rng(0, uid, 0), p)
-    ref, _ = render_views_and_means(placed, rgb, image_size=64)
+    ref, _, _ = render_views_and_means(placed, rgb, image_size=64)
     assert (item["views"][:, :3] - ref[:, :3]).abs().max() < 2 ** -11
 
 

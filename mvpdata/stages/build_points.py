@@ -69,10 +69,13 @@ def _process_group(unit: tuple) -> dict:
                 raise geometry.GeometryError(item.extra["error"])
             if not Path(item.path).exists():
                 raise geometry.GeometryError(f"{item.path}: not found (not downloaded?)")
-            if item.kind == "front3d":  # a crop of a 3D-FRONT room
-                from mvpdata.sources.front3d import crop_cloud
+            if item.kind in ("front3d", "scene"):  # a 3D-FRONT crop, a robot scene: the source samples it
+                if item.kind == "front3d":
+                    from mvpdata.sources.front3d import crop_cloud as make_cloud
+                else:
+                    from mvpdata.sources.scenes import scene_cloud as make_cloud
 
-                pc, tf, inputs, more = crop_cloud(item, p, item_rng(p.seed, item.uid))
+                pc, tf, inputs, more = make_cloud(item, p, item_rng(p.seed, item.uid))
                 rec["inputs"] = inputs
                 rec.update(more)
                 if p.voxel_size:

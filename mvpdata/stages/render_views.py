@@ -41,6 +41,7 @@ class ViewParams:
     table_points: int = 20000
     xyz_mode: str = "depth"
     samples_per_shard: int = 16
+    keep_pose: bool = False
 
 
 def yaw_rotate(xyz: np.ndarray, yaw: float, about: np.ndarray) -> np.ndarray:
@@ -56,6 +57,8 @@ def augment_object(xyz: np.ndarray, rng: np.random.Generator, p: ViewParams) -> 
     """Yaw about the object's centre, scale, and a random placement that stays inside the bounds.
 
     xyz (N, 3) world metres -> (N, 3) float32, and [yaw, scale, tx, ty, tz]."""
+    if p.keep_pose:  # already placed in the workspace (robot scenes): render as it is
+        return np.asarray(xyz, np.float32), [0.0, 1.0, 0.0, 0.0, 0.0]
     centre = (xyz.min(0) + xyz.max(0)) / 2
     yaw = float(rng.uniform(0, 2 * np.pi)) if p.yaw else 0.0
     scale = float(rng.uniform(p.scale_min, p.scale_max))
@@ -122,8 +125,8 @@ def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: V
         xyz, rgb, augs = compose_scene([(x, c) for _, x, c in clouds], rng, p)
     if not contract.in_bounds(xyz).any():
         raise ValueError("every point is outside the scene bounds")
-    views, means = render_views_and_means(xyz, rgb, image_size=p.image_size, views=p.views)
-    return encode_sample(views.numpy(), means.numpy(), p.xyz_mode), np.array(augs, np.float32)
+    views, means, filled = render_views_and_means(xyz, rgb, image_size=p.image_size, views=p.views)
+    return encode_sample(views.numpy(), means.numpy(), filled.numpy(), p.xyz_mode), np.array(augs, np.float32)
 
 
 def _process_group(unit: tuple) -> dict:

@@ -28,9 +28,9 @@ DEPTH_SCALE = 32767.0
 XYZ_MODES = ("depth", "composite")
 
 
-def encode_sample(views: np.ndarray, means: np.ndarray, xyz_mode: str) -> dict[str, np.ndarray]:
-    """(V, 10, H, W) float32 views and their (V,) mean depths -> the stored arrays of one sample."""
-    filled = views[:, contract.CH_DEPTH] > contract.EMPTY_DEPTH
+def encode_sample(views: np.ndarray, means: np.ndarray, filled: np.ndarray, xyz_mode: str) -> dict[str, np.ndarray]:
+    """(V, 10, H, W) float32 views, their (V,) mean depths and (V, H, W) filled mask (as
+    render_views_and_means gives them) -> the stored arrays of one sample."""
     absolute = views[:, contract.CH_DEPTH] + means[:, None, None]
     depth = np.where(filled, np.rint(np.clip(absolute, 0, 2) * DEPTH_SCALE) + 1, 0).astype(np.uint16)
     out = {"rgb": np.rint(np.clip(views[:, contract.CH_RGB], 0, 1) * 255).astype(np.uint8), "depth": depth}
