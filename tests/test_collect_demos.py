@@ -120,3 +120,10 @@ def test_robot_scenes_render_where_they_are(demos, tmp_path):
     got = open_views(tmp_path / "v.zarr")[0]["views"]
     ref = render_views(xyz, rgb, image_size=64, xyz_mode="depth")
     assert (got - ref).abs().max() < 2 ** -8
+
+
+@pytest.mark.parametrize("name,seed,variation", [("close_jar", 11, 3), ("meat_off_grill", 12, 0), ("meat_off_grill", 13, 1)])
+def test_pick_and_place_experts(name, seed, variation):
+    res = run_episode(get_task(name), seed, variation, render=False)
+    assert res.success, (res.instruction, res.error)
+    assert len(res.keyframes) >= 4  # approach, grasp, place, release at least

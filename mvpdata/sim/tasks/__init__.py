@@ -1,10 +1,12 @@
 """The task suite: RLBench's names, rebuilt in pybullet from primitives."""
 
 from mvpdata.sim.tasks.base import Episode, Task
+from mvpdata.sim.tasks.close_jar import CloseJar
+from mvpdata.sim.tasks.meat_off_grill import MeatOffGrill
 from mvpdata.sim.tasks.push_buttons import PushButtons
 from mvpdata.sim.tasks.stack_blocks import StackBlocks
 
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PushButtons, StackBlocks)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (CloseJar, MeatOffGrill, PushButtons, StackBlocks)}
 
 
 def get_task(name: str) -> Task:

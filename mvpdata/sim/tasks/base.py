@@ -79,3 +79,22 @@ def free_spots(rng: np.random.Generator, n: int, *, x=(0.0, 0.45), y=(-0.3, 0.3)
 
 def table_z(height: float) -> float:
     return TABLE_TOP_Z + height
+
+
+def down_quat(yaw: float) -> tuple:
+    """The gripper pointing down, turned by yaw about the vertical (quaternion xyzw)."""
+    import pybullet as p
+
+    return p.getQuaternionFromEuler((np.pi, 0.0, yaw))
+
+
+def pick_and_place(grasp, yaw: float, place, *, lift: float = 0.15, place_yaw: float = 0.0) -> list[tuple]:
+    """Keyframe actions that pick an object at grasp (x, y, z of the grasp point, turned by yaw)
+    and set it down with the grasp point at place: approach, grasp, close, lift, carry, lower,
+    open, retreat. Carrying ignores collisions, as RLBench's experts do."""
+    q, qp = down_quat(yaw), down_quat(place_yaw)
+    above = (grasp[0], grasp[1], TABLE_TOP_Z + lift)
+    over = (place[0], place[1], place[2] + 0.12)
+    return [(above, q, True, False), (tuple(grasp), q, True, False), (tuple(grasp), q, False, False),
+            (above, q, False, True), (over, qp, False, True), (tuple(place), qp, False, False),
+            (tuple(place), qp, True, False), (over, qp, True, True)]

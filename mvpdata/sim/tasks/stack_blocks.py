@@ -6,16 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_box, free_spots
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_box, free_spots, pick_and_place
 
 HALF = 0.02  # blocks are 4 cm cubes
 PLATFORM_HALF = (0.05, 0.05, 0.003)
-
-
-def down_quat(yaw: float) -> tuple:
-    import pybullet as p
-
-    return p.getQuaternionFromEuler((np.pi, 0.0, yaw))
 
 
 class StackBlocks(Task):
@@ -49,16 +43,8 @@ class StackBlocks(Task):
         for level, block in enumerate(ep.bodies["blocks"][: ep.info["count"]]):
             pos, orn = p.getBasePositionAndOrientation(block, physicsClientId=cid)
             yaw = p.getEulerFromQuaternion(orn)[2]
-            q = down_quat(yaw)
-            above = (pos[0], pos[1], TABLE_TOP_Z + 0.15)
-            grasp = (pos[0], pos[1], pos[2])
             place_z = base_z + (2 * level + 1) * HALF + 0.005
-            over = (target[0], target[1], place_z + 0.12)
-            place = (target[0], target[1], place_z)
-            qp = down_quat(0.0)
-            actions += [(above, q, True, False), (grasp, q, True, False), (grasp, q, False, False),
-                        (above, q, False, True), (over, qp, False, True), (place, qp, False, False),
-                        (place, qp, True, False), (over, qp, True, True)]
+            actions += pick_and_place(pos, yaw, (target[0], target[1], place_z))
         return actions
 
     def success(self, scene, ep):

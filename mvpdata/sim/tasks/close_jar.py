@@ -1,0 +1,55 @@
+"""close_jar: put the lid on the jar of the named colour (RLBench: 20 colours, a distractor jar)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mvpdata.sim.scene import TABLE_TOP_Z
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, free_spots, pick_and_place
+
+JAR_R, JAR_H = 0.035, 0.08
+LID_R, LID_H = 0.04, 0.02
+
+
+def add_cylinder(scene, radius, height, pos, rgba, mass):
+    import pybullet as p
+
+    cid = scene.client
+    col = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=cid)
+    vis = p.createVisualShape(p.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=rgba, physicsClientId=cid)
+    body = p.createMultiBody(mass, col, vis, basePosition=pos, physicsClientId=cid)
+    p.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=cid)
+    return body
+
+
+class CloseJar(Task):
+    name = "close_jar"
+    n_variations = 20
+
+    def setup(self, scene, rng, variation):
+        colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]
+        other = COLOUR_NAMES[(variation + 7) % len(COLOUR_NAMES)]
+        spots = free_spots(rng, 3, x=(0.0, 0.4), y=(-0.28, 0.28), min_dist=0.14)
+        jars = [add_cylinder(scene, JAR_R, JAR_H, (x, y, TABLE_TOP_Z + JAR_H / 2), (*COLOURS[c], 1.0), 0.0)
+                for (x, y), c in zip(spots[:2], (colour, other))]
+        lid = add_cylinder(scene, LID_R, LID_H, (spots[2][0], spots[2][1], TABLE_TOP_Z + LID_H / 2), (0.6, 0.6, 0.6, 1.0), 0.05)
+        ep = Episode(variation=variation, instruction=f"close the {colour} jar",
+                     bodies={"jars": jars, "lid": lid}, info={"colour": colour})
+        scene.bodies.update(ep.bodies)
+        return ep
+
+    def expert(self, scene, ep):
+        import pybullet as p
+
+        cid = scene.client
+        lid, _ = p.getBasePositionAndOrientation(ep.bodies["lid"], physicsClientId=cid)
+        jar, _ = p.getBasePositionAndOrientation(ep.bodies["jars"][0], physicsClientId=cid)
+        return pick_and_place(lid, 0.0, (jar[0], jar[1], TABLE_TOP_Z + JAR_H + LID_H / 2 + 0.005))
+
+    def success(self, scene, ep):
+        import pybullet as p
+
+        cid = scene.client
+        lid, _ = p.getBasePositionAndOrientation(ep.bodies["lid"], physicsClientId=cid)
+        jar, _ = p.getBasePositionAndOrientation(ep.bodies["jars"][0], physicsClientId=cid)
+        return bool(np.hypot(lid[0] - jar[0], lid[1] - jar[1]) < 0.015 and lid[2] > TABLE_TOP_Z + JAR_H)

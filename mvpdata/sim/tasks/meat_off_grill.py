@@ -1,0 +1,58 @@
+"""meat_off_grill: take the chicken or the steak off the grill (RLBench: 2 variations)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mvpdata.sim.scene import TABLE_TOP_Z
+from mvpdata.sim.tasks.base import Episode, Task, add_box
+
+GRILL_HALF = (0.09, 0.12, 0.04)
+MEAT = {"chicken": ((0.02, 0.035, 0.015), (0.9, 0.75, 0.45, 1.0)), "steak": ((0.02, 0.04, 0.01), (0.55, 0.15, 0.1, 1.0))}
+
+
+class MeatOffGrill(Task):
+    name = "meat_off_grill"
+    n_variations = 2
+
+    def setup(self, scene, rng, variation):
+        gx, gy = rng.uniform(0.15, 0.3), rng.uniform(-0.15, 0.15)
+        grill = add_box(scene, GRILL_HALF, (gx, gy, TABLE_TOP_Z + GRILL_HALF[2]), (0.15, 0.15, 0.15, 1.0), mass=0.0)
+        top = TABLE_TOP_Z + 2 * GRILL_HALF[2]
+        names = list(MEAT)
+        pieces = {}
+        for k, name in enumerate(names):
+            half, rgba = MEAT[name]
+            y = gy + (-0.05 if k == 0 else 0.05)
+            pieces[name] = add_box(scene, half, (gx, y, top + half[2]), rgba, mass=0.05,
+                                   yaw=float(rng.uniform(-0.3, 0.3)))
+        target = names[variation % 2]
+        side = 1.0 if gy < 0 else -1.0  # put it down on the table beside the grill, the roomier side
+        ep = Episode(variation=variation, instruction=f"take the {target} off the grill",
+                     bodies={"grill": grill, "meat": [pieces[n] for n in names]},
+                     info={"target": target, "index": names.index(target), "drop": (gx, gy + side * 0.22)})
+        scene.bodies.update(ep.bodies)
+        return ep
+
+    def expert(self, scene, ep):
+        import pybullet as p
+
+        from mvpdata.sim.tasks.base import pick_and_place
+
+        cid = scene.client
+        body = ep.bodies["meat"][ep.info["index"]]
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        yaw = p.getEulerFromQuaternion(orn)[2] + np.pi / 2  # close across the piece's short side
+        half = MEAT[ep.info["target"]][0]
+        drop = ep.info["drop"]
+        return pick_and_place(pos, yaw, (drop[0], drop[1], TABLE_TOP_Z + half[2] + 0.005), lift=0.2)
+
+    def success(self, scene, ep):
+        import pybullet as p
+
+        cid = scene.client
+        pos, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][ep.info["index"]], physicsClientId=cid)
+        other, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][1 - ep.info["index"]], physicsClientId=cid)
+        on_table = pos[2] < TABLE_TOP_Z + 0.03
+        other_stays = other[2] > TABLE_TOP_Z + 2 * GRILL_HALF[2]
+        return bool(on_table and other_stays)
