@@ -55,13 +55,11 @@ def _collect(unit: tuple) -> dict:
     errors = []
     for attempt in range(p.max_retries + 1):
         seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
-        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size, render=False)
+        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size)
         if res.success:
             break
         errors.append(res.error or "the expert did not succeed")
-    if res.success:  # render the cameras only for the episode that is kept
-        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size)
-    else:  # a failed episode keeps its state and keyframes, no camera frames
+    if not res.success:  # a failed episode keeps its state and keyframes, no camera frames
         res.camera_frames = res.camera_frames[:0]
         res.cams = {k: v[:0] for k, v in res.cams.items()}
     arrays = {**{f"frame_{k}": v for k, v in res.frames.items()}, **{f"cam_{k}": v for k, v in res.cams.items()},
