@@ -117,8 +117,23 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
         shards = (16, *sample.shape[1:]) if chunk == 1 else None
         arrays[name] = create_array(root, name, shape=shape, dtype=sample.dtype, chunks=(chunk, *sample.shape[1:]),
                                     shards=shards, level=3, cname="zstd")
+    # write in episode order, each array in whole chunks/shards: buffer rows until a block is full
     offsets = {"frame": 0, "cam": 0, "kf": 0}
     ends = {"frame": [], "cam": [], "kf": []}
+    pending = {name: [] for name in specs}
+    written = {name: 0 for name in specs}
+
+    def flush(name: str, final: bool = False) -> None:
+        block = arrays[name].shards[0] if arrays[name].shards else arrays[name].chunks[0]
+        rows = np.concatenate(pending[name]) if pending[name] else None
+        if rows is None:
+            return
+        n_out = len(rows) if final else (len(rows) // block) * block
+        if n_out:
+            arrays[name][written[name]:written[name] + n_out] = rows[:n_out]
+            written[name] += n_out
+        pending[name] = [rows[n_out:]] if n_out < len(rows) else []
+
     for z in staged:
         n = {"frame": len(z["frame_joints"]), "cam": len(z["cam_frame"]), "kf": len(z["keyframe"])}
         for name, (kind, key, _) in specs.items():
@@ -126,10 +141,13 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
             if name in ("cam_frame", "keyframe"):
                 val = val + offsets["frame"]  # global frame indices
             if n[kind]:
-                arrays[name][offsets[kind]:offsets[kind] + n[kind]] = val
+                pending[name].append(val)
+                flush(name)
         for kind in offsets:
             offsets[kind] += n[kind]
             ends[kind].append(offsets[kind])
+    for name in specs:
+        flush(name, final=True)
     for name, kind in (("episode_ends", "frame"), ("cam_ends", "cam"), ("keyframe_ends", "kf")):
         e = np.asarray(ends[kind], np.int64)
         create_array(root, name, shape=e.shape, dtype=np.int64, chunks=(max(1, len(e)),))[:] = e
