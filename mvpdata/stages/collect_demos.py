@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.manifest import array_hash, new_manifest, output_record
+from mvpdata.manifest import array_hash, block_digest, combine_digests, new_manifest, output_record
 from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
 from mvpdata.store.common import create_array, write_strings
 from mvpdata.store.demos import CAMERA_FIELDS, FRAME_FIELDS, keyframe_actions, statistics
@@ -122,9 +122,13 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     ends = {"frame": [], "cam": [], "kf": []}
     pending = {name: [] for name in specs}
     written = {name: 0 for name in specs}
+    digests = {name: [] for name in specs}  # the content hash's blocks, taken while the rows are here
+
+    def block_of(name: str) -> int:
+        return arrays[name].shards[0] if arrays[name].shards else arrays[name].chunks[0]
 
     def flush(name: str, final: bool = False) -> None:
-        block = arrays[name].shards[0] if arrays[name].shards else arrays[name].chunks[0]
+        block = block_of(name)
         rows = np.concatenate(pending[name]) if pending[name] else None
         if rows is None:
             return
@@ -132,6 +136,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
         if n_out:
             arrays[name][written[name]:written[name] + n_out] = rows[:n_out]
             written[name] += n_out
+            digests[name] += [block_digest(rows[i:i + block]) for i in range(0, n_out, block)]
         pending[name] = [rows[n_out:]] if n_out < len(rows) else []
 
     for z in staged:
@@ -157,10 +162,12 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     root.attrs.update({"schema": contract.DEMOS_SCHEMA, "schema_version": contract.DEMOS_SCHEMA_VERSION,
                        "cameras": list(cameras.CAMERAS), "image_size": s, "stats": stats, "complete": True})
     outputs = {}
-    for name in list(specs) + ["episode_ends", "cam_ends", "keyframe_ends", "episodes"]:
+    for name in specs:
+        outputs[name] = output_record(root[name], combine_digests(digests[name] or [block_digest(arrays[name][:0])]),
+                                      block_of(name))
+    for name in ["episode_ends", "cam_ends", "keyframe_ends", "episodes"]:
         arr = root[name]
-        block = 16 if specs.get(name, ("", "", 0))[2] == 1 else max(1, arr.shape[0])
-        outputs[name] = output_record(arr, array_hash(arr, block), block)
+        outputs[name] = output_record(arr, array_hash(arr, max(1, arr.shape[0])), max(1, arr.shape[0]))
     man = new_manifest("collect-demos", pdict, seed=params.seed, source={"kind": "pybullet", "tasks": list(tasks)})
     man["identity"] = identity
     man["outputs"] = outputs
