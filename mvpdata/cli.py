@@ -23,8 +23,10 @@ def _fail(exc: Exception) -> None:
 def main() -> None:
     """Offline data pipelines for 3D multi-view pretraining for manipulation (3D-MVP).
 
-    Mesh corpora become point clouds (build-objaverse), point clouds become RVT's ten-channel
-    virtual views (render-views); every output store carries a manifest (manifest show/verify)."""
+    Mesh corpora, 3D-FRONT rooms and robot scenes become point clouds (build-objaverse,
+    build-3dfront, build-scenes); point clouds become RVT's ten-channel virtual views
+    (render-views); the pybullet suite gives demonstrations (collect-demos). Every output store
+    carries a manifest (manifest show/verify)."""
 
 
 @main.command("build-objaverse")
