@@ -2,8 +2,8 @@
 
 Side by side in one process, on 20K-point clouds of the builtin corpus, 5 views at 220 x 220:
   * mvpdata.render.render_views (numba kernel on CPU: discs, K = 5 compositing, ten channels);
-  * baseline (a): a plain per-view torch scatter, one point per pixel (z-buffered by sorting),
-    no discs, no compositing, RGB + depth only;
+  * baseline (a): a plain per-view torch scatter, one point per pixel (z-buffered with
+    scatter_reduce amin), no discs, no compositing, RGB + depth only;
   * baseline (b): Open3D's tensor PointCloud.project_to_rgbd_image (pinhole: Open3D has no
     orthographic camera) for each of the five views.
 Then the views store: bytes per sample against the naive float32 layout and a plain float16 copy
@@ -34,20 +34,33 @@ S = contract.IMAGE_SIZE
 
 
 def plain_scatter(xyz: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
-    """Per view: project, keep the nearest point of each pixel (sort by depth, scatter), RGB-D."""
+    """Per view: project each point to its nearest pixel and keep the nearest point of each pixel
+    (a z-buffer by scatter_reduce "amin", then the colours of the points that won), RGB-D only.
+
+    xyz, rgb (B, N, 3) or (N, 3); returns (B, 5, 4, S, S) or (5, 4, S, S). (An argsort by depth then
+    index_put would be slower and is not a z-buffer: index_put with repeated indices keeps an
+    unspecified one of them.)"""
+    single = xyz.dim() == 2
+    if single:
+        xyz, rgb = xyz[None], rgb[None]
+    b, n, _ = xyz.shape
     cube = (xyz - torch.as_tensor(contract.SCENE_CENTER, dtype=torch.float32)) * contract.CUBE_SCALE
-    out = torch.zeros(len(contract.VIEWS), 4, S, S)
+    out = torch.zeros(b, len(contract.VIEWS), 4, S, S)
+    base = (torch.arange(b) * S * S)[:, None]
+    flat_rgb = rgb.reshape(-1, 3)
     for v, name in enumerate(contract.VIEWS):
         (ax, asg), (bx, bsg), (dx, dsg) = contract.VIEW_AXES[name]
-        col = ((1 + asg * cube[:, ax]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
-        row = ((1 - bsg * cube[:, bx]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
-        depth = 1 - dsg * cube[:, dx]
-        order = torch.argsort(depth, descending=True)  # far first: the nearest writes last
-        pix = (row * S + col)[order]
-        img = out[v].view(4, -1)
-        img[:3].index_put_((torch.arange(3)[:, None], pix[None]), rgb[order].T, accumulate=False)
-        img[3].index_put_((pix,), depth[order], accumulate=False)
-    return out
+        col = ((1 + asg * cube[..., ax]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
+        row = ((1 - bsg * cube[..., bx]) * S / 2 - 0.5).round().long().clamp(0, S - 1)
+        depth = (1 - dsg * cube[..., dx]).reshape(-1)
+        pix = (base + row * S + col).reshape(-1)
+        z = torch.full((b * S * S,), float("inf")).scatter_reduce_(0, pix, depth, "amin")
+        near = depth == z[pix]
+        img = torch.zeros(4, b * S * S)
+        img[:3, pix[near]] = flat_rgb[near].T
+        img[3] = torch.where(torch.isinf(z), torch.zeros(()), z)
+        out[:, v] = img.view(4, b, S, S).transpose(0, 1)
+    return out[0] if single else out
 
 
 def open3d_projection(clouds_o3d, cams) -> None:
@@ -80,9 +93,12 @@ def make_cams():
     return cams
 
 
-def timed(fn, n):
+def timed(fn, items, n):
+    """Samples per second of fn over items; results are dropped as they come, as a training loop
+    or a stage does (so that neither side is timed allocating fresh memory for all of them)."""
     t = time.perf_counter()
-    fn()
+    for item in items:
+        fn(*item)
     return n / (time.perf_counter() - t)
 
 
@@ -108,16 +124,25 @@ def main() -> None:
         cams = make_cams()
         n = len(clouds)
         render_views(*clouds[0])  # compile / load the kernel cache
-        rows = {"mvpdata render_views": [], "(a) plain torch scatter": [], "(b) open3d projection": []}
+        batch = 8
+        stacked = [(torch.stack([x for x, _ in clouds[i:i + batch]]), torch.stack([c for _, c in clouds[i:i + batch]]))
+                   for i in range(0, n - n % batch, batch)]
+        stacked_f = [(x, c.float() / 255) for x, c in stacked]
+        nb = len(stacked) * batch
+        rows = {"mvpdata render_views": [], "(a) plain torch scatter": [], "(b) open3d projection": [],
+                f"mvpdata, batches of {batch}": [], f"(a) plain scatter, batches of {batch}": []}
         for _ in range(args.repeats):
-            rows["mvpdata render_views"].append(timed(lambda: [render_views(x, c) for x, c in clouds], n))
-            rows["(a) plain torch scatter"].append(timed(lambda: [plain_scatter(x, c) for x, c in clouds_f], n))
-            rows["(b) open3d projection"].append(timed(lambda: open3d_projection(o3d_clouds, cams), n))
-        base = np.median(rows["(a) plain torch scatter"])
+            rows["mvpdata render_views"].append(timed(render_views, clouds, n))
+            rows["(a) plain torch scatter"].append(timed(plain_scatter, clouds_f, n))
+            rows["(b) open3d projection"].append(timed(open3d_projection, [(o3d_clouds, cams)], n))
+            rows[f"mvpdata, batches of {batch}"].append(timed(render_views, stacked, nb))
+            rows[f"(a) plain scatter, batches of {batch}"].append(timed(plain_scatter, stacked_f, nb))
         print(f"render: {n} clouds of 20000 points, 5 views at {S}x{S}, {torch.get_num_threads()} threads, median of {args.repeats}")
-        for name, vals in rows.items():
-            sps = np.median(vals)
-            print(f"  {name:<26} {sps:7.1f} samples/s  {sps * 20000 / 1e6:6.2f} M points/s  {sps / base:5.2f}x plain scatter")
+        for group, base_name in ((list(rows)[:3], "(a) plain torch scatter"), (list(rows)[3:], f"(a) plain scatter, batches of {batch}")):
+            base = np.median(rows[base_name])
+            for name in group:
+                sps = np.median(rows[name])
+                print(f"  {name:<34} {sps:7.1f} samples/s  {sps * 20000 / 1e6:6.2f} M points/s  {sps / base:5.2f}x {base_name}")
 
         # bytes on disk
         render_views_stage(tmp / "p.zarr", tmp / "v.zarr", params=ViewParams(renders=1), workers=2, progress=False)

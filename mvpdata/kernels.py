@@ -57,119 +57,247 @@ def interpolate(values, faces, fidx, bary, out):
                          + bary[i, 2] * values[faces[f, 2], c])
 
 
-@nb.njit(cache=True, nogil=True)
-def raster_rows(cube, rgb, axes, s, radius, k, w, row_lo, row_hi, loc_view, loc_lin, out, sums, counts,
-                cnt_buf, zb_buf, idx_buf, wt_buf):
-    """The numba rasteriser behind mvpdata.render.render_views, for image rows [row_lo, row_hi).
+# The rasteriser behind mvpdata.render.render_views on CPU, in three steps per cloud:
+#   prepare_points: world points to cube coordinates and colours in [0, 1], out-of-bounds dropped;
+#   depth_order: per view, the points in order of depth (a stable radix sort on the float bits);
+#   raster_sorted: per view and block of image rows, the points' discs in that order.
+# Because points arrive nearest first, each pixel's K nearest are simply the first K to arrive:
+# no per-pixel insertion, and the features are accumulated on arrival. A stable sort keeps equal
+# depths in cloud order, so ties go to the point that comes first, as in the torch path.
 
-    cube (N, 3) float32 in [-1, 1], rgb (N, 3) float32 in [0, 1], axes (V, 3, 2) int64 of
-    (axis, sign) for a, b and depth; loc_view (V,) and loc_lin (s,) the pixel-location values.
-    Writes channels 0-5 and 7-9 of out (V, 10, s, s) in those rows, channel 6 as the absolute
-    nearest depth (-1 where empty), and each view's depth sum and filled-pixel count into sums
-    and counts (V,): the caller subtracts the mean once all rows are done, so that threads can
-    share the rows of an image. cnt_buf (V, s, s) int32, zb_buf / wt_buf (V, s, s, k) float32 and
-    idx_buf (V, s, s, k) int32 are scratch space, passed in because allocating them per call costs
-    more than the work. Arithmetic is in float32, as in the torch path, so both keep the same
-    fragments; ties in depth go to the point that comes first."""
-    n_views = axes.shape[0]
+
+@nb.njit(cache=True, nogil=True)
+def prepare_points(xyz, rgb, center, scale, rgb_scale, feats):
+    """Cube coordinates and colours of the points inside the scene cube, in cloud order.
+
+    xyz (N, 3) metres, rgb (N, 3) any numeric type, center (3,) float32, scale and rgb_scale
+    float32 (cube units per metre; 1/255 for uint8 colours). Writes feats[:m] = (cube x, y, z,
+    r, g, b) float32 and returns m; NaN and points outside [-1, 1]^3 are dropped."""
+    m = 0
+    one = np.float32(1.0)
+    for i in range(xyz.shape[0]):
+        x = (np.float32(xyz[i, 0]) - center[0]) * scale
+        y = (np.float32(xyz[i, 1]) - center[1]) * scale
+        z = (np.float32(xyz[i, 2]) - center[2]) * scale
+        if not (abs(x) <= one and abs(y) <= one and abs(z) <= one):  # False for NaN too
+            continue
+        feats[m, 0] = x
+        feats[m, 1] = y
+        feats[m, 2] = z
+        feats[m, 3] = np.float32(rgb[i, 0]) * rgb_scale
+        feats[m, 4] = np.float32(rgb[i, 1]) * rgb_scale
+        feats[m, 5] = np.float32(rgb[i, 2]) * rgb_scale
+        m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
+def depth_order(feats, n, axes, v, s, prow, pcol, pdep, pidx, keys_a, keys_b, idx_a, idx_b):
+    """Sort the first n points of feats by their depth in view v (nearest first, stable).
+
+    axes (V, 3, 2) of (axis, sign) for a, b and depth. Writes row v of prow, pcol (fractional
+    pixel row and column), pdep (depth in [0, 2]) and pidx (index into feats), all (V, N).
+    keys_a, keys_b (N,) uint32 and idx_a, idx_b (N,) int32 are scratch. Depths are >= 0, so their
+    float32 bit patterns sort as the numbers do; an LSD radix sort on (bits - min) takes as few
+    passes of up to 13 bits as the spread of the bits needs (two for a typical scene)."""
+    half = np.float32(s / 2.0)
+    one = np.float32(1.0)
+    h = np.float32(0.5)
+    a_ax, a_sg = axes[v, 0, 0], np.float32(axes[v, 0, 1])
+    b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
+    d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])
+    fa = keys_a.view(np.float32)
+    for i in range(n):
+        fa[i] = one - d_sg * feats[i, d_ax]
+    lo = np.uint32(0xFFFFFFFF)
+    hi = np.uint32(0)
+    for i in range(n):
+        lo = min(lo, keys_a[i])
+        hi = max(hi, keys_a[i])
+    span = np.uint32(hi - lo) if n > 0 else np.uint32(0)
+    bits = 0
+    while bits < 32 and (span >> np.uint32(bits)) > 0:
+        bits += 1
+    passes = (bits + 12) // 13
+    digit = (bits + passes - 1) // passes if passes > 0 else 1
+    mask = np.uint32((1 << digit) - 1)
+    for i in range(n):
+        keys_a[i] = keys_a[i] - lo
+        idx_a[i] = i
+    hist = np.empty(1 << digit, np.int32)
+    src_k, src_i, dst_k, dst_i = keys_a, idx_a, keys_b, idx_b
+    for p in range(passes):
+        shift = np.uint32(digit * p)
+        hist[:] = 0
+        for i in range(n):
+            hist[(src_k[i] >> shift) & mask] += 1
+        total = 0
+        for b in range(hist.shape[0]):
+            c = hist[b]
+            hist[b] = total
+            total += c
+        for i in range(n):
+            key = src_k[i]
+            b = (key >> shift) & mask
+            j = hist[b]
+            hist[b] = j + 1
+            dst_k[j] = key
+            dst_i[j] = src_i[i]
+        src_k, src_i, dst_k, dst_i = dst_k, dst_i, src_k, src_i
+    pr, pc, pd, pi = prow[v], pcol[v], pdep[v], pidx[v]
+    for j in range(n):
+        i = src_i[j]
+        pi[j] = i
+        pr[j] = (one - b_sg * feats[i, b_ax]) * half - h
+        pc[j] = (one + a_sg * feats[i, a_ax]) * half - h
+        pd[j] = one - d_sg * feats[i, d_ax]
+
+
+@nb.njit(inline="always", nogil=True)
+def _splat(w, n, s, r2, k, row_lo, row_hi, pr, pc, pd, pi, featf, cntf, accf, fullf):
+    # Inlined twice by raster_sorted: once with w = 1 (the window at RVT's sizes), a constant that
+    # lets LLVM unroll the 3 x 3 loop, and once for any w.
+    one = np.float32(1.0)
+    h = np.float32(0.5)
+    sp = s + 2 * w + 1
+    ku = np.uint8(k)
+    cells = np.uint16((2 * w + 1) * (2 * w + 1))
+    for j in range(n):
+        rowf = pr[j]
+        r0 = int(rowf + h)  # nearest pixel; rowf, colf >= -0.5, so truncation is floor
+        if r0 + w < row_lo or r0 - w >= row_hi:
+            continue
+        colf = pc[j]
+        c0 = int(colf + h)
+        centre = np.uint64((r0 + w) * sp + c0 + w)
+        if fullf[centre] == cells:
+            continue  # every pixel of its window already holds K nearer points (half the points)
+        d = pd[j]
+        p = np.uint64(pi[j]) * np.uint64(6)
+        f0 = featf[p]
+        f1 = featf[p + np.uint64(1)]
+        f2 = featf[p + np.uint64(2)]
+        f3 = featf[p + np.uint64(3)]
+        f4 = featf[p + np.uint64(4)]
+        f5 = featf[p + np.uint64(5)]
+        for dr in range(-w, w + 1):
+            rr = r0 + dr
+            dy = np.float32(rr) - rowf
+            dy2 = dy * dy
+            row_ok = rr >= row_lo and rr < row_hi
+            base = (rr + w) * sp + c0 + w
+            for dc in range(-w, w + 1):
+                cc = c0 + dc
+                dx = np.float32(cc) - colf
+                d2 = dx * dx + dy2
+                if d2 >= r2 or not row_ok or cc < 0 or cc >= s:
+                    continue
+                pix = np.uint64(base + dc)  # unsigned: no negative-index wraparound checks
+                m = cntf[pix]
+                if m == ku:
+                    continue  # K nearer points already hold this pixel
+                ww = one - d2 / r2
+                q = pix * np.uint64(8)
+                if m == 0:
+                    accf[q] = ww
+                    accf[q + np.uint64(1)] = ww * f0
+                    accf[q + np.uint64(2)] = ww * f1
+                    accf[q + np.uint64(3)] = ww * f2
+                    accf[q + np.uint64(4)] = ww * f3
+                    accf[q + np.uint64(5)] = ww * f4
+                    accf[q + np.uint64(6)] = ww * f5
+                    accf[q + np.uint64(7)] = d
+                else:
+                    accf[q] += ww
+                    accf[q + np.uint64(1)] += ww * f0
+                    accf[q + np.uint64(2)] += ww * f1
+                    accf[q + np.uint64(3)] += ww * f2
+                    accf[q + np.uint64(4)] += ww * f3
+                    accf[q + np.uint64(5)] += ww * f4
+                    accf[q + np.uint64(6)] += ww * f5
+                cntf[pix] = m + np.uint8(1)
+                if m + 1 == k:  # this pixel is now full: tell the windows that contain it
+                    for er in range(-w, w + 1):
+                        for ec in range(-w, w + 1):
+                            fullf[np.uint64(base + dc + er * sp + ec)] += np.uint16(1)
+
+
+@nb.njit(cache=True, nogil=True)
+def raster_sorted(feats, n, prow, pcol, pdep, pidx, s, radius, k, w, row_lo, row_hi, loc_view, loc_lin,
+                  out, filled, sums, counts, cnt, acc, full, full_init):
+    """Rows [row_lo, row_hi) of every view, from points in depth order (see depth_order).
+
+    feats (N, 6) as from prepare_points; radius in NDC; k points per pixel (< 256); w the pixel
+    window's half-width (mvpdata.render.window). Writes out (V, 10, s, s) channels 0-5 and 7-9 and
+    channel 6 as the absolute nearest depth (-1 where empty), filled (V, s, s) bool, and each view's
+    depth sum and filled count over these rows into sums, counts (V,): the caller subtracts the
+    image mean once all rows are done (subtract_mean_depth), so threads can share an image's rows.
+    cnt (P, P) uint8, acc (P, P, 8) float32 and full (P, P) uint16 with P = s + 2w + 1 are scratch
+    (per thread); full_init (P, P) uint16 is window_full_init(s, w): per pixel, how many pixels of
+    its window lie outside the image (those count as full)."""
     half = np.float32(s / 2.0)
     r_px = np.float32(radius) * half
     r2 = r_px * r_px
     one = np.float32(1.0)
-    for v in range(n_views):
-        cnt = cnt_buf[v]
-        cnt[row_lo:row_hi] = 0
-        zb = zb_buf[v]
-        idx = idx_buf[v]
-        wt = wt_buf[v]
-        a_ax, a_sg = axes[v, 0, 0], np.float32(axes[v, 0, 1])
-        b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
-        d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])
-        for i in range(cube.shape[0]):
-            rowf = (one - b_sg * cube[i, b_ax]) * half - np.float32(0.5)
-            r0 = int(np.floor(rowf + np.float32(0.5)))
-            if r0 + w < row_lo or r0 - w >= row_hi:
-                continue
-            d = one - d_sg * cube[i, d_ax]
-            colf = (one + a_sg * cube[i, a_ax]) * half - np.float32(0.5)
-            c0 = int(np.floor(colf + np.float32(0.5)))
-            for rr in range(max(r0 - w, row_lo), min(r0 + w + 1, row_hi)):
-                dy = np.float32(rr) - rowf
-                for cc in range(max(c0 - w, 0), min(c0 + w + 1, s)):
-                    dx = np.float32(cc) - colf
-                    d2 = dx * dx + dy * dy
-                    if d2 >= r2:
-                        continue
-                    m = cnt[rr, cc]
-                    if m == k and d >= zb[rr, cc, k - 1]:
-                        continue
-                    j = m if m < k else k - 1
-                    while j > 0 and zb[rr, cc, j - 1] > d:
-                        zb[rr, cc, j] = zb[rr, cc, j - 1]
-                        idx[rr, cc, j] = idx[rr, cc, j - 1]
-                        wt[rr, cc, j] = wt[rr, cc, j - 1]
-                        j -= 1
-                    zb[rr, cc, j] = d
-                    idx[rr, cc, j] = i
-                    wt[rr, cc, j] = one - d2 / r2
-                    if m < k:
-                        cnt[rr, cc] = m + 1
+    cntf = cnt.ravel()
+    accf = acc.ravel()
+    featf = feats.ravel()
+    fullf = full.ravel()
+    for v in range(prow.shape[0]):
+        cnt[row_lo:row_hi + 2 * w + 1] = 0
+        # the rows of other threads never fill here: their windows are never skipped (safe)
+        full[row_lo:row_hi + 2 * w + 1] = full_init[row_lo:row_hi + 2 * w + 1]
+        if w == 1:
+            _splat(1, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
+        else:
+            _splat(w, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
         dsum = 0.0
         dcount = 0
+        lv = loc_view[v]
         for rr in range(row_lo, row_hi):
+            lr = loc_lin[rr]
+            o7, o8, o9 = out[v, 7, rr], out[v, 8, rr], out[v, 9, rr]
             for cc in range(s):
-                out[v, 7, rr, cc] = loc_view[v]
-                out[v, 8, rr, cc] = loc_lin[rr]
-                out[v, 9, rr, cc] = loc_lin[cc]
-                m = cnt[rr, cc]
-                if m == 0:
+                o7[cc] = lv
+                o8[cc] = lr
+                o9[cc] = loc_lin[cc]
+            for cc in range(s):
+                if cnt[rr + w, cc + w] == 0:
                     for c in range(6):
                         out[v, c, rr, cc] = 0.0
                     out[v, 6, rr, cc] = -1.0
+                    filled[v, rr, cc] = False
                     continue
-                wsum = np.float32(0.0)
-                acc0 = np.float32(0.0)
-                acc1 = np.float32(0.0)
-                acc2 = np.float32(0.0)
-                acc3 = np.float32(0.0)
-                acc4 = np.float32(0.0)
-                acc5 = np.float32(0.0)
-                for j in range(m):
-                    p = idx[rr, cc, j]
-                    ww = wt[rr, cc, j]
-                    wsum += ww
-                    acc0 += ww * cube[p, 0]
-                    acc1 += ww * cube[p, 1]
-                    acc2 += ww * cube[p, 2]
-                    acc3 += ww * rgb[p, 0]
-                    acc4 += ww * rgb[p, 1]
-                    acc5 += ww * rgb[p, 2]
-                out[v, 0, rr, cc] = acc0 / wsum
-                out[v, 1, rr, cc] = acc1 / wsum
-                out[v, 2, rr, cc] = acc2 / wsum
-                out[v, 3, rr, cc] = acc3 / wsum
-                out[v, 4, rr, cc] = acc4 / wsum
-                out[v, 5, rr, cc] = acc5 / wsum
-                out[v, 6, rr, cc] = zb[rr, cc, 0]
-                dsum += zb[rr, cc, 0]
+                q = np.uint64(((rr + w) * (s + 2 * w + 1) + cc + w) * 8)  # no array views here: they cost refcounts
+                inv = one / accf[q]
+                for c in range(6):
+                    out[v, c, rr, cc] = accf[q + np.uint64(c + 1)] * inv
+                depth = accf[q + np.uint64(7)]
+                out[v, 6, rr, cc] = depth
+                filled[v, rr, cc] = True
+                dsum += depth
                 dcount += 1
         sums[v] = dsum
         counts[v] = dcount
 
 
+def window_full_init(s: int, w: int) -> np.ndarray:
+    """(P, P) uint16, P = s + 2w + 1, for raster_sorted: per padded pixel, the number of pixels of
+    its (2w + 1)^2 window that lie outside the s x s image."""
+    p = s + 2 * w + 1
+    inside = np.zeros((p + 2 * w, p + 2 * w), np.int32)
+    inside[2 * w:2 * w + s, 2 * w:2 * w + s] = 1
+    win = np.lib.stride_tricks.sliding_window_view(inside, (2 * w + 1, 2 * w + 1)).sum(axis=(2, 3))
+    return ((2 * w + 1) ** 2 - win).astype(np.uint16)
+
+
 @nb.njit(cache=True, nogil=True)
-def subtract_mean_depth(out, sums, counts, means):
-    """Channel 6 of out (V, 10, s, s): absolute depth -> depth minus its image's mean (empty stays
-    -1). sums, counts (T, V) are the row blocks' partial sums; writes means (V,)."""
+def subtract_mean_depth(out, filled, row_lo, row_hi, means):
+    """Channel 6 of out (V, 10, s, s) in rows [row_lo, row_hi): absolute depth -> depth minus its
+    image's mean, means (V,), on filled pixels (empty ones stay -1)."""
     for v in range(out.shape[0]):
-        total = 0.0
-        n = 0
-        for t in range(sums.shape[0]):
-            total += sums[t, v]
-            n += counts[t, v]
-        mean = np.float32(total / n) if n > 0 else np.float32(0.0)
-        means[v] = mean
-        for rr in range(out.shape[2]):
+        mean = means[v]
+        for rr in range(row_lo, row_hi):
             for cc in range(out.shape[3]):
-                if out[v, 6, rr, cc] >= 0:  # filled (absolute depth >= 0); empty pixels hold -1
+                if filled[v, rr, cc]:
                     out[v, 6, rr, cc] = out[v, 6, rr, cc] - mean

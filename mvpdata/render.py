@@ -25,13 +25,14 @@ import functools
 import math
 import os
 import threading
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
-from mvpdata import contract
+from mvpdata import contract, kernels
 
 #: (V, 3, 2) int: per view, (axis, sign) of a, b and depth, as in contract.VIEW_AXES.
 _AXES = {name: np.array(contract.VIEW_AXES[name], dtype=np.int64) for name in contract.VIEWS}
@@ -179,61 +180,193 @@ def _threads() -> int:
     return 1 if os.getpid() != _IMPORT_PID else max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
 
 
-def _scratch(v: int, s: int, k: int) -> tuple[np.ndarray, ...]:
-    """Scratch buffers of the numba kernel, kept between calls (one set per calling thread)."""
-    key = (v, s, k)
-    if getattr(_LOCAL, "key", None) != key:
-        _LOCAL.key = key
-        _LOCAL.bufs = (np.zeros((v, s, s), np.int32), np.zeros((v, s, s, k), np.float32),
-                       np.zeros((v, s, s, k), np.int32), np.zeros((v, s, s, k), np.float32))
-    return _LOCAL.bufs
+_NP_DTYPES = {torch.float32: np.dtype(np.float32), torch.bool: np.dtype(np.bool_)}
+
+
+class _OutputPool:
+    """Recycles the memory of output tensors once nothing refers to them any more.
+
+    A fresh 10 MB block costs a sixth of a render (the kernel maps and zeroes every page on first
+    touch); a recycled one does not. The memory is handed out as a numpy array that only
+    torch.from_numpy wraps, so it comes back when the tensor's storage, and with it every view of
+    it, is gone. Thread-safe; keeps at most `max_bytes` idle."""
+
+    def __init__(self, max_bytes: int = 256 << 20):
+        self._idle: dict[int, list[np.ndarray]] = {}
+        self._idle_bytes = 0
+        self._max = max_bytes
+        self._lock = threading.Lock()
+
+    def tensor(self, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+        np_dtype = _NP_DTYPES[dtype]
+        nbytes = int(np.prod(shape)) * np_dtype.itemsize
+        with self._lock:
+            idle = self._idle.get(nbytes)
+            raw = idle.pop() if idle else None
+            if raw is not None:
+                self._idle_bytes -= nbytes
+        if raw is None:
+            raw = np.empty(nbytes, np.uint8)  # not zeroed: the kernels write every element
+        arr = raw.view(np_dtype).reshape(shape)  # no other numpy view of raw may exist: see above
+        weakref.finalize(arr, self._give_back, raw)
+        return torch.from_numpy(arr)
+
+    def _give_back(self, raw: np.ndarray) -> None:
+        with self._lock:
+            if self._idle_bytes + raw.nbytes <= self._max:
+                self._idle.setdefault(raw.nbytes, []).append(raw)
+                self._idle_bytes += raw.nbytes
+
+
+_OUTPUTS = _OutputPool()
+
+
+class _Scratch:
+    """Buffers of the numba kernels for clouds of up to `n` points (one set per calling thread;
+    allocating them per call costs more than the work)."""
+
+    def __init__(self, v: int, s: int, w: int, n: int):
+        self.key = (v, s, w)
+        self.n = n
+        p = s + 2 * w + 1
+        self.feats = np.empty((n, 6), np.float32)
+        self.prow = np.empty((v, n), np.float32)
+        self.pcol = np.empty((v, n), np.float32)
+        self.pdep = np.empty((v, n), np.float32)
+        self.pidx = np.empty((v, n), np.int32)
+        self.keys = (np.empty(n, np.uint32), np.empty(n, np.uint32), np.empty(n, np.int32), np.empty(n, np.int32))
+        self.cnt = np.zeros((p, p), np.uint8)
+        self.acc = np.zeros((p, p, 8), np.float32)
+        self.full = np.zeros((p, p), np.uint16)
+        self.full_init = kernels.window_full_init(s, w)
+
+
+def _scratch(v: int, s: int, w: int, n: int) -> _Scratch:
+    old = getattr(_LOCAL, "scratch", None)
+    if old is None or old.key != (v, s, w) or old.n < n:
+        _LOCAL.scratch = _Scratch(v, s, w, max(n, 1024, old.n if old is not None and old.key == (v, s, w) else 0))
+    return _LOCAL.scratch
 
 
 def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """numba kernel, the image rows split into blocks rendered by threads (the kernel drops the GIL)."""
+    """numba kernels (they drop the GIL). A batch of clouds is shared out between threads a cloud at
+    a time; a single cloud has its views' sorts and then its image rows shared between them."""
     global _POOL
-    from mvpdata import kernels
 
     pts = xyz.numpy() if isinstance(xyz, torch.Tensor) else np.asarray(xyz)
     col = rgb.numpy() if isinstance(rgb, torch.Tensor) else np.asarray(rgb)
     _check_shapes(pts.shape, col.shape)
+    if k > 255:
+        raise ValueError(f"points_per_pixel must be below 256, got {k}")
     single = pts.ndim == 2
     if single:
         pts, col = pts[None], col[None]
-    scale = np.float32(1 / 255) if col.dtype.kind in "ui" else np.float32(1)
-    loc_view, loc_lin = _location_values(tuple(views), s)
+    b = pts.shape[0]
     nv = len(axes)
-    out = torch.empty(pts.shape[0], nv, contract.NUM_CHANNELS, s, s, dtype=torch.float32)
-    means = torch.zeros(pts.shape[0], nv, dtype=torch.float32)
-    filled = torch.zeros(pts.shape[0], nv, s, s, dtype=torch.bool)
+    out = _OUTPUTS.tensor((b, nv, contract.NUM_CHANNELS, s, s), torch.float32)
+    means = torch.zeros(b, nv, dtype=torch.float32)
+    filled = _OUTPUTS.tensor((b, nv, s, s), torch.bool)
     out_np, means_np, filled_np = out.numpy(), means.numpy(), filled.numpy()
-    center = contract.SCENE_CENTER.astype(np.float32)
-    n_threads = _threads()
-    bounds = np.linspace(0, s, n_threads + 1).astype(int)
-    scratch = _scratch(nv, s, k)  # blocks of rows are disjoint: the threads share one set
-    w = window(s, radius)
+    job = _Job(axes, views, s, radius, k, col.dtype.kind in "ui")
+    n_threads = min(_threads(), max(nv, b))
     if n_threads > 1 and _POOL is None:
         _POOL = ThreadPoolExecutor(n_threads, thread_name_prefix="mvpdata-render")
-    for i in range(pts.shape[0]):
-        n = pts.shape[1] if lengths is None else int(lengths[i])
-        cube = (pts[i, :n].astype(np.float32, copy=False) - center) * np.float32(contract.CUBE_SCALE)
-        m = np.isfinite(cube).all(axis=1) & (np.abs(cube) <= 1.0).all(axis=1)
-        c = np.ascontiguousarray(cube[m])
-        f = np.ascontiguousarray(col[i, :n][m], dtype=np.float32) * scale
-        sums = np.zeros((n_threads, nv), np.float64)
-        counts = np.zeros((n_threads, nv), np.int64)
 
-        def block(t, c=c, f=f, sums=sums, counts=counts, o=out_np[i]):
-            kernels.raster_rows(c, f, axes, s, np.float32(radius), k, w, bounds[t], bounds[t + 1], loc_view, loc_lin,
-                                o, sums[t], counts[t], *scratch)
+    def cloud(i: int) -> None:
+        n_in = pts.shape[1] if lengths is None else int(lengths[i])
+        job.render(pts[i, :n_in], col[i, :n_in], out_np[i], filled_np[i], means_np[i])
 
-        if n_threads > 1:
-            list(_POOL.map(block, range(n_threads)))
-        else:
-            block(0)
-        filled_np[i] = out_np[i, :, contract.CH_DEPTH] >= 0  # absolute depth here, -1 where empty
-        kernels.subtract_mean_depth(out_np[i], sums, counts, means_np[i])
+    if n_threads == 1:
+        for i in range(b):
+            cloud(i)
+    elif b >= n_threads:
+        list(_POOL.map(cloud, range(b)))
+    else:
+        for i in range(b):
+            n_in = pts.shape[1] if lengths is None else int(lengths[i])
+            job.render_shared(pts[i, :n_in], col[i, :n_in], out_np[i], filled_np[i], means_np[i], n_threads)
     return (out[0], means[0], filled[0]) if single else (out, means, filled)
+
+
+class _Job:
+    """The settings of one render_views call, and the kernel calls for one cloud."""
+
+    def __init__(self, axes, views, s, radius, k, integer_rgb: bool):
+        self.axes, self.s, self.k = axes, s, k
+        self.radius = np.float32(radius)
+        self.w = window(s, radius)
+        self.rgb_scale = np.float32(1 / 255) if integer_rgb else np.float32(1)
+        self.loc_view, self.loc_lin = _location_values(tuple(views), s)
+        self.center = contract.SCENE_CENTER.astype(np.float32)
+        self.cube_scale = np.float32(contract.CUBE_SCALE)
+
+    def _prepare(self, xyz, rgb) -> tuple[_Scratch, int]:
+        scr = _scratch(len(self.axes), self.s, self.w, xyz.shape[0])
+        return scr, kernels.prepare_points(xyz, rgb, self.center, self.cube_scale, self.rgb_scale, scr.feats)
+
+    def _sort(self, scr: _Scratch, n: int, v: int, keys) -> None:
+        kernels.depth_order(scr.feats, n, self.axes, v, self.s, scr.prow, scr.pcol, scr.pdep, scr.pidx, *keys)
+
+    def _raster(self, scr: _Scratch, n: int, lo: int, hi: int, out, filled, sums, counts, own: _Scratch) -> None:
+        kernels.raster_sorted(scr.feats, n, scr.prow, scr.pcol, scr.pdep, scr.pidx, self.s, self.radius, self.k,
+                              self.w, lo, hi, self.loc_view, self.loc_lin, out, filled, sums, counts,
+                              own.cnt, own.acc, own.full, own.full_init)
+
+    def render(self, xyz, rgb, out, filled, means) -> None:
+        """One cloud on the calling thread, into out (V, 10, s, s), filled (V, s, s), means (V,)."""
+        nv = len(self.axes)
+        scr, n = self._prepare(xyz, rgb)
+        for v in range(nv):
+            self._sort(scr, n, v, scr.keys)
+        sums, counts = np.zeros(nv, np.float64), np.zeros(nv, np.int64)
+        self._raster(scr, n, 0, self.s, out, filled, sums, counts, scr)
+        means[:] = _means(sums[None], counts[None])
+        kernels.subtract_mean_depth(out, filled, 0, self.s, means)
+
+    def render_shared(self, xyz, rgb, out, filled, means, n_threads: int) -> None:
+        """One cloud on n_threads threads: each sorts some views, waits for all sorts, rasters its
+        block of rows of every view, waits for every block's depth sums, subtracts the means."""
+        nv = len(self.axes)
+        scr, n = self._prepare(xyz, rgb)
+        bounds = np.linspace(0, self.s, n_threads + 1).astype(int)
+        sums, counts = np.zeros((n_threads, nv), np.float64), np.zeros((n_threads, nv), np.int64)
+        barrier = threading.Barrier(n_threads)
+
+        def part(t: int) -> None:
+            try:
+                own = scr if t == 0 else _scratch(nv, self.s, self.w, n)  # its own sort keys and pixel state
+                for v in range(t, nv, n_threads):
+                    self._sort(scr, n, v, own.keys)
+                barrier.wait()
+                lo, hi = bounds[t], bounds[t + 1]
+                self._raster(scr, n, lo, hi, out, filled, sums[t], counts[t], own)
+                if barrier.wait() == 0:
+                    means[:] = _means(sums, counts)
+                barrier.wait()
+                kernels.subtract_mean_depth(out, filled, lo, hi, means)
+            except BaseException:
+                barrier.abort()  # the other threads stop waiting
+                raise
+
+        # the calling thread takes part 0; pool threads take the rest
+        futures = [_POOL.submit(part, t) for t in range(1, n_threads)]
+        err = None
+        try:
+            part(0)
+        except BaseException as e:
+            err = e
+        for fut in futures:
+            e = fut.exception()
+            if e is not None and (err is None or isinstance(err, threading.BrokenBarrierError)):
+                err = e
+        if err is not None:
+            raise err
+
+
+def _means(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(V,) float32 mean depth of each image from the row blocks' sums and counts (T, V); 0 if empty."""
+    total, n = sums.sum(0), counts.sum(0)
+    return np.where(n > 0, total / np.maximum(n, 1), 0.0).astype(np.float32)
 
 
 def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
@@ -284,7 +417,7 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     zbuf = torch.full((npix,), -1.0, device=device)
     zbuf[key[near]] = frag_d[near]
     filled = wsum > 0
-    acc = torch.where(filled[:, None], acc / wsum.clamp_min(1e-12)[:, None], torch.zeros((), device=device))
+    acc = torch.where(filled[:, None], acc * (1.0 / wsum.clamp_min(1e-12))[:, None], torch.zeros((), device=device))
     zimg = zbuf.view(b, v, s * s)
     has = zimg >= 0
     mean = (zimg * has).sum(-1) / has.sum(-1).clamp_min(1)

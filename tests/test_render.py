@@ -134,3 +134,32 @@ def test_the_filled_mask_covers_pixels_far_nearer_than_the_mean():
         r, c = int(np.floor(row + 0.5)), int(np.floor(col + 0.5))
         assert filled[0, r, c] and out[0, 6, r, c] < -1
         assert torch.equal(filled, out[:, 3] > 0)  # every filled pixel has colour here
+
+
+def test_output_memory_is_recycled_only_when_no_view_is_left():
+    import gc
+
+    from mvpdata.render import _OutputPool
+
+    pool = _OutputPool()
+    t = pool.tensor((4, 5), torch.float32)
+    view = t[1:]
+    as_numpy = view.numpy()
+    del t
+    gc.collect()
+    assert pool._idle_bytes == 0  # views still use the memory
+    del view, as_numpy
+    gc.collect()
+    assert pool._idle_bytes == 80
+    again = pool.tensor((20,), torch.float32)  # same size: the block is handed out again
+    assert pool._idle_bytes == 0 and again.shape == (20,)
+
+
+def test_repeated_renders_do_not_share_output_memory():
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform(-0.3, 0.3, (2000, 3)).astype(np.float32) + contract.SCENE_CENTER.astype(np.float32)
+    rgb = rng.integers(0, 256, (2000, 3), dtype=np.uint8)
+    first = render_views(xyz, rgb)
+    kept = first.clone()
+    second = render_views(xyz[::-1].copy(), rgb)  # a live result is never overwritten by the next
+    assert torch.equal(first, kept) and first.data_ptr() != second.data_ptr()
