@@ -269,9 +269,9 @@ def raster_sorted(feats, n, prow, pcol, pdep, pidx, s, radius, k, w, row_lo, row
                     filled[v, rr, cc] = False
                     continue
                 q = np.uint64(((rr + w) * (s + 2 * w + 1) + cc + w) * 8)  # no array views here: they cost refcounts
-                inv = one / accf[q]
+                wsum = accf[q]
                 for c in range(6):
-                    out[v, c, rr, cc] = accf[q + np.uint64(c + 1)] * inv
+                    out[v, c, rr, cc] = accf[q + np.uint64(c + 1)] / wsum
                 depth = accf[q + np.uint64(7)]
                 out[v, 6, rr, cc] = depth
                 filled[v, rr, cc] = True

@@ -417,7 +417,7 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     zbuf = torch.full((npix,), -1.0, device=device)
     zbuf[key[near]] = frag_d[near]
     filled = wsum > 0
-    acc = torch.where(filled[:, None], acc * (1.0 / wsum.clamp_min(1e-12))[:, None], torch.zeros((), device=device))
+    acc = torch.where(filled[:, None], acc / wsum.clamp_min(1e-12)[:, None], torch.zeros((), device=device))
     zimg = zbuf.view(b, v, s * s)
     has = zimg >= 0
     mean = (zimg * has).sum(-1) / has.sum(-1).clamp_min(1)
