@@ -122,8 +122,48 @@ def test_robot_scenes_render_where_they_are(demos, tmp_path):
     assert (got - ref).abs().max() < 2 ** -8
 
 
-@pytest.mark.parametrize("name,seed,variation", [("close_jar", 11, 3), ("meat_off_grill", 12, 0), ("meat_off_grill", 13, 1)])
+@pytest.mark.parametrize("name,seed,variation", [
+    ("close_jar", 11, 3), ("meat_off_grill", 12, 0), ("meat_off_grill", 13, 1), ("light_bulb_in", 14, 5),
+    ("insert_onto_square_peg", 15, 2), ("put_item_in_drawer", 16, 2)])
 def test_pick_and_place_experts(name, seed, variation):
     res = run_episode(get_task(name), seed, variation, render=False)
     assert res.success, (res.instruction, res.error)
     assert len(res.keyframes) >= 4  # approach, grasp, place, release at least
+
+
+@pytest.mark.parametrize("name,seed,variation", [("open_drawer", 21, 0), ("open_drawer", 22, 2), ("turn_tap", 23, 0),
+                                                 ("turn_tap", 24, 1), ("slide_block_to_color_target", 25, 3)])
+def test_articulated_and_pushing_experts(name, seed, variation):
+    """The state the success check reads really changes: a drawer slides out, a lever turns, a block moves."""
+    import pybullet as p
+
+    from mvpdata.sim.scene import make_scene
+
+    task = get_task(name)
+    res = run_episode(task, seed, variation, render=False)
+    assert res.success, (res.instruction, res.error)
+    scene = make_scene()  # the same set-up, untouched, is not a success
+    try:
+        ep = task.setup(scene, np.random.default_rng(seed), variation)
+        for _ in range(20):
+            p.stepSimulation(physicsClientId=scene.client)
+        assert not task.success(scene, ep)
+    finally:
+        scene.close()
+
+
+def test_ten_tasks_with_instructions_per_variation():
+    from mvpdata.sim.scene import make_scene
+    from mvpdata.sim.tasks import TASKS
+
+    assert len(TASKS) >= 10
+    for name in TASKS:
+        task = get_task(name)
+        texts = set()
+        for v in range(min(task.n_variations, 2)):
+            scene = make_scene()
+            try:
+                texts.add(task.setup(scene, np.random.default_rng(0), v).instruction)
+            finally:
+                scene.close()
+        assert len(texts) == min(task.n_variations, 2), (name, texts)  # variations differ in what they ask

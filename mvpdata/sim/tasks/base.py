@@ -65,6 +65,77 @@ def add_box(scene: Scene, half_extents, pos, rgba, *, mass: float = 0.1, yaw: fl
     return body
 
 
+def _shape_arrays(scene: Scene, parts) -> tuple[int, int]:
+    """Collision and visual shapes of a compound of boxes: parts = [(half_extents, offset, rgba)]
+    with offsets in the body frame (metres); a fourth item False makes a box visual only."""
+    import pybullet as p
+
+    cid = scene.client
+    solid = [pt for pt in parts if len(pt) < 4 or pt[3]]
+    col = -1
+    if solid:
+        col = p.createCollisionShapeArray([p.GEOM_BOX] * len(solid), halfExtents=[pt[0] for pt in solid],
+                                          collisionFramePositions=[pt[1] for pt in solid], physicsClientId=cid)
+    vis = p.createVisualShapeArray([p.GEOM_BOX] * len(parts), halfExtents=[pt[0] for pt in parts],
+                                   visualFramePositions=[pt[1] for pt in parts], rgbaColors=[pt[2] for pt in parts],
+                                   physicsClientId=cid)
+    return col, vis
+
+
+def add_compound(scene: Scene, parts, pos, *, mass: float = 0.0, yaw: float = 0.0, friction: float = 1.0,
+                 links: list[dict] | None = None) -> int:
+    """A body made of boxes: parts = [(half_extents, offset, rgba)], optionally with links, each a
+    dict of parts, mass, offset (of its joint from the base, in the base frame), joint
+    ("prismatic" or "revolute"), axis (in the base frame), lower, upper (joint limits) and
+    friction_force (N or N m held against motion, as a joint's friction)."""
+    import pybullet as p
+
+    cid = scene.client
+    col, vis = _shape_arrays(scene, parts)
+    links = links or []
+    shapes = [_shape_arrays(scene, ln["parts"]) for ln in links]
+    kinds = {"prismatic": p.JOINT_PRISMATIC, "revolute": p.JOINT_REVOLUTE}
+    body = p.createMultiBody(
+        mass, col, vis, basePosition=pos, baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+        linkMasses=[ln["mass"] for ln in links], linkCollisionShapeIndices=[c for c, _ in shapes],
+        linkVisualShapeIndices=[v for _, v in shapes], linkPositions=[ln["offset"] for ln in links],
+        linkOrientations=[(0, 0, 0, 1)] * len(links), linkInertialFramePositions=[(0, 0, 0)] * len(links),
+        linkInertialFrameOrientations=[(0, 0, 0, 1)] * len(links), linkParentIndices=[0] * len(links),
+        linkJointTypes=[kinds[ln["joint"]] for ln in links], linkJointAxis=[ln["axis"] for ln in links],
+        physicsClientId=cid)
+    p.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=cid)
+    for j, ln in enumerate(links):
+        p.changeDynamics(body, j, jointLowerLimit=ln["lower"], jointUpperLimit=ln["upper"], lateralFriction=friction,
+                         physicsClientId=cid)
+        # joint friction: a velocity motor holding zero velocity with a small force
+        p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, targetVelocity=0.0, force=ln.get("friction_force", 1.0),
+                                physicsClientId=cid)
+    return body
+
+
+def add_marker(scene: Scene, half_extents, pos, rgba, *, yaw: float = 0.0) -> int:
+    """A visual-only box (no collision): a target area drawn on the table."""
+    import pybullet as p
+
+    cid = scene.client
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half_extents, rgbaColor=rgba, physicsClientId=cid)
+    return p.createMultiBody(0, -1, vis, basePosition=pos, baseOrientation=p.getQuaternionFromEuler((0, 0, yaw)),
+                             physicsClientId=cid)
+
+
+def body_pose(scene: Scene, body: int) -> tuple[np.ndarray, float]:
+    """A body's base position (3,) and yaw (rad)."""
+    import pybullet as p
+
+    pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+    return np.asarray(pos), float(p.getEulerFromQuaternion(orn)[2])
+
+
+def rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
 def free_spots(rng: np.random.Generator, n: int, *, x=(0.0, 0.45), y=(-0.3, 0.3), min_dist: float = 0.1) -> np.ndarray:
     """n table-top (x, y) positions at least min_dist apart (rejection sampling)."""
     out: list[np.ndarray] = []
@@ -79,6 +150,12 @@ def free_spots(rng: np.random.Generator, n: int, *, x=(0.0, 0.45), y=(-0.3, 0.3)
 
 def table_z(height: float) -> float:
     return TABLE_TOP_Z + height
+
+
+def symmetric_yaw(yaw: float) -> float:
+    """The same two-finger grasp turned by a half turn if that keeps the wrist nearer its middle:
+    yaw wrapped into [-pi/2, pi/2)."""
+    return float((yaw + np.pi / 2) % np.pi - np.pi / 2)
 
 
 def down_quat(yaw: float) -> tuple:
