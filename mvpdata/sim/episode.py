@@ -65,9 +65,9 @@ def _restore(scene: Scene, bodies: list[int], snap: list, robot_q: np.ndarray) -
 
 
 def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10,
-                image_size: int = cameras.IMAGE_SIZE, render: bool = True) -> EpisodeResult:
+                image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly") -> EpisodeResult:
     """One seeded episode of task at variation, the expert acting; cameras rendered afterwards."""
-    scene = make_scene()
+    scene = make_scene(robot_visuals=robot_visuals)
     try:
         rng = np.random.default_rng(seed)
         ep = task.setup(scene, rng, variation)

@@ -39,10 +39,22 @@ class Scene:
         p.disconnect(self.client)
 
 
-def make_scene(*, table_rgba=(0.62, 0.5, 0.38, 1.0), time_step: float = 1 / 240) -> Scene:
-    """A headless (DIRECT) pybullet world with the plane, the table and the Panda at rest."""
+def make_scene(*, table_rgba=(0.62, 0.5, 0.38, 1.0), time_step: float = 1 / 240, robot_visuals: str = "lowpoly") -> Scene:
+    """A headless (DIRECT) pybullet world with the plane, the table and the Panda at rest.
+
+    robot_visuals: "lowpoly" (mvpdata.sim.assets: the same robot with decimated visual meshes,
+    four-camera frames 2.5x faster) or "full" (pybullet_data's meshes as they are)."""
     import pybullet as p
     import pybullet_data
+
+    if robot_visuals == "lowpoly":
+        from mvpdata.sim.assets import panda_urdf
+
+        robot_file = panda_urdf()
+    elif robot_visuals == "full":
+        robot_file = "franka_panda/panda.urdf"
+    else:
+        raise ValueError(f"robot_visuals must be 'lowpoly' or 'full', not {robot_visuals!r}")
 
     cid = p.connect(p.DIRECT)
     p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
@@ -52,7 +64,7 @@ def make_scene(*, table_rgba=(0.62, 0.5, 0.38, 1.0), time_step: float = 1 / 240)
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=TABLE_HALF_EXTENTS, physicsClientId=cid)
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=TABLE_HALF_EXTENTS, rgbaColor=table_rgba, physicsClientId=cid)
     table = p.createMultiBody(0, col, vis, basePosition=(*TABLE_CENTER_XY, TABLE_TOP_Z / 2), physicsClientId=cid)
-    robot = p.loadURDF("franka_panda/panda.urdf", basePosition=ROBOT_BASE, useFixedBase=True,
+    robot = p.loadURDF(robot_file, basePosition=ROBOT_BASE, useFixedBase=True,
                        flags=p.URDF_USE_SELF_COLLISION, physicsClientId=cid)
     for j, q in zip(ARM_JOINTS + FINGER_JOINTS, REST_JOINTS):
         p.resetJointState(robot, j, q, physicsClientId=cid)

@@ -36,6 +36,7 @@ class DemoParams:
     camera_every: int = 10
     max_retries: int = 5
     image_size: int = 128
+    robot_visuals: str = "lowpoly"
 
 
 def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
@@ -55,7 +56,8 @@ def _collect(unit: tuple) -> dict:
     errors = []
     for attempt in range(p.max_retries + 1):
         seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
-        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size)
+        res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size,
+                          robot_visuals=p.robot_visuals)
         if res.success:
             break
         errors.append(res.error or "the expert did not succeed")
