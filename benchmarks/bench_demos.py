@@ -1,5 +1,6 @@
 """collect-demos: expert success over 100 seeded episodes per task, demos per minute on 2 cores,
-and where the time goes (simulation, rendering, writing). Run:
+and where the time goes (simulation, rendering, writing); first, side by side, the four cameras
+of one frame with the low-poly Panda against pybullet_data's full meshes. Run:
 
     python benchmarks/bench_demos.py [--episodes 100] [--tasks all]
 """
@@ -24,6 +25,20 @@ def main() -> None:
     from mvpdata.stages.collect_demos import DemoParams, collect_demos, episode_seed
 
     names = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")
+    from mvpdata.sim import cameras
+    from mvpdata.sim.scene import make_scene
+
+    rates = {}
+    for visuals in ("full", "lowpoly", "full", "lowpoly"):
+        scene = make_scene(robot_visuals=visuals)
+        cameras.render_all(scene)
+        t = time.perf_counter()
+        for _ in range(20):
+            cameras.render_all(scene)
+        rates.setdefault(visuals, []).append((time.perf_counter() - t) / 20)
+        scene.close()
+    full, low = min(rates["full"]), min(rates["lowpoly"])
+    print(f"four 128 x 128 cameras a frame: full meshes {full * 1e3:.0f} ms, low-poly {low * 1e3:.0f} ms: {full / low:.2f}x faster")
     for name in names:
         task = get_task(name)
         # expert success on first attempts (no retries), simulation only

@@ -164,10 +164,16 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, ov
 @click.option("--split", default="train", show_default=True, help="train or test: derives other episode seeds.")
 @click.option("--camera-every", default=10, show_default=True, help="Render the cameras every Nth frame (and at keyframes).")
 @click.option("--max-retries", default=5, show_default=True, help="Retries of a failed expert episode, with the next seed.")
+@click.option("--perturb", default=None,
+              help="A COLOSSEUM factor (mo_color, ro_color, mo_texture, ro_texture, mo_size, ro_size, light_color, "
+                   "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
+@click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default="lowpoly", show_default=True,
+              help="The Panda's visual meshes in camera images: decimated (2.5x faster frames) or pybullet_data's.")
 @click.option("--workers", default=1, show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, workers, overwrite, quiet):
+def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, workers,
+                      overwrite, quiet):
     """Collect seeded expert demonstrations in pybullet into a demos store.
 
     The same command regenerates the same bytes, for any worker count."""
@@ -176,7 +182,8 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 
     try:
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
-        params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries)
+        params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
+                            perturb=perturb, robot_visuals=robot_visuals)
         man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
@@ -235,7 +242,9 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="PNG file to write.")
 @click.option("--episode", default=None, type=int, help="Demos store: the episode to show (cameras at each keyframe).")
 @click.option("--scale", default=1, show_default=True, help="Enlarge each pixel this many times.")
-def preview(store, index, out, scale, episode):
+@click.option("--gif", "gif", default=None, type=click.Path(path_type=Path),
+              help="Demos store: also write an animated GIF of the episode's camera frames here.")
+def preview(store, index, out, scale, episode, gif):
     """Write a PNG grid of a sample's views (RGB and depth per view).
 
     A views store shows its stored sample; a point store renders object --index on the fly."""
@@ -257,6 +266,10 @@ def preview(store, index, out, scale, episode):
             from mvpdata.preview import save_episode_png
 
             save_episode_png(store, index if episode is None else episode, out)
+            if gif is not None:
+                from mvpdata.preview import save_episode_gif
+
+                save_episode_gif(store, index if episode is None else episode, gif)
         elif kind == contract.POINTS_SCHEMA:
             from mvpdata.render import render_views
             from mvpdata.store import open_points

@@ -98,3 +98,44 @@ def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     img.save(out)
     return out
+
+
+def save_episode_gif(store: str | Path, episode: int, out: str | Path, *, fps: int = 10) -> Path:
+    """An animated GIF of a demos-store episode: every recorded camera frame, the four cameras side
+    by side, keyframes marked with a magenta border."""
+    import json
+
+    import zarr
+    from PIL import Image, ImageDraw
+
+    from mvpdata.store.common import read_strings
+
+    root = zarr.open_group(str(store), mode="r")
+    metas = [json.loads(m) for m in read_strings(root["episodes"])]
+    if not 0 <= episode < len(metas):
+        raise IndexError(f"episode {episode} out of range for {len(metas)} episodes")
+    c0 = int(root["cam_ends"][episode - 1]) if episode else 0
+    c1 = int(root["cam_ends"][episode])
+    if c1 == c0:
+        raise ValueError(f"episode {episode} has no camera frames (a failed episode keeps none)")
+    k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
+    keyframes = set(root["keyframe"][k0:int(root["keyframe_ends"][episode])].tolist())
+    cam_frame = root["cam_frame"][c0:c1]
+    rgb = root["rgb"][c0:c1]  # (C, V, H, W, 3)
+    meta = metas[episode]
+    frames = []
+    for c in range(len(rgb)):
+        strip = np.concatenate(list(rgb[c]), axis=1)
+        img = Image.new("RGB", (strip.shape[1], strip.shape[0] + 14), (255, 255, 255))
+        img.paste(Image.fromarray(strip), (0, 14))
+        draw = ImageDraw.Draw(img)
+        key = int(cam_frame[c]) in keyframes
+        draw.text((2, 1), f"{meta['task']}: {meta['instruction']}  frame {int(cam_frame[c])}{'  keyframe' if key else ''}",
+                  fill=(0, 0, 0))
+        if key:
+            draw.rectangle([0, 14, strip.shape[1] - 1, strip.shape[0] + 13], outline=(255, 0, 255), width=2)
+        frames.append(img.convert("P", palette=Image.ADAPTIVE))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    return out

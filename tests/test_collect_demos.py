@@ -71,6 +71,14 @@ def test_cli_and_preview(demos, tmp_path):
     from PIL import Image
 
     assert Image.open(tmp_path / "ep.png").size[0] > 4 * 128
+    res = CliRunner().invoke(main, ["preview", str(out), "--episode", "0", "--out", str(tmp_path / "e0.png"),
+                                    "--gif", str(tmp_path / "e0.gif")])
+    assert res.exit_code == 0, res.output
+    gif = Image.open(tmp_path / "e0.gif")
+    import zarr
+
+    n_cam = int(zarr.open_group(str(out), mode="r")["cam_ends"][0])
+    assert gif.n_frames == n_cam and gif.size[0] == 4 * 128
     res = CliRunner().invoke(main, ["collect-demos", "--tasks", "no_such_task", "--out", str(tmp_path / "x.zarr")])
     assert res.exit_code == 1 and "unknown task" in res.output
 
@@ -167,3 +175,40 @@ def test_ten_tasks_with_instructions_per_variation():
             finally:
                 scene.close()
         assert len(texts) == min(task.n_variations, 2), (name, texts)  # variations differ in what they ask
+
+
+def test_perturbations_change_only_their_factor_and_are_stored(tmp_path):
+    """A perturbed episode is the unperturbed scene with the factor changed: same objects, same
+    poses, the expert still succeeds; the images differ; the values are in the episode record."""
+    task = get_task("close_jar")
+    base = run_episode(task, 31, 2, camera_every=1000)
+    assert base.perturbation is None
+    for factor in ("table_color", "mo_size", "camera_pose", "distractor"):
+        res = run_episode(task, 31, 2, camera_every=1000, perturb=factor)
+        assert res.success, (factor, res.error)
+        assert res.perturbation["factor"] == factor and factor in res.perturbation["values"]
+        assert not np.array_equal(res.cams["rgb"][0], base.cams["rgb"][0]), factor
+        if factor in ("table_color", "camera_pose"):  # nothing in the physics changed
+            assert np.allclose(res.frames["joints"], base.frames["joints"], atol=1e-6), factor
+    again = run_episode(task, 31, 2, camera_every=1000, perturb="all_mixed")
+    twice = run_episode(task, 31, 2, camera_every=1000, perturb="all_mixed")
+    assert again.perturbation == twice.perturbation and np.array_equal(again.cams["rgb"], twice.cams["rgb"])
+
+
+def test_a_factor_that_does_not_apply_is_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="does not apply to stack_blocks"):
+        collect_demos(["stack_blocks"], tmp_path / "x.zarr", params=DemoParams(episodes=1, perturb="mo_color"),
+                      progress=False)
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        collect_demos(["close_jar"], tmp_path / "y.zarr", params=DemoParams(episodes=1, perturb="mo_colour"),
+                      progress=False)
+    assert not (tmp_path / "x.zarr").exists()
+
+
+def test_the_stage_records_the_perturbation(tmp_path):
+    out = tmp_path / "p.zarr"
+    collect_demos(["close_jar"], out, params=DemoParams(episodes=1, camera_every=1000, perturb="light_color"),
+                  progress=False)
+    meta = open_demos(out).episodes[0]
+    assert meta["perturbation"]["factor"] == "light_color"
+    assert len(meta["perturbation"]["values"]["light_color"]["rgb"]) == 3

@@ -73,16 +73,19 @@ def camera_pose(scene: Scene, name: str, offset: np.ndarray | None = None) -> tu
     return pose, fov
 
 
-def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_SIZE) -> CameraFrame:
-    """Render one camera (pose camera-to-world, OpenCV axes) with pybullet's TinyRenderer."""
+def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_SIZE, light_color=None) -> CameraFrame:
+    """Render one camera (pose camera-to-world, OpenCV axes) with pybullet's TinyRenderer.
+
+    light_color: the light's RGB in [0, 1] (pybullet's default: white)."""
     import pybullet as p
 
     eye = pose[:3, 3]
     forward, down = pose[:3, 2], pose[:3, 1]
     view = p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), (-down).tolist())
     proj = p.computeProjectionMatrixFOV(fov, 1.0, NEAR, FAR)
+    extra = {} if light_color is None else {"lightColor": list(light_color)}
     _, _, rgba, zbuf, _ = p.getCameraImage(size, size, view, proj, renderer=p.ER_TINY_RENDERER,
-                                           physicsClientId=scene.client)
+                                           flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=scene.client, **extra)
     rgb = np.asarray(rgba, np.uint8).reshape(size, size, 4)[:, :, :3]
     zbuf = np.asarray(zbuf, np.float64).reshape(size, size)
     depth = (FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)).astype(np.float32)
@@ -100,9 +103,16 @@ def unproject(depth: np.ndarray, k: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
 
 
-def render_all(scene: Scene, names=CAMERAS, size: int = IMAGE_SIZE, offsets: dict | None = None) -> dict[str, CameraFrame]:
+def render_all(scene: Scene, names=CAMERAS, size: int = IMAGE_SIZE, offsets: dict | None = None,
+               light_color=None) -> dict[str, CameraFrame]:
+    """Every named camera now. offsets: {name: (4, 4)} perturbations of fixed cameras (in the
+    camera's frame); light_color: see render_camera. Both default to the scene's render_options
+    (set by a perturbation), if any."""
+    opts = getattr(scene, "render_options", None) or {}
+    offsets = offsets if offsets is not None else opts.get("offsets")
+    light_color = light_color if light_color is not None else opts.get("light_color")
     out = {}
     for name in names:
         pose, fov = camera_pose(scene, name, (offsets or {}).get(name))
-        out[name] = render_camera(scene, pose, fov, size)
+        out[name] = render_camera(scene, pose, fov, size, light_color=light_color)
     return out

@@ -31,6 +31,7 @@ class EpisodeResult:
     variation: int
     success: bool
     error: str | None = None
+    perturbation: dict | None = None  # {"factor": name, "values": {factor: drawn values}}
 
 
 def _bodies(scene: Scene) -> list[int]:
@@ -65,12 +66,25 @@ def _restore(scene: Scene, bodies: list[int], snap: list, robot_q: np.ndarray) -
 
 
 def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10,
-                image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly") -> EpisodeResult:
-    """One seeded episode of task at variation, the expert acting; cameras rendered afterwards."""
+                image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly",
+                perturb: str | None = None) -> EpisodeResult:
+    """One seeded episode of task at variation, the expert acting; cameras rendered afterwards.
+
+    perturb: a COLOSSEUM factor or all_mixed (mvpdata.sim.perturb), drawn from its own generator
+    seeded by `seed`, so the scene is otherwise the unperturbed episode's."""
+    from mvpdata.sim import perturb as perturbations
+
     scene = make_scene(robot_visuals=robot_visuals)
     try:
         rng = np.random.default_rng(seed)
+        values: dict = {}
+        if perturb is not None:
+            prng = np.random.default_rng([seed, 0x50455254])
+            values = perturbations.sample(perturbations.factors_for(task, perturb), prng)
+            scene.scales = perturbations.scales(values)
         ep = task.setup(scene, rng, variation)
+        if perturb is not None:
+            perturbations.apply(scene, task, ep, values, prng)
         import pybullet as p
 
         for _ in range(20):  # let objects settle
@@ -119,6 +133,7 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
                     cams["rgb"][c, k], cams["depth"][c, k] = fr.rgb, fr.depth
                     cams["intrinsics"][c, k], cams["extrinsics"][c, k] = fr.intrinsics, fr.extrinsics
         return EpisodeResult(frames=frames, camera_frames=chosen, cams=cams, keyframes=kf, instruction=ep.instruction,
-                             variation=variation, success=bool(success), error=error)
+                             variation=variation, success=bool(success), error=error,
+                             perturbation=None if perturb is None else {"factor": perturb, "values": values})
     finally:
         scene.close()

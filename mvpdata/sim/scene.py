@@ -32,6 +32,8 @@ class Scene:
     plane: int
     bodies: dict = field(default_factory=dict)
     gripper_open: bool = True  # the last gripper command (the fingers' width cannot tell: a grasp stops them)
+    scales: dict = field(default_factory=lambda: {"mo": 1.0, "ro": 1.0})  # size perturbations, for set-up
+    render_options: dict = field(default_factory=dict)  # camera offsets, light colour (perturbations)
 
     def close(self) -> None:
         import pybullet as p

@@ -37,6 +37,7 @@ class DemoParams:
     max_retries: int = 5
     image_size: int = 128
     robot_visuals: str = "lowpoly"
+    perturb: str | None = None  # a COLOSSEUM factor, or all_mixed (mvpdata.sim.perturb)
 
 
 def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
@@ -57,7 +58,7 @@ def _collect(unit: tuple) -> dict:
     for attempt in range(p.max_retries + 1):
         seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
         res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size,
-                          robot_visuals=p.robot_visuals)
+                          robot_visuals=p.robot_visuals, perturb=p.perturb)
         if res.success:
             break
         errors.append(res.error or "the expert did not succeed")
@@ -72,7 +73,7 @@ def _collect(unit: tuple) -> dict:
         np.savez(fh, **arrays)
     os.replace(tmp, Path(staging) / f"{uid:06d}.npz")
     meta = {"task": task_name, "variation": variation, "index": index, "seed": seed, "instruction": res.instruction,
-            "success": res.success, "retries": attempt, "split": p.split, "perturbation": None,
+            "success": res.success, "retries": attempt, "split": p.split, "perturbation": res.perturbation,
             "n_frames": int(len(res.frames["joints"])), "n_camera_frames": int(len(res.camera_frames)),
             "n_keyframes": int(len(res.keyframes))}
     if not res.success:
@@ -88,9 +89,14 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     from mvpdata.sim import cameras
     from mvpdata.sim.tasks import get_task
 
+    from mvpdata.sim import perturb as perturbations
+
     out = Path(out)
+    factor = perturbations.parse(params.perturb)
     for t in tasks:
-        get_task(t)  # unknown names fail here, before any work
+        task = get_task(t)  # unknown names fail here, before any work
+        if factor is not None:
+            perturbations.factors_for(task, factor)  # so does a factor that does not apply
     units = [(u, t, i) for u, (t, i) in enumerate((t, i) for t in tasks for i in range(params.episodes))]
     pdict = asdict(params)
     identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}

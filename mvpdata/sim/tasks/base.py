@@ -33,10 +33,19 @@ class Episode:
 
 
 class Task:
-    """Base class. name: RLBench's task name; n_variations: how many variations it has."""
+    """Base class. name: RLBench's task name; n_variations: how many variations it has.
+
+    For COLOSSEUM's perturbations (mvpdata.sim.perturb): manipulated and receivers name the
+    episode's bodies that are the manipulated (MO) and receiving (RO) objects, colour_cues those
+    whose colour the instruction names, scalable the roles ("mo", "ro") whose size set-up reads
+    from scene.scales (and the expert copes with)."""
 
     name: str = ""
     n_variations: int = 1
+    manipulated: tuple[str, ...] = ()
+    receivers: tuple[str, ...] = ()
+    colour_cues: tuple[str, ...] = ()
+    scalable: tuple[str, ...] = ()
 
     def setup(self, scene: Scene, rng: np.random.Generator, variation: int) -> Episode:
         raise NotImplementedError

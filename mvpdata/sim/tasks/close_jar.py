@@ -8,7 +8,7 @@ from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, free_spots, pick_and_place
 
 JAR_R, JAR_H = 0.035, 0.08
-LID_R, LID_H = 0.04, 0.02
+LID_R, LID_H = 0.03, 0.02  # at most 7.5 cm across when scaled by 1.25: the open gripper spans 8
 
 
 def add_cylinder(scene, radius, height, pos, rgba, mass):
@@ -25,16 +25,20 @@ def add_cylinder(scene, radius, height, pos, rgba, mass):
 class CloseJar(Task):
     name = "close_jar"
     n_variations = 20
+    manipulated, receivers, colour_cues = ("lid",), ("jars",), ("jars",)
+    scalable = ("mo", "ro")
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]
         other = COLOUR_NAMES[(variation + 7) % len(COLOUR_NAMES)]
         spots = free_spots(rng, 3, x=(0.0, 0.4), y=(-0.28, 0.28), min_dist=0.14)
-        jars = [add_cylinder(scene, JAR_R, JAR_H, (x, y, TABLE_TOP_Z + JAR_H / 2), (*COLOURS[c], 1.0), 0.0)
+        jar_r, jar_h = JAR_R * scene.scales["ro"], JAR_H * scene.scales["ro"]
+        lid_r, lid_h = LID_R * scene.scales["mo"], LID_H * scene.scales["mo"]
+        jars = [add_cylinder(scene, jar_r, jar_h, (x, y, TABLE_TOP_Z + jar_h / 2), (*COLOURS[c], 1.0), 0.0)
                 for (x, y), c in zip(spots[:2], (colour, other))]
-        lid = add_cylinder(scene, LID_R, LID_H, (spots[2][0], spots[2][1], TABLE_TOP_Z + LID_H / 2), (0.6, 0.6, 0.6, 1.0), 0.05)
+        lid = add_cylinder(scene, lid_r, lid_h, (spots[2][0], spots[2][1], TABLE_TOP_Z + lid_h / 2), (0.6, 0.6, 0.6, 1.0), 0.05)
         ep = Episode(variation=variation, instruction=f"close the {colour} jar",
-                     bodies={"jars": jars, "lid": lid}, info={"colour": colour})
+                     bodies={"jars": jars, "lid": lid}, info={"colour": colour, "jar_h": jar_h, "lid_h": lid_h})
         scene.bodies.update(ep.bodies)
         return ep
 
@@ -44,7 +48,7 @@ class CloseJar(Task):
         cid = scene.client
         lid, _ = p.getBasePositionAndOrientation(ep.bodies["lid"], physicsClientId=cid)
         jar, _ = p.getBasePositionAndOrientation(ep.bodies["jars"][0], physicsClientId=cid)
-        return pick_and_place(lid, 0.0, (jar[0], jar[1], TABLE_TOP_Z + JAR_H + LID_H / 2 + 0.005))
+        return pick_and_place(lid, 0.0, (jar[0], jar[1], TABLE_TOP_Z + ep.info["jar_h"] + ep.info["lid_h"] / 2 + 0.005))
 
     def success(self, scene, ep):
         import pybullet as p
@@ -52,4 +56,4 @@ class CloseJar(Task):
         cid = scene.client
         lid, _ = p.getBasePositionAndOrientation(ep.bodies["lid"], physicsClientId=cid)
         jar, _ = p.getBasePositionAndOrientation(ep.bodies["jars"][0], physicsClientId=cid)
-        return bool(np.hypot(lid[0] - jar[0], lid[1] - jar[1]) < 0.015 and lid[2] > TABLE_TOP_Z + JAR_H)
+        return bool(np.hypot(lid[0] - jar[0], lid[1] - jar[1]) < 0.015 and lid[2] > TABLE_TOP_Z + ep.info["jar_h"])

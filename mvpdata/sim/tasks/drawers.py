@@ -82,6 +82,7 @@ def drawer_opening(scene, cabinet: int, level: int) -> float:
 class OpenDrawer(Task):
     name = "open_drawer"
     n_variations = 3
+    manipulated = ("cabinet",)
 
     def setup(self, scene, rng, variation):
         cabinet, _ = make_cabinet(scene, rng)
@@ -104,6 +105,7 @@ ITEM = 0.02  # half size of the item, a cube
 class PutItemInDrawer(Task):
     name = "put_item_in_drawer"
     n_variations = 3
+    manipulated, receivers = ("item",), ("cabinet",)
 
     def setup(self, scene, rng, variation):
         cabinet, yaw = make_cabinet(scene, rng)

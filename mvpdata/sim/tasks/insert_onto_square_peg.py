@@ -25,6 +25,7 @@ def ring_parts(rgba):
 class InsertOntoSquarePeg(Task):
     name = "insert_onto_square_peg"
     n_variations = 20
+    manipulated, receivers, colour_cues = ("ring",), ("base",), ("base",)
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]

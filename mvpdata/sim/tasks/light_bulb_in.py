@@ -33,6 +33,7 @@ def add_bulb(scene, pos, rgb) -> int:
 class LightBulbIn(Task):
     name = "light_bulb_in"
     n_variations = 20
+    manipulated, receivers, colour_cues = ("bulbs",), ("lamp",), ("bulbs",)
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]

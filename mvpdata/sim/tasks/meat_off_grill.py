@@ -14,6 +14,7 @@ MEAT = {"chicken": ((0.02, 0.035, 0.015), (0.9, 0.75, 0.45, 1.0)), "steak": ((0.
 class MeatOffGrill(Task):
     name = "meat_off_grill"
     n_variations = 2
+    manipulated, receivers, colour_cues = ("meat",), ("grill",), ()
 
     def setup(self, scene, rng, variation):
         gx, gy = rng.uniform(0.15, 0.3), rng.uniform(-0.15, 0.15)

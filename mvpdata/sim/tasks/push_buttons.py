@@ -36,6 +36,7 @@ def make_button(scene: Scene, xy, rgb) -> int:
 class PushButtons(Task):
     name = "push_buttons"
     n_variations = 50  # RLBench: colour sequences of 1 to 3 buttons
+    manipulated, receivers, colour_cues = ("buttons",), (), ("buttons",)
 
     def setup(self, scene, rng, variation):
         import pybullet as p

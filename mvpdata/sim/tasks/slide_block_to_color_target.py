@@ -18,6 +18,8 @@ PUSHER = 0.028  # from the gripper centre to the block centre minus BLOCK at the
 class SlideBlockToColorTarget(Task):
     name = "slide_block_to_color_target"
     n_variations = 4
+    manipulated, receivers, colour_cues = ("block",), ("targets",), ("targets",)
+    scalable = ("mo", "ro")
 
     def setup(self, scene, rng, variation):
         names = list(TARGETS)
@@ -30,14 +32,17 @@ class SlideBlockToColorTarget(Task):
             ang = turn + k * np.pi / 2
             u = np.array([np.cos(ang), np.sin(ang)])
             cx, cy = np.array([bx, by]) + DISTANCE * u
-            markers.append(add_marker(scene, (TARGET_HALF, TARGET_HALF, 0.0005), (cx, cy, TABLE_TOP_Z + 0.0005),
+            th = TARGET_HALF * scene.scales["ro"]
+            markers.append(add_marker(scene, (th, th, 0.0005), (cx, cy, TABLE_TOP_Z + 0.0005),
                                       (*TARGETS[names[c]], 1.0), yaw=ang))
             dirs[names[c]] = (float(ang), (float(cx), float(cy)))
-        block = add_box(scene, (BLOCK,) * 3, (bx, by, TABLE_TOP_Z + BLOCK), (0.9, 0.1, 0.1, 1.0), mass=0.1,
+        half = BLOCK * scene.scales["mo"]
+        block = add_box(scene, (half,) * 3, (bx, by, TABLE_TOP_Z + half), (0.9, 0.1, 0.1, 1.0), mass=0.1,
                         yaw=turn, friction=0.4)
         ep = Episode(variation=variation, instruction=f"slide the block to {colour} target",
                      bodies={"block": block, "targets": markers},
-                     info={"colour": colour, "angle": dirs[colour][0], "target": dirs[colour][1]})
+                     info={"colour": colour, "angle": dirs[colour][0], "target": dirs[colour][1], "half": half,
+                           "target_half": TARGET_HALF * scene.scales["ro"]})
         scene.bodies.update(ep.bodies)
         return ep
 
@@ -48,8 +53,9 @@ class SlideBlockToColorTarget(Task):
         goal = np.asarray(ep.info["target"])
         z = TABLE_TOP_Z + 0.02
         q = down_quat(symmetric_yaw(ang + np.pi / 2))  # fingers across the push direction: a flat pusher
-        start = pos[:2] - (BLOCK + PUSHER + 0.03) * u
-        end = goal - (BLOCK + PUSHER) * u
+        half = ep.info["half"]
+        start = pos[:2] - (half + PUSHER + 0.03) * u
+        end = goal - (half + PUSHER) * u
         acts = [((start[0], start[1], z + 0.12), q, False, False), ((start[0], start[1], z), q, False, False)]
         # push in short straight steps: each move is interpolated in joint space
         for t in (0.25, 0.5, 0.75, 1.0):
@@ -61,4 +67,4 @@ class SlideBlockToColorTarget(Task):
     def success(self, scene, ep):
         pos, _ = body_pose(scene, ep.bodies["block"])
         tx, ty = ep.info["target"]
-        return bool(np.hypot(pos[0] - tx, pos[1] - ty) < TARGET_HALF and pos[2] < TABLE_TOP_Z + 2 * BLOCK)
+        return bool(np.hypot(pos[0] - tx, pos[1] - ty) < ep.info["target_half"] and pos[2] < TABLE_TOP_Z + 3 * ep.info["half"])

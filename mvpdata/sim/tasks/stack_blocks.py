@@ -15,21 +15,24 @@ PLATFORM_HALF = (0.05, 0.05, 0.003)
 class StackBlocks(Task):
     name = "stack_blocks"
     n_variations = 60  # 20 colours x (2, 3, 4 blocks)
+    manipulated, receivers, colour_cues = ("blocks", "distractors"), ("platform",), ("blocks", "distractors")
+    scalable = ("mo", "ro")
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[(variation // 3) % len(COLOUR_NAMES)]
         count = 2 + variation % 3
         other = COLOUR_NAMES[(variation // 3 + 10) % len(COLOUR_NAMES)]
         spots = free_spots(rng, 7, x=(0.0, 0.4), y=(-0.28, 0.28), min_dist=0.09)
-        platform = add_box(scene, PLATFORM_HALF, (spots[0][0], spots[0][1], TABLE_TOP_Z + PLATFORM_HALF[2]),
-                           (0.0, 0.6, 0.0, 1.0), mass=0.0)
-        blocks = [add_box(scene, (HALF,) * 3, (x, y, TABLE_TOP_Z + HALF), (*COLOURS[colour], 1.0), mass=0.05,
+        half = HALF * scene.scales["mo"]
+        plat = (PLATFORM_HALF[0] * scene.scales["ro"], PLATFORM_HALF[1] * scene.scales["ro"], PLATFORM_HALF[2])
+        platform = add_box(scene, plat, (spots[0][0], spots[0][1], TABLE_TOP_Z + plat[2]), (0.0, 0.6, 0.0, 1.0), mass=0.0)
+        blocks = [add_box(scene, (half,) * 3, (x, y, TABLE_TOP_Z + half), (*COLOURS[colour], 1.0), mass=0.05,
                           yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[1:5]]
-        distractors = [add_box(scene, (HALF,) * 3, (x, y, TABLE_TOP_Z + HALF), (*COLOURS[other], 1.0), mass=0.05,
+        distractors = [add_box(scene, (half,) * 3, (x, y, TABLE_TOP_Z + half), (*COLOURS[other], 1.0), mass=0.05,
                                yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[5:7]]
         ep = Episode(variation=variation, instruction=f"stack {count} {colour} blocks",
                      bodies={"platform": platform, "blocks": blocks, "distractors": distractors},
-                     info={"count": count, "colour": colour})
+                     info={"count": count, "colour": colour, "half": half})
         scene.bodies.update(ep.bodies)
         return ep
 
@@ -43,7 +46,7 @@ class StackBlocks(Task):
         for level, block in enumerate(ep.bodies["blocks"][: ep.info["count"]]):
             pos, orn = p.getBasePositionAndOrientation(block, physicsClientId=cid)
             yaw = p.getEulerFromQuaternion(orn)[2]
-            place_z = base_z + (2 * level + 1) * HALF + 0.005
+            place_z = base_z + (2 * level + 1) * ep.info["half"] + 0.005
             actions += pick_and_place(pos, yaw, (target[0], target[1], place_z))
         return actions
 

@@ -21,6 +21,7 @@ METAL, RED, BLUE = (0.75, 0.75, 0.78, 1.0), (0.8, 0.1, 0.1, 1.0), (0.1, 0.2, 0.8
 class TurnTap(Task):
     name = "turn_tap"
     n_variations = 2
+    manipulated, receivers, colour_cues = ("tap",), (), ()
 
     def setup(self, scene, rng, variation):
         x, y = rng.uniform(0.3, 0.42), rng.uniform(-0.15, 0.15)
