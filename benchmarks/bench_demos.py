@@ -3,6 +3,10 @@ and where the time goes (simulation, rendering, writing); first, side by side, t
 of one frame with the low-poly Panda against pybullet_data's full meshes. Run:
 
     python benchmarks/bench_demos.py [--episodes 100] [--tasks all]
+    python benchmarks/bench_demos.py --episodes 25 --perturb all_mixed   # expert success only
+
+With --perturb, only the expert's success under that COLOSSEUM factor is measured (simulation
+only; factors that do not apply to a task are reported as such).
 """
 
 from __future__ import annotations
@@ -19,12 +23,27 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--tasks", default="all")
+    ap.add_argument("--perturb", default=None)
     args = ap.parse_args()
     from mvpdata.sim.episode import run_episode
     from mvpdata.sim.tasks import TASKS, get_task
     from mvpdata.stages.collect_demos import DemoParams, collect_demos, episode_seed
 
     names = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")
+    if args.perturb:
+        from mvpdata.sim import perturb
+
+        for name in names:
+            task = get_task(name)
+            try:
+                perturb.factors_for(task, args.perturb)
+            except ValueError as exc:
+                print(f"{name}: {exc}")
+                continue
+            ok = sum(run_episode(task, episode_seed(0, "test", name, i % task.n_variations, i, 0), i % task.n_variations,
+                                 render=False, perturb=args.perturb).success for i in range(args.episodes))
+            print(f"{name}: expert success under {args.perturb}: {ok}/{args.episodes}")
+        return
     from mvpdata.sim import cameras
     from mvpdata.sim.scene import make_scene
 
