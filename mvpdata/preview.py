@@ -46,13 +46,11 @@ def save_views_png(views, names, out: str | Path, *, title: str = "", scale: int
     return out
 
 
-def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
-    """A demos-store episode: a row per keyframe of the four cameras, and the keyframe path drawn
-    over the front camera of the first row."""
+def _episode_slices(store, episode: int):
+    """(root, meta, camera-frame slice, keyframe slice) of one demos-store episode."""
     import json
 
     import zarr
-    from PIL import Image, ImageDraw
 
     from mvpdata.store.common import read_strings
 
@@ -61,19 +59,26 @@ def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
     if not 0 <= episode < len(metas):
         raise IndexError(f"episode {episode} out of range for {len(metas)} episodes")
     c0 = int(root["cam_ends"][episode - 1]) if episode else 0
-    c1 = int(root["cam_ends"][episode])
     k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
-    k1 = int(root["keyframe_ends"][episode])
-    cam_frame = root["cam_frame"][c0:c1]
-    kf = root["keyframe"][k0:k1]
-    actions = root["action"][k0:k1]
+    return root, metas[episode], slice(c0, int(root["cam_ends"][episode])), slice(k0, int(root["keyframe_ends"][episode]))
+
+
+def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
+    """A demos-store episode: a row per keyframe of the four cameras, and the keyframe path drawn
+    over the front camera of the first row."""
+    from PIL import Image, ImageDraw
+
+    root, meta, cams, kfs = _episode_slices(store, episode)
+    c0 = cams.start
+    cam_frame = root["cam_frame"][cams]
+    kf = root["keyframe"][kfs]
+    actions = root["action"][kfs]
     rows = [int(np.searchsorted(cam_frame, f)) for f in kf if f in set(cam_frame.tolist())]
     names = root.attrs["cameras"]
     s = int(root.attrs["image_size"])
     pad, top = 4, 16
     img = Image.new("RGB", (len(names) * (s + pad) + pad, top + max(1, len(rows)) * (s + top) + pad), (255, 255, 255))
     draw = ImageDraw.Draw(img)
-    meta = metas[episode]
     draw.text((pad, 2), f"{meta['task']} #{meta['index']}: {meta['instruction']} ({'success' if meta['success'] else 'failed'})",
               fill=(0, 0, 0))
     for r, row in enumerate(rows):
@@ -103,26 +108,14 @@ def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
 def save_episode_gif(store: str | Path, episode: int, out: str | Path, *, fps: int = 10) -> Path:
     """An animated GIF of a demos-store episode: every recorded camera frame, the four cameras side
     by side, keyframes marked with a magenta border."""
-    import json
-
-    import zarr
     from PIL import Image, ImageDraw
 
-    from mvpdata.store.common import read_strings
-
-    root = zarr.open_group(str(store), mode="r")
-    metas = [json.loads(m) for m in read_strings(root["episodes"])]
-    if not 0 <= episode < len(metas):
-        raise IndexError(f"episode {episode} out of range for {len(metas)} episodes")
-    c0 = int(root["cam_ends"][episode - 1]) if episode else 0
-    c1 = int(root["cam_ends"][episode])
-    if c1 == c0:
+    root, meta, cams, kfs = _episode_slices(store, episode)
+    if cams.stop == cams.start:
         raise ValueError(f"episode {episode} has no camera frames (a failed episode keeps none)")
-    k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
-    keyframes = set(root["keyframe"][k0:int(root["keyframe_ends"][episode])].tolist())
-    cam_frame = root["cam_frame"][c0:c1]
-    rgb = root["rgb"][c0:c1]  # (C, V, H, W, 3)
-    meta = metas[episode]
+    keyframes = set(root["keyframe"][kfs].tolist())
+    cam_frame = root["cam_frame"][cams]
+    rgb = root["rgb"][cams]  # (C, V, H, W, 3)
     frames = []
     for c in range(len(rgb)):
         strip = np.concatenate(list(rgb[c]), axis=1)
