@@ -212,3 +212,47 @@ def test_the_stage_records_the_perturbation(tmp_path):
     meta = open_demos(out).episodes[0]
     assert meta["perturbation"]["factor"] == "light_color"
     assert len(meta["perturbation"]["values"]["light_color"]["rgb"]) == 3
+
+
+def test_kill_minus_nine_then_resume_gives_the_same_bytes(demos, tmp_path):
+    """A collect-demos killed mid-run keeps its finished episodes; the rerun finishes the rest and
+    the store equals one made in a single run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mvpdata import contract
+
+    ref, man = demos  # push_buttons, 3 episodes, camera every 25 frames
+    out = tmp_path / "killed.zarr"
+    args = ["collect-demos", "--tasks", "push_buttons", "--episodes", "3", "--camera-every", "25", "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "mvpdata.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    staged = out / "_staging"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (staged.is_dir() and len(list(staged.glob("0*.npz"))) >= 1):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / contract.MANIFEST_NAME).exists(), "finished before the kill"
+    res = CliRunner().invoke(main, args + ["--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()} == \
+        {k: v["sha256"] for k, v in man["outputs"].items()}
+    assert verify(out) == []
+
+
+@pytest.mark.parametrize("name", ["stack_blocks", "slide_block_to_color_target", "meat_off_grill", "light_bulb_in"])
+def test_size_perturbations_the_experts_adapt_to(name):
+    from mvpdata.sim import perturb
+
+    task = get_task(name)
+    assert set(task.scalable) == {"mo", "ro"}
+    for factor in ("mo_size", "ro_size"):
+        res = run_episode(task, 41, 1, render=False, perturb=factor)
+        scale = res.perturbation["values"][factor]["scale"]
+        assert 0.75 <= scale <= 1.25 and scale != 1.0
+        assert res.success, (name, factor, scale, res.error)
+    with pytest.raises(ValueError, match="cannot adapt"):
+        perturb.factors_for(get_task("turn_tap"), "mo_size")

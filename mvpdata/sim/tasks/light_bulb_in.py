@@ -15,15 +15,21 @@ LAMP_HALF = (0.045, 0.045, 0.05)  # the lamp's body
 COLLAR = 0.018  # the socket's inner half width
 
 
-def add_bulb(scene, pos, rgb) -> int:
+def grip_height(scale: float = 1.0) -> float:
+    """The glass's centre above the bulb's bottom."""
+    return (BASE_H + BULB_R * 0.8) * scale
+
+
+def add_bulb(scene, pos, rgb, scale: float = 1.0) -> int:
     import pybullet as p
 
     cid = scene.client
-    col = p.createCollisionShapeArray([p.GEOM_CYLINDER, p.GEOM_SPHERE], radii=[BASE_R, BULB_R], lengths=[BASE_H, 0],
-                                      collisionFramePositions=[(0, 0, BASE_H / 2), (0, 0, BASE_H + BULB_R * 0.8)],
+    r, br, bh = BULB_R * scale, min(BASE_R * scale, COLLAR - 0.003), BASE_H * scale  # the base always fits the socket
+    col = p.createCollisionShapeArray([p.GEOM_CYLINDER, p.GEOM_SPHERE], radii=[br, r], lengths=[bh, 0],
+                                      collisionFramePositions=[(0, 0, bh / 2), (0, 0, grip_height(scale))],
                                       physicsClientId=cid)
-    vis = p.createVisualShapeArray([p.GEOM_CYLINDER, p.GEOM_SPHERE], radii=[BASE_R, BULB_R], lengths=[BASE_H, 0],
-                                   visualFramePositions=[(0, 0, BASE_H / 2), (0, 0, BASE_H + BULB_R * 0.8)],
+    vis = p.createVisualShapeArray([p.GEOM_CYLINDER, p.GEOM_SPHERE], radii=[br, r], lengths=[bh, 0],
+                                   visualFramePositions=[(0, 0, bh / 2), (0, 0, grip_height(scale))],
                                    rgbaColors=[(0.7, 0.7, 0.7, 1), (*rgb, 1)], physicsClientId=cid)
     body = p.createMultiBody(0.04, col, vis, basePosition=pos, physicsClientId=cid)
     p.changeDynamics(body, -1, lateralFriction=1.2, rollingFriction=0.001, physicsClientId=cid)
@@ -34,28 +40,32 @@ class LightBulbIn(Task):
     name = "light_bulb_in"
     n_variations = 20
     manipulated, receivers, colour_cues = ("bulbs",), ("lamp",), ("bulbs",)
+    scalable = ("mo", "ro")  # the socket keeps its size: every bulb's base fits it
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]
         other = COLOUR_NAMES[(variation + 9) % len(COLOUR_NAMES)]
         spots = free_spots(rng, 3, x=(0.02, 0.4), y=(-0.28, 0.28), min_dist=0.15)
-        top = TABLE_TOP_Z + 2 * LAMP_HALF[2]
-        collar = [((0.004, COLLAR + 0.008, 0.008), (sx * (COLLAR + 0.004), 0, LAMP_HALF[2] + 0.008), (0.3, 0.3, 0.3, 1))
+        half = tuple(h * scene.scales["ro"] for h in LAMP_HALF)
+        top = TABLE_TOP_Z + 2 * half[2]
+        collar = [((0.004, COLLAR + 0.008, 0.008), (sx * (COLLAR + 0.004), 0, half[2] + 0.008), (0.3, 0.3, 0.3, 1))
                   for sx in (-1, 1)]
-        collar += [((COLLAR + 0.008, 0.004, 0.008), (0, sy * (COLLAR + 0.004), LAMP_HALF[2] + 0.008), (0.3, 0.3, 0.3, 1))
+        collar += [((COLLAR + 0.008, 0.004, 0.008), (0, sy * (COLLAR + 0.004), half[2] + 0.008), (0.3, 0.3, 0.3, 1))
                    for sy in (-1, 1)]
-        lamp = add_compound(scene, [(LAMP_HALF, (0, 0, 0), (0.85, 0.85, 0.8, 1))] + collar,
-                            (spots[0][0], spots[0][1], TABLE_TOP_Z + LAMP_HALF[2]), yaw=float(rng.uniform(-0.5, 0.5)))
-        bulbs = [add_bulb(scene, (x, y, TABLE_TOP_Z), COLOURS[c]) for (x, y), c in zip(spots[1:], (colour, other))]
+        lamp = add_compound(scene, [(half, (0, 0, 0), (0.85, 0.85, 0.8, 1))] + collar,
+                            (spots[0][0], spots[0][1], TABLE_TOP_Z + half[2]), yaw=float(rng.uniform(-0.5, 0.5)))
+        bulbs = [add_bulb(scene, (x, y, TABLE_TOP_Z), COLOURS[c], scene.scales["mo"])
+                 for (x, y), c in zip(spots[1:], (colour, other))]
         ep = Episode(variation=variation, instruction=f"screw in the {colour} light bulb",
-                     bodies={"lamp": lamp, "bulbs": bulbs}, info={"colour": colour, "lamp_top": top})
+                     bodies={"lamp": lamp, "bulbs": bulbs},
+                     info={"colour": colour, "lamp_top": top, "grip_h": grip_height(scene.scales["mo"])})
         scene.bodies.update(ep.bodies)
         return ep
 
     def expert(self, scene, ep):
         bulb, _ = body_pose(scene, ep.bodies["bulbs"][0])
         lamp, _ = body_pose(scene, ep.bodies["lamp"])
-        grip_h = BASE_H + BULB_R * 0.8  # the glass's centre above the bulb's bottom
+        grip_h = ep.info["grip_h"]
         grasp = (bulb[0], bulb[1], bulb[2] + grip_h)
         place = (lamp[0], lamp[1], ep.info["lamp_top"] + grip_h + 0.01)
         return pick_and_place(grasp, 0.0, place, lift=0.25)

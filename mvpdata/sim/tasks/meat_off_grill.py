@@ -15,15 +15,18 @@ class MeatOffGrill(Task):
     name = "meat_off_grill"
     n_variations = 2
     manipulated, receivers, colour_cues = ("meat",), ("grill",), ()
+    scalable = ("mo", "ro")
 
     def setup(self, scene, rng, variation):
         gx, gy = rng.uniform(0.15, 0.3), rng.uniform(-0.15, 0.15)
-        grill = add_box(scene, GRILL_HALF, (gx, gy, TABLE_TOP_Z + GRILL_HALF[2]), (0.15, 0.15, 0.15, 1.0), mass=0.0)
-        top = TABLE_TOP_Z + 2 * GRILL_HALF[2]
+        grill_half = tuple(h * scene.scales["ro"] for h in GRILL_HALF)
+        grill = add_box(scene, grill_half, (gx, gy, TABLE_TOP_Z + grill_half[2]), (0.15, 0.15, 0.15, 1.0), mass=0.0)
+        top = TABLE_TOP_Z + 2 * grill_half[2]
         names = list(MEAT)
         pieces = {}
         for k, name in enumerate(names):
             half, rgba = MEAT[name]
+            half = tuple(h * scene.scales["mo"] for h in half)
             y = gy + (-0.05 if k == 0 else 0.05)
             pieces[name] = add_box(scene, half, (gx, y, top + half[2]), rgba, mass=0.05,
                                    yaw=float(rng.uniform(-0.3, 0.3)))
@@ -31,7 +34,9 @@ class MeatOffGrill(Task):
         side = 1.0 if gy < 0 else -1.0  # put it down on the table beside the grill, the roomier side
         ep = Episode(variation=variation, instruction=f"take the {target} off the grill",
                      bodies={"grill": grill, "meat": [pieces[n] for n in names]},
-                     info={"target": target, "index": names.index(target), "drop": (gx, gy + side * 0.22)})
+                     info={"target": target, "index": names.index(target), "top": top,
+                           "half": [h * scene.scales["mo"] for h in MEAT[target][0]],
+                           "drop": (gx, gy + side * (grill_half[1] + 0.1))})
         scene.bodies.update(ep.bodies)
         return ep
 
@@ -44,7 +49,7 @@ class MeatOffGrill(Task):
         body = ep.bodies["meat"][ep.info["index"]]
         pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         yaw = p.getEulerFromQuaternion(orn)[2] + np.pi / 2  # close across the piece's short side
-        half = MEAT[ep.info["target"]][0]
+        half = ep.info["half"]
         drop = ep.info["drop"]
         return pick_and_place(pos, yaw, (drop[0], drop[1], TABLE_TOP_Z + half[2] + 0.005), lift=0.2)
 
@@ -55,5 +60,5 @@ class MeatOffGrill(Task):
         pos, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][ep.info["index"]], physicsClientId=cid)
         other, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][1 - ep.info["index"]], physicsClientId=cid)
         on_table = pos[2] < TABLE_TOP_Z + 0.03
-        other_stays = other[2] > TABLE_TOP_Z + 2 * GRILL_HALF[2]
+        other_stays = other[2] > ep.info["top"]
         return bool(on_table and other_stays)
