@@ -284,7 +284,8 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.T
     else:
         for i in range(b):
             n_in = pts.shape[1] if lengths is None else int(lengths[i])
-            job.render_shared(pts[i, :n_in], col[i, :n_in], out_np[i], filled_np[i], means_np[i], n_threads)
+            split = job.render_views_split if nv >= n_threads else job.render_shared
+            split(pts[i, :n_in], col[i, :n_in], out_np[i], filled_np[i], means_np[i], n_threads)
     return (out[0], means[0], filled[0]) if single else (out, means, filled)
 
 
@@ -322,6 +323,38 @@ class _Job:
         self._raster(scr, n, 0, self.s, out, filled, sums, counts, scr)
         means[:] = _means(sums[None], counts[None])
         kernels.subtract_mean_depth(out, filled, 0, self.s, means)
+
+    def render_views_split(self, xyz, rgb, out, filled, means, n_threads: int) -> None:
+        """One cloud on n_threads threads, each rendering whole views (sort, raster, mean): no
+        waiting between threads, no point scanned twice; the calling thread takes the first share."""
+        nv = len(self.axes)
+        scr, n = self._prepare(xyz, rgb)
+        shares = [c for c in np.array_split(np.arange(nv), n_threads) if len(c)]
+
+        def part(views: np.ndarray) -> None:
+            own = _scratch(nv, self.s, self.w, n)  # this thread's sort keys and pixel state
+            for v in views:
+                self._sort(scr, n, int(v), own.keys)
+            lo, hi = int(views[0]), int(views[-1]) + 1
+            sums, counts = np.zeros(hi - lo, np.float64), np.zeros(hi - lo, np.int64)
+            kernels.raster_sorted(scr.feats, n, scr.prow[lo:hi], scr.pcol[lo:hi], scr.pdep[lo:hi], scr.pidx[lo:hi],
+                                  self.s, self.radius, self.k, self.w, 0, self.s, self.loc_view[lo:hi], self.loc_lin,
+                                  out[lo:hi], filled[lo:hi], sums, counts, own.cnt, own.acc, own.full, own.full_init)
+            means[lo:hi] = _means(sums[None], counts[None])
+            kernels.subtract_mean_depth(out[lo:hi], filled[lo:hi], 0, self.s, means[lo:hi])
+
+        futures = [_POOL.submit(part, share) for share in shares[1:]]
+        err = None
+        try:
+            part(shares[0])
+        except BaseException as e:
+            err = e
+        for fut in futures:
+            e = fut.exception()
+            if e is not None and err is None:
+                err = e
+        if err is not None:
+            raise err
 
     def render_shared(self, xyz, rgb, out, filled, means, n_threads: int) -> None:
         """One cloud on n_threads threads: each sorts some views, waits for all sorts, rasters its
