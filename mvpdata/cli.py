@@ -184,10 +184,13 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
         params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
                             perturb=perturb, robot_visuals=robot_visuals)
-        man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet)
+        man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet,
+                            skip_inapplicable=tasks == "all")
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
+    for name, why in s.get("skipped_tasks", {}).items():
+        click.echo(f"skipped {name}: {why}")
     click.echo(f"{out}: {s['ok']} episodes ok, {s['failed']} failed, {s['retries']} retries, {s['keyframes']} keyframes")
 
 

@@ -203,6 +203,15 @@ def test_a_factor_that_does_not_apply_is_refused_before_any_work(tmp_path):
         collect_demos(["close_jar"], tmp_path / "y.zarr", params=DemoParams(episodes=1, perturb="mo_colour"),
                       progress=False)
     assert not (tmp_path / "x.zarr").exists()
+    # with every task (--tasks all), the ones it does not apply to are left out and named
+    from mvpdata.sim.tasks import TASKS
+
+    res = CliRunner().invoke(main, ["collect-demos", "--tasks", "all", "--episodes", "1", "--perturb", "mo_color",
+                                    "--camera-every", "1000", "--out", str(tmp_path / "all.zarr"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    skipped = read_manifest(tmp_path / "all.zarr")["summary"]["skipped_tasks"]
+    assert {"stack_blocks", "push_buttons", "light_bulb_in"} <= set(skipped) and "close_jar" not in skipped
+    assert "skipped stack_blocks" in res.output and len(skipped) < len(TASKS)
 
 
 def test_the_stage_records_the_perturbation(tmp_path):

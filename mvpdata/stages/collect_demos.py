@@ -82,21 +82,37 @@ def _collect(unit: tuple) -> dict:
 
 
 def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = DemoParams(), workers: int = 1,
-                  overwrite: bool = False, progress: bool = True) -> dict:
-    """Collect demonstrations of tasks into a demos store (or resume, or find it up to date)."""
+                  overwrite: bool = False, progress: bool = True, skip_inapplicable: bool = False) -> dict:
+    """Collect demonstrations of tasks into a demos store (or resume, or find it up to date).
+
+    A perturbation that does not apply to a named task is an error before any work; with
+    skip_inapplicable (what `--tasks all` means) such tasks are left out instead, and the
+    manifest's summary says which and why."""
     import zarr
 
     from mvpdata.sim import cameras
+    from mvpdata.sim import perturb as perturbations
     from mvpdata.sim.tasks import get_task
 
-    from mvpdata.sim import perturb as perturbations
-
     out = Path(out)
+    if params.episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {params.episodes}")
+    if not tasks:
+        raise ValueError("no tasks given")
     factor = perturbations.parse(params.perturb)
+    skipped: dict[str, str] = {}
     for t in tasks:
         task = get_task(t)  # unknown names fail here, before any work
         if factor is not None:
-            perturbations.factors_for(task, factor)  # so does a factor that does not apply
+            try:
+                perturbations.factors_for(task, factor)  # so does a factor that does not apply
+            except ValueError as exc:
+                if not skip_inapplicable:
+                    raise
+                skipped[t] = str(exc)
+    tasks = [t for t in tasks if t not in skipped]
+    if not tasks:
+        raise ValueError(f"--perturb {factor} applies to none of the tasks: " + "; ".join(skipped.values()))
     units = [(u, t, i) for u, (t, i) in enumerate((t, i) for t in tasks for i in range(params.episodes))]
     pdict = asdict(params)
     identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}
@@ -184,7 +200,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     ok = sum(m["success"] for m in metas)
     man["summary"] = {"episodes": len(metas), "ok": ok, "failed": len(metas) - ok,
                       "retries": sum(m["retries"] for m in metas), "frames": totals["frame"],
-                      "camera_frames": totals["cam"], "keyframes": totals["kf"]}
+                      "camera_frames": totals["cam"], "keyframes": totals["kf"], "skipped_tasks": skipped}
     import shutil
 
     shutil.rmtree(staging, ignore_errors=True)
