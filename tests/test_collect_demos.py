@@ -132,7 +132,8 @@ def test_robot_scenes_render_where_they_are(demos, tmp_path):
 
 @pytest.mark.parametrize("name,seed,variation", [
     ("close_jar", 11, 3), ("meat_off_grill", 12, 0), ("meat_off_grill", 13, 1), ("light_bulb_in", 14, 5),
-    ("insert_onto_square_peg", 15, 2), ("put_item_in_drawer", 16, 2)])
+    ("insert_onto_square_peg", 15, 2), ("put_item_in_drawer", 16, 2), ("place_wine_at_rack_location", 17, 1),
+    ("put_groceries_in_cupboard", 18, 4)])
 def test_pick_and_place_experts(name, seed, variation):
     res = run_episode(get_task(name), seed, variation, render=False)
     assert res.success, (res.instruction, res.error)

@@ -6,14 +6,16 @@ from mvpdata.sim.tasks.drawers import OpenDrawer, PutItemInDrawer
 from mvpdata.sim.tasks.insert_onto_square_peg import InsertOntoSquarePeg
 from mvpdata.sim.tasks.light_bulb_in import LightBulbIn
 from mvpdata.sim.tasks.meat_off_grill import MeatOffGrill
+from mvpdata.sim.tasks.place_wine_at_rack_location import PlaceWineAtRackLocation
 from mvpdata.sim.tasks.push_buttons import PushButtons
+from mvpdata.sim.tasks.put_groceries_in_cupboard import PutGroceriesInCupboard
 from mvpdata.sim.tasks.slide_block_to_color_target import SlideBlockToColorTarget
 from mvpdata.sim.tasks.stack_blocks import StackBlocks
 from mvpdata.sim.tasks.turn_tap import TurnTap
 
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
-    CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PushButtons, PutItemInDrawer,
-    SlideBlockToColorTarget, StackBlocks, TurnTap)}
+    CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceWineAtRackLocation, PushButtons,
+    PutGroceriesInCupboard, PutItemInDrawer, SlideBlockToColorTarget, StackBlocks, TurnTap)}
 
 
 def get_task(name: str) -> Task:
