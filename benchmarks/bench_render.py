@@ -160,18 +160,27 @@ def main() -> None:
               f"plain float16 of 7 channels, zarr default codec {f16 / 1e6:.3f} MB: {f16 / per:.1f}x smaller); "
               f"400K samples: {per * 4e5 / 1e9:.0f} GB")
 
-        # reader
-        ds = open_views(tmp / "v.zarr")
-        loader = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=2, shuffle=True,
-                                             generator=torch.Generator().manual_seed(0))
-        for _ in loader:  # warm the workers' page cache
-            pass
-        t = time.perf_counter()
-        for _ in range(3):
-            for _ in loader:
+        # reader: float32 views from the workers, or the stored form batched and decoded here
+        from mvpdata.store.views import decode_batch
+
+        def rate(ds, decode_here: bool) -> float:
+            loader = torch.utils.data.DataLoader(ds, batch_size=8, num_workers=2, shuffle=True, persistent_workers=True,
+                                                 generator=torch.Generator().manual_seed(0))
+            for _ in loader:  # warm the workers and the page cache
                 pass
-        rate = 3 * len(ds) / (time.perf_counter() - t)
-        print(f"reader: {rate:.0f} samples/s with 2 DataLoader workers (batch 4, shuffled)")
+            t = time.perf_counter()
+            for _ in range(3):
+                for batch in loader:
+                    if decode_here:
+                        decode_batch(batch, ds.views)
+            return 3 * len(ds) / (time.perf_counter() - t)
+
+        full = rate(open_views(tmp / "v.zarr"), False)
+        compact = rate(open_views(tmp / "v.zarr", decode=False), False)
+        compact_cpu = rate(open_views(tmp / "v.zarr", decode=False), True)
+        print(f"reader, 2 DataLoader workers, batches of 8, shuffled: {full:.0f} samples/s decoded in the workers; "
+              f"as stored (decode=False): {compact:.0f} samples/s loaded, {compact_cpu:.0f} samples/s with "
+              f"decode_batch on this CPU (on a GPU that decode is part of the training step)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

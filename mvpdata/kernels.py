@@ -301,3 +301,51 @@ def subtract_mean_depth(out, filled, row_lo, row_hi, means):
             for cc in range(out.shape[3]):
                 if filled[v, rr, cc]:
                     out[v, 6, rr, cc] = out[v, 6, rr, cc] - mean
+
+
+@nb.njit(cache=True, nogil=True)
+def decode_views(rgb, depth, axes, depth_scale, loc_view, loc_lin, out):
+    """A stored views sample back to (V, 10, s, s) float32 in one pass per view.
+
+    rgb (V, 3, s, s) uint8, depth (V, s, s) uint16 (0 empty, else round(d * depth_scale) + 1 with d
+    the absolute depth in [0, 2]); axes (V, 3, 2) as for raster_sorted. Channels 0-2 are the pixel
+    centre unprojected at its depth (0 where empty), 3-5 rgb / 255, 6 depth minus the image's mean
+    over filled pixels (-1 where empty), 7-9 the location values."""
+    s = depth.shape[2]
+    inv = np.float32(1.0) / np.float32(255.0)
+    one = np.float32(1.0)
+    for v in range(depth.shape[0]):
+        total = 0.0
+        n = 0
+        for r in range(s):
+            for c in range(s):
+                q = depth[v, r, c]
+                if q > 0:
+                    total += (np.float32(q) - one) / depth_scale
+                    n += 1
+        mean = np.float32(total / n) if n > 0 else np.float32(0.0)
+        a_ax, a_sg = axes[v, 0, 0], np.float32(axes[v, 0, 1])
+        b_ax, b_sg = axes[v, 1, 0], np.float32(axes[v, 1, 1])
+        d_ax, d_sg = axes[v, 2, 0], np.float32(axes[v, 2, 1])
+        lv = loc_view[v]
+        for r in range(s):
+            centre_r = (np.float32(2 * r + 1)) / np.float32(s) - one
+            for c in range(s):
+                out[v, 3, r, c] = np.float32(rgb[v, 0, r, c]) * inv
+                out[v, 4, r, c] = np.float32(rgb[v, 1, r, c]) * inv
+                out[v, 5, r, c] = np.float32(rgb[v, 2, r, c]) * inv
+                out[v, 7, r, c] = lv
+                out[v, 8, r, c] = loc_lin[r]
+                out[v, 9, r, c] = loc_lin[c]
+                q = depth[v, r, c]
+                if q == 0:
+                    out[v, 0, r, c] = 0.0
+                    out[v, 1, r, c] = 0.0
+                    out[v, 2, r, c] = 0.0
+                    out[v, 6, r, c] = -1.0
+                    continue
+                d = (np.float32(q) - one) / depth_scale
+                out[v, 6, r, c] = d - mean
+                out[v, a_ax, r, c] = a_sg * ((np.float32(2 * c + 1)) / np.float32(s) - one)
+                out[v, b_ax, r, c] = -b_sg * centre_r
+                out[v, d_ax, r, c] = d_sg * (one - d)

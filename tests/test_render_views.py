@@ -165,3 +165,32 @@ def test_cli_render_and_preview(points, tmp_path):
     assert img.shape[0] > 96 and img.shape[1] > 5 * 48 and img.std() > 10
     r = CliRunner().invoke(main, ["manifest", "verify", str(out)])
     assert r.exit_code == 0, r.output
+
+
+def test_the_compiled_decoder_matches_the_torch_one(views):
+    import zarr
+
+    from mvpdata.store.views import decode_sample, decode_stored
+
+    ds = open_views(views[0] if isinstance(views, tuple) else views)
+    root = zarr.open_group(str(ds.path), mode="r")
+    for j in range(min(3, len(ds))):
+        rgb, depth = root["rgb"][j], root["depth"][j]
+        a = decode_stored(rgb, depth, ds.views)
+        b = decode_sample(torch.from_numpy(rgb), torch.from_numpy(depth.astype(np.int32)), None, ds.views)
+        assert (a - b).abs().max() < 1e-6
+        assert torch.equal(a[:, 6] == -1, b[:, 6] == -1)
+
+
+def test_compact_items_batched_and_decoded_equal_the_decoded_items(views):
+    from mvpdata.store.views import decode_batch
+
+    out, _ = views
+    full, compact = open_views(out), open_views(out, decode=False)
+    item = compact[2]
+    assert item["rgb"].dtype == torch.uint8 and item["depth"].dtype == torch.uint16 and "views" not in item
+    loader = torch.utils.data.DataLoader(compact, batch_size=4, num_workers=2)
+    batch = next(iter(loader))
+    got = decode_batch(batch, compact.views)
+    want = torch.stack([full[i]["views"] for i in range(4)])
+    assert got.shape == want.shape and (got - want).abs().max() < 1e-6

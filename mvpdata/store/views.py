@@ -39,25 +39,40 @@ def encode_sample(views: np.ndarray, means: np.ndarray, filled: np.ndarray, xyz_
     return out
 
 
+def decode_stored(rgb: np.ndarray, depth: np.ndarray, views: tuple[str, ...]) -> torch.Tensor:
+    """One stored sample in depth mode, (V, 3, H, W) uint8 and (V, H, W) uint16 as read from the
+    store -> (V, 10, H, W) float32, by a compiled one-pass kernel (what the reader uses)."""
+    from mvpdata import kernels
+    from mvpdata.render import _location_values, view_axes
+
+    s = depth.shape[-1]
+    out = torch.empty(len(views), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
+    loc_view, loc_lin = _location_values(tuple(views), s)
+    kernels.decode_views(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), view_axes(views),
+                         np.float32(DEPTH_SCALE), loc_view, loc_lin, out.numpy())
+    return out
+
+
 def decode_sample(rgb: torch.Tensor, depth: torch.Tensor, xyz: torch.Tensor | None, views: tuple[str, ...]) -> torch.Tensor:
     """Stored arrays of one or more samples (..., V, 3, H, W) uint8, (..., V, H, W) uint16 (as int32)
-    -> (..., V, 10, H, W) float32 views, as render_views gives them."""
+    -> (..., V, 10, H, W) float32 views, as render_views gives them (torch, any batch shape)."""
     from mvpdata.render import depth_to_xyz, location_channels
 
     filled = depth > 0
     absolute = (depth.to(torch.float32) - 1.0) / DEPTH_SCALE
     s = depth.shape[-1]
-    out = torch.empty(*depth.shape[:-2], contract.NUM_CHANNELS, s, s, dtype=torch.float32)
+    dev = depth.device
+    out = torch.empty(*depth.shape[:-2], contract.NUM_CHANNELS, s, s, dtype=torch.float32, device=dev)
     out[..., contract.CH_RGB, :, :] = rgb.to(torch.float32) / 255.0
     n = filled.sum((-1, -2)).clamp_min(1)
-    mean = torch.where(filled, absolute, torch.zeros(())).sum((-1, -2)) / n
+    mean = torch.where(filled, absolute, torch.zeros((), device=dev)).sum((-1, -2)) / n
     out[..., contract.CH_DEPTH, :, :] = torch.where(filled, absolute - mean[..., None, None],
-                                                   torch.full((), contract.EMPTY_DEPTH))
+                                                   torch.full((), contract.EMPTY_DEPTH, device=dev))
     if xyz is None:
         out[..., contract.CH_XYZ, :, :] = depth_to_xyz(absolute, filled, views)
     else:
         out[..., contract.CH_XYZ, :, :] = xyz.to(torch.float32)
-    out[..., contract.CH_LOC, :, :] = location_channels(views, s)
+    out[..., contract.CH_LOC, :, :] = location_channels(views, s, dev)
     return out
 
 
@@ -122,11 +137,17 @@ class ViewsDataset(torch.utils.data.Dataset):
 
     views (V, 10, H, W) float32 (as render_views gives them), uid (str), index (int: the sample's
     row in the store), render (int). Only successful samples are listed. Works with DataLoader
-    workers: each worker opens the store itself and reads only sample i's chunks."""
+    workers: each worker opens the store itself and reads only sample i's chunks.
 
-    def __init__(self, path: str | Path):
+    decode=False gives the stored form instead of views: rgb (V, 3, H, W) uint8 and depth (V, H, W)
+    uint16 (and xyz (V, 3, H, W) float16 in composite mode), 13x smaller, for a loader that
+    batches them and decodes on the training device with decode_batch (a DataLoader moving 10 MB
+    float32 samples between processes spends more on that than on reading them)."""
+
+    def __init__(self, path: str | Path, *, decode: bool = True):
         import zarr
 
+        self.decode = decode
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such views store")
@@ -162,13 +183,29 @@ class ViewsDataset(torch.utils.data.Dataset):
             raise IndexError(f"index {i} out of range for {len(self)} samples")
         j = int(self._index[i])
         root = self._arrays()
-        rgb = torch.from_numpy(root["rgb"][j])
-        depth = torch.from_numpy(root["depth"][j].astype(np.int32))  # torch has no uint16 arithmetic
-        xyz = torch.from_numpy(root["xyz"][j]) if self.xyz_mode == "composite" else None
-        return {"views": decode_sample(rgb, depth, xyz, self.views), "uid": self._uids[j], "index": j,
-                "render": int(self._render[j])}
+        meta = {"uid": self._uids[j], "index": j, "render": int(self._render[j])}
+        if not self.decode:
+            raw = {"rgb": torch.from_numpy(root["rgb"][j]), "depth": torch.from_numpy(root["depth"][j])}
+            if self.xyz_mode == "composite":
+                raw["xyz"] = torch.from_numpy(root["xyz"][j])
+            return raw | meta
+        if self.xyz_mode == "composite":
+            rgb = torch.from_numpy(root["rgb"][j])
+            depth = torch.from_numpy(root["depth"][j].astype(np.int32))  # torch has no uint16 arithmetic
+            views = decode_sample(rgb, depth, torch.from_numpy(root["xyz"][j]), self.views)
+        else:
+            views = decode_stored(root["rgb"][j], root["depth"][j], self.views)
+        return {"views": views} | meta
 
 
-def open_views(path: str | Path) -> ViewsDataset:
-    """Open a views store written by render-views as a torch Dataset."""
-    return ViewsDataset(path)
+def open_views(path: str | Path, *, decode: bool = True) -> ViewsDataset:
+    """Open a views store written by render-views as a torch Dataset (see ViewsDataset)."""
+    return ViewsDataset(path, decode=decode)
+
+
+def decode_batch(batch: dict, views: tuple[str, ...], device=None) -> torch.Tensor:
+    """(B, V, 10, H, W) float32 views on device from a collated batch of decode=False items."""
+    rgb = batch["rgb"].to(device)
+    depth = batch["depth"].to(device).to(torch.int32)
+    xyz = batch["xyz"].to(device) if "xyz" in batch else None
+    return decode_sample(rgb, depth, xyz, views)
