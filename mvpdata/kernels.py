@@ -349,3 +349,27 @@ def decode_views(rgb, depth, axes, depth_scale, loc_view, loc_lin, out):
                 out[v, a_ax, r, c] = a_sg * ((np.float32(2 * c + 1)) / np.float32(s) - one)
                 out[v, b_ax, r, c] = -b_sg * centre_r
                 out[v, d_ax, r, c] = d_sg * (one - d)
+
+
+@nb.njit(cache=True, nogil=True)
+def encode_views(views, means, filled, depth_scale, rgb_out, depth_out):
+    """The stored form of one sample, in one pass: rgb_out (V, 3, s, s) uint8 = rint(clip(rgb, 0, 1)
+    * 255), depth_out (V, s, s) uint16 = rint(clip(depth + mean, 0, 2) * depth_scale) + 1 where
+    filled, else 0. views (V, 10, s, s) float32, means (V,) float32, filled (V, s, s) bool.
+    The same float32 arithmetic as the NumPy expression it replaces (mvpdata.store.views)."""
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    two = np.float32(2.0)
+    k255 = np.float32(255.0)
+    for v in range(views.shape[0]):
+        mean = means[v]
+        for r in range(views.shape[2]):
+            for c in range(views.shape[3]):
+                for ch in range(3):
+                    x = min(max(views[v, 3 + ch, r, c], zero), one)
+                    rgb_out[v, ch, r, c] = np.uint8(np.rint(x * k255))
+                if filled[v, r, c]:
+                    d = min(max(views[v, 6, r, c] + mean, zero), two)
+                    depth_out[v, r, c] = np.uint16(np.rint(d * depth_scale) + one)
+                else:
+                    depth_out[v, r, c] = 0

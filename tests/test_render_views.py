@@ -194,3 +194,17 @@ def test_compact_items_batched_and_decoded_equal_the_decoded_items(views):
     got = decode_batch(batch, compact.views)
     want = torch.stack([full[i]["views"] for i in range(4)])
     assert got.shape == want.shape and (got - want).abs().max() < 1e-6
+
+
+def test_the_compiled_encoder_matches_its_numpy_statement():
+    from mvpdata.store.views import encode_sample, encode_sample_numpy
+
+    rng = np.random.default_rng(5)
+    xyz = rng.uniform(-0.25, 0.25, (6000, 3)).astype(np.float32) + contract.SCENE_CENTER.astype(np.float32)
+    rgb = rng.integers(0, 256, (6000, 3), dtype=np.uint8)
+    views, means, filled = render_views_and_means(xyz, rgb, image_size=96)
+    views = views.numpy()
+    views[0, 3, 0, :5] = [-0.2, 1.3, 0.5 / 255, 1.5 / 255, 2.5 / 255]  # clipping, and halves (round to even)
+    a = encode_sample(views, means.numpy(), filled.numpy(), "depth")
+    b = encode_sample_numpy(views, means.numpy(), filled.numpy())
+    assert np.array_equal(a["rgb"], b["rgb"]) and np.array_equal(a["depth"], b["depth"])

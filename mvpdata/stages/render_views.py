@@ -123,9 +123,9 @@ def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: V
         augs = [aug]
     else:
         xyz, rgb, augs = compose_scene([(x, c) for _, x, c in clouds], rng, p)
-    if not contract.in_bounds(xyz).any():
-        raise ValueError("every point is outside the scene bounds")
     views, means, filled = render_views_and_means(xyz, rgb, image_size=p.image_size, views=p.views)
+    if not filled.any():  # every point in the cube lands on some pixel: none did, so none is inside
+        raise ValueError("every point is outside the scene bounds")
     return encode_sample(views.numpy(), means.numpy(), filled.numpy(), p.xyz_mode), np.array(augs, np.float32)
 
 

@@ -30,13 +30,25 @@ XYZ_MODES = ("depth", "composite")
 
 def encode_sample(views: np.ndarray, means: np.ndarray, filled: np.ndarray, xyz_mode: str) -> dict[str, np.ndarray]:
     """(V, 10, H, W) float32 views, their (V,) mean depths and (V, H, W) filled mask (as
-    render_views_and_means gives them) -> the stored arrays of one sample."""
-    absolute = views[:, contract.CH_DEPTH] + means[:, None, None]
-    depth = np.where(filled, np.rint(np.clip(absolute, 0, 2) * DEPTH_SCALE) + 1, 0).astype(np.uint16)
-    out = {"rgb": np.rint(np.clip(views[:, contract.CH_RGB], 0, 1) * 255).astype(np.uint8), "depth": depth}
+    render_views_and_means gives them) -> the stored arrays of one sample: rgb uint8
+    rint(clip(rgb, 0, 1) * 255); depth uint16 rint(clip(absolute depth, 0, 2) * DEPTH_SCALE) + 1,
+    0 where empty; in composite mode xyz float16. One compiled pass (kernels.encode_views)."""
+    from mvpdata import kernels
+
+    v, _, h, w = views.shape
+    out = {"rgb": np.empty((v, 3, h, w), np.uint8), "depth": np.empty((v, h, w), np.uint16)}
+    kernels.encode_views(np.ascontiguousarray(views, np.float32), np.ascontiguousarray(means, np.float32),
+                         np.ascontiguousarray(filled, np.bool_), np.float32(DEPTH_SCALE), out["rgb"], out["depth"])
     if xyz_mode == "composite":
         out["xyz"] = views[:, contract.CH_XYZ].astype(np.float16)
     return out
+
+
+def encode_sample_numpy(views: np.ndarray, means: np.ndarray, filled: np.ndarray) -> dict[str, np.ndarray]:
+    """The NumPy statement of encode_sample's rgb and depth (the tests hold the kernel to it)."""
+    absolute = views[:, contract.CH_DEPTH] + means[:, None, None]
+    depth = np.where(filled, np.rint(np.clip(absolute, 0, 2) * DEPTH_SCALE) + 1, 0).astype(np.uint16)
+    return {"rgb": np.rint(np.clip(views[:, contract.CH_RGB], 0, 1) * 255).astype(np.uint8), "depth": depth}
 
 
 def decode_stored(rgb: np.ndarray, depth: np.ndarray, views: tuple[str, ...]) -> torch.Tensor:
