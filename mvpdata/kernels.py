@@ -373,3 +373,54 @@ def encode_views(views, means, filled, depth_scale, rgb_out, depth_out):
                     depth_out[v, r, c] = np.uint16(np.rint(d * depth_scale) + one)
                 else:
                     depth_out[v, r, c] = 0
+
+
+@nb.njit(inline="always")
+def _np_min(a, b):
+    # NumPy's min: a NaN wins (min() of Python and LLVM would drop it)
+    return a if a != a or (b == b and a <= b) else b
+
+
+@nb.njit(inline="always")
+def _np_max(a, b):
+    return a if a != a or (b == b and a >= b) else b
+
+
+@nb.njit(cache=True, nogil=True)
+def turn_and_scale(xyz, c, s, scale, moved, lo, hi):
+    """The first half of render-views' object augmentation, in one pass (float64, the same
+    operations in the same order as its NumPy statement, mvpdata.stages.render_views.augment_numpy):
+    turn xyz (N, 3) by the angle with cosine c and sine s about the vertical through its bounding
+    box centre, then scale about that centre. Writes moved (N, 3) float64 and its bounds lo, hi (3,)."""
+    n = xyz.shape[0]
+    cmin = np.empty(3, np.float32)
+    cmax = np.empty(3, np.float32)
+    for k in range(3):
+        cmin[k] = xyz[0, k]
+        cmax[k] = xyz[0, k]
+    for i in range(1, n):
+        for k in range(3):
+            cmin[k] = _np_min(cmin[k], xyz[i, k])
+            cmax[k] = _np_max(cmax[k], xyz[i, k])
+    centre = np.empty(3, np.float64)
+    for k in range(3):
+        centre[k] = np.float64((cmin[k] + cmax[k]) / np.float32(2.0))
+    for k in range(3):
+        lo[k] = np.inf
+        hi[k] = -np.inf
+    for i in range(n):
+        r0 = np.float64(xyz[i, 0]) - centre[0]
+        r1 = np.float64(xyz[i, 1]) - centre[1]
+        r2 = np.float64(xyz[i, 2]) - centre[2]
+        m0 = ((c * r0 - s * r1) + centre[0] - centre[0]) * scale
+        m1 = ((s * r0 + c * r1) + centre[1] - centre[1]) * scale
+        m2 = ((r2 + centre[2]) - centre[2]) * scale
+        moved[i, 0] = m0
+        moved[i, 1] = m1
+        moved[i, 2] = m2
+        lo[0] = _np_min(lo[0], m0)
+        lo[1] = _np_min(lo[1], m1)
+        lo[2] = _np_min(lo[2], m2)
+        hi[0] = _np_max(hi[0], m0)
+        hi[1] = _np_max(hi[1], m1)
+        hi[2] = _np_max(hi[2], m2)

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import shutil
-from concurrent.futures import ProcessPoolExecutor, as_completed
 import os
+import shutil
 import sys
 from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from tqdm import tqdm
@@ -72,6 +72,16 @@ def _context(start: str):
     return mp.get_context(start)
 
 
+def worker_init() -> None:
+    """In a stage's worker process: the workers share the cores, so one compute thread each
+    (mvpdata.render reads MVPDATA_THREADS; torch and OpenMP read OMP_NUM_THREADS when imported,
+    and a torch already imported is told directly)."""
+    os.environ["MVPDATA_THREADS"] = "1"
+    os.environ["OMP_NUM_THREADS"] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def run_units(
     fn: Callable[[tuple], dict],
     units: list[tuple],
@@ -104,7 +114,7 @@ def run_units(
             return
         # a worker that dies (a segfault in a library, the OOM killer) raises BrokenProcessPool
         # here instead of hanging; what finished is in the ledger
-        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start)) as pool:
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start), initializer=worker_init) as pool:
             futures = [pool.submit(fn, u) for u in todo]
             try:
                 for fut in as_completed(futures):

@@ -176,7 +176,10 @@ _POOL: ThreadPoolExecutor | None = None
 
 
 def _threads() -> int:
-    # in a forked worker (a stage's process, a DataLoader worker) the processes share the cores
+    # a stage's worker says so (MVPDATA_THREADS); in a forked process (a DataLoader worker) the
+    # processes share the cores too
+    if os.environ.get("MVPDATA_THREADS"):
+        return max(1, int(os.environ["MVPDATA_THREADS"]))
     return 1 if os.getpid() != _IMPORT_PID else max(1, min(torch.get_num_threads(), os.cpu_count() or 1))
 
 

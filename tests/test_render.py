@@ -1,5 +1,7 @@
 """The renderer against the conventions, analytically: pixels, depth, xyz, colours, order, occlusion."""
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -163,3 +165,18 @@ def test_repeated_renders_do_not_share_output_memory():
     kept = first.clone()
     second = render_views(xyz[::-1].copy(), rgb)  # a live result is never overwritten by the next
     assert torch.equal(first, kept) and first.data_ptr() != second.data_ptr()
+
+
+def test_stage_workers_render_on_one_thread(monkeypatch):
+    """Stage workers share the cores: after worker_init, render_views runs one thread per process."""
+    from mvpdata import parallel, render
+
+    monkeypatch.delenv("MVPDATA_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", os.environ.get("OMP_NUM_THREADS", ""))
+    threads = torch.get_num_threads()
+    try:
+        parallel.worker_init()
+        assert render._threads() == 1 and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(threads)
+        monkeypatch.delenv("MVPDATA_THREADS", raising=False)

@@ -208,3 +208,19 @@ def test_the_compiled_encoder_matches_its_numpy_statement():
     a = encode_sample(views, means.numpy(), filled.numpy(), "depth")
     b = encode_sample_numpy(views, means.numpy(), filled.numpy())
     assert np.array_equal(a["rgb"], b["rgb"]) and np.array_equal(a["depth"], b["depth"])
+
+
+def test_the_compiled_augmentation_gives_the_bytes_of_its_numpy_statement(points):
+    from mvpdata.stages.render_views import augment_numpy
+
+    p = ViewParams(scale_min=0.5, scale_max=1.2)
+    clouds = [(uid, xyz) for uid, xyz, _ in list(open_points(points))[:6]]
+    with_nan = clouds[0][1].copy()
+    with_nan[5, 1] = np.nan
+    clouds.append(("nan", with_nan))
+    for uid, xyz in clouds:
+        for k in range(3):
+            a, aug_a = augment_object(xyz, item_rng(3, uid, k), p)
+            b, aug_b = augment_numpy(xyz, item_rng(3, uid, k), p)
+            assert a.dtype == np.float32 and np.array_equal(a, b, equal_nan=True)
+            assert np.array_equal(aug_a, aug_b, equal_nan=True)

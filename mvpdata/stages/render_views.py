@@ -56,18 +56,36 @@ def yaw_rotate(xyz: np.ndarray, yaw: float, about: np.ndarray) -> np.ndarray:
 def augment_object(xyz: np.ndarray, rng: np.random.Generator, p: ViewParams) -> tuple[np.ndarray, list[float]]:
     """Yaw about the object's centre, scale, and a random placement that stays inside the bounds.
 
-    xyz (N, 3) world metres -> (N, 3) float32, and [yaw, scale, tx, ty, tz]."""
+    xyz (N, 3) world metres -> (N, 3) float32, and [yaw, scale, tx, ty, tz]. The turn and scale
+    run in a compiled kernel that does augment_numpy's arithmetic exactly (the tests hold it to
+    the same bytes)."""
+    from mvpdata import kernels
+
     if p.keep_pose:  # already placed in the workspace (robot scenes): render as it is
         return np.asarray(xyz, np.float32), [0.0, 1.0, 0.0, 0.0, 0.0]
-    centre = (xyz.min(0) + xyz.max(0)) / 2
     yaw = float(rng.uniform(0, 2 * np.pi)) if p.yaw else 0.0
     scale = float(rng.uniform(p.scale_min, p.scale_max))
-    moved = (yaw_rotate(xyz.astype(np.float64), yaw, centre) - centre) * scale
-    lo, hi = moved.min(0), moved.max(0)
+    pts = np.ascontiguousarray(xyz, np.float32)
+    moved = np.empty((len(pts), 3), np.float64)
+    lo, hi = np.empty(3), np.empty(3)
+    kernels.turn_and_scale(pts, float(np.cos(yaw)), float(np.sin(yaw)), scale, moved, lo, hi)
+    return _place(moved, lo, hi, rng, yaw, scale)
+
+
+def _place(moved, lo, hi, rng, yaw, scale) -> tuple[np.ndarray, list[float]]:
     slack_lo = contract.BOUNDS_MIN - lo  # translation range that keeps the object inside
     slack_hi = contract.BOUNDS_MAX - hi
     t = np.where(slack_hi > slack_lo, rng.uniform(0, 1, 3) * (slack_hi - slack_lo) + slack_lo, contract.SCENE_CENTER)
     return (moved + t).astype(np.float32), [yaw, scale, *map(float, t)]
+
+
+def augment_numpy(xyz: np.ndarray, rng: np.random.Generator, p: ViewParams) -> tuple[np.ndarray, list[float]]:
+    """augment_object in plain NumPy: its statement (xyz float32)."""
+    centre = (xyz.min(0) + xyz.max(0)) / 2
+    yaw = float(rng.uniform(0, 2 * np.pi)) if p.yaw else 0.0
+    scale = float(rng.uniform(p.scale_min, p.scale_max))
+    moved = (yaw_rotate(xyz.astype(np.float64), yaw, centre) - centre) * scale
+    return _place(moved, moved.min(0), moved.max(0), rng, yaw, scale)
 
 
 def compose_scene(clouds: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator, p: ViewParams):
