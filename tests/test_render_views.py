@@ -224,3 +224,11 @@ def test_the_compiled_augmentation_gives_the_bytes_of_its_numpy_statement(points
             b, aug_b = augment_numpy(xyz, item_rng(3, uid, k), p)
             assert a.dtype == np.float32 and np.array_equal(a, b, equal_nan=True)
             assert np.array_equal(aug_a, aug_b, equal_nan=True)
+
+
+def test_reading_many_objects_at_once_gives_what_reading_them_one_by_one_does(points):
+    pts = open_points(points)
+    want = [2, 0, 1, 5, 3, 3]
+    for (u1, x1, c1), i in zip(pts.get_many(want), want):
+        u2, x2, c2 = pts[i]
+        assert u1 == u2 and np.array_equal(x1, x2) and np.array_equal(c1, c2)

@@ -160,8 +160,10 @@ def _process_group(unit: tuple) -> dict:
     if p.xyz_mode == "composite":
         arrays["xyz"] = np.zeros((b, v, 3, s, s), np.float16)
     records = []
+    needed = sorted({i for members, _ in samples for i in members})
+    loaded = dict(zip(needed, pts.get_many(needed)))
     for row, (members, k) in enumerate(samples):
-        clouds = [pts[i] for i in members]
+        clouds = [loaded[i] for i in members]
         uid = "+".join(c[0] for c in clouds)
         rec = {"uid": uid, "render": k, "members": list(members)}
         arrays["members"][row] = members

@@ -144,6 +144,32 @@ class PointsStore(Sequence):
         uid = self._uids[self._index[i]]
         return uid, self._arrays["xyz"][a:b], self._arrays["rgb"][a:b]
 
+    def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """self[i] for each i, reading each run of neighbouring objects in one slice per array
+        (an object is a slice of a chunk of several: reading them one by one decompresses each
+        chunk several times)."""
+        order = sorted(set(int(i) for i in indices))
+        got: dict[int, tuple] = {}
+        run: list[int] = []
+
+        def flush() -> None:
+            if not run:
+                return
+            spans = [self._rows(i) for i in run]
+            lo, hi = spans[0][0], spans[-1][1]
+            xyz, rgb = self._arrays["xyz"][lo:hi], self._arrays["rgb"][lo:hi]
+            for i, (a, b) in zip(run, spans):
+                got[i] = (self._uids[self._index[i]], xyz[a - lo:b - lo], rgb[a - lo:b - lo])
+            run.clear()
+
+        for i in order:
+            # objects are stored in index order; a run continues while the next starts where it ended
+            if run and self._rows(i)[0] != self._rows(run[-1])[1]:
+                flush()
+            run.append(i)
+        flush()
+        return [got[int(i)] for i in indices]
+
     def normals(self, i: int) -> np.ndarray:
         a, b = self._rows(i)
         return self._arrays["normals"][a:b]

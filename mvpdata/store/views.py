@@ -96,13 +96,15 @@ def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ..
     n_groups = max(1, -(-n_samples // b))
     rows = n_groups * b
     root = zarr.open_group(str(path), mode="w", zarr_format=3)
+    # zstd level 3: level 5 took 7.8 ms a sample to compress, as long as rendering it, for 7% less
+    level = 3
     create_array(root, "rgb", shape=(rows, v, 3, s, s), dtype=np.uint8, chunks=(1, v, 3, s, s), shards=(b, v, 3, s, s),
-                 level=5, cname="zstd")
+                 level=level, cname="zstd")
     create_array(root, "depth", shape=(rows, v, s, s), dtype=np.uint16, chunks=(1, v, s, s), shards=(b, v, s, s),
-                 level=5, cname="zstd")
+                 level=level, cname="zstd")
     if xyz_mode == "composite":
         create_array(root, "xyz", shape=(rows, v, 3, s, s), dtype=np.float16, chunks=(1, v, 3, s, s),
-                     shards=(b, v, 3, s, s), level=5, cname="zstd")
+                     shards=(b, v, 3, s, s), level=level, cname="zstd")
     create_array(root, "members", shape=(rows, members), dtype=np.int64, chunks=(b, members), shards=None, fill_value=-1)
     create_array(root, "aug", shape=(rows, members, 5), dtype=np.float32, chunks=(b, members, 5), shards=None)
     create_array(root, "render", shape=(rows,), dtype=np.int32, chunks=(b,), shards=None)
@@ -125,11 +127,14 @@ def write_views_group(path: str | Path, group_index: int, arrays: dict[str, np.n
     root = zarr.open_group(str(path), mode="r+")
     b = int(root.attrs["samples_per_shard"])
     digests = {}
-    for name, arr in arrays.items():
-        if name not in root:
-            continue
-        root[name][group_index * b:(group_index + 1) * b] = arr
-        digests[name] = block_digest(arr)
+    # every chunk is written as it is: zarr's check for chunks that are all fill value (to leave
+    # them out) cost 6% of the stage, for chunks that are almost never empty
+    with zarr.config.set({"array.write_empty_chunks": True}):
+        for name, arr in arrays.items():
+            if name not in root:
+                continue
+            root[name][group_index * b:(group_index + 1) * b] = arr
+            digests[name] = block_digest(arr)
     return digests
 
 
