@@ -15,7 +15,6 @@ of the seven varying channels, and the reader's samples/s with 2 DataLoader work
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import tempfile
 import time
@@ -64,7 +63,6 @@ def plain_scatter(xyz: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
 
 
 def open3d_projection(clouds_o3d, cams) -> None:
-    import open3d as o3d
 
     for pc in clouds_o3d:
         for intr, extr in cams:

@@ -238,7 +238,6 @@ def raster_sorted(feats, n, prow, pcol, pdep, pidx, s, radius, k, w, row_lo, row
     half = np.float32(s / 2.0)
     r_px = np.float32(radius) * half
     r2 = r_px * r_px
-    one = np.float32(1.0)
     cntf = cnt.ravel()
     accf = acc.ravel()
     featf = feats.ravel()

@@ -19,7 +19,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import array_hash, block_digest, combine_digests, new_manifest, output_record
-from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.parallel import finish_output, prepare_output, run_units
 from mvpdata.store.common import create_array, write_strings
 from mvpdata.store.demos import CAMERA_FIELDS, FRAME_FIELDS, keyframe_actions, statistics
 
@@ -128,7 +128,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     staged = [np.load(staging / f"{u:06d}.npz") for u, _, _ in units]
 
     root = zarr.open_group(str(out), mode="r+")
-    s, n_cam = params.image_size, len(cameras.CAMERAS)
+    s = params.image_size
     totals = {"frame": sum(len(z["frame_joints"]) for z in staged), "cam": sum(len(z["cam_frame"]) for z in staged),
               "kf": sum(len(z["keyframe"]) for z in staged)}
     specs = {f"{k}": ("frame", z_key, 4096) for k, z_key in ((k, f"frame_{k}") for k in FRAME_FIELDS)}

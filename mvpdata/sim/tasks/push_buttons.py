@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z, Scene
 from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, DOWN, Episode, Task, free_spots
@@ -39,7 +38,6 @@ class PushButtons(Task):
     manipulated, receivers, colour_cues = ("buttons",), (), ("buttons",)
 
     def setup(self, scene, rng, variation):
-        import pybullet as p
 
         count = 1 + variation % 3
         colours = [COLOUR_NAMES[(variation // 3 + 7 * k) % len(COLOUR_NAMES)] for k in range(3)]

@@ -5,7 +5,6 @@ above."""
 
 from __future__ import annotations
 
-import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, free_spots, pick_and_place, rot2
