@@ -13,8 +13,9 @@
   over the image's non-empty pixels; -1 where empty), 7-9 pixel location (view, row, column as
   linspace(-1, 1)). Empty pixels are 0 in channels 0-5.
 
-On CPU tensors a compiled numba kernel does the work, blocks of image rows on parallel threads
-(one thread inside forked workers); on CUDA (or with backend="torch") a sort-based torch
+On CPU tensors compiled numba kernels do the work (points sorted by depth per view, then splatted
+nearest first), clouds of a batch or views of one cloud on parallel threads (one thread inside
+a stage's workers and forked processes); on CUDA (or with backend="torch") a sort-based torch
 implementation does the same, fragment for fragment (ties in depth go to the point that comes
 first in the cloud in both).
 """
@@ -253,7 +254,8 @@ def _scratch(v: int, s: int, w: int, n: int) -> _Scratch:
 
 def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """numba kernels (they drop the GIL). A batch of clouds is shared out between threads a cloud at
-    a time; a single cloud has its views' sorts and then its image rows shared between them."""
+    a time; a single cloud has its views shared between them (or, with fewer views than threads, its
+    image rows)."""
     global _POOL
 
     pts = xyz.numpy() if isinstance(xyz, torch.Tensor) else np.asarray(xyz)
