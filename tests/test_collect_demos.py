@@ -253,13 +253,13 @@ def test_kill_minus_nine_then_resume_gives_the_same_bytes(demos, tmp_path):
     assert verify(out) == []
 
 
-@pytest.mark.parametrize("name", ["stack_blocks", "slide_block_to_color_target", "meat_off_grill", "light_bulb_in"])
+@pytest.mark.parametrize("name", ["stack_blocks", "slide_block_to_color_target", "meat_off_grill", "light_bulb_in",
+                                  "push_buttons"])
 def test_size_perturbations_the_experts_adapt_to(name):
     from mvpdata.sim import perturb
 
     task = get_task(name)
-    assert set(task.scalable) == {"mo", "ro"}
-    for factor in ("mo_size", "ro_size"):
+    for factor in [f"{role}_size" for role in task.scalable]:
         res = run_episode(task, 41, 1, render=False, perturb=factor)
         scale = res.perturbation["values"][factor]["scale"]
         assert 0.75 <= scale <= 1.25 and scale != 1.0
