@@ -32,6 +32,8 @@ DATA_TEXTURES = ("checker_grid.jpg", "tex256.png", "uvmap.png", "tray/tray.jpg",
                  "roboschool/models_outdoor/stadium/stadium_grass.jpg")
 PATTERNS = ("checker", "stripes", "dots", "noise")
 N_DISTRACTORS = 2
+#: random_urdfs that cannot be distractors: 168 has NaN vertices (build-objaverse rejects it too)
+BAD_URDFS = (168,)
 
 
 def parse(spec: str | None) -> str | None:
@@ -103,7 +105,8 @@ def sample(factors: list[str], rng: np.random.Generator) -> dict:
                                                                              rng.uniform(-0.05, 0.05, 3)])]
                          for name in FIXED_CAMERAS}
         elif f == "distractor":
-            values[f] = {"objects": [int(i) for i in rng.choice(1000, N_DISTRACTORS, replace=False)]}
+            pool = [i for i in range(1000) if i not in BAD_URDFS]
+            values[f] = {"objects": [int(pool[i]) for i in rng.choice(len(pool), N_DISTRACTORS, replace=False)]}
     return values
 
 
