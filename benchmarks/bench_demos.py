@@ -70,15 +70,30 @@ def main() -> None:
         res_t = time.perf_counter()
         res = run_episode(task, episode_seed(0, "train", name, 0, 0, 0), 0)
         render_one = time.perf_counter() - res_t - sim / args.episodes
-        # the whole stage, 2 workers
+        # the whole stage, 2 workers; the episodes phase timed apart from writing the store
+        import mvpdata.stages.collect_demos as stage
+
+        phase = {}
+        run_units = stage.run_units
+
+        def timed_units(*a, **kw):
+            t0 = time.perf_counter()
+            try:
+                return run_units(*a, **kw)
+            finally:
+                phase["episodes"] = time.perf_counter() - t0
+
+        stage.run_units = timed_units
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
             man = collect_demos([name], Path(tmp) / "d.zarr", params=DemoParams(episodes=args.episodes), workers=2,
                                 progress=False)
             total = time.perf_counter() - t
+        stage.run_units = run_units
         print(f"{name}: expert success {ok}/{args.episodes} on first attempts ({man['summary']['retries']} retries in the "
               f"stage); stage with 2 workers: {args.episodes} demos in {total / 60:.1f} min = "
-              f"{args.episodes / total * 60:.1f} demos/min; per episode (1 core): simulation {sim / args.episodes:.2f} s, "
+              f"{args.episodes / total * 60:.1f} demos/min (episodes {phase['episodes']:.0f} s, writing the store "
+              f"{total - phase['episodes']:.0f} s); per episode (1 core): simulation {sim / args.episodes:.2f} s, "
               f"rendering {len(res.camera_frames)} camera frames {render_one:.2f} s")
 
 
