@@ -239,6 +239,67 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
     click.echo(f"{out}: {s['ok']} samples ok, {s['failed']} failed")
 
 
+@main.group("train")
+def train() -> None:
+    """Train models: `train mae` pretrains the MVT encoder as a masked autoencoder on a views store."""
+
+
+@train.command("mae")
+@click.option("--views", "views_path", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A views store from render-views.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (checkpoints, logs, encoder.pt).")
+@click.option("--model", "model_size", type=click.Choice(["small", "rvt", "paper"]), default="small", show_default=True,
+              help="Encoder size: small (CPU), rvt (RVT-1's MVT), paper (3D-MVP: 8 layers of 1024).")
+@click.option("--masking", type=click.Choice(["rgb", "all"]), default="rgb", show_default=True,
+              help="Hide only the RGB of masked patches (the paper's best) or every channel.")
+@click.option("--mask-ratio", default=0.75, show_default=True, help="Share of each view's patches masked.")
+@click.option("--loss-on", type=click.Choice(["masked", "all"]), default="masked", show_default=True,
+              help="Average the squared error over masked patches (MAE) or over every patch.")
+@click.option("--decoder-dim", default=None, type=int, help="MAE decoder width [512; small: 128].")
+@click.option("--decoder-depth", default=2, show_default=True)
+@click.option("--decoder-heads", default=None, type=int, help="[8; small: 4]")
+@click.option("--steps", default=1000, show_default=True, help="Optimiser steps.")
+@click.option("--batch-size", default=3, show_default=True)
+@click.option("--lr", default=1e-4, show_default=True)
+@click.option("--min-lr", default=1e-6, show_default=True)
+@click.option("--warmup", default=100, show_default=True, help="Linear warm-up steps, then cosine decay.")
+@click.option("--weight-decay", default=0.01, show_default=True)
+@click.option("--val-fraction", default=0.02, show_default=True, help="Share of objects held out (by uid) for validation.")
+@click.option("--eval-every", default=100, show_default=True)
+@click.option("--ckpt-every", default=100, show_default=True)
+@click.option("--log-every", default=10, show_default=True)
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=2, show_default=True, help="DataLoader workers (the result does not depend on it).")
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
+@click.option("--overwrite", is_flag=True, help="Replace a run made with other settings.")
+@click.option("--quiet", is_flag=True)
+def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, decoder_dim, decoder_depth, decoder_heads,
+                  steps, batch_size, lr, min_lr, warmup, weight_decay, val_fraction, eval_every, ckpt_every, log_every,
+                  seed, workers, device, overwrite, quiet):
+    """Pretrain the multi-view encoder as a masked autoencoder (3D-MVP) on a views store.
+
+    Resumes from the run folder's last checkpoint; a finished run is left as it is."""
+    from mvpdata.models.mae import MaeConfig
+    from mvpdata.train.loop import TrainConfig
+    from mvpdata.train.mae import MaeParams, train_mae
+
+    small = model_size == "small"
+    try:
+        mae = MaeConfig(masking=masking, mask_ratio=mask_ratio, loss_on=loss_on,
+                        decoder_dim=decoder_dim or (128 if small else 512), decoder_depth=decoder_depth,
+                        decoder_heads=decoder_heads or (4 if small else 8))
+        cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
+                          weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
+                          log_every=log_every)
+        man = train_mae(views_path, out, params=MaeParams(model=model_size, mae=mae, val_fraction=val_fraction),
+                        train=cfg, workers=workers, device=device, overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    val = f", validation loss {s['final_val_loss']:.4f}" if s.get("final_val_loss") is not None else ""
+    click.echo(f"{out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {out / 'encoder.pt'}")
+
+
 @main.command("preview")
 @click.argument("store", type=click.Path(exists=True, path_type=Path))
 @click.option("--index", default=0, show_default=True, help="Sample (views store) or object (point store) index.")

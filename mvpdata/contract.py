@@ -108,6 +108,9 @@ VIEWS_SCHEMA = "mvpdata.views"
 VIEWS_SCHEMA_VERSION = 1
 DEMOS_SCHEMA = "mvpdata.demos"
 DEMOS_SCHEMA_VERSION = 1
+#: Format name and version of the encoder checkpoint train mae writes (encoder.pt).
+ENCODER_FORMAT = "mvpdata.encoder"
+ENCODER_FORMAT_VERSION = 1
 
 #: Point-cloud store arrays (see docs/points.md).
 POINTS_ARRAYS = {

@@ -46,6 +46,29 @@ def save_views_png(views, names, out: str | Path, *, title: str = "", scale: int
     return out
 
 
+def save_rows_png(rows: list[tuple[str, np.ndarray]], names, out: str | Path, *, title: str = "", scale: int = 1) -> Path:
+    """A grid PNG: one row per (label, (V, H, W, 3) uint8 images), one column per view name."""
+    from PIL import Image, ImageDraw
+
+    v, h, w = rows[0][1].shape[:3]
+    pad, top = 4, 16
+    cw, ch = w * scale, h * scale
+    img = Image.new("RGB", (v * (cw + pad) + pad, top + len(rows) * (ch + top) + pad), (255, 255, 255))
+    draw = ImageDraw.Draw(img)
+    if title:
+        draw.text((pad, 2), title, fill=(0, 0, 0))
+    for r, (label, arr) in enumerate(rows):
+        for i in range(v):
+            x, y = pad + i * (cw + pad), top + r * (ch + top) + top
+            img.paste(Image.fromarray(arr[i]).resize((cw, ch), Image.NEAREST), (x, y))
+            draw.rectangle([x - 1, y - 1, x + cw, y + ch], outline=(180, 180, 180))
+            draw.text((x, y - 13), f"{names[i]}: {label}", fill=(0, 0, 0))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out
+
+
 def _episode_slices(store, episode: int):
     """(root, meta, camera-frame slice, keyframe slice) of one demos-store episode."""
     import json

@@ -183,6 +183,11 @@ class ViewsDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self._index)
 
+    @property
+    def uids(self) -> list[str]:
+        """The uid of each item, in item order (without reading any sample)."""
+        return [self._uids[int(j)] for j in self._index]
+
     def _arrays(self):
         if self._root is None:
             import zarr

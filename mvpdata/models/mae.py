@@ -1,0 +1,144 @@
+"""3D-MVP's masked autoencoder around the MVT encoder (mvpdata.models.mvt).
+
+Per sample and per view, a fraction `mask_ratio` of the view's patches is masked (MAE: argsort
+uniform noise, the same number in every view). Two strategies, as the paper compares them:
+
+* "rgb": only the RGB channels of masked patches are hidden (set to 0, and a learned token added
+  to say so); depth, xyz and the location channels stay visible; every token goes through the
+  encoder; the decoder reconstructs RGB.
+* "all": masked patches are hidden entirely: as in MAE, only the visible tokens go through the
+  encoder, and the decoder, given learned mask tokens in the other places, reconstructs the seven
+  varying channels (xyz, RGB, depth; the location channels are constants).
+
+The decoder is a light transformer over all V x N tokens (3D-MVP: 2 layers, 8 heads); the loss is
+the per-pixel squared error, averaged over the masked patches (loss_on="masked", MAE's choice) or
+over every patch ("all", the paper's formula read literally).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from mvpdata import contract
+from mvpdata.models.mvt import Block, MVTConfig, MVTEncoder, _init_weights
+
+MASKINGS = ("rgb", "all")
+#: Channels each strategy reconstructs.
+TARGET_CHANNELS = {"rgb": (3, 4, 5), "all": (0, 1, 2, 3, 4, 5, 6)}
+
+
+@dataclass(frozen=True)
+class MaeConfig:
+    masking: str = "rgb"
+    mask_ratio: float = 0.75
+    decoder_dim: int = 512
+    decoder_depth: int = 2
+    decoder_heads: int = 8
+    loss_on: str = "masked"
+
+    def __post_init__(self):
+        if self.masking not in MASKINGS:
+            raise ValueError(f"unknown masking {self.masking!r} (choose from {', '.join(MASKINGS)})")
+        if not 0.0 < self.mask_ratio < 1.0:
+            raise ValueError(f"mask ratio {self.mask_ratio} must lie strictly between 0 and 1")
+        if self.loss_on not in ("masked", "all"):
+            raise ValueError(f"loss_on {self.loss_on!r}: choose masked or all")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def patchify(x: torch.Tensor, p: int) -> torch.Tensor:
+    """(B, V, C, H, W) -> (B, V, N, p * p * C), patches row-major, as the encoder orders its tokens."""
+    b, v, c, h, w = x.shape
+    x = x.reshape(b, v, c, h // p, p, w // p, p).permute(0, 1, 3, 5, 4, 6, 2)
+    return x.reshape(b, v, (h // p) * (w // p), p * p * c)
+
+
+def unpatchify(x: torch.Tensor, p: int, c: int) -> torch.Tensor:
+    """Inverse of patchify: (B, V, N, p * p * c) -> (B, V, c, H, W)."""
+    b, v, n, _ = x.shape
+    g = int(round(n ** 0.5))
+    x = x.reshape(b, v, g, g, p, p, c).permute(0, 1, 6, 2, 4, 3, 5)
+    return x.reshape(b, v, c, g * p, g * p)
+
+
+def random_masking(b: int, v: int, n: int, ratio: float, *, generator: torch.Generator | None = None,
+                   device=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """MAE's per-view random masking: (keep (B, V, n_keep) int64 token indices in increasing order,
+    mask (B, V, n) bool, True where masked). n_keep = round(n * (1 - ratio)), at least 1."""
+    n_keep = max(1, int(round(n * (1.0 - ratio))))
+    noise = torch.rand(b, v, n, generator=generator, device=generator.device if generator is not None else device)
+    keep = noise.argsort(dim=-1)[..., :n_keep].sort(dim=-1).values.to(device)
+    mask = torch.ones(b, v, n, dtype=torch.bool, device=device)
+    mask.scatter_(-1, keep, False)
+    return keep, mask
+
+
+class MVTMAE(nn.Module):
+    """Masked autoencoder: encoder (MVTEncoder) + light decoder. forward(views) -> dict with
+    loss (scalar), pred (B, V, N, p * p * c), mask (B, V, N) and target (B, V, N, p * p * c)."""
+
+    def __init__(self, encoder_cfg: MVTConfig = MVTConfig(), cfg: MaeConfig = MaeConfig()):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = MVTEncoder(encoder_cfg)
+        e = encoder_cfg
+        self.targets = TARGET_CHANNELS[cfg.masking]
+        self.rgb_mask_token = nn.Parameter(torch.zeros(e.dim))  # "rgb": added to tokens whose colour is hidden
+        self.dec_embed = nn.Linear(e.dim, cfg.decoder_dim)
+        self.dec_mask_token = nn.Parameter(torch.zeros(cfg.decoder_dim))  # "all": fills the dropped places
+        self.dec_pos = nn.Parameter(torch.zeros(1, e.views, e.tokens_per_view, cfg.decoder_dim))
+        self.dec_blocks = nn.ModuleList(Block(cfg.decoder_dim, cfg.decoder_heads) for _ in range(cfg.decoder_depth))
+        self.dec_norm = nn.LayerNorm(cfg.decoder_dim)
+        self.head = nn.Linear(cfg.decoder_dim, e.patch * e.patch * len(self.targets))
+        for p in (self.rgb_mask_token, self.dec_mask_token, self.dec_pos):
+            nn.init.trunc_normal_(p, std=0.02)
+        for m in (self.dec_embed, self.dec_blocks, self.dec_norm, self.head):
+            m.apply(_init_weights)
+
+    def masked_input(self, views: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """The views as the encoder sees them under "rgb" masking: masked patches' RGB set to 0."""
+        e = self.encoder.cfg
+        b, v = views.shape[:2]
+        hidden = mask.view(b, v, 1, e.grid, 1, e.grid, 1).expand(-1, -1, -1, -1, e.patch, -1, e.patch)
+        hidden = hidden.reshape(b, v, 1, e.image_size, e.image_size)
+        out = views.clone()
+        out[:, :, contract.CH_RGB] = views[:, :, contract.CH_RGB].masked_fill(hidden, 0.0)
+        return out
+
+    def forward(self, views: torch.Tensor, *, generator: torch.Generator | None = None) -> dict:
+        e, cfg = self.encoder.cfg, self.cfg
+        b, v = views.shape[:2]
+        n = e.tokens_per_view
+        keep, mask = random_masking(b, v, n, cfg.mask_ratio, generator=generator, device=views.device)
+        if cfg.masking == "rgb":
+            tokens = self.encoder.embed(self.masked_input(views, mask))
+            tokens = tokens + mask[..., None].to(tokens.dtype) * self.rgb_mask_token
+            y = self.dec_embed(self.encoder.transform(tokens))
+        else:
+            tokens = self.encoder.embed(views)
+            visible = tokens.gather(2, keep[..., None].expand(-1, -1, -1, tokens.shape[-1]))
+            z = self.dec_embed(self.encoder.transform(visible))
+            y = self.dec_mask_token.expand(b, v, n, cfg.decoder_dim).clone()
+            y.scatter_(2, keep[..., None].expand(-1, -1, -1, cfg.decoder_dim), z)
+        y = (y + self.dec_pos).reshape(b, v * n, cfg.decoder_dim)
+        for block in self.dec_blocks:
+            y = block(y)
+        pred = self.head(self.dec_norm(y)).view(b, v, n, -1)
+        target = patchify(views[:, :, list(self.targets)], e.patch)
+        err = ((pred - target) ** 2).mean(dim=-1)  # (B, V, N): per-pixel squared error, per patch
+        if cfg.loss_on == "masked":
+            loss = (err * mask).sum() / mask.sum()
+        else:
+            loss = err.mean()
+        return {"loss": loss, "pred": pred, "mask": mask, "target": target}
+
+    def reconstruct(self, views: torch.Tensor, out: dict) -> torch.Tensor:
+        """(B, V, c, H, W) of the target channels: visible patches as given, masked ones predicted."""
+        p = self.encoder.cfg.patch
+        mixed = torch.where(out["mask"][..., None], out["pred"], out["target"])
+        return unpatchify(mixed, p, len(self.targets))

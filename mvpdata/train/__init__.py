@@ -1,0 +1,1 @@
+"""Training: the shared loop (loop.py) and what differs per training (mae.py)."""

@@ -1,0 +1,280 @@
+"""The training loop shared by every training: optimiser, schedule, data order, checkpoints, logs.
+
+Short and explicit, in the manner of nanoGPT's train.py: no framework. What a training supplies
+is a model, a dataset and a loss function; fit() does the rest:
+
+* AdamW (weight decay on matrices only), linear warm-up then cosine decay to min_lr;
+* data order fixed by the seed: epoch e visits the training indices in the order of a permutation
+  drawn from (seed, e), and step s takes positions [s B, (s + 1) B) of that sequence, so a resumed
+  run sees the batches it would have seen, whatever the number of loader workers;
+* checkpoints (model, optimiser, step, RNG state) written atomically every ckpt_every steps and at
+  the end; fit() resumes from the last one, so a killed run loses at most ckpt_every steps and
+  ends with the weights an uninterrupted run gives;
+* log.jsonl (step, loss, lr, samples/s, the share of time spent waiting for data; validation
+  loss every eval_every steps) and curve.png.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+import torch
+
+CKPT_NAME = "ckpt.pt"
+LOG_NAME = "log.jsonl"
+CURVE_NAME = "curve.png"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings. Defaults: 3D-MVP's pretraining (AdamW, lr 1e-4, weight decay 0.01,
+    batch 3); warm-up and decay as RVT's (warm-up then cosine)."""
+
+    steps: int = 1000
+    batch_size: int = 3
+    lr: float = 1e-4
+    min_lr: float = 1e-6
+    warmup: int = 100
+    weight_decay: float = 0.01
+    beta1: float = 0.9
+    beta2: float = 0.95
+    grad_clip: float = 1.0
+    seed: int = 0
+    eval_every: int = 100
+    eval_batches: int = 4
+    ckpt_every: int = 100
+    log_every: int = 10
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
+            raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Learning rate for step (0-based): linear warm-up over cfg.warmup steps, then cosine to min_lr."""
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    span = max(1, cfg.steps - cfg.warmup)
+    t = min(1.0, (step - cfg.warmup) / span)
+    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1.0 + math.cos(math.pi * t))
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with weight decay on weights of two or more dimensions (not on biases, norms, embeddings'
+    one-dimensional tokens)."""
+    decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
+    rest = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": rest, "weight_decay": 0.0}]
+    return torch.optim.AdamW(groups, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
+
+
+def seed_for(*parts) -> int:
+    """A 63-bit seed from any parts (stable across runs and machines)."""
+    h = hashlib.sha256(json.dumps([str(p) for p in parts]).encode()).digest()
+    return int.from_bytes(h[:8], "little") >> 1
+
+
+class StepBatches(torch.utils.data.Sampler):
+    """Batches of dataset indices for steps [start, stop): step s takes positions [s B, (s + 1) B) of
+    the sequence formed by one permutation of `indices` per epoch, epoch e's drawn from (seed, e)."""
+
+    def __init__(self, indices: np.ndarray, batch_size: int, seed: int, start: int, stop: int):
+        if len(indices) == 0:
+            raise ValueError("no training samples")
+        self.indices = np.asarray(indices)
+        self.batch_size, self.seed, self.start, self.stop = batch_size, seed, start, stop
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+    def _epoch(self, e: int) -> np.ndarray:
+        rng = np.random.default_rng(seed_for("epoch", self.seed, e))
+        return self.indices[rng.permutation(len(self.indices))]
+
+    def __iter__(self) -> Iterator[list[int]]:
+        n, b = len(self.indices), self.batch_size
+        cache: dict[int, np.ndarray] = {}
+        for s in range(self.start, self.stop):
+            batch = []
+            for pos in range(s * b, (s + 1) * b):
+                e = pos // n
+                if e not in cache:
+                    cache.clear()
+                    cache[e] = self._epoch(e)
+                batch.append(int(cache[e][pos % n]))
+            yield batch
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """torch.save to a temporary file, then rename: a kill leaves the previous checkpoint whole."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _rng_state() -> dict:
+    state = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def read_log(out: Path) -> list[dict]:
+    path = out / LOG_NAME
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def plot_curve(rows: list[dict], path: Path, title: str = "") -> Path:
+    """Training loss (and validation loss where logged) against step, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    tr = [(r["step"], r["loss"]) for r in rows if "loss" in r]
+    va = [(r["step"], r["val_loss"]) for r in rows if "val_loss" in r]
+    if tr:
+        ax.plot(*zip(*tr), label="train", lw=1)
+    if va:
+        ax.plot(*zip(*va), "o-", label="validation", ms=3)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+@dataclass
+class FitResult:
+    step: int
+    resumed_from: int
+    train_samples_per_s: float | None
+    data_wait_fraction: float | None
+    last_loss: float | None
+    last_val_loss: float | None
+
+
+def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Callable[[torch.nn.Module, dict, int], torch.Tensor],
+        cfg: TrainConfig, out: Path, *, evaluate: Callable[[torch.nn.Module], float] | None = None, workers: int = 0,
+        device: str | torch.device = "cpu", collate=None, progress: bool = True, title: str = "",
+        stop_after: int | None = None) -> FitResult:
+    """Train model on dataset[train_indices] for cfg.steps steps, resuming from out/ckpt.pt if present.
+
+    loss_fn(model, batch, step) -> scalar loss for one collated batch (moved to the device by
+    loss_fn itself); evaluate(model) -> validation loss, called every cfg.eval_every steps and at
+    the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    model.to(device)
+    opt = make_optimizer(model, cfg)
+    step = 0
+    ckpt_path = out / CKPT_NAME
+    if ckpt_path.is_file():
+        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        step = int(ck["step"])
+        _set_rng_state(ck["rng"])
+    else:
+        torch.manual_seed(seed_for("init-rng", cfg.seed))
+    resumed_from = step
+    rows = [r for r in read_log(out) if r["step"] <= step]  # what came after the checkpoint is redone
+    (out / LOG_NAME).write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+    def checkpoint(s: int) -> None:
+        save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": s,
+                                    "rng": _rng_state(), "train_config": cfg.to_dict()})
+
+    stop = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
+    loader = torch.utils.data.DataLoader(dataset, batch_sampler=StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop),
+                                         num_workers=workers, collate_fn=collate,
+                                         # its own generator: the loader's seed draw must not move torch's RNG
+                                         generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
+                                         prefetch_factor=4 if workers else None)
+    log = open(out / LOG_NAME, "a")
+    bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress, dynamic_ncols=True)
+    wait = busy = 0.0
+    window_loss: list[float] = []
+    last_val = None
+    t_mark = time.perf_counter()
+    model.train()
+    try:
+        it = iter(loader)
+        while step < stop:
+            t0 = time.perf_counter()
+            batch = next(it)
+            t1 = time.perf_counter()
+            lr = lr_at(step, cfg)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            loss = loss_fn(model, batch, step)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            window_loss.append(loss.item())
+            t2 = time.perf_counter()
+            wait += t1 - t0
+            busy += t2 - t1
+            step += 1
+            bar.update(1)
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                now = time.perf_counter()
+                row = {"step": step, "loss": float(np.mean(window_loss)), "lr": lr,
+                       "samples_per_s": len(window_loss) * cfg.batch_size / max(now - t_mark, 1e-9)}
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+                bar.set_postfix(loss=f"{row['loss']:.4f}")
+                window_loss, t_mark = [], now
+            if evaluate is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
+                last_val = evaluate(model)
+                model.train()
+                log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
+                log.flush()
+                t_mark = time.perf_counter()
+            if step % cfg.ckpt_every == 0 or step == cfg.steps:
+                checkpoint(step)
+                t_mark = time.perf_counter()
+    finally:
+        bar.close()
+        log.close()
+    rows = read_log(out)
+    plot_curve(rows, out / CURVE_NAME, title)
+    losses = [r["loss"] for r in rows if "loss" in r]
+    done = step - resumed_from
+    return FitResult(step=step, resumed_from=resumed_from,
+                     train_samples_per_s=done * cfg.batch_size / (wait + busy) if done else None,
+                     data_wait_fraction=wait / (wait + busy) if done else None,
+                     last_loss=losses[-1] if losses else None, last_val_loss=last_val)

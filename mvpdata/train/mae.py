@@ -1,0 +1,194 @@
+"""`train mae`: pretrain the MVT encoder as a masked autoencoder on a views store (3D-MVP).
+
+In: a views store from render-views (read in its stored form by DataLoader workers, decoded on the
+training device). Out, in the run folder: encoder.pt (the encoder's weights and sizes, what
+`train policy` starts from), ckpt.pt (the whole state, to resume), log.jsonl, curve.png,
+recon.png (a held-out sample: masked input, reconstruction, original) and manifest.json.
+Objects are held out whole for validation: a sample's split depends only on its uid.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mvpdata import contract
+from mvpdata.manifest import new_manifest, read_manifest
+from mvpdata.models.mae import MaeConfig, MVTMAE
+from mvpdata.models.mvt import MVTConfig, MVTEncoder, model_config
+from mvpdata.parallel import StageError, finish_output, prepare_output
+from mvpdata.train.loop import TrainConfig, fit, seed_for
+
+ENCODER_NAME = "encoder.pt"
+RECON_NAME = "recon.png"
+
+
+def split_by_uid(uids: list[str], fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) positions into uids: the round(fraction * objects) objects (at least one when
+    fraction > 0 and there are two or more) with the smallest sha256 of their uid are held out,
+    with every sample of theirs. Independent of the store's order and of the other objects' names."""
+    names = sorted(set(uids))
+    k = 0
+    if fraction > 0 and len(names) >= 2:
+        k = min(len(names) - 1, max(1, int(round(fraction * len(names)))))
+    held = set(sorted(names, key=lambda u: hashlib.sha256(u.encode()).hexdigest())[:k])
+    is_val = np.array([u in held for u in uids], bool)
+    return np.nonzero(~is_val)[0], np.nonzero(is_val)[0]
+
+
+def _collate(items: list[dict]) -> dict:
+    out = {k: torch.stack([it[k] for it in items]) for k in ("rgb", "depth", "xyz") if k in items[0]}
+    out["uid"] = [it["uid"] for it in items]
+    return out
+
+
+def save_encoder(path: Path, encoder: MVTEncoder, info: dict) -> None:
+    """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder)."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"format": contract.ENCODER_FORMAT, "version": contract.ENCODER_FORMAT_VERSION,
+                "config": encoder.cfg.to_dict(), "state_dict": encoder.state_dict(), "pretraining": info}, tmp)
+    os.replace(tmp, path)
+
+
+def load_encoder(path: str | Path, map_location="cpu") -> MVTEncoder:
+    """An MVTEncoder with the weights of an encoder.pt written by train mae."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / ENCODER_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no encoder checkpoint (did train mae finish?)")
+    ck = torch.load(path, map_location=map_location, weights_only=False)
+    if not isinstance(ck, dict) or ck.get("format") != contract.ENCODER_FORMAT:
+        raise ValueError(f"{path}: not an mvpdata encoder checkpoint")
+    if ck["version"] > contract.ENCODER_FORMAT_VERSION:
+        raise ValueError(f"{path}: encoder format version {ck['version']} is newer than this mvpdata reads")
+    enc = MVTEncoder(MVTConfig(**ck["config"]))
+    enc.load_state_dict(ck["state_dict"])
+    return enc
+
+
+@dataclass(frozen=True)
+class MaeParams:
+    """What train mae takes beyond the optimiser settings (TrainConfig)."""
+
+    model: str = "small"
+    mae: MaeConfig = MaeConfig()
+    val_fraction: float = 0.02
+
+
+def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),
+              workers: int = 2, device: str = "cpu", overwrite: bool = False, progress: bool = True,
+              stop_after: int | None = None) -> dict | None:
+    """Pretrain (or resume, or find finished) a run; returns its manifest, None if stopped early."""
+    from mvpdata.store.views import decode_batch, open_views
+
+    views, out = Path(views), Path(out)
+    ds = open_views(views, decode=False)
+    if len(ds) == 0:
+        raise StageError(f"{views}: no successful samples to train on")
+    size = int(ds.attrs["image_size"])
+    try:
+        enc_cfg = model_config(params.model, image_size=size, views=len(ds.views))
+    except ValueError as exc:
+        raise StageError(f"{views}: {exc}") from None
+    src_man = read_manifest(views)
+    identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
+                "val_fraction": params.val_fraction, "views": str(views.resolve()),
+                "views_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
+    done = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
+    if done is not None:
+        return done
+
+    uids = ds.uids
+    train_idx, val_idx = split_by_uid(uids, params.val_fraction)
+    if len(train_idx) == 0:
+        raise StageError(f"{views}: every sample is held out; lower --val-fraction")
+    torch.manual_seed(seed_for("init", train.seed))  # the same initial weights for the same seed
+    model = MVTMAE(enc_cfg, params.mae)
+    names = ds.views
+
+    def loss_fn(m, batch, step):
+        x = decode_batch(batch, names, device)
+        return m(x, generator=torch.Generator().manual_seed(seed_for("mask", train.seed, step)))["loss"]
+
+    val_batches = [val_idx[i:i + train.batch_size] for i in range(0, len(val_idx), train.batch_size)][:train.eval_batches]
+
+    def evaluate(m) -> float:
+        m.eval()
+        losses = []
+        with torch.no_grad():
+            for j, idx in enumerate(val_batches):
+                x = decode_batch(_collate([ds[int(i)] for i in idx]), names, device)
+                g = torch.Generator().manual_seed(seed_for("val-mask", train.seed, j))
+                losses.append(m(x, generator=g)["loss"].item() * len(idx))
+        return float(sum(losses) / sum(len(b) for b in val_batches))
+
+    res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
+              device=device, collate=_collate, progress=progress, stop_after=stop_after,
+              title=f"train mae: {params.model}, masking {params.mae.masking}, {views.name}")
+    if res.step < train.steps:
+        return None
+    info = {"views": str(views.resolve()), "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
+            "steps": res.step, "seed": train.seed}
+    save_encoder(out / ENCODER_NAME, model.encoder, info)
+    sample = int(val_idx[0]) if len(val_idx) else int(train_idx[0])
+    save_reconstruction(model, ds, sample, out / RECON_NAME, device=device, seed=train.seed)
+
+    man = new_manifest("train-mae", {"model": params.model, **identity, "workers": workers, "device": str(device)},
+                       seed=train.seed, source={"kind": "views", "path": str(views.resolve())})
+    man["identity"] = identity
+    man["inputs"] = [{"path": str(views / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
+    man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size, "train_samples": len(train_idx),
+                      "val_samples": len(val_idx), "val_objects": len(set(uids[i] for i in val_idx)),
+                      "parameters": sum(p.numel() for p in model.parameters()),
+                      "encoder_parameters": sum(p.numel() for p in model.encoder.parameters()),
+                      "final_loss": res.last_loss, "final_val_loss": res.last_val_loss,
+                      "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
+                      "resumed_from": res.resumed_from}
+    man["outputs"] = {ENCODER_NAME: {"sha256": hashlib.sha256((out / ENCODER_NAME).read_bytes()).hexdigest()}}
+    return finish_output(out, man)
+
+
+def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cpu", seed: int = 0) -> Path:
+    """PNG of one sample: per view, the masked input, the reconstruction and the original (RGB;
+    depth rows too when every channel was masked)."""
+    from mvpdata.preview import save_rows_png
+    from mvpdata.store.views import decode_batch
+
+    item = ds[index]
+    x = decode_batch(_collate([item]), ds.views, device)
+    model.eval()
+    with torch.no_grad():
+        out = model(x, generator=torch.Generator().manual_seed(seed_for("recon", seed)))
+        rec = model.reconstruct(x, out)[0].cpu()
+    x = x[0].cpu()
+    mask = out["mask"][0].cpu()
+    shown = model.masked_input(x[None], mask[None])[0]
+    rgb_at = [model.targets.index(c) for c in (3, 4, 5)]
+
+    def rgb(a):  # (V, 3, H, W) in [0, 1] -> (V, H, W, 3) uint8
+        return (a.clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255 + 0.5).astype(np.uint8)
+
+    inp = rgb(shown[:, contract.CH_RGB])
+    if model.cfg.masking == "all":  # masked patches shown grey: nothing of them reaches the encoder
+        e = model.encoder.cfg
+        hide = mask.view(-1, e.grid, 1, e.grid, 1).expand(-1, -1, e.patch, -1, e.patch).reshape(-1, e.image_size, e.image_size)
+        inp[hide.numpy()] = 128
+    rows = [("masked input", inp), ("reconstruction", rgb(rec[:, rgb_at])), ("original", rgb(x[:, contract.CH_RGB]))]
+    if model.cfg.masking == "all":
+        d_at = model.targets.index(contract.CH_DEPTH)
+        lo, hi = -1.0, 1.0
+
+        def grey(d):
+            g = ((d.clamp(lo, hi) - lo) / (hi - lo)).numpy()
+            return np.repeat((255 - 255 * g)[..., None], 3, axis=-1).astype(np.uint8)
+
+        rows += [("depth reconstructed", grey(rec[:, d_at])), ("depth original", grey(x[:, contract.CH_DEPTH]))]
+    title = f"{item['uid']} (render {item['render']}), masking {model.cfg.masking}, ratio {model.cfg.mask_ratio}"
+    return save_rows_png(rows, ds.views, path, title=title, scale=max(1, 160 // x.shape[-1]))
