@@ -2,7 +2,7 @@
 
 Each of the V virtual images (10 channels, see mvpdata.contract.CHANNELS) goes through a 1x1
 convolution stem and a patchifying convolution (kernel = stride = patch), so a view becomes a
-grid x grid array of tokens; a learned position embedding covers all V * grid^2 tokens, ordered
+grid x grid array of tokens (each normalised on its own, see MVTEncoder.__init__); a learned position embedding covers all V * grid^2 tokens, ordered
 view-major. The first `within_view_layers` pre-LayerNorm attention blocks attend within each view,
 the rest across all views (RVT-1: 4 and 4). Feed-forward layers are GEGLU. Language and
 proprioception belong to the action decoder, not here (the encoder is pretrained without robots).
@@ -108,10 +108,6 @@ class Block(nn.Module):
         return x + self.drop(self.ff(self.norm2(x)))
 
 
-def _groups(channels: int) -> int:
-    return next(g for g in (16, 8, 4, 2, 1) if channels % g == 0)
-
-
 class MVTEncoder(nn.Module):
     """Views (B, V, C, H, W) -> tokens (B, V, grid^2, dim).
 
@@ -122,8 +118,12 @@ class MVTEncoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         c = cfg.stem_channels
-        self.stem = nn.Sequential(nn.Conv2d(cfg.in_channels, c, 1), nn.GroupNorm(_groups(c), c), nn.GELU())
-        self.patchify = nn.Sequential(nn.Conv2d(c, c, cfg.patch, stride=cfg.patch), nn.GroupNorm(_groups(c), c), nn.GELU())
+        self.stem = nn.Sequential(nn.Conv2d(cfg.in_channels, c, 1), nn.GELU())
+        self.patchify = nn.Conv2d(c, c, cfg.patch, stride=cfg.patch)
+        # RVT normalises the patch grid with GroupNorm, whose statistics span every patch of a view:
+        # the content of masked patches would then reach the visible tokens. A LayerNorm per token
+        # keeps each token a function of its own patch alone (as ViT's and MAE's patch embeddings).
+        self.patch_norm = nn.LayerNorm(c)
         self.proj = nn.Linear(c, cfg.dim)
         self.pos = nn.Parameter(torch.zeros(1, cfg.views, cfg.tokens_per_view, cfg.dim))
         self.blocks = nn.ModuleList(Block(cfg.dim, cfg.heads, cfg.ff_mult, cfg.dropout) for _ in range(cfg.depth))
@@ -139,7 +139,8 @@ class MVTEncoder(nn.Module):
             raise ValueError(f"views of shape {tuple(views.shape[1:])}, the encoder takes "
                              f"{(cfg.views, cfg.in_channels, cfg.image_size, cfg.image_size)}")
         x = self.patchify(self.stem(views.reshape(b * v, c, h, w)))  # (B V, stem, grid, grid)
-        x = self.proj(x.flatten(2).transpose(1, 2))  # (B V, N, dim), tokens row-major in each view
+        x = x.flatten(2).transpose(1, 2)  # (B V, N, stem), tokens row-major in each view
+        x = self.proj(F.gelu(self.patch_norm(x)))
         return x.view(b, v, cfg.tokens_per_view, cfg.dim) + self.pos
 
     def transform(self, tokens: torch.Tensor) -> torch.Tensor:

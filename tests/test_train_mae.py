@@ -1,0 +1,190 @@
+"""train mae: the masked autoencoder's masking, the encoder's attention structure, and the training
+run (loss falls, resume gives the uninterrupted run's weights, workers change nothing)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from mvpdata import contract
+from mvpdata.cli import main
+from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify
+from mvpdata.models.mvt import MVTEncoder, model_config
+from mvpdata.parallel import StageError
+from mvpdata.stages.build_points import PointParams, build_points
+from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.train.loop import StepBatches, TrainConfig, lr_at
+from mvpdata.train.mae import MaeParams, load_encoder, split_by_uid, train_mae
+
+S = 40  # views at 40 px: a 4 x 4 grid of 10 px patches per view
+TINY = model_config("small", image_size=S, dim=64, heads=4, stem_channels=16)
+DEC = dict(decoder_dim=64, decoder_heads=4, decoder_depth=1)
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory):
+    pts = tmp_path_factory.mktemp("p") / "points.zarr"
+    build_points("builtin:pybullet", pts, params=PointParams(points=3000, objects_per_shard=4),
+                 uids=["duck", "mug", "lego", "teddy", "random_urdfs/001", "random_urdfs/002"], progress=False)
+    out = tmp_path_factory.mktemp("v") / "views.zarr"
+    render_views_stage(pts, out, params=ViewParams(image_size=S, renders=2, samples_per_shard=4), progress=False)
+    return out
+
+
+def _views(b=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(b, 5, 10, S, S, generator=g) * 2 - 1
+
+
+def test_patchify_orders_patches_as_the_encoder_orders_its_tokens():
+    x = _views()
+    assert torch.equal(unpatchify(patchify(x, 10), 10, 10), x)
+    # token t of a view is the patch at grid row t // 4, column t % 4 (row-major, as conv+flatten)
+    p = patchify(x, 10)
+    assert torch.equal(p[1, 3, 6].view(10, 10, 10).permute(2, 0, 1), x[1, 3, :, 10:20, 20:30])
+
+
+def test_masking_keeps_the_same_share_of_every_view():
+    keep, mask = random_masking(3, 5, 16, 0.75, generator=torch.Generator().manual_seed(0))
+    assert keep.shape == (3, 5, 4)
+    assert (mask.sum(-1) == 12).all()
+    assert (~mask).gather(-1, keep).all()
+    k2, m2 = random_masking(3, 5, 16, 0.75, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(m2, mask) and not torch.equal(random_masking(3, 5, 16, 0.75, generator=torch.Generator().manual_seed(1))[1], mask)
+
+
+def _perturb_masked(x, mask, channels):
+    """x with the given channels of every masked patch replaced by other values."""
+    hidden = mask.view(*mask.shape[:2], 1, 4, 1, 4, 1).expand(-1, -1, len(channels), -1, 10, -1, 10).reshape(*mask.shape[:2], len(channels), S, S)
+    y = x.clone()
+    y[:, :, channels] = torch.where(hidden, -x[:, :, channels] + 0.3, x[:, :, channels])
+    return y
+
+
+@pytest.mark.parametrize("masking", ["rgb", "all"])
+def test_the_prediction_never_sees_what_is_masked(masking):
+    torch.manual_seed(0)
+    net = MVTMAE(TINY, MaeConfig(masking=masking, **DEC)).eval()
+    x = _views()
+    out = net(x, generator=torch.Generator().manual_seed(5))
+    hidden_channels = [3, 4, 5] if masking == "rgb" else list(range(10))
+    y = _perturb_masked(x, out["mask"], hidden_channels)
+    out2 = net(y, generator=torch.Generator().manual_seed(5))
+    assert torch.allclose(out2["pred"], out["pred"], atol=1e-5)
+    assert not torch.allclose(out2["target"], out["target"])  # the targets did change
+    if masking == "rgb":  # depth of masked patches stays visible, and is used
+        z = _perturb_masked(x, out["mask"], [6])
+        assert not torch.allclose(net(z, generator=torch.Generator().manual_seed(5))["pred"], out["pred"], atol=1e-4)
+    # the loss is the squared error over the masked patches of the reconstructed channels
+    err = ((out["pred"] - out["target"]) ** 2).mean(-1)
+    assert out["loss"].item() == pytest.approx(err[out["mask"]].mean().item(), rel=1e-5)
+    assert out["pred"].shape[-1] == 100 * (3 if masking == "rgb" else 7)
+
+
+def test_within_view_layers_keep_views_apart_and_later_layers_join_them():
+    torch.manual_seed(0)
+    x = _views(1)
+    y = x.clone()
+    y[:, 1] = torch.rand_like(y[:, 1])
+    apart = MVTEncoder(model_config("small", image_size=S, dim=64, heads=4, depth=2, within_view_layers=2)).eval()
+    joined = MVTEncoder(model_config("small", image_size=S, dim=64, heads=4, depth=2, within_view_layers=1)).eval()
+    a, b = apart(x), apart(y)
+    assert torch.allclose(a[:, 0], b[:, 0], atol=1e-6) and not torch.allclose(a[:, 1], b[:, 1])
+    assert not torch.allclose(joined(x)[:, 0], joined(y)[:, 0])
+    assert a.shape == (1, 5, 16, 64)
+
+
+def test_split_holds_out_whole_objects_whatever_the_order():
+    uids = [f"obj{i // 3}" for i in range(60)]  # 20 objects, 3 renders each
+    tr, va = split_by_uid(uids, 0.1)
+    held = {uids[i] for i in va}
+    assert len(held) == 2 and len(va) == 6 and not held & {uids[i] for i in tr}
+    rev = uids[::-1]
+    assert {rev[i] for i in split_by_uid(rev, 0.1)[1]} == held
+    assert len(split_by_uid(["a", "a"], 0.5)[1]) == 0  # one object: nothing to hold out
+
+
+def test_step_batches_resume_where_they_stopped():
+    idx = np.arange(10, 17)
+    full = list(StepBatches(idx, 3, seed=4, start=0, stop=9))
+    assert list(StepBatches(idx, 3, seed=4, start=5, stop=9)) == full[5:]
+    flat = [i for b in full for i in b]
+    assert sorted(flat[:7]) == list(idx) and sorted(flat[7:14]) == list(idx)  # each epoch visits each once
+    assert flat[:7] != flat[7:14]
+
+
+def test_schedule_warms_up_then_decays_to_min_lr():
+    cfg = TrainConfig(steps=100, warmup=10, lr=1e-3, min_lr=1e-5)
+    lrs = [lr_at(s, cfg) for s in range(100)]
+    assert lrs[0] == pytest.approx(1e-4) and lrs[9] == pytest.approx(1e-3)
+    assert all(a >= b for a, b in zip(lrs[9:], lrs[10:])) and lrs[-1] == pytest.approx(1e-5, rel=0.05)
+
+
+def _params(masking="rgb"):
+    return MaeParams(model="small", mae=MaeConfig(masking=masking, **DEC), val_fraction=0.2)
+
+
+def _cfg(**kw):
+    base = dict(steps=8, batch_size=2, lr=1e-3, warmup=2, eval_every=4, ckpt_every=2, log_every=2, seed=3)
+    return TrainConfig(**{**base, **kw})
+
+
+def _small_model(monkeypatch):
+    # the run's encoder: the "small" size narrowed further, so that the tests take seconds
+    import mvpdata.models.mvt as mvt
+    monkeypatch.setitem(mvt.MODEL_SIZES, "small", model_config("small", dim=64, heads=4, stem_channels=16))
+
+
+def test_training_lowers_the_loss_and_writes_a_run(views, tmp_path, monkeypatch):
+    _small_model(monkeypatch)
+    out = tmp_path / "run"
+    man = train_mae(views, out, params=_params(), train=_cfg(steps=40, ckpt_every=20, eval_every=20), workers=0, progress=False)
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in rows if "loss" in r]
+    assert losses[-1] < 0.5 * losses[0]
+    assert man["summary"]["val_objects"] == 1 and man["summary"]["val_samples"] == 2
+    assert man["summary"]["final_val_loss"] is not None
+    for name in ("curve.png", "recon.png", "encoder.pt", "ckpt.pt", "manifest.json"):
+        assert (out / name).stat().st_size > 0
+    # the encoder alone reloads with the trained weights
+    enc = load_encoder(out)
+    x = _views(1)
+    ck = torch.load(out / "ckpt.pt", weights_only=False)["model"]
+    ref = MVTMAE(enc.cfg, _params().mae)
+    ref.load_state_dict(ck)
+    assert torch.equal(enc.eval()(x), ref.encoder.eval()(x))
+    # a finished run is left alone; other settings are refused
+    mtime = (out / "encoder.pt").stat().st_mtime_ns
+    assert train_mae(views, out, params=_params(), train=_cfg(steps=40, ckpt_every=20, eval_every=20), progress=False) == man
+    assert (out / "encoder.pt").stat().st_mtime_ns == mtime
+    with pytest.raises(StageError, match="other settings"):
+        train_mae(views, out, params=_params("all"), train=_cfg(steps=40), progress=False)
+
+
+def test_a_stopped_run_resumes_to_the_weights_of_an_uninterrupted_one_for_any_workers(views, tmp_path, monkeypatch):
+    _small_model(monkeypatch)
+    whole = tmp_path / "whole"
+    train_mae(views, whole, params=_params("all"), train=_cfg(), workers=0, progress=False)
+    part = tmp_path / "part"
+    assert train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False, stop_after=3) is None
+    assert torch.load(part / "ckpt.pt", weights_only=False)["step"] == 2  # the third step was lost with the "kill"
+    train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False)
+    a = torch.load(whole / "ckpt.pt", weights_only=False)["model"]
+    b = torch.load(part / "ckpt.pt", weights_only=False)["model"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    steps = [r["step"] for r in map(json.loads, (part / "log.jsonl").read_text().splitlines()) if "loss" in r]
+    assert steps == [2, 4, 6, 8]  # the log holds each step once
+
+
+def test_cli_trains_and_rejects_a_model_that_does_not_fit_the_views(views, tmp_path, monkeypatch):
+    _small_model(monkeypatch)
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r"), "--steps", "2",
+                                  "--batch-size", "2", "--decoder-dim", "64", "--decoder-depth", "1", "--workers", "0",
+                                  "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "2 steps" in r.output and (tmp_path / "r" / "encoder.pt").is_file()
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r2"), "--model", "rvt",
+                                  "--steps", "2", "--quiet"])
+    assert r.exit_code == 1 and "not a multiple of the patch size 11" in r.output
