@@ -225,6 +225,14 @@ def open_views(path: str | Path, *, decode: bool = True) -> ViewsDataset:
     return ViewsDataset(path, decode=decode)
 
 
+def collate_stored(items: list[dict]) -> dict:
+    """A DataLoader collate_fn for decode=False items: the arrays stacked, uid, index and render as lists."""
+    out = {k: torch.stack([it[k] for it in items]) for k in ("rgb", "depth", "xyz") if k in items[0]}
+    for k in ("uid", "index", "render"):
+        out[k] = [it[k] for it in items]
+    return out
+
+
 def decode_batch(batch: dict, views: tuple[str, ...], device=None) -> torch.Tensor:
     """(B, V, 10, H, W) float32 views on device from a collated batch of decode=False items."""
     rgb = batch["rgb"].to(device)

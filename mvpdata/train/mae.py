@@ -42,12 +42,6 @@ def split_by_uid(uids: list[str], fraction: float) -> tuple[np.ndarray, np.ndarr
     return np.nonzero(~is_val)[0], np.nonzero(is_val)[0]
 
 
-def _collate(items: list[dict]) -> dict:
-    out = {k: torch.stack([it[k] for it in items]) for k in ("rgb", "depth", "xyz") if k in items[0]}
-    out["uid"] = [it["uid"] for it in items]
-    return out
-
-
 def save_encoder(path: Path, encoder: MVTEncoder, info: dict) -> None:
     """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder)."""
     tmp = path.with_name(path.name + ".tmp")
@@ -86,7 +80,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
               workers: int = 2, device: str = "cpu", overwrite: bool = False, progress: bool = True,
               stop_after: int | None = None) -> dict | None:
     """Pretrain (or resume, or find finished) a run; returns its manifest, None if stopped early."""
-    from mvpdata.store.views import decode_batch, open_views
+    from mvpdata.store.views import collate_stored, decode_batch, open_views
 
     views, out = Path(views), Path(out)
     ds = open_views(views, decode=False)
@@ -124,13 +118,13 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
         losses = []
         with torch.no_grad():
             for j, idx in enumerate(val_batches):
-                x = decode_batch(_collate([ds[int(i)] for i in idx]), names, device)
+                x = decode_batch(collate_stored([ds[int(i)] for i in idx]), names, device)
                 g = torch.Generator().manual_seed(seed_for("val-mask", train.seed, j))
                 losses.append(m(x, generator=g)["loss"].item() * len(idx))
         return float(sum(losses) / sum(len(b) for b in val_batches))
 
     res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
-              device=device, collate=_collate, progress=progress, stop_after=stop_after,
+              device=device, collate=collate_stored, progress=progress, stop_after=stop_after,
               title=f"train mae: {params.model}, masking {params.mae.masking}, {views.name}")
     if res.step < train.steps:
         return None
@@ -159,10 +153,10 @@ def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cp
     """PNG of one sample: per view, the masked input, the reconstruction and the original (RGB;
     depth rows too when every channel was masked)."""
     from mvpdata.preview import save_rows_png
-    from mvpdata.store.views import decode_batch
+    from mvpdata.store.views import collate_stored, decode_batch
 
     item = ds[index]
-    x = decode_batch(_collate([item]), ds.views, device)
+    x = decode_batch(collate_stored([item]), ds.views, device)
     model.eval()
     with torch.no_grad():
         out = model(x, generator=torch.Generator().manual_seed(seed_for("recon", seed)))
