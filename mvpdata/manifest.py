@@ -107,6 +107,19 @@ def read_manifest(path: str | Path) -> dict:
         raise ValueError(f"{path}: manifest is not valid JSON: {exc}") from None
 
 
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_record(path: Path) -> dict:
+    """The output record of a plain file (e.g. a trained encoder): its name, size and sha256."""
+    return {"file": path.name, "bytes": path.stat().st_size, "sha256": file_sha256(path)}
+
+
 def output_record(arr, digest: str, block_rows: int) -> dict:
     return {"shape": list(arr.shape), "dtype": str(arr.dtype), "block_rows": int(block_rows), "sha256": digest}
 
@@ -121,13 +134,23 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     import warnings
 
     warnings.filterwarnings("ignore", message=".*not recognized as a component.*")
+    outputs = man.get("outputs", {})
+    if not outputs:
+        problems.append("the manifest lists no outputs")
+    files = {k: r for k, r in outputs.items() if "file" in r}  # plain files of a run folder (train)
+    for name, rec in files.items():
+        path = store / rec["file"]
+        if not path.is_file():
+            problems.append(f"{name}: missing from {store}")
+        elif file_sha256(path) != rec["sha256"]:
+            problems.append(f"{name}: sha256 differs from the manifest")
+    outputs = {k: r for k, r in outputs.items() if k not in files}
+    if files and not outputs:
+        return problems
     try:
         root = zarr.open_group(str(store), mode="r")
     except Exception as exc:
         return [f"{store}: cannot open as a zarr store: {exc}"]
-    outputs = man.get("outputs", {})
-    if not outputs:
-        problems.append("the manifest lists no outputs")
     names = list(outputs)
     try:
         from tqdm import tqdm
@@ -167,7 +190,7 @@ def compare_outputs(store_manifest: dict, reference: dict) -> list[str]:
             problems.append(f"{name}: in the reference manifest but not in the store")
         elif name not in theirs:
             problems.append(f"{name}: in the store but not in the reference manifest")
-        elif ours[name]["sha256"] != theirs[name]["sha256"] or ours[name]["shape"] != theirs[name]["shape"]:
+        elif ours[name]["sha256"] != theirs[name]["sha256"] or ours[name].get("shape") != theirs[name].get("shape"):
             problems.append(f"{name}: differs from the reference ({ours[name]['sha256'][:16]}... != {theirs[name]['sha256'][:16]}...)")
     return problems
 

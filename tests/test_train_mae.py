@@ -10,6 +10,7 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
+from mvpdata.manifest import read_manifest, verify
 from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.mvt import MVTEncoder, model_config
 from mvpdata.parallel import StageError
@@ -155,6 +156,14 @@ def test_training_lowers_the_loss_and_writes_a_run(views, tmp_path, monkeypatch)
     ref = MVTMAE(enc.cfg, _params().mae)
     ref.load_state_dict(ck)
     assert torch.equal(enc.eval()(x), ref.encoder.eval()(x))
+    # a damaged encoder is caught by manifest verify
+    assert verify(out) == []
+    raw = bytearray((out / "encoder.pt").read_bytes())
+    raw[-100] ^= 1
+    (out / "encoder.pt").write_bytes(bytes(raw))
+    assert verify(out) == ["encoder.pt: sha256 differs from the manifest"]
+    (out / "encoder.pt").write_bytes(bytes(raw[:-100]) + bytes([raw[-100] ^ 1]) + bytes(raw[-99:]))
+    assert verify(out) == []
     # a finished run is left alone; other settings are refused
     mtime = (out / "encoder.pt").stat().st_mtime_ns
     assert train_mae(views, out, params=_params(), train=_cfg(steps=40, ckpt_every=20, eval_every=20), progress=False) == man
@@ -171,6 +180,9 @@ def test_a_stopped_run_resumes_to_the_weights_of_an_uninterrupted_one_for_any_wo
     assert train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False, stop_after=3) is None
     assert torch.load(part / "ckpt.pt", weights_only=False)["step"] == 2  # the third step was lost with the "kill"
     train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False)
+    # the same encoder, byte for byte (the manifests' output hashes agree), and each verifies
+    assert read_manifest(whole)["outputs"] == read_manifest(part)["outputs"]
+    assert verify(whole) == [] and verify(part) == []
     a = torch.load(whole / "ckpt.pt", weights_only=False)["model"]
     b = torch.load(part / "ckpt.pt", weights_only=False)["model"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.manifest import new_manifest, read_manifest
+from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.mvt import MVTConfig, MVTEncoder, model_config
 from mvpdata.parallel import StageError, finish_output, prepare_output
@@ -145,7 +145,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
                       "final_loss": res.last_loss, "final_val_loss": res.last_val_loss,
                       "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
                       "resumed_from": res.resumed_from}
-    man["outputs"] = {ENCODER_NAME: {"sha256": hashlib.sha256((out / ENCODER_NAME).read_bytes()).hexdigest()}}
+    man["outputs"] = {ENCODER_NAME: file_record(out / ENCODER_NAME)}
     return finish_output(out, man)
 
 
