@@ -301,6 +301,33 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
     click.echo(f"{out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {out / 'encoder.pt'}")
 
 
+@main.command("run")
+@click.argument("pipeline_file", type=click.Path(path_type=Path))
+@click.option("--only", default=None, help="Comma-separated stage names: run just these.")
+@click.option("--rebuild-changed", is_flag=True,
+              help="Rebuild outputs made with other settings or inputs (otherwise the run stops at them).")
+@click.option("--dry-run", is_flag=True, help="Print each stage's command and run nothing.")
+def run_cmd(pipeline_file, only, rebuild_changed, dry_run):
+    """Run the stages of a pipeline file in order, skipping those whose output is up to date.
+
+    Each stage is an mvpdata command with its options (see pipelines/default.toml); "${name}"
+    stands for the output of the earlier stage called name."""
+    from mvpdata.pipeline import PipelineError, run_pipeline
+
+    try:
+        runs = run_pipeline(pipeline_file, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
+                            dry_run=dry_run, echo=click.echo)
+    except PipelineError as exc:
+        _fail(exc)
+    if dry_run:
+        return
+    click.echo(f"{pipeline_file}:")
+    for r in runs:
+        click.echo(f"  {r.name:<20} {r.status:<11} {r.seconds:8.1f} s  {r.message}".rstrip())
+    if any(r.status == "failed" for r in runs):
+        sys.exit(1)
+
+
 @main.command("preview")
 @click.argument("store", type=click.Path(exists=True, path_type=Path))
 @click.option("--index", default=0, show_default=True, help="Sample (views store) or object (point store) index.")

@@ -8,6 +8,8 @@ and their outputs depend only on their inputs, so the bytes do not depend on the
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import json
 import multiprocessing as mp
 import os
@@ -146,16 +148,37 @@ class StageError(RuntimeError):
     """A stage that cannot start or finish; the message says why and what to do."""
 
 
+_REPLACE_CHANGED = contextvars.ContextVar("replace_changed", default=False)
+
+
+@contextlib.contextmanager
+def replace_changed():
+    """Within this block, a stage whose output was made with other settings or inputs replaces it
+    instead of refusing (what a pipeline run asks for: outputs follow their inputs)."""
+    token = _REPLACE_CHANGED.set(True)
+    try:
+        yield
+    finally:
+        _REPLACE_CHANGED.reset(token)
+
+
 def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None]) -> dict | None:
     """Decide what a stage does with its output folder.
 
     Returns the finished manifest when out already holds this exact build (nothing to do);
     otherwise resumes an unfinished build with the same identity, or (for a new out, or with
-    overwrite) calls create() to make a fresh store. Refuses an out built with other settings."""
+    overwrite) calls create() to make a fresh store. Refuses an out built with other settings,
+    unless inside replace_changed()."""
     from mvpdata import contract
     from mvpdata.manifest import params_match
 
     build_file = out / BUILD_FILE
+    if out.exists() and not overwrite and _REPLACE_CHANGED.get():
+        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
+        if prev is None and (out / contract.MANIFEST_NAME).is_file():
+            prev = json.loads((out / contract.MANIFEST_NAME).read_text()).get("identity")
+        if prev is not None and prev != identity:
+            overwrite = True  # made with other settings or inputs: rebuilt
     if out.exists() and not overwrite:
         prev = json.loads(build_file.read_text()) if build_file.is_file() else None
         if prev is None and (out / contract.MANIFEST_NAME).is_file():

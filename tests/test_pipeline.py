@@ -1,0 +1,104 @@
+"""mvpdata run: pipeline files, stage order and references, skipping what is up to date,
+rebuilding what changed."""
+
+import pytest
+from click.testing import CliRunner
+
+from mvpdata.cli import main
+from mvpdata.manifest import read_manifest
+from mvpdata.pipeline import PipelineError, load_pipeline, run_pipeline
+
+PIPE = """
+[[stage]]
+name = "points"
+command = "build-objaverse"
+source = "builtin:pybullet"
+uids = "{uids}"
+out = "{tmp}/points.zarr"
+points = {points}
+quiet = true
+
+[[stage]]
+name = "views"
+command = "render-views"
+points = "${{points}}"
+out = "{tmp}/views.zarr"
+image_size = 32
+renders = {renders}
+quiet = true
+
+[[stage]]
+name = "look"
+command = "preview"
+args = ["${{views}}"]
+out = "{tmp}/v.png"
+"""
+
+
+def _write(tmp_path, points=2000, renders=1):
+    uids = tmp_path / "uids.txt"
+    uids.write_text("duck\nmug\n")
+    p = tmp_path / "p.toml"
+    p.write_text(PIPE.format(uids=uids, tmp=tmp_path, points=points, renders=renders))
+    return p
+
+
+def test_the_file_becomes_command_lines_in_order(tmp_path):
+    stages = load_pipeline(_write(tmp_path))
+    assert [s.name for s in stages] == ["points", "views", "look"]
+    assert stages[1].needs == ["points"]
+    assert stages[1].argv()[:4] == ["render-views", "--points", f"{tmp_path}/points.zarr", "--out"]
+    assert "--quiet" in stages[1].argv() and stages[2].argv()[:2] == ["preview", f"{tmp_path}/views.zarr"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[[stage]]\nname = "a"\ncommand = "render-view"\n', "unknown command 'render-view'"),
+    ('[[stage]]\nname = "a"\ncommand = "train"\n', "needs a subcommand (mae)"),
+    ('[[stage]]\ncommand = "preview"\n', "stage 1: needs a name"),
+    ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["${b}"]\n[[stage]]\nname = "b"\ncommand = "preview"\nout = "x"\n',
+     "stage 1 (a): ${b} comes later in the file"),
+    ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["${zz}"]\n', "${zz} is not a stage of this pipeline"),
+    ('[[stage]]\nname = "a"\ncommand = "preview"\n[[stage]]\nname = "a"\ncommand = "preview"\n', "the name 'a' is used twice"),
+    ('[[stage]\n', "not valid TOML"),
+    ('title = "x"\n', "no [[stage]] tables"),
+])
+def test_bad_files_are_refused_before_anything_runs(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(PipelineError) as err:
+        load_pipeline(p)
+    assert str(p) in str(err.value) and message in str(err.value)
+
+
+def test_a_second_run_skips_everything_and_a_change_rebuilds_what_follows(tmp_path):
+    p = _write(tmp_path)
+    runs = run_pipeline(p, echo=lambda *_: None)
+    assert [(r.name, r.status) for r in runs] == [("points", "built"), ("views", "built"), ("look", "ran")]
+    first = read_manifest(tmp_path / "views.zarr")
+    runs = run_pipeline(p, echo=lambda *_: None)
+    assert [r.status for r in runs] == ["up to date", "up to date", "ran"]
+    assert read_manifest(tmp_path / "views.zarr") == first  # not rewritten
+    # another setting upstream: without --rebuild-changed the run stops at the first stage it changes
+    p = _write(tmp_path, points=1500)
+    runs = run_pipeline(p, echo=lambda *_: None)
+    assert [r.status for r in runs] == ["failed", "skipped", "skipped"]
+    runs = run_pipeline(p, rebuild_changed=True, echo=lambda *_: None)
+    assert [r.status for r in runs] == ["built", "built", "ran"]  # views follow their new points
+    assert read_manifest(tmp_path / "views.zarr")["inputs"] != first["inputs"]
+    assert read_manifest(tmp_path / "points.zarr")["summary"]["points"] == 2 * 1500
+    runs = run_pipeline(p, only=["look"], echo=lambda *_: None)
+    assert [r.status for r in runs] == ["skipped", "skipped", "ran"]
+
+
+def test_cli_run_reports_each_stage_and_fails_with_the_failing_stage(tmp_path):
+    p = _write(tmp_path)
+    r = CliRunner().invoke(main, ["run", str(p), "--dry-run"])
+    assert r.exit_code == 0 and "[views] mvpdata render-views --points" in r.output
+    assert not (tmp_path / "points.zarr").exists()
+    r = CliRunner().invoke(main, ["run", str(p)])
+    assert r.exit_code == 0, r.output
+    assert "points" in r.output and "built" in r.output
+    bad = tmp_path / "bad.toml"
+    bad.write_text(p.read_text().replace('args = ["${views}"]', 'args = ["/no/such/store"]'))
+    r = CliRunner().invoke(main, ["run", str(bad)])
+    assert r.exit_code == 1 and "failed" in r.output
