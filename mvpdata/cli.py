@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from mvpdata import __version__
+from mvpdata import __version__, contract
 
 
 def _fail(exc: Exception) -> None:
@@ -242,7 +242,8 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
 
 @main.group("train")
 def train() -> None:
-    """Train models: `train mae` pretrains the MVT encoder as a masked autoencoder on a views store."""
+    """Train models: `train mae` pretrains the MVT encoder as a masked autoencoder on a views store;
+    `train policy` finetunes it, with an action decoder, on demonstrations."""
 
 
 @train.command("mae")
@@ -299,6 +300,85 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
     s = man["summary"]
     val = f", validation loss {s['final_val_loss']:.4f}" if s.get("final_val_loss") is not None else ""
     click.echo(f"{out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {out / 'encoder.pt'}")
+
+
+@train.command("policy")
+@click.option("--demos", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A demos store from collect-demos.")
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (policy.pt, checkpoints, logs).")
+@click.option("--encoder", default=None, type=click.Path(exists=True, path_type=Path),
+              help="Start from a pretrained encoder (train mae's encoder.pt or its run folder); else from scratch.")
+@click.option("--model", "model_size", type=click.Choice(["small", "rvt", "paper"]), default="small", show_default=True,
+              help="Encoder size when starting from scratch.")
+@click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, help="Virtual view size in pixels.")
+@click.option("--decoder-depth", default=2, show_default=True, help="Attention layers of the action decoder.")
+@click.option("--decoder-heads", default=None, type=int, help="[8; small: 4]")
+@click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
+@click.option("--steps", default=1000, show_default=True)
+@click.option("--batch-size", default=3, show_default=True)
+@click.option("--lr", default=1e-4, show_default=True)
+@click.option("--min-lr", default=1e-6, show_default=True)
+@click.option("--warmup", default=100, show_default=True)
+@click.option("--weight-decay", default=0.01, show_default=True)
+@click.option("--ckpt-every", default=100, show_default=True)
+@click.option("--log-every", default=10, show_default=True)
+@click.option("--seed", default=0, show_default=True)
+@click.option("--workers", default=2, show_default=True, help="DataLoader workers (the result does not depend on it).")
+@click.option("--device", default="cpu", show_default=True)
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth, decoder_heads, no_augment, steps,
+                     batch_size, lr, min_lr, warmup, weight_decay, ckpt_every, log_every, seed, workers, device,
+                     overwrite, quiet):
+    """Finetune an RVT-style policy (MVT encoder + action decoder) on demonstrations, rendering its
+    views on the fly. Resumes from the run folder's last checkpoint."""
+    from mvpdata.models.policy import PolicyConfig
+    from mvpdata.train.loop import TrainConfig
+    from mvpdata.train.policy import PolicyParams, train_policy
+
+    try:
+        heads = decoder_heads or (4 if model_size == "small" and encoder is None else 8)
+        params = PolicyParams(model=model_size, image_size=image_size, augment=not no_augment,
+                              decoder=PolicyConfig(depth=decoder_depth, heads=heads))
+        cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup, weight_decay=weight_decay,
+                          seed=seed, ckpt_every=ckpt_every, log_every=log_every, eval_every=10 ** 9)
+        man = train_policy(demos, out, params=params, encoder=encoder, train=cfg, workers=workers, device=device,
+                           overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: {s['steps']} steps on {s['samples']} samples of {', '.join(s['tasks'])}, loss {s['final_loss']:.4f}; "
+               f"policy in {out / 'policy.pt'}")
+
+
+@main.command("eval")
+@click.option("--policy", default=None, type=click.Path(exists=True, path_type=Path),
+              help="train policy's policy.pt or its run folder.")
+@click.option("--expert", is_flag=True, help="Evaluate the scripted experts instead (checks the harness).")
+@click.option("--tasks", required=True, help="Comma-separated task names.")
+@click.option("--episodes", default=25, show_default=True, help="Episodes per task (seeds of the test split).")
+@click.option("--out", required=True, type=click.Path(path_type=Path))
+@click.option("--max-steps", default=25, show_default=True, help="Keyframe actions allowed per episode.")
+@click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--device", default="cpu", show_default=True)
+@click.option("--quiet", is_flag=True)
+def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, device, quiet):
+    """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
+
+    An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
+    from mvpdata.eval import evaluate
+
+    if (policy is None) == (not expert):
+        _fail(ValueError("give --policy or --expert"))
+    try:
+        man = evaluate(policy, out, tasks=[t.strip() for t in tasks.split(",")], episodes=episodes, seed=seed,
+                       max_steps=max_steps, device=device, perturb=perturb, expert=expert, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    for name, row in man["summary"]["table"].items():
+        click.echo(f"  {name:<32} {row['successes']:>3}/{row['episodes']:<3} {row['success_rate']:5.1f}%")
+    click.echo(f"{out}: results.json, success.png")
 
 
 @main.command("run")

@@ -111,6 +111,9 @@ DEMOS_SCHEMA_VERSION = 1
 #: Format name and version of the encoder checkpoint train mae writes (encoder.pt).
 ENCODER_FORMAT = "mvpdata.encoder"
 ENCODER_FORMAT_VERSION = 1
+#: Format name and version of the policy checkpoint train policy writes (policy.pt).
+POLICY_FORMAT = "mvpdata.policy"
+POLICY_FORMAT_VERSION = 1
 
 #: Point-cloud store arrays (see docs/points.md).
 POINTS_ARRAYS = {

@@ -65,6 +65,27 @@ def _restore(scene: Scene, bodies: list[int], snap: list, robot_q: np.ndarray) -
         p.resetJointState(scene.robot, j, q, physicsClientId=cid)
 
 
+def setup_episode(scene: Scene, task: Task, seed: int, variation: int, perturb: str | None = None):
+    """Set task up in scene for episode seed (with perturbation perturb drawn from its own generator
+    seeded by seed), then let the objects settle: (Episode, the perturbation's drawn values)."""
+    import pybullet as p
+
+    from mvpdata.sim import perturb as perturbations
+
+    rng = np.random.default_rng(seed)
+    values: dict = {}
+    if perturb is not None:
+        prng = np.random.default_rng([seed, 0x50455254])
+        values = perturbations.sample(perturbations.factors_for(task, perturb), prng)
+        scene.scales = perturbations.scales(values)
+    ep = task.setup(scene, rng, variation)
+    if perturb is not None:
+        perturbations.apply(scene, task, ep, values, prng)
+    for _ in range(20):  # let objects settle
+        p.stepSimulation(physicsClientId=scene.client)
+    return ep, values
+
+
 def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10,
                 image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly",
                 perturb: str | None = None) -> EpisodeResult:
@@ -72,23 +93,9 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
 
     perturb: a COLOSSEUM factor or all_mixed (mvpdata.sim.perturb), drawn from its own generator
     seeded by `seed`, so the scene is otherwise the unperturbed episode's."""
-    from mvpdata.sim import perturb as perturbations
-
     scene = make_scene(robot_visuals=robot_visuals)
     try:
-        rng = np.random.default_rng(seed)
-        values: dict = {}
-        if perturb is not None:
-            prng = np.random.default_rng([seed, 0x50455254])
-            values = perturbations.sample(perturbations.factors_for(task, perturb), prng)
-            scene.scales = perturbations.scales(values)
-        ep = task.setup(scene, rng, variation)
-        if perturb is not None:
-            perturbations.apply(scene, task, ep, values, prng)
-        import pybullet as p
-
-        for _ in range(20):  # let objects settle
-            p.stepSimulation(physicsClientId=scene.client)
+        ep, values = setup_episode(scene, task, seed, variation, perturb)
         bodies = _bodies(scene)
         rec = Recorder()
         ignore: list[bool] = []

@@ -1,0 +1,226 @@
+"""`eval`: a policy acting closed loop in the simulator, episode by episode, as RLBench evaluates.
+
+Each episode: a task set up from a seed of the "test" split (never a training seed), then up to
+25 steps: the four cameras are rendered, fused into a cloud and turned into the five virtual
+views, the policy predicts the next keyframe action, the controller moves the arm there
+(mvpdata.sim.controller.execute; an unreachable pose ends the episode as a failure), and the
+task's success check runs. This is where a policy meets the simulator: sim/ knows no models.
+
+Out: results.json (per episode: task, variation, seed, success, steps, error), a success-rate
+table per task, success.png (a bar per task) and manifest.json.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from mvpdata import actions, contract
+
+MAX_STEPS = 25
+
+
+@dataclass
+class EpisodeOutcome:
+    task: str
+    variation: int
+    seed: int
+    success: bool
+    steps: int
+    error: str | None = None
+    actions: list = field(default_factory=list)
+
+
+def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
+                max_steps: int = MAX_STEPS, image_size: int = 128, robot_visuals: str = "lowpoly",
+                perturb: str | None = None, on_setup: Callable | None = None) -> EpisodeOutcome:
+    """One episode: act(observation, step) -> (9,) action, until success or max_steps.
+
+    observation: rgb (4, H, W, 3) uint8, points (4, H, W, 3) world metres, depth (4, H, W) metres,
+    proprio (4,), instruction (str). on_setup(scene, task, episode) is called once after set-up
+    (a scripted actor reads the expert's plan there)."""
+    from mvpdata.sim import cameras
+    from mvpdata.sim.controller import ActionError, execute
+    from mvpdata.sim.episode import setup_episode
+    from mvpdata.sim.scene import joint_state, make_scene
+    from mvpdata.sim.tasks import get_task
+    from mvpdata.store.demos import proprio
+
+    task = get_task(task_name)
+    scene = make_scene(robot_visuals=robot_visuals)
+    taken: list = []
+    try:
+        ep, _ = setup_episode(scene, task, seed, variation, perturb)
+        if on_setup is not None:
+            on_setup(scene, task, ep)
+        for step in range(max_steps):
+            frames = cameras.render_all(scene, size=image_size)
+            obs = {"rgb": np.stack([f.rgb for f in frames.values()]), "points": np.stack([f.points for f in frames.values()]),
+                   "depth": np.stack([f.depth for f in frames.values()]),
+                   "proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], step),
+                   "instruction": ep.instruction}
+            a = np.asarray(act(obs, step), np.float32)
+            taken.append(a.round(4).tolist())
+            quat = a[3:7] / max(np.linalg.norm(a[3:7]), 1e-8)
+            try:
+                execute(scene, (a[:3], quat, bool(a[7] > 0.5), bool(a[8] > 0.5)), on_frame=lambda: task.on_frame(scene, ep))
+            except ActionError as exc:
+                return EpisodeOutcome(task_name, variation, seed, False, step + 1, str(exc), taken)
+            if task.success(scene, ep):
+                return EpisodeOutcome(task_name, variation, seed, True, step + 1, None, taken)
+        return EpisodeOutcome(task_name, variation, seed, False, max_steps, "no success within the step limit", taken)
+    finally:
+        scene.close()
+
+
+class PolicyActor:
+    """act(observation, step) for a trained policy: fuse, render, predict, decode."""
+
+    def __init__(self, model, image_size: int, device="cpu"):
+        self.model, self.s, self.device = model.to(device).eval(), image_size, device
+
+    @torch.no_grad()
+    def __call__(self, obs: dict, step: int) -> np.ndarray:
+        from mvpdata.models.policy import tokenize
+        from mvpdata.sim.cameras import FAR
+        from mvpdata.train.policy import render_batch
+
+        xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
+        views = render_batch([xyz], [rgb], self.s, self.device)
+        out = self.model(views, torch.from_numpy(obs["proprio"])[None].to(self.device),
+                         tokenize([obs["instruction"]]).to(self.device))
+        pos = actions.heatmaps_to_point(out["heatmap"][0]).cpu().numpy()
+        quat = actions.bins_to_quat(out["rot"][0].argmax(-1).cpu().numpy())
+        grip = float(out["grip"][0].argmax().item())
+        collide = float(out["collide"][0].argmax().item())
+        return np.concatenate([pos, quat, [grip, collide]]).astype(np.float32)
+
+
+class ExpertActor:
+    """act() replaying the task's scripted expert: checks the loop, the controller and the success
+    tests end to end (an evaluation harness that fails its expert is broken)."""
+
+    def __init__(self):
+        self.plan: list = []
+
+    def on_setup(self, scene, task, ep) -> None:
+        self.plan = list(task.expert(scene, ep))
+
+    def __call__(self, obs: dict, step: int) -> np.ndarray:
+        pos, quat, is_open, ignore = self.plan[min(step, len(self.plan) - 1)]
+        return np.concatenate([pos, quat, [float(is_open), float(ignore)]]).astype(np.float32)
+
+
+def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, int, int]]:
+    """(task, variation, seed) of each evaluation episode: seeds of the "test" split."""
+    from mvpdata.sim.tasks import get_task
+    from mvpdata.stages.collect_demos import episode_seed
+
+    plan = []
+    for t in tasks:
+        n_var = get_task(t).n_variations
+        for i in range(episodes):
+            plan.append((t, i % n_var, episode_seed(seed, "test", t, i % n_var, i, 0)))
+    return plan
+
+
+def success_table(outcomes: list[EpisodeOutcome]) -> dict[str, dict]:
+    """Per task (and "mean" over tasks): episodes, successes, success rate in percent."""
+    table: dict[str, dict] = {}
+    for o in outcomes:
+        row = table.setdefault(o.task, {"episodes": 0, "successes": 0})
+        row["episodes"] += 1
+        row["successes"] += int(o.success)
+    for row in table.values():
+        row["success_rate"] = 100.0 * row["successes"] / row["episodes"]
+    if table:
+        table["mean"] = {"episodes": sum(r["episodes"] for r in table.values()),
+                         "successes": sum(r["successes"] for r in table.values()),
+                         "success_rate": float(np.mean([r["success_rate"] for r in table.values()]))}
+    return table
+
+
+def plot_success(table: dict, path: Path, title: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [k for k in table if k != "mean"]
+    fig, ax = plt.subplots(figsize=(max(4, 0.6 * len(names) + 2), 3.6), dpi=100)
+    ax.bar(names, [table[n]["success_rate"] for n in names], color="#4a7")
+    if "mean" in table:
+        ax.axhline(table["mean"]["success_rate"], color="k", lw=1, ls="--", label=f"mean {table['mean']['success_rate']:.1f}%")
+        ax.legend()
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(title, fontsize=9)
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
+             max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
+             progress: bool = True) -> dict:
+    """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
+    Episodes already in out/results.jsonl (a killed evaluation) are not run again."""
+    from tqdm import tqdm
+
+    from mvpdata.manifest import file_record, new_manifest, write_manifest
+    from mvpdata.sim.tasks import get_task
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for t in tasks:
+        get_task(t)  # unknown names fail before any work
+    info: dict = {}
+    if expert:
+        actor_name = "expert"
+    else:
+        from mvpdata.train.policy import load_policy
+
+        model, info = load_policy(policy)
+        actor_name = str(Path(policy))
+    plan = episode_plan(tasks, episodes, seed)
+    log = out / "results.jsonl"
+    done = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            if line.strip():
+                o = EpisodeOutcome(**json.loads(line))
+                done[(o.task, o.variation, o.seed)] = o
+    outcomes = []
+    with open(log, "a") as f:
+        for key in tqdm(plan, desc="eval", unit="episode", disable=not progress):
+            if key in done:
+                outcomes.append(done[key])
+                continue
+            t, var, s = key
+            if expert:
+                actor = ExpertActor()
+                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
+            else:
+                actor = PolicyActor(model, info["image_size"], device)
+                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb)
+            f.write(json.dumps(asdict(o)) + "\n")
+            f.flush()
+            outcomes.append(o)
+    table = success_table(outcomes)
+    (out / "results.json").write_text(json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
+    plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else ""))
+    man = new_manifest("eval", {"policy": actor_name, "tasks": tasks, "episodes": episodes, "max_steps": max_steps,
+                                "perturb": perturb, "device": str(device)}, seed=seed, source={"kind": "policy", "path": actor_name})
+    if not expert:
+        man["inputs"] = [{"path": actor_name, **file_record(Path(policy) if Path(policy).is_file() else Path(policy) / "policy.pt")}]
+    man["summary"] = {"table": table}
+    man["outputs"] = {"results.json": file_record(out / "results.json")}
+    write_manifest(out, man)
+    return man
