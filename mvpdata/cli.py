@@ -312,7 +312,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="Encoder size when starting from scratch.")
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, help="Virtual view size in pixels.")
 @click.option("--decoder-depth", default=2, show_default=True, help="Attention layers of the action decoder.")
-@click.option("--decoder-heads", default=None, type=int, help="[8; small: 4]")
+@click.option("--decoder-heads", default=None, type=int, help="[the encoder's]")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--steps", default=1000, show_default=True)
 @click.option("--batch-size", default=3, show_default=True)
@@ -337,7 +337,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
     from mvpdata.train.policy import PolicyParams, train_policy
 
     try:
-        heads = decoder_heads or (4 if model_size == "small" and encoder is None else 8)
+        heads = decoder_heads or 0  # 0: as many as the encoder has
         params = PolicyParams(model=model_size, image_size=image_size, augment=not no_augment,
                               decoder=PolicyConfig(depth=decoder_depth, heads=heads))
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup, weight_decay=weight_decay,
@@ -362,8 +362,9 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
+@click.option("--overwrite", is_flag=True, help="Replace an evaluation made with another policy or settings.")
 @click.option("--quiet", is_flag=True)
-def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, device, quiet):
+def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, device, overwrite, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
@@ -373,7 +374,8 @@ def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, dev
         _fail(ValueError("give --policy or --expert"))
     try:
         man = evaluate(policy, out, tasks=[t.strip() for t in tasks.split(",")], episodes=episodes, seed=seed,
-                       max_steps=max_steps, device=device, perturb=perturb, expert=expert, progress=not quiet)
+                       max_steps=max_steps, device=device, perturb=perturb, expert=expert, overwrite=overwrite,
+                       progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     for name, row in man["summary"]["table"].items():

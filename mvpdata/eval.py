@@ -169,34 +169,48 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
-             progress: bool = True) -> dict:
+             overwrite: bool = False, progress: bool = True) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
-    Episodes already in out/results.jsonl (a killed evaluation) are not run again."""
+
+    Like every stage: a finished evaluation of the same policy file and settings is left as it is;
+    an interrupted one resumes (episodes already in out/results.jsonl are not run again); one made
+    with another policy or settings is refused without overwrite."""
     from tqdm import tqdm
 
-    from mvpdata.manifest import file_record, new_manifest, write_manifest
+    from mvpdata.manifest import file_record, new_manifest
+    from mvpdata.parallel import finish_output, prepare_output
     from mvpdata.sim.tasks import get_task
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     for t in tasks:
         get_task(t)  # unknown names fail before any work
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1 (got {episodes})")
     info: dict = {}
     if expert:
-        actor_name = "expert"
+        actor_name, policy_rec = "expert", None
     else:
-        from mvpdata.train.policy import load_policy
+        from mvpdata.train.policy import POLICY_NAME, load_policy
 
-        model, info = load_policy(policy)
-        actor_name = str(Path(policy))
+        path = Path(policy)
+        model, info = load_policy(path)
+        actor_name = str(path)
+        policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
+    identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
+                "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb}
+    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
+    if done_man is not None:
+        return done_man
     plan = episode_plan(tasks, episodes, seed)
     log = out / "results.jsonl"
     done = {}
     if log.is_file():
         for line in log.read_text().splitlines():
-            if line.strip():
+            try:
                 o = EpisodeOutcome(**json.loads(line))
-                done[(o.task, o.variation, o.seed)] = o
+            except (ValueError, TypeError):
+                continue  # a line cut short by a kill: that episode runs again
+            done[(o.task, o.variation, o.seed)] = o
     outcomes = []
     with open(log, "a") as f:
         for key in tqdm(plan, desc="eval", unit="episode", disable=not progress):
@@ -216,11 +230,11 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     table = success_table(outcomes)
     (out / "results.json").write_text(json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
     plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else ""))
-    man = new_manifest("eval", {"policy": actor_name, "tasks": tasks, "episodes": episodes, "max_steps": max_steps,
-                                "perturb": perturb, "device": str(device)}, seed=seed, source={"kind": "policy", "path": actor_name})
-    if not expert:
-        man["inputs"] = [{"path": actor_name, **file_record(Path(policy) if Path(policy).is_file() else Path(policy) / "policy.pt")}]
+    man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=seed,
+                       source={"kind": "policy", "path": actor_name})
+    man["identity"] = identity
+    if policy_rec is not None:
+        man["inputs"] = [{"path": actor_name, **policy_rec}]
     man["summary"] = {"table": table}
     man["outputs"] = {"results.json": file_record(out / "results.json")}
-    write_manifest(out, man)
-    return man
+    return finish_output(out, man)

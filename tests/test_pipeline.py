@@ -102,3 +102,11 @@ def test_cli_run_reports_each_stage_and_fails_with_the_failing_stage(tmp_path):
     bad.write_text(p.read_text().replace('args = ["${views}"]', 'args = ["/no/such/store"]'))
     r = CliRunner().invoke(main, ["run", str(bad)])
     assert r.exit_code == 1 and "failed" in r.output
+
+
+@pytest.mark.parametrize("name", ["default.toml", "3d-mvp-close-jar.toml"])
+def test_the_committed_pipelines_are_valid(name):
+    from pathlib import Path
+
+    stages = load_pipeline(Path(__file__).parent.parent / "pipelines" / name)
+    assert stages and all(s.argv() for s in stages)

@@ -129,25 +129,35 @@ def test_a_policy_starts_from_a_pretrained_encoder(demos, tmp_path, tiny):
         train_policy(demos, tmp_path / "x", encoder=tmp_path / "mae", params=PolicyParams(image_size=64))
 
 
-def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path):
-    man = evaluate(None, tmp_path / "ev", tasks=["close_jar", "push_buttons"], episodes=2, expert=True, progress=False)
+def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, monkeypatch):
+    import mvpdata.eval as ev
+
+    real, calls = ev.closed_loop, []
+
+    def killed_after_two(*a, **k):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(a)
+        return real(*a, **k)
+
+    monkeypatch.setattr(ev, "closed_loop", killed_after_two)
+    kw = dict(tasks=["close_jar", "push_buttons"], episodes=2, expert=True, progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(None, tmp_path / "ev", **kw)
+    calls.clear()
+    monkeypatch.setattr(ev, "closed_loop", lambda *a, **k: (calls.append(a), real(*a, **k))[1])
+    man = evaluate(None, tmp_path / "ev", **kw)
+    assert len(calls) == 2  # the two episodes finished before the "kill" were not run again
     table = man["summary"]["table"]
     assert table["close_jar"]["success_rate"] == 100.0 and table["push_buttons"]["success_rate"] == 100.0
     assert (tmp_path / "ev" / "success.png").stat().st_size > 0
     seeds = [e["seed"] for e in json.loads((tmp_path / "ev" / "results.json").read_text())["episodes"]]
     assert len(set(seeds)) == 4
-    # a rerun reads the episodes it already has instead of simulating them again
-    import mvpdata.eval as ev
-
-    def boom(*a, **k):
-        raise AssertionError("ran an episode again")
-
-    orig, ev.closed_loop = ev.closed_loop, boom
-    try:
-        again = evaluate(None, tmp_path / "ev", tasks=["close_jar", "push_buttons"], episodes=2, expert=True, progress=False)
-    finally:
-        ev.closed_loop = orig
-    assert again["summary"]["table"] == table
+    # a finished evaluation is left as it is; other settings are refused
+    calls.clear()
+    assert evaluate(None, tmp_path / "ev", **kw) == man and not calls
+    with pytest.raises(Exception, match="other settings"):
+        evaluate(None, tmp_path / "ev", **{**kw, "episodes": 3})
 
 
 def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path, tiny):

@@ -26,7 +26,7 @@ from mvpdata.models.mvt import Block, MVTConfig, MVTEncoder, _init_weights
 @dataclass(frozen=True)
 class PolicyConfig:
     depth: int = 2
-    heads: int = 8
+    heads: int = 8  # train policy: 0 for as many as the encoder has
     vocab: int = 4096
     max_words: int = 32
     proprio_dim: int = 4

@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +170,8 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     else:
         enc_cfg = model_config(params.model, image_size=params.image_size)
         enc_hash = None
+    if params.decoder.heads == 0:  # as many heads as the encoder
+        params = replace(params, decoder=replace(params.decoder, heads=enc_cfg.heads))
     src_man = read_manifest(demos)
     identity = {"encoder_config": enc_cfg.to_dict(), "decoder": params.decoder.to_dict(), "augment": params.augment,
                 "image_size": params.image_size, "encoder": enc_hash, "train": train.to_dict(), "demos": str(demos.resolve()),
