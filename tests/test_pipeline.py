@@ -53,7 +53,7 @@ def test_the_file_becomes_command_lines_in_order(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ('[[stage]]\nname = "a"\ncommand = "render-view"\n', "unknown command 'render-view'"),
-    ('[[stage]]\nname = "a"\ncommand = "train"\n', "needs a subcommand (mae)"),
+    ('[[stage]]\nname = "a"\ncommand = "train"\n', "needs a subcommand (mae, policy)"),
     ('[[stage]]\ncommand = "preview"\n', "stage 1: needs a name"),
     ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["${b}"]\n[[stage]]\nname = "b"\ncommand = "preview"\nout = "x"\n',
      "stage 1 (a): ${b} comes later in the file"),
