@@ -26,8 +26,9 @@ def main() -> None:
     Mesh corpora, 3D-FRONT rooms and robot scenes become point clouds (build-objaverse,
     build-3dfront, build-scenes); point clouds become RVT's ten-channel virtual views
     (render-views); the pybullet suite gives demonstrations (collect-demos); views pretrain the
-    multi-view encoder as a masked autoencoder (train mae). Every output carries a manifest
-    (manifest show/verify)."""
+    multi-view encoder as a masked autoencoder (train mae); demonstrations finetune it into a
+    policy (train policy), evaluated closed loop in the simulator (eval). `run` runs a pipeline
+    file. Every output carries a manifest (manifest show/verify)."""
 
 
 @main.command("build-objaverse")
