@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from mvpdata import actions, contract
+from mvpdata import actions
 
 MAX_STEPS = 25
 

@@ -8,7 +8,6 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.manifest import read_manifest, verify
 from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify

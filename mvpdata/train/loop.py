@@ -126,6 +126,23 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
+def read_model_file(path: str | Path, default_name: str, fmt: str, version: int, made_by: str,
+                    map_location="cpu") -> dict:
+    """Load a model file written with save_checkpoint({"format": fmt, "version": v, ...}) (path may
+    be its run folder), checking its format and that its version is not newer than `version`."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / default_name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file (did {made_by} finish?)")
+    ck = torch.load(path, map_location=map_location, weights_only=False)
+    if not isinstance(ck, dict) or ck.get("format") != fmt:
+        raise ValueError(f"{path}: not a {fmt} file (one written by {made_by})")
+    if ck.get("version", 0) > version:
+        raise ValueError(f"{path}: {fmt} version {ck['version']} is newer than this mvpdata reads ({version})")
+    return ck
+
+
 def _rng_state() -> dict:
     state = {"torch": torch.get_rng_state()}
     if torch.cuda.is_available():

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.mvt import MVTConfig, MVTEncoder, model_config
 from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, seed_for
+from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for
 
 ENCODER_NAME = "encoder.pt"
 RECON_NAME = "recon.png"
@@ -44,24 +43,14 @@ def split_by_uid(uids: list[str], fraction: float) -> tuple[np.ndarray, np.ndarr
 
 def save_encoder(path: Path, encoder: MVTEncoder, info: dict) -> None:
     """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder)."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": contract.ENCODER_FORMAT, "version": contract.ENCODER_FORMAT_VERSION,
-                "config": encoder.cfg.to_dict(), "state_dict": encoder.state_dict(), "pretraining": info}, tmp)
-    os.replace(tmp, path)
+    save_checkpoint(path, {"format": contract.ENCODER_FORMAT, "version": contract.ENCODER_FORMAT_VERSION,
+                           "config": encoder.cfg.to_dict(), "state_dict": encoder.state_dict(), "pretraining": info})
 
 
 def load_encoder(path: str | Path, map_location="cpu") -> MVTEncoder:
-    """An MVTEncoder with the weights of an encoder.pt written by train mae."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / ENCODER_NAME
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no encoder checkpoint (did train mae finish?)")
-    ck = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(ck, dict) or ck.get("format") != contract.ENCODER_FORMAT:
-        raise ValueError(f"{path}: not an mvpdata encoder checkpoint")
-    if ck["version"] > contract.ENCODER_FORMAT_VERSION:
-        raise ValueError(f"{path}: encoder format version {ck['version']} is newer than this mvpdata reads")
+    """An MVTEncoder with the weights of an encoder.pt written by train mae (or its run folder)."""
+    ck = read_model_file(path, ENCODER_NAME, contract.ENCODER_FORMAT, contract.ENCODER_FORMAT_VERSION, "train mae",
+                         map_location)
     enc = MVTEncoder(MVTConfig(**ck["config"]))
     enc.load_state_dict(ck["state_dict"])
     return enc

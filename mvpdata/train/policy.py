@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mvt import MVTConfig, model_config
 from mvpdata.models.policy import PolicyConfig, RVTPolicy, tokenize
 from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, seed_for
+from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for
 
 POLICY_NAME = "policy.pt"
 HEATMAPS_NAME = "heatmaps.png"
@@ -125,23 +124,15 @@ def build_policy(enc_cfg: MVTConfig, decoder: PolicyConfig, encoder_state: dict 
 
 
 def save_policy(path: Path, model: RVTPolicy, info: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": contract.POLICY_FORMAT, "version": contract.POLICY_FORMAT_VERSION,
-                "encoder_config": model.encoder.cfg.to_dict(), "policy_config": model.cfg.to_dict(),
-                "state_dict": model.state_dict(), "info": info}, tmp)
-    os.replace(tmp, path)
+    save_checkpoint(path, {"format": contract.POLICY_FORMAT, "version": contract.POLICY_FORMAT_VERSION,
+                           "encoder_config": model.encoder.cfg.to_dict(), "policy_config": model.cfg.to_dict(),
+                           "state_dict": model.state_dict(), "info": info})
 
 
 def load_policy(path: str | Path, map_location="cpu") -> tuple[RVTPolicy, dict]:
     """(policy in eval mode, info) from a policy.pt written by train policy (or its run folder)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / POLICY_NAME
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no policy checkpoint (did train policy finish?)")
-    ck = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(ck, dict) or ck.get("format") != contract.POLICY_FORMAT:
-        raise ValueError(f"{path}: not an mvpdata policy checkpoint")
+    ck = read_model_file(path, POLICY_NAME, contract.POLICY_FORMAT, contract.POLICY_FORMAT_VERSION, "train policy",
+                         map_location)
     model = RVTPolicy(MVTConfig(**ck["encoder_config"]), PolicyConfig(**ck["policy_config"]))
     model.load_state_dict(ck["state_dict"])
     return model.eval(), ck["info"]
