@@ -89,10 +89,12 @@ class GEGLU(nn.Module):
 class Block(nn.Module):
     """Pre-LayerNorm transformer block over (B, L, dim) tokens."""
 
-    def __init__(self, dim: int, heads: int, ff_mult: int = 4, dropout: float = 0.0):
+    def __init__(self, dim: int, heads: int, ff_mult: int = 4, dropout: float = 0.0, attn_dropout: float = 0.0):
         super().__init__()
         self.heads = heads
-        self.dropout = dropout
+        # dropout on the attention probabilities rules out the fused attention kernels on CPU (a
+        # block then runs about 5x slower), so it is separate from the residual and GEGLU dropout
+        self.attn_dropout = attn_dropout
         self.norm1 = nn.LayerNorm(dim)
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
@@ -103,7 +105,7 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape
         q, k, v = self.qkv(self.norm1(x)).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        a = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        a = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
         x = x + self.drop(self.proj(a.transpose(1, 2).reshape(b, n, d)))
         return x + self.drop(self.ff(self.norm2(x)))
 
