@@ -356,7 +356,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--policy", default=None, type=click.Path(exists=True, path_type=Path),
               help="train policy's policy.pt or its run folder.")
 @click.option("--expert", is_flag=True, help="Evaluate the scripted experts instead (checks the harness).")
-@click.option("--tasks", required=True, help="Comma-separated task names.")
+@click.option("--tasks", required=True, help="Comma-separated task names, or 'all'.")
 @click.option("--episodes", default=25, show_default=True, help="Episodes per task (seeds of the test split).")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
 @click.option("--max-steps", default=25, show_default=True, help="Keyframe actions allowed per episode.")
@@ -374,7 +374,10 @@ def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, dev
     if (policy is None) == (not expert):
         _fail(ValueError("give --policy or --expert"))
     try:
-        man = evaluate(policy, out, tasks=[t.strip() for t in tasks.split(",")], episodes=episodes, seed=seed,
+        from mvpdata.sim.tasks import TASKS
+
+        names = sorted(TASKS) if tasks.strip() == "all" else [t.strip() for t in tasks.split(",")]
+        man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, overwrite=overwrite,
                        progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
