@@ -216,7 +216,10 @@ def format_manifest(man: dict, *, max_failures: int = 20) -> str:
         lines.append(f"{k:<12} {v}")
     lines.append("outputs")
     for name, rec in man.get("outputs", {}).items():
-        lines.append(f"  {name:<10} {rec['dtype']:<8} {str(tuple(rec['shape'])):<18} sha256 {rec['sha256'][:16]}")
+        if "file" in rec:  # a plain file of a run folder
+            lines.append(f"  {name:<10} file     {rec['bytes']:>12,} bytes    sha256 {rec['sha256'][:16]}")
+        else:
+            lines.append(f"  {name:<10} {rec['dtype']:<8} {str(tuple(rec['shape'])):<18} sha256 {rec['sha256'][:16]}")
     if failed:
         lines.append("failures")
         for it in failed[:max_failures]:

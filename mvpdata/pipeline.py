@@ -187,6 +187,8 @@ def run_pipeline(path: str | Path, *, only: list[str] | None = None, rebuild_cha
             continue
         before = _manifest_state(st)
         t = time.perf_counter()
+        saved_argv = sys.argv
+        sys.argv = ["mvpdata", *argv]  # manifests record the stage's own command line
         try:
             if rebuild_changed:
                 with replace_changed():
@@ -199,6 +201,8 @@ def run_pipeline(path: str | Path, *, only: list[str] | None = None, rebuild_cha
         except Exception as exc:  # click usage errors and the like
             echo(f"[{st.name}] error: {exc}")
             code = 1
+        finally:
+            sys.argv = saved_argv
         dt = time.perf_counter() - t
         if code:
             echo(f"[{st.name}] failed (exit status {code}); the stages after it were not run"

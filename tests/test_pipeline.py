@@ -75,6 +75,7 @@ def test_a_second_run_skips_everything_and_a_change_rebuilds_what_follows(tmp_pa
     runs = run_pipeline(p, echo=lambda *_: None)
     assert [(r.name, r.status) for r in runs] == [("points", "built"), ("views", "built"), ("look", "ran")]
     first = read_manifest(tmp_path / "views.zarr")
+    assert first["command"][:3] == ["mvpdata", "render-views", "--points"]  # the stage's own command line
     runs = run_pipeline(p, echo=lambda *_: None)
     assert [r.status for r in runs] == ["up to date", "up to date", "ran"]
     assert read_manifest(tmp_path / "views.zarr") == first  # not rewritten

@@ -196,6 +196,10 @@ def test_cli_trains_and_rejects_a_model_that_does_not_fit_the_views(views, tmp_p
                                   "--quiet"])
     assert r.exit_code == 0, r.output
     assert "2 steps" in r.output and (tmp_path / "r" / "encoder.pt").is_file()
+    r = CliRunner().invoke(main, ["manifest", "show", str(tmp_path / "r")])
+    assert r.exit_code == 0 and "encoder.pt file" in r.output and "train-mae" in r.output
+    r = CliRunner().invoke(main, ["manifest", "verify", str(tmp_path / "r")])
+    assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r2"), "--model", "rvt",
                                   "--steps", "2", "--quiet"])
     assert r.exit_code == 1 and "not a multiple of the patch size 11" in r.output
