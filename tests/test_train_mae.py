@@ -203,3 +203,14 @@ def test_cli_trains_and_rejects_a_model_that_does_not_fit_the_views(views, tmp_p
     r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r2"), "--model", "rvt",
                                   "--steps", "2", "--quiet"])
     assert r.exit_code == 1 and "not a multiple of the patch size 11" in r.output
+
+
+def test_training_reads_a_store_that_keeps_composited_xyz(tmp_path, monkeypatch):
+    _small_model(monkeypatch)
+    pts = tmp_path / "p.zarr"
+    build_points("builtin:pybullet", pts, params=PointParams(points=2000), uids=["duck", "mug"], progress=False)
+    render_views_stage(pts, tmp_path / "v.zarr", params=ViewParams(image_size=S, renders=1, xyz_mode="composite"),
+                       progress=False)
+    man = train_mae(tmp_path / "v.zarr", tmp_path / "run", params=_params("all"), train=_cfg(steps=2), workers=0,
+                    progress=False)
+    assert man["summary"]["steps"] == 2 and np.isfinite(man["summary"]["final_loss"])
