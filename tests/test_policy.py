@@ -176,3 +176,10 @@ def test_success_table_averages_over_tasks():
     outs = [EpisodeOutcome("a", 0, 1, True, 3), EpisodeOutcome("a", 0, 2, False, 25), EpisodeOutcome("b", 0, 3, True, 2)]
     t = success_table(outs)
     assert t["a"]["success_rate"] == 50.0 and t["b"]["success_rate"] == 100.0 and t["mean"]["success_rate"] == 75.0
+
+
+def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
+    man = evaluate(None, tmp_path / "ev", tasks=["close_jar"], episodes=1, expert=True, perturb="table_color",
+                   progress=False)
+    assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
+    assert man["identity"]["perturb"] == "table_color"
