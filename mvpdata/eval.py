@@ -223,7 +223,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
             else:
                 actor = PolicyActor(model, info["image_size"], device)
-                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb)
+                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
+                                image_size=info.get("camera_size", 128))
             f.write(json.dumps(asdict(o)) + "\n")
             f.flush()
             outcomes.append(o)

@@ -186,6 +186,7 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
         return None
     tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
     info = {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "encoder": enc_hash,
+            "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras at this size
             "steps": res.step, "seed": train.seed}
     save_policy(out / POLICY_NAME, model, info)
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params.image_size, device)
