@@ -262,6 +262,7 @@ def train() -> None:
 @click.option("--decoder-depth", default=2, show_default=True)
 @click.option("--decoder-heads", default=None, type=int, help="[8; small: 4]")
 @click.option("--steps", default=1000, show_default=True, help="Optimiser steps.")
+@click.option("--epochs", default=None, type=float, help="Passes over the training samples instead of --steps (the paper: 15).")
 @click.option("--batch-size", default=3, show_default=True)
 @click.option("--lr", default=1e-4, show_default=True)
 @click.option("--min-lr", default=1e-6, show_default=True)
@@ -277,8 +278,8 @@ def train() -> None:
 @click.option("--overwrite", is_flag=True, help="Replace a run made with other settings.")
 @click.option("--quiet", is_flag=True)
 def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, decoder_dim, decoder_depth, decoder_heads,
-                  steps, batch_size, lr, min_lr, warmup, weight_decay, val_fraction, eval_every, ckpt_every, log_every,
-                  seed, workers, device, overwrite, quiet):
+                  steps, epochs, batch_size, lr, min_lr, warmup, weight_decay, val_fraction, eval_every, ckpt_every,
+                  log_every, seed, workers, device, overwrite, quiet):
     """Pretrain the multi-view encoder as a masked autoencoder (3D-MVP) on a views store.
 
     Resumes from the run folder's last checkpoint; a finished run is left as it is."""
@@ -295,7 +296,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
                           log_every=log_every)
         man = train_mae(views_path, out, params=MaeParams(model=model_size, mae=mae, val_fraction=val_fraction),
-                        train=cfg, workers=workers, device=device, overwrite=overwrite, progress=not quiet)
+                        train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
+                        progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
@@ -316,6 +318,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--decoder-heads", default=None, type=int, help="[the encoder's]")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--steps", default=1000, show_default=True)
+@click.option("--epochs", default=None, type=float, help="Passes over the samples instead of --steps.")
 @click.option("--batch-size", default=3, show_default=True)
 @click.option("--lr", default=1e-4, show_default=True)
 @click.option("--min-lr", default=1e-6, show_default=True)
@@ -329,7 +332,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth, decoder_heads, no_augment, steps,
-                     batch_size, lr, min_lr, warmup, weight_decay, ckpt_every, log_every, seed, workers, device,
+                     epochs, batch_size, lr, min_lr, warmup, weight_decay, ckpt_every, log_every, seed, workers, device,
                      overwrite, quiet):
     """Finetune an RVT-style policy (MVT encoder + action decoder) on demonstrations, rendering its
     views on the fly. Resumes from the run folder's last checkpoint."""
@@ -343,7 +346,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
                               decoder=PolicyConfig(depth=decoder_depth, heads=heads))
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup, weight_decay=weight_decay,
                           seed=seed, ckpt_every=ckpt_every, log_every=log_every, eval_every=10 ** 9)
-        man = train_policy(demos, out, params=params, encoder=encoder, train=cfg, workers=workers, device=device,
+        man = train_policy(demos, out, params=params, encoder=encoder, train=cfg, epochs=epochs, workers=workers, device=device,
                            overwrite=overwrite, progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)

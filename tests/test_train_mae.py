@@ -196,6 +196,11 @@ def test_cli_trains_and_rejects_a_model_that_does_not_fit_the_views(views, tmp_p
                                   "--quiet"])
     assert r.exit_code == 0, r.output
     assert "2 steps" in r.output and (tmp_path / "r" / "encoder.pt").is_file()
+    # --epochs: passes over the training samples (10 here: 12 samples, one object of 2 held out)
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "e"), "--epochs", "1",
+                                  "--batch-size", "2", "--decoder-dim", "64", "--decoder-depth", "1", "--workers", "0",
+                                  "--val-fraction", "0.2", "--quiet"])
+    assert r.exit_code == 0 and "5 steps" in r.output, r.output
     r = CliRunner().invoke(main, ["manifest", "show", str(tmp_path / "r")])
     assert r.exit_code == 0 and "encoder.pt file" in r.output and "train-mae" in r.output
     r = CliRunner().invoke(main, ["manifest", "verify", str(tmp_path / "r")])

@@ -21,7 +21,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -62,6 +62,15 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int) -> TrainConfig:
+    """cfg with steps = ceil(epochs * n_samples / batch_size) when epochs is given."""
+    if epochs is None:
+        return cfg
+    if epochs <= 0:
+        raise ValueError(f"epochs must be positive (got {epochs})")
+    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / cfg.batch_size)))
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:

@@ -22,7 +22,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.mvt import MVTConfig, MVTEncoder, model_config
 from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for
+from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
 
 ENCODER_NAME = "encoder.pt"
 RECON_NAME = "recon.png"
@@ -66,7 +66,7 @@ class MaeParams:
 
 
 def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),
-              workers: int = 2, device: str = "cpu", overwrite: bool = False, progress: bool = True,
+              epochs: float | None = None, workers: int = 2, device: str = "cpu", overwrite: bool = False, progress: bool = True,
               stop_after: int | None = None) -> dict | None:
     """Pretrain (or resume, or find finished) a run; returns its manifest, None if stopped early."""
     from mvpdata.store.views import collate_stored, decode_batch, open_views
@@ -80,6 +80,11 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
         enc_cfg = model_config(params.model, image_size=size, views=len(ds.views))
     except ValueError as exc:
         raise StageError(f"{views}: {exc}") from None
+    uids = ds.uids
+    train_idx, val_idx = split_by_uid(uids, params.val_fraction)
+    if len(train_idx) == 0:
+        raise StageError(f"{views}: every sample is held out; lower --val-fraction")
+    train = with_epochs(train, epochs, len(train_idx))
     src_man = read_manifest(views)
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
                 "val_fraction": params.val_fraction, "views": str(views.resolve()),
@@ -88,10 +93,6 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
     if done is not None:
         return done
 
-    uids = ds.uids
-    train_idx, val_idx = split_by_uid(uids, params.val_fraction)
-    if len(train_idx) == 0:
-        raise StageError(f"{views}: every sample is held out; lower --val-fraction")
     torch.manual_seed(seed_for("init", train.seed))  # the same initial weights for the same seed
     model = MVTMAE(enc_cfg, params.mae)
     names = ds.views

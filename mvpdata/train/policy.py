@@ -29,7 +29,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mvt import MVTConfig, model_config
 from mvpdata.models.policy import PolicyConfig, RVTPolicy, tokenize
 from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for
+from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
 
 POLICY_NAME = "policy.pt"
 HEATMAPS_NAME = "heatmaps.png"
@@ -139,7 +139,8 @@ def load_policy(path: str | Path, map_location="cpu") -> tuple[RVTPolicy, dict]:
 
 
 def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = PolicyParams(),
-                 encoder: str | Path | None = None, train: TrainConfig = TrainConfig(), workers: int = 2,
+                 encoder: str | Path | None = None, train: TrainConfig = TrainConfig(), epochs: float | None = None,
+                 workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
                  stop_after: int | None = None) -> dict | None:
     """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early."""
@@ -150,6 +151,7 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     ds = open_demos(demos)
     if len(ds) == 0:
         raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
+    train = with_epochs(train, epochs, len(ds))
     enc_state = None
     if encoder is not None:
         enc = load_encoder(encoder)
