@@ -56,15 +56,15 @@ def main() -> None:
         supply = reader_rate(tmp / "v.zarr", args.batch_size)
         print(f"views store: {n} samples at 220 x 220; reader (2 workers, stored form + decode_batch here, "
               f"batches of {args.batch_size}): {supply:.1f} samples/s")
-        for masking in ("rgb", "all"):
+        for masking, precision in (("rgb", "fp32"), ("all", "fp32"), ("rgb", "bf16")):
             cfg = TrainConfig(steps=args.steps, batch_size=args.batch_size, warmup=5, eval_every=10 ** 6,
-                              ckpt_every=10 ** 6, log_every=10)
-            man = train_mae(tmp / "v.zarr", tmp / f"run-{masking}", params=MaeParams(
+                              ckpt_every=10 ** 6, log_every=10, precision=precision)
+            man = train_mae(tmp / "v.zarr", tmp / f"run-{masking}-{precision}", params=MaeParams(
                 model="small", mae=MaeConfig(masking=masking, decoder_dim=128, decoder_heads=4)),
                 train=cfg, workers=2, progress=False)
             s = man["summary"]
             use = s["train_samples_per_s"]
-            print(f"train mae, small, masking {masking} ({s['parameters'] / 1e6:.1f}M parameters, {torch.get_num_threads()} "
+            print(f"train mae, small, masking {masking}, {precision} ({s['parameters'] / 1e6:.1f}M parameters, {torch.get_num_threads()} "
                   f"threads): {use:.2f} samples/s, waiting for data {100 * s['data_wait_fraction']:.1f}% of the time; "
                   f"reader / training = {supply / use:.0f}x")
     finally:

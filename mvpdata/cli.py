@@ -268,6 +268,8 @@ def train() -> None:
 @click.option("--min-lr", default=1e-6, show_default=True)
 @click.option("--warmup", default=100, show_default=True, help="Linear warm-up steps, then cosine decay.")
 @click.option("--weight-decay", default=0.01, show_default=True)
+@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True,
+              help="bf16: the forward pass under autocast (about 1.5x faster on this CPU's AMX; not bit-equal to fp32).")
 @click.option("--val-fraction", default=0.02, show_default=True, help="Share of objects held out (by uid) for validation.")
 @click.option("--eval-every", default=100, show_default=True)
 @click.option("--ckpt-every", default=100, show_default=True)
@@ -278,8 +280,8 @@ def train() -> None:
 @click.option("--overwrite", is_flag=True, help="Replace a run made with other settings.")
 @click.option("--quiet", is_flag=True)
 def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, decoder_dim, decoder_depth, decoder_heads,
-                  steps, epochs, batch_size, lr, min_lr, warmup, weight_decay, val_fraction, eval_every, ckpt_every,
-                  log_every, seed, workers, device, overwrite, quiet):
+                  steps, epochs, batch_size, lr, min_lr, warmup, weight_decay, precision, val_fraction, eval_every,
+                  ckpt_every, log_every, seed, workers, device, overwrite, quiet):
     """Pretrain the multi-view encoder as a masked autoencoder (3D-MVP) on a views store.
 
     Resumes from the run folder's last checkpoint; a finished run is left as it is."""
@@ -294,7 +296,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
                         decoder_heads=decoder_heads or (4 if small else 8))
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
-                          log_every=log_every)
+                          log_every=log_every, precision=precision)
         man = train_mae(views_path, out, params=MaeParams(model=model_size, mae=mae, val_fraction=val_fraction),
                         train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
                         progress=not quiet)
@@ -324,6 +326,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--min-lr", default=1e-6, show_default=True)
 @click.option("--warmup", default=100, show_default=True)
 @click.option("--weight-decay", default=0.01, show_default=True)
+@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
 @click.option("--ckpt-every", default=100, show_default=True)
 @click.option("--log-every", default=10, show_default=True)
 @click.option("--seed", default=0, show_default=True)
@@ -332,8 +335,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth, decoder_heads, no_augment, steps,
-                     epochs, batch_size, lr, min_lr, warmup, weight_decay, ckpt_every, log_every, seed, workers, device,
-                     overwrite, quiet):
+                     epochs, batch_size, lr, min_lr, warmup, weight_decay, precision, ckpt_every, log_every, seed, workers,
+                     device, overwrite, quiet):
     """Finetune an RVT-style policy (MVT encoder + action decoder) on demonstrations, rendering its
     views on the fly. Resumes from the run folder's last checkpoint."""
     from mvpdata.models.policy import PolicyConfig
@@ -345,7 +348,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
         params = PolicyParams(model=model_size, image_size=image_size, augment=not no_augment,
                               decoder=PolicyConfig(depth=decoder_depth, heads=heads))
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup, weight_decay=weight_decay,
-                          seed=seed, ckpt_every=ckpt_every, log_every=log_every, eval_every=10 ** 9)
+                          seed=seed, ckpt_every=ckpt_every, log_every=log_every, eval_every=10 ** 9, precision=precision)
         man = train_policy(demos, out, params=params, encoder=encoder, train=cfg, epochs=epochs, workers=workers, device=device,
                            overwrite=overwrite, progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:

@@ -219,3 +219,15 @@ def test_training_reads_a_store_that_keeps_composited_xyz(tmp_path, monkeypatch)
     man = train_mae(tmp_path / "v.zarr", tmp_path / "run", params=_params("all"), train=_cfg(steps=2), workers=0,
                     progress=False)
     assert man["summary"]["steps"] == 2 and np.isfinite(man["summary"]["final_loss"])
+
+
+def test_bf16_training_learns_too(views, tmp_path, monkeypatch):
+    _small_model(monkeypatch)
+    out = tmp_path / "bf16"
+    man = train_mae(views, out, params=_params(), train=_cfg(steps=30, ckpt_every=30, eval_every=30, precision="bf16"),
+                    workers=0, progress=False)
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in rows if "loss" in r]
+    assert losses[-1] < 0.6 * losses[0] and np.isfinite(man["summary"]["final_val_loss"])
+    with pytest.raises(ValueError, match="precision 'fp16'"):
+        TrainConfig(precision="fp16")

@@ -52,11 +52,14 @@ class TrainConfig:
     eval_batches: int = 4
     ckpt_every: int = 100
     log_every: int = 10
+    precision: str = "fp32"  # or "bf16": the loss under torch.autocast (AMX on recent Xeons, tensor cores on GPUs)
 
     def __post_init__(self):
         for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
         if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
             raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
 
@@ -262,7 +265,11 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             lr = lr_at(step, cfg)
             for g in opt.param_groups:
                 g["lr"] = lr
-            loss = loss_fn(model, batch, step)
+            if cfg.precision == "bf16":
+                with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16):
+                    loss = loss_fn(model, batch, step)
+            else:
+                loss = loss_fn(model, batch, step)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
             opt.zero_grad(set_to_none=True)
