@@ -13,6 +13,7 @@ Prints supply / consumption (issue 3's goal: at least 10x).
 from __future__ import annotations
 
 import argparse
+import gc
 import shutil
 import tempfile
 import time
@@ -38,7 +39,10 @@ def reader_rate(path: Path, batch: int, rounds: int = 3) -> float:
     for _ in range(rounds):
         for b in loader:
             decode_batch(b, ds.views)
-    return rounds * len(ds) / (time.perf_counter() - t)
+    rate = rounds * len(ds) / (time.perf_counter() - t)
+    del loader  # its persistent workers stop here, not in a process that training forks later
+    gc.collect()
+    return rate
 
 
 def main() -> None:

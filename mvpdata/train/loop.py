@@ -300,6 +300,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             if step % cfg.ckpt_every == 0 or step == cfg.steps:
                 checkpoint(step)
                 t_mark = time.perf_counter()
+        for _ in it:  # the sampler is spent: this ends the loader and stops its workers here
+            pass
     finally:
         bar.close()
         log.close()
