@@ -362,6 +362,9 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--policy", default=None, type=click.Path(exists=True, path_type=Path),
               help="train policy's policy.pt or its run folder.")
 @click.option("--expert", is_flag=True, help="Evaluate the scripted experts instead (checks the harness).")
+@click.option("--oracle-size", default=None, type=int,
+              help="With --expert: pass the experts' actions through the policy's action representation at "
+                   "this view size (the success a perfect policy would reach).")
 @click.option("--tasks", required=True, help="Comma-separated task names, or 'all'.")
 @click.option("--episodes", default=25, show_default=True, help="Episodes per task (seeds of the test split).")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
@@ -371,7 +374,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True, help="Replace an evaluation made with another policy or settings.")
 @click.option("--quiet", is_flag=True)
-def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, device, overwrite, quiet):
+def eval_cmd(policy, expert, oracle_size, tasks, episodes, out, max_steps, perturb, seed, device, overwrite, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
@@ -384,7 +387,8 @@ def eval_cmd(policy, expert, tasks, episodes, out, max_steps, perturb, seed, dev
 
         names = sorted(TASKS) if tasks.strip() == "all" else [t.strip() for t in tasks.split(",")]
         man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed,
-                       max_steps=max_steps, device=device, perturb=perturb, expert=expert, overwrite=overwrite,
+                       max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
+                       overwrite=overwrite,
                        progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)

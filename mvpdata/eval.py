@@ -94,11 +94,18 @@ class PolicyActor:
         views = render_batch([xyz], [rgb], self.s, self.device)
         out = self.model(views, torch.from_numpy(obs["proprio"])[None].to(self.device),
                          tokenize([obs["instruction"]]).to(self.device))
-        pos = actions.heatmaps_to_point(out["heatmap"][0]).cpu().numpy()
-        quat = actions.bins_to_quat(out["rot"][0].argmax(-1).cpu().numpy())
-        grip = float(out["grip"][0].argmax().item())
-        collide = float(out["collide"][0].argmax().item())
-        return np.concatenate([pos, quat, [grip, collide]]).astype(np.float32)
+        return decode_action(out)[0]
+
+
+def decode_action(out: dict) -> np.ndarray:
+    """The policy's outputs (heatmap (B, V, S, S), rot (B, 3, bins), grip (B, 2), collide (B, 2)
+    logits) -> (B, 9) float32 actions: the heatmaps' best cube point, rotation bins' centres,
+    argmax of the two classes."""
+    pos = actions.heatmaps_to_point(out["heatmap"]).cpu().numpy()
+    quat = actions.bins_to_quat(out["rot"].argmax(-1).cpu().numpy())
+    grip = out["grip"].argmax(-1).cpu().numpy()[:, None]
+    collide = out["collide"].argmax(-1).cpu().numpy()[:, None]
+    return np.concatenate([pos, quat, grip, collide], axis=1).astype(np.float32)
 
 
 class ExpertActor:
@@ -114,6 +121,29 @@ class ExpertActor:
     def __call__(self, obs: dict, step: int) -> np.ndarray:
         pos, quat, is_open, ignore = self.plan[min(step, len(self.plan) - 1)]
         return np.concatenate([pos, quat, [float(is_open), float(ignore)]]).astype(np.float32)
+
+
+class OracleActor(ExpertActor):
+    """The expert's actions passed through the policy's action representation: encoded as its
+    training targets at image_size (heatmaps, rotation bins, classes), then decoded as a policy's
+    outputs are. Its success rate is what a policy that predicted its targets perfectly would
+    reach: the ceiling the representation sets (5-degree bins, a pixel lattice)."""
+
+    def __init__(self, image_size: int):
+        super().__init__()
+        self.s = image_size
+
+    def __call__(self, obs: dict, step: int) -> np.ndarray:
+        from mvpdata.train.policy import targets
+
+        a = torch.from_numpy(super().__call__(obs, step)[None])
+        tgt = targets(a, self.s)
+        bins = actions.ROT_BINS
+        out = {"heatmap": torch.log(tgt["heatmap"].clamp_min(1e-30)),
+               "rot": torch.nn.functional.one_hot(tgt["rot"], bins).float(),
+               "grip": torch.nn.functional.one_hot(tgt["grip"], 2).float(),
+               "collide": torch.nn.functional.one_hot(tgt["collide"], 2).float()}
+        return decode_action(out)[0]
 
 
 def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, int, int]]:
@@ -169,8 +199,11 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
-             overwrite: bool = False, progress: bool = True) -> dict:
+             oracle_size: int | None = None, overwrite: bool = False, progress: bool = True) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
+
+    With expert=True and oracle_size S, the experts' actions go through the policy's action
+    representation at S x S views first (OracleActor): the success a perfect policy would reach.
 
     Like every stage: a finished evaluation of the same policy file and settings is left as it is;
     an interrupted one resumes (episodes already in out/results.jsonl are not run again); one made
@@ -187,8 +220,10 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1 (got {episodes})")
     info: dict = {}
+    if oracle_size is not None and not expert:
+        raise ValueError("oracle_size applies to the experts' actions (expert=True)")
     if expert:
-        actor_name, policy_rec = "expert", None
+        actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
         from mvpdata.train.policy import POLICY_NAME, load_policy
 
@@ -198,6 +233,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
     identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
                 "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb}
+    if oracle_size is not None:
+        identity["oracle_size"] = oracle_size
     done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
     if done_man is not None:
         return done_man
@@ -219,7 +256,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 continue
             t, var, s = key
             if expert:
-                actor = ExpertActor()
+                actor = ExpertActor() if oracle_size is None else OracleActor(oracle_size)
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
             else:
                 actor = PolicyActor(model, info["image_size"], device)

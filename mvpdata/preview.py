@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mvpdata import contract
 
+if TYPE_CHECKING:
+    from PIL import Image
 
-def views_grid(views: np.ndarray, names: tuple[str, ...], *, title: str = "", scale: int = 1) -> "Image.Image":
+
+def views_grid(views: np.ndarray, names: tuple[str, ...], *, title: str = "", scale: int = 1) -> Image.Image:
     """(V, 10, H, W) views -> a PIL image: row 1 the RGB of each view, row 2 its depth (near is bright)."""
     from PIL import Image, ImageDraw
 

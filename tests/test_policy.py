@@ -160,6 +160,26 @@ def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, mon
         evaluate(None, tmp_path / "ev", **{**kw, "episodes": 3})
 
 
+def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
+    kw = dict(tasks=["close_jar"], episodes=2, expert=True, progress=False)
+    raw = evaluate(None, tmp_path / "expert", **kw)
+    man = evaluate(None, tmp_path / "oracle", oracle_size=220, **kw)
+    assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
+    assert man["identity"]["oracle_size"] == 220 and "oracle_size" not in raw["identity"]
+    eps = [json.loads((tmp_path / d / "results.json").read_text())["episodes"] for d in ("expert", "oracle")]
+    for e_raw, e_or in zip(*eps):
+        assert e_raw["seed"] == e_or["seed"] and e_raw["steps"] == e_or["steps"]
+        a, b = np.array(e_raw["actions"]), np.array(e_or["actions"])
+        # decoded positions: within a lattice cell of the expert's (the cube is 2 m / 64 cells wide)
+        err = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
+        assert err.max() < 0.02 and err.max() > 0  # quantised, not passed through untouched
+        ang = (Rotation.from_quat(a[:, 3:7]).inv() * Rotation.from_quat(b[:, 3:7])).magnitude()
+        assert np.degrees(ang).max() < 5.0
+        assert np.array_equal(a[:, 7:], b[:, 7:])
+    with pytest.raises(ValueError, match="expert"):
+        evaluate(None, tmp_path / "x", tasks=["close_jar"], episodes=1, oracle_size=220, progress=False)
+
+
 def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path, tiny):
     cfg = TrainConfig(steps=2, batch_size=2, warmup=1)
     train_policy(demos, tmp_path / "pol", params=PolicyParams(image_size=S, decoder=DEC), train=cfg, workers=0, progress=False)
