@@ -5,7 +5,13 @@ On real clouds (20K points, 5 views at 220 x 220), one thread, per sample of 5 v
   * the same loop without any accumulation (window tests, disc tests, per-pixel counts and the
     "window full" skip only): a lower bound for any variant that keeps this algorithm;
   * a table-driven variant (the disc test of the 9 cells as a bit mask, then a loop over the set
-    bits with branch-free accumulation), held to the same bits as the kernel.
+    bits with branch-free accumulation), held to the same bits as the kernel;
+  * a branch-free variant: all 9 cells of every point are updated, with weight 0 (and the old
+    values kept) where a cell is outside the disc or full; held to the same bits. It removes the
+    disc test's branch mispredictions (that branch alone costs about 2.7 ms: a loop that reads the
+    per-pixel count behind it takes 3.0 ms, 1.3 ms with the test folded into a select) and pays
+    about as much for the unconditional work. LLVM's SLP vectoriser is on for this probe (it packs
+    the 8 accumulators of a cell; NUMBA_SLP_VECTORIZE=0 makes this variant about 20% slower).
 Prints ms per sample. The depth sorts, the output pass and Python come on top (docs/benchmarks.md).
 
     python benchmarks/probe_splat.py [--objects 50]
@@ -14,12 +20,14 @@ Prints ms per sample. The depth sorts, the output pass and Python come on top (d
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
-import numba as nb
+os.environ.setdefault("NUMBA_SLP_VECTORIZE", "1")  # read when numba is first imported
+import numba as nb  # noqa: E402
 import numpy as np
 
 from mvpdata import contract, kernels
@@ -127,6 +135,100 @@ def splat_table(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf):
                         fullf[np.uint64(np.int64(pix) + er * sp + ec)] += np.uint16(1)
 
 
+@nb.njit(inline="always", nogil=True, error_model="numpy")
+def _cell_branch_free(pix, d2, inside, r2, ku, k, d, f0, f1, f2, f3, f4, f5, cntf, accf, fullf, sp):
+    one = np.float32(1.0)
+    m = cntf[pix]
+    ok = inside & (m != ku)
+    first = ok & (m == 0)
+    ww = (one - d2 / r2) * np.float32(ok)  # error_model numpy: no zero-division branch
+    keep = np.float32(m != 0)  # the first fragment overwrites, later ones add (bit for bit the kernel)
+    w7 = np.float32(first)
+    q = pix * np.uint64(8)
+    a0, a1, a2, a3 = accf[q], accf[q + np.uint64(1)], accf[q + np.uint64(2)], accf[q + np.uint64(3)]
+    a4, a5, a6, a7 = accf[q + np.uint64(4)], accf[q + np.uint64(5)], accf[q + np.uint64(6)], accf[q + np.uint64(7)]
+    accf[q] = a0 * keep + ww
+    accf[q + np.uint64(1)] = a1 * keep + ww * f0
+    accf[q + np.uint64(2)] = a2 * keep + ww * f1
+    accf[q + np.uint64(3)] = a3 * keep + ww * f2
+    accf[q + np.uint64(4)] = a4 * keep + ww * f3
+    accf[q + np.uint64(5)] = a5 * keep + ww * f4
+    accf[q + np.uint64(6)] = a6 * keep + ww * f5
+    accf[q + np.uint64(7)] = a7 * (one - w7) + w7 * d
+    cntf[pix] = m + np.uint8(ok)
+    if ok & (m + 1 == k):
+        for er in range(-1, 2):
+            for ec in range(-1, 2):
+                fullf[np.uint64(np.int64(pix) + er * sp + ec)] += np.uint16(1)
+
+
+@nb.njit(nogil=True, error_model="numpy")
+def splat_branch_free(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf):
+    # accumulators must start finite (0 * NaN would leak): the probe zeroes them once
+    h = np.float32(0.5)
+    sp = s + 3
+    ku = np.uint8(k)
+    for j in range(n):
+        rowf, colf = pr[j], pc[j]
+        r0, c0 = int(rowf + h), int(colf + h)
+        centre = (r0 + 1) * sp + c0 + 1
+        if fullf[np.uint64(centre)] == 9:
+            continue
+        p = np.uint64(pi[j]) * np.uint64(6)
+        f0, f1, f2 = featf[p], featf[p + np.uint64(1)], featf[p + np.uint64(2)]
+        f3, f4, f5 = featf[p + np.uint64(3)], featf[p + np.uint64(4)], featf[p + np.uint64(5)]
+        d = pd[j]
+        for a in range(3):
+            rr = r0 + a - 1
+            dy = np.float32(rr) - rowf
+            dy2 = dy * dy
+            rok = (rr >= 0) & (rr < s)
+            for b in range(3):
+                cc = c0 + b - 1
+                dx = np.float32(cc) - colf
+                d2 = dx * dx + dy2
+                inside = (d2 < r2) & rok & (cc >= 0) & (cc < s)
+                _cell_branch_free(np.uint64(centre + (a - 1) * sp + (b - 1)), d2, inside, r2, ku, k, d,
+                                  f0, f1, f2, f3, f4, f5, cntf, accf, fullf, sp)
+
+
+@nb.njit(nogil=True, error_model="numpy")
+def count_reads(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf, select=False):
+    # the disc test and a read of the per-pixel count behind it, nothing else: as a branch
+    # (select=False, as the kernel has it) or folded into a select
+    h = np.float32(0.5)
+    sp = s + 3
+    ku = np.uint8(k)
+    t = 0
+    for j in range(n):
+        rowf, colf = pr[j], pc[j]
+        r0, c0 = int(rowf + h), int(colf + h)
+        centre = (r0 + 1) * sp + c0 + 1
+        if fullf[np.uint64(centre)] == 9:
+            continue
+        for dr in range(-1, 2):
+            dy = np.float32(r0 + dr) - rowf
+            dy2 = dy * dy
+            for dc in range(-1, 2):
+                dx = np.float32(c0 + dc) - colf
+                pix = np.uint64(centre + dr * sp + dc)
+                if select:
+                    t += (dx * dx + dy2 < r2) & (cntf[pix] != ku)
+                elif dx * dx + dy2 < r2:
+                    t += cntf[pix] != ku
+    return t
+
+
+@nb.njit(nogil=True, error_model="numpy")
+def count_reads_branch(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf):
+    return count_reads(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf, False)
+
+
+@nb.njit(nogil=True, error_model="numpy")
+def count_reads_select(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf):
+    return count_reads(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf, True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--objects", type=int, default=50)
@@ -161,16 +263,20 @@ def main() -> None:
 
         # the table variant gives the kernel's bits: compare every filled pixel of every view
         ref = list(_snap(run(splat_kernel, True), cnt, acc))
-        alt = list(_snap(run(splat_table, True), cnt, acc))
-        same = sum(np.array_equal(c, c2) and np.array_equal(a[c > 0].view(np.uint32), a2[c > 0].view(np.uint32))
-                   for (c, a), (c2, a2) in zip(ref, alt))
-        print(f"table variant: {same} of {len(ref)} views bit-identical to the kernel")
-        for _ in run(splat_no_accumulation):  # compile
-            pass
+        for name, fn in (("table", splat_table), ("branch-free", splat_branch_free)):
+            alt = list(_snap(run(fn, True), cnt, acc))
+            same = sum(np.array_equal(c, c2) and np.array_equal(a[c > 0].view(np.uint32), a2[c > 0].view(np.uint32))
+                       for (c, a), (c2, a2) in zip(ref, alt))
+            print(f"{name} variant: {same} of {len(ref)} views bit-identical to the kernel")
+        for fn in (splat_no_accumulation, count_reads_branch, count_reads_select):  # compile
+            for _ in run(fn):
+                pass
         for _ in range(3):
             times = {}
             for name, fn in (("kernel's splat", splat_kernel), ("no accumulation (lower bound)", splat_no_accumulation),
-                             ("table-driven variant", splat_table)):
+                             ("table-driven variant", splat_table), ("branch-free variant", splat_branch_free),
+                             ("disc test + count read, branch", count_reads_branch),
+                             ("the same, select", count_reads_select)):
                 t = time.perf_counter()
                 for _ in run(fn):
                     pass
