@@ -365,8 +365,11 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--oracle-size", default=None, type=int,
               help="With --expert: pass the experts' actions through the policy's action representation at "
                    "this view size (the success a perfect policy would reach).")
-@click.option("--tasks", required=True, help="Comma-separated task names, or 'all'.")
+@click.option("--tasks", default=None, help="Comma-separated task names, or 'all'.")
 @click.option("--episodes", default=25, show_default=True, help="Episodes per task (seeds of the test split).")
+@click.option("--episodes-of", default=None, type=click.Path(exists=True, path_type=Path),
+              help="Run the episodes of this demos store instead (their seeds, of the train split): does the "
+                   "policy reproduce what it was trained on? --tasks then selects among them.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
 @click.option("--max-steps", default=25, show_default=True, help="Keyframe actions allowed per episode.")
 @click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
@@ -374,7 +377,7 @@ def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth,
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True, help="Replace an evaluation made with another policy or settings.")
 @click.option("--quiet", is_flag=True)
-def eval_cmd(policy, expert, oracle_size, tasks, episodes, out, max_steps, perturb, seed, device, overwrite, quiet):
+def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max_steps, perturb, seed, device, overwrite, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
@@ -385,8 +388,13 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, out, max_steps, pertu
     try:
         from mvpdata.sim.tasks import TASKS
 
-        names = sorted(TASKS) if tasks.strip() == "all" else [t.strip() for t in tasks.split(",")]
-        man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed,
+        if tasks is None and episodes_of is None:
+            raise ValueError("give --tasks (or --episodes-of)")
+        if tasks is None or tasks.strip() == "all":
+            names = [] if episodes_of is not None else sorted(TASKS)
+        else:
+            names = [t.strip() for t in tasks.split(",")]
+        man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed, episodes_of=episodes_of,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
                        overwrite=overwrite,
                        progress=not quiet)

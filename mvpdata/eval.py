@@ -159,6 +159,23 @@ def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, 
     return plan
 
 
+def demo_episodes(demos: str | Path, tasks: list[str], most: int) -> list[tuple[str, int, int]]:
+    """(task, variation, seed) of the successful episodes stored in a demos store (those a policy
+    trains on), in store order: of the given tasks (all if empty), at most `most` per task."""
+    from mvpdata.store.demos import open_demos
+
+    plan, per_task = [], {}
+    for meta in open_demos(demos).episodes:
+        t = meta["task"]
+        if not meta.get("success", False) or (tasks and t not in tasks) or per_task.get(t, 0) >= most:
+            continue
+        per_task[t] = per_task.get(t, 0) + 1
+        plan.append((t, int(meta["variation"]), int(meta["seed"])))
+    if not plan:
+        raise ValueError(f"{demos}: no episodes of {', '.join(tasks) if tasks else 'any task'}")
+    return plan
+
+
 def success_table(outcomes: list[EpisodeOutcome]) -> dict[str, dict]:
     """Per task (and "mean" over tasks): episodes, successes, success rate in percent."""
     table: dict[str, dict] = {}
@@ -199,11 +216,16 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
-             oracle_size: int | None = None, overwrite: bool = False, progress: bool = True) -> dict:
+             oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
+             progress: bool = True) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
 
     With expert=True and oracle_size S, the experts' actions go through the policy's action
     representation at S x S views first (OracleActor): the success a perfect policy would reach.
+    With episodes_of (a demos store), the episodes are that store's (their tasks, variations and
+    seeds, of the train split) instead of the test split's: whether a policy can reproduce the
+    episodes it was trained on; `tasks` then selects among them (empty: all) and `episodes` is
+    the most taken per task.
 
     Like every stage: a finished evaluation of the same policy file and settings is left as it is;
     an interrupted one resumes (episodes already in out/results.jsonl are not run again); one made
@@ -231,14 +253,20 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         model, info = load_policy(path)
         actor_name = str(path)
         policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
+    if episodes_of is not None:
+        plan = demo_episodes(episodes_of, tasks, episodes)
+        tasks = sorted({t for t, _, _ in plan})
+    else:
+        plan = episode_plan(tasks, episodes, seed)
     identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
                 "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
+    if episodes_of is not None:
+        identity["episodes_of"] = [list(k) for k in plan]
     done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
     if done_man is not None:
         return done_man
-    plan = episode_plan(tasks, episodes, seed)
     log = out / "results.jsonl"
     done = {}
     if log.is_file():

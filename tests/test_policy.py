@@ -180,6 +180,18 @@ def test_the_experts_actions_survive_the_policys_action_representation(tmp_path)
         evaluate(None, tmp_path / "x", tasks=["close_jar"], episodes=1, oracle_size=220, progress=False)
 
 
+def test_eval_can_replay_the_episodes_of_a_demos_store(demos, tmp_path):
+    stored = [(e["task"], e["variation"], e["seed"]) for e in open_demos(demos).episodes]
+    man = evaluate(None, tmp_path / "ev", tasks=[], episodes=5, expert=True, episodes_of=demos, progress=False)
+    ran = [(e["task"], e["variation"], e["seed"]) for e in json.loads((tmp_path / "ev" / "results.json").read_text())["episodes"]]
+    assert ran == stored and man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
+    assert man["identity"]["episodes_of"] == [list(k) for k in stored]
+    one = evaluate(None, tmp_path / "one", tasks=["close_jar"], episodes=1, expert=True, episodes_of=demos, progress=False)
+    assert one["summary"]["table"]["close_jar"]["episodes"] == 1
+    with pytest.raises(ValueError, match="no episodes of push_buttons"):
+        evaluate(None, tmp_path / "x", tasks=["push_buttons"], episodes=1, expert=True, episodes_of=demos, progress=False)
+
+
 def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path, tiny):
     cfg = TrainConfig(steps=2, batch_size=2, warmup=1)
     train_policy(demos, tmp_path / "pol", params=PolicyParams(image_size=S, decoder=DEC), train=cfg, workers=0, progress=False)
