@@ -251,8 +251,9 @@ def train() -> None:
 @click.option("--views", "views_path", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="A views store from render-views.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (checkpoints, logs, encoder.pt).")
-@click.option("--model", "model_size", type=click.Choice(["small", "rvt", "paper"]), default="small", show_default=True,
-              help="Encoder size: small (CPU), rvt (RVT-1's MVT), paper (3D-MVP: 8 layers of 1024).")
+@click.option("--arch", "model_size", type=click.Choice(["small", "rvt", "3dmvp"]), default="small", show_default=True,
+              help="Network whose encoder is pretrained: small (RVT's at a CPU size), rvt (RVT-1), 3dmvp (the "
+                   "paper's: 8 encoder layers of 1024, patch 10).")
 @click.option("--masking", type=click.Choice(["rgb", "all"]), default="rgb", show_default=True,
               help="Hide only the RGB of masked patches (the paper's best) or every channel.")
 @click.option("--mask-ratio", default=0.75, show_default=True, help="Share of each view's patches masked.")
@@ -297,7 +298,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
                           log_every=log_every, precision=precision)
-        man = train_mae(views_path, out, params=MaeParams(model=model_size, mae=mae, val_fraction=val_fraction),
+        man = train_mae(views_path, out, params=MaeParams(arch=model_size, mae=mae, val_fraction=val_fraction),
                         train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
                         progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
@@ -312,20 +313,28 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="A demos store from collect-demos.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (policy.pt, checkpoints, logs).")
 @click.option("--encoder", default=None, type=click.Path(exists=True, path_type=Path),
-              help="Start from a pretrained encoder (train mae's encoder.pt or its run folder); else from scratch.")
-@click.option("--model", "model_size", type=click.Choice(["small", "rvt", "paper"]), default="small", show_default=True,
-              help="Encoder size when starting from scratch.")
+              help="Start the encoder from train mae's encoder.pt (or its run folder): 3D-MVP. Else from scratch.")
+@click.option("--init-rvt", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Start every weight from an RVT checkpoint (RVT's model_*.pth or `mvpdata export rvt`'s file).")
+@click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default="rvt", show_default=True,
+              help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, help="Virtual view size in pixels.")
-@click.option("--decoder-depth", default=2, show_default=True, help="Attention layers of the action decoder.")
-@click.option("--decoder-heads", default=None, type=int, help="[the encoder's]")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
+@click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
+@click.option("--text", type=click.Choice(["hashed"]), default="hashed", show_default=True,
+              help="Instruction embeddings for RVT's (77, 512) language slot (docs/policy.md).")
 @click.option("--steps", default=1000, show_default=True)
 @click.option("--epochs", default=None, type=float, help="Passes over the samples instead of --steps.")
 @click.option("--batch-size", default=3, show_default=True)
-@click.option("--lr", default=1e-4, show_default=True)
-@click.option("--min-lr", default=1e-6, show_default=True)
-@click.option("--warmup", default=100, show_default=True)
-@click.option("--weight-decay", default=0.01, show_default=True)
+@click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default="lamb", show_default=True)
+@click.option("--lr", default=1e-4, show_default=True, help="Learning rate (per sample: times the batch size, as RVT).")
+@click.option("--min-lr", default=1e-6, show_default=True, help="Where the cosine heads (per sample too).")
+@click.option("--lr-absolute", is_flag=True, help="Take --lr and --min-lr as they are, not per sample.")
+@click.option("--warmup", default=2000, show_default=True)
+@click.option("--cosine-span", type=click.Choice(["total", "after_warmup"]), default="total", show_default=True,
+              help="total: RVT's cosine period of all steps (it stops short of --min-lr); after_warmup: reach it.")
+@click.option("--weight-decay", default=1e-6, show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
+@click.option("--grad-clip", default=0.0, show_default=True, help="Clip the gradient norm (0: never, as RVT).")
 @click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
 @click.option("--ckpt-every", default=100, show_default=True)
 @click.option("--log-every", default=10, show_default=True)
@@ -334,28 +343,53 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, model_size, image_size, decoder_depth, decoder_heads, no_augment, steps,
-                     epochs, batch_size, lr, min_lr, warmup, weight_decay, precision, ckpt_every, log_every, seed, workers,
-                     device, overwrite, quiet):
-    """Finetune an RVT-style policy (MVT encoder + action decoder) on demonstrations, rendering its
-    views on the fly. Resumes from the run folder's last checkpoint."""
-    from mvpdata.models.policy import PolicyConfig
+def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, img_aug, text, steps, epochs,
+                     batch_size, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
+                     precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
+    """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
+    or from an RVT checkpoint), rendering its views on the fly. Resumes from the run folder's last
+    checkpoint. Defaults: RVT-1's recipe (docs/policy.md lists each and every difference)."""
     from mvpdata.train.loop import TrainConfig
     from mvpdata.train.policy import PolicyParams, train_policy
 
     try:
-        heads = decoder_heads or 0  # 0: as many as the encoder has
-        params = PolicyParams(model=model_size, image_size=image_size, augment=not no_augment,
-                              decoder=PolicyConfig(depth=decoder_depth, heads=heads))
-        cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup, weight_decay=weight_decay,
-                          seed=seed, ckpt_every=ckpt_every, log_every=log_every, eval_every=10 ** 9, precision=precision)
-        man = train_policy(demos, out, params=params, encoder=encoder, train=cfg, epochs=epochs, workers=workers, device=device,
-                           overwrite=overwrite, progress=not quiet)
+        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, img_aug=img_aug, text=text)
+        cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
+                          lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
+                          weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,
+                          log_every=log_every, eval_every=10 ** 9, precision=precision)
+        man = train_policy(demos, out, params=params, encoder=encoder, init_rvt=init_rvt, train=cfg, epochs=epochs,
+                           workers=workers, device=device, overwrite=overwrite, progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['steps']} steps on {s['samples']} samples of {', '.join(s['tasks'])}, loss {s['final_loss']:.4f}; "
                f"policy in {out / 'policy.pt'}")
+
+
+@main.group("export")
+def export_group() -> None:
+    """Write mvpdata's weights in other projects' layouts."""
+
+
+@export_group.command("rvt")
+@click.argument("source", type=click.Path(exists=True, path_type=Path))
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="The .pth file to write.")
+def export_rvt_cmd(source, out):
+    """A policy.pt or encoder.pt (or its run folder) as an RVT checkpoint: {"epoch", "model_state"}
+    with the weights under RVT's names (mvt1.*). A policy's file loads into RVT's MVT strictly; an
+    encoder's with strict=False, the keys it lacks printed here."""
+    from mvpdata.rvt_io import export_rvt
+
+    try:
+        path, missing = export_rvt(source, out)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    if missing:
+        click.echo(f"{path}: the encoder E; RVT's network also has {len(missing)} keys it lacks "
+                   f"(load with strict=False): " + ", ".join(missing))
+    else:
+        click.echo(f"{path}: every weight of RVT's network (loads strictly)")
 
 
 @main.command("eval")

@@ -110,10 +110,10 @@ DEMOS_SCHEMA = "mvpdata.demos"
 DEMOS_SCHEMA_VERSION = 1
 #: Format name and version of the encoder checkpoint train mae writes (encoder.pt).
 ENCODER_FORMAT = "mvpdata.encoder"
-ENCODER_FORMAT_VERSION = 1
+ENCODER_FORMAT_VERSION = 2  # 2: RVT's network (models/rvt.py); 1 was the earlier RVT-like encoder
 #: Format name and version of the policy checkpoint train policy writes (policy.pt).
 POLICY_FORMAT = "mvpdata.policy"
-POLICY_FORMAT_VERSION = 1
+POLICY_FORMAT_VERSION = 2  # 2: RVT's network
 
 #: Point-cloud store arrays (see docs/points.md).
 POINTS_ARRAYS = {

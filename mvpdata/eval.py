@@ -79,32 +79,37 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
 
 
 class PolicyActor:
-    """act(observation, step) for a trained policy: fuse, render, predict, decode."""
+    """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act)."""
 
-    def __init__(self, model, image_size: int, device="cpu"):
+    def __init__(self, model, image_size: int, device="cpu", text: str = "hashed"):
+        from mvpdata.models.language import text_encoder
+
         self.model, self.s, self.device = model.to(device).eval(), image_size, device
+        self.embed = text_encoder(text)
 
     @torch.no_grad()
     def __call__(self, obs: dict, step: int) -> np.ndarray:
-        from mvpdata.models.policy import tokenize
         from mvpdata.sim.cameras import FAR
         from mvpdata.train.policy import render_batch
 
         xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
-        views = render_batch([xyz], [rgb], self.s, self.device)
-        out = self.model(views, torch.from_numpy(obs["proprio"])[None].to(self.device),
-                         tokenize([obs["instruction"]]).to(self.device))
+        img = render_batch([xyz], [rgb], self.s, self.device)
+        out = self.model(img, torch.from_numpy(obs["proprio"])[None].to(self.device),
+                         self.embed([obs["instruction"]]).to(self.device))
         return decode_action(out)[0]
 
 
 def decode_action(out: dict) -> np.ndarray:
-    """The policy's outputs (heatmap (B, V, S, S), rot (B, 3, bins), grip (B, 2), collide (B, 2)
-    logits) -> (B, 9) float32 actions: the heatmaps' best cube point, rotation bins' centres,
-    argmax of the two classes."""
-    pos = actions.heatmaps_to_point(out["heatmap"]).cpu().numpy()
-    quat = actions.bins_to_quat(out["rot"].argmax(-1).cpu().numpy())
-    grip = out["grip"].argmax(-1).cpu().numpy()[:, None]
-    collide = out["collide"].argmax(-1).cpu().numpy()[:, None]
+    """The network's outputs (trans (B, V, S, S) heatmap logits, feat (B, 3 x 72 + 4) logits) ->
+    (B, 9) float32 actions as RVT's agent decodes them: the heatmaps' best cube point, the rotation
+    bins' angles, argmax of the two classes."""
+    from mvpdata.models.rvt import split_feat
+
+    f = split_feat(out["feat"].float(), actions.ROT_BINS)
+    pos = actions.heatmaps_to_point(out["trans"]).cpu().numpy()
+    quat = actions.bins_to_quat(f["rot"].argmax(-1).cpu().numpy())
+    grip = f["grip"].argmax(-1).cpu().numpy()[:, None]
+    collide = f["collide"].argmax(-1).cpu().numpy()[:, None]
     return np.concatenate([pos, quat, grip, collide], axis=1).astype(np.float32)
 
 
@@ -138,12 +143,10 @@ class OracleActor(ExpertActor):
 
         a = torch.from_numpy(super().__call__(obs, step)[None])
         tgt = targets(a, self.s)
-        bins = actions.ROT_BINS
-        out = {"heatmap": torch.log(tgt["heatmap"].clamp_min(1e-30)),
-               "rot": torch.nn.functional.one_hot(tgt["rot"], bins).float(),
-               "grip": torch.nn.functional.one_hot(tgt["grip"], 2).float(),
-               "collide": torch.nn.functional.one_hot(tgt["collide"], 2).float()}
-        return decode_action(out)[0]
+        hot = torch.nn.functional.one_hot
+        feat = torch.cat([hot(tgt["rot"], actions.ROT_BINS).float().flatten(1), hot(tgt["grip"], 2).float(),
+                          hot(tgt["collide"], 2).float()], dim=1)
+        return decode_action({"trans": torch.log(tgt["trans"].clamp_min(1e-30)), "feat": feat})[0]
 
 
 def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, int, int]]:
@@ -287,7 +290,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 actor = ExpertActor() if oracle_size is None else OracleActor(oracle_size)
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
             else:
-                actor = PolicyActor(model, info["image_size"], device)
+                actor = PolicyActor(model, info["image_size"], device, info.get("text", "hashed"))
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
                                 image_size=info.get("camera_size", 128))
             f.write(json.dumps(asdict(o)) + "\n")

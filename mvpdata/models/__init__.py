@@ -1,6 +1,7 @@
-"""Neural networks as plain nn.Modules (no data loading, no files): the MVT encoder and its MAE."""
+"""Neural networks as plain nn.Modules (no data loading, no files): RVT's multi-view transformer
+(its encoder E apart) and 3D-MVP's masked autoencoder around E."""
 
 from mvpdata.models.mae import MVTMAE, MaeConfig
-from mvpdata.models.mvt import MODEL_SIZES, MVTConfig, MVTEncoder
+from mvpdata.models.rvt import ARCHS, RVTConfig, RVTEncoder, RVTMVT, arch_config
 
-__all__ = ["MVTEncoder", "MVTConfig", "MODEL_SIZES", "MVTMAE", "MaeConfig"]
+__all__ = ["RVTMVT", "RVTEncoder", "RVTConfig", "ARCHS", "arch_config", "MVTMAE", "MaeConfig"]

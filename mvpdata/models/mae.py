@@ -1,18 +1,23 @@
-"""3D-MVP's masked autoencoder around the MVT encoder (mvpdata.models.mvt).
+"""3D-MVP's masked autoencoder around the encoder E of RVT's network (mvpdata.models.rvt).
 
 Per sample and per view, a fraction `mask_ratio` of the view's patches is masked (MAE: argsort
 uniform noise, the same number in every view). Two strategies, as the paper compares them:
 
-* "rgb": only the RGB channels of masked patches are hidden (set to 0, and a learned token added
-  to say so); depth, xyz and the location channels stay visible; every token goes through the
-  encoder; the decoder reconstructs RGB.
-* "all": masked patches are hidden entirely: as in MAE, only the visible tokens go through the
-  encoder, and the decoder, given learned mask tokens in the other places, reconstructs the seven
-  varying channels (xyz, RGB, depth; the location channels are constants).
+* "rgb": only the RGB channels of masked patches are hidden; depth, xyz and the location channels
+  stay visible; the decoder reconstructs RGB.
+* "all": every channel of masked patches is hidden; the decoder reconstructs the seven varying
+  channels (xyz, RGB, depth; the location channels are constants).
 
-The decoder is a light transformer over all V x N tokens (3D-MVP: 2 layers, 8 heads); the loss is
-the per-pixel squared error, averaged over the masked patches (loss_on="masked", MAE's choice) or
-over every patch ("all", the paper's formula read literally).
+Hidden channels are set to 0 in the input image, before RVT's first convolution, and a learned
+mask token is added to the tokens of masked patches. Masking at the input, rather than dropping
+tokens as MAE does, is what keeps the encoder exactly RVT's: RVT normalises each view's patch grid
+with GroupNorm, whose statistics span every patch, so a dropped token's content would still reach
+the visible ones; with the content zeroed nothing of it does. The price: the encoder processes
+every token (no 4x saving under "all").
+
+The decoder is a light transformer over all V x N tokens (3D-MVP: 2 layers, 8 heads), built of
+RVT's layer type; the loss is the per-pixel squared error, averaged over the masked patches
+(loss_on="masked", MAE's choice) or over every patch ("all", the paper's formula read literally).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import torch
 from torch import nn
 
 from mvpdata import contract
-from mvpdata.models.mvt import Block, MVTConfig, MVTEncoder, _init_weights
+from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
 
 MASKINGS = ("rgb", "all")
 #: Channels each strategy reconstructs.
@@ -79,57 +84,51 @@ def random_masking(b: int, v: int, n: int, ratio: float, *, generator: torch.Gen
 
 
 class MVTMAE(nn.Module):
-    """Masked autoencoder: encoder (MVTEncoder) + light decoder. forward(views) -> dict with
+    """Masked autoencoder: encoder (RVTEncoder) + light decoder. forward(views) -> dict with
     loss (scalar), pred (B, V, N, p * p * c), mask (B, V, N) and target (B, V, N, p * p * c)."""
 
-    def __init__(self, encoder_cfg: MVTConfig = MVTConfig(), cfg: MaeConfig = MaeConfig()):
+    def __init__(self, encoder_cfg: RVTConfig = RVTConfig(), cfg: MaeConfig = MaeConfig()):
         super().__init__()
         self.cfg = cfg
-        self.encoder = MVTEncoder(encoder_cfg)
+        self.encoder = RVTEncoder(encoder_cfg)
         e = encoder_cfg
         self.targets = TARGET_CHANNELS[cfg.masking]
-        self.rgb_mask_token = nn.Parameter(torch.zeros(e.dim))  # "rgb": added to tokens whose colour is hidden
-        self.dec_embed = nn.Linear(e.dim, cfg.decoder_dim)
-        self.dec_mask_token = nn.Parameter(torch.zeros(cfg.decoder_dim))  # "all": fills the dropped places
-        self.dec_pos = nn.Parameter(torch.zeros(1, e.views, e.tokens_per_view, cfg.decoder_dim))
-        self.dec_blocks = nn.ModuleList(Block(cfg.decoder_dim, cfg.decoder_heads) for _ in range(cfg.decoder_depth))
+        self.hidden = contract.CH_RGB if cfg.masking == "rgb" else slice(0, contract.NUM_CHANNELS)
+        self.mask_token = nn.Parameter(torch.zeros(2 * e.im_channels))  # added to masked patches' tokens
+        self.dec_embed = nn.Linear(e.attn_dim, cfg.decoder_dim)
+        self.dec_pos = nn.Parameter(torch.zeros(1, e.num_img * e.grid * e.grid, cfg.decoder_dim))
+        heads = cfg.decoder_heads
+        self.dec_layers = nn.ModuleList(
+            nn.ModuleList([PreNorm(cfg.decoder_dim, Attention(cfg.decoder_dim, heads, cfg.decoder_dim // heads, 0.0)),
+                           PreNorm(cfg.decoder_dim, FeedForward(cfg.decoder_dim))])
+            for _ in range(cfg.decoder_depth))
         self.dec_norm = nn.LayerNorm(cfg.decoder_dim)
-        self.head = nn.Linear(cfg.decoder_dim, e.patch * e.patch * len(self.targets))
-        for p in (self.rgb_mask_token, self.dec_mask_token, self.dec_pos):
+        self.head = nn.Linear(cfg.decoder_dim, e.img_patch_size ** 2 * len(self.targets))
+        for p in (self.mask_token, self.dec_pos):
             nn.init.trunc_normal_(p, std=0.02)
-        for m in (self.dec_embed, self.dec_blocks, self.dec_norm, self.head):
-            m.apply(_init_weights)
 
     def masked_input(self, views: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """The views as the encoder sees them under "rgb" masking: masked patches' RGB set to 0."""
+        """The views as the encoder sees them: the hidden channels of masked patches set to 0."""
         e = self.encoder.cfg
         b, v = views.shape[:2]
-        hidden = mask.view(b, v, 1, e.grid, 1, e.grid, 1).expand(-1, -1, -1, -1, e.patch, -1, e.patch)
-        hidden = hidden.reshape(b, v, 1, e.image_size, e.image_size)
+        p, g = e.img_patch_size, e.grid
+        hidden = mask.view(b, v, 1, g, 1, g, 1).expand(-1, -1, -1, -1, p, -1, p).reshape(b, v, 1, g * p, g * p)
         out = views.clone()
-        out[:, :, contract.CH_RGB] = views[:, :, contract.CH_RGB].masked_fill(hidden, 0.0)
+        out[:, :, self.hidden] = views[:, :, self.hidden].masked_fill(hidden, 0.0)
         return out
 
     def forward(self, views: torch.Tensor, *, generator: torch.Generator | None = None) -> dict:
         e, cfg = self.encoder.cfg, self.cfg
         b, v = views.shape[:2]
-        n = e.tokens_per_view
-        keep, mask = random_masking(b, v, n, cfg.mask_ratio, generator=generator, device=views.device)
-        if cfg.masking == "rgb":
-            tokens = self.encoder.embed(self.masked_input(views, mask))
-            tokens = tokens + mask[..., None].to(tokens.dtype) * self.rgb_mask_token
-            y = self.dec_embed(self.encoder.transform(tokens))
-        else:
-            tokens = self.encoder.embed(views)
-            visible = tokens.gather(2, keep[..., None].expand(-1, -1, -1, tokens.shape[-1]))
-            z = self.dec_embed(self.encoder.transform(visible))
-            y = self.dec_mask_token.expand(b, v, n, cfg.decoder_dim).clone()
-            y.scatter_(2, keep[..., None].expand(-1, -1, -1, cfg.decoder_dim), z)
-        y = (y + self.dec_pos).reshape(b, v * n, cfg.decoder_dim)
-        for block in self.dec_blocks:
-            y = block(y)
+        n = e.grid * e.grid
+        _, mask = random_masking(b, v, n, cfg.mask_ratio, generator=generator, device=views.device)
+        extra = mask.reshape(b, v * n, 1).to(views.dtype) * self.mask_token
+        y = self.dec_embed(self.encoder.encode(self.masked_input(views, mask), extra)) + self.dec_pos
+        for attn, ff in self.dec_layers:
+            y = attn(y) + y
+            y = ff(y) + y
         pred = self.head(self.dec_norm(y)).view(b, v, n, -1)
-        target = patchify(views[:, :, list(self.targets)], e.patch)
+        target = patchify(views[:, :, list(self.targets)], e.img_patch_size)
         err = ((pred - target) ** 2).mean(dim=-1)  # (B, V, N): per-pixel squared error, per patch
         if cfg.loss_on == "masked":
             loss = (err * mask).sum() / mask.sum()
@@ -139,6 +138,6 @@ class MVTMAE(nn.Module):
 
     def reconstruct(self, views: torch.Tensor, out: dict) -> torch.Tensor:
         """(B, V, c, H, W) of the target channels: visible patches as given, masked ones predicted."""
-        p = self.encoder.cfg.patch
+        p = self.encoder.cfg.img_patch_size
         mixed = torch.where(out["mask"][..., None], out["pred"], out["target"])
         return unpatchify(mixed, p, len(self.targets))

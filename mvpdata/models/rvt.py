@@ -227,37 +227,34 @@ class Attention(nn.Module):
 
 
 # ---------------------------------------------------------------------------------- the network
-class RVTMVT(nn.Module):
-    """forward(img (B, V, 10, S, S), proprio (B, 4), lang_emb (B, 77, 512)) ->
-    {"trans": (B, V, S, S) heatmap logits, "feat": (B, 220) rotation / gripper / collision logits}.
-
-    img's channels as RVT builds them: cube xyz (3), RGB in [0, 1] (3), depth (1), pixel location
-    (3): mvpdata.contract.CHANNELS."""
+class RVTEncoder(nn.Module):
+    """3D-MVP's encoder E of the network: the parameters of RVTMVT before language enters, under
+    the same names. encode(img (B, V, 10, S, S)) -> (B, V g g, attn_dim) tokens, view-major."""
 
     def __init__(self, cfg: RVTConfig = RVTConfig()):
         super().__init__()
+        self._build(cfg, full=False)
+
+    def _build(self, cfg: RVTConfig, full: bool) -> None:
+        # registered in RVT's order, so that state_dict() lists keys as RVT's does
         self.cfg = c = cfg
         im, g = c.im_channels, c.grid
         self.input_dim_before_seq = 2 * im
         self.pos_encoding = nn.Parameter(torch.randn(1, g * g * c.num_img, 2 * im))
         self.input_preprocess = Conv2DBlock(c.in_channels, im, 1, 1)
-        self.proprio_preprocess = DenseBlock(c.proprio_dim, im, norm=True, activation="lrelu")
+        if full:
+            self.proprio_preprocess = DenseBlock(c.proprio_dim, im, norm=True, activation="lrelu")
         self.patchify = Conv2DBlock(im, im, c.img_patch_size, c.img_patch_size, norm=True, padding=0)
-        self.lang_preprocess = DenseBlock(c.lang_dim, 2 * im, norm=True, activation="lrelu")
+        if full:
+            self.lang_preprocess = DenseBlock(c.lang_dim, 2 * im, norm=True, activation="lrelu")
         self.fc_bef_attn = DenseBlock(2 * im, c.attn_dim)
-        self.fc_aft_attn = DenseBlock(c.attn_dim, 2 * im)
+        if full:
+            self.fc_aft_attn = DenseBlock(c.attn_dim, 2 * im)
         self.layers = nn.ModuleList(
             nn.ModuleList([PreNorm(c.attn_dim, Attention(c.attn_dim, c.attn_heads, c.attn_dim_head, c.attn_dropout)),
                            PreNorm(c.attn_dim, FeedForward(c.attn_dim))])
-            for _ in range(c.depth))
-        self.up0 = Conv2DUpsampleBlock(2 * im, im, c.img_patch_size, c.img_size)
-        self.final = Conv2DBlock(im + im, im, 3, 1)
-        self.trans_decoder = Conv2DBlock(c.final_dim, 1, 3, 1, activation=None)
-        fc = 2 * im + c.final_dim
-        self.feat_fc = nn.Sequential(nn.Linear(c.num_img * fc, fc), nn.ReLU(), nn.Linear(fc, fc // 2), nn.ReLU(),
-                                     nn.Linear(fc // 2, c.feat_dim))
+            for _ in range(c.depth if full else c.lang_at))
 
-    # -- the encoder E: views only -------------------------------------------------------------
     def stem(self, img: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, V, C, S, S) -> (d0 (B V, im, S, S) full-resolution features, patches (B, V g g, im))."""
         c = self.cfg
@@ -294,12 +291,37 @@ class RVTMVT(nn.Module):
                 x = ff(x) + x
         return x
 
-    def encode(self, img: torch.Tensor) -> torch.Tensor:
-        """The encoder E alone (what train mae pretrains): (B, V, C, S, S) -> (B, V g g, attn_dim)."""
+    def encode(self, img: torch.Tensor, extra: torch.Tensor | None = None) -> torch.Tensor:
+        """The encoder E: (B, V, C, S, S) -> (B, V g g, attn_dim). extra (B, V g g, 2 im), if given,
+        is added to the tokens before fc_bef_attn (the masked autoencoder's mask token)."""
         _, patches = self.stem(img)
-        return self.run_layers(self.fc_bef_attn(self.tokens(patches, None)), 0, self.cfg.lang_at, 0)
+        tok = self.tokens(patches, None)
+        if extra is not None:
+            tok = tok + extra
+        return self.run_layers(self.fc_bef_attn(tok), 0, self.cfg.lang_at, 0)
 
-    # -- the whole network ---------------------------------------------------------------------
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        return self.encode(img)
+
+
+class RVTMVT(RVTEncoder):
+    """forward(img (B, V, 10, S, S), proprio (B, 4), lang_emb (B, 77, 512)) ->
+    {"trans": (B, V, S, S) heatmap logits, "feat": (B, 220) rotation / gripper / collision logits}.
+
+    img's channels as RVT builds them: cube xyz (3), RGB in [0, 1] (3), depth (1), pixel location
+    (3): mvpdata.contract.CHANNELS."""
+
+    def __init__(self, cfg: RVTConfig = RVTConfig()):
+        nn.Module.__init__(self)
+        self._build(cfg, full=True)
+        c, im = cfg, cfg.im_channels
+        self.up0 = Conv2DUpsampleBlock(2 * im, im, c.img_patch_size, c.img_size)
+        self.final = Conv2DBlock(im + im, im, 3, 1)
+        self.trans_decoder = Conv2DBlock(c.final_dim, 1, 3, 1, activation=None)
+        fc = 2 * im + c.final_dim
+        self.feat_fc = nn.Sequential(nn.Linear(c.num_img * fc, fc), nn.ReLU(), nn.Linear(fc, fc // 2), nn.ReLU(),
+                                     nn.Linear(fc // 2, c.feat_dim))
+
     def forward(self, img: torch.Tensor, proprio: torch.Tensor, lang_emb: torch.Tensor) -> dict:
         c = self.cfg
         b = img.shape[0]
@@ -307,9 +329,9 @@ class RVTMVT(nn.Module):
         d0, patches = self.stem(img)
         x = self.fc_bef_attn(self.tokens(patches, self.proprio_preprocess(proprio)))
         x = self.run_layers(x, 0, c.lang_at, 0)
-        lang = self.fc_bef_attn(self.lang_preprocess(lang_emb.reshape(b * c.lang_len, c.lang_dim)).view(b, c.lang_len, -1))
         # RVT applies fc_bef_attn to language and image tokens in one call; a Linear acts per token
-        x = self.run_layers(torch.cat([lang, x], dim=1), c.lang_at, c.depth, c.lang_len)
+        lang = self.lang_preprocess(lang_emb.reshape(b * c.lang_len, c.lang_dim)).view(b, c.lang_len, -1)
+        x = self.run_layers(torch.cat([self.fc_bef_attn(lang), x], dim=1), c.lang_at, c.depth, c.lang_len)
         x = self.fc_aft_attn(x[:, c.lang_len:])  # (B, V g g, 2 im)
         x = x.view(b, v, g, g, 2 * im).permute(0, 4, 1, 2, 3)  # (B, 2 im, V, g, g)
         feat_max = x.amax(dim=(-1, -2)).reshape(b, -1)  # channel-major, as RVT flattens it
@@ -321,11 +343,20 @@ class RVTMVT(nn.Module):
         return {"trans": trans, "feat": self.feat_fc(torch.cat([feat_max, feat_hm], dim=-1))}
 
     def encoder_keys(self) -> list[str]:
-        """Names (state_dict keys) of the encoder E's parameters."""
+        """Names (state_dict keys) of the encoder E's parameters (those of RVTEncoder)."""
         c = self.cfg
         prefixes = ("pos_encoding", "input_preprocess.", "patchify.", "fc_bef_attn.") + tuple(
             f"layers.{i}." for i in range(c.lang_at))
         return [k for k in self.state_dict() if k.startswith(prefixes)]
+
+    def load_encoder(self, state: dict) -> None:
+        """Load an RVTEncoder's state_dict (train mae's encoder.pt); every one of its keys must fit."""
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        if unexpected:
+            raise ValueError(f"encoder weights with keys this network lacks: {unexpected[:5]}")
+        absent = set(self.encoder_keys()) - set(state)
+        if absent:
+            raise ValueError(f"encoder weights lack {sorted(absent)[:5]}")
 
 
 def split_feat(feat: torch.Tensor, rot_bins: int = 72) -> dict:
@@ -356,4 +387,4 @@ def model_flops(cfg: RVTConfig) -> float:
     return 2.0 * macs
 
 
-__all__ = ["RVTConfig", "RVTMVT", "ARCHS", "arch_config", "split_feat", "count_parameters", "model_flops"]
+__all__ = ["RVTConfig", "RVTEncoder", "RVTMVT", "ARCHS", "arch_config", "split_feat", "count_parameters", "model_flops"]

@@ -3,7 +3,9 @@
 Short and explicit, in the manner of nanoGPT's train.py: no framework. What a training supplies
 is a model, a dataset and a loss function; fit() does the rest:
 
-* AdamW (weight decay on matrices only), linear warm-up then cosine decay to min_lr;
+* AdamW (weight decay on matrices only; 3D-MVP's pretraining) or LAMB (RVT's finetuning: weight
+  decay on every parameter), linear warm-up then cosine decay to min_lr, the learning rate either
+  absolute or per sample (RVT's: multiplied by the batch size);
 * data order fixed by the seed: epoch e visits the training indices in the order of a permutation
   drawn from (seed, e), and step s takes positions [s B, (s + 1) B) of that sequence, so a resumed
   run sees the batches it would have seen, whatever the number of loader workers;
@@ -47,6 +49,12 @@ class TrainConfig:
     beta1: float = 0.9
     beta2: float = 0.95
     grad_clip: float = 1.0
+    optimizer: str = "adamw"  # or "lamb" (RVT)
+    #: "absolute", or "per_sample": lr and min_lr are multiplied by the batch size (RVT's rule)
+    lr_scale: str = "absolute"
+    #: the cosine's period: "after_warmup" (ends at min_lr on the last step) or "total" (RVT:
+    #: CosineAnnealingLR with T_max = all steps, started after the warm-up)
+    cosine_span: str = "after_warmup"
     seed: int = 0
     eval_every: int = 100
     eval_batches: int = 4
@@ -58,6 +66,14 @@ class TrainConfig:
         for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.optimizer not in ("adamw", "lamb"):
+            raise ValueError(f"optimizer {self.optimizer!r}: choose adamw or lamb")
+        if self.lr_scale not in ("absolute", "per_sample"):
+            raise ValueError(f"lr_scale {self.lr_scale!r}: choose absolute or per_sample")
+        if self.cosine_span not in ("after_warmup", "total"):
+            raise ValueError(f"cosine_span {self.cosine_span!r}: choose after_warmup or total")
+        if self.warmup < 0 or self.grad_clip < 0 or self.weight_decay < 0:
+            raise ValueError("warmup, grad_clip and weight_decay must not be negative")
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
         if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
@@ -77,19 +93,68 @@ def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int) -> Train
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
-    """Learning rate for step (0-based): linear warm-up over cfg.warmup steps, then cosine to min_lr."""
+    """Learning rate for step (0-based): linear warm-up over cfg.warmup steps (step s < warmup
+    takes lr (s + 1) / warmup), then cosine from lr to min_lr over the steps after the warm-up, or
+    (cosine_span "total", RVT's GradualWarmupScheduler + CosineAnnealingLR(T_max = steps)) over
+    as many steps as the whole run, so that it stops short of min_lr. Per-sample rates are
+    multiplied by the batch size."""
+    k = cfg.batch_size if cfg.lr_scale == "per_sample" else 1
+    lr, min_lr = cfg.lr * k, cfg.min_lr * k
     if step < cfg.warmup:
-        return cfg.lr * (step + 1) / cfg.warmup
-    span = max(1, cfg.steps - cfg.warmup)
+        return lr * (step + 1) / cfg.warmup
+    span = max(1, cfg.steps if cfg.cosine_span == "total" else cfg.steps - cfg.warmup)
     t = min(1.0, (step - cfg.warmup) / span)
-    return cfg.min_lr + 0.5 * (cfg.lr - cfg.min_lr) * (1.0 + math.cos(math.pi * t))
+    return min_lr + 0.5 * (lr - min_lr) * (1.0 + math.cos(math.pi * t))
 
 
-def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
+class Lamb(torch.optim.Optimizer):
+    """LAMB as RVT uses it (PerAct's copy of cybertronai/pytorch-lamb, adam=False): Adam's moments
+    without bias correction, the step m / (sqrt(v) + eps) plus weight_decay * w, scaled by the
+    trust ratio ||w|| (clamped to [0, 10]) / ||step|| (1 where either norm is 0)."""
+
+    def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-6,
+                 weight_decay: float = 0.0):
+        if lr < 0 or eps < 0 or weight_decay < 0 or not (0 <= betas[0] < 1 and 0 <= betas[1] < 1):
+            raise ValueError(f"invalid LAMB settings lr={lr} betas={betas} eps={eps} weight_decay={weight_decay}")
+        super().__init__(params, dict(lr=lr, betas=betas, eps=eps, weight_decay=weight_decay))
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        loss = None if closure is None else closure()
+        for group in self.param_groups:
+            b1, b2 = group["betas"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                g = p.grad
+                state = self.state[p]
+                if not state:
+                    state["step"] = torch.zeros((), dtype=torch.float32)
+                    state["exp_avg"] = torch.zeros_like(p)
+                    state["exp_avg_sq"] = torch.zeros_like(p)
+                state["step"] += 1
+                m, v = state["exp_avg"], state["exp_avg_sq"]
+                m.mul_(b1).add_(g, alpha=1 - b1)
+                v.mul_(b2).addcmul_(g, g, value=1 - b2)
+                upd = m / v.sqrt().add(group["eps"])
+                if group["weight_decay"]:
+                    upd.add_(p, alpha=group["weight_decay"])
+                w_norm = p.norm().clamp(0, 10)
+                u_norm = upd.norm()
+                trust = torch.where((w_norm > 0) & (u_norm > 0), w_norm / u_norm, torch.ones_like(w_norm))
+                p.add_(upd * trust, alpha=-group["lr"])
+        return loss
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
     """AdamW with weight decay on weights of two or more dimensions (not on biases, norms, embeddings'
-    one-dimensional tokens)."""
-    decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
-    rest = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
+    one-dimensional tokens), or LAMB as RVT builds it (betas (0.9, 0.999), eps 1e-6, weight decay
+    on every parameter: RVT's lambda_weight_l2)."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    if cfg.optimizer == "lamb":
+        return Lamb(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
+    decay = [p for p in params if p.dim() >= 2]
+    rest = [p for p in params if p.dim() < 2]
     groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": rest, "weight_decay": 0.0}]
     return torch.optim.AdamW(groups, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
 
@@ -138,20 +203,33 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
+def safe_load(path: Path, map_location="cpu"):
+    """torch.load with weights_only=True: tensors, numbers, strings and containers only, so that a
+    crafted file cannot run code; any failure is an error naming the file."""
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # pickle errors, truncation, refused globals
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: cannot be read as a model file ({reason})") from None
+
+
 def read_model_file(path: str | Path, default_name: str, fmt: str, version: int, made_by: str,
-                    map_location="cpu") -> dict:
+                    map_location="cpu", min_version: int = 1) -> dict:
     """Load a model file written with save_checkpoint({"format": fmt, "version": v, ...}) (path may
-    be its run folder), checking its format and that its version is not newer than `version`."""
+    be its run folder), checking its format and that min_version <= its version <= `version`."""
     path = Path(path)
     if path.is_dir():
         path = path / default_name
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file (did {made_by} finish?)")
-    ck = torch.load(path, map_location=map_location, weights_only=False)
+    ck = safe_load(path, map_location)
     if not isinstance(ck, dict) or ck.get("format") != fmt:
         raise ValueError(f"{path}: not a {fmt} file (one written by {made_by})")
     if ck.get("version", 0) > version:
         raise ValueError(f"{path}: {fmt} version {ck['version']} is newer than this mvpdata reads ({version})")
+    if ck.get("version", 0) < min_version:
+        raise ValueError(f"{path}: {fmt} version {ck.get('version')} holds the network of an earlier mvpdata "
+                         f"(before RVT's own architecture); run {made_by} again")
     return ck
 
 
@@ -228,7 +306,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     step = 0
     ckpt_path = out / CKPT_NAME
     if ckpt_path.is_file():
-        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
+        ck = safe_load(ckpt_path, map_location=device)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         step = int(ck["step"])

@@ -1,4 +1,4 @@
-"""`train mae`: pretrain the MVT encoder as a masked autoencoder on a views store (3D-MVP).
+"""`train mae`: pretrain the encoder E of RVT's network as a masked autoencoder on a views store (3D-MVP).
 
 In: a views store from render-views (read in its stored form by DataLoader workers, decoded on the
 training device). Out, in the run folder: encoder.pt (the encoder's weights and sizes, what
@@ -20,7 +20,7 @@ import torch
 from mvpdata import contract
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
-from mvpdata.models.mvt import MVTConfig, MVTEncoder, model_config
+from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.parallel import StageError, finish_output, prepare_output
 from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
 
@@ -41,17 +41,18 @@ def split_by_uid(uids: list[str], fraction: float) -> tuple[np.ndarray, np.ndarr
     return np.nonzero(~is_val)[0], np.nonzero(is_val)[0]
 
 
-def save_encoder(path: Path, encoder: MVTEncoder, info: dict) -> None:
-    """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder)."""
+def save_encoder(path: Path, encoder: RVTEncoder, info: dict) -> None:
+    """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder).
+    Its state_dict keys are RVT's names for those parameters (mvpdata.models.rvt)."""
     save_checkpoint(path, {"format": contract.ENCODER_FORMAT, "version": contract.ENCODER_FORMAT_VERSION,
                            "config": encoder.cfg.to_dict(), "state_dict": encoder.state_dict(), "pretraining": info})
 
 
-def load_encoder(path: str | Path, map_location="cpu") -> MVTEncoder:
-    """An MVTEncoder with the weights of an encoder.pt written by train mae (or its run folder)."""
+def load_encoder(path: str | Path, map_location="cpu") -> RVTEncoder:
+    """An RVTEncoder with the weights of an encoder.pt written by train mae (or its run folder)."""
     ck = read_model_file(path, ENCODER_NAME, contract.ENCODER_FORMAT, contract.ENCODER_FORMAT_VERSION, "train mae",
-                         map_location)
-    enc = MVTEncoder(MVTConfig(**ck["config"]))
+                         map_location, min_version=2)
+    enc = RVTEncoder(RVTConfig(**ck["config"]))
     enc.load_state_dict(ck["state_dict"])
     return enc
 
@@ -60,7 +61,7 @@ def load_encoder(path: str | Path, map_location="cpu") -> MVTEncoder:
 class MaeParams:
     """What train mae takes beyond the optimiser settings (TrainConfig)."""
 
-    model: str = "small"
+    arch: str = "small"  # mvpdata.models.rvt.ARCHS
     mae: MaeConfig = MaeConfig()
     val_fraction: float = 0.02
 
@@ -77,7 +78,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
         raise StageError(f"{views}: no successful samples to train on")
     size = int(ds.attrs["image_size"])
     try:
-        enc_cfg = model_config(params.model, image_size=size, views=len(ds.views))
+        enc_cfg = arch_config(params.arch, img_size=size, num_img=len(ds.views))
     except ValueError as exc:
         raise StageError(f"{views}: {exc}") from None
     uids = ds.uids
@@ -115,7 +116,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
 
     res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
               device=device, collate=collate_stored, progress=progress, stop_after=stop_after,
-              title=f"train mae: {params.model}, masking {params.mae.masking}, {views.name}")
+              title=f"train mae: {params.arch}, masking {params.mae.masking}, {views.name}")
     if res.step < train.steps:
         return None
     info = {"views": str(views.resolve()), "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
@@ -124,7 +125,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
     sample = int(val_idx[0]) if len(val_idx) else int(train_idx[0])
     save_reconstruction(model, ds, sample, out / RECON_NAME, device=device, seed=train.seed)
 
-    man = new_manifest("train-mae", {"model": params.model, **identity, "workers": workers, "device": str(device)},
+    man = new_manifest("train-mae", {"arch": params.arch, **identity, "workers": workers, "device": str(device)},
                        seed=train.seed, source={"kind": "views", "path": str(views.resolve())})
     man["identity"] = identity
     man["inputs"] = [{"path": str(views / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
@@ -162,7 +163,8 @@ def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cp
     inp = rgb(shown[:, contract.CH_RGB])
     if model.cfg.masking == "all":  # masked patches shown grey: nothing of them reaches the encoder
         e = model.encoder.cfg
-        hide = mask.view(-1, e.grid, 1, e.grid, 1).expand(-1, -1, e.patch, -1, e.patch).reshape(-1, e.image_size, e.image_size)
+        p = e.img_patch_size
+        hide = mask.view(-1, e.grid, 1, e.grid, 1).expand(-1, -1, p, -1, p).reshape(-1, e.img_size, e.img_size)
         inp[hide.numpy()] = 128
     rows = [("masked input", inp), ("reconstruction", rgb(rec[:, rgb_at])), ("original", rgb(x[:, contract.CH_RGB]))]
     if model.cfg.masking == "all":

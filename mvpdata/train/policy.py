@@ -1,13 +1,16 @@
-"""`train policy`: finetune an RVT-style policy (the MVT encoder, optionally from train mae's
-encoder.pt, plus a light action decoder) on a demos store, rendering its views on the fly.
+"""`train policy`: RVT's network (mvpdata.models.rvt), optionally starting from train mae's
+encoder (3D-MVP) or from an RVT checkpoint, trained on a demos store as RVT trains it, with its
+virtual views rendered on the fly.
 
 A sample is a camera frame of a successful demonstration paired with the next keyframe's action
 (mvpdata.store.demos). Its four cameras are fused into one cloud inside the scene bounds, moved
-with the action by RVT's SE(3) augmentation (drawn from (seed, step, position in the batch)),
-and rendered into the five virtual views by render_views in "depth" mode, the form views stores
-keep, so that a pretrained encoder sees what it was pretrained on. Loss: cross-entropy of the
-heatmaps against Gaussians around the projected target (per view, over pixels), of the 3 x 72
-rotation bins, of gripper open and of ignore collisions (RVT).
+with the action by RVT's SE(3) augmentation (drawn from (seed, step, position in the batch)), and
+rendered into the five virtual views as RVT renders them (channels 0-2 the composited cube
+xyz); during training RVT's image noise is added (uniform, up to img_aug times a uniform draw, on
+channels 0-6, then clamped to [-1, 1]). The instruction becomes (77, 512) token embeddings
+(mvpdata.models.language). Loss: RVT's sum of the heatmaps' cross-entropy against its Gaussian
+targets (averaged over views and samples), the three rotation axes' cross-entropies, gripper open
+and ignore collisions (mvpdata.actions has the targets). Optimiser and schedule: RVT_RECIPE.
 
 Out, in the run folder: policy.pt (what eval loads), ckpt.pt, log.jsonl, curve.png,
 heatmaps.png (a training sample's predicted heatmaps with the target marked) and manifest.json.
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,23 +29,38 @@ import torch.nn.functional as F
 
 from mvpdata import actions, contract
 from mvpdata.manifest import file_record, new_manifest, read_manifest
-from mvpdata.models.mvt import MVTConfig, model_config
-from mvpdata.models.policy import PolicyConfig, RVTPolicy, tokenize
+from mvpdata.models.language import text_encoder
+from mvpdata.models.rvt import RVTConfig, RVTMVT, arch_config, split_feat
 from mvpdata.parallel import StageError, finish_output, prepare_output
 from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
 
 POLICY_NAME = "policy.pt"
 HEATMAPS_NAME = "heatmaps.png"
 
+#: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
+#: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
+#: steps down towards lr / 100, lambda_weight_l2 1e-6 on every parameter, no gradient clipping,
+#: betas (0.9, 0.999), batch 3 per GPU.
+RVT_RECIPE = dict(optimizer="lamb", lr=1e-4, min_lr=1e-6, lr_scale="per_sample", warmup=2000, cosine_span="total",
+                  weight_decay=1e-6, beta1=0.9, beta2=0.999, grad_clip=0.0, batch_size=3)
+#: RVT's rvt.img_aug: the largest image noise.
+IMG_AUG = 0.1
+
 
 @dataclass(frozen=True)
 class PolicyParams:
     """What train policy takes beyond the optimiser settings."""
 
-    model: str = "small"  # encoder size when not starting from an encoder
+    arch: str = "rvt"  # mvpdata.models.rvt.ARCHS, when starting from scratch
     image_size: int = contract.IMAGE_SIZE
-    decoder: PolicyConfig = PolicyConfig()
-    augment: bool = True
+    augment: bool = True  # RVT's SE(3) augmentation
+    img_aug: float = IMG_AUG
+    text: str = "hashed"
+
+
+def rvt_train_config(**overrides) -> TrainConfig:
+    """TrainConfig with RVT's recipe (RVT_RECIPE), fields replaced by overrides."""
+    return TrainConfig(**{**RVT_RECIPE, **overrides})
 
 
 def _far() -> float:
@@ -66,7 +84,8 @@ def _collate(items: list[dict]) -> dict:
 
 
 def render_batch(xyz: list[np.ndarray], rgb: list[np.ndarray], image_size: int, device) -> torch.Tensor:
-    """(B, 5, 10, S, S) views of clouds of different sizes (padded, rendered together)."""
+    """(B, 5, 10, S, S) views of clouds of different sizes (padded, rendered together), as RVT
+    renders them (channels 0-2 the composited cube xyz)."""
     from mvpdata.render import render_views
 
     n = max(1, max(len(x) for x in xyz))
@@ -77,121 +96,159 @@ def render_batch(xyz: list[np.ndarray], rgb: list[np.ndarray], image_size: int, 
     lengths = torch.tensor([len(x) for x in xyz])
     dev = torch.device(device)
     return render_views(torch.from_numpy(px).to(dev), torch.from_numpy(pc).to(dev), image_size=image_size,
-                        lengths=lengths, xyz_mode="depth")
+                        lengths=lengths, xyz_mode="composite")
 
 
 def targets(action: torch.Tensor, image_size: int) -> dict:
-    """Training targets of (B, 9) actions: heatmaps (B, V, S, S), rot (B, 3), grip (B,), collide (B,)."""
+    """RVT's training targets of (B, 9) actions: trans (B, V, S, S) heatmaps, rot (B, 3) bins,
+    grip (B,), collide (B,) classes."""
     a = action.cpu().numpy()
-    pix = torch.from_numpy(actions.project(a[:, :3], image_size=image_size)).float()
-    return {"heatmap": actions.gaussian_heatmaps(pix, image_size), "rot": torch.from_numpy(actions.quat_to_bins(a[:, 3:7])),
+    pix = torch.from_numpy(actions.heatmap_pixels(a[:, :3], image_size=image_size)).float()
+    return {"trans": actions.gaussian_heatmaps(pix, image_size), "rot": torch.from_numpy(actions.quat_to_bins(a[:, 3:7])),
             "grip": torch.from_numpy((a[:, 7] > 0.5).astype(np.int64)),
             "collide": torch.from_numpy((a[:, 8] > 0.5).astype(np.int64))}
 
 
 def policy_loss(out: dict, tgt: dict) -> tuple[torch.Tensor, dict]:
-    """RVT's losses, summed; also returns each term."""
-    b, v = out["heatmap"].shape[:2]
-    logp = torch.log_softmax(out["heatmap"].reshape(b, v, -1), dim=-1)
-    trans = -(tgt["heatmap"].reshape(b, v, -1) * logp).sum(-1).mean()
-    rot = F.cross_entropy(out["rot"].reshape(-1, out["rot"].shape[-1]), tgt["rot"].reshape(-1))
-    grip = F.cross_entropy(out["grip"], tgt["grip"])
-    collide = F.cross_entropy(out["collide"], tgt["collide"])
-    return trans + rot + grip + collide, {"trans": trans.item(), "rot": rot.item(), "grip": grip.item(),
-                                          "collide": collide.item()}
+    """RVT's loss: trans + rot_x + rot_y + rot_z + grip + collision, each a mean over the batch
+    (trans over views too); also returns each term."""
+    b, v = out["trans"].shape[:2]
+    logp = torch.log_softmax(out["trans"].reshape(b, v, -1).float(), dim=-1)
+    terms = {"trans": -(tgt["trans"].reshape(b, v, -1) * logp).sum(-1).mean()}
+    f = split_feat(out["feat"].float(), actions.ROT_BINS)
+    for i, axis in enumerate("xyz"):
+        terms[f"rot_{axis}"] = F.cross_entropy(f["rot"][:, i], tgt["rot"][:, i])
+    terms["grip"] = F.cross_entropy(f["grip"], tgt["grip"])
+    terms["collide"] = F.cross_entropy(f["collide"], tgt["collide"])
+    return sum(terms.values()), {k: t.item() for k, t in terms.items()}
 
 
-def prepare_batch(batch: dict, step: int, seed: int, image_size: int, augment: bool, device) -> tuple:
-    """Augment (drawn from (seed, step, i)), render, tokenise: (views, proprio, words, action)."""
+def add_image_noise(img: torch.Tensor, img_aug: float, generator: torch.Generator) -> torch.Tensor:
+    """RVT's training-time image noise (mvt.py render): stdv = img_aug * U(0, 1) for the batch, noise
+    uniform in [-stdv, stdv] on channels 0-6 of every image, then those channels clamped to [-1, 1]."""
+    if img_aug == 0:
+        return img
+    stdv = img_aug * torch.rand(1, generator=generator)
+    feat = img[:, :, :contract.CH_DEPTH + 1]
+    noise = stdv * (2 * torch.rand(feat.shape, generator=generator) - 1)
+    out = img.clone()
+    out[:, :, :contract.CH_DEPTH + 1] = torch.clamp(feat + noise.to(img.device), -1, 1)
+    return out
+
+
+def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, device, *, training: bool = True) -> tuple:
+    """Augment (drawn from (seed, step, i)), render, add image noise, embed the instructions:
+    (img (B, V, 10, S, S), proprio (B, 4), lang_emb (B, 77, 512), actions (B, 9))."""
     xyz, acts = [], []
     for i, (x, a) in enumerate(zip(batch["xyz"], batch["action"].numpy())):
-        if augment:
+        if training and params.augment:
             x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, i)))
         xyz.append(x)
         acts.append(a)
-    views = render_batch(xyz, batch["rgb"], image_size, device)
-    return (views, batch["proprio"].to(device), tokenize(batch["instruction"]).to(device),
-            torch.from_numpy(np.stack(acts)))
+    img = render_batch(xyz, batch["rgb"], params.image_size, device)
+    if training:
+        img = add_image_noise(img, params.img_aug, torch.Generator().manual_seed(seed_for("img-aug", seed, step)))
+    lang = text_encoder(params.text)(batch["instruction"]).to(device)
+    return img, batch["proprio"].to(device), lang, torch.from_numpy(np.stack(acts))
 
 
-def build_policy(enc_cfg: MVTConfig, decoder: PolicyConfig, encoder_state: dict | None = None, *, seed: int = 0) -> RVTPolicy:
-    """A fresh policy (initial weights drawn from seed) whose encoder takes encoder_state if given."""
+def build_policy(cfg: RVTConfig, encoder_state: dict | None = None, *, init_state: dict | None = None,
+                 seed: int = 0) -> RVTMVT:
+    """A fresh network (initial weights drawn from seed); encoder_state (train mae's encoder) or
+    init_state (a whole network's, e.g. from an RVT checkpoint) replace its weights if given."""
     torch.manual_seed(seed_for("init", seed))
-    model = RVTPolicy(enc_cfg, decoder)
+    model = RVTMVT(cfg)
     if encoder_state is not None:
-        model.encoder.load_state_dict(encoder_state)
+        model.load_encoder(encoder_state)
+    if init_state is not None:
+        model.load_state_dict(init_state, strict=True)
     return model
 
 
-def save_policy(path: Path, model: RVTPolicy, info: dict) -> None:
+def save_policy(path: Path, model: RVTMVT, info: dict) -> None:
     save_checkpoint(path, {"format": contract.POLICY_FORMAT, "version": contract.POLICY_FORMAT_VERSION,
-                           "encoder_config": model.encoder.cfg.to_dict(), "policy_config": model.cfg.to_dict(),
-                           "state_dict": model.state_dict(), "info": info})
+                           "config": model.cfg.to_dict(), "state_dict": model.state_dict(), "info": info})
 
 
-def load_policy(path: str | Path, map_location="cpu") -> tuple[RVTPolicy, dict]:
-    """(policy in eval mode, info) from a policy.pt written by train policy (or its run folder)."""
+def load_policy(path: str | Path, map_location="cpu") -> tuple[RVTMVT, dict]:
+    """(network in eval mode, info) from a policy.pt written by train policy (or its run folder)."""
     ck = read_model_file(path, POLICY_NAME, contract.POLICY_FORMAT, contract.POLICY_FORMAT_VERSION, "train policy",
-                         map_location)
-    model = RVTPolicy(MVTConfig(**ck["encoder_config"]), PolicyConfig(**ck["policy_config"]))
+                         map_location, min_version=2)
+    model = RVTMVT(RVTConfig(**ck["config"]))
     model.load_state_dict(ck["state_dict"])
     return model.eval(), ck["info"]
 
 
 def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = PolicyParams(),
-                 encoder: str | Path | None = None, train: TrainConfig = TrainConfig(), epochs: float | None = None,
-                 workers: int = 2,
+                 encoder: str | Path | None = None, init_rvt: str | Path | None = None,
+                 train: TrainConfig | None = None, epochs: float | None = None, workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
                  stop_after: int | None = None) -> dict | None:
-    """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early."""
-    from mvpdata.store.demos import open_demos
-    from mvpdata.train.mae import load_encoder
+    """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early.
 
+    The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
+    (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
+    checkpoint, e.g. one of RVT's released models). train: RVT's recipe when None."""
+    from mvpdata.rvt_io import read_rvt_checkpoint
+    from mvpdata.store.demos import open_demos
+    from mvpdata.train.mae import ENCODER_NAME, load_encoder
+
+    if encoder is not None and init_rvt is not None:
+        raise StageError("give --encoder or --init-rvt, not both")
     demos, out = Path(demos), Path(out)
+    train = rvt_train_config() if train is None else train
+    text_encoder(params.text)  # an unknown name fails before any work
     ds = open_demos(demos)
     if len(ds) == 0:
         raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
     train = with_epochs(train, epochs, len(ds))
-    enc_state = None
+    enc_state = init_state = None
+    start = None
     if encoder is not None:
         enc = load_encoder(encoder)
-        enc_cfg = enc.cfg
-        if enc_cfg.image_size != params.image_size:
-            raise StageError(f"{encoder}: the encoder takes {enc_cfg.image_size} px views, not {params.image_size}")
+        cfg = enc.cfg
+        if cfg.img_size != params.image_size:
+            raise StageError(f"{encoder}: the encoder takes {cfg.img_size} px views, not {params.image_size}")
         enc_state = enc.state_dict()
-        enc_hash = file_record(Path(encoder) if Path(encoder).is_file() else Path(encoder) / "encoder.pt")["sha256"]
+        start = {"encoder": file_record(Path(encoder) if Path(encoder).is_file() else Path(encoder) / ENCODER_NAME)["sha256"]}
+    elif init_rvt is not None:
+        init_state, cfg = read_rvt_checkpoint(init_rvt)
+        if cfg.img_size != params.image_size:
+            raise StageError(f"{init_rvt}: the network takes {cfg.img_size} px views, not {params.image_size}")
+        start = {"init_rvt": file_record(Path(init_rvt))["sha256"]}
     else:
-        enc_cfg = model_config(params.model, image_size=params.image_size)
-        enc_hash = None
-    if params.decoder.heads == 0:  # as many heads as the encoder
-        params = replace(params, decoder=replace(params.decoder, heads=enc_cfg.heads))
+        try:
+            cfg = arch_config(params.arch, img_size=params.image_size)
+        except ValueError as exc:
+            raise StageError(str(exc)) from None
     src_man = read_manifest(demos)
-    identity = {"encoder_config": enc_cfg.to_dict(), "decoder": params.decoder.to_dict(), "augment": params.augment,
-                "image_size": params.image_size, "encoder": enc_hash, "train": train.to_dict(), "demos": str(demos.resolve()),
+    identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
+                "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
+                "image_size": params.image_size, "train": train.to_dict(), "demos": str(demos.resolve()),
                 "demos_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     done = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
-    model = build_policy(enc_cfg, params.decoder, enc_state, seed=train.seed)
+    model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed)
     terms: list[dict] = []
 
     def loss_fn(m, batch, step):
-        views, prop, words, act = prepare_batch(batch, step, train.seed, params.image_size, params.augment, device)
-        loss, parts = policy_loss(m(views, prop, words), {k: v.to(device) for k, v in targets(act, params.image_size).items()})
+        img, prop, lang, act = prepare_batch(batch, step, train.seed, params, device)
+        loss, parts = policy_loss(m(img, prop, lang), {k: v.to(device) for k, v in targets(act, params.image_size).items()})
         terms.append(parts)
         return loss
 
+    begun = "from scratch" if start is None else (f"encoder {Path(encoder).name}" if encoder else f"RVT {Path(init_rvt).name}")
     res = fit(model, ds, np.arange(len(ds)), loss_fn, train, out, workers=workers, device=device, collate=_collate,
-              progress=progress, stop_after=stop_after,
-              title=f"train policy: {demos.name}" + (f", encoder {Path(encoder).name}" if encoder else ", from scratch"))
+              progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}")
     if res.step < train.steps:
         return None
     tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
-    info = {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "encoder": enc_hash,
-            "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras at this size
+    info = {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "start": start,
+            "text": params.text, "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras so
             "steps": res.step, "seed": train.seed}
     save_policy(out / POLICY_NAME, model, info)
-    save_heatmaps(model, ds, out / HEATMAPS_NAME, params.image_size, device)
+    save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
     man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=train.seed,
                        source={"kind": "demos", "path": str(demos.resolve())})
     man["identity"] = identity
@@ -205,21 +262,22 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     return finish_output(out, man)
 
 
-def save_heatmaps(model: RVTPolicy, ds, path: Path, image_size: int, device="cpu") -> Path:
+def save_heatmaps(model: RVTMVT, ds, path: Path, params: PolicyParams, device="cpu") -> Path:
     """PNG of sample 0: per view, the rendered RGB with the target pixel marked, and the predicted heatmap."""
     from mvpdata.preview import save_rows_png
 
+    s = params.image_size
     batch = _collate([ds[0]])
-    views, prop, words, act = prepare_batch(batch, 0, 0, image_size, False, device)
+    img, prop, lang, act = prepare_batch(batch, 0, 0, params, device, training=False)
     model.eval()
     with torch.no_grad():
-        heat = torch.softmax(model(views, prop, words)["heatmap"][0].flatten(1), -1).view(-1, image_size, image_size).cpu()
-    rgb = (views[0, :, contract.CH_RGB].clamp(0, 1).permute(0, 2, 3, 1).cpu().numpy() * 255).astype(np.uint8)
-    pix = np.rint(actions.project(act[0, :3].numpy()[None], image_size=image_size)[0]).astype(int)
+        heat = torch.softmax(model(img, prop, lang)["trans"][0].flatten(1).float(), -1).view(-1, s, s).cpu()
+    rgb = (img[0, :, contract.CH_RGB].clamp(0, 1).permute(0, 2, 3, 1).cpu().numpy() * 255).astype(np.uint8)
+    pix = np.rint(actions.project(act[0, :3].numpy()[None], image_size=s)[0]).astype(int)
     for v, (c, r) in enumerate(pix):
-        r0, r1, c0, c1 = max(r - 2, 0), min(r + 3, image_size), max(c - 2, 0), min(c + 3, image_size)
+        r0, r1, c0, c1 = max(r - 2, 0), min(r + 3, s), max(c - 2, 0), min(c + 3, s)
         rgb[v, r0:r1, c0:c1] = (255, 255, 0)
     h = (heat / heat.amax(dim=(1, 2), keepdim=True).clamp_min(1e-12)).numpy()
     hm = np.stack([255 * h, 80 * h, 255 * (1 - h)], axis=-1).astype(np.uint8)
     return save_rows_png([("views, target in yellow", rgb), ("predicted heatmap", hm)], contract.VIEWS, path,
-                         title=f"{batch['instruction'][0]}", scale=max(1, 160 // image_size))
+                         title=f"{batch['instruction'][0]}", scale=max(1, 160 // s))

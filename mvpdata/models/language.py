@@ -1,0 +1,45 @@
+"""Instructions as the (77, 512) token embeddings RVT's language slot takes.
+
+RVT feeds CLIP RN50's text-transformer outputs at all 77 token positions. CLIP's weights cannot be
+fetched here (nothing is downloaded), so the offline default, "hashed", is a fixed function of
+the words, the same on every machine and in every run: the lower-cased instruction is split into
+words ([a-z0-9]+); word k (k < 77) becomes the unit vector drawn from a normal distribution seeded
+by the word's CRC-32, at position k; the other positions are 0. It carries which words occur and
+in what order (enough to tell tasks and variations apart), no meaning; and it has no weights to
+train, so a policy trained on it has learnt nothing about the embedding itself.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import zlib
+
+import numpy as np
+import torch
+
+LANG_LEN = 77
+LANG_DIM = 512
+TEXT_ENCODERS = ("hashed",)
+
+
+@functools.lru_cache(maxsize=4096)
+def _word_vector(word: str) -> np.ndarray:
+    v = np.random.default_rng(zlib.crc32(word.encode())).standard_normal(LANG_DIM)
+    return (v / np.linalg.norm(v)).astype(np.float32)
+
+
+def hashed_embeddings(instructions: list[str]) -> torch.Tensor:
+    """(B, 77, 512) float32 embeddings of the instructions (module docstring)."""
+    out = np.zeros((len(instructions), LANG_LEN, LANG_DIM), np.float32)
+    for i, text in enumerate(instructions):
+        for k, w in enumerate(re.findall(r"[a-z0-9]+", text.lower())[:LANG_LEN]):
+            out[i, k] = _word_vector(w)
+    return torch.from_numpy(out)
+
+
+def text_encoder(name: str = "hashed"):
+    """The function instructions (list of B str) -> (B, 77, 512) tensor of a named text encoder."""
+    if name == "hashed":
+        return hashed_embeddings
+    raise ValueError(f"unknown text encoder {name!r} (choose from {', '.join(TEXT_ENCODERS)})")

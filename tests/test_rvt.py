@@ -1,0 +1,278 @@
+"""RVT, exactly: the network's parameter table, the encoder split, RVT's action rules (rotation
+bins with rounding and gimbal fix, heatmap targets, the grid decoder, SE(3) augmentation), its
+losses, LAMB and schedule, RVT checkpoints both ways, and files that cannot run code."""
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+from scipy.spatial.transform import Rotation
+
+from mvpdata import actions, contract
+from mvpdata.cli import main
+from mvpdata.models.rvt import ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, split_feat
+from mvpdata.rvt_io import export_rvt, infer_config, read_rvt_checkpoint, write_rvt_checkpoint
+from mvpdata.train.loop import Lamb, TrainConfig, lr_at, read_model_file
+from mvpdata.train.policy import add_image_noise, policy_loss, targets
+
+TABLE = Path(__file__).parent / "data" / "rvt1_state_dict.txt"
+SMALL = arch_config("small", img_size=44)
+
+
+def rvt_table() -> dict:
+    rows = [line.split() for line in TABLE.read_text().splitlines() if line and not line.startswith("#")]
+    return {k: tuple(int(x) for x in shape.split("x")) for k, shape in rows}
+
+
+def test_rvt1_has_every_name_and_shape_of_rvts_own_network():
+    model = RVTMVT(ARCHS["rvt"])
+    ours = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    table = rvt_table()
+    assert list(ours) == list(table)  # same keys, registered in the same order
+    assert ours == table
+    assert len(ours) == 129 and count_parameters(model) == 36_348_093
+
+
+def test_the_encoder_is_the_network_before_language_and_loads_into_it():
+    model = RVTMVT(SMALL)
+    enc = RVTEncoder(SMALL)
+    assert sorted(enc.state_dict()) == sorted(model.encoder_keys())
+    assert not any(k.startswith(("lang_", "proprio_", "layers.2.", "up0", "feat_fc")) for k in enc.state_dict())
+    model.load_encoder(enc.state_dict())
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in enc.state_dict().items())
+    # the network's image tokens after its encoder layers are the encoder's output when the
+    # proprio half is zero, which it is in pretraining
+    img = torch.rand(2, 5, 10, 44, 44) * 2 - 1
+    model.eval(), enc.eval()
+    _, patches = model.stem(img)
+    x = model.run_layers(model.fc_bef_attn(model.tokens(patches, None)), 0, SMALL.lang_at, 0)
+    assert torch.allclose(x, enc.encode(img), atol=1e-6)
+    with pytest.raises(ValueError, match="lack"):
+        model.load_encoder({k: v for k, v in enc.state_dict().items() if k != "pos_encoding"})
+
+
+def test_within_view_layers_keep_views_apart_and_language_reaches_every_view():
+    model = RVTMVT(SMALL).eval()
+    img = torch.rand(1, 5, 10, 44, 44)
+    enc = model.encode(img).view(1, 5, -1, SMALL.attn_dim)
+    img2 = img.clone()
+    img2[:, 1] = torch.rand(1, 10, 44, 44)
+    enc2 = model.encode(img2).view(1, 5, -1, SMALL.attn_dim)
+    assert torch.equal(enc[:, 0], enc2[:, 0]) and not torch.allclose(enc[:, 1], enc2[:, 1])
+    prop, lang = torch.rand(1, 4), torch.randn(1, 77, 512)
+    a = model(img, prop, lang)["trans"]
+    b = model(img, prop, lang + torch.randn_like(lang))["trans"]
+    assert all(not torch.allclose(a[:, v], b[:, v]) for v in range(5))
+
+
+@pytest.mark.parametrize("deg", [-180.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0, 180.0])
+def test_axis_aligned_angles_sit_in_the_middle_of_their_bin(deg):
+    for axis in (0, 2):  # x and z; y = +-90 is the gimbal case below
+        eul = np.zeros(3)
+        eul[axis] = deg
+        for eps in (-1e-3, 0.0, 1e-3):
+            e = eul.copy()
+            e[axis] += eps
+            b = actions.quat_to_bins(Rotation.from_euler("xyz", e, degrees=True).as_quat())
+            expect = int(round((deg + 180) / 5)) % 72
+            assert b[axis] == expect
+        back = actions.bins_to_quat(actions.quat_to_bins(Rotation.from_euler("xyz", eul, degrees=True).as_quat()))
+        angle = (Rotation.from_quat(back) * Rotation.from_euler("xyz", eul, degrees=True).inv()).magnitude()
+        assert np.degrees(angle) < 1e-4  # decoded exactly: no half-bin offset
+
+
+def test_rotation_bins_round_and_fold_and_apply_the_gimbal_fix():
+    q = Rotation.from_euler("xyz", [0, 0, 2.4], degrees=True).as_quat()
+    assert actions.quat_to_bins(q)[2] == 36  # rounds to 0 degrees, where flooring gave 36 too
+    q = Rotation.from_euler("xyz", [0, 0, 2.6], degrees=True).as_quat()
+    assert actions.quat_to_bins(q)[2] == 37
+    q = Rotation.from_euler("xyz", [0, 0, 178.0], degrees=True).as_quat()
+    assert actions.quat_to_bins(q)[2] == 0  # bin 72 (180 degrees) folds onto bin 0 (-180)
+    # near y = 90 the x/z split is ambiguous; RVT moves the whole turn into x, z = 0
+    q = Rotation.from_euler("xyz", [30, 89.5, 20], degrees=True).as_quat()
+    b = actions.quat_to_bins(q)
+    assert b[1] == 54 and b[2] == 36
+    rand = Rotation.random(200, random_state=2).as_quat()
+    err = (Rotation.from_quat(actions.bins_to_quat(actions.quat_to_bins(rand))) * Rotation.from_quat(rand).inv()).magnitude()
+    # each Euler angle within half a bin; composed, the rotation within a few degrees
+    assert np.degrees(err).max() < 5.0 and np.degrees(err).mean() < 2.5
+
+
+def test_targets_are_rvts_gaussians_at_rvts_image_location():
+    s = 44
+    pos = contract.cube_to_world(np.array([[0.1, -0.3, 0.5]]))
+    pix = actions.heatmap_pixels(pos, image_size=s)[0]
+    assert np.allclose(pix, actions.project(pos, image_size=s)[0] + 0.5 - 1 / s)
+    hm = actions.gaussian_heatmaps(torch.tensor(pix[None], dtype=torch.float32), s)[0]
+    assert torch.allclose(hm.sum((-2, -1)), torch.full((5,), 1.0), atol=1e-5)
+    assert (hm > 0).sum((-2, -1)).max() <= 69  # cut at 3 sigma: a disc of radius 4.5 px (pi 4.5^2 = 64)
+    r, c = np.unravel_index(hm[0].argmax().item(), (s, s))
+    assert abs(c - pix[0, 0]) <= 0.5 and abs(r - pix[0, 1]) <= 0.5
+
+
+def _brute_force_decode(logits: torch.Tensor) -> np.ndarray:
+    """RVT's get_max_3d_frm_hm_cube written out point by point (small S only)."""
+    v, s = logits.shape[0], logits.shape[-1]
+    prob = torch.softmax(logits.reshape(v, -1).double(), -1).view(v, s, s).numpy()
+    lin = np.linspace(-1 + 1 / s, 1 - 1 / s, s)
+    pts = np.stack(np.meshgrid(lin, lin, lin, indexing="ij"), -1).reshape(-1, 3)
+    score = np.zeros(len(pts))
+    for vi, name in enumerate(contract.VIEWS):
+        col, row, _ = contract.cube_to_pixel(pts, name, s)
+        x, y = col + 0.5 - 1 / s, row + 0.5 - 1 / s
+        val = np.zeros(len(pts))
+        for fx, fy in ((np.floor, np.floor), (np.floor, np.ceil), (np.ceil, np.floor), (np.ceil, np.ceil)):
+            cx, cy = fx(x), fy(y)
+            w = 1 / (np.hypot(x - cx, y - cy) + 1e-10)
+            ok = (x >= 0) & (y >= 0) & (x <= s - 1) & (y <= s - 1)
+            val += np.where(ok, w * prob[vi, np.clip(cy, 0, s - 1).astype(int), np.clip(cx, 0, s - 1).astype(int)], 0)
+        wsum = sum(1 / (np.hypot(x - fx(x), y - fy(y)) + 1e-10)
+                   for fx, fy in ((np.floor, np.floor), (np.floor, np.ceil), (np.ceil, np.floor), (np.ceil, np.ceil)))
+        score += val / wsum
+    return contract.cube_to_world(pts[np.argmax(score / v)])
+
+
+def test_the_grid_decoder_is_rvts_and_finds_the_centre_of_gaussians():
+    torch.manual_seed(0)
+    s = 12
+    for _ in range(5):
+        logits = torch.randn(5, s, s) * 3
+        assert np.allclose(actions.heatmaps_to_point(logits).numpy(), _brute_force_decode(logits), atol=1e-6)
+    s = 44
+    rng = np.random.default_rng(1)
+    lin = np.linspace(-1 + 1 / s, 1 - 1 / s, s)
+    for _ in range(5):
+        cube = lin[rng.integers(2, s - 2, size=3)]  # a lattice point: decoded exactly
+        pos = contract.cube_to_world(cube[None])
+        hm = targets(torch.tensor(np.r_[pos[0], 0, 0, 0, 1, 1, 0][None], dtype=torch.float32), s)["trans"]
+        back = actions.heatmaps_to_point(torch.log(hm[0] + 1e-12)).numpy()
+        assert np.allclose(back, pos[0], atol=1e-5)
+
+
+def test_se3_augmentation_keeps_cloud_and_action_consistent_and_in_bounds():
+    rng = np.random.default_rng(3)
+    xyz = contract.cube_to_world(rng.uniform(-0.9, 0.9, size=(200, 3))).astype(np.float32)
+    quat = Rotation.from_euler("xyz", [180, 0, 30], degrees=True).as_quat()
+    for k in range(20):
+        a = np.r_[xyz[k], quat, 1, 0].astype(np.float32)
+        moved, b, draw = actions.augment_se3(xyz, a, np.random.default_rng(k))
+        # the cloud seen from the gripper is unchanged: R_b^T (p' - b) == R_a^T (p - a)
+        ra, rb = Rotation.from_quat(a[3:7]).as_matrix(), Rotation.from_quat(b[3:7]).as_matrix()
+        assert np.allclose((moved - b[:3]) @ rb, (xyz - a[:3]) @ ra, atol=1e-4)
+        assert contract.in_bounds(b[None, :3])[0] and abs(draw["yaw"]) <= 45 and b[6] >= 0
+        assert np.all(np.abs(draw["translation"]) <= 0.125 + 1e-9)
+        assert b[7] == 1 and b[8] == 0
+    # a gripper at the bounds' corner: the translation is clamped, never redrawn
+    a = np.r_[contract.BOUNDS_MAX - 1e-3, quat, 0, 0].astype(np.float32)
+    _, b, _ = actions.augment_se3(xyz, a, np.random.default_rng(0))
+    assert contract.in_bounds(b[None, :3])[0]
+
+
+def test_the_loss_is_rvts_sum_with_every_rotation_axis_at_full_weight():
+    torch.manual_seed(1)
+    b, s = 3, 44
+    out = {"trans": torch.randn(b, 5, s, s), "feat": torch.randn(b, 220)}
+    act = torch.tensor([np.r_[contract.cube_to_world(np.random.default_rng(i).uniform(-0.5, 0.5, (1, 3)))[0],
+                              Rotation.random(random_state=i).as_quat(), i % 2, 0] for i in range(b)], dtype=torch.float32)
+    tgt = targets(act, s)
+    total, terms = policy_loss(out, tgt)
+    f = split_feat(out["feat"])
+    ce = torch.nn.functional.cross_entropy
+    rot = sum(ce(f["rot"][:, i], tgt["rot"][:, i]) for i in range(3))
+    trans = torch.stack([torch.stack([-(tgt["trans"][i, v] * torch.log_softmax(out["trans"][i, v].flatten(), 0)
+                                       .view(s, s)).sum() for v in range(5)]).mean() for i in range(b)]).mean()
+    expect = trans + rot + ce(f["grip"], tgt["grip"]) + ce(f["collide"], tgt["collide"])
+    assert torch.allclose(total, expect, atol=1e-4)
+    assert set(terms) == {"trans", "rot_x", "rot_y", "rot_z", "grip", "collide"}
+    assert np.isclose(sum(terms.values()), total.item(), atol=1e-4)
+
+
+def test_image_noise_touches_channels_0_to_6_only_and_is_bounded():
+    img = torch.rand(2, 5, 10, 8, 8) * 2 - 1
+    noisy = add_image_noise(img, 0.1, torch.Generator().manual_seed(0))
+    assert torch.equal(noisy[:, :, 7:], img[:, :, 7:])
+    assert (noisy[:, :, :7] - img[:, :, :7]).abs().max() <= 0.1 + 1e-6 and noisy.abs().max() <= 1
+    assert not torch.equal(noisy, img) and torch.equal(add_image_noise(img, 0.0, torch.Generator()), img)
+
+
+def test_lamb_takes_rvts_step():
+    torch.manual_seed(0)
+    w = torch.nn.Parameter(torch.randn(4, 3))
+    g = torch.randn(4, 3)
+    w0 = w.detach().clone()
+    opt = Lamb([w], lr=0.01, betas=(0.9, 0.999), weight_decay=0.1)
+    w.grad = g.clone()
+    opt.step()
+    m, v = 0.1 * g, 0.001 * g * g  # no bias correction
+    upd = m / (v.sqrt() + 1e-6) + 0.1 * w0
+    trust = w0.norm().clamp(0, 10) / upd.norm()
+    assert torch.allclose(w.detach(), w0 - 0.01 * trust * upd, atol=1e-6)
+
+
+def test_schedule_is_rvts_per_sample_warm_up_then_a_cosine_over_every_step():
+    cfg = TrainConfig(steps=100, batch_size=3, lr=1e-4, min_lr=1e-6, warmup=10, lr_scale="per_sample",
+                      cosine_span="total")
+    base = 3e-4
+    assert np.isclose(lr_at(0, cfg), base / 10) and np.isclose(lr_at(9, cfg), base)
+    assert np.isclose(lr_at(10, cfg), base)
+    k = 50 - 10
+    assert np.isclose(lr_at(50, cfg), 3e-6 + 0.5 * (base - 3e-6) * (1 + np.cos(np.pi * k / 100)))
+    assert lr_at(99, cfg) > 3e-6 * 1.5  # RVT's T_max is every step: the last step is short of eta_min
+
+
+def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys(tmp_path):
+    from mvpdata.train.mae import save_encoder
+    from mvpdata.train.policy import load_policy, save_policy
+
+    torch.manual_seed(3)
+    model = RVTMVT(SMALL).eval()
+    save_policy(tmp_path / "policy.pt", model, {"image_size": 44})
+    path, missing = export_rvt(tmp_path / "policy.pt", tmp_path / "rvt.pth")
+    assert missing == []
+    raw = torch.load(path, weights_only=True)
+    assert set(raw) == {"epoch", "model_state", "mvpdata_config"} and all(k.startswith("mvt1.") for k in raw["model_state"])
+    state, cfg = read_rvt_checkpoint(path)
+    assert infer_config(state).attn_heads == 2  # without the file's config: RVT's 64 per head assumed
+    assert (cfg.img_size, cfg.img_patch_size, cfg.depth, cfg.attn_dim, cfg.im_channels) == (44, 11, 4, 128, 32)
+    back = RVTMVT(cfg).eval()
+    back.load_state_dict(state, strict=True)
+    img, prop, lang = torch.rand(1, 5, 10, 44, 44), torch.rand(1, 4), torch.randn(1, 77, 512)
+    a, b = model(img, prop, lang), back(img, prop, lang)
+    assert torch.equal(a["trans"], b["trans"]) and torch.equal(a["feat"], b["feat"])
+    loaded, _ = load_policy(tmp_path / "policy.pt")
+    assert torch.equal(loaded(img, prop, lang)["trans"], a["trans"])
+
+    enc = RVTEncoder(SMALL)
+    save_encoder(tmp_path / "encoder.pt", enc, {})
+    _, missing = export_rvt(tmp_path / "encoder.pt", tmp_path / "enc.pth")
+    assert set(missing) == {"mvt1." + k for k in model.state_dict() if k not in enc.state_dict()}
+    r = CliRunner().invoke(main, ["export", "rvt", str(tmp_path / "encoder.pt"), "--out", str(tmp_path / "e2.pth")])
+    assert r.exit_code == 0 and "strict=False" in r.output and "mvt1.feat_fc.0.weight" in r.output
+
+
+class _Payload:
+    def __reduce__(self):
+        return (Path.touch, (Path(_Payload.marker),))
+
+
+def test_a_crafted_model_file_runs_nothing_and_the_error_names_it(tmp_path):
+    from mvpdata import contract as c
+    from mvpdata.train.mae import ENCODER_NAME, load_encoder
+    from mvpdata.train.policy import load_policy
+
+    _Payload.marker = str(tmp_path / "pwned")
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("policy.pt", ENCODER_NAME, "rvt.pth", "ckpt.pt"):
+        torch.save({"format": c.POLICY_FORMAT, "version": 2, "state_dict": _Payload(), "model_state": _Payload()},
+                   bad / name, pickle_protocol=2)
+    for load in (lambda: load_policy(bad / "policy.pt"), lambda: load_encoder(bad / ENCODER_NAME),
+                 lambda: read_rvt_checkpoint(bad / "rvt.pth"),
+                 lambda: read_model_file(bad / "ckpt.pt", "ckpt.pt", "x", 1, "train")):
+        with pytest.raises(ValueError, match=str(bad)):
+            load()
+    assert not (tmp_path / "pwned").exists()
+    pickle.dumps(_Payload())  # the payload itself is a valid pickle: the loaders refused it
