@@ -13,19 +13,19 @@ from mvpdata import actions, contract
 from mvpdata.cli import main
 from mvpdata.eval import evaluate, success_table, EpisodeOutcome
 from mvpdata.manifest import read_manifest
+from mvpdata.models.language import hashed_embeddings
 from mvpdata.models.mae import MaeConfig
-from mvpdata.models.mvt import model_config
-from mvpdata.models.policy import PolicyConfig, tokenize
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.collect_demos import DemoParams, collect_demos
 from mvpdata.stages.render_views import ViewParams, render_views_stage
 from mvpdata.train.loop import TrainConfig
 from mvpdata.train.mae import MaeParams, load_encoder, train_mae
 from mvpdata.store.demos import open_demos
-from mvpdata.train.policy import PolicyParams, _collate, build_policy, load_policy, prepare_batch, train_policy
+from mvpdata.train.policy import (PolicyParams, _collate, build_policy, load_policy, prepare_batch, rvt_train_config,
+                                  train_policy)
 
-S = 40
-DEC = PolicyConfig(depth=1, heads=4, dropout=0.0)
+S = 44
+SMALL = PolicyParams(arch="small", image_size=S)
 
 
 @pytest.fixture(scope="module")
@@ -35,55 +35,27 @@ def demos(tmp_path_factory):
     return out
 
 
-@pytest.fixture
-def tiny(monkeypatch):
-    import mvpdata.models.mvt as mvt
-    monkeypatch.setitem(mvt.MODEL_SIZES, "small", model_config("small", dim=64, heads=4, stem_channels=16))
-
-
-def test_projection_follows_the_contract_and_heatmaps_decode_back_to_the_point():
+def test_projection_follows_the_contract():
     rng = np.random.default_rng(0)
     pts = contract.cube_to_world(rng.uniform(-0.9, 0.9, size=(6, 3)))
     pix = actions.project(pts, image_size=S)
     for v, name in enumerate(contract.VIEWS):
         col, row, _ = contract.cube_to_pixel(contract.world_to_cube(pts), name, S)
         assert np.allclose(pix[:, v, 0], col) and np.allclose(pix[:, v, 1], row)
-    heat = actions.gaussian_heatmaps(torch.tensor(pix, dtype=torch.float32), S)
-    assert torch.allclose(heat.sum((-2, -1)), torch.ones(6, 5))
-    back = actions.heatmaps_to_point(torch.log(heat + 1e-12)).numpy()
-    assert np.abs(back - pts).max() < 1.0 / S  # within a pixel (1/S m at S px for the 1 m cube)
 
 
-def test_rotation_bins_round_trip_within_half_a_bin():
-    q = Rotation.random(50, random_state=1).as_quat()
-    back = actions.bins_to_quat(actions.quat_to_bins(q))
-    angle = (Rotation.from_quat(back) * Rotation.from_quat(q).inv()).magnitude()
-    assert np.degrees(angle).max() < 2.5 * np.sqrt(3) + 1e-6
-    assert actions.bins_to_quat(np.array([0, 36, 43])).shape == (4,)
+def test_instruction_embeddings_are_stable_and_fill_rvts_slot():
+    e = hashed_embeddings(["Close the red jar", "close the RED jar!", "close the blue jar"])
+    assert e.shape == (3, 77, 512) and torch.equal(e[0], e[1]) and not torch.equal(e[0], e[2])
+    assert torch.allclose(e[0, :4].norm(dim=-1), torch.ones(4)) and (e[0, 4:] == 0).all()
+    assert torch.equal(e[0, :2], e[2, :2])  # the same word, the same vector wherever it stands
 
 
-def test_se3_augmentation_moves_cloud_and_action_together():
-    rng = np.random.default_rng(3)
-    xyz = contract.cube_to_world(rng.uniform(-0.5, 0.5, size=(100, 3))).astype(np.float32)
-    a = np.concatenate([xyz[7], Rotation.from_euler("z", 30, degrees=True).as_quat(), [1, 0]]).astype(np.float32)
-    moved, b, draw = actions.augment_se3(xyz, a, np.random.default_rng(5))
-    assert np.allclose(np.linalg.norm(moved - b[:3], axis=1), np.linalg.norm(xyz - a[:3], axis=1), atol=1e-5)
-    assert np.allclose(moved[7], b[:3], atol=1e-5) and contract.in_bounds(b[None, :3])[0]
-    turned = Rotation.from_quat(b[3:7]) * Rotation.from_quat(a[3:7]).inv()
-    assert np.isclose(turned.as_euler("xyz", degrees=True)[2], draw["yaw"], atol=1e-4)
-    assert b[7] == 1 and b[8] == 0 and draw["yaw"] != 0
-
-
-def test_tokens_are_stable_word_ids():
-    t = tokenize(["Close the red jar", "close the RED jar!"], vocab=100, max_words=6)
-    assert torch.equal(t[0], t[1]) and (t[0, :4] > 0).all() and (t[0, 4:] == 0).all()
-
-
-def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path, tiny):
+def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     out = tmp_path / "pol"
-    cfg = TrainConfig(steps=300, batch_size=4, lr=2e-3, warmup=5, ckpt_every=150, log_every=10, seed=1)
-    man = train_policy(demos, out, params=PolicyParams(image_size=S, decoder=DEC, augment=False), train=cfg,
-                       workers=0, progress=False)
+    cfg = rvt_train_config(steps=300, batch_size=4, lr=5e-4, min_lr=5e-6, warmup=20, ckpt_every=150, log_every=10, seed=1)
+    p = PolicyParams(arch="small", image_size=S, augment=False, img_aug=0.0)
+    man = train_policy(demos, out, params=p, train=cfg, workers=0, progress=False)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert rows[-1]["loss"] < 0.7 * rows[0]["loss"]
     # on its training samples the decoded heatmaps land near the keyframe positions (a point drawn
@@ -92,41 +64,55 @@ def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path, tiny)
     ds = open_demos(demos)
     errors = []
     for i in range(0, len(ds), 4):
-        views, prop, words, act = prepare_batch(_collate([ds[i]]), 0, 0, S, False, "cpu")
+        img, prop, lang, act = prepare_batch(_collate([ds[i]]), 0, 0, p, "cpu", training=False)
         with torch.no_grad():
-            heat = model(views, prop, words)["heatmap"][0]
+            heat = model(img, prop, lang)["trans"][0]
         errors.append(np.linalg.norm(actions.heatmaps_to_point(heat).numpy() - act[0, :3].numpy()))
     assert np.mean(errors) < 0.15
     for name in ("policy.pt", "curve.png", "heatmaps.png", "manifest.json"):
         assert (out / name).stat().st_size > 0
     assert info["tasks"] == ["close_jar"] and info["image_size"] == S
-    assert man["summary"]["samples"] > 0
+    assert man["summary"]["samples"] > 0 and set(man["summary"]["final_terms"]) >= {"rot_x", "rot_y", "rot_z"}
 
 
-def test_a_stopped_policy_run_resumes_to_the_uninterrupted_weights(demos, tmp_path, tiny):
-    cfg = TrainConfig(steps=6, batch_size=2, lr=1e-3, warmup=2, ckpt_every=2, log_every=2, seed=2)
-    p = PolicyParams(image_size=S, decoder=DEC)
-    train_policy(demos, tmp_path / "a", params=p, train=cfg, workers=0, progress=False)
-    assert train_policy(demos, tmp_path / "b", params=p, train=cfg, workers=2, progress=False, stop_after=3) is None
-    train_policy(demos, tmp_path / "b", params=p, train=cfg, workers=2, progress=False)
+def test_a_stopped_policy_run_resumes_to_the_uninterrupted_weights(demos, tmp_path):
+    cfg = rvt_train_config(steps=6, batch_size=2, warmup=2, ckpt_every=2, log_every=2, seed=2)
+    train_policy(demos, tmp_path / "a", params=SMALL, train=cfg, workers=0, progress=False)
+    assert train_policy(demos, tmp_path / "b", params=SMALL, train=cfg, workers=2, progress=False, stop_after=3) is None
+    train_policy(demos, tmp_path / "b", params=SMALL, train=cfg, workers=2, progress=False)
     assert read_manifest(tmp_path / "a")["outputs"] == read_manifest(tmp_path / "b")["outputs"]
 
 
-def test_a_policy_starts_from_a_pretrained_encoder(demos, tmp_path, tiny):
+def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, tmp_path):
+    from mvpdata.rvt_io import export_rvt
+
     pts = tmp_path / "p.zarr"
     build_points("builtin:pybullet", pts, params=PointParams(points=2000), uids=["duck", "mug"], progress=False)
     render_views_stage(pts, tmp_path / "v.zarr", params=ViewParams(image_size=S, renders=2), progress=False)
     train_mae(tmp_path / "v.zarr", tmp_path / "mae", params=MaeParams(mae=MaeConfig(decoder_dim=32, decoder_heads=4, decoder_depth=1)),
               train=TrainConfig(steps=2, batch_size=2, warmup=1), workers=0, progress=False)
     enc = load_encoder(tmp_path / "mae")
-    pol = build_policy(enc.cfg, DEC, enc.state_dict())
-    scratch = build_policy(enc.cfg, DEC)
-    state, fresh = pol.encoder.state_dict(), scratch.encoder.state_dict()
+    pol = build_policy(enc.cfg, enc.state_dict())
+    scratch = build_policy(enc.cfg)
+    state, fresh = pol.state_dict(), scratch.state_dict()
     assert all(torch.equal(state[k], v) for k, v in enc.state_dict().items())
     assert not all(torch.equal(fresh[k], v) for k, v in enc.state_dict().items())
+    # the rest (the action decoder) is the fresh network's
+    assert all(torch.equal(state[k], fresh[k]) for k in state if k not in enc.state_dict())
     # the size of the views must match the encoder's
-    with pytest.raises(Exception, match="takes 40 px views, not 64"):
-        train_policy(demos, tmp_path / "x", encoder=tmp_path / "mae", params=PolicyParams(image_size=64))
+    with pytest.raises(Exception, match="takes 44 px views, not 66"):
+        train_policy(demos, tmp_path / "x", encoder=tmp_path / "mae", params=PolicyParams(arch="small", image_size=66))
+    # a whole network from an RVT checkpoint, trained on from there
+    cfg = rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2)
+    train_policy(demos, tmp_path / "pol", params=SMALL, train=cfg, workers=0, progress=False)
+    export_rvt(tmp_path / "pol", tmp_path / "rvt.pth")
+    man = train_policy(demos, tmp_path / "again", init_rvt=tmp_path / "rvt.pth", params=SMALL,
+                       train=rvt_train_config(steps=1, batch_size=2, warmup=1, lr=1e-12, min_lr=0.0), workers=0,
+                       progress=False)
+    before, _ = load_policy(tmp_path / "pol")
+    after, _ = load_policy(tmp_path / "again")
+    assert man["identity"]["start"]["init_rvt"]
+    assert all(torch.allclose(before.state_dict()[k], v, atol=1e-6) for k, v in after.state_dict().items())
 
 
 def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, monkeypatch):
@@ -170,9 +156,9 @@ def test_the_experts_actions_survive_the_policys_action_representation(tmp_path)
     for e_raw, e_or in zip(*eps):
         assert e_raw["seed"] == e_or["seed"] and e_raw["steps"] == e_or["steps"]
         a, b = np.array(e_raw["actions"]), np.array(e_or["actions"])
-        # decoded positions: within a lattice cell of the expert's (the cube is 2 m / 64 cells wide)
+        # decoded positions: within a lattice cell of the expert's (1 m / 220 cells, so 4.5 mm)
         err = np.linalg.norm(a[:, :3] - b[:, :3], axis=1)
-        assert err.max() < 0.02 and err.max() > 0  # quantised, not passed through untouched
+        assert err.max() < 0.005 and err.max() > 0  # quantised, not passed through untouched
         ang = (Rotation.from_quat(a[:, 3:7]).inv() * Rotation.from_quat(b[:, 3:7])).magnitude()
         assert np.degrees(ang).max() < 5.0
         assert np.array_equal(a[:, 7:], b[:, 7:])
@@ -192,9 +178,9 @@ def test_eval_can_replay_the_episodes_of_a_demos_store(demos, tmp_path):
         evaluate(None, tmp_path / "x", tasks=["push_buttons"], episodes=1, expert=True, episodes_of=demos, progress=False)
 
 
-def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path, tiny):
-    cfg = TrainConfig(steps=2, batch_size=2, warmup=1)
-    train_policy(demos, tmp_path / "pol", params=PolicyParams(image_size=S, decoder=DEC), train=cfg, workers=0, progress=False)
+def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path):
+    cfg = rvt_train_config(steps=2, batch_size=2, warmup=1)
+    train_policy(demos, tmp_path / "pol", params=SMALL, train=cfg, workers=0, progress=False)
     r = CliRunner().invoke(main, ["eval", "--policy", str(tmp_path / "pol"), "--tasks", "close_jar", "--episodes", "1",
                                   "--max-steps", "2", "--out", str(tmp_path / "ev"), "--quiet"])
     assert r.exit_code == 0, r.output

@@ -11,15 +11,16 @@ from click.testing import CliRunner
 from mvpdata.cli import main
 from mvpdata.manifest import read_manifest, verify
 from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify
-from mvpdata.models.mvt import MVTEncoder, model_config
+from mvpdata.models.rvt import RVTEncoder, arch_config
 from mvpdata.parallel import StageError
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.render_views import ViewParams, render_views_stage
 from mvpdata.train.loop import StepBatches, TrainConfig, lr_at
 from mvpdata.train.mae import MaeParams, load_encoder, split_by_uid, train_mae
 
-S = 40  # views at 40 px: a 4 x 4 grid of 10 px patches per view
-TINY = model_config("small", image_size=S, dim=64, heads=4, stem_channels=16)
+S = 44  # views at 44 px: a 4 x 4 grid of 11 px patches per view (RVT's patch)
+NARROW = dict(attn_dim=64, attn_heads=4, attn_dim_head=16, im_channels=16, final_dim=16)
+TINY = arch_config("small", img_size=S, **NARROW)
 DEC = dict(decoder_dim=64, decoder_heads=4, decoder_depth=1)
 
 
@@ -40,10 +41,10 @@ def _views(b=2, seed=0):
 
 def test_patchify_orders_patches_as_the_encoder_orders_its_tokens():
     x = _views()
-    assert torch.equal(unpatchify(patchify(x, 10), 10, 10), x)
-    # token t of a view is the patch at grid row t // 4, column t % 4 (row-major, as conv+flatten)
-    p = patchify(x, 10)
-    assert torch.equal(p[1, 3, 6].view(10, 10, 10).permute(2, 0, 1), x[1, 3, :, 10:20, 20:30])
+    assert torch.equal(unpatchify(patchify(x, 11), 11, 10), x)
+    # token t of a view is the patch at grid row t // 4, column t % 4 (row-major, as RVT's tokens)
+    p = patchify(x, 11)
+    assert torch.equal(p[1, 3, 6].view(11, 11, 10).permute(2, 0, 1), x[1, 3, :, 11:22, 22:33])
 
 
 def test_masking_keeps_the_same_share_of_every_view():
@@ -57,7 +58,7 @@ def test_masking_keeps_the_same_share_of_every_view():
 
 def _perturb_masked(x, mask, channels):
     """x with the given channels of every masked patch replaced by other values."""
-    hidden = mask.view(*mask.shape[:2], 1, 4, 1, 4, 1).expand(-1, -1, len(channels), -1, 10, -1, 10).reshape(*mask.shape[:2], len(channels), S, S)
+    hidden = mask.view(*mask.shape[:2], 1, 4, 1, 4, 1).expand(-1, -1, len(channels), -1, 11, -1, 11).reshape(*mask.shape[:2], len(channels), S, S)
     y = x.clone()
     y[:, :, channels] = torch.where(hidden, -x[:, :, channels] + 0.3, x[:, :, channels])
     return y
@@ -80,7 +81,7 @@ def test_the_prediction_never_sees_what_is_masked(masking):
     # the loss is the squared error over the masked patches of the reconstructed channels
     err = ((out["pred"] - out["target"]) ** 2).mean(-1)
     assert out["loss"].item() == pytest.approx(err[out["mask"]].mean().item(), rel=1e-5)
-    assert out["pred"].shape[-1] == 100 * (3 if masking == "rgb" else 7)
+    assert out["pred"].shape[-1] == 121 * (3 if masking == "rgb" else 7)
 
 
 def test_within_view_layers_keep_views_apart_and_later_layers_join_them():
@@ -88,11 +89,13 @@ def test_within_view_layers_keep_views_apart_and_later_layers_join_them():
     x = _views(1)
     y = x.clone()
     y[:, 1] = torch.rand_like(y[:, 1])
-    apart = MVTEncoder(model_config("small", image_size=S, dim=64, heads=4, depth=2, within_view_layers=2)).eval()
-    joined = MVTEncoder(model_config("small", image_size=S, dim=64, heads=4, depth=2, within_view_layers=1)).eval()
-    a, b = apart(x), apart(y)
+    # RVT's split: the encoder is its within-view layers; the paper's sizes (3dmvp) add cross-view
+    # layers before language enters
+    apart = RVTEncoder(arch_config("small", img_size=S, depth=4, **NARROW)).eval()
+    joined = RVTEncoder(arch_config("small", img_size=S, depth=4, within_layers=1, lang_layer=2, **NARROW)).eval()
+    a, b = apart(x).view(1, 5, 16, -1), apart(y).view(1, 5, 16, -1)
     assert torch.allclose(a[:, 0], b[:, 0], atol=1e-6) and not torch.allclose(a[:, 1], b[:, 1])
-    assert not torch.allclose(joined(x)[:, 0], joined(y)[:, 0])
+    assert not torch.allclose(joined(x).view(1, 5, 16, -1)[:, 0], joined(y).view(1, 5, 16, -1)[:, 0])
     assert a.shape == (1, 5, 16, 64)
 
 
@@ -123,7 +126,7 @@ def test_schedule_warms_up_then_decays_to_min_lr():
 
 
 def _params(masking="rgb"):
-    return MaeParams(model="small", mae=MaeConfig(masking=masking, **DEC), val_fraction=0.2)
+    return MaeParams(arch="small", mae=MaeConfig(masking=masking, **DEC), val_fraction=0.2)
 
 
 def _cfg(**kw):
@@ -133,8 +136,8 @@ def _cfg(**kw):
 
 def _small_model(monkeypatch):
     # the run's encoder: the "small" size narrowed further, so that the tests take seconds
-    import mvpdata.models.mvt as mvt
-    monkeypatch.setitem(mvt.MODEL_SIZES, "small", model_config("small", dim=64, heads=4, stem_channels=16))
+    import mvpdata.models.rvt as rvt
+    monkeypatch.setitem(rvt.ARCHS, "small", arch_config("small", **NARROW))
 
 
 def test_training_lowers_the_loss_and_writes_a_run(views, tmp_path, monkeypatch):
@@ -205,9 +208,9 @@ def test_cli_trains_and_rejects_a_model_that_does_not_fit_the_views(views, tmp_p
     assert r.exit_code == 0 and "encoder.pt file" in r.output and "train-mae" in r.output
     r = CliRunner().invoke(main, ["manifest", "verify", str(tmp_path / "r")])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r2"), "--model", "rvt",
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r2"), "--arch", "3dmvp",
                                   "--steps", "2", "--quiet"])
-    assert r.exit_code == 1 and "not a multiple of the patch size 11" in r.output
+    assert r.exit_code == 1 and "not a multiple of the patch size 10" in r.output
 
 
 def test_training_reads_a_store_that_keeps_composited_xyz(tmp_path, monkeypatch):
