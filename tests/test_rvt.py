@@ -175,8 +175,9 @@ def test_the_loss_is_rvts_sum_with_every_rotation_axis_at_full_weight():
     torch.manual_seed(1)
     b, s = 3, 44
     out = {"trans": torch.randn(b, 5, s, s), "feat": torch.randn(b, 220)}
-    act = torch.tensor([np.r_[contract.cube_to_world(np.random.default_rng(i).uniform(-0.5, 0.5, (1, 3)))[0],
-                              Rotation.random(random_state=i).as_quat(), i % 2, 0] for i in range(b)], dtype=torch.float32)
+    act = torch.tensor(np.array([np.r_[contract.cube_to_world(np.random.default_rng(i).uniform(-0.5, 0.5, (1, 3)))[0],
+                                       Rotation.random(random_state=i).as_quat(), i % 2, 0] for i in range(b)]),
+                       dtype=torch.float32)
     tgt = targets(act, s)
     total, terms = policy_loss(out, tgt)
     f = split_feat(out["feat"])
