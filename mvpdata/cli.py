@@ -321,8 +321,13 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, help="Virtual view size in pixels.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
-@click.option("--text", type=click.Choice(["hashed"]), default="hashed", show_default=True,
-              help="Instruction embeddings for RVT's (77, 512) language slot (docs/policy.md).")
+@click.option("--text", type=click.Choice(["hashed", "clip"]), default="hashed", show_default=True,
+              help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), or clip "
+                   "(RVT's: CLIP RN50's text transformer on --clip-weights). docs/policy.md.")
+@click.option("--clip-weights", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); implies --text clip.")
+@click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="CLIP's BPE vocabulary (bpe_simple_vocab_16e6.txt.gz) [beside --clip-weights].")
 @click.option("--steps", default=1000, show_default=True)
 @click.option("--epochs", default=None, type=float, help="Passes over the samples instead of --steps.")
 @click.option("--batch-size", default=3, show_default=True)
@@ -343,7 +348,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, img_aug, text, steps, epochs,
+def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, img_aug, text, clip_weights,
+                     clip_vocab, steps, epochs,
                      batch_size, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
                      precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
     """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
@@ -353,7 +359,9 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
     from mvpdata.train.policy import PolicyParams, train_policy
 
     try:
-        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, img_aug=img_aug, text=text)
+        text = "clip" if clip_weights else text
+        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, img_aug=img_aug, text=text,
+                              clip_weights=clip_weights, clip_vocab=clip_vocab)
         cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
                           weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,
@@ -410,8 +418,12 @@ def export_rvt_cmd(source, out):
 @click.option("--seed", default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True, help="Replace an evaluation made with another policy or settings.")
+@click.option("--clip-weights", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="For a policy trained with --text clip: its CLIP weights file, if no longer where training read it.")
+@click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False))
 @click.option("--quiet", is_flag=True)
-def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max_steps, perturb, seed, device, overwrite, quiet):
+def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max_steps, perturb, seed, device, overwrite,
+             clip_weights, clip_vocab, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
@@ -430,8 +442,7 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
             names = [t.strip() for t in tasks.split(",")]
         man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed, episodes_of=episodes_of,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
-                       overwrite=overwrite,
-                       progress=not quiet)
+                       overwrite=overwrite, progress=not quiet, clip_weights=clip_weights, clip_vocab=clip_vocab)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     for name, row in man["summary"]["table"].items():

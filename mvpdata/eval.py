@@ -81,11 +81,11 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
 class PolicyActor:
     """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act)."""
 
-    def __init__(self, model, image_size: int, device="cpu", text: str = "hashed"):
-        from mvpdata.models.language import text_encoder
+    def __init__(self, model, image_size: int, device="cpu", embed=None):
+        from mvpdata.models.language import hashed_embeddings
 
         self.model, self.s, self.device = model.to(device).eval(), image_size, device
-        self.embed = text_encoder(text)
+        self.embed = embed or hashed_embeddings
 
     @torch.no_grad()
     def __call__(self, obs: dict, step: int) -> np.ndarray:
@@ -217,10 +217,33 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
     return path
 
 
+def policy_text_encoder(info: dict, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None):
+    """The instruction embedder a policy was trained with (policy.pt's info): "hashed", or CLIP from
+    the files it recorded (or the ones given, which must have the recorded sha256)."""
+    from mvpdata.manifest import file_record
+    from mvpdata.models.language import text_encoder
+
+    text = info.get("text", "hashed")
+    if text != "clip":
+        return text_encoder(text)
+    files = info.get("text_files", {})
+    chosen = {}
+    for key, given in (("clip_weights", clip_weights), ("clip_vocab", clip_vocab)):
+        rec = files.get(key, {})
+        path = Path(given) if given is not None else Path(rec.get("path", ""))
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: the policy was trained with CLIP's {key.split('_')[1]} file from "
+                                    f"{rec.get('path')}; give --{key.replace('_', '-')}")
+        if rec.get("sha256") and file_record(path)["sha256"] != rec["sha256"]:
+            raise ValueError(f"{path}: not the CLIP {key.split('_')[1]} file the policy was trained with (sha256 differs)")
+        chosen[key] = str(path)
+    return text_encoder("clip", chosen["clip_weights"], chosen["clip_vocab"])
+
+
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
              oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
-             progress: bool = True) -> dict:
+             progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
 
     With expert=True and oracle_size S, the experts' actions go through the policy's action
@@ -254,6 +277,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
 
         path = Path(policy)
         model, info = load_policy(path)
+        embed = policy_text_encoder(info, clip_weights, clip_vocab)
         actor_name = str(path)
         policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
     if episodes_of is not None:
@@ -290,7 +314,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 actor = ExpertActor() if oracle_size is None else OracleActor(oracle_size)
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
             else:
-                actor = PolicyActor(model, info["image_size"], device, info.get("text", "hashed"))
+                actor = PolicyActor(model, info["image_size"], device, embed)
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
                                 image_size=info.get("camera_size", 128))
             f.write(json.dumps(asdict(o)) + "\n")

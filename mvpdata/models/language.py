@@ -7,6 +7,9 @@ words ([a-z0-9]+); word k (k < 77) becomes the unit vector drawn from a normal d
 by the word's CRC-32, at position k; the other positions are 0. It carries which words occur and
 in what order (enough to tell tasks and variations apart), no meaning; and it has no weights to
 train, so a policy trained on it has learnt nothing about the embedding itself.
+
+"clip" is RVT's own: CLIP RN50's text transformer run on weights from a local file
+(mvpdata.models.clip_text), with CLIP's BPE vocabulary file.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import torch
 
 LANG_LEN = 77
 LANG_DIM = 512
-TEXT_ENCODERS = ("hashed",)
+TEXT_ENCODERS = ("hashed", "clip")
 
 
 @functools.lru_cache(maxsize=4096)
@@ -38,8 +41,28 @@ def hashed_embeddings(instructions: list[str]) -> torch.Tensor:
     return torch.from_numpy(out)
 
 
-def text_encoder(name: str = "hashed"):
-    """The function instructions (list of B str) -> (B, 77, 512) tensor of a named text encoder."""
+@functools.lru_cache(maxsize=4)
+def _clip(weights: str, vocab: str | None):
+    from mvpdata.models.clip_text import ClipEmbedder
+
+    embed = ClipEmbedder(weights, vocab)
+    cache: dict[str, torch.Tensor] = {}
+
+    def encode(instructions: list[str]) -> torch.Tensor:
+        for t in set(instructions) - set(cache):
+            cache[t] = embed([t])[0]
+        return torch.stack([cache[t] for t in instructions])
+
+    return encode
+
+
+def text_encoder(name: str = "hashed", clip_weights: str | None = None, clip_vocab: str | None = None):
+    """The function instructions (list of B str) -> (B, 77, 512) tensor of a named text encoder;
+    "clip" needs the weights file (and the vocabulary, else beside the weights)."""
     if name == "hashed":
         return hashed_embeddings
+    if name == "clip":
+        if not clip_weights:
+            raise ValueError("the clip text encoder needs CLIP's weights file (--clip-weights)")
+        return _clip(str(clip_weights), None if clip_vocab is None else str(clip_vocab))
     raise ValueError(f"unknown text encoder {name!r} (choose from {', '.join(TEXT_ENCODERS)})")

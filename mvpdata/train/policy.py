@@ -55,7 +55,13 @@ class PolicyParams:
     image_size: int = contract.IMAGE_SIZE
     augment: bool = True  # RVT's SE(3) augmentation
     img_aug: float = IMG_AUG
-    text: str = "hashed"
+    text: str = "hashed"  # or "clip" (RVT's): CLIP's text transformer on clip_weights
+    clip_weights: str | None = None
+    clip_vocab: str | None = None
+
+    def embed(self):
+        """The instruction embedder: list of B str -> (B, 77, 512)."""
+        return text_encoder(self.text, self.clip_weights, self.clip_vocab)
 
 
 def rvt_train_config(**overrides) -> TrainConfig:
@@ -148,7 +154,7 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
     img = render_batch(xyz, batch["rgb"], params.image_size, device)
     if training:
         img = add_image_noise(img, params.img_aug, torch.Generator().manual_seed(seed_for("img-aug", seed, step)))
-    lang = text_encoder(params.text)(batch["instruction"]).to(device)
+    lang = params.embed()(batch["instruction"]).to(device)
     return img, batch["proprio"].to(device), lang, torch.from_numpy(np.stack(acts))
 
 
@@ -197,7 +203,13 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
         raise StageError("give --encoder or --init-rvt, not both")
     demos, out = Path(demos), Path(out)
     train = rvt_train_config() if train is None else train
-    text_encoder(params.text)  # an unknown name fails before any work
+    params.embed()  # an unknown name or a missing CLIP file fails before any work
+    text_files = {}
+    if params.text == "clip":
+        vocab = params.clip_vocab or str(Path(params.clip_weights).with_name("bpe_simple_vocab_16e6.txt.gz"))
+        text_files = {"clip_weights": {"path": str(Path(params.clip_weights).resolve()),
+                                       "sha256": file_record(Path(params.clip_weights))["sha256"]},
+                      "clip_vocab": {"path": str(Path(vocab).resolve()), "sha256": file_record(Path(vocab))["sha256"]}}
     ds = open_demos(demos)
     if len(ds) == 0:
         raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
@@ -221,9 +233,13 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
             cfg = arch_config(params.arch, img_size=params.image_size)
         except ValueError as exc:
             raise StageError(str(exc)) from None
+    width = params.embed()(["a"]).shape[-1]
+    if width != cfg.lang_dim:
+        raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
     src_man = read_manifest(demos)
     identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
+                "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": str(demos.resolve()),
                 "demos_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     done = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
@@ -245,7 +261,7 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
         return None
     tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
     info = {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "start": start,
-            "text": params.text, "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras so
+            "text": params.text, "text_files": text_files, "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras so
             "steps": res.step, "seed": train.seed}
     save_policy(out / POLICY_NAME, model, info)
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
