@@ -4,8 +4,9 @@ Usage: python scripts/compare_rvt.py RVT_CHECKOUT [DEPS_DIR]
 RVT_CHECKOUT: a clone of NVlabs/RVT (its rvt/mvt folder is imported; pytorch3d is not needed: the
 renderer module is stubbed). DEPS_DIR: a folder with einops and yacs (pip install --target DIR
 einops yacs). Nothing of RVT is in this repository; this script only imports it from where it lies.
-Prints the largest output and gradient differences per configuration; exits 1 if an output
-differs by 1e-5 or more.
+Prints the largest output and gradient differences per configuration, then loads the files
+`mvpdata export rvt` writes into RVT's MVT wrapper as RVT's load_agent does (a policy strictly, an
+encoder with strict=False); exits 1 if an output differs by 1e-5 or more or a load fails.
 """
 import sys, types, time
 from pathlib import Path
@@ -73,4 +74,39 @@ r3 = check("patch10 @40", arch_config("small", img_size=40, img_patch_size=10),
            dict(depth=4, im_channels=32, final_dim=32, attn_dim=128, attn_heads=4, attn_dim_head=32, attn_dropout=0.0, img_size=40, img_patch_size=10))
 worst = max(v for r in (r1, r2, r3) for k, v in r.items() if k[1] != "grad rel")
 print("worst output difference", worst, "PASS" if worst < 1e-5 else "FAIL")
-sys.exit(0 if worst < 1e-5 else 1)
+
+
+# files written by `mvpdata export rvt` load into RVT's MVT wrapper as RVT's load_agent loads them
+import tempfile
+from mvpdata.models.rvt import RVTEncoder
+from mvpdata.rvt_io import export_rvt
+from mvpdata.train.mae import save_encoder
+from mvpdata.train.policy import save_policy
+
+
+class Wrapper(torch.nn.Module):  # RVT's mvt.MVT: its network as mvt1 (its renderer has no parameters)
+    def __init__(self):
+        super().__init__()
+        self.mvt1 = rvt_net()
+
+
+tmp = Path(tempfile.mkdtemp())
+torch.manual_seed(1)
+ours = RVTMVT(arch_config("rvt")).eval()
+save_policy(tmp / "policy.pt", ours, {})
+export_rvt(tmp / "policy.pt", tmp / "policy_rvt.pth")
+w = Wrapper().eval()
+w.load_state_dict(torch.load(tmp / "policy_rvt.pth", map_location="cpu", weights_only=True)["model_state"])  # strict
+img, prop, lang = torch.rand(1, 5, 10, 220, 220) * 2 - 1, torch.rand(1, 4), torch.randn(1, 77, 512)
+a, b = w.mvt1(img, proprio=prop, lang_emb=lang), ours(img, prop, lang)
+d_export = max((a[k] - b[k]).abs().max().item() for k in ("trans", "feat"))
+print("exported policy: loads strictly into RVT's MVT; max output difference", d_export)
+enc = RVTEncoder(arch_config("rvt"))
+save_encoder(tmp / "encoder.pt", enc, {})
+_, missing = export_rvt(tmp / "encoder.pt", tmp / "enc_rvt.pth")
+res = Wrapper().load_state_dict(torch.load(tmp / "enc_rvt.pth", weights_only=True)["model_state"], strict=False)
+enc_ok = not res.unexpected_keys and sorted(res.missing_keys) == sorted(missing)
+print(f"exported encoder: strict=False, no unexpected keys, {len(res.missing_keys)} missing (the ones export printed):",
+      enc_ok)
+worst = max(worst, d_export)
+sys.exit(0 if worst < 1e-5 and enc_ok else 1)
