@@ -13,6 +13,13 @@ import click
 from mvpdata import __version__, contract
 
 
+def _exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
+    """A stage whose every unit failed exits non-zero (the manifest keeps the reasons)."""
+    if summary.get("ok", 1) == 0:
+        _fail(RuntimeError(f"{out}: every {what} failed; the reasons are in its manifest "
+                           f"(mvpdata manifest show {out})"))
+
+
 def _fail(exc: Exception) -> None:
     click.echo(f"mvpdata: error: {exc}", err=True)
     sys.exit(1)
@@ -34,9 +41,9 @@ def main() -> None:
 @main.command("build-objaverse")
 @click.option("--source", required=True, help="builtin:pybullet, an Objaverse download root, or a folder of meshes.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output zarr store (a folder).")
-@click.option("--points", default=20000, show_default=True, help="Points sampled per object.")
+@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=1, show_default=True, help="Worker processes (the output does not depend on it).")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0), help="Worker processes (the output does not depend on it).")
 @click.option("--shard", default=None, help="Build only slice I of N (I/N), e.g. for cluster array jobs.")
 @click.option("--uids", "uids_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="A file with one uid per line: build only these.")
@@ -44,15 +51,15 @@ def main() -> None:
 @click.option("--up", type=click.Choice(["auto", "y", "z"]), default="auto", show_default=True,
               help="Up axis of mesh files (auto: y for glTF/GLB, z otherwise). Objaverse is y-up.")
 @click.option("--download", is_flag=True, help="Fetch --uids missing from an Objaverse root through the objaverse package.")
-@click.option("--fill", default=0.8, show_default=True, help="Longest side of an object as a fraction of the 1 m workspace.")
+@click.option("--fill", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True, max=1), help="Longest side of an object as a fraction of the 1 m workspace.")
 @click.option("--random-yaw", is_flag=True, help="Rotate each object by a random yaw drawn from (seed, uid).")
-@click.option("--scale-jitter", default=0.0, show_default=True, help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
-@click.option("--voxel-size", default=None, type=float, help="Open3D voxel down-sampling, in metres (after normalising).")
-@click.option("--min-faces", default=2, show_default=True, help="Reject objects with fewer triangles.")
-@click.option("--max-faces", default=2_000_000, show_default=True, help="Reject objects with more triangles.")
+@click.option("--scale-jitter", default=0.0, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
+@click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True), help="Open3D voxel down-sampling, in metres (after normalising).")
+@click.option("--min-faces", default=2, show_default=True, type=click.IntRange(min=1), help="Reject objects with fewer triangles.")
+@click.option("--max-faces", default=2_000_000, show_default=True, type=click.IntRange(min=1), help="Reject objects with more triangles.")
 @click.option("--require-texture", is_flag=True, help="Reject objects without a texture.")
-@click.option("--objects-per-shard", default=32, show_default=True, help="Objects per zarr shard (one worker task).")
-@click.option("--max-failures", default=None, type=int, help="Stop once more objects than this have failed.")
+@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1), help="Objects per zarr shard (one worker task).")
+@click.option("--max-failures", default=None, type=click.IntRange(min=0), help="Stop once more objects than this have failed.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing store built with other settings.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def build_objaverse(source, out, points, seed, workers, shard, uids_file, licenses, up, download, fill, random_yaw,
@@ -78,6 +85,7 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
         _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} objects ok, {s['failed']} failed, {s['points']} points")
+    _exit_if_none_ok(out, s, "object")
 
 
 @main.command("build-3dfront")
@@ -86,19 +94,19 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
 @click.option("--future", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="The 3D-FUTURE-model folder (<jid>/raw_model.obj).")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--points", default=20000, show_default=True)
+@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1))
 @click.option("--crop", type=click.Choice(["furniture", "random", "room"]), default="furniture", show_default=True,
               help="furniture: a cube around each furniture item; random: --crops-per-room random cubes; room: the whole room.")
-@click.option("--crop-size", default=1.0, show_default=True, help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
-@click.option("--crops-per-room", default=4, show_default=True)
+@click.option("--crop-size", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
+@click.option("--crops-per-room", default=4, show_default=True, type=click.IntRange(min=1))
 @click.option("--arch", default="floor,wall", show_default=True,
               help="Architecture kinds to keep: any of floor, wall, ceiling, other (or 'none').")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=1, show_default=True)
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Build only slice I of N (I/N).")
-@click.option("--voxel-size", default=None, type=float)
-@click.option("--objects-per-shard", default=32, show_default=True)
-@click.option("--max-failures", default=None, type=int)
+@click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True))
+@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
+@click.option("--max-failures", default=None, type=click.IntRange(min=0))
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, arch, seed, workers, shard, voxel_size,
@@ -120,23 +128,24 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
                            source_info={"kind": "3d-front", "front": str(front.resolve()), "future": str(future.resolve()),
                                         "crop": crop, "crop_size": crop_size, "crops_per_room": crops_per_room,
                                         "arch": list(kinds)},
-                           max_failures=max_failures, overwrite=overwrite, progress=not quiet, stage="build-3dfront")
+                           inputs=[front, future], max_failures=max_failures, overwrite=overwrite, progress=not quiet, stage="build-3dfront")
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
+    _exit_if_none_ok(out, s, "crop")
 
 
 @main.command("build-scenes")
 @click.option("--demos", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="A demos store written by collect-demos.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--points", default=20000, show_default=True)
+@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1))
 @click.option("--every", default="keyframe", show_default=True,
               help="'keyframe': one sample per keyframe; N: every Nth camera frame.")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=1, show_default=True)
-@click.option("--objects-per-shard", default=32, show_default=True)
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
+@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, overwrite, quiet):
@@ -145,33 +154,37 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, ov
     from mvpdata.stages.build_points import PointParams, build_points
 
     try:
-        if every != "keyframe" and not every.isdigit():
-            raise ValueError("--every takes 'keyframe' or a number")
+        from mvpdata.parallel import check_input
+
+        if every != "keyframe" and (not every.isdigit() or int(every) < 1):
+            raise ValueError("--every takes 'keyframe' or a whole number of at least 1")
+        check_input(demos, "demos store")
         items = scenes.items(demos, every=every)
         params = PointParams(points=points, seed=seed, objects_per_shard=objects_per_shard)
         man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items,
                            source_info={"kind": "robot-scenes", "demos": str(demos.resolve()), "every": every},
-                           overwrite=overwrite, progress=not quiet, stage="build-scenes")
+                           inputs=[demos], overwrite=overwrite, progress=not quiet, stage="build-scenes")
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} scenes ok, {s['failed']} failed, {s['points']} points")
+    _exit_if_none_ok(out, s, "scene")
 
 
 @main.command("collect-demos")
 @click.option("--tasks", required=True, help="Comma-separated RLBench task names, or 'all'.")
-@click.option("--episodes", default=20, show_default=True, help="Episodes per task.")
+@click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=1), help="Episodes per task.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
 @click.option("--seed", default=0, show_default=True)
-@click.option("--split", default="train", show_default=True, help="train or test: derives other episode seeds.")
-@click.option("--camera-every", default=10, show_default=True, help="Render the cameras every Nth frame (and at keyframes).")
-@click.option("--max-retries", default=5, show_default=True, help="Retries of a failed expert episode, with the next seed.")
+@click.option("--split", default="train", show_default=True, type=click.Choice(["train", "test"]), help="train or test: derives other episode seeds.")
+@click.option("--camera-every", default=10, show_default=True, type=click.IntRange(min=1), help="Render the cameras every Nth frame (and at keyframes).")
+@click.option("--max-retries", default=5, show_default=True, type=click.IntRange(min=0), help="Retries of a failed expert episode, with the next seed.")
 @click.option("--perturb", default=None,
               help="A COLOSSEUM factor (mo_color, ro_color, mo_texture, ro_texture, mo_size, ro_size, light_color, "
                    "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
 @click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default="lowpoly", show_default=True,
               help="The Panda's visual meshes in camera images: decimated (2.5x faster frames) or pybullet_data's.")
-@click.option("--workers", default=1, show_default=True)
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, workers,
@@ -194,31 +207,32 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
     for name, why in s.get("skipped_tasks", {}).items():
         click.echo(f"skipped {name}: {why}")
     click.echo(f"{out}: {s['ok']} episodes ok, {s['failed']} failed, {s['retries']} retries, {s['keyframes']} keyframes")
+    _exit_if_none_ok(out, s, "episode")
 
 
 @main.command("render-views")
 @click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
-@click.option("--image-size", default=220, show_default=True, help="Pixels per side (RVT-1: 220).")
+@click.option("--image-size", default=220, show_default=True, type=click.IntRange(min=1), help="Pixels per side (RVT-1: 220).")
 @click.option("--views", default=",".join(("top", "front", "back", "left", "right")), show_default=True,
               help="Comma-separated views, in tensor order.")
-@click.option("--renders", default=1, show_default=True, help="Augmented renders per object (or scene).")
-@click.option("--objects-per-scene", default=1, show_default=True,
+@click.option("--renders", default=1, show_default=True, type=click.IntRange(min=1), help="Augmented renders per object (or scene).")
+@click.option("--objects-per-scene", default=1, show_default=True, type=click.IntRange(min=1),
               help="M > 1 places M objects on a table plane per sample (tabletop-like).")
-@click.option("--scenes", default=None, type=int, help="Number of scenes (default: objects / M).")
-@click.option("--scale-min", default=0.75, show_default=True, help="Object scale augmentation, lower end.")
-@click.option("--scale-max", default=1.0, show_default=True, help="Object scale augmentation, upper end.")
+@click.option("--scenes", default=None, type=click.IntRange(min=1), help="Number of scenes (default: objects / M).")
+@click.option("--scale-min", default=0.75, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, lower end.")
+@click.option("--scale-max", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, upper end.")
 @click.option("--no-yaw", is_flag=True, help="No random yaw.")
 @click.option("--keep-pose", is_flag=True, help="No augmentation: render clouds where they are (robot scenes).")
-@click.option("--table-points", default=20000, show_default=True, help="Points on the table plane of a scene.")
+@click.option("--table-points", default=20000, show_default=True, type=click.IntRange(min=0), help="Points on the table plane of a scene.")
 @click.option("--xyz", "xyz_mode", type=click.Choice(["depth", "composite"]), default="depth", show_default=True,
               help="depth: xyz channels recomputed from stored depth (compact); composite: store RVT's "
                    "composited xyz as float16 (about 4x larger).")
-@click.option("--limit", default=None, type=int, help="Render only the first N objects of the store.")
+@click.option("--limit", default=None, type=click.IntRange(min=1), help="Render only the first N objects of the store.")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=1, show_default=True)
-@click.option("--samples-per-shard", default=16, show_default=True)
-@click.option("--max-failures", default=None, type=int)
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
+@click.option("--samples-per-shard", default=16, show_default=True, type=click.IntRange(min=1))
+@click.option("--max-failures", default=None, type=click.IntRange(min=0))
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw, keep_pose,
@@ -239,6 +253,7 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
         _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} samples ok, {s['failed']} failed")
+    _exit_if_none_ok(out, s, "sample")
 
 
 @main.group("train")
@@ -256,27 +271,27 @@ def train() -> None:
                    "paper's: 8 encoder layers of 1024, patch 10).")
 @click.option("--masking", type=click.Choice(["rgb", "all"]), default="rgb", show_default=True,
               help="Hide only the RGB of masked patches (the paper's best) or every channel.")
-@click.option("--mask-ratio", default=0.75, show_default=True, help="Share of each view's patches masked.")
+@click.option("--mask-ratio", default=0.75, show_default=True, type=click.FloatRange(min=0, max=1, min_open=True, max_open=True), help="Share of each view's patches masked.")
 @click.option("--loss-on", type=click.Choice(["masked", "all"]), default="masked", show_default=True,
               help="Average the squared error over masked patches (MAE) or over every patch.")
-@click.option("--decoder-dim", default=None, type=int, help="MAE decoder width [512; small: 128].")
-@click.option("--decoder-depth", default=2, show_default=True)
-@click.option("--decoder-heads", default=None, type=int, help="[8; small: 4]")
-@click.option("--steps", default=1000, show_default=True, help="Optimiser steps.")
-@click.option("--epochs", default=None, type=float, help="Passes over the training samples instead of --steps (the paper: 15).")
-@click.option("--batch-size", default=3, show_default=True)
+@click.option("--decoder-dim", default=None, type=click.IntRange(min=1), help="MAE decoder width [512; small: 128].")
+@click.option("--decoder-depth", default=2, show_default=True, type=click.IntRange(min=0))
+@click.option("--decoder-heads", default=None, type=click.IntRange(min=1), help="[8; small: 4]")
+@click.option("--steps", default=1000, show_default=True, type=click.IntRange(min=1), help="Optimiser steps.")
+@click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the training samples instead of --steps (the paper: 15).")
+@click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--lr", default=1e-4, show_default=True)
 @click.option("--min-lr", default=1e-6, show_default=True)
-@click.option("--warmup", default=100, show_default=True, help="Linear warm-up steps, then cosine decay.")
+@click.option("--warmup", default=100, show_default=True, type=click.IntRange(min=0), help="Linear warm-up steps, then cosine decay.")
 @click.option("--weight-decay", default=0.01, show_default=True)
 @click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True,
               help="bf16: the forward pass under autocast (about 1.5x faster on this CPU's AMX; not bit-equal to fp32).")
-@click.option("--val-fraction", default=0.02, show_default=True, help="Share of objects held out (by uid) for validation.")
-@click.option("--eval-every", default=100, show_default=True)
-@click.option("--ckpt-every", default=100, show_default=True)
-@click.option("--log-every", default=10, show_default=True)
+@click.option("--val-fraction", default=0.02, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Share of objects held out (by uid) for validation.")
+@click.option("--eval-every", default=100, show_default=True, type=click.IntRange(min=1))
+@click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
+@click.option("--log-every", default=10, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=2, show_default=True, help="DataLoader workers (the result does not depend on it).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
 @click.option("--overwrite", is_flag=True, help="Replace a run made with other settings.")
 @click.option("--quiet", is_flag=True)
@@ -318,7 +333,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="Start every weight from an RVT checkpoint (RVT's model_*.pth or `mvpdata export rvt`'s file).")
 @click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default="rvt", show_default=True,
               help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
-@click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, help="Virtual view size in pixels.")
+@click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
 @click.option("--text", type=click.Choice(["hashed", "clip"]), default="hashed", show_default=True,
@@ -328,23 +343,23 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); implies --text clip.")
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False),
               help="CLIP's BPE vocabulary (bpe_simple_vocab_16e6.txt.gz) [beside --clip-weights].")
-@click.option("--steps", default=1000, show_default=True)
-@click.option("--epochs", default=None, type=float, help="Passes over the samples instead of --steps.")
-@click.option("--batch-size", default=3, show_default=True)
+@click.option("--steps", default=1000, show_default=True, type=click.IntRange(min=1))
+@click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the samples instead of --steps.")
+@click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default="lamb", show_default=True)
 @click.option("--lr", default=1e-4, show_default=True, help="Learning rate (per sample: times the batch size, as RVT).")
 @click.option("--min-lr", default=1e-6, show_default=True, help="Where the cosine heads (per sample too).")
 @click.option("--lr-absolute", is_flag=True, help="Take --lr and --min-lr as they are, not per sample.")
-@click.option("--warmup", default=2000, show_default=True)
+@click.option("--warmup", default=2000, show_default=True, type=click.IntRange(min=0))
 @click.option("--cosine-span", type=click.Choice(["total", "after_warmup"]), default="total", show_default=True,
               help="total: RVT's cosine period of all steps (it stops short of --min-lr); after_warmup: reach it.")
 @click.option("--weight-decay", default=1e-6, show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
 @click.option("--grad-clip", default=0.0, show_default=True, help="Clip the gradient norm (0: never, as RVT).")
 @click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
-@click.option("--ckpt-every", default=100, show_default=True)
-@click.option("--log-every", default=10, show_default=True)
+@click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
+@click.option("--log-every", default=10, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True)
-@click.option("--workers", default=2, show_default=True, help="DataLoader workers (the result does not depend on it).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
@@ -404,16 +419,16 @@ def export_rvt_cmd(source, out):
 @click.option("--policy", default=None, type=click.Path(exists=True, path_type=Path),
               help="train policy's policy.pt or its run folder.")
 @click.option("--expert", is_flag=True, help="Evaluate the scripted experts instead (checks the harness).")
-@click.option("--oracle-size", default=None, type=int,
+@click.option("--oracle-size", default=None, type=click.IntRange(min=1),
               help="With --expert: pass the experts' actions through the policy's action representation at "
                    "this view size (the success a perfect policy would reach).")
 @click.option("--tasks", default=None, help="Comma-separated task names, or 'all'.")
-@click.option("--episodes", default=25, show_default=True, help="Episodes per task (seeds of the test split).")
+@click.option("--episodes", default=25, show_default=True, type=click.IntRange(min=1), help="Episodes per task (seeds of the test split).")
 @click.option("--episodes-of", default=None, type=click.Path(exists=True, path_type=Path),
               help="Run the episodes of this demos store instead (their seeds, of the train split): does the "
                    "policy reproduce what it was trained on? --tasks then selects among them.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--max-steps", default=25, show_default=True, help="Keyframe actions allowed per episode.")
+@click.option("--max-steps", default=25, show_default=True, type=click.IntRange(min=1), help="Keyframe actions allowed per episode.")
 @click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
@@ -464,7 +479,7 @@ def run_cmd(pipeline_file, only, rebuild_changed, dry_run):
     from mvpdata.pipeline import PipelineError, run_pipeline
 
     try:
-        runs = run_pipeline(pipeline_file, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
+        runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
                             dry_run=dry_run, echo=click.echo)
     except PipelineError as exc:
         _fail(exc)
@@ -479,7 +494,7 @@ def run_cmd(pipeline_file, only, rebuild_changed, dry_run):
 
 @main.command("preview")
 @click.argument("store", type=click.Path(exists=True, path_type=Path))
-@click.option("--index", default=0, show_default=True, help="Sample (views store) or object (point store) index.")
+@click.option("--index", default=0, show_default=True, type=click.IntRange(min=0), help="Sample (views store) or object (point store) index.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="PNG file to write.")
 @click.option("--episode", default=None, type=int, help="Demos store: the episode to show (cameras at each keyframe).")
 @click.option("--scale", default=1, show_default=True, help="Enlarge each pixel this many times.")

@@ -89,6 +89,12 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
     return col, row, 1.0 + abd[:, 2]
 
 
+# --------------------------------------------------------------------------- demo cameras
+#: The demonstrations' cameras (RLBench's four) and their near and far planes in metres: a depth
+#: at the far plane is no hit.
+DEMO_CAMERAS: tuple[str, ...] = ("front", "left_shoulder", "right_shoulder", "wrist")
+CAMERA_NEAR, CAMERA_FAR = 0.01, 4.5
+
 # --------------------------------------------------------------------------- channels
 #: The ten channels of a virtual image, in order.
 CHANNELS: tuple[str, ...] = ("x", "y", "z", "r", "g", "b", "depth", "view_loc", "row_loc", "col_loc")

@@ -89,7 +89,7 @@ class PolicyActor:
 
     @torch.no_grad()
     def __call__(self, obs: dict, step: int) -> np.ndarray:
-        from mvpdata.sim.cameras import FAR
+        from mvpdata.contract import CAMERA_FAR as FAR
         from mvpdata.train.policy import render_batch
 
         xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
@@ -262,9 +262,15 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     from mvpdata.parallel import finish_output, prepare_output
     from mvpdata.sim.tasks import get_task
 
+    from mvpdata.train.loop import check_device
+
     out = Path(out)
+    check_device(device)
     for t in tasks:
         get_task(t)  # unknown names fail before any work
+    dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
+    if dup:
+        raise ValueError(f"--tasks names {', '.join(dup)} more than once")
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1 (got {episodes})")
     info: dict = {}
@@ -291,7 +297,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         identity["oracle_size"] = oracle_size
     if episodes_of is not None:
         identity["episodes_of"] = [list(k) for k in plan]
-    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
+    inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
     if done_man is not None:
         return done_man
     log = out / "results.jsonl"

@@ -305,3 +305,14 @@ def normalise_into_workspace(
     normals = pc.normals.astype(np.float64) @ rot.T
     out = PointCloud(xyz=world.astype(np.float32), rgb=pc.rgb, normals=normals.astype(np.float32))
     return out, {"rotation": rot.tolist(), "scale": scale, "translation": translation.tolist()}
+
+
+def unproject(depth: np.ndarray, k: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """World points (H, W, 3) float32 of a pinhole depth image (H, W) in metres along the optical
+    axis, with intrinsics k (3, 3) and camera-to-world pose (4, 4) (x right, y down, z forward)."""
+    h, w = depth.shape
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    x = (u - k[0, 2]) / k[0, 0] * depth
+    y = (v - k[1, 2]) / k[1, 1] * depth
+    cam = np.stack([x, y, depth], axis=-1)
+    return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)

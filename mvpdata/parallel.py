@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import fcntl
 import json
+import socket
+import time
 import multiprocessing as mp
 import os
 import shutil
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -162,17 +165,165 @@ def replace_changed():
         _REPLACE_CHANGED.reset(token)
 
 
-def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None]) -> dict | None:
-    """Decide what a stage does with its output folder.
+def is_mvpdata_output(out: Path) -> bool:
+    """Whether a folder is one mvpdata wrote: it holds a stage's build file, or a manifest with the
+    header every stage writes (stage and mvpdata_version)."""
+    from mvpdata import contract
 
-    Returns the finished manifest when out already holds this exact build (nothing to do);
-    otherwise resumes an unfinished build with the same identity, or (for a new out, or with
-    overwrite) calls create() to make a fresh store. Refuses an out built with other settings,
-    unless inside replace_changed()."""
+    if (out / BUILD_FILE).is_file():
+        return True
+    m = out / contract.MANIFEST_NAME
+    if not m.is_file():
+        return False
+    try:
+        man = json.loads(m.read_text())
+    except (ValueError, OSError):
+        return False
+    return isinstance(man, dict) and "stage" in man and "mvpdata_version" in man
+
+
+def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
+    """Refuse an output that is, contains or lies inside one of the command's inputs, or that is
+    the current directory, an ancestor of it, the home folder or a file system root."""
+    o = Path(out).resolve()
+    cwd = Path.cwd().resolve()
+    if o == cwd or o in cwd.parents:
+        raise StageError(f"{out}: is the current directory or one of its parents; give an output folder of its own")
+    if o == Path.home().resolve() or o == Path(o.anchor):
+        raise StageError(f"{out}: is the home folder or a file system root; give an output folder of its own")
+    for p in inputs:
+        if p is None or (isinstance(p, str) and ":" in p and not Path(p).exists()):
+            continue  # not a path (builtin:pybullet)
+        ip = Path(p).resolve()
+        if ip == o:
+            raise StageError(f"{out}: is the command's own input; choose another --out")
+        if ip in o.parents:
+            raise StageError(f"{out}: lies inside the command's input {p}; choose an --out outside it")
+        if o in ip.parents:
+            raise StageError(f"{out}: contains the command's input {p}; choose another --out")
+
+
+def remove_output(out: Path, inputs: Sequence[Path | str] = ()) -> None:
+    """Delete an output folder for --overwrite, only if mvpdata wrote it and it is no input."""
+    check_output_path(out, inputs)
+    if out.is_symlink() or not out.is_dir():
+        raise StageError(f"{out}: is not a folder mvpdata wrote (a file or a link); remove it yourself")
+    if not is_mvpdata_output(out):
+        raise StageError(f"{out}: holds no manifest.json or {BUILD_FILE} of an mvpdata stage, so --overwrite will not "
+                         "delete it (it may hold files of yours); remove it yourself or choose another --out")
+    shutil.rmtree(out)
+
+
+# stores verified against their manifests in this process: (path) -> manifest file's (mtime, size)
+_VERIFIED: dict[str, tuple] = {}
+
+
+def _manifest_stamp(path: Path):
+    from mvpdata import contract
+
+    m = Path(path) / contract.MANIFEST_NAME
+    st = m.stat()
+    return (st.st_mtime_ns, st.st_size)
+
+
+def check_input(path: Path | str, what: str = "input") -> None:
+    """Refuse to read a damaged or unfinished store: its manifest must exist and every output hash
+    must match it (mvpdata.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
+    data, and both change the content hash). Verified once per process unless its manifest changes."""
+    from mvpdata.manifest import verify
+
+    path = Path(path)
+    key = str(path.resolve())
+    try:
+        stamp = _manifest_stamp(path)
+    except OSError:
+        raise StageError(f"{path}: no manifest.json: not a finished mvpdata store (did the stage that makes it "
+                         "finish?)") from None
+    if _VERIFIED.get(key) == stamp:
+        return
+    try:
+        problems = verify(path)
+    except (OSError, ValueError) as exc:
+        raise StageError(f"{path}: cannot be checked ({exc})") from None
+    if problems:
+        shown = "; ".join(problems[:4]) + (f"; and {len(problems) - 4} more" if len(problems) > 4 else "")
+        raise StageError(f"{path}: the {what} is damaged ({shown}); rerun the command that made it: it finds the "
+                         "damage and rebuilds")
+    _VERIFIED[key] = stamp
+
+
+# one writer per output: an flock on a file beside the output, held by the writing process (the
+# kernel drops it when the process dies, kill -9 included, so a killed build resumes)
+_LOCKS: dict[str, int] = {}
+
+
+def _lock_path(out: Path) -> Path:
+    o = Path(out).resolve()
+    return o.parent / f".{o.name}.lock"
+
+
+def lock_output(out: Path) -> bool:
+    """Take the output's writer lock, or raise StageError naming who holds it. Re-entrant within
+    a process (a stage resumed in the same process keeps it). Returns whether the lock file was
+    made here (a refused command removes it again: it leaves nothing behind)."""
+    key = str(Path(out).resolve())
+    if key in _LOCKS:
+        return False
+    path = _lock_path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    created = not path.exists()
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise StageError(f"{out}: another mvpdata process is writing it ({holder}); wait for it to finish, "
+                         "or choose another --out") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}".encode(), 0)
+    _LOCKS[key] = fd
+    return created
+
+
+def unlock_output(out: Path, *, remove: bool = False) -> None:
+    """Release the output's writer lock (remove: and delete the lock file, while still holding it)."""
+    fd = _LOCKS.pop(str(Path(out).resolve()), None)
+    if fd is not None:
+        if remove:
+            _lock_path(out).unlink(missing_ok=True)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None],
+                   inputs: Sequence[Path | str] = ()) -> dict | None:
+    """Decide what a stage does with its output folder, holding its writer lock from here on.
+
+    Returns the finished manifest when out already holds this exact build (nothing to do; the lock
+    is released); otherwise resumes an unfinished build with the same identity, or (for a new
+    out, or with overwrite) calls create() to make a fresh store. Refuses an out built with other
+    settings, unless inside replace_changed(); refuses an out that is one of `inputs` or the
+    current directory; deletes only folders mvpdata wrote (remove_output)."""
+    check_output_path(out, inputs)
+    created = lock_output(out)
+    try:
+        return _prepare(out, identity, overwrite, create, inputs)
+    except BaseException:
+        if not out.exists():
+            unlock_output(out, remove=created)
+        elif created and not (out / BUILD_FILE).exists():
+            unlock_output(out, remove=True)  # refused before writing anything
+        raise
+
+
+def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:
     from mvpdata import contract
     from mvpdata.manifest import params_match
 
     build_file = out / BUILD_FILE
+    if out.exists() and not out.is_dir():
+        raise StageError(f"{out}: is a file, not an output folder; choose another --out")
     if out.exists() and not overwrite and _REPLACE_CHANGED.get():
         prev = json.loads(build_file.read_text()) if build_file.is_file() else None
         if prev is None and (out / contract.MANIFEST_NAME).is_file():
@@ -184,17 +335,36 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
         if prev is None and (out / contract.MANIFEST_NAME).is_file():
             man = json.loads((out / contract.MANIFEST_NAME).read_text())
             if man.get("identity") == identity:
-                return man  # up to date
+                from mvpdata.manifest import verify
+
+                damage = verify(out)
+                if not damage:
+                    _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
+                    unlock_output(out, remove=True)
+                    return man  # up to date
+                # damaged since it was built: rebuilt from scratch (its inputs decide its bytes)
+                print(f"{out}: damaged ({'; '.join(damage[:3])}); rebuilding it", file=sys.stderr)
+                remove_output(out, inputs)
+                create()
+                build_file.write_text(json.dumps(identity, indent=1))
+                return None
             prev = man.get("identity")
         if prev is None:
-            raise StageError(f"{out}: exists and is not an unfinished run of this stage; pass --overwrite to replace it")
+            if not any(out.iterdir()):  # an empty folder (made by hand, or by a killed run): ours to fill
+                out.rmdir()
+                create()
+                build_file.write_text(json.dumps(identity, indent=1))
+                return None
+            what = "an mvpdata output of another stage" if is_mvpdata_output(out) else "not an mvpdata output"
+            raise StageError(f"{out}: exists and is {what} (no unfinished run of this stage); choose another --out"
+                             + (", or pass --overwrite to replace it" if is_mvpdata_output(out) else ""))
         diff = params_match(prev, identity)
         if diff:
             raise StageError(f"{out}: an earlier run used other settings ({', '.join(diff)}); "
                              "pass --overwrite to start again, or choose another --out")
         return None
     if out.exists():
-        shutil.rmtree(out)
+        remove_output(out, inputs)
     create()
     build_file.write_text(json.dumps(identity, indent=1))
     return None
@@ -208,4 +378,5 @@ def finish_output(out: Path, manifest: dict) -> dict:
     write_manifest(out, manifest)
     shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
     (out / BUILD_FILE).unlink(missing_ok=True)
+    unlock_output(out, remove=True)
     return manifest

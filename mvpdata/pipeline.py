@@ -22,6 +22,12 @@ Every stage already knows when its output is up to date (its manifest records th
 the content hashes of its inputs), resumes an unfinished output, and by default refuses an
 output made with other settings; run_pipeline(rebuild_changed=True) rebuilds those instead, so
 a change upstream flows down. Paths are taken relative to the current directory.
+
+Before anything runs (and in a dry run) the whole file is checked: only [[stage]] tables at the
+top level; each stage's command exists and every option is one of that command's, with a value of
+its type (paths excepted: earlier stages make them); no two stages write one output; a train mae
+or train policy view size fits its network's patch. The commands are the click group handed in
+(mvpdata.cli passes its own): this module imports no command-line code.
 """
 
 from __future__ import annotations
@@ -74,21 +80,92 @@ class Stage:
         return argv
 
 
-def load_pipeline(path: str | Path) -> list[Stage]:
-    """Read and check a pipeline file: known commands, unique names, references to earlier stages
-    that have an `out`. Returns the stages in file order with their references filled in."""
-    from mvpdata.cli import main
+def _check_options(where: str, cmd, options: dict, args: list) -> None:
+    """Every option a parameter of the click command, its value of the parameter's type."""
+    import difflib
 
+    params = {p.name: p for p in cmd.params}
+    flags = {}
+    for p in cmd.params:
+        for o in getattr(p, "opts", []):
+            if o.startswith("--"):
+                flags[o[2:].replace("-", "_")] = p
+    for key, value in options.items():
+        p = flags.get(key)
+        if p is None or getattr(p, "param_type_name", "") != "option":
+            close = difflib.get_close_matches(key, list(flags), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise PipelineError(f"{where}: {key!r} is not an option of this command{hint}")
+        if value is False or value is None:
+            continue
+        if getattr(p, "is_flag", False):
+            if value is not True:
+                raise PipelineError(f"{where}: {key} is a flag: write {key} = true")
+            continue
+        kind = type(p.type).__name__
+        if kind in ("Path", "File"):
+            continue  # may be an earlier stage's output, not there yet
+        try:
+            p.type.convert(",".join(map(str, value)) if isinstance(value, list) else value, p, None)
+        except Exception as exc:  # click.BadParameter and the like
+            raise PipelineError(f"{where}: {key} = {value!r}: {getattr(exc, 'message', exc)}") from None
+    missing = [n for n, p in params.items() if getattr(p, "required", False)
+               and getattr(p, "param_type_name", "") == "option" and n not in options
+               and not any(o[2:].replace("-", "_") in options for o in p.opts)]
+    if missing:
+        raise PipelineError(f"{where}: needs {', '.join(missing)}")
+    positional = [p for p in cmd.params if getattr(p, "param_type_name", "") == "argument"]
+    need = sum(1 for p in positional if p.required and p.nargs == 1)
+    if len(args) < need:
+        raise PipelineError(f"{where}: needs {need} positional argument(s) in args (got {len(args)})")
+
+
+def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
+    """A train stage whose views or policy size cannot be cut into its network's patches fails
+    before the stages that would make its input."""
+    from mvpdata.models.rvt import ARCHS
+
+    by_out = {s.out: s for s in stages if s.out}
+    for st in stages:
+        if st.command[:1] != ["train"]:
+            continue
+        arch = st.options.get("arch", "small" if st.command[1:] == ["mae"] else "rvt")
+        if arch not in ARCHS or st.options.get("encoder") or st.options.get("init_rvt"):
+            continue
+        patch = ARCHS[arch].img_patch_size
+        if st.command[1:] == ["policy"]:
+            size = int(st.options.get("image_size", 220))
+        else:
+            src = by_out.get(str(st.options.get("views")))
+            if src is None or src.command != ["render-views"]:
+                continue
+            size = int(src.options.get("image_size", 220))
+        if size % patch:
+            raise PipelineError(f"{path}: stage {st.name}: {size} px views do not divide into --arch {arch}'s "
+                                f"{patch} px patches")
+
+
+def load_pipeline(path: str | Path, commands) -> list[Stage]:
+    """Read and check a pipeline file (module docstring) against the click group `commands`.
+    Returns the stages in file order with their references filled in."""
+    main = commands
     path = Path(path)
+    if path.is_dir():
+        raise PipelineError(f"{path}: is a folder, not a pipeline file (e.g. pipelines/default.toml)")
     try:
         doc = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise PipelineError(f"{path}: no such pipeline file") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise PipelineError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise PipelineError(f"{path}: cannot be read ({exc.strerror})") from None
+    extra = sorted(set(doc) - {"stage"})
     raw = doc.get("stage")
     if not isinstance(raw, list) or not raw:
-        raise PipelineError(f"{path}: no [[stage]] tables")
+        raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
+    if extra:
+        raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} (a pipeline holds [[stage]] tables only)")
     stages: dict[str, Stage] = {}
     for i, table in enumerate(raw):
         table = dict(table)
@@ -138,9 +215,21 @@ def load_pipeline(path: str | Path) -> list[Stage]:
 
             return REF.sub(sub, value)
 
-        stages[name] = Stage(name=name, command=words, args=[fill(a) for a in args],
-                             options={k: fill(v) for k, v in table.items()}, needs=needs)
-    return list(stages.values())
+        st = Stage(name=name, command=words, args=[fill(a) for a in args],
+                   options={k: fill(v) for k, v in table.items()}, needs=needs)
+        _check_options(where, cmd, st.options, st.args)
+        stages[name] = st
+    outs: dict[str, str] = {}
+    for st in stages.values():
+        if st.out is None:
+            continue
+        key = str(Path(st.out).resolve())
+        if key in outs:
+            raise PipelineError(f"{path}: stages {outs[key]} and {st.name} both write {st.out}")
+        outs[key] = st.name
+    result = list(stages.values())
+    _check_patch_sizes(path, result)
+    return result
 
 
 @dataclass
@@ -160,16 +249,17 @@ def _manifest_state(stage: Stage) -> str | None:
     return m.read_text() if m.is_file() else None
 
 
-def run_pipeline(path: str | Path, *, only: list[str] | None = None, rebuild_changed: bool = False,
+def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, rebuild_changed: bool = False,
                  dry_run: bool = False, echo=print) -> list[StageRun]:
-    """Run the stages of a pipeline file in order; stop at the first that fails.
+    """Run the stages of a pipeline file in order with the click group `commands`; stop at the
+    first that fails.
 
     only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
     with other settings or inputs instead of stopping at them. Returns one record per stage."""
-    from mvpdata.cli import main
     from mvpdata.parallel import replace_changed
 
-    stages = load_pipeline(path)
+    main = commands
+    stages = load_pipeline(path, commands)
     if only:
         unknown = sorted(set(only) - {s.name for s in stages})
         if unknown:

@@ -44,7 +44,7 @@ def _write(tmp_path, points=2000, renders=1):
 
 
 def test_the_file_becomes_command_lines_in_order(tmp_path):
-    stages = load_pipeline(_write(tmp_path))
+    stages = load_pipeline(_write(tmp_path), main)
     assert [s.name for s in stages] == ["points", "views", "look"]
     assert stages[1].needs == ["points"]
     assert stages[1].argv()[:4] == ["render-views", "--points", f"{tmp_path}/points.zarr", "--out"]
@@ -58,7 +58,8 @@ def test_the_file_becomes_command_lines_in_order(tmp_path):
     ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["${b}"]\n[[stage]]\nname = "b"\ncommand = "preview"\nout = "x"\n',
      "stage 1 (a): ${b} comes later in the file"),
     ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["${zz}"]\n', "${zz} is not a stage of this pipeline"),
-    ('[[stage]]\nname = "a"\ncommand = "preview"\n[[stage]]\nname = "a"\ncommand = "preview"\n', "the name 'a' is used twice"),
+    ('[[stage]]\nname = "a"\ncommand = "preview"\nargs = ["x"]\nout = "x.png"\n[[stage]]\nname = "a"\ncommand = "preview"\n',
+     "the name 'a' is used twice"),
     ('[[stage]\n', "not valid TOML"),
     ('title = "x"\n', "no [[stage]] tables"),
 ])
@@ -66,28 +67,28 @@ def test_bad_files_are_refused_before_anything_runs(tmp_path, text, message):
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(PipelineError) as err:
-        load_pipeline(p)
+        load_pipeline(p, main)
     assert str(p) in str(err.value) and message in str(err.value)
 
 
 def test_a_second_run_skips_everything_and_a_change_rebuilds_what_follows(tmp_path):
     p = _write(tmp_path)
-    runs = run_pipeline(p, echo=lambda *_: None)
+    runs = run_pipeline(p, main, echo=lambda *_: None)
     assert [(r.name, r.status) for r in runs] == [("points", "built"), ("views", "built"), ("look", "ran")]
     first = read_manifest(tmp_path / "views.zarr")
     assert first["command"][:3] == ["mvpdata", "render-views", "--points"]  # the stage's own command line
-    runs = run_pipeline(p, echo=lambda *_: None)
+    runs = run_pipeline(p, main, echo=lambda *_: None)
     assert [r.status for r in runs] == ["up to date", "up to date", "ran"]
     assert read_manifest(tmp_path / "views.zarr") == first  # not rewritten
     # another setting upstream: without --rebuild-changed the run stops at the first stage it changes
     p = _write(tmp_path, points=1500)
-    runs = run_pipeline(p, echo=lambda *_: None)
+    runs = run_pipeline(p, main, echo=lambda *_: None)
     assert [r.status for r in runs] == ["failed", "skipped", "skipped"]
-    runs = run_pipeline(p, rebuild_changed=True, echo=lambda *_: None)
+    runs = run_pipeline(p, main, rebuild_changed=True, echo=lambda *_: None)
     assert [r.status for r in runs] == ["built", "built", "ran"]  # views follow their new points
     assert read_manifest(tmp_path / "views.zarr")["inputs"] != first["inputs"]
     assert read_manifest(tmp_path / "points.zarr")["summary"]["points"] == 2 * 1500
-    runs = run_pipeline(p, only=["look"], echo=lambda *_: None)
+    runs = run_pipeline(p, main, only=["look"], echo=lambda *_: None)
     assert [r.status for r in runs] == ["skipped", "skipped", "ran"]
 
 
@@ -109,5 +110,5 @@ def test_cli_run_reports_each_stage_and_fails_with_the_failing_stage(tmp_path):
 def test_the_committed_pipelines_are_valid(name):
     from pathlib import Path
 
-    stages = load_pipeline(Path(__file__).parent.parent / "pipelines" / name)
+    stages = load_pipeline(Path(__file__).parent.parent / "pipelines" / name, main)
     assert stages and all(s.argv() for s in stages)

@@ -117,7 +117,13 @@ def test_bad_clouds_are_recorded_not_fatal(tmp_path):
     finalize_points_store(store, uids=["good", "nan", "empty"], offsets=np.array(offsets), status=np.ones(3))
     from mvpdata.manifest import new_manifest, write_manifest
 
-    write_manifest(store, dict(new_manifest("test", {}, seed=0), outputs={}))
+    import zarr
+
+    from mvpdata.manifest import array_hash, output_record
+
+    root = zarr.open_group(str(store), mode="r")  # a finished store's manifest: consumers check it
+    outputs = {n: output_record(root[n], array_hash(root[n], 64), 64) for n in root.array_keys()}
+    write_manifest(store, dict(new_manifest("test", {}, seed=0), outputs=outputs))
     man = render_views_stage(store, tmp_path / "v.zarr", params=ViewParams(image_size=32, samples_per_shard=2), progress=False)
     status = {it["uid"]: it for it in man["items"]}
     assert status["good"]["status"] == "ok"

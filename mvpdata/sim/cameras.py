@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvpdata import contract
+from mvpdata.geometry import unproject
 from mvpdata.sim.scene import HAND_LINK, Scene
 
-CAMERAS = ("front", "left_shoulder", "right_shoulder", "wrist")
+CAMERAS = contract.DEMO_CAMERAS
 IMAGE_SIZE = 128
-NEAR, FAR = 0.01, 4.5
+NEAR, FAR = contract.CAMERA_NEAR, contract.CAMERA_FAR
 #: Fixed cameras: eye and target in world metres, vertical field of view in degrees.
 FIXED = {
     "front": ((1.35, 0.0, 1.58), (0.2, 0.0, 0.85), 40.0),
@@ -91,16 +93,6 @@ def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_
     depth = (FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)).astype(np.float32)
     k = intrinsics(fov, size)
     return CameraFrame(rgb=rgb, depth=depth, intrinsics=k, extrinsics=pose, points=unproject(depth, k, pose))
-
-
-def unproject(depth: np.ndarray, k: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """World points (H, W, 3) of a depth image (metres along the optical axis)."""
-    h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    x = (u - k[0, 2]) / k[0, 0] * depth
-    y = (v - k[1, 2]) / k[1, 1] * depth
-    cam = np.stack([x, y, depth], axis=-1)
-    return (cam @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
 
 
 def render_all(scene: Scene, names=CAMERAS, size: int = IMAGE_SIZE, offsets: dict | None = None,

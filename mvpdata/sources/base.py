@@ -184,9 +184,16 @@ def relpath_uid(path: Path, root: Path) -> str:
 
 
 def walk_meshes(root: Path) -> list[Path]:
-    """Every mesh file below root (recursively), sorted by relative path."""
+    """Every mesh file below root (recursively, into linked folders too, each real folder once),
+    sorted by relative path."""
     out = []
-    for dirpath, dirnames, filenames in os.walk(root):
+    seen: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:  # a link back up the tree, or a second link to one folder
+            dirnames[:] = []
+            continue
+        seen.add(real)
         dirnames.sort()
         for name in filenames:
             if Path(name).suffix.lower() in MESH_EXTENSIONS:

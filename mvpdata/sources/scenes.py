@@ -57,7 +57,9 @@ def scene_cloud(item: Item, params, rng) -> tuple[PointCloud, dict, list[dict], 
     """Fuse one camera frame's four point clouds into exactly params.points world points."""
     import open3d as o3d
 
-    from mvpdata.sim.cameras import FAR, unproject
+    from mvpdata.geometry import unproject
+
+    FAR = contract.CAMERA_FAR
 
     root = _open(item.path)
     c = item.extra["cam_row"]

@@ -36,6 +36,19 @@ class PointParams:
     require_texture: bool = False
     objects_per_shard: int = 32
 
+    def __post_init__(self):
+        for name in ("points", "objects_per_shard", "min_faces", "max_faces"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if not 0 < self.fill <= 1:
+            raise ValueError(f"--fill must lie in (0, 1] (got {self.fill})")
+        if not 0 <= self.scale_jitter < 1:
+            raise ValueError(f"--scale-jitter must lie in [0, 1) (got {self.scale_jitter})")
+        if self.voxel_size is not None and self.voxel_size <= 0:
+            raise ValueError(f"--voxel-size must be positive (got {self.voxel_size})")
+        if self.min_faces > self.max_faces:
+            raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
+
 
 def item_rng(seed: int, *keys: str | int) -> np.random.Generator:
     """An RNG seeded by (seed, keys...): the same object gets the same draws in any worker or order."""
@@ -120,6 +133,7 @@ def build_points(
     stage: str = "build-objaverse",
     items: list[Item] | None = None,
     source_info: dict | None = None,
+    inputs: list[Path] | None = None,
 ) -> dict:
     """Build (or resume, or find up to date) a point store from a source; returns its manifest.
 
@@ -138,7 +152,9 @@ def build_points(
     identity = {**pdict, "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
                 "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
 
-    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: create_points_store(
+    if inputs is None:  # a folder source is an input: never written into, never deleted
+        inputs = [Path(source)] if not source.startswith("builtin:") and Path(source).exists() else []
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: create_points_store(
         out, n_objects=len(items), points_per_object=params.points, objects_per_shard=params.objects_per_shard,
         attrs={"stage": stage}))
     if done_man is not None:

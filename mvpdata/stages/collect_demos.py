@@ -39,6 +39,15 @@ class DemoParams:
     robot_visuals: str = "lowpoly"
     perturb: str | None = None  # a COLOSSEUM factor, or all_mixed (mvpdata.sim.perturb)
 
+    def __post_init__(self):
+        for name in ("episodes", "camera_every", "image_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if self.max_retries < 0:
+            raise ValueError(f"--max-retries must not be negative (got {self.max_retries})")
+        if self.split not in ("train", "test"):
+            raise ValueError(f"--split {self.split!r}: choose train or test")
+
 
 def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
     h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
@@ -99,6 +108,9 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
         raise ValueError(f"episodes must be at least 1, got {params.episodes}")
     if not tasks:
         raise ValueError("no tasks given")
+    dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
+    if dup:
+        raise ValueError(f"--tasks names {', '.join(dup)} more than once")
     factor = perturbations.parse(params.perturb)
     skipped: dict[str, str] = {}
     for t in tasks:

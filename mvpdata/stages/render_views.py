@@ -18,7 +18,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.parallel import StageError, check_input, finish_output, prepare_output, run_units
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
 
@@ -42,6 +42,22 @@ class ViewParams:
     xyz_mode: str = "depth"
     samples_per_shard: int = 16
     keep_pose: bool = False
+
+    def __post_init__(self):
+        from mvpdata.render import view_axes
+
+        for name in ("image_size", "renders", "objects_per_scene", "samples_per_shard"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if not self.views or len(set(self.views)) != len(self.views):
+            raise ValueError(f"--views {','.join(self.views)}: give each view once")
+        view_axes(self.views)  # unknown names: an error now, before any work
+        if not 0 < self.scale_min <= self.scale_max:
+            raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
+        if self.table_points < 0:
+            raise ValueError(f"--table-points must not be negative (got {self.table_points})")
+        if self.xyz_mode not in ("depth", "composite"):
+            raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
 
 
 def yaw_rotate(xyz: np.ndarray, yaw: float, about: np.ndarray) -> np.ndarray:
@@ -204,6 +220,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     if params.xyz_mode not in XYZ_MODES:
         raise StageError(f"--xyz must be one of {XYZ_MODES}")
     points, out = Path(points), Path(out)
+    check_input(points, "point store")
     pts = open_points(points)
     n_obj = len(pts) if limit is None else min(limit, len(pts))
     if n_obj == 0:
@@ -214,7 +231,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     pdict["views"] = list(params.views)
     identity = {**pdict, "points": str(points.resolve()), "scenes": scenes, "limit": limit,
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    done_man = prepare_output(out, identity, overwrite=overwrite, create=lambda: create_views_store(
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[Path(points)], create=lambda: create_views_store(
         out, n_samples=len(samples), views=params.views, image_size=params.image_size,
         members=params.objects_per_scene, samples_per_shard=params.samples_per_shard, xyz_mode=params.xyz_mode,
         attrs={"points": str(points)}))

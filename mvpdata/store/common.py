@@ -50,3 +50,28 @@ def check_schema(group, path: str | Path, schema: str, version: int) -> None:
         raise ValueError(f"{path}: not a {schema} store (schema {got!r})")
     if attrs.get("schema_version", 0) > version:
         raise ValueError(f"{path}: {schema} version {attrs.get('schema_version')} is newer than this mvpdata reads ({version})")
+
+
+class StoreReadError(ValueError):
+    """A store or one of its samples cannot be read: the message names the store, the sample and why."""
+
+
+def open_group_read(path: str | Path, kind: str):
+    """A store's zarr group opened read-only, or a clear error naming the store and what is wrong."""
+    import zarr
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such {kind}")
+    if not path.is_dir():
+        raise StoreReadError(f"{path}: a file, not a {kind} (a folder)")
+    try:
+        return zarr.open_group(str(path), mode="r")
+    except Exception as exc:  # a missing or damaged zarr.json
+        raise StoreReadError(f"{path}: not a readable {kind} (zarr.json missing or damaged: {type(exc).__name__})") from None
+
+
+def read_error(path: Path, what: str, exc: Exception) -> StoreReadError:
+    """The error for a sample that cannot be read (a truncated chunk, a decompression failure)."""
+    return StoreReadError(f"{path}: {what} cannot be read ({type(exc).__name__}: {exc}); the store is damaged: "
+                          "rerun the command that made it")

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.store.common import check_schema, read_strings
+from mvpdata.store.common import check_schema, open_group_read, read_error, read_strings
 
 FRAME_FIELDS = ("joints", "velocities", "gripper_pos", "gripper_quat", "gripper_open", "ignore_collisions")
 CAMERA_FIELDS = ("rgb", "depth", "intrinsics", "extrinsics")
@@ -67,7 +67,7 @@ class DemosDataset(torch.utils.data.Dataset):
         import zarr
 
         self.path = Path(path)
-        root = zarr.open_group(str(self.path), mode="r")
+        root = open_group_read(self.path, "demos store")
         check_schema(root, self.path, contract.DEMOS_SCHEMA, contract.DEMOS_SCHEMA_VERSION)
         if not root.attrs.get("complete"):
             raise ValueError(f"{self.path}: the collection is not finished (rerun the same command to resume it)")
@@ -107,11 +107,17 @@ class DemosDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> dict:
         import zarr
 
-        from mvpdata.sim.cameras import unproject
+        from mvpdata.geometry import unproject
 
         if self._root is None:
             self._root = zarr.open_group(str(self.path), mode="r")
         c, k, step, e = self._samples[i]
+        try:
+            return self._read(c, k, step, e, unproject)
+        except Exception as exc:
+            raise read_error(self.path, f"sample {i} (episode {e})", exc) from None
+
+    def _read(self, c: int, k: int, step: int, e: int, unproject) -> dict:
         r = self._root
         depth = r["depth"][c]
         intr, extr = r["intrinsics"][c], r["extrinsics"][c]

@@ -21,7 +21,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import block_digest
-from mvpdata.store.common import check_schema, create_array, read_strings, write_strings
+from mvpdata.store.common import check_schema, create_array, open_group_read, read_error, read_strings, write_strings
 
 POINT_ARRAYS = ("xyz", "rgb", "normals")
 _DTYPES = {"xyz": np.float32, "rgb": np.uint8, "normals": np.float32}
@@ -111,9 +111,7 @@ class PointsStore(Sequence):
         import zarr
 
         self.path = Path(path)
-        if not self.path.exists():
-            raise FileNotFoundError(f"{self.path}: no such point store")
-        self._root = zarr.open_group(str(self.path), mode="r")
+        self._root = open_group_read(self.path, "point store")
         check_schema(self._root, self.path, contract.POINTS_SCHEMA, contract.POINTS_SCHEMA_VERSION)
         if not self._root.attrs.get("complete"):
             raise ValueError(f"{self.path}: the build is not finished (run the same command again to resume it)")
@@ -142,7 +140,10 @@ class PointsStore(Sequence):
             return [self[j] for j in range(*i.indices(len(self)))]
         a, b = self._rows(i)
         uid = self._uids[self._index[i]]
-        return uid, self._arrays["xyz"][a:b], self._arrays["rgb"][a:b]
+        try:
+            return uid, self._arrays["xyz"][a:b], self._arrays["rgb"][a:b]
+        except Exception as exc:
+            raise read_error(self.path, f"object {i} ({uid})", exc) from None
 
     def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """self[i] for each i, reading each run of neighbouring objects in one slice per array
@@ -157,7 +158,10 @@ class PointsStore(Sequence):
                 return
             spans = [self._rows(i) for i in run]
             lo, hi = spans[0][0], spans[-1][1]
-            xyz, rgb = self._arrays["xyz"][lo:hi], self._arrays["rgb"][lo:hi]
+            try:
+                xyz, rgb = self._arrays["xyz"][lo:hi], self._arrays["rgb"][lo:hi]
+            except Exception as exc:
+                raise read_error(self.path, f"objects {run[0]}..{run[-1]}", exc) from None
             for i, (a, b) in zip(run, spans):
                 got[i] = (self._uids[self._index[i]], xyz[a - lo:b - lo], rgb[a - lo:b - lo])
             run.clear()

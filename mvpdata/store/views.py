@@ -22,7 +22,7 @@ import torch
 
 from mvpdata import contract
 from mvpdata.manifest import block_digest
-from mvpdata.store.common import check_schema, create_array, read_strings, write_strings
+from mvpdata.store.common import check_schema, create_array, open_group_read, read_error, read_strings, write_strings
 
 DEPTH_SCALE = 32767.0
 XYZ_MODES = ("depth", "composite")
@@ -166,9 +166,7 @@ class ViewsDataset(torch.utils.data.Dataset):
 
         self.decode = decode
         self.path = Path(path)
-        if not self.path.exists():
-            raise FileNotFoundError(f"{self.path}: no such views store")
-        root = zarr.open_group(str(self.path), mode="r")
+        root = open_group_read(self.path, "views store")
         check_schema(root, self.path, contract.VIEWS_SCHEMA, contract.VIEWS_SCHEMA_VERSION)
         if not root.attrs.get("complete"):
             raise ValueError(f"{self.path}: the render is not finished (run the same command again to resume it)")
@@ -204,6 +202,14 @@ class ViewsDataset(torch.utils.data.Dataset):
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} samples")
         j = int(self._index[i])
+        try:
+            return self._read(j)
+        except (IndexError, KeyError):
+            raise
+        except Exception as exc:
+            raise read_error(self.path, f"sample {i} ({self._uids[j]})", exc) from None
+
+    def _read(self, j: int) -> dict:
         root = self._arrays()
         meta = {"uid": self._uids[j], "index": j, "render": int(self._render[j])}
         if not self.decode:

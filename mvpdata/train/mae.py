@@ -21,8 +21,9 @@ from mvpdata import contract
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
-from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
+from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.train.loop import (TrainConfig, check_device, fit, read_model_file, save_checkpoint, seed_for,
+                                with_epochs)
 
 ENCODER_NAME = "encoder.pt"
 RECON_NAME = "recon.png"
@@ -73,6 +74,8 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
     from mvpdata.store.views import collate_stored, decode_batch, open_views
 
     views, out = Path(views), Path(out)
+    check_device(device)
+    check_input(views, "views store")
     ds = open_views(views, decode=False)
     if len(ds) == 0:
         raise StageError(f"{views}: no successful samples to train on")
@@ -90,7 +93,7 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
                 "val_fraction": params.val_fraction, "views": str(views.resolve()),
                 "views_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    done = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=[views], create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
 

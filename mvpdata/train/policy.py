@@ -31,8 +31,9 @@ from mvpdata import actions, contract
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.language import text_encoder
 from mvpdata.models.rvt import RVTConfig, RVTMVT, arch_config, split_feat
-from mvpdata.parallel import StageError, finish_output, prepare_output
-from mvpdata.train.loop import TrainConfig, fit, read_model_file, save_checkpoint, seed_for, with_epochs
+from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.train.loop import (TrainConfig, check_device, fit, read_model_file, save_checkpoint, seed_for,
+                                with_epochs)
 
 POLICY_NAME = "policy.pt"
 HEATMAPS_NAME = "heatmaps.png"
@@ -70,9 +71,7 @@ def rvt_train_config(**overrides) -> TrainConfig:
 
 
 def _far() -> float:
-    from mvpdata.sim.cameras import FAR
-
-    return FAR
+    return contract.CAMERA_FAR
 
 
 def _collate(items: list[dict]) -> dict:
@@ -202,8 +201,10 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     if encoder is not None and init_rvt is not None:
         raise StageError("give --encoder or --init-rvt, not both")
     demos, out = Path(demos), Path(out)
+    check_device(device)
     train = rvt_train_config() if train is None else train
     params.embed()  # an unknown name or a missing CLIP file fails before any work
+    check_input(demos, "demos store")
     text_files = {}
     if params.text == "clip":
         vocab = params.clip_vocab or str(Path(params.clip_weights).with_name("bpe_simple_vocab_16e6.txt.gz"))
@@ -242,7 +243,8 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": str(demos.resolve()),
                 "demos_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    done = prepare_output(out, identity, overwrite=overwrite, create=lambda: out.mkdir(parents=True))
+    inputs = [demos] + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
     model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed)
