@@ -343,7 +343,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); implies --text clip.")
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False),
               help="CLIP's BPE vocabulary (bpe_simple_vocab_16e6.txt.gz) [beside --clip-weights].")
-@click.option("--steps", default=1000, show_default=True, type=click.IntRange(min=1))
+@click.option("--steps", default=None, type=click.IntRange(min=1),
+              help="Optimiser steps [RVT's schedule: 15 epochs of 160,000 samples, i.e. 2,400,000 / --batch-size].")
 @click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the samples instead of --steps.")
 @click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default="lamb", show_default=True)
@@ -377,6 +378,9 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
         text = "clip" if clip_weights else text
         params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab)
+        from mvpdata.train.policy import rvt_steps
+
+        steps = steps if steps is not None else rvt_steps(batch_size)
         cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
                           weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,

@@ -46,6 +46,15 @@ RVT_RECIPE = dict(optimizer="lamb", lr=1e-4, min_lr=1e-6, lr_scale="per_sample",
                   weight_decay=1e-6, beta1=0.9, beta2=0.999, grad_clip=0.0, batch_size=3)
 #: RVT's rvt.img_aug: the largest image noise.
 IMG_AUG = 0.1
+#: RVT's schedule (rvt/configs/rvt.yaml epochs, rvt/config.py train_iter): 15 "epochs" of 160,000
+#: samples each, whatever the data set's size.
+RVT_EPOCHS, RVT_TRAIN_ITER = 15, 16 * 10000
+
+
+def rvt_steps(batch_size: int, processes: int = 1) -> int:
+    """RVT's number of optimiser steps at this batch size per process (rvt/train.py
+    TRAINING_ITERATIONS x EPOCHS): 100,000 at RVT-1's 3 x 8 GPUs, 800,000 at batch 3 alone."""
+    return RVT_EPOCHS * (RVT_TRAIN_ITER // (batch_size * processes))
 
 
 @dataclass(frozen=True)
