@@ -466,12 +466,18 @@ def _render_torch(cube, col, valid, axes, s, radius, k) -> torch.Tensor:
     return out, mean, has.view(b, v, s, s)
 
 
-def augment_views(views: torch.Tensor, *, noise: float = 0.1, generator: torch.Generator | None = None) -> torch.Tensor:
-    """RVT's image augmentation: uniform noise of up to +-noise on channels 0-6, clamped to [-1, 1]."""
+def augment_views(views: torch.Tensor, img_aug: float = 0.1, *, generator: torch.Generator | None = None) -> torch.Tensor:
+    """RVT's training-time image noise (rvt/mvt/mvt.py `render`) on a batch (B, V, 10, H, W):
+    stdv = img_aug x U(0, 1) drawn once for the batch, noise uniform in [-stdv, stdv] on channels
+    0-6 of every view, those channels then clamped to [-1, 1]; the pixel-location channels untouched.
+    Random numbers are drawn on the CPU from generator (the same on any device)."""
+    if img_aug == 0:
+        return views
+    stdv = img_aug * torch.rand(1, generator=generator)
+    feat = views[:, :, : contract.CH_DEPTH + 1]
+    noise = stdv * (2 * torch.rand(feat.shape, generator=generator) - 1)
     out = views.clone()
-    sl = out[..., : contract.CH_DEPTH + 1, :, :]
-    u = torch.rand(sl.shape, generator=generator, device=views.device) * 2 - 1
-    out[..., : contract.CH_DEPTH + 1, :, :] = (sl + noise * u).clamp(-1, 1)
+    out[:, :, : contract.CH_DEPTH + 1] = torch.clamp(feat + noise.to(views.device), -1, 1)
     return out
 
 

@@ -16,7 +16,8 @@ from mvpdata.cli import main
 from mvpdata.models.rvt import ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, split_feat
 from mvpdata.rvt_io import export_rvt, infer_config, read_rvt_checkpoint, write_rvt_checkpoint
 from mvpdata.train.loop import Lamb, TrainConfig, lr_at, read_model_file
-from mvpdata.train.policy import add_image_noise, policy_loss, targets
+from mvpdata.render import augment_views
+from mvpdata.train.policy import policy_loss, targets
 
 TABLE = Path(__file__).parent / "data" / "rvt1_state_dict.txt"
 SMALL = arch_config("small", img_size=44)
@@ -193,10 +194,10 @@ def test_the_loss_is_rvts_sum_with_every_rotation_axis_at_full_weight():
 
 def test_image_noise_touches_channels_0_to_6_only_and_is_bounded():
     img = torch.rand(2, 5, 10, 8, 8) * 2 - 1
-    noisy = add_image_noise(img, 0.1, torch.Generator().manual_seed(0))
+    noisy = augment_views(img, 0.1, generator=torch.Generator().manual_seed(0))
     assert torch.equal(noisy[:, :, 7:], img[:, :, 7:])
     assert (noisy[:, :, :7] - img[:, :, :7]).abs().max() <= 0.1 + 1e-6 and noisy.abs().max() <= 1
-    assert not torch.equal(noisy, img) and torch.equal(add_image_noise(img, 0.0, torch.Generator()), img)
+    assert not torch.equal(noisy, img) and torch.equal(augment_views(img, 0.0), img)
 
 
 def test_lamb_takes_rvts_step():

@@ -137,19 +137,6 @@ def policy_loss(out: dict, tgt: dict) -> tuple[torch.Tensor, dict]:
     return sum(terms.values()), {k: t.item() for k, t in terms.items()}
 
 
-def add_image_noise(img: torch.Tensor, img_aug: float, generator: torch.Generator) -> torch.Tensor:
-    """RVT's training-time image noise (mvt.py render): stdv = img_aug * U(0, 1) for the batch, noise
-    uniform in [-stdv, stdv] on channels 0-6 of every image, then those channels clamped to [-1, 1]."""
-    if img_aug == 0:
-        return img
-    stdv = img_aug * torch.rand(1, generator=generator)
-    feat = img[:, :, :contract.CH_DEPTH + 1]
-    noise = stdv * (2 * torch.rand(feat.shape, generator=generator) - 1)
-    out = img.clone()
-    out[:, :, :contract.CH_DEPTH + 1] = torch.clamp(feat + noise.to(img.device), -1, 1)
-    return out
-
-
 def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, device, *, training: bool = True) -> tuple:
     """Augment (drawn from (seed, step, i)), render, add image noise, embed the instructions:
     (img (B, V, 10, S, S), proprio (B, 4), lang_emb (B, 77, 512), actions (B, 9))."""
@@ -161,7 +148,9 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
         acts.append(a)
     img = render_batch(xyz, batch["rgb"], params.image_size, device)
     if training:
-        img = add_image_noise(img, params.img_aug, torch.Generator().manual_seed(seed_for("img-aug", seed, step)))
+        from mvpdata.render import augment_views
+
+        img = augment_views(img, params.img_aug, generator=torch.Generator().manual_seed(seed_for("img-aug", seed, step)))
     lang = params.embed()(batch["instruction"]).to(device)
     return img, batch["proprio"].to(device), lang, torch.from_numpy(np.stack(acts))
 
