@@ -347,6 +347,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="Optimiser steps [RVT's schedule: 15 epochs of 160,000 samples, i.e. 2,400,000 / --batch-size].")
 @click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the samples instead of --steps.")
 @click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--snapshots", default=None,
+              help="Comma-separated steps at which a policy file is also kept (policy-<step>.pt), for learning curves.")
 @click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default="lamb", show_default=True)
 @click.option("--lr", default=1e-4, show_default=True, help="Learning rate (per sample: times the batch size, as RVT).")
 @click.option("--min-lr", default=1e-6, show_default=True, help="Where the cosine heads (per sample too).")
@@ -366,7 +368,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--quiet", is_flag=True)
 def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
-                     batch_size, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
+                     batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
                      precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
     """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
     or from an RVT checkpoint), rendering its views on the fly. Resumes from the run folder's last
@@ -385,8 +387,12 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
                           weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,
                           log_every=log_every, eval_every=10 ** 9, precision=precision)
+        try:
+            snaps = tuple(int(x) for x in snapshots.split(",")) if snapshots else ()
+        except ValueError:
+            raise ValueError(f"--snapshots {snapshots!r}: give whole step numbers, e.g. 600,1200") from None
         man = train_policy(demos, out, params=params, encoder=encoder, init_rvt=init_rvt, train=cfg, epochs=epochs,
-                           workers=workers, device=device, overwrite=overwrite, progress=not quiet)
+                           workers=workers, device=device, overwrite=overwrite, progress=not quiet, snapshots=snaps)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]

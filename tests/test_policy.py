@@ -77,10 +77,17 @@ def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
 
 def test_a_stopped_policy_run_resumes_to_the_uninterrupted_weights(demos, tmp_path):
     cfg = rvt_train_config(steps=6, batch_size=2, warmup=2, ckpt_every=2, log_every=2, seed=2)
-    train_policy(demos, tmp_path / "a", params=SMALL, train=cfg, workers=0, progress=False)
-    assert train_policy(demos, tmp_path / "b", params=SMALL, train=cfg, workers=2, progress=False, stop_after=3) is None
-    train_policy(demos, tmp_path / "b", params=SMALL, train=cfg, workers=2, progress=False)
-    assert read_manifest(tmp_path / "a")["outputs"] == read_manifest(tmp_path / "b")["outputs"]
+    kw = dict(params=SMALL, train=cfg, progress=False, snapshots=(2, 3))
+    train_policy(demos, tmp_path / "a", workers=0, **kw)
+    assert train_policy(demos, tmp_path / "b", workers=2, stop_after=3, **kw) is None
+    train_policy(demos, tmp_path / "b", workers=2, **kw)
+    outs = read_manifest(tmp_path / "a")["outputs"]
+    assert outs == read_manifest(tmp_path / "b")["outputs"]  # snapshots included: policy-2.pt, policy-3.pt
+    assert set(outs) == {"policy.pt", "policy-2.pt", "policy-3.pt"}
+    snap, info = load_policy(tmp_path / "a" / "policy-3.pt")
+    assert info["steps"] == 3
+    with pytest.raises(Exception, match="snapshots"):
+        train_policy(demos, tmp_path / "c", params=SMALL, train=cfg, progress=False, snapshots=(6,))
 
 
 def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, tmp_path):

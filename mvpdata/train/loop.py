@@ -308,9 +308,11 @@ class FitResult:
 def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Callable[[torch.nn.Module, dict, int], torch.Tensor],
         cfg: TrainConfig, out: Path, *, evaluate: Callable[[torch.nn.Module], float] | None = None, workers: int = 0,
         device: str | torch.device = "cpu", collate=None, progress: bool = True, title: str = "",
-        stop_after: int | None = None) -> FitResult:
+        stop_after: int | None = None, on_step: Callable[[torch.nn.Module, int], None] | None = None) -> FitResult:
     """Train model on dataset[train_indices] for cfg.steps steps, resuming from out/ckpt.pt if present.
 
+    on_step(model, step), if given, is called after every optimiser step, before that step's
+    checkpoint (so what it writes at a checkpointed step is never redone differently).
     loss_fn(model, batch, step) -> scalar loss for one collated batch (moved to the device by
     loss_fn itself); evaluate(model) -> validation loss, called every cfg.eval_every steps and at
     the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
@@ -391,6 +393,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                 log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
                 log.flush()
                 t_mark = time.perf_counter()
+            if on_step is not None:
+                on_step(model, step)
             if step % cfg.ckpt_every == 0 or step == cfg.steps:
                 checkpoint(step)
                 t_mark = time.perf_counter()

@@ -186,12 +186,14 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
                  encoder: str | Path | None = None, init_rvt: str | Path | None = None,
                  train: TrainConfig | None = None, epochs: float | None = None, workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
-                 stop_after: int | None = None) -> dict | None:
+                 stop_after: int | None = None, snapshots: tuple[int, ...] = ()) -> dict | None:
     """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early.
 
     The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
     (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
-    checkpoint, e.g. one of RVT's released models). train: RVT's recipe when None."""
+    checkpoint, e.g. one of RVT's released models). train: RVT's recipe when None. snapshots: steps
+    at which a policy file is also kept (`policy-<step>.pt`, loadable by eval like policy.pt), for
+    learning curves."""
     from mvpdata.rvt_io import read_rvt_checkpoint
     from mvpdata.store.demos import open_demos
     from mvpdata.train.mae import ENCODER_NAME, load_encoder
@@ -236,10 +238,14 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     if width != cfg.lang_dim:
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
     src_man = read_manifest(demos)
+    bad = [s for s in snapshots if not 0 < s < train.steps]
+    if bad:
+        raise StageError(f"--snapshots {bad}: must lie between 0 and the {train.steps} steps (the last is policy.pt)")
     identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": str(demos.resolve()),
+                "snapshots": sorted(snapshots),
                 "demos_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     inputs = [demos] + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
     done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
@@ -254,16 +260,23 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
         terms.append(parts)
         return loss
 
+    tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
+
+    def info_at(step: int) -> dict:
+        return {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "start": start,
+                "text": params.text, "text_files": text_files, "camera_size": int(ds.attrs.get("image_size", 128)),
+                "steps": step, "seed": train.seed}
+
+    def on_step(m, step: int) -> None:
+        if step in snapshots:
+            save_policy(out / snapshot_name(step), m, info_at(step))
+
     begun = "from scratch" if start is None else (f"encoder {Path(encoder).name}" if encoder else f"RVT {Path(init_rvt).name}")
     res = fit(model, ds, np.arange(len(ds)), loss_fn, train, out, workers=workers, device=device, collate=_collate,
-              progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}")
+              progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}", on_step=on_step)
     if res.step < train.steps:
         return None
-    tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
-    info = {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "start": start,
-            "text": params.text, "text_files": text_files, "camera_size": int(ds.attrs.get("image_size", 128)),  # eval renders its cameras so
-            "steps": res.step, "seed": train.seed}
-    save_policy(out / POLICY_NAME, model, info)
+    save_policy(out / POLICY_NAME, model, info_at(res.step))
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
     man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=train.seed,
                        source={"kind": "demos", "path": str(demos.resolve())})
@@ -275,7 +288,14 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
                       "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
                       "resumed_from": res.resumed_from}
     man["outputs"] = {POLICY_NAME: file_record(out / POLICY_NAME)}
+    for s in sorted(snapshots):
+        man["outputs"][snapshot_name(s)] = file_record(out / snapshot_name(s))
     return finish_output(out, man)
+
+
+def snapshot_name(step: int) -> str:
+    """The policy file kept at a snapshot step (train policy --snapshots)."""
+    return f"policy-{step}.pt"
 
 
 def save_heatmaps(model: RVTMVT, ds, path: Path, params: PolicyParams, device="cpu") -> Path:
