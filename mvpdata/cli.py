@@ -263,8 +263,8 @@ def train() -> None:
 
 
 @train.command("mae")
-@click.option("--views", "views_path", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A views store from render-views.")
+@click.option("--views", "views_path", required=True,
+              help="A views store from render-views; several as one: a glob ('data/views-*.zarr') or a comma list.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (checkpoints, logs, encoder.pt).")
 @click.option("--arch", "model_size", type=click.Choice(["small", "rvt", "3dmvp"]), default="small", show_default=True,
               help="Network whose encoder is pretrained: small (RVT's at a CPU size), rvt (RVT-1), 3dmvp (the "
@@ -313,6 +313,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
                           log_every=log_every, precision=precision)
+        views_path = views_path.split(",") if "," in views_path else views_path
         man = train_mae(views_path, out, params=MaeParams(arch=model_size, mae=mae, val_fraction=val_fraction),
                         train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
                         progress=not quiet)
@@ -324,8 +325,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 
 
 @train.command("policy")
-@click.option("--demos", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A demos store from collect-demos.")
+@click.option("--demos", required=True,
+              help="A demos store from collect-demos; several as one: a glob ('data/demos-*.zarr') or a comma list.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (policy.pt, checkpoints, logs).")
 @click.option("--encoder", default=None, type=click.Path(exists=True, path_type=Path),
               help="Start the encoder from train mae's encoder.pt (or its run folder): 3D-MVP. Else from scratch.")
@@ -391,6 +392,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
             snaps = tuple(int(x) for x in snapshots.split(",")) if snapshots else ()
         except ValueError:
             raise ValueError(f"--snapshots {snapshots!r}: give whole step numbers, e.g. 600,1200") from None
+        demos = demos.split(",") if "," in demos else demos
         man = train_policy(demos, out, params=params, encoder=encoder, init_rvt=init_rvt, train=cfg, epochs=epochs,
                            workers=workers, device=device, overwrite=overwrite, progress=not quiet, snapshots=snaps)
     except (ValueError, RuntimeError, OSError) as exc:

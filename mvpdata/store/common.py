@@ -75,3 +75,68 @@ def read_error(path: Path, what: str, exc: Exception) -> StoreReadError:
     """The error for a sample that cannot be read (a truncated chunk, a decompression failure)."""
     return StoreReadError(f"{path}: {what} cannot be read ({type(exc).__name__}: {exc}); the store is damaged: "
                           "rerun the command that made it")
+
+
+def expand_stores(spec, kind: str = "store") -> list[Path]:
+    """Store paths from a path, a glob pattern ('data/views-*.zarr') or a list of either, in the
+    order given (a pattern's matches sorted). Many stores made in shards read as one data set."""
+    import glob
+
+    items = list(spec) if isinstance(spec, (list, tuple)) else [spec]
+    out: list[Path] = []
+    for it in items:
+        s = str(it)
+        if any(c in s for c in "*?["):
+            found = sorted(Path(p) for p in glob.glob(s))
+            if not found:
+                raise FileNotFoundError(f"{s}: no {kind} matches this pattern")
+            out += found
+        else:
+            out.append(Path(s))
+    seen = set()
+    for p in out:
+        key = str(p.resolve())
+        if key in seen:
+            raise ValueError(f"{p}: given twice")
+        seen.add(key)
+    if not out:
+        raise ValueError(f"no {kind} given")
+    return out
+
+
+class ConcatStores:
+    """Several datasets of one kind read as one: items in the order of the stores, then of each
+    store's items; `attrs` are the first store's, and `same` names attributes that must agree."""
+
+    def __init__(self, parts: list, paths: list[Path], same: tuple[str, ...]):
+        import bisect
+
+        self.parts, self.paths = parts, paths
+        first = parts[0].attrs
+        for p, path in zip(parts[1:], paths[1:]):
+            for key in same:
+                if p.attrs.get(key) != first.get(key):
+                    raise ValueError(f"{path}: {key} {p.attrs.get(key)!r} differs from {paths[0]}'s "
+                                     f"{first.get(key)!r}; stores read as one must agree")
+        self.attrs = dict(first)
+        self._ends = []
+        n = 0
+        for p in parts:
+            n += len(p)
+            self._ends.append(n)
+        self._bisect = bisect.bisect_right
+
+    def __len__(self) -> int:
+        return self._ends[-1] if self._ends else 0
+
+    def _locate(self, i: int) -> tuple[int, int]:
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} items")
+        k = self._bisect(self._ends, i)
+        return k, i - (self._ends[k - 1] if k else 0)
+
+    def __getitem__(self, i: int):
+        k, j = self._locate(int(i))
+        return self.parts[k][j]

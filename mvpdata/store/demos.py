@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.store.common import check_schema, open_group_read, read_error, read_strings
+from mvpdata.store.common import ConcatStores, check_schema, expand_stores, open_group_read, read_error, read_strings
 
 FRAME_FIELDS = ("joints", "velocities", "gripper_pos", "gripper_quat", "gripper_open", "ignore_collisions")
 CAMERA_FIELDS = ("rgb", "depth", "intrinsics", "extrinsics")
@@ -131,6 +131,31 @@ class DemosDataset(torch.utils.data.Dataset):
                 "episode": e}
 
 
-def open_demos(path: str | Path) -> DemosDataset:
-    """Open a demos store written by collect-demos as a torch Dataset of training samples."""
-    return DemosDataset(path)
+class ManyDemos(ConcatStores, torch.utils.data.Dataset):
+    """Several demos stores (e.g. collected in shards) as one DemosDataset: episodes concatenated
+    in store order (an item's "episode" counts across the stores)."""
+
+    def __init__(self, paths: list[Path]):
+        parts = [DemosDataset(p) for p in paths]
+        super().__init__(parts, paths, same=("image_size",))
+        self.episodes = [e for p in parts for e in p.episodes]
+        self._ep_offset = []
+        n = 0
+        for p in parts:
+            self._ep_offset.append(n)
+            n += len(p.episodes)
+
+    def __getitem__(self, i: int) -> dict:
+        k, j = self._locate(int(i))
+        item = self.parts[k][j]
+        item["episode"] += self._ep_offset[k]
+        return item
+
+
+def open_demos(path):
+    """Open a demos store written by collect-demos as a torch Dataset of training samples; a list
+    of stores or a glob pattern opens them as one (ManyDemos), in order."""
+    paths = expand_stores(path, "demos store")
+    if len(paths) == 1:
+        return DemosDataset(paths[0])
+    return ManyDemos(paths)

@@ -22,7 +22,8 @@ import torch
 
 from mvpdata import contract
 from mvpdata.manifest import block_digest
-from mvpdata.store.common import check_schema, create_array, open_group_read, read_error, read_strings, write_strings
+from mvpdata.store.common import (ConcatStores, check_schema, create_array, expand_stores, open_group_read, read_error,
+                                  read_strings, write_strings)
 
 DEPTH_SCALE = 32767.0
 XYZ_MODES = ("depth", "composite")
@@ -226,9 +227,26 @@ class ViewsDataset(torch.utils.data.Dataset):
         return {"views": views} | meta
 
 
-def open_views(path: str | Path, *, decode: bool = True) -> ViewsDataset:
-    """Open a views store written by render-views as a torch Dataset (see ViewsDataset)."""
-    return ViewsDataset(path, decode=decode)
+class ManyViews(ConcatStores, torch.utils.data.Dataset):
+    """Several views stores (e.g. rendered in shards) as one ViewsDataset."""
+
+    def __init__(self, paths: list[Path], *, decode: bool = True):
+        parts = [ViewsDataset(p, decode=decode) for p in paths]
+        super().__init__(parts, paths, same=("image_size", "views", "xyz_mode"))
+        self.views, self.xyz_mode, self.decode = parts[0].views, parts[0].xyz_mode, decode
+
+    @property
+    def uids(self) -> list[str]:
+        return [u for p in self.parts for u in p.uids]
+
+
+def open_views(path, *, decode: bool = True):
+    """Open a views store written by render-views as a torch Dataset (see ViewsDataset); a list of
+    stores or a glob pattern opens them as one (ManyViews), in order."""
+    paths = expand_stores(path, "views store")
+    if len(paths) == 1:
+        return ViewsDataset(paths[0], decode=decode)
+    return ManyViews(paths, decode=decode)
 
 
 def collate_stored(items: list[dict]) -> dict:

@@ -67,16 +67,22 @@ class MaeParams:
     val_fraction: float = 0.02
 
 
-def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),
+def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),
               epochs: float | None = None, workers: int = 2, device: str = "cpu", overwrite: bool = False, progress: bool = True,
               stop_after: int | None = None) -> dict | None:
-    """Pretrain (or resume, or find finished) a run; returns its manifest, None if stopped early."""
+    """Pretrain (or resume, or find finished) a run; returns its manifest, None if stopped early.
+
+    views: a views store, a glob pattern or a list of stores (shards read as one data set; the
+    validation split is by uid, so it does not depend on how the objects were sharded)."""
+    from mvpdata.store.common import expand_stores
     from mvpdata.store.views import collate_stored, decode_batch, open_views
 
-    views, out = Path(views), Path(out)
+    paths, out = expand_stores(views, "views store"), Path(out)
+    views = paths[0]
     check_device(device)
-    check_input(views, "views store")
-    ds = open_views(views, decode=False)
+    for p in paths:
+        check_input(p, "views store")
+    ds = open_views(paths, decode=False)
     if len(ds) == 0:
         raise StageError(f"{views}: no successful samples to train on")
     size = int(ds.attrs["image_size"])
@@ -89,11 +95,13 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
     if len(train_idx) == 0:
         raise StageError(f"{views}: every sample is held out; lower --val-fraction")
     train = with_epochs(train, epochs, len(train_idx))
-    src_man = read_manifest(views)
+    src_mans = [read_manifest(p) for p in paths]
+    outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
-                "val_fraction": params.val_fraction, "views": str(views.resolve()),
-                "views_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=[views], create=lambda: out.mkdir(parents=True))
+                "val_fraction": params.val_fraction,
+                "views": str(views.resolve()) if len(paths) == 1 else [str(p.resolve()) for p in paths],
+                "views_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=paths, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
 
@@ -119,19 +127,20 @@ def train_mae(views: str | Path, out: str | Path, *, params: MaeParams = MaePara
 
     res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
               device=device, collate=collate_stored, progress=progress, stop_after=stop_after,
-              title=f"train mae: {params.arch}, masking {params.mae.masking}, {views.name}")
+              title=f"train mae: {params.arch}, masking {params.mae.masking}, {views.name}"
+                    + (f" + {len(paths) - 1} more" if len(paths) > 1 else ""))
     if res.step < train.steps:
         return None
-    info = {"views": str(views.resolve()), "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
+    info = {"views": identity["views"], "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
             "steps": res.step, "seed": train.seed}
     save_encoder(out / ENCODER_NAME, model.encoder, info)
     sample = int(val_idx[0]) if len(val_idx) else int(train_idx[0])
     save_reconstruction(model, ds, sample, out / RECON_NAME, device=device, seed=train.seed)
 
     man = new_manifest("train-mae", {"arch": params.arch, **identity, "workers": workers, "device": str(device)},
-                       seed=train.seed, source={"kind": "views", "path": str(views.resolve())})
+                       seed=train.seed, source={"kind": "views", "path": identity["views"]})
     man["identity"] = identity
-    man["inputs"] = [{"path": str(views / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
+    man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
     man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size, "train_samples": len(train_idx),
                       "val_samples": len(val_idx), "val_objects": len(set(uids[i] for i in val_idx)),
                       "parameters": sum(p.numel() for p in model.parameters()),

@@ -182,7 +182,7 @@ def load_policy(path: str | Path, map_location="cpu") -> tuple[RVTMVT, dict]:
     return model.eval(), ck["info"]
 
 
-def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = PolicyParams(),
+def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(),
                  encoder: str | Path | None = None, init_rvt: str | Path | None = None,
                  train: TrainConfig | None = None, epochs: float | None = None, workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
@@ -200,18 +200,22 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
 
     if encoder is not None and init_rvt is not None:
         raise StageError("give --encoder or --init-rvt, not both")
-    demos, out = Path(demos), Path(out)
+    from mvpdata.store.common import expand_stores
+
+    paths, out = expand_stores(demos, "demos store"), Path(out)
+    demos = paths[0]
     check_device(device)
     train = rvt_train_config() if train is None else train
     params.embed()  # an unknown name or a missing CLIP file fails before any work
-    check_input(demos, "demos store")
+    for p in paths:
+        check_input(p, "demos store")
     text_files = {}
     if params.text == "clip":
         vocab = params.clip_vocab or str(Path(params.clip_weights).with_name("bpe_simple_vocab_16e6.txt.gz"))
         text_files = {"clip_weights": {"path": str(Path(params.clip_weights).resolve()),
                                        "sha256": file_record(Path(params.clip_weights))["sha256"]},
                       "clip_vocab": {"path": str(Path(vocab).resolve()), "sha256": file_record(Path(vocab))["sha256"]}}
-    ds = open_demos(demos)
+    ds = open_demos(paths)
     if len(ds) == 0:
         raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
     train = with_epochs(train, epochs, len(ds))
@@ -237,17 +241,19 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     width = params.embed()(["a"]).shape[-1]
     if width != cfg.lang_dim:
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
-    src_man = read_manifest(demos)
+    src_mans = [read_manifest(p) for p in paths]
+    outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
+    demos_id = str(demos.resolve()) if len(paths) == 1 else [str(p.resolve()) for p in paths]
     bad = [s for s in snapshots if not 0 < s < train.steps]
     if bad:
         raise StageError(f"--snapshots {bad}: must lie between 0 and the {train.steps} steps (the last is policy.pt)")
     identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
-                "image_size": params.image_size, "train": train.to_dict(), "demos": str(demos.resolve()),
+                "image_size": params.image_size, "train": train.to_dict(), "demos": demos_id,
                 "snapshots": sorted(snapshots),
-                "demos_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
-    inputs = [demos] + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
+                "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
+    inputs = list(paths) + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
     done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
@@ -263,7 +269,7 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
 
     def info_at(step: int) -> dict:
-        return {"demos": str(demos.resolve()), "tasks": tasks, "image_size": params.image_size, "start": start,
+        return {"demos": demos_id, "tasks": tasks, "image_size": params.image_size, "start": start,
                 "text": params.text, "text_files": text_files, "camera_size": int(ds.attrs.get("image_size", 128)),
                 "steps": step, "seed": train.seed}
 
@@ -279,9 +285,9 @@ def train_policy(demos: str | Path, out: str | Path, *, params: PolicyParams = P
     save_policy(out / POLICY_NAME, model, info_at(res.step))
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
     man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=train.seed,
-                       source={"kind": "demos", "path": str(demos.resolve())})
+                       source={"kind": "demos", "path": demos_id})
     man["identity"] = identity
-    man["inputs"] = [{"path": str(demos / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
+    man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
     last = terms[-1] if terms else {}
     man["summary"] = {"steps": res.step, "samples": len(ds), "tasks": tasks, "final_loss": res.last_loss,
                       "final_terms": last, "parameters": sum(p.numel() for p in model.parameters()),
