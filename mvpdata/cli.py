@@ -336,6 +336,10 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
+@click.option("--aug-translation", default=0.125, show_default=True, type=click.FloatRange(min=0),
+              help="SE(3) augmentation: largest shift per axis, as a share of the bounds' extent (RVT: 0.125).")
+@click.option("--aug-yaw", default=45.0, show_default=True, type=click.FloatRange(min=0, max=180),
+              help="SE(3) augmentation: largest yaw in degrees (RVT: 45).")
 @click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
 @click.option("--text", type=click.Choice(["hashed", "clip"]), default="hashed", show_default=True,
               help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), or clip "
@@ -367,7 +371,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, img_aug, text, clip_weights,
+def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
                      batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
                      precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
@@ -379,7 +383,8 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
 
     try:
         text = "clip" if clip_weights else text
-        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, img_aug=img_aug, text=text,
+        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, aug_translation=aug_translation,
+                              aug_yaw=aug_yaw, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab)
         from mvpdata.train.policy import rvt_steps
 

@@ -64,6 +64,8 @@ class PolicyParams:
     arch: str = "rvt"  # mvpdata.models.rvt.ARCHS, when starting from scratch
     image_size: int = contract.IMAGE_SIZE
     augment: bool = True  # RVT's SE(3) augmentation
+    aug_translation: float = 0.125  # RVT's transform_augmentation_xyz: share of the bounds' extent
+    aug_yaw: float = 45.0  # RVT's transform_augmentation_rpy (yaw), degrees
     img_aug: float = IMG_AUG
     text: str = "hashed"  # or "clip" (RVT's): CLIP's text transformer on clip_weights
     clip_weights: str | None = None
@@ -143,7 +145,8 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
     xyz, acts = [], []
     for i, (x, a) in enumerate(zip(batch["xyz"], batch["action"].numpy())):
         if training and params.augment:
-            x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, i)))
+            x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, i)),
+                                          translation=params.aug_translation, yaw_deg=params.aug_yaw)
         xyz.append(x)
         acts.append(a)
     img = render_batch(xyz, batch["rgb"], params.image_size, device)
@@ -249,6 +252,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         raise StageError(f"--snapshots {bad}: must lie between 0 and the {train.steps} steps (the last is policy.pt)")
     identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
+                **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
+                   {"aug_translation": params.aug_translation, "aug_yaw": params.aug_yaw}),
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": demos_id,
                 "snapshots": sorted(snapshots),
