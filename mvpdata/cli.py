@@ -32,9 +32,10 @@ def main() -> None:
 
     Mesh corpora, 3D-FRONT rooms and robot scenes become point clouds (build-objaverse,
     build-3dfront, build-scenes); point clouds become RVT's ten-channel virtual views
-    (render-views); the pybullet suite gives demonstrations (collect-demos); views pretrain the
-    multi-view encoder as a masked autoencoder (train mae); demonstrations finetune it into a
-    policy (train policy), evaluated closed loop in the simulator (eval). `run` runs a pipeline
+    (render-views); the pybullet suite gives demonstrations (collect-demos), RLBench's come in
+    (import-rlbench) and go out to LeRobot (export lerobot); views pretrain the multi-view encoder
+    as a masked autoencoder (train mae); demonstrations finetune it into a policy (train policy),
+    evaluated closed loop in the simulator (eval). `run` runs a pipeline
     file. Every output carries a manifest (manifest show/verify)."""
 
 
@@ -210,6 +211,41 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
     _exit_if_none_ok(out, s, "episode")
 
 
+@main.command("import-rlbench")
+@click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Output demos store (a folder).")
+@click.option("--tasks", default=None, help="Comma-separated task folders to import [all under ROOT].")
+@click.option("--cameras", default=",".join(contract.DEMO_CAMERAS), show_default=True,
+              help="Comma-separated RLBench cameras to keep, in store order (RLBench's: front, left_shoulder, "
+                   "right_shoulder, wrist, overhead).")
+@click.option("--camera-every", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Keep the cameras of every Nth frame (and of every keyframe); RLBench records all.")
+@click.option("--seed", default=0, show_default=True, help="Picks each episode's instruction among its variation's.")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, overwrite, quiet):
+    """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
+    ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
+    into a demos store with collect-demos' schema. docs/rlbench.md."""
+    from mvpdata.stages.import_rlbench import ImportParams, import_rlbench
+
+    try:
+        names = [t.strip() for t in tasks.split(",") if t.strip()] if tasks else None
+        params = ImportParams(cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
+                              camera_every=camera_every, seed=seed)
+        man = import_rlbench(root, out, tasks=names, params=params, workers=workers, overwrite=overwrite,
+                             progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    for item in man["items"]:
+        if item["status"] != "ok":
+            click.echo(f"left out {item['uid']}: {item['reason']}", err=True)
+    click.echo(f"{out}: {s['ok']} episodes imported, {s['failed']} left out, {s['keyframes']} keyframes, "
+               f"{s['camera_frames']} camera frames of {s['image_size']} px")
+
+
 @main.command("render-views")
 @click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
@@ -335,6 +371,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default="rvt", show_default=True,
               help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
+@click.option("--patch-size", default=None, type=click.IntRange(min=1),
+              help="Patch size in pixels when starting from scratch [the arch's: 11, RVT's at 220 px]; must divide --image-size.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--aug-translation", default=0.125, show_default=True, type=click.FloatRange(min=0),
               help="SE(3) augmentation: largest shift per axis, as a share of the bounds' extent (RVT: 0.125).")
@@ -371,7 +409,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment, aug_translation, aug_yaw, img_aug, text, clip_weights,
+def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size, no_augment, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
                      batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
                      precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
@@ -383,7 +421,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, no_augment
 
     try:
         text = "clip" if clip_weights else text
-        params = PolicyParams(arch=arch, image_size=image_size, augment=not no_augment, aug_translation=aug_translation,
+        params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
                               aug_yaw=aug_yaw, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab)
         from mvpdata.train.policy import rvt_steps

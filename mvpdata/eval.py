@@ -169,6 +169,9 @@ def demo_episodes(demos: str | Path, tasks: list[str], most: int) -> list[tuple[
 
     plan, per_task = [], {}
     for meta in open_demos(demos).episodes:
+        if meta.get("origin") == "rlbench":
+            raise ValueError(f"{demos}: imported from RLBench ({meta.get('source')}): its episodes cannot be replayed "
+                             "in mvpdata's pybullet suite")
         t = meta["task"]
         if not meta.get("success", False) or (tasks and t not in tasks) or per_task.get(t, 0) >= most:
             continue

@@ -132,7 +132,7 @@ def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
         arch = st.options.get("arch", "small" if st.command[1:] == ["mae"] else "rvt")
         if arch not in ARCHS or st.options.get("encoder") or st.options.get("init_rvt"):
             continue
-        patch = ARCHS[arch].img_patch_size
+        patch = int(st.options.get("patch_size") or ARCHS[arch].img_patch_size)
         if st.command[1:] == ["policy"]:
             size = int(st.options.get("image_size", 220))
         else:

@@ -13,7 +13,7 @@ import numpy as np
 
 from mvpdata.sim import cameras
 from mvpdata.sim.controller import ActionError, Recorder, execute
-from mvpdata.sim.keyframes import keyframes
+from mvpdata.keyframes import keyframes
 from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, make_scene
 from mvpdata.sim.tasks import Task
 

@@ -56,6 +56,85 @@ def statistics(arrays: dict[str, np.ndarray]) -> dict:
     return out
 
 
+def write_demos(root, staged: list, metas: list[dict], *, cameras: list[str], image_size: int) -> tuple[dict, dict]:
+    """Write episodes into an open, empty demos group (the layout above), in the given order.
+
+    staged: per episode a mapping of arrays: frame_<field> (T, ...) for FRAME_FIELDS, cam_<field>
+    (C, n_cameras, ...) for CAMERA_FIELDS, cam_frame (C,) and keyframe (K,) frame indices within the
+    episode, action (K, 9); metas: per episode its JSON record. Each array is written in whole
+    chunks/shards, its content hash taken from the rows in memory. Returns (the manifest's output
+    records, totals {"frames", "camera_frames", "keyframes"})."""
+    from mvpdata.manifest import array_hash, block_digest, combine_digests, output_record
+    from mvpdata.store.common import create_array, write_strings
+
+    if not staged:
+        raise ValueError("no episodes to write")
+    totals = {"frame": sum(len(z["frame_joints"]) for z in staged), "cam": sum(len(z["cam_frame"]) for z in staged),
+              "kf": sum(len(z["keyframe"]) for z in staged)}
+    specs = {f"{k}": ("frame", z_key, 4096) for k, z_key in ((k, f"frame_{k}") for k in FRAME_FIELDS)}
+    specs.update({k: ("cam", f"cam_{k}", 1) for k in CAMERA_FIELDS})
+    specs.update({"cam_frame": ("cam", "cam_frame", 4096), "keyframe": ("kf", "keyframe", 4096), "action": ("kf", "action", 4096)})
+    arrays = {}
+    for name, (kind, key, chunk) in specs.items():
+        sample = staged[0][key]
+        shape = (totals[kind], *sample.shape[1:])
+        shards = (16, *sample.shape[1:]) if chunk == 1 else None
+        arrays[name] = create_array(root, name, shape=shape, dtype=sample.dtype, chunks=(chunk, *sample.shape[1:]),
+                                    shards=shards, level=3, cname="zstd")
+    # write in episode order, each array in whole chunks/shards: buffer rows until a block is full
+    offsets = {"frame": 0, "cam": 0, "kf": 0}
+    ends = {"frame": [], "cam": [], "kf": []}
+    pending = {name: [] for name in specs}
+    written = {name: 0 for name in specs}
+    digests = {name: [] for name in specs}  # the content hash's blocks, taken while the rows are here
+
+    def block_of(name: str) -> int:
+        return arrays[name].shards[0] if arrays[name].shards else arrays[name].chunks[0]
+
+    def flush(name: str, final: bool = False) -> None:
+        block = block_of(name)
+        rows = np.concatenate(pending[name]) if pending[name] else None
+        if rows is None:
+            return
+        n_out = len(rows) if final else (len(rows) // block) * block
+        if n_out:
+            arrays[name][written[name]:written[name] + n_out] = rows[:n_out]
+            written[name] += n_out
+            digests[name] += [block_digest(rows[i:i + block]) for i in range(0, n_out, block)]
+        pending[name] = [rows[n_out:]] if n_out < len(rows) else []
+
+    for z in staged:
+        n = {"frame": len(z["frame_joints"]), "cam": len(z["cam_frame"]), "kf": len(z["keyframe"])}
+        for name, (kind, key, _) in specs.items():
+            val = z[key]
+            if name in ("cam_frame", "keyframe"):
+                val = val + offsets["frame"]  # global frame indices
+            if n[kind]:
+                pending[name].append(val)
+                flush(name)
+        for kind in offsets:
+            offsets[kind] += n[kind]
+            ends[kind].append(offsets[kind])
+    for name in specs:
+        flush(name, final=True)
+    for name, kind in (("episode_ends", "frame"), ("cam_ends", "cam"), ("keyframe_ends", "kf")):
+        e = np.asarray(ends[kind], np.int64)
+        create_array(root, name, shape=e.shape, dtype=np.int64, chunks=(max(1, len(e)),))[:] = e
+    write_strings(root, "episodes", [json.dumps(m, sort_keys=True) for m in metas])
+    stats = statistics({k: np.concatenate([z[f"frame_{k}"] for z in staged]) for k in ("joints", "gripper_pos", "gripper_quat")}
+                       | {"action": np.concatenate([z["action"] for z in staged])})
+    root.attrs.update({"schema": contract.DEMOS_SCHEMA, "schema_version": contract.DEMOS_SCHEMA_VERSION,
+                       "cameras": list(cameras), "image_size": int(image_size), "stats": stats, "complete": True})
+    outputs = {}
+    for name in specs:
+        outputs[name] = output_record(root[name], combine_digests(digests[name] or [block_digest(arrays[name][:0])]),
+                                      block_of(name))
+    for name in ["episode_ends", "cam_ends", "keyframe_ends", "episodes"]:
+        arr = root[name]
+        outputs[name] = output_record(arr, array_hash(arr, max(1, arr.shape[0])), max(1, arr.shape[0]))
+    return outputs, {"frames": totals["frame"], "camera_frames": totals["cam"], "keyframes": totals["kf"]}
+
+
 class DemosDataset(torch.utils.data.Dataset):
     """Training samples of a demos store: each camera frame paired with the next keyframe's action.
 

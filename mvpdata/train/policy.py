@@ -63,6 +63,7 @@ class PolicyParams:
 
     arch: str = "rvt"  # mvpdata.models.rvt.ARCHS, when starting from scratch
     image_size: int = contract.IMAGE_SIZE
+    patch_size: int | None = None  # the network's patch, when starting from scratch; None: the arch's (RVT: 11)
     augment: bool = True  # RVT's SE(3) augmentation
     aug_translation: float = 0.125  # RVT's transform_augmentation_xyz: share of the bounds' extent
     aug_yaw: float = 45.0  # RVT's transform_augmentation_rpy (yaw), degrees
@@ -229,6 +230,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         cfg = enc.cfg
         if cfg.img_size != params.image_size:
             raise StageError(f"{encoder}: the encoder takes {cfg.img_size} px views, not {params.image_size}")
+        if params.patch_size not in (None, cfg.img_patch_size):
+            raise StageError(f"{encoder}: the encoder's patch is {cfg.img_patch_size} px, not {params.patch_size}")
         enc_state = enc.state_dict()
         start = {"encoder": file_record(Path(encoder) if Path(encoder).is_file() else Path(encoder) / ENCODER_NAME)["sha256"]}
     elif init_rvt is not None:
@@ -238,7 +241,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         start = {"init_rvt": file_record(Path(init_rvt))["sha256"]}
     else:
         try:
-            cfg = arch_config(params.arch, img_size=params.image_size)
+            cfg = arch_config(params.arch, img_size=params.image_size,
+                              **({} if params.patch_size is None else {"img_patch_size": params.patch_size}))
         except ValueError as exc:
             raise StageError(str(exc)) from None
     width = params.embed()(["a"]).shape[-1]

@@ -1,0 +1,116 @@
+"""import-rlbench: RLBench-layout demonstrations on disk (RLBench's generator, PerAct's, RVT's,
+COLOSSEUM's) -> a demos store with collect-demos' schema + manifest.
+
+Episodes are found in both layouts (mvpdata.sources.rlbench), read by workers (pickles through a
+restricted unpickler, PNGs decoded, depth to metres, cameras to mvpdata's convention), keyframes
+found by PerAct's rule (mvpdata.keyframes), and staged as .npz files; the main process writes the
+store in episode order, so the bytes do not depend on the worker count and a kill loses only the
+episodes in flight. An episode that cannot be read is left out of the store with its reason in
+the manifest; the others are imported.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.manifest import new_manifest
+from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.sources.rlbench import RLBENCH_CAMERAS, RLBenchError, find_episodes, read_episode
+from mvpdata.store.demos import write_demos
+
+STAGING = "_staging"
+
+
+@dataclass(frozen=True)
+class ImportParams:
+    """Everything besides the files that decides the store's bytes."""
+
+    cameras: tuple[str, ...] = contract.DEMO_CAMERAS
+    camera_every: int = 1  # RLBench records the cameras at every frame; keep every n-th (and the keyframes)
+    seed: int = 0  # picks each episode's instruction among its variation's descriptions
+
+    def __post_init__(self):
+        if self.camera_every < 1:
+            raise ValueError(f"--camera-every must be at least 1 (got {self.camera_every})")
+        if not self.cameras:
+            raise ValueError("--cameras: name at least one camera")
+        bad = [c for c in self.cameras if c not in RLBENCH_CAMERAS]
+        if bad:
+            raise ValueError(f"--cameras {', '.join(bad)}: RLBench's cameras are {', '.join(RLBENCH_CAMERAS)}")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError("--cameras names a camera more than once")
+
+
+def _import(unit: tuple) -> dict:
+    """Worker: one episode, staged as an .npz (or its reason)."""
+    uid, ref, pdict, staging = unit
+    p = ImportParams(**{**pdict, "cameras": tuple(pdict["cameras"])})
+    try:
+        arrays, meta = read_episode(ref, cameras=p.cameras, camera_every=p.camera_every, seed=p.seed)
+    except RLBenchError as exc:
+        meta = {"task": ref.task, "variation": ref.variation, "index": ref.index, "source": str(ref.path),
+                "success": False, "reason": str(exc)}
+        return {"unit": uid, "meta": meta, "n_items": 1, "n_failed": 1}
+    tmp = Path(staging) / f".{uid:06d}.npz"
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    os.replace(tmp, Path(staging) / f"{uid:06d}.npz")
+    return {"unit": uid, "meta": meta, "n_items": 1, "n_failed": 0}
+
+
+def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None = None,
+                   params: ImportParams = ImportParams(), workers: int = 1, overwrite: bool = False,
+                   progress: bool = True) -> dict:
+    """Import the episodes under root (a folder of RLBench task folders) into a demos store at out
+    (or resume, or find it up to date). Returns the manifest."""
+    import zarr
+
+    root, out = Path(root), Path(out)
+    try:
+        refs = find_episodes(root, tasks)
+    except RLBenchError as exc:
+        raise StageError(str(exc)) from None
+    pdict = {**asdict(params), "cameras": list(params.cameras)}
+    identity = {**pdict, "stage": "import-rlbench", "root": str(root.resolve()), "tasks": sorted(tasks or []),
+                "episodes": [r.uid for r in refs]}
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[root],
+                              create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
+    if done_man is not None:
+        return done_man
+    staging = out / STAGING
+    staging.mkdir(exist_ok=True)
+    units = [(u, ref, pdict, str(staging)) for u, ref in enumerate(refs)]
+    done = run_units(_import, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc="import-rlbench",
+                     progress=progress)
+    metas = [done[u]["meta"] for u, *_ in units]
+    # one image size per store: the first good episode's; others are left out with their reason
+    size = next((m["image_size"] for m in metas if m.get("success")), None)
+    for m in metas:
+        if m.get("success") and m["image_size"] != size:
+            m.update(success=False, reason=f"{m['source']}: {m['image_size']} px images; this store's are {size} px "
+                                           "(import episodes of one size into one store)")
+    good = [u for u, *_ in units if metas[u].get("success")]
+    if not good:
+        raise StageError(f"{root}: none of the {len(refs)} episodes could be imported: "
+                         + "; ".join(m["reason"] for m in metas[:3]) + (" ..." if len(metas) > 3 else ""))
+    staged = [np.load(staging / f"{u:06d}.npz") for u in good]
+    root_group = zarr.open_group(str(out), mode="r+")
+    outputs, totals = write_demos(root_group, staged, [metas[u] for u in good], cameras=list(params.cameras),
+                                  image_size=size)
+    root_group.attrs.update({"origin": "rlbench", "source_root": str(root.resolve())})
+    man = new_manifest("import-rlbench", pdict, seed=params.seed, source={"kind": "rlbench", "root": str(root.resolve())})
+    man["identity"] = identity
+    man["outputs"] = outputs
+    man["params"]["workers"] = workers
+    man["items"] = [dict(m, uid=refs[i].uid, status="ok" if m.get("success") else "failed") for i, m in enumerate(metas)]
+    man["summary"] = {"episodes": len(metas), "ok": len(good), "failed": len(metas) - len(good), **totals,
+                      "tasks": sorted({metas[u]["task"] for u in good}), "image_size": size}
+    shutil.rmtree(staging, ignore_errors=True)
+    return finish_output(out, man)
+

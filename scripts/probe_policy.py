@@ -1,0 +1,82 @@
+"""How far off is a policy, keyframe by keyframe, on demonstrations it did not train on?
+
+    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16]
+
+POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos store, best one of
+the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
+(camera frame -> next keyframe) the policy predicts the action as eval decodes it, without
+augmentation; printed per task: the translation error in cm (mean, median, share under 1 and 3
+cm), the held-out translation cross-entropy (RVT's loss term), rotation (all three bins within
+one bin of the target's), gripper and collision accuracy. Offline, seconds per hundred samples:
+a learning signal for comparing runs before the minutes a closed-loop eval takes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mvpdata import actions  # noqa: E402
+from mvpdata.eval import decode_action  # noqa: E402
+from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
+
+
+def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
+    from mvpdata.store.demos import open_demos
+
+    model, info = load_policy(policy)
+    params = PolicyParams(image_size=info["image_size"], text=info.get("text", "hashed"),
+                          clip_weights=(info.get("text_files") or {}).get("clip_weights", {}).get("path"),
+                          clip_vocab=(info.get("text_files") or {}).get("clip_vocab", {}).get("path"))
+    ds = open_demos(demos)
+    rows: dict[str, list] = {}
+    with torch.no_grad():
+        for start in range(0, len(ds), batch):
+            idx = list(range(start, min(start + batch, len(ds))))
+            items = [ds[i] for i in idx]
+            b = _collate(items)
+            img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
+            out = model(img, prop, lang)
+            pred = decode_action(out)
+            tgt = targets(act, params.image_size)
+            logp = torch.log_softmax(out["trans"].flatten(2).float(), -1)
+            ce = -(tgt["trans"].flatten(2) * logp).sum(-1).mean(1)
+            rot_p = actions.quat_to_bins(pred[:, 3:7])
+            d = np.abs(rot_p - tgt["rot"].numpy())
+            d = np.minimum(d, actions.ROT_BINS - d)
+            for k, i in enumerate(idx):
+                task = items[k]["task"]
+                rows.setdefault(task, []).append([np.linalg.norm(pred[k, :3] - act[k, :3].numpy()) * 100, ce[k].item(),
+                                                  float((d[k] <= 1).all()), float(pred[k, 7] == tgt["grip"][k].item()),
+                                                  float(pred[k, 8] == tgt["collide"][k].item())])
+    table = {}
+    for task, r in sorted(rows.items()):
+        a = np.array(r)
+        table[task] = {"samples": len(a), "trans_cm_mean": a[:, 0].mean(), "trans_cm_median": float(np.median(a[:, 0])),
+                       "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "trans_ce": a[:, 1].mean(),
+                       "rot_ok": a[:, 2].mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean()}
+    return table
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("policy")
+    ap.add_argument("demos")
+    ap.add_argument("--batch", type=int, default=16)
+    a = ap.parse_args()
+    table = probe(a.policy, a.demos, a.batch)
+    cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "trans_ce", "rot_ok", "grip_ok",
+            "collide_ok"]
+    print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
+    for task, row in table.items():
+        print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))
+
+
+if __name__ == "__main__":
+    main()
