@@ -450,6 +450,40 @@ def export_group() -> None:
     """Write mvpdata's weights in other projects' layouts."""
 
 
+@export_group.command("lerobot")
+@click.argument("demos", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="The dataset folder to write.")
+@click.option("--episodes", default=None, help="Store episode indices to export, e.g. 0,3,5-9 [every successful one].")
+@click.option("--cameras", default=None, help="Comma-separated cameras to export as videos [all of the store's].")
+@click.option("--fps", default=10, show_default=True, type=click.IntRange(min=1), help="Frames per second in the videos and timestamps.")
+@click.option("--vcodec", type=click.Choice(["libsvtav1", "h264"]), default="libsvtav1", show_default=True,
+              help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
+@click.option("--crf", default=30, show_default=True, type=click.IntRange(min=0, max=63), help="Video quality (LeRobot's: 30).")
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrite, quiet):
+    """A demos store as a LeRobot dataset (codebase_version v3.0, as LeRobot 0.4.4 writes it):
+    joint state, gripper pose, the next keyframe's action, one video per camera, the instruction
+    as the task. Open it with LeRobotDataset(repo_id, root=OUT). docs/lerobot.md."""
+    from mvpdata.stages.export_lerobot import ExportParams, export_lerobot
+
+    try:
+        eps = None
+        if episodes:
+            eps = []
+            for part in episodes.split(","):
+                a, _, b = part.strip().partition("-")
+                eps += list(range(int(a), int(b) + 1)) if b else [int(a)]
+        params = ExportParams(fps=fps, vcodec=vcodec, crf=crf, episodes=tuple(eps) if eps is not None else None,
+                              cameras=tuple(c.strip() for c in cameras.split(",")) if cameras else None)
+        man = export_lerobot(demos, out, params=params, overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    click.echo(f"{out}: LeRobot {s['codebase_version']} dataset, {s['episodes']} episodes, {s['frames']} frames, "
+               f"{s['tasks']} tasks, videos of {', '.join(s['cameras'])}")
+
+
 @export_group.command("rvt")
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="The .pth file to write.")
