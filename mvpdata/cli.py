@@ -147,9 +147,10 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
+@click.option("--shard", default=None, help="Build only slice I of N (I/N) of the scenes; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, overwrite, quiet):
+def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, shard, overwrite, quiet):
     """Fuse the camera point clouds of collected demonstrations into a point store (robot scenes)."""
     from mvpdata.sources import scenes
     from mvpdata.stages.build_points import PointParams, build_points
@@ -162,7 +163,9 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, ov
         check_input(demos, "demos store")
         items = scenes.items(demos, every=every)
         params = PointParams(points=points, seed=seed, objects_per_shard=objects_per_shard)
-        man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items,
+        from mvpdata.parallel import parse_shard
+
+        man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items, shard=parse_shard(shard),
                            source_info={"kind": "robot-scenes", "demos": str(demos.resolve()), "every": every},
                            inputs=[demos], overwrite=overwrite, progress=not quiet, stage="build-scenes")
     except (ValueError, RuntimeError, OSError) as exc:
@@ -186,10 +189,11 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, ov
 @click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default="lowpoly", show_default=True,
               help="The Panda's visual meshes in camera images: decimated (2.5x faster frames) or pybullet_data's.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
+@click.option("--shard", default=None, help="Collect only slice I of N (I/N) of the tasks x episodes; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, workers,
-                      overwrite, quiet):
+                      shard, overwrite, quiet):
     """Collect seeded expert demonstrations in pybullet into a demos store.
 
     The same command regenerates the same bytes, for any worker count."""
@@ -200,8 +204,10 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
         params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
                             perturb=perturb, robot_visuals=robot_visuals)
+        from mvpdata.parallel import parse_shard
+
         man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet,
-                            skip_inapplicable=tasks == "all")
+                            skip_inapplicable=tasks == "all", shard=parse_shard(shard))
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
@@ -246,6 +252,26 @@ def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, o
                f"{s['camera_frames']} camera frames of {s['image_size']} px")
 
 
+@main.command("merge")
+@click.argument("shards", nargs=-1, required=True)
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="The merged store.")
+@click.option("--overwrite", is_flag=True)
+@click.option("--quiet", is_flag=True)
+def merge_cmd(shards, out, overwrite, quiet):
+    """Join the N shards of one build (--shard I/N of build-objaverse, build-3dfront, build-scenes,
+    render-views or collect-demos; paths or a quoted glob) into the store the same command writes
+    on one machine, hash for hash. Refuses unfinished, damaged, missing or foreign shards."""
+    from mvpdata.stages.merge import merge
+
+    try:
+        man = merge(list(shards), out, overwrite=overwrite, progress=not quiet)
+    except (ValueError, RuntimeError, OSError) as exc:
+        _fail(exc)
+    s = man["summary"]
+    what = ", ".join(f"{v} {k}" for k, v in s.items() if isinstance(v, int) and k in ("objects", "samples", "episodes", "ok", "failed"))
+    click.echo(f"{out}: {man['stage']} store merged from {len(man['params']['merged_from'])} shards ({what})")
+
+
 @main.command("render-views")
 @click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
@@ -269,10 +295,11 @@ def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, o
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--samples-per-shard", default=16, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
+@click.option("--shard", default=None, help="Render only slice I of N (I/N) of the samples; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw, keep_pose,
-                     table_points, xyz_mode, limit, seed, workers, samples_per_shard, max_failures, overwrite, quiet):
+                     table_points, xyz_mode, limit, seed, workers, samples_per_shard, max_failures, shard, overwrite, quiet):
     """Render a point store into RVT's ten-channel virtual views (a views store).
 
     Each object is rendered --renders times under augmentation drawn from (seed, uid, k)."""
@@ -283,8 +310,11 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
                             seed=seed, objects_per_scene=objects_per_scene, yaw=not no_yaw, scale_min=scale_min,
                             scale_max=scale_max, table_points=table_points, xyz_mode=xyz_mode,
                             samples_per_shard=samples_per_shard, keep_pose=keep_pose)
+        from mvpdata.parallel import parse_shard
+
         man = render_views_stage(points, out, params=params, workers=workers, scenes=scenes, limit=limit,
-                                 overwrite=overwrite, progress=not quiet, max_failures=max_failures)
+                                 overwrite=overwrite, progress=not quiet, max_failures=max_failures,
+                                 shard=parse_shard(shard))
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]

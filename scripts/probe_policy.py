@@ -6,8 +6,8 @@ POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos sto
 the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
 (camera frame -> next keyframe) the policy predicts the action as eval decodes it, without
 augmentation; printed per task: the translation error in cm (mean, median, share under 1 and 3
-cm), the held-out translation cross-entropy (RVT's loss term), rotation (all three bins within
-one bin of the target's), gripper and collision accuracy. Offline, seconds per hundred samples:
+cm), the held-out translation cross-entropy (RVT's loss term), the rotation's angle to the
+target's (degrees; share under 10), gripper and collision accuracy. Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
 """
 
@@ -47,20 +47,20 @@ def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
             tgt = targets(act, params.image_size)
             logp = torch.log_softmax(out["trans"].flatten(2).float(), -1)
             ce = -(tgt["trans"].flatten(2) * logp).sum(-1).mean(1)
-            rot_p = actions.quat_to_bins(pred[:, 3:7])
-            d = np.abs(rot_p - tgt["rot"].numpy())
-            d = np.minimum(d, actions.ROT_BINS - d)
+            qp = pred[:, 3:7] / np.linalg.norm(pred[:, 3:7], axis=1, keepdims=True)
+            qt = act[:, 3:7].numpy() / np.linalg.norm(act[:, 3:7].numpy(), axis=1, keepdims=True)
+            rot_deg = np.degrees(2 * np.arccos(np.clip(np.abs((qp * qt).sum(1)), 0, 1)))
             for k, i in enumerate(idx):
                 task = items[k]["task"]
                 rows.setdefault(task, []).append([np.linalg.norm(pred[k, :3] - act[k, :3].numpy()) * 100, ce[k].item(),
-                                                  float((d[k] <= 1).all()), float(pred[k, 7] == tgt["grip"][k].item()),
+                                                  float(rot_deg[k]), float(pred[k, 7] == tgt["grip"][k].item()),
                                                   float(pred[k, 8] == tgt["collide"][k].item())])
     table = {}
     for task, r in sorted(rows.items()):
         a = np.array(r)
         table[task] = {"samples": len(a), "trans_cm_mean": a[:, 0].mean(), "trans_cm_median": float(np.median(a[:, 0])),
                        "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "trans_ce": a[:, 1].mean(),
-                       "rot_ok": a[:, 2].mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean()}
+                       "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean()}
     return table
 
 
@@ -71,7 +71,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     a = ap.parse_args()
     table = probe(a.policy, a.demos, a.batch)
-    cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "trans_ce", "rot_ok", "grip_ok",
+    cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "trans_ce", "rot_deg_mean", "rot_under_10deg", "grip_ok",
             "collide_ok"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
     for task, row in table.items():

@@ -48,7 +48,9 @@ def items(demos: str | Path, *, every: str | int = "keyframe") -> list[Item]:
         for k, c in enumerate(range(c0, c1)):
             f = int(cam_frame[c])
             if (every == "keyframe" and f in keyframes) or (every != "keyframe" and k % int(every) == 0):
-                out.append(Item(uid=f"{meta['task']}/{meta['index']:04d}/{f - start:05d}", path=path, kind="scene",
+                # RLBench's episode numbers restart in each variation folder
+                ep = f"v{meta['variation']}-{meta['index']:04d}" if meta.get("origin") == "rlbench" else f"{meta['index']:04d}"
+                out.append(Item(uid=f"{meta['task']}/{ep}/{f - start:05d}", path=path, kind="scene",
                                 license="generated", extra={"cam_row": c}))
     return sorted(out, key=lambda it: it.uid)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
-from mvpdata.parallel import finish_output, prepare_output, run_units
+from mvpdata.parallel import finish_output, prepare_output, run_units, slice_of
 from mvpdata.store.demos import keyframe_actions, write_demos
 
 STAGING = "_staging"
@@ -90,8 +90,13 @@ def _collect(unit: tuple) -> dict:
 
 
 def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = DemoParams(), workers: int = 1,
-                  overwrite: bool = False, progress: bool = True, skip_inapplicable: bool = False) -> dict:
+                  overwrite: bool = False, progress: bool = True, skip_inapplicable: bool = False,
+                  shard: tuple[int, int] = (0, 1)) -> dict:
     """Collect demonstrations of tasks into a demos store (or resume, or find it up to date).
+
+    shard (I, N): only the episodes "<task>/<index>" whose stable hash falls in slice I of N
+    (mvpdata.parallel.slice_of); `mvpdata merge` puts the N shards together into the store one
+    machine would have written.
 
     A perturbation that does not apply to a named task is an error before any work; with
     skip_inapplicable (what `--tasks all` means) such tasks are left out instead, and the
@@ -124,9 +129,14 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     tasks = [t for t in tasks if t not in skipped]
     if not tasks:
         raise ValueError(f"--perturb {factor} applies to none of the tasks: " + "; ".join(skipped.values()))
-    units = [(u, t, i) for u, (t, i) in enumerate((t, i) for t in tasks for i in range(params.episodes))]
+    pairs = [(t, i) for t in tasks for i in range(params.episodes) if slice_of(f"{t}/{i}", shard)]
+    if not pairs:
+        raise ValueError(f"--shard {shard[0]}/{shard[1]}: no episodes fall in this slice")
+    units = [(u, t, i) for u, (t, i) in enumerate(pairs)]
     pdict = asdict(params)
     identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}
+    if shard != (0, 1):
+        identity["shard"] = list(shard)
     done_man = prepare_output(out, identity, overwrite=overwrite,
                               create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
     if done_man is not None:
@@ -144,6 +154,8 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     man["identity"] = identity
     man["outputs"] = outputs
     man["params"]["workers"] = workers
+    if shard != (0, 1):
+        man["params"]["shard"] = f"{shard[0]}/{shard[1]}"
     man["items"] = [dict(m, uid=f"{m['task']}/{m['index']}", status="ok" if m["success"] else "failed") for m in metas]
     ok = sum(m["success"] for m in metas)
     man["summary"] = {"episodes": len(metas), "ok": ok, "failed": len(metas) - ok,

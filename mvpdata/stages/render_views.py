@@ -18,7 +18,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.parallel import StageError, check_input, finish_output, prepare_output, run_units
+from mvpdata.parallel import StageError, check_input, finish_output, prepare_output, run_units, slice_of
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
 
@@ -211,10 +211,18 @@ def plan_samples(n_objects: int, p: ViewParams, scenes: int | None = None) -> li
     return out
 
 
+def sample_key(members: list[int], k: int) -> str:
+    """What --shard slices render-views' samples by: member object indices and render index."""
+    return f"{','.join(str(i) for i in members)}/{k}"
+
+
 def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParams = ViewParams(), workers: int = 1,
                        scenes: int | None = None, limit: int | None = None, overwrite: bool = False,
-                       progress: bool = True, max_failures: int | None = None) -> dict:
-    """Render a point store into a views store (or resume, or find it up to date); returns the manifest."""
+                       progress: bool = True, max_failures: int | None = None, shard: tuple[int, int] = (0, 1)) -> dict:
+    """Render a point store into a views store (or resume, or find it up to date); returns the manifest.
+
+    shard (I, N): only the samples whose sample_key falls in slice I of N, in store order;
+    `mvpdata merge` puts the N shards together into the store one machine would have written."""
     from mvpdata.store.points import open_points
 
     if params.xyz_mode not in XYZ_MODES:
@@ -226,11 +234,15 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     if n_obj == 0:
         raise StageError(f"{points}: no objects to render")
     src_man = read_manifest(points)
-    samples = plan_samples(n_obj, params, scenes)
+    samples = [s for s in plan_samples(n_obj, params, scenes) if slice_of(sample_key(*s), shard)]
+    if not samples:
+        raise StageError(f"--shard {shard[0]}/{shard[1]}: no samples fall in this slice")
     pdict = asdict(params)
     pdict["views"] = list(params.views)
     identity = {**pdict, "points": str(points.resolve()), "scenes": scenes, "limit": limit,
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
+    if shard != (0, 1):
+        identity["shard"] = list(shard)
     done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[Path(points)], create=lambda: create_views_store(
         out, n_samples=len(samples), views=params.views, image_size=params.image_size,
         members=params.objects_per_scene, samples_per_shard=params.samples_per_shard, xyz_mode=params.xyz_mode,
@@ -271,6 +283,8 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     man["identity"] = identity
     man["outputs"] = outputs
     man["params"].update({"workers": workers, "scenes": scenes, "limit": limit})
+    if shard != (0, 1):
+        man["params"]["shard"] = f"{shard[0]}/{shard[1]}"
     man["inputs"] = [{"path": str(points / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
     man["items"] = records
     n_ok = int(status.sum())

@@ -1,0 +1,282 @@
+"""merge: the N shards of one build (`--shard I/N` on build-objaverse, build-3dfront, build-scenes,
+render-views, collect-demos) -> the one store that the same command would have written on one
+machine, hash for hash.
+
+Every item's bytes depend only on the settings, the seed and the item (an object's uid, a
+sample's members and render index, an episode's task and index), never on which machine made
+it, so a merge reads each item from its shard and writes the store again in the unsharded order
+and layout, with the unsharded writer. Refused, naming the shard: an unfinished shard (no
+manifest yet: rerun its command), a damaged one (its content hashes no longer match its
+manifest), shards of different builds (settings that differ, named), a missing, repeated or
+foreign slice.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest, verify
+from mvpdata.parallel import StageError, finish_output, prepare_output
+
+POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
+MERGEABLE = POINT_STAGES + ("render-views", "collect-demos")
+
+
+def _shard_of(identity: dict) -> tuple[int, int]:
+    s = identity.get("shard") or [0, 1]
+    return int(s[0]), int(s[1])
+
+
+def _common(identity: dict) -> dict:
+    return {k: v for k, v in identity.items() if k not in ("shard", "items_sha256")}
+
+
+def check_shards(shards: list[Path]) -> tuple[str, list[dict]]:
+    """(stage, manifests in slice order) of a complete, undamaged, consistent set of shards."""
+    if not shards:
+        raise StageError("merge: no shards given")
+    mans = []
+    for p in shards:
+        if not (p / contract.MANIFEST_NAME).is_file():
+            raise StageError(f"{p}: unfinished shard (no manifest yet; run its command again to finish it)")
+        man = read_manifest(p)
+        if man.get("stage") not in MERGEABLE:
+            raise StageError(f"{p}: a {man.get('stage')} output; merge takes shards of {', '.join(MERGEABLE)}")
+        damage = verify(p)
+        if damage:
+            raise StageError(f"{p}: damaged shard ({'; '.join(damage[:3])}); rebuild it with its command")
+        mans.append(man)
+    stages = {m["stage"] for m in mans}
+    if len(stages) > 1:
+        raise StageError(f"merge: shards of different stages ({', '.join(sorted(stages))})")
+    ref = _common(mans[0]["identity"])
+    for p, m in zip(shards[1:], mans[1:]):
+        other = _common(m["identity"])
+        diff = sorted(k for k in set(ref) | set(other) if ref.get(k) != other.get(k))
+        if diff:
+            raise StageError(f"{p}: not a shard of the same build as {shards[0]} (differs in {', '.join(diff)})")
+    slices = [_shard_of(m["identity"]) for m in mans]
+    ns = {n for _, n in slices}
+    if len(ns) > 1:
+        raise StageError(f"merge: shards cut in different numbers of slices ({', '.join(map(str, sorted(ns)))})")
+    n = ns.pop()
+    seen: dict[int, Path] = {}
+    for p, (i, _) in zip(shards, slices):
+        if i in seen:
+            raise StageError(f"{p}: slice {i}/{n} given twice (also {seen[i]})")
+        seen[i] = p
+    missing = [f"{i}/{n}" for i in range(n) if i not in seen]
+    if missing:
+        raise StageError(f"merge: slices {', '.join(missing)} missing (have {len(seen)} of {n})")
+    order = sorted(range(len(shards)), key=lambda j: slices[j][0])
+    return stages.pop(), [dict(mans[j], _path=str(shards[j])) for j in order]
+
+
+def merge(shards, out: str | Path, *, overwrite: bool = False, progress: bool = True) -> dict:
+    """Merge shards (paths, or a glob) into out; returns out's manifest."""
+    from mvpdata.store.common import expand_stores
+
+    paths = expand_stores(shards, "shard")
+    out = Path(out)
+    stage, mans = check_shards(paths)
+    identity = dict(_common(mans[0]["identity"]))
+    fn = {"render-views": _merge_views, "collect-demos": _merge_demos}.get(stage, _merge_points)
+    return fn(stage, [Path(m["_path"]) for m in mans], mans, identity, out, overwrite, progress)
+
+
+def _bar(total: int, desc: str, progress: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="item", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+
+
+# --- point stores -------------------------------------------------------------------------------
+
+def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dict:
+    import hashlib
+
+    import zarr
+
+    from mvpdata.geometry import PointCloud
+    from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
+
+    recs = sorted(((rec["uid"], j, rec) for j, m in enumerate(mans) for rec in m["items"]), key=lambda r: r[0])
+    uids = [u for u, _, _ in recs]
+    if len(set(uids)) != len(uids):
+        raise StageError("merge: an object is in two shards (were they cut from different sources?)")
+    identity.update(shard=[0, 1], items_sha256=hashlib.sha256("\n".join(uids).encode()).hexdigest())
+    n, b = int(identity["points"]), int(identity["objects_per_shard"])
+    inputs = [p for p in paths]
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: create_points_store(
+        out, n_objects=len(recs), points_per_object=n, objects_per_shard=b, attrs={"stage": stage}))
+    if done is not None:
+        return done
+    roots = [zarr.open_group(str(p), mode="r") for p in paths]
+    records, digests = [], {name: [] for name in POINT_ARRAYS}
+    bar = _bar(len(recs), "merge", progress)
+    for g in range(-(-len(recs) // b)):
+        clouds = []
+        for uid, j, rec in recs[g * b:(g + 1) * b]:
+            if rec["status"] == "ok":
+                lo, hi = rec["offsets"]
+                clouds.append(PointCloud(*(roots[j][a][lo:hi] for a in ("xyz", "rgb", "normals"))))
+            else:
+                clouds.append(None)
+        offsets, dg = write_points_group(out, g, clouds)
+        for name in POINT_ARRAYS:
+            digests[name].append(dg[name])
+        for (uid, j, rec), off in zip(recs[g * b:(g + 1) * b], offsets):
+            records.append(dict(rec, offsets=list(off)))
+        bar.update(len(clouds))
+    bar.close()
+    offsets = np.array([r["offsets"] for r in records], np.int64)
+    status = np.array([r["status"] == "ok" for r in records], np.uint8)
+    index = finalize_points_store(out, uids=uids, offsets=offsets, status=status)
+    root = zarr.open_group(str(out), mode="r")
+    outputs = {name: output_record(root[name], combine_digests(digests[name]), n * b) for name in POINT_ARRAYS}
+    for name, arr in index.items():
+        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+    man = new_manifest(stage, mans[0]["params"], seed=mans[0].get("seed"), source=mans[0].get("source"))
+    man["params"] = dict(man["params"], shard="0/1", merged_from=[str(p) for p in paths])
+    man["identity"] = identity
+    man["outputs"] = outputs
+    by_uid: dict[str, list] = {}
+    for m in mans:
+        for r in m.get("inputs", []):
+            by_uid.setdefault(r.get("uid"), []).append(r)
+    man["inputs"] = [r for u in uids for r in by_uid.get(u, [])]
+    man["items"] = records
+    n_ok = int(status.sum())
+    man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
+                      "points": int((offsets[:, 1] - offsets[:, 0]).sum()), "shards": len(paths)}
+    return finish_output(out, man)
+
+
+# --- views stores -------------------------------------------------------------------------------
+
+def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict:
+    import zarr
+
+    from mvpdata.stages.render_views import ViewParams, plan_samples, sample_key
+    from mvpdata.store.points import open_points
+    from mvpdata.store.views import GROUP_ARRAYS, create_views_store, finalize_views_store, write_views_group
+
+    fields = ViewParams.__dataclass_fields__
+    params = ViewParams(**{k: (tuple(v) if k == "views" else v) for k, v in identity.items() if k in fields})
+    pts = open_points(identity["points"])
+    n_obj = len(pts) if identity.get("limit") is None else min(identity["limit"], len(pts))
+    plan = plan_samples(n_obj, params, identity.get("scenes"))
+    slots: dict[str, list[int]] = {}
+    for pos, (members, k) in enumerate(plan):
+        slots.setdefault(sample_key(members, k), []).append(pos)
+    where: list = [None] * len(plan)  # plan position -> (shard, row, record)
+    for j, m in enumerate(mans):
+        for row, rec in enumerate(m["items"]):
+            free = slots.get(sample_key(rec["members"], rec["render"]))
+            if not free:
+                raise StageError(f"{paths[j]}: sample {rec['uid']} render {rec['render']} is not in the build's plan")
+            where[free.pop(0)] = (j, row, rec)
+    lost = [pos for pos, w in enumerate(where) if w is None]
+    if lost:
+        raise StageError(f"merge: {len(lost)} samples of the plan are in no shard (first: plan position {lost[0]})")
+    roots = [zarr.open_group(str(p), mode="r") for p in paths]
+    attrs = {"points": roots[0].attrs.get("points")}
+    b = params.samples_per_shard
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths), create=lambda: create_views_store(
+        out, n_samples=len(plan), views=params.views, image_size=params.image_size, members=params.objects_per_scene,
+        samples_per_shard=b, xyz_mode=params.xyz_mode, attrs=attrs))
+    if done is not None:
+        return done
+    names = [a for a in GROUP_ARRAYS if a in roots[0]]
+    digests = {a: [] for a in names}
+    bar = _bar(len(plan), "merge", progress)
+    for g in range(-(-len(plan) // b)):
+        group = where[g * b:(g + 1) * b]
+        arrays = {}
+        for a in names:
+            proto = roots[0][a]
+            buf = np.full((b, *proto.shape[1:]), -1 if a == "members" else 0, dtype=proto.dtype)
+            for r, (j, row, _) in enumerate(group):
+                buf[r] = roots[j][a][row]
+            arrays[a] = buf
+        for a, d in write_views_group(out, g, arrays).items():
+            digests[a].append(d)
+        bar.update(len(group))
+    bar.close()
+    records = [rec for _, _, rec in where]
+    status = np.array([r["status"] == "ok" for r in records], np.uint8)
+    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status)
+    root = zarr.open_group(str(out), mode="r")
+    outputs = {a: output_record(root[a], combine_digests(digests[a]), b) for a in names}
+    for name, arr in index.items():
+        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+    man = new_manifest(stage, dict(mans[0]["params"], merged_from=[str(p) for p in paths]), seed=mans[0].get("seed"),
+                       source=mans[0].get("source"))
+    man["params"].pop("shard", None)
+    man["identity"] = identity
+    man["outputs"] = outputs
+    man["inputs"] = mans[0]["inputs"]
+    man["items"] = records
+    n_ok = int(status.sum())
+    man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok, "shards": len(paths)}
+    return finish_output(out, man)
+
+
+# --- demos stores -------------------------------------------------------------------------------
+
+def _merge_demos(stage, paths, mans, identity, out, overwrite, progress) -> dict:
+    import zarr
+
+    from mvpdata.store.common import read_strings
+    from mvpdata.store.demos import CAMERA_FIELDS, FRAME_FIELDS, write_demos
+
+    found: dict[tuple[str, int], tuple[int, int, dict]] = {}
+    roots = [zarr.open_group(str(p), mode="r") for p in paths]
+    for j, root in enumerate(roots):
+        for e, s in enumerate(read_strings(root["episodes"])):
+            meta = json.loads(s)
+            found[(meta["task"], int(meta["index"]))] = (j, e, meta)
+    order = [(t, i) for t in identity["tasks"] for i in range(int(identity["episodes"]))]
+    lost = [f"{t}/{i}" for t, i in order if (t, i) not in found]
+    if lost:
+        raise StageError(f"merge: episodes {', '.join(lost[:5])} are in no shard")
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths),
+                          create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
+    if done is not None:
+        return done
+    ends = [{k: r[k][:] for k in ("episode_ends", "cam_ends", "keyframe_ends")} for r in roots]
+    staged, metas = [], []
+    bar = _bar(len(order), "merge", progress)
+    for key in order:
+        j, e, meta = found[key]
+        r, en = roots[j], ends[j]
+        f0, f1 = (int(en["episode_ends"][e - 1]) if e else 0), int(en["episode_ends"][e])
+        c0, c1 = (int(en["cam_ends"][e - 1]) if e else 0), int(en["cam_ends"][e])
+        k0, k1 = (int(en["keyframe_ends"][e - 1]) if e else 0), int(en["keyframe_ends"][e])
+        z = {f"frame_{k}": r[k][f0:f1] for k in FRAME_FIELDS}
+        z.update({f"cam_{k}": r[k][c0:c1] for k in CAMERA_FIELDS})
+        z.update({"cam_frame": r["cam_frame"][c0:c1] - f0, "keyframe": r["keyframe"][k0:k1] - f0,
+                  "action": r["action"][k0:k1]})
+        staged.append(z)
+        metas.append(meta)
+        bar.update(1)
+    bar.close()
+    root = zarr.open_group(str(out), mode="r+")
+    outputs, totals = write_demos(root, staged, metas, cameras=list(roots[0].attrs["cameras"]),
+                                  image_size=int(roots[0].attrs["image_size"]))
+    man = new_manifest(stage, {k: v for k, v in mans[0]["params"].items() if k != "shard"}, seed=mans[0].get("seed"),
+                       source=mans[0].get("source"))
+    man["params"]["merged_from"] = [str(p) for p in paths]
+    man["identity"] = identity
+    man["outputs"] = outputs
+    man["items"] = [dict(m, uid=f"{m['task']}/{m['index']}", status="ok" if m["success"] else "failed") for m in metas]
+    ok = sum(m["success"] for m in metas)
+    man["summary"] = {"episodes": len(metas), "ok": ok, "failed": len(metas) - ok,
+                      "retries": sum(m["retries"] for m in metas), **totals,
+                      "skipped_tasks": mans[0]["summary"].get("skipped_tasks", {}), "shards": len(paths)}
+    return finish_output(out, man)
