@@ -680,26 +680,38 @@ def manifest_show(path, as_json):
 
 
 @manifest_group.command("verify")
-@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.argument("paths", nargs=-1, required=True)
 @click.option("--against", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Also require the outputs to equal those of this (committed) manifest, e.g. manifests/*.json.")
-def manifest_verify(path, against):
-    """Recompute every output hash; name what differs and exit 1 if anything does.
+def manifest_verify(paths, against):
+    """Recompute every output hash of each store (paths or quoted globs, e.g. 'data/views-*.zarr');
+    name what differs and exit 1 if anything does.
 
     With --against, the store must also reproduce a reference manifest's outputs byte for byte."""
     from mvpdata.manifest import compare_outputs, read_manifest, verify
+    from mvpdata.store.common import expand_stores
 
+    failed = False
     try:
-        problems = verify(path, progress=True)
-        if against:
-            problems += [f"against {against}: {p}" for p in compare_outputs(read_manifest(path), read_manifest(against))]
+        stores = expand_stores(list(paths), "store")
+        if against and len(stores) > 1:
+            raise ValueError("--against compares one store; give one path")
+        for path in stores:
+            if not path.exists():
+                raise FileNotFoundError(f"{path}: no such store")
+            problems = verify(path, progress=True)
+            if against:
+                problems += [f"against {against}: {p}" for p in compare_outputs(read_manifest(path), read_manifest(against))]
+            for p in problems:
+                click.echo(f"{path}: {p}", err=True)
+            if problems:
+                failed = True
+            else:
+                click.echo(f"{path}: ok, every output matches its manifest")
     except (ValueError, OSError) as exc:
         _fail(exc)
-    if problems:
-        for p in problems:
-            click.echo(f"{path}: {p}", err=True)
+    if failed:
         sys.exit(1)
-    click.echo(f"{path}: ok, every output matches its manifest")
 
 
 if __name__ == "__main__":

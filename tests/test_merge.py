@@ -96,3 +96,12 @@ def test_refusals_name_the_shard(built, tmp_path):
     r = subprocess.run([sys.executable, "-m", "mvpdata", "merge", str(parts[0]), "--out", str(tmp_path / "g.zarr")],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "slices 1/3, 2/3 missing" in r.stderr
+
+
+def test_manifest_verify_takes_a_glob(built):
+    r = subprocess.run([sys.executable, "-m", "mvpdata", "manifest", "verify", str(built / "points-*.zarr")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.count("ok, every output matches") == 3
+    r = subprocess.run([sys.executable, "-m", "mvpdata", "manifest", "verify", str(built / "nothing-*.zarr")],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "no store matches" in r.stderr
