@@ -72,11 +72,13 @@ def unpatchify(x: torch.Tensor, p: int, c: int) -> torch.Tensor:
 
 
 def random_masking(b: int, v: int, n: int, ratio: float, *, generator: torch.Generator | None = None,
-                   device=None) -> tuple[torch.Tensor, torch.Tensor]:
+                   device=None, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """MAE's per-view random masking: (keep (B, V, n_keep) int64 token indices in increasing order,
-    mask (B, V, n) bool, True where masked). n_keep = round(n * (1 - ratio)), at least 1."""
+    mask (B, V, n) bool, True where masked). n_keep = round(n * (1 - ratio)), at least 1. The
+    lowest-noise tokens are kept: noise (B, V, n) if given, else drawn from generator."""
     n_keep = max(1, int(round(n * (1.0 - ratio))))
-    noise = torch.rand(b, v, n, generator=generator, device=generator.device if generator is not None else device)
+    if noise is None:
+        noise = torch.rand(b, v, n, generator=generator, device=generator.device if generator is not None else device)
     keep = noise.argsort(dim=-1)[..., :n_keep].sort(dim=-1).values.to(device)
     mask = torch.ones(b, v, n, dtype=torch.bool, device=device)
     mask.scatter_(-1, keep, False)
@@ -117,11 +119,14 @@ class MVTMAE(nn.Module):
         out[:, :, self.hidden] = views[:, :, self.hidden].masked_fill(hidden, 0.0)
         return out
 
-    def forward(self, views: torch.Tensor, *, generator: torch.Generator | None = None) -> dict:
+    def forward(self, views: torch.Tensor, *, generator: torch.Generator | None = None,
+                noise: torch.Tensor | None = None) -> dict:
+        """noise (B, V, N), if given, decides the masks (per sample: train mae draws each sample's
+        from its position in the step's batch, so that any number of processes masks alike)."""
         e, cfg = self.encoder.cfg, self.cfg
         b, v = views.shape[:2]
         n = e.grid * e.grid
-        _, mask = random_masking(b, v, n, cfg.mask_ratio, generator=generator, device=views.device)
+        _, mask = random_masking(b, v, n, cfg.mask_ratio, generator=generator, device=views.device, noise=noise)
         extra = mask.reshape(b, v * n, 1).to(views.dtype) * self.mask_token
         y = self.dec_embed(self.encoder.encode(self.masked_input(views, mask), extra)) + self.dec_pos
         for attn, ff in self.dec_layers:

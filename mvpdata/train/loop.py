@@ -13,7 +13,13 @@ is a model, a dataset and a loss function; fit() does the rest:
   the end; fit() resumes from the last one, so a killed run loses at most ckpt_every steps and
   ends with the weights an uninterrupted run gives;
 * log.jsonl (step, loss, lr, samples/s, the share of time spent waiting for data; validation
-  loss every eval_every steps) and curve.png.
+  loss every eval_every steps) and curve.png;
+* many processes (torchrun): DistributedDataParallel, NCCL on CUDA and gloo on CPU. batch_size
+  is per process; step s's global batch is positions [s B W, (s + 1) B W) of the same sequence,
+  rank r taking its r-th B of them, and loss_fn is told where its part starts, so that W
+  processes of batch B compute what one process of batch B W computes. The per-sample learning
+  rate is multiplied by B W (RVT's rule). Rank 0 alone writes the log, checkpoints and pictures;
+  every rank resumes from the same checkpoint, under any number of processes.
 """
 
 from __future__ import annotations
@@ -92,13 +98,79 @@ def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int) -> Train
     return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / cfg.batch_size)))
 
 
-def lr_at(step: int, cfg: TrainConfig) -> float:
+def world() -> tuple[int, int]:
+    """(rank, number of processes) of this training: torchrun's RANK and WORLD_SIZE, else (0, 1)."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def init_distributed(device: str | torch.device) -> torch.device:
+    """Join torchrun's process group when there is one (WORLD_SIZE > 1): NCCL for CUDA, gloo for
+    CPU. Returns this process's device (cuda:LOCAL_RANK for CUDA)."""
+    import torch.distributed as dist
+
+    device = torch.device(device)
+    rank, n = world()
+    if n <= 1:
+        return device
+    if device.type == "cuda":
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+        torch.cuda.set_device(device)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return device
+
+
+def is_main() -> bool:
+    """Whether this process writes outputs (rank 0, or the only process)."""
+    return world()[0] == 0
+
+
+def barrier() -> None:
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()
+
+
+def broadcast(obj):
+    """obj as rank 0 has it, on every rank (itself when there is one process)."""
+    import torch.distributed as dist
+
+    if not (dist.is_available() and dist.is_initialized()):
+        return obj
+    box = [obj]
+    dist.broadcast_object_list(box, src=0)
+    return box[0]
+
+
+def on_main(fn: Callable, *args, **kwargs):
+    """fn(*args, **kwargs) on rank 0 alone (what writes outputs), its result (or its exception)
+    handed to every rank."""
+    if world()[1] <= 1:
+        return fn(*args, **kwargs)
+    res = err = None
+    if is_main():
+        try:
+            res = fn(*args, **kwargs)
+        except Exception as exc:  # raised on every rank, not only here
+            err = exc
+    res, err = broadcast((res, err))
+    if err is not None:
+        raise err
+    return res
+
+
+def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:
     """Learning rate for step (0-based): linear warm-up over cfg.warmup steps (step s < warmup
     takes lr (s + 1) / warmup), then cosine from lr to min_lr over the steps after the warm-up, or
     (cosine_span "total", RVT's GradualWarmupScheduler + CosineAnnealingLR(T_max = steps)) over
     as many steps as the whole run, so that it stops short of min_lr. Per-sample rates are
-    multiplied by the batch size."""
-    k = cfg.batch_size if cfg.lr_scale == "per_sample" else 1
+    multiplied by the batch size times the number of processes (RVT: lr x bs x GPUs)."""
+    k = cfg.batch_size * processes if cfg.lr_scale == "per_sample" else 1
     lr, min_lr = cfg.lr * k, cfg.min_lr * k
     if step < cfg.warmup:
         return lr * (step + 1) / cfg.warmup
@@ -185,11 +257,13 @@ class StepBatches(torch.utils.data.Sampler):
     """Batches of dataset indices for steps [start, stop): step s takes positions [s B, (s + 1) B) of
     the sequence formed by one permutation of `indices` per epoch, epoch e's drawn from (seed, e)."""
 
-    def __init__(self, indices: np.ndarray, batch_size: int, seed: int, start: int, stop: int):
+    def __init__(self, indices: np.ndarray, batch_size: int, seed: int, start: int, stop: int,
+                 part: tuple[int, int] = (0, 1)):
         if len(indices) == 0:
             raise ValueError("no training samples")
         self.indices = np.asarray(indices)
         self.batch_size, self.seed, self.start, self.stop = batch_size, seed, start, stop
+        self.rank, self.parts = part  # rank r of W takes the r-th batch_size of each step's W batch_size
 
     def __len__(self) -> int:
         return max(0, self.stop - self.start)
@@ -200,10 +274,11 @@ class StepBatches(torch.utils.data.Sampler):
 
     def __iter__(self) -> Iterator[list[int]]:
         n, b = len(self.indices), self.batch_size
+        g = b * self.parts
         cache: dict[int, np.ndarray] = {}
         for s in range(self.start, self.stop):
             batch = []
-            for pos in range(s * b, (s + 1) * b):
+            for pos in range(s * g + self.rank * b, s * g + (self.rank + 1) * b):
                 e = pos // n
                 if e not in cache:
                     cache.clear()
@@ -311,6 +386,10 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         stop_after: int | None = None, on_step: Callable[[torch.nn.Module, int], None] | None = None) -> FitResult:
     """Train model on dataset[train_indices] for cfg.steps steps, resuming from out/ckpt.pt if present.
 
+    Under torchrun each process runs fit() on its part of every step's batch (module docstring);
+    loss_fn(model, batch, step, first) then gets `first`, the position of its batch's first sample
+    within the step's global batch (0 for one process), to draw per-sample randomness from.
+
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
     loss_fn(model, batch, step) -> scalar loss for one collated batch (moved to the device by
@@ -318,8 +397,16 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
     from tqdm import tqdm
 
+    device = init_distributed(device)
+    rank, nproc = world()
+    main = rank == 0
     out.mkdir(parents=True, exist_ok=True)
     model.to(device)
+    net = model
+    if nproc > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
     opt = make_optimizer(model, cfg)
     step = 0
     ckpt_path = out / CKPT_NAME
@@ -332,21 +419,26 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     else:
         torch.manual_seed(seed_for("init-rng", cfg.seed))
     resumed_from = step
-    rows = [r for r in read_log(out) if r["step"] <= step]  # what came after the checkpoint is redone
-    (out / LOG_NAME).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    barrier()  # every rank has read the checkpoint before rank 0 may write the next one
+    if main:
+        rows = [r for r in read_log(out) if r["step"] <= step]  # what came after the checkpoint is redone
+        (out / LOG_NAME).write_text("".join(json.dumps(r) + "\n" for r in rows))
 
     def checkpoint(s: int) -> None:
-        save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": s,
-                                    "rng": _rng_state(), "train_config": cfg.to_dict()})
+        if main:
+            save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": s,
+                                        "rng": _rng_state(), "train_config": cfg.to_dict(), "processes": nproc})
 
     stop = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
-    loader = torch.utils.data.DataLoader(dataset, batch_sampler=StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop),
+    sampler = StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop, part=(rank, nproc))
+    loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler,
                                          num_workers=workers, collate_fn=collate,
                                          # its own generator: the loader's seed draw must not move torch's RNG
                                          generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
                                          prefetch_factor=4 if workers else None)
-    log = open(out / LOG_NAME, "a")
-    bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress, dynamic_ncols=True)
+    log = open(out / LOG_NAME, "a") if main else open(os.devnull, "w")
+    bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or not main,
+               dynamic_ncols=True)
     wait = busy = 0.0
     window_loss: list[float] = []
     last_val = None
@@ -358,14 +450,15 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             t0 = time.perf_counter()
             batch = next(it)
             t1 = time.perf_counter()
-            lr = lr_at(step, cfg)
+            lr = lr_at(step, cfg, nproc)
             for g in opt.param_groups:
                 g["lr"] = lr
+            first = rank * cfg.batch_size
             if cfg.precision == "bf16":
                 with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16):
-                    loss = loss_fn(model, batch, step)
+                    loss = loss_fn(net, batch, step, first)
             else:
-                loss = loss_fn(model, batch, step)
+                loss = loss_fn(net, batch, step, first)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
             opt.zero_grad(set_to_none=True)
@@ -381,19 +474,28 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             bar.update(1)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 now = time.perf_counter()
-                row = {"step": step, "loss": float(np.mean(window_loss)), "lr": lr,
-                       "samples_per_s": len(window_loss) * cfg.batch_size / max(now - t_mark, 1e-9)}
+                mean_loss = float(np.mean(window_loss))
+                if nproc > 1:  # the global batch's loss: the mean of the processes' means
+                    import torch.distributed as dist
+
+                    t = torch.tensor([mean_loss], dtype=torch.float64)
+                    dist.all_reduce(t)
+                    mean_loss = float(t.item()) / nproc
+                row = {"step": step, "loss": mean_loss, "lr": lr,
+                       "samples_per_s": len(window_loss) * cfg.batch_size * nproc / max(now - t_mark, 1e-9)}
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{row['loss']:.4f}")
                 window_loss, t_mark = [], now
             if evaluate is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
-                last_val = evaluate(model)
-                model.train()
-                log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
-                log.flush()
+                if main:
+                    last_val = evaluate(model)
+                    model.train()
+                    log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
+                    log.flush()
+                barrier()
                 t_mark = time.perf_counter()
-            if on_step is not None:
+            if on_step is not None and main:
                 on_step(model, step)
             if step % cfg.ckpt_every == 0 or step == cfg.steps:
                 checkpoint(step)
@@ -403,11 +505,13 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     finally:
         bar.close()
         log.close()
+    barrier()
     rows = read_log(out)
-    plot_curve(rows, out / CURVE_NAME, title)
+    if main:
+        plot_curve(rows, out / CURVE_NAME, title)
     losses = [r["loss"] for r in rows if "loss" in r]
     done = step - resumed_from
     return FitResult(step=step, resumed_from=resumed_from,
-                     train_samples_per_s=done * cfg.batch_size / (wait + busy) if done else None,
+                     train_samples_per_s=done * cfg.batch_size * nproc / (wait + busy) if done else None,
                      data_wait_fraction=wait / (wait + busy) if done else None,
                      last_loss=losses[-1] if losses else None, last_val_loss=last_val)

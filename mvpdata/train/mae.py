@@ -22,7 +22,8 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
-from mvpdata.train.loop import (TrainConfig, check_device, fit, read_model_file, save_checkpoint, seed_for,
+from mvpdata.train.loop import (TrainConfig, check_device, fit, init_distributed, on_main, read_model_file,
+                                save_checkpoint, seed_for,
                                 with_epochs)
 
 ENCODER_NAME = "encoder.pt"
@@ -80,6 +81,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     paths, out = expand_stores(views, "views store"), Path(out)
     views = paths[0]
     check_device(device)
+    device = init_distributed(device)  # under torchrun: this rank's device
     for p in paths:
         check_input(p, "views store")
     ds = open_views(paths, decode=False)
@@ -101,7 +103,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
                 "val_fraction": params.val_fraction,
                 "views": str(views.resolve()) if len(paths) == 1 else [str(p.resolve()) for p in paths],
                 "views_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=paths, create=lambda: out.mkdir(parents=True))
+    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=paths, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
 
@@ -109,9 +111,13 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     model = MVTMAE(enc_cfg, params.mae)
     names = ds.views
 
-    def loss_fn(m, batch, step):
+    n_tokens = enc_cfg.grid * enc_cfg.grid
+
+    def loss_fn(m, batch, step, first=0):
         x = decode_batch(batch, names, device)
-        return m(x, generator=torch.Generator().manual_seed(seed_for("mask", train.seed, step)))["loss"]
+        noise = torch.stack([torch.rand(len(names), n_tokens, generator=torch.Generator().manual_seed(
+            seed_for("mask", train.seed, step, first + i))) for i in range(len(x))]).to(x.device)
+        return m(x, noise=noise)["loss"]
 
     val_batches = [val_idx[i:i + train.batch_size] for i in range(0, len(val_idx), train.batch_size)][:train.eval_batches]
 
@@ -131,6 +137,13 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
                     + (f" + {len(paths) - 1} more" if len(paths) > 1 else ""))
     if res.step < train.steps:
         return None
+    return on_main(_finish_mae, model, ds, out, identity, params, train, res, paths, src_mans, uids, train_idx, val_idx,
+                   workers, device)
+
+
+def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, uids, train_idx, val_idx, workers,
+                device) -> dict:
+    """What rank 0 writes at the end of train mae: encoder.pt, the reconstruction, the manifest."""
     info = {"views": identity["views"], "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
             "steps": res.step, "seed": train.seed}
     save_encoder(out / ENCODER_NAME, model.encoder, info)
@@ -141,7 +154,10 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
                        seed=train.seed, source={"kind": "views", "path": identity["views"]})
     man["identity"] = identity
     man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
-    man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size, "train_samples": len(train_idx),
+    from mvpdata.train.loop import world
+
+    man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size * world()[1],
+                      "processes": world()[1], "train_samples": len(train_idx),
                       "val_samples": len(val_idx), "val_objects": len(set(uids[i] for i in val_idx)),
                       "parameters": sum(p.numel() for p in model.parameters()),
                       "encoder_parameters": sum(p.numel() for p in model.encoder.parameters()),

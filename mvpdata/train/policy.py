@@ -32,7 +32,8 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.language import text_encoder
 from mvpdata.models.rvt import RVTConfig, RVTMVT, arch_config, split_feat
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
-from mvpdata.train.loop import (TrainConfig, check_device, fit, read_model_file, save_checkpoint, seed_for,
+from mvpdata.train.loop import (TrainConfig, check_device, fit, init_distributed, on_main, read_model_file,
+                                save_checkpoint, seed_for,
                                 with_epochs)
 
 POLICY_NAME = "policy.pt"
@@ -140,13 +141,15 @@ def policy_loss(out: dict, tgt: dict) -> tuple[torch.Tensor, dict]:
     return sum(terms.values()), {k: t.item() for k, t in terms.items()}
 
 
-def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, device, *, training: bool = True) -> tuple:
-    """Augment (drawn from (seed, step, i)), render, add image noise, embed the instructions:
-    (img (B, V, 10, S, S), proprio (B, 4), lang_emb (B, 77, 512), actions (B, 9))."""
+def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, device, *, training: bool = True,
+                  first: int = 0) -> tuple:
+    """Augment (drawn from (seed, step, first + i): sample i's position in the step's batch),
+    render, add image noise, embed the instructions: (img (B, V, 10, S, S), proprio (B, 4),
+    lang_emb (B, 77, 512), actions (B, 9))."""
     xyz, acts = [], []
     for i, (x, a) in enumerate(zip(batch["xyz"], batch["action"].numpy())):
         if training and params.augment:
-            x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, i)),
+            x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, first + i)),
                                           translation=params.aug_translation, yaw_deg=params.aug_yaw)
         xyz.append(x)
         acts.append(a)
@@ -154,7 +157,8 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
     if training:
         from mvpdata.render import augment_views
 
-        img = augment_views(img, params.img_aug, generator=torch.Generator().manual_seed(seed_for("img-aug", seed, step)))
+        img = augment_views(img, params.img_aug, generator=torch.Generator().manual_seed(seed_for("img-aug", seed, step)),
+                            sample_seeds=[seed_for("img-noise", seed, step, first + i) for i in range(len(xyz))])
     lang = params.embed()(batch["instruction"]).to(device)
     return img, batch["proprio"].to(device), lang, torch.from_numpy(np.stack(acts))
 
@@ -209,6 +213,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     paths, out = expand_stores(demos, "demos store"), Path(out)
     demos = paths[0]
     check_device(device)
+    device = init_distributed(device)  # under torchrun: this rank's device
     train = rvt_train_config() if train is None else train
     params.embed()  # an unknown name or a missing CLIP file fails before any work
     for p in paths:
@@ -263,14 +268,14 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                 "snapshots": sorted(snapshots),
                 "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
     inputs = list(paths) + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
+    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
     model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed)
     terms: list[dict] = []
 
-    def loss_fn(m, batch, step):
-        img, prop, lang, act = prepare_batch(batch, step, train.seed, params, device)
+    def loss_fn(m, batch, step, first=0):
+        img, prop, lang, act = prepare_batch(batch, step, train.seed, params, device, first=first)
         loss, parts = policy_loss(m(img, prop, lang), {k: v.to(device) for k, v in targets(act, params.image_size).items()})
         terms.append(parts)
         return loss
@@ -291,14 +296,24 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
               progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}", on_step=on_step)
     if res.step < train.steps:
         return None
-    save_policy(out / POLICY_NAME, model, info_at(res.step))
+    return on_main(_finish, model, ds, out, params, info_at(res.step), identity, workers, device, demos_id, paths,
+                   src_mans, terms, res, tasks, snapshots)
+
+
+def _finish(model, ds, out, params, info, identity, workers, device, demos_id, paths, src_mans, terms, res, tasks,
+            snapshots) -> dict:
+    """What rank 0 writes at the end of train policy: policy.pt, the heatmaps, the manifest."""
+    from mvpdata.train.loop import world
+
+    save_policy(out / POLICY_NAME, model, info)
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
     man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=train.seed,
                        source={"kind": "demos", "path": demos_id})
     man["identity"] = identity
     man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
     last = terms[-1] if terms else {}
-    man["summary"] = {"steps": res.step, "samples": len(ds), "tasks": tasks, "final_loss": res.last_loss,
+    man["summary"] = {"steps": res.step, "samples": len(ds), "tasks": tasks, "processes": world()[1],
+                      "final_loss": res.last_loss,
                       "final_terms": last, "parameters": sum(p.numel() for p in model.parameters()),
                       "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
                       "resumed_from": res.resumed_from}
