@@ -22,7 +22,6 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mvpdata import actions  # noqa: E402
 from mvpdata.eval import decode_action  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
 

@@ -307,7 +307,7 @@ def _finish(model, ds, out, params, info, identity, workers, device, demos_id, p
 
     save_policy(out / POLICY_NAME, model, info)
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
-    man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=train.seed,
+    man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=info["seed"],
                        source={"kind": "demos", "path": demos_id})
     man["identity"] = identity
     man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
