@@ -1,6 +1,9 @@
 """mvpdata run: pipeline files, stage order and references, skipping what is up to date,
 rebuilding what changed."""
 
+import json
+from pathlib import Path
+
 import pytest
 from click.testing import CliRunner
 
@@ -106,9 +109,56 @@ def test_cli_run_reports_each_stage_and_fails_with_the_failing_stage(tmp_path):
     assert r.exit_code == 1 and "failed" in r.output
 
 
-@pytest.mark.parametrize("name", ["default.toml", "3d-mvp-close-jar.toml"])
-def test_the_committed_pipelines_are_valid(name):
-    from pathlib import Path
+PIPELINES = sorted(p.name for p in (Path(__file__).parent.parent / "pipelines").glob("*.toml"))
 
+
+@pytest.mark.parametrize("name", PIPELINES)
+def test_the_committed_pipelines_are_valid(name):
     stages = load_pipeline(Path(__file__).parent.parent / "pipelines" / name, main)
     assert stages and all(s.argv() for s in stages)
+
+
+def shrink(text: str, tmp_path: Path) -> str:
+    """A committed pipeline at a size that runs in seconds: the same stages, commands and
+    references, with few objects, episodes and steps (and no comparison with committed manifests,
+    which describe the full size)."""
+    import re
+    import tomllib
+
+    uids = tmp_path / "uids.txt"
+    uids.write_text("duck\nmug\nlego\nteddy\n")
+    doc = tomllib.loads(text)
+    small = {"points": 500, "renders": 1, "episodes": 1, "steps": 2, "batch_size": 2, "warmup": 1, "ckpt_every": 1,
+             "log_every": 1, "eval_every": 1}
+    out = []
+    for st in doc["stage"]:
+        st = dict(st)
+        for k, v in small.items():
+            if k in st and not isinstance(st[k], str):
+                st[k] = v
+        if st["command"] == "build-objaverse":
+            st["uids"] = str(uids)
+        if "snapshots" in st:
+            st["snapshots"] = "1"
+        st.pop("against", None)
+        lines = ["[[stage]]"]
+        for k, v in st.items():
+            if isinstance(v, str):
+                v = re.sub(r"/policy-\d+\.pt", "/policy-1.pt", v)
+            lines.append(f"{k} = {json.dumps(v)}")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("name", PIPELINES)
+def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, tmp_path, monkeypatch):
+    src = Path(__file__).parent.parent / "pipelines" / name
+    tiny = tmp_path / name
+    tiny.write_text(shrink(src.read_text(), tmp_path))
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(main, ["run", str(tiny)])
+    assert r.exit_code == 0, r.output[-3000:]
+    stages = load_pipeline(tiny, main)
+    for st in stages:
+        if st.out and st.command[0] != "preview":
+            assert (tmp_path / st.out / "manifest.json").is_file() or (tmp_path / st.out).is_file(), st.name
