@@ -50,3 +50,15 @@ def test_two_processes_train_as_one_with_the_doubled_batch(views, tmp_path):
         torch.testing.assert_close(w2[k], w1[k], rtol=1e-3, atol=1e-5)
     man = json.loads((tmp_path / "two" / "manifest.json").read_text())
     assert man["summary"]["processes"] == 2 and man["summary"]["samples_seen"] == 16
+
+
+def test_the_run_logs_model_flops_utilisation(views, tmp_path):
+    from mvpdata.train.loop import TrainConfig
+    from mvpdata.train.mae import MaeParams, train_mae
+
+    man = train_mae(views, tmp_path / "m", params=MaeParams(arch="small", val_fraction=0.0),
+                    train=TrainConfig(steps=3, batch_size=2, warmup=1, log_every=1), workers=0, progress=False)
+    s = man["summary"]
+    assert s["model_flops_per_sample"] > 1e6 and s["peak_flops"] > 1e8 and 0 < s["mfu"] < 1.5
+    rows = [json.loads(x) for x in (tmp_path / "m" / "log.jsonl").read_text().splitlines()]
+    assert all(0 < r["mfu"] < 1.5 for r in rows if "loss" in r)

@@ -164,6 +164,36 @@ def on_main(fn: Callable, *args, **kwargs):
     return res
 
 
+def peak_flops(precision: str = "fp32", device: str | torch.device = "cpu", n: int = 2048) -> float:
+    """FLOP/s of an n^3 matrix product in the run's dtype on this device and its threads: the
+    peak a run's model FLOPs utilisation is measured against (best of 3, after a warm-up)."""
+    device = torch.device(device)
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    g = torch.Generator().manual_seed(0)
+    a = torch.randn(n, n, generator=g).to(device, dtype)
+    b = torch.randn(n, n, generator=g).to(device, dtype)
+    best = float("inf")
+    for i in range(4):
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        t = time.perf_counter()
+        a @ b
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        if i:
+            best = min(best, time.perf_counter() - t)
+    return 2.0 * n ** 3 / best
+
+
+def forward_flops(fn: Callable[[], object]) -> float:
+    """FLOPs that fn() spends in torch operators (torch.utils.flop_counter), run without grad."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        fn()
+    return float(counter.get_total_flops())
+
+
 def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:
     """Learning rate for step (0-based): linear warm-up over cfg.warmup steps (step s < warmup
     takes lr (s + 1) / warmup), then cosine from lr to min_lr over the steps after the warm-up, or
@@ -378,17 +408,23 @@ class FitResult:
     data_wait_fraction: float | None
     last_loss: float | None
     last_val_loss: float | None
+    peak_flops: float | None = None
+    mfu: float | None = None
 
 
 def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Callable[[torch.nn.Module, dict, int], torch.Tensor],
         cfg: TrainConfig, out: Path, *, evaluate: Callable[[torch.nn.Module], float] | None = None, workers: int = 0,
         device: str | torch.device = "cpu", collate=None, progress: bool = True, title: str = "",
-        stop_after: int | None = None, on_step: Callable[[torch.nn.Module, int], None] | None = None) -> FitResult:
+        stop_after: int | None = None, on_step: Callable[[torch.nn.Module, int], None] | None = None,
+        flops_per_sample: float | None = None) -> FitResult:
     """Train model on dataset[train_indices] for cfg.steps steps, resuming from out/ckpt.pt if present.
 
     Under torchrun each process runs fit() on its part of every step's batch (module docstring);
     loss_fn(model, batch, step, first) then gets `first`, the position of its batch's first sample
     within the step's global batch (0 for one process), to draw per-sample randomness from.
+    flops_per_sample (a training step's model FLOPs per sample: about 3 x the forward's), if
+    given, puts model FLOPs utilisation in the log: flops_per_sample x samples/s over the FLOP/s
+    of a 2048^3 matmul in the run's dtype on the same device and threads (peak_flops), per process.
 
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
@@ -436,6 +472,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                                          # its own generator: the loader's seed draw must not move torch's RNG
                                          generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
                                          prefetch_factor=4 if workers else None)
+    peak = peak_flops(cfg.precision, device) if flops_per_sample else None
     log = open(out / LOG_NAME, "a") if main else open(os.devnull, "w")
     bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or not main,
                dynamic_ncols=True)
@@ -483,6 +520,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                     mean_loss = float(t.item()) / nproc
                 row = {"step": step, "loss": mean_loss, "lr": lr,
                        "samples_per_s": len(window_loss) * cfg.batch_size * nproc / max(now - t_mark, 1e-9)}
+                if peak:
+                    row["mfu"] = flops_per_sample * row["samples_per_s"] / nproc / peak
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{row['loss']:.4f}")
@@ -511,7 +550,9 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         plot_curve(rows, out / CURVE_NAME, title)
     losses = [r["loss"] for r in rows if "loss" in r]
     done = step - resumed_from
-    return FitResult(step=step, resumed_from=resumed_from,
-                     train_samples_per_s=done * cfg.batch_size * nproc / (wait + busy) if done else None,
+    rate = done * cfg.batch_size * nproc / (wait + busy) if done else None
+    return FitResult(step=step, resumed_from=resumed_from, peak_flops=peak,
+                     mfu=flops_per_sample * rate / nproc / peak if (peak and rate) else None,
+                     train_samples_per_s=rate,
                      data_wait_fraction=wait / (wait + busy) if done else None,
                      last_loss=losses[-1] if losses else None, last_val_loss=last_val)

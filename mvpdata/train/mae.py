@@ -22,7 +22,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
-from mvpdata.train.loop import (TrainConfig, check_device, fit, init_distributed, on_main, read_model_file,
+from mvpdata.train.loop import (TrainConfig, check_device, fit, forward_flops, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,
                                 with_epochs)
 
@@ -131,18 +131,21 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
                 losses.append(m(x, generator=g)["loss"].item() * len(idx))
         return float(sum(losses) / sum(len(b) for b in val_batches))
 
+    x1 = decode_batch(collate_stored([ds[int(train_idx[0])]]), names, "cpu")
+    flops = 3 * forward_flops(lambda: model(x1))  # a training step's model FLOPs per sample
     res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
+              flops_per_sample=flops,
               device=device, collate=collate_stored, progress=progress, stop_after=stop_after,
               title=f"train mae: {params.arch}, masking {params.mae.masking}, {views.name}"
                     + (f" + {len(paths) - 1} more" if len(paths) > 1 else ""))
     if res.step < train.steps:
         return None
     return on_main(_finish_mae, model, ds, out, identity, params, train, res, paths, src_mans, uids, train_idx, val_idx,
-                   workers, device)
+                   workers, device, flops)
 
 
 def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, uids, train_idx, val_idx, workers,
-                device) -> dict:
+                device, flops) -> dict:
     """What rank 0 writes at the end of train mae: encoder.pt, the reconstruction, the manifest."""
     info = {"views": identity["views"], "views_hashes": identity["views_hashes"], "masking": params.mae.masking,
             "steps": res.step, "seed": train.seed}
@@ -163,7 +166,8 @@ def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, u
                       "encoder_parameters": sum(p.numel() for p in model.encoder.parameters()),
                       "final_loss": res.last_loss, "final_val_loss": res.last_val_loss,
                       "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
-                      "resumed_from": res.resumed_from}
+                      "model_flops_per_sample": flops,
+                      "peak_flops": res.peak_flops, "mfu": res.mfu, "resumed_from": res.resumed_from}
     man["outputs"] = {ENCODER_NAME: file_record(out / ENCODER_NAME)}
     return finish_output(out, man)
 

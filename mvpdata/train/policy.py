@@ -292,7 +292,10 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
             save_policy(out / snapshot_name(step), m, info_at(step))
 
     begun = "from scratch" if start is None else (f"encoder {Path(encoder).name}" if encoder else f"RVT {Path(init_rvt).name}")
+    from mvpdata.models.rvt import model_flops
+
     res = fit(model, ds, np.arange(len(ds)), loss_fn, train, out, workers=workers, device=device, collate=_collate,
+              flops_per_sample=3 * model_flops(cfg),
               progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}", on_step=on_step)
     if res.step < train.steps:
         return None
@@ -303,6 +306,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
 def _finish(model, ds, out, params, info, identity, workers, device, demos_id, paths, src_mans, terms, res, tasks,
             snapshots) -> dict:
     """What rank 0 writes at the end of train policy: policy.pt, the heatmaps, the manifest."""
+    from mvpdata.models.rvt import model_flops
     from mvpdata.train.loop import world
 
     save_policy(out / POLICY_NAME, model, info)
@@ -316,7 +320,8 @@ def _finish(model, ds, out, params, info, identity, workers, device, demos_id, p
                       "final_loss": res.last_loss,
                       "final_terms": last, "parameters": sum(p.numel() for p in model.parameters()),
                       "train_samples_per_s": res.train_samples_per_s, "data_wait_fraction": res.data_wait_fraction,
-                      "resumed_from": res.resumed_from}
+                      "model_flops_per_sample": 3 * model_flops(model.cfg),
+                      "peak_flops": res.peak_flops, "mfu": res.mfu, "resumed_from": res.resumed_from}
     man["outputs"] = {POLICY_NAME: file_record(out / POLICY_NAME)}
     for s in sorted(snapshots):
         man["outputs"][snapshot_name(s)] = file_record(out / snapshot_name(s))
