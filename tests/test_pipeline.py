@@ -138,6 +138,18 @@ def shrink(text: str, tmp_path: Path) -> str:
                 st[k] = v
         if st["command"] == "build-objaverse":
             st["uids"] = str(uids)
+            st["source"] = "builtin:pybullet"  # the paper's pipeline names a local Objaverse root
+        if st["command"].startswith("train"):
+            st.pop("epochs", None)
+            st["steps"] = 2
+            if st.get("arch") == "3dmvp":
+                st["arch"] = "small"
+        if st.get("device") == "cuda":
+            st["device"] = "cpu"
+        if st.get("tasks") == "all":
+            st["tasks"] = "close_jar,push_buttons"
+        if "workers" in st:
+            st["workers"] = min(int(st["workers"]), 2)
         if "snapshots" in st:
             st["snapshots"] = "1"
         st.pop("against", None)
