@@ -60,12 +60,26 @@ def main() -> None:
 @click.option("--max-faces", default=2_000_000, show_default=True, type=click.IntRange(min=1), help="Reject objects with more triangles.")
 @click.option("--require-texture", is_flag=True, help="Reject objects without a texture.")
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1), help="Objects per zarr shard (one worker task).")
+@click.option("--min-face-count", default=None, type=click.IntRange(min=0), help="Objaverse: keep objects annotated with at least this many faces.")
+@click.option("--max-face-count", default=None, type=click.IntRange(min=0), help="Objaverse: ... at most this many faces.")
+@click.option("--min-vertex-count", default=None, type=click.IntRange(min=0), help="Objaverse: ... at least this many vertices.")
+@click.option("--max-vertex-count", default=None, type=click.IntRange(min=0), help="Objaverse: ... at most this many vertices.")
+@click.option("--min-likes", default=None, type=click.IntRange(min=0), help="Objaverse: keep objects with at least this many likes.")
+@click.option("--min-views", default=None, type=click.IntRange(min=0), help="Objaverse: ... at least this many views.")
+@click.option("--staff-picks", is_flag=True, help="Objaverse: keep only Sketchfab staff picks.")
+@click.option("--lvis", default=None, help="Objaverse: keep objects in these LVIS categories (comma-separated), or 'any'.")
+@click.option("--quality", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="A CSV or parquet file of uid and score (e.g. Objaverse++'s quality scores).")
+@click.option("--min-quality", default=None, type=float, help="Keep objects whose --quality score is at least this.")
+@click.option("--limit", default=None, type=click.IntRange(min=1),
+              help="Then keep this many, drawn with --seed from what the other rules kept (the paper: 200K, or 18K).")
 @click.option("--max-failures", default=None, type=click.IntRange(min=0), help="Stop once more objects than this have failed.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing store built with other settings.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def build_objaverse(source, out, points, seed, workers, shard, uids_file, licenses, up, download, fill, random_yaw,
                     scale_jitter, voxel_size, min_faces, max_faces, require_texture, objects_per_shard,
-                    max_failures, overwrite, quiet):
+                    min_face_count, max_face_count, min_vertex_count, max_vertex_count, min_likes, min_views,
+                    staff_picks, lvis, quality, min_quality, limit, max_failures, overwrite, quiet):
     """Sample coloured point clouds with normals from a mesh corpus into a zarr store.
 
     Each object is loaded with every node transform, coloured as glTF defines it, sampled
@@ -79,12 +93,23 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
         params = PointParams(points=points, seed=seed, fill=fill, random_yaw=random_yaw, scale_jitter=scale_jitter,
                              voxel_size=voxel_size, min_faces=min_faces, max_faces=max_faces,
                              require_texture=require_texture, objects_per_shard=objects_per_shard)
+        from mvpdata.sources.objaverse import Selection
+
+        lv = None if lvis is None else (() if lvis.strip() == "any" else tuple(c.strip() for c in lvis.split(",") if c.strip()))
+        selection = Selection(min_faces=min_face_count, max_faces=max_face_count, min_vertices=min_vertex_count,
+                              max_vertices=max_vertex_count, min_likes=min_likes, min_views=min_views,
+                              staff_picks=staff_picks, lvis=lv, quality=str(Path(quality).resolve()) if quality else None,
+                              min_quality=min_quality, limit=limit, seed=seed)
         man = build_points(source, out, params=params, workers=workers, shard=parse_shard(shard), uids=uids,
                            licenses=licenses.split(",") if licenses else None, up=up, download=download,
-                           max_failures=max_failures, overwrite=overwrite, progress=not quiet)
+                           max_failures=max_failures, overwrite=overwrite, progress=not quiet, selection=selection)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
+    if man.get("selection"):
+        sel = man["selection"]
+        dropped = ", ".join(f"{k} {v}" for k, v in sel["dropped"].items() if v)
+        click.echo(f"selected {sel['kept']} of {sel['considered']} annotated objects" + (f" (dropped: {dropped})" if dropped else ""))
     click.echo(f"{out}: {s['ok']} objects ok, {s['failed']} failed, {s['points']} points")
     _exit_if_none_ok(out, s, "object")
 

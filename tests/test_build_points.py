@@ -215,3 +215,67 @@ def test_verify_against_a_committed_manifest(built, tmp_path, corpus):
     ref.write_text(json.dumps(man))
     res = CliRunner().invoke(main, ["manifest", "verify", str(out), "--against", str(ref)])
     assert res.exit_code == 1 and "xyz: differs from the reference" in res.output
+
+
+def _annotated_root(tmp_path, n=12):
+    """An Objaverse root in the objaverse package's layout: object-paths, metadata shards with
+    Sketchfab's annotation fields, lvis-annotations; objects 0..n-1 on disk as GLBs."""
+    base = tmp_path / "objaverse" / "hf-objaverse-v1"
+    v, f, _ = quad()
+    paths, ann = {}, {}
+    for i in range(n):
+        uid = f"{i:032x}"
+        rel = f"glbs/000-00{i % 2}/{uid}.glb"
+        (base / rel).parent.mkdir(parents=True, exist_ok=True)
+        write_glb(base / rel, vertices=v, faces=f, factor=(1, 1, 1, 1))
+        paths[uid] = rel
+        ann[uid] = {"name": f"obj{i}", "license": "by" if i % 3 else "by-nc", "faceCount": 100 * i,
+                    "vertexCount": 60 * i, "likeCount": i, "viewCount": 10 * i,
+                    "staffpickedAt": "2021-01-01T00:00:00" if i % 4 == 0 else None}
+    (base / "metadata").mkdir()
+    for shard in (0, 1):
+        with gzip.open(base / "metadata" / f"000-00{shard}.json.gz", "wt") as fh:
+            json.dump({u: a for j, (u, a) in enumerate(ann.items()) if j % 2 == shard}, fh)
+    with gzip.open(base / "object-paths.json.gz", "wt") as fh:
+        json.dump(paths, fh)
+    with gzip.open(base / "lvis-annotations.json.gz", "wt") as fh:
+        json.dump({"mug": [f"{i:032x}" for i in (1, 2, 3, 5, 8)], "chair": [f"{i:032x}" for i in (9, 10)]}, fh)
+    return tmp_path / "objaverse"
+
+
+def test_selection_by_annotations(tmp_path):
+    from mvpdata.sources.objaverse import Selection, items
+
+    root = _annotated_root(tmp_path)
+    uid = lambda i: f"{i:032x}"  # noqa: E731
+    rep = {}
+    got = [it.uid for it in items(root, selection=Selection(min_faces=200, max_faces=900, min_likes=3), report=rep)]
+    assert got == [uid(i) for i in range(3, 10)]
+    assert rep["considered"] == 12 and rep["kept"] == 7 and rep["dropped"] == {"faces": 4, "likes": 1}
+    assert [it.uid for it in items(root, selection=Selection(staff_picks=True))] == [uid(0), uid(4), uid(8)]
+    assert [it.uid for it in items(root, selection=Selection(lvis=("chair",)))] == [uid(9), uid(10)]
+    assert len(items(root, selection=Selection(lvis=()))) == 7
+    q = tmp_path / "quality.csv"
+    q.write_text("uid,score\n" + "".join(f"{uid(i)},{i / 10}\n" for i in range(12)))
+    assert [it.uid for it in items(root, selection=Selection(quality=str(q), min_quality=0.95))] == [uid(10), uid(11)]
+    a = [it.uid for it in items(root, selection=Selection(limit=5, seed=1))]
+    assert len(a) == 5 and a == sorted(a) and a == [it.uid for it in items(root, selection=Selection(limit=5, seed=1))]
+    assert a != [it.uid for it in items(root, selection=Selection(limit=5, seed=2))]
+    with pytest.raises(Exception, match="no LVIS category sofa"):
+        items(root, selection=Selection(lvis=("sofa",)))
+
+
+def test_build_objaverse_records_the_selection_and_shards_keep_it(tmp_path):
+    root = _annotated_root(tmp_path)
+    args = ["build-objaverse", "--source", str(root), "--points", "200", "--min-views", "20", "--limit", "6", "--quiet"]
+    res = CliRunner().invoke(main, args + ["--out", str(tmp_path / "all.zarr")])
+    assert res.exit_code == 0, res.output
+    assert "selected 6 of 12 annotated objects (dropped: views 2, limit 4)" in res.output
+    man = read_manifest(tmp_path / "all.zarr")
+    assert man["selection"]["kept"] == 6 and man["identity"]["selection"]["limit"] == 6
+    shards = []
+    for i in range(2):
+        res = CliRunner().invoke(main, args + ["--out", str(tmp_path / f"s{i}.zarr"), "--shard", f"{i}/2"])
+        assert res.exit_code == 0, res.output
+        shards += [it["uid"] for it in read_manifest(tmp_path / f"s{i}.zarr")["items"]]
+    assert sorted(shards) == [it["uid"] for it in man["items"]]  # the sample is drawn before slicing

@@ -11,11 +11,12 @@ __all__ = ["Item", "LoadError", "load_item", "resolve", "describe"]
 
 
 def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] | None = None,
-            up: str = "auto", download: bool = False) -> list[Item]:
+            up: str = "auto", download: bool = False, selection=None, report: dict | None = None) -> list[Item]:
     """Items of a source: `builtin:pybullet`, an Objaverse root, or a folder of meshes.
 
     uids restricts the items to those ids (for any source); licenses filters Objaverse objects by
-    their annotated licence."""
+    their annotated licence; selection (objaverse.Selection) picks by the annotations, its report
+    going into `report`."""
     if source in ("builtin:pybullet", "builtin"):
         found = builtin.items()
     elif source.startswith("builtin:"):
@@ -25,10 +26,13 @@ def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] |
         if not root.is_dir():
             raise LoadError(f"{source}: no such folder")
         if objaverse.find_base(root) is not None:
-            return objaverse.items(root, uids=uids, licenses=licenses, download_missing=download)
+            return objaverse.items(root, uids=uids, licenses=licenses, download_missing=download, selection=selection,
+                                   report=report)
         found = meshdir.items(root, up=up)
     if licenses is not None:
         raise LoadError("--license needs an Objaverse root with annotations")
+    if selection is not None and selection.active():
+        raise LoadError("selecting by annotations (--min-likes, --lvis, --quality, --limit, ...) needs an Objaverse root")
     if uids is not None:
         wanted = set(uids)
         found = [it for it in found if it.uid in wanted]

@@ -2,8 +2,16 @@
 
 Layout: `<root>/hf-objaverse-v1/object-paths.json.gz` maps uid -> `glbs/<000-xxx>/<uid>.glb`;
 annotations are gzipped JSON shards `<root>/hf-objaverse-v1/metadata/<000-xxx>.json.gz`, each a
-dict uid -> annotation (name, license, tags, faceCount, ...). `root` may also be the
-`hf-objaverse-v1` folder itself.
+dict uid -> annotation (name, license, tags, faceCount, vertexCount, likeCount, viewCount,
+staffpickedAt, ...); the LVIS categories are `<root>/hf-objaverse-v1/lvis-annotations.json.gz`
+(category -> uids), as the objaverse package's load_lvis_annotations reads them. `root` may also
+be the `hf-objaverse-v1` folder itself.
+
+Picking a subset (the paper's 200K of 800K, or an 18K small set): `Selection`, applied by
+`select` to the annotations: licence, annotated face and vertex counts, likes, views, staff
+picks, LVIS categories, a quality list (a CSV or parquet file of uid and score, e.g.
+Objaverse++'s), then `limit` objects drawn from what is left with the seed. The report (how many
+each rule dropped) goes into the build's manifest.
 """
 
 from __future__ import annotations
@@ -12,9 +20,130 @@ import gzip
 import json
 from pathlib import Path
 
+from dataclasses import asdict, dataclass
+
 from mvpdata.sources.base import Item, LoadError
 
 PATHS_FILE = "object-paths.json.gz"
+LVIS_FILE = "lvis-annotations.json.gz"
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which annotated objects to keep. None or False: no rule."""
+
+    licenses: tuple[str, ...] | None = None
+    min_faces: int | None = None  # annotated faceCount
+    max_faces: int | None = None
+    min_vertices: int | None = None  # annotated vertexCount
+    max_vertices: int | None = None
+    min_likes: int | None = None
+    min_views: int | None = None
+    staff_picks: bool = False
+    lvis: tuple[str, ...] | None = None  # () any LVIS category; names: those categories
+    quality: str | None = None  # CSV or parquet file: uid + score
+    min_quality: float | None = None
+    limit: int | None = None  # then a seeded sample of this many
+    seed: int = 0
+
+    def active(self) -> bool:
+        return any(v not in (None, False) for k, v in asdict(self).items() if k != "seed")
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+def load_lvis(base: Path) -> dict[str, list[str]]:
+    """category -> uids, from lvis-annotations.json.gz (empty if absent)."""
+    path = base / LVIS_FILE
+    if not path.is_file():
+        return {}
+    with gzip.open(path, "rt") as fh:
+        return json.load(fh)
+
+
+def load_quality(path: str | Path) -> dict[str, float]:
+    """uid -> score from a CSV (columns uid and score, or uid and the first numeric column) or a
+    parquet file."""
+    path = Path(path)
+    if not path.is_file():
+        raise LoadError(f"{path}: no such quality file")
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        rows = pq.read_table(path).to_pylist()
+    else:
+        import csv
+
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    cols = list(rows[0])
+    uid_col = next((c for c in cols if c.lower() in ("uid", "object_uid", "id")), None)
+    score_col = next((c for c in cols if c.lower() in ("score", "quality", "quality_score")), None)
+    if uid_col is None or score_col is None:
+        raise LoadError(f"{path}: needs a uid column and a score (or quality) column, found {', '.join(cols)}")
+    out = {}
+    for r in rows:
+        try:
+            out[str(r[uid_col])] = float(r[score_col])
+        except (TypeError, ValueError):
+            raise LoadError(f"{path}: score {r[score_col]!r} of {r[uid_col]} is not a number") from None
+    return out
+
+
+def select(uids: list[str], ann: dict[str, dict], sel: Selection, *, lvis: dict[str, list[str]] | None = None,
+           quality: dict[str, float] | None = None) -> tuple[list[str], dict]:
+    """(kept uids, sorted; report) after each rule of sel in turn, then the seeded limit.
+    The report counts what each rule dropped; an object without the annotation a rule needs is
+    dropped by that rule."""
+    import numpy as np
+
+    kept = sorted(set(uids))
+    report = {"considered": len(kept), "dropped": {}, "settings": sel.to_dict()}
+
+    def rule(name: str, keep) -> None:
+        nonlocal kept
+        before = len(kept)
+        kept = [u for u in kept if keep(u)]
+        report["dropped"][name] = before - len(kept)
+
+    def num(u: str, key: str):
+        v = ann.get(u, {}).get(key)
+        return v if isinstance(v, (int, float)) else None
+
+    if sel.licenses is not None:
+        wanted = {x.strip().lower() for x in sel.licenses}
+        rule("license", lambda u: str(ann.get(u, {}).get("license", "")).lower() in wanted)
+    for key, lo, hi, name in (("faceCount", sel.min_faces, sel.max_faces, "faces"),
+                              ("vertexCount", sel.min_vertices, sel.max_vertices, "vertices")):
+        if lo is not None or hi is not None:
+            rule(name, lambda u, key=key, lo=lo, hi=hi: num(u, key) is not None and (lo is None or num(u, key) >= lo)
+                 and (hi is None or num(u, key) <= hi))
+    if sel.min_likes is not None:
+        rule("likes", lambda u: (num(u, "likeCount") or 0) >= sel.min_likes)
+    if sel.min_views is not None:
+        rule("views", lambda u: (num(u, "viewCount") or 0) >= sel.min_views)
+    if sel.staff_picks:
+        rule("staff_picks", lambda u: bool(ann.get(u, {}).get("staffpickedAt")))
+    if sel.lvis is not None:
+        cats = set(sel.lvis) or set(lvis or {})
+        unknown = sorted(set(sel.lvis) - set(lvis or {}))
+        if unknown:
+            raise LoadError(f"--lvis: no LVIS category {', '.join(unknown[:5])} in the annotations")
+        members = {u for c in cats for u in (lvis or {}).get(c, [])}
+        rule("lvis", lambda u: u in members)
+    if sel.min_quality is not None:
+        q = quality or {}
+        rule("quality", lambda u: q.get(u, float("-inf")) >= sel.min_quality)
+    if sel.limit is not None and len(kept) > sel.limit:
+        rng = np.random.default_rng(sel.seed)
+        pick = sorted(rng.choice(len(kept), size=sel.limit, replace=False).tolist())
+        report["dropped"]["limit"] = len(kept) - sel.limit
+        kept = [kept[i] for i in pick]
+    report["kept"] = len(kept)
+    return kept, report
 
 
 def find_base(root: str | Path) -> Path | None:
@@ -49,18 +178,34 @@ def download(uids: list[str], root: Path, processes: int = 1) -> None:
 
 
 def items(root: str | Path, *, uids: list[str] | None = None, licenses: list[str] | None = None,
-          download_missing: bool = False) -> list[Item]:
+          download_missing: bool = False, selection: Selection | None = None, report: dict | None = None) -> list[Item]:
     """Objects of a local Objaverse root, sorted by uid.
 
     uids: select these (a uid not on disk still becomes an item, which fails to load with the
     reason "not downloaded"); licenses: keep objects whose annotated licence is one of these
-    (needs annotations); without uids, only objects present on disk are listed."""
+    (needs annotations); without uids, only objects present on disk are listed (with a
+    selection, every annotated object is considered, and the selected ones missing on disk are
+    fetched with download_missing, else fail as "not downloaded"). report, if given, receives
+    the selection's report."""
     base = find_base(root)
     if base is None:
         raise LoadError(f"{root}: not an Objaverse root (no {PATHS_FILE})")
     with gzip.open(base / PATHS_FILE, "rt") as fh:
         paths: dict[str, str] = json.load(fh)
     ann = load_annotations(base)
+    if selection is not None and selection.active():
+        if not ann:
+            raise LoadError(f"{base}: selecting objects needs annotations under {base / 'metadata'}")
+        pool = uids if uids is not None else sorted(set(ann) & set(paths))
+        quality = load_quality(selection.quality) if selection.quality else None
+        if selection.min_quality is not None and quality is None:
+            raise LoadError("--min-quality needs --quality FILE")
+        lvis = load_lvis(base) if selection.lvis is not None else None
+        if selection.lvis is not None and not lvis:
+            raise LoadError(f"{base}: --lvis needs {base / LVIS_FILE}")
+        uids, rep = select(pool, ann, selection, lvis=lvis, quality=quality)
+        if report is not None:
+            report.update(rep)
     if uids is None:
         selected = sorted(u for u, rel in paths.items() if (base / rel).is_file())
     else:

@@ -134,13 +134,16 @@ def build_points(
     items: list[Item] | None = None,
     source_info: dict | None = None,
     inputs: list[Path] | None = None,
+    selection=None,
 ) -> dict:
     """Build (or resume, or find up to date) a point store from a source; returns its manifest.
 
     items/source_info let other stages (3D-FRONT crops, robot scenes) reuse this writer."""
     out = Path(out)
+    chosen: dict = {}
     if items is None:
-        items = resolve(source, uids=uids, licenses=licenses, up=up, download=download)
+        items = resolve(source, uids=uids, licenses=licenses, up=up, download=download, selection=selection,
+                        report=chosen)
         source_info = describe(source)
     items = sorted((it for it in items if slice_of(it.uid, shard)), key=lambda it: it.uid)
     if not items:
@@ -151,6 +154,8 @@ def build_points(
     pdict = asdict(params)
     identity = {**pdict, "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
                 "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
+    if chosen:
+        identity["selection"] = chosen["settings"]
 
     if inputs is None:  # a folder source is an input: never written into, never deleted
         inputs = [Path(source)] if not source.startswith("builtin:") and Path(source).exists() else []
@@ -196,6 +201,8 @@ def build_points(
     man["params"].update({"shard": f"{shard[0]}/{shard[1]}", "workers": workers})
     man["inputs"] = [dict(r, uid=rec["uid"]) for rec in records for r in rec.get("inputs", [])]
     man["items"] = [{k: v for k, v in rec.items() if k not in ("inputs", "path")} for rec in records]
+    if chosen:
+        man["selection"] = chosen
     n_ok = int(status.sum())
     man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
                       "points": int((offsets[:, 1] - offsets[:, 0]).sum())}
