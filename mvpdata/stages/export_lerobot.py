@@ -81,18 +81,29 @@ def _next_keyframe_actions(frames: np.ndarray, kf: np.ndarray, act: np.ndarray) 
 
 def _stats(x: np.ndarray, image: bool = False) -> dict:
     """LeRobot's per-feature statistics (compute_stats.get_feature_stats): over frames (axis 0),
-    or per channel in [0, 1] with shape (3, 1, 1) for images (N, H, W, 3); quantiles exact."""
+    or per channel in [0, 1] with shape (3, 1, 1) for uint8 images (N, H, W, 3), over every pixel;
+    quantiles exact (images': the inverted CDF of each channel's 256-bin histogram)."""
     count = len(x)
     if image:
-        x = x.reshape(-1, x.shape[-1]).astype(np.float64) / 255.0
-        shape = (x.shape[-1], 1, 1)
+        c = x.shape[-1]
+        hist = np.stack([np.bincount(x[..., k].reshape(-1), minlength=256) for k in range(c)]).astype(np.float64)
+        levels = np.arange(256) / 255.0
+        total = hist.sum(1, keepdims=True)
+        mean = (hist * levels).sum(1) / total[:, 0]
+        var = (hist * (levels[None] - mean[:, None]) ** 2).sum(1) / total[:, 0]
+        cdf = np.cumsum(hist, 1) / total
+        out = {"min": levels[(hist > 0).argmax(1)], "max": levels[255 - (hist[:, ::-1] > 0).argmax(1)],
+               "mean": mean, "std": np.sqrt(var)}
+        for q in QUANTILES:
+            out[f"q{int(round(q * 100)):02d}"] = levels[(cdf >= q).argmax(1)]
+        shape = (c, 1, 1)
     else:
         x = x.reshape(len(x), -1).astype(np.float64)
         shape = (x.shape[-1],)
-    out = {"min": x.min(0), "max": x.max(0), "mean": x.mean(0), "std": x.std(0)}
-    for q in QUANTILES:
-        out[f"q{int(round(q * 100)):02d}"] = np.quantile(x, q, axis=0)
-    out = {k: v.reshape(shape).tolist() for k, v in out.items()}
+        out = {"min": x.min(0), "max": x.max(0), "mean": x.mean(0), "std": x.std(0)}
+        for q in QUANTILES:
+            out[f"q{int(round(q * 100)):02d}"] = np.quantile(x, q, axis=0)
+    out = {k: np.asarray(v).reshape(shape).tolist() for k, v in out.items()}
     out["count"] = [int(count)]
     return out
 
