@@ -502,7 +502,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size
 
 @main.group("export")
 def export_group() -> None:
-    """Write mvpdata's weights in other projects' layouts."""
+    """Write mvpdata's weights and data in other projects' layouts (RVT, LeRobot)."""
 
 
 @export_group.command("lerobot")
