@@ -298,7 +298,7 @@ def merge_cmd(shards, out, overwrite, quiet):
 
 
 @main.command("render-views")
-@click.option("--points", "points", required=True, type=click.Path(exists=True, path_type=Path), help="A point store.")
+@click.option("--points", "points", required=True, help="A point store: a folder, or a URL fsspec opens (s3://...).")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
 @click.option("--image-size", default=220, show_default=True, type=click.IntRange(min=1), help="Pixels per side (RVT-1: 220).")
 @click.option("--views", default=",".join(("top", "front", "back", "left", "right")), show_default=True,
@@ -689,7 +689,7 @@ def manifest_group() -> None:
 
 
 @manifest_group.command("show")
-@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.argument("path")
 @click.option("--json", "as_json", is_flag=True, help="Print the raw JSON.")
 def manifest_show(path, as_json):
     """Print a store's manifest readably."""
@@ -721,8 +721,10 @@ def manifest_verify(paths, against):
         stores = expand_stores(list(paths), "store")
         if against and len(stores) > 1:
             raise ValueError("--against compares one store; give one path")
+        from mvpdata.store import location as loc
+
         for path in stores:
-            if not path.exists():
+            if not loc.exists(path):
                 raise FileNotFoundError(f"{path}: no such store")
             problems = verify(path, progress=True)
             if against:

@@ -94,22 +94,27 @@ def write_manifest(store: str | Path, manifest: dict) -> Path:
     return path
 
 
-def read_manifest(path: str | Path) -> dict:
-    """Read the manifest of a store folder (or a manifest.json path itself)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / contract.MANIFEST_NAME
-    if not path.is_file():
+def read_manifest(path) -> dict:
+    """Read the manifest of a store folder (or a manifest.json path itself), local or at a URL."""
+    from mvpdata.store import location as loc
+
+    path = loc.location(path) if loc.is_url(path) else Path(path)
+    if loc.is_dir(path):
+        path = loc.join(path, contract.MANIFEST_NAME)
+    if not loc.is_file(path):
         raise FileNotFoundError(f"{path}: no manifest (was the stage finished?)")
     try:
-        return json.loads(path.read_text())
+        return json.loads(loc.read_bytes(path).decode())
     except ValueError as exc:
         raise ValueError(f"{path}: manifest is not valid JSON: {exc}") from None
 
 
-def file_sha256(path: str | Path) -> str:
+def file_sha256(path) -> str:
+    """The sha256 of a file's bytes (a local path or a URL)."""
+    from mvpdata.store import location as loc
+
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with loc.open_binary(path) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
@@ -128,7 +133,9 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     """Recompute every output hash of a store against its manifest; return what differs."""
     import zarr
 
-    store = Path(store)
+    from mvpdata.store import location as loc
+
+    store = loc.location(store)
     man = read_manifest(store)
     problems = []
     import warnings
@@ -139,8 +146,8 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
         problems.append("the manifest lists no outputs")
     files = {k: r for k, r in outputs.items() if "file" in r}  # plain files of a run folder (train)
     for name, rec in files.items():
-        path = store / rec["file"]
-        if not path.is_file():
+        path = loc.join(store, rec["file"])
+        if not loc.is_file(path):
             problems.append(f"{name}: missing from {store}")
         elif file_sha256(path) != rec["sha256"]:
             problems.append(f"{name}: sha256 differs from the manifest")

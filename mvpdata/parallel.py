@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import fcntl
+import hashlib
 import json
 import socket
 import time
@@ -185,6 +186,12 @@ def is_mvpdata_output(out: Path) -> bool:
 def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
     """Refuse an output that is, contains or lies inside one of the command's inputs, or that is
     the current directory, an ancestor of it, the home folder or a file system root."""
+    from mvpdata.store.location import refuse_url_output
+
+    try:
+        refuse_url_output(out)
+    except ValueError as exc:
+        raise StageError(str(exc)) from None
     o = Path(out).resolve()
     cwd = Path.cwd().resolve()
     if o == cwd or o in cwd.parents:
@@ -218,9 +225,15 @@ def remove_output(out: Path, inputs: Sequence[Path | str] = ()) -> None:
 _VERIFIED: dict[str, tuple] = {}
 
 
-def _manifest_stamp(path: Path):
+def _manifest_stamp(path):
     from mvpdata import contract
+    from mvpdata.store import location as loc
 
+    if loc.is_url(path):  # no reliable mtime on every object store: the manifest's own bytes
+        try:
+            return hashlib.sha256(loc.read_bytes(loc.join(path, contract.MANIFEST_NAME))).hexdigest()
+        except (FileNotFoundError, ValueError) as exc:
+            raise OSError(str(exc)) from None
     m = Path(path) / contract.MANIFEST_NAME
     st = m.stat()
     return (st.st_mtime_ns, st.st_size)
@@ -232,8 +245,10 @@ def check_input(path: Path | str, what: str = "input") -> None:
     data, and both change the content hash). Verified once per process unless its manifest changes."""
     from mvpdata.manifest import verify
 
-    path = Path(path)
-    key = str(path.resolve())
+    from mvpdata.store import location as loc
+
+    path = loc.location(path)
+    key = loc.identity(path)
     try:
         stamp = _manifest_stamp(path)
     except OSError:

@@ -227,7 +227,9 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
 
     if params.xyz_mode not in XYZ_MODES:
         raise StageError(f"--xyz must be one of {XYZ_MODES}")
-    points, out = Path(points), Path(out)
+    from mvpdata.store import location as loc
+
+    points, out = loc.location(str(points)), Path(out)  # the points may be at a URL
     check_input(points, "point store")
     pts = open_points(points)
     n_obj = len(pts) if limit is None else min(limit, len(pts))
@@ -239,11 +241,11 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
         raise StageError(f"--shard {shard[0]}/{shard[1]}: no samples fall in this slice")
     pdict = asdict(params)
     pdict["views"] = list(params.views)
-    identity = {**pdict, "points": str(points.resolve()), "scenes": scenes, "limit": limit,
+    identity = {**pdict, "points": loc.identity(points), "scenes": scenes, "limit": limit,
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     if shard != (0, 1):
         identity["shard"] = list(shard)
-    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[Path(points)], create=lambda: create_views_store(
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[points], create=lambda: create_views_store(
         out, n_samples=len(samples), views=params.views, image_size=params.image_size,
         members=params.objects_per_scene, samples_per_shard=params.samples_per_shard, xyz_mode=params.xyz_mode,
         attrs={"points": str(points)}))
@@ -279,13 +281,13 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     for name, arr in index.items():
         outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
     man = new_manifest("render-views", pdict, seed=params.seed,
-                       source={"kind": "points", "path": str(points.resolve()), "stage": src_man.get("stage")})
+                       source={"kind": "points", "path": loc.identity(points), "stage": src_man.get("stage")})
     man["identity"] = identity
     man["outputs"] = outputs
     man["params"].update({"workers": workers, "scenes": scenes, "limit": limit})
     if shard != (0, 1):
         man["params"]["shard"] = f"{shard[0]}/{shard[1]}"
-    man["inputs"] = [{"path": str(points / contract.MANIFEST_NAME), "outputs": src_man["outputs"]}]
+    man["inputs"] = [{"path": str(loc.join(points, contract.MANIFEST_NAME)), "outputs": src_man["outputs"]}]
     man["items"] = records
     n_ok = int(status.sum())
     man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok}

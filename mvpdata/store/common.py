@@ -56,14 +56,17 @@ class StoreReadError(ValueError):
     """A store or one of its samples cannot be read: the message names the store, the sample and why."""
 
 
-def open_group_read(path: str | Path, kind: str):
-    """A store's zarr group opened read-only, or a clear error naming the store and what is wrong."""
+def open_group_read(path, kind: str):
+    """A store's zarr group opened read-only (a local folder or a URL, mvpdata.store.location), or a
+    clear error naming the store and what is wrong."""
     import zarr
 
-    path = Path(path)
-    if not path.exists():
+    from mvpdata.store import location as loc
+
+    path = loc.location(path)
+    if not loc.exists(path):
         raise FileNotFoundError(f"{path}: no such {kind}")
-    if not path.is_dir():
+    if not loc.is_dir(path):
         raise StoreReadError(f"{path}: a file, not a {kind} (a folder)")
     try:
         return zarr.open_group(str(path), mode="r")
@@ -77,25 +80,28 @@ def read_error(path: Path, what: str, exc: Exception) -> StoreReadError:
                           "rerun the command that made it")
 
 
-def expand_stores(spec, kind: str = "store") -> list[Path]:
-    """Store paths from a path, a glob pattern ('data/views-*.zarr') or a list of either, in the
-    order given (a pattern's matches sorted). Many stores made in shards read as one data set."""
-    import glob
+def expand_stores(spec, kind: str = "store") -> list:
+    """Store locations from a path or URL, a glob pattern ('data/views-*.zarr',
+    's3://bucket/views-*.zarr') or a list of either, in the order given (a pattern's matches
+    sorted): Paths for local stores, URL strings for the others (mvpdata.store.location). Many
+    stores made in shards read as one data set."""
+    from mvpdata.store import location as loc
 
     items = list(spec) if isinstance(spec, (list, tuple)) else [spec]
-    out: list[Path] = []
+    out: list = []
     for it in items:
         s = str(it)
-        if any(c in s for c in "*?["):
-            found = sorted(Path(p) for p in glob.glob(s))
+        pattern = s.split("://", 1)[-1] if loc.is_url(s) else s
+        if any(c in pattern for c in "*?["):
+            found = loc.glob(s)
             if not found:
                 raise FileNotFoundError(f"{s}: no {kind} matches this pattern")
             out += found
         else:
-            out.append(Path(s))
+            out.append(loc.location(s))
     seen = set()
     for p in out:
-        key = str(p.resolve())
+        key = loc.identity(p)
         if key in seen:
             raise ValueError(f"{p}: given twice")
         seen.add(key)

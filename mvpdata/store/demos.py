@@ -23,6 +23,7 @@ import torch
 
 from mvpdata import contract
 from mvpdata.store.common import ConcatStores, check_schema, expand_stores, open_group_read, read_error, read_strings
+from mvpdata.store.location import location
 
 FRAME_FIELDS = ("joints", "velocities", "gripper_pos", "gripper_quat", "gripper_open", "ignore_collisions")
 CAMERA_FIELDS = ("rgb", "depth", "intrinsics", "extrinsics")
@@ -145,7 +146,7 @@ class DemosDataset(torch.utils.data.Dataset):
     def __init__(self, path: str | Path):
         import zarr
 
-        self.path = Path(path)
+        self.path = location(path)
         root = open_group_read(self.path, "demos store")
         check_schema(root, self.path, contract.DEMOS_SCHEMA, contract.DEMOS_SCHEMA_VERSION)
         if not root.attrs.get("complete"):

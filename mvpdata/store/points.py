@@ -22,6 +22,7 @@ import numpy as np
 from mvpdata import contract
 from mvpdata.manifest import block_digest
 from mvpdata.store.common import check_schema, create_array, open_group_read, read_error, read_strings, write_strings
+from mvpdata.store.location import location
 
 POINT_ARRAYS = ("xyz", "rgb", "normals")
 _DTYPES = {"xyz": np.float32, "rgb": np.uint8, "normals": np.float32}
@@ -110,7 +111,7 @@ class PointsStore(Sequence):
     def __init__(self, path: str | Path, *, include_failed: bool = False):
         import zarr
 
-        self.path = Path(path)
+        self.path = location(path)
         self._root = open_group_read(self.path, "point store")
         check_schema(self._root, self.path, contract.POINTS_SCHEMA, contract.POINTS_SCHEMA_VERSION)
         if not self._root.attrs.get("complete"):

@@ -24,6 +24,7 @@ from mvpdata import contract
 from mvpdata.manifest import block_digest
 from mvpdata.store.common import (ConcatStores, check_schema, create_array, expand_stores, open_group_read, read_error,
                                   read_strings, write_strings)
+from mvpdata.store.location import location
 
 DEPTH_SCALE = 32767.0
 XYZ_MODES = ("depth", "composite")
@@ -166,7 +167,7 @@ class ViewsDataset(torch.utils.data.Dataset):
         import zarr
 
         self.decode = decode
-        self.path = Path(path)
+        self.path = location(path)
         root = open_group_read(self.path, "views store")
         check_schema(root, self.path, contract.VIEWS_SCHEMA, contract.VIEWS_SCHEMA_VERSION)
         if not root.attrs.get("complete"):

@@ -22,6 +22,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.store import location as loc
 from mvpdata.train.loop import (TrainConfig, check_device, fit, forward_flops, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,
                                 with_epochs)
@@ -101,7 +102,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
                 "val_fraction": params.val_fraction,
-                "views": str(views.resolve()) if len(paths) == 1 else [str(p.resolve()) for p in paths],
+                "views": loc.identity(views) if len(paths) == 1 else [loc.identity(p) for p in paths],
                 "views_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
     done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=paths, create=lambda: out.mkdir(parents=True))
     if done is not None:
@@ -136,7 +137,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     res = fit(model, ds, train_idx, loss_fn, train, out, evaluate=evaluate if val_batches else None, workers=workers,
               flops_per_sample=flops,
               device=device, collate=collate_stored, progress=progress, stop_after=stop_after,
-              title=f"train mae: {params.arch}, masking {params.mae.masking}, {views.name}"
+              title=f"train mae: {params.arch}, masking {params.mae.masking}, {loc.name(views)}"
                     + (f" + {len(paths) - 1} more" if len(paths) > 1 else ""))
     if res.step < train.steps:
         return None
@@ -156,7 +157,7 @@ def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, u
     man = new_manifest("train-mae", {"arch": params.arch, **identity, "workers": workers, "device": str(device)},
                        seed=train.seed, source={"kind": "views", "path": identity["views"]})
     man["identity"] = identity
-    man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
+    man["inputs"] = [{"path": str(loc.join(p, contract.MANIFEST_NAME)), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
     from mvpdata.train.loop import world
 
     man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size * world()[1],

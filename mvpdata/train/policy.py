@@ -32,6 +32,7 @@ from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.language import text_encoder
 from mvpdata.models.rvt import RVTConfig, RVTMVT, arch_config, split_feat
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.store import location as loc
 from mvpdata.train.loop import (TrainConfig, check_device, fit, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,
                                 with_epochs)
@@ -255,7 +256,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
     src_mans = [read_manifest(p) for p in paths]
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
-    demos_id = str(demos.resolve()) if len(paths) == 1 else [str(p.resolve()) for p in paths]
+    demos_id = loc.identity(demos) if len(paths) == 1 else [loc.identity(p) for p in paths]
     bad = [s for s in snapshots if not 0 < s < train.steps]
     if bad:
         raise StageError(f"--snapshots {bad}: must lie between 0 and the {train.steps} steps (the last is policy.pt)")
@@ -296,7 +297,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
 
     res = fit(model, ds, np.arange(len(ds)), loss_fn, train, out, workers=workers, device=device, collate=_collate,
               flops_per_sample=3 * model_flops(cfg),
-              progress=progress, stop_after=stop_after, title=f"train policy: {demos.name}, {begun}", on_step=on_step)
+              progress=progress, stop_after=stop_after, title=f"train policy: {loc.name(demos)}, {begun}", on_step=on_step)
     if res.step < train.steps:
         return None
     return on_main(_finish, model, ds, out, params, info_at(res.step), identity, workers, device, demos_id, paths,
@@ -314,7 +315,7 @@ def _finish(model, ds, out, params, info, identity, workers, device, demos_id, p
     man = new_manifest("train-policy", {**identity, "workers": workers, "device": str(device)}, seed=info["seed"],
                        source={"kind": "demos", "path": demos_id})
     man["identity"] = identity
-    man["inputs"] = [{"path": str(p / contract.MANIFEST_NAME), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
+    man["inputs"] = [{"path": str(loc.join(p, contract.MANIFEST_NAME)), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
     last = terms[-1] if terms else {}
     man["summary"] = {"steps": res.step, "samples": len(ds), "tasks": tasks, "processes": world()[1],
                       "final_loss": res.last_loss,
