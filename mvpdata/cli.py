@@ -434,8 +434,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--aug-yaw", default=45.0, show_default=True, type=click.FloatRange(min=0, max=180),
               help="SE(3) augmentation: largest yaw in degrees (RVT: 45).")
 @click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
-@click.option("--text", type=click.Choice(["hashed", "clip"]), default="hashed", show_default=True,
-              help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), or clip "
+@click.option("--text", type=click.Choice(["hashed", "context", "clip"]), default="hashed", show_default=True,
+              help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), context "
+                   "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), or clip "
                    "(RVT's: CLIP RN50's text transformer on --clip-weights). docs/policy.md.")
 @click.option("--clip-weights", default=None, type=click.Path(exists=True, dir_okay=False),
               help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); implies --text clip.")

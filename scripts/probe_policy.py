@@ -7,7 +7,10 @@ the test split (`collect-demos --split test`), whose seeds are eval's episodes. 
 (camera frame -> next keyframe) the policy predicts the action as eval decodes it, without
 augmentation; printed per task: the translation error in cm (mean, median, share under 1 and 3
 cm), the held-out translation cross-entropy (RVT's loss term), the rotation's angle to the
-target's (degrees; share under 10), gripper and collision accuracy. Offline, seconds per hundred samples:
+target's (degrees; share under 10), gripper and collision accuracy; the share over 8 cm (a wrong
+object: the next jar, button or target is farther than that); and lang_tv, how much the
+instruction matters: the total variation between the heatmaps under the sample's instruction and
+under another instruction of its task (0: the policy ignores the words; 1: disjoint heatmaps). Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
 """
 
@@ -34,6 +37,18 @@ def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
                           clip_weights=(info.get("text_files") or {}).get("clip_weights", {}).get("path"),
                           clip_vocab=(info.get("text_files") or {}).get("clip_vocab", {}).get("path"))
     ds = open_demos(demos)
+    by_task: dict[str, list[str]] = {}
+    for e in ds.episodes:
+        if e.get("success") and e["instruction"] not in by_task.setdefault(e["task"], []):
+            by_task[e["task"]].append(e["instruction"])
+    for v in by_task.values():
+        v.sort()
+    embed = params.embed()
+
+    def other(task: str, text: str) -> str:
+        texts = by_task[task]
+        return texts[(texts.index(text) + 1) % len(texts)]
+
     rows: dict[str, list] = {}
     with torch.no_grad():
         for start in range(0, len(ds), batch):
@@ -42,6 +57,9 @@ def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
             b = _collate(items)
             img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
             out = model(img, prop, lang)
+            alt = model(img, prop, embed([other(it["task"], it["instruction"]) for it in items]).to(lang))
+            heat = torch.softmax(out["trans"].flatten(2).float(), -1)
+            tv = 0.5 * (torch.softmax(alt["trans"].flatten(2).float(), -1) - heat).abs().sum(-1).mean(1)
             pred = decode_action(out)
             tgt = targets(act, params.image_size)
             logp = torch.log_softmax(out["trans"].flatten(2).float(), -1)
@@ -53,13 +71,14 @@ def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
                 task = items[k]["task"]
                 rows.setdefault(task, []).append([np.linalg.norm(pred[k, :3] - act[k, :3].numpy()) * 100, ce[k].item(),
                                                   float(rot_deg[k]), float(pred[k, 7] == tgt["grip"][k].item()),
-                                                  float(pred[k, 8] == tgt["collide"][k].item())])
+                                                  float(pred[k, 8] == tgt["collide"][k].item()), tv[k].item()])
     table = {}
     for task, r in sorted(rows.items()):
         a = np.array(r)
         table[task] = {"samples": len(a), "trans_cm_mean": a[:, 0].mean(), "trans_cm_median": float(np.median(a[:, 0])),
-                       "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "trans_ce": a[:, 1].mean(),
-                       "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean()}
+                       "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "over_8cm": (a[:, 0] > 8).mean(), "trans_ce": a[:, 1].mean(),
+                       "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean(),
+                       "lang_tv": a[:, 5].mean()}
     return table
 
 
@@ -70,8 +89,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     a = ap.parse_args()
     table = probe(a.policy, a.demos, a.batch)
-    cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "trans_ce", "rot_deg_mean", "rot_under_10deg", "grip_ok",
-            "collide_ok"]
+    cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
+            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
     for task, row in table.items():
         print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))

@@ -51,6 +51,19 @@ def test_instruction_embeddings_are_stable_and_fill_rvts_slot():
     assert torch.equal(e[0, :2], e[2, :2])  # the same word, the same vector wherever it stands
 
 
+def test_context_embeddings_put_the_sentence_at_every_token_and_keep_the_order():
+    from mvpdata.models.language import context_embeddings, text_encoder
+
+    red, blue = context_embeddings(["close the red jar", "close the blue jar"])
+    assert red.shape == (77, 512) and torch.allclose(red.norm(dim=-1), torch.ones(77))
+    assert not torch.allclose(red[10], blue[10])  # a padding position knows the colour
+    assert torch.equal(red[10], red[76])  # every position after the words holds the sentence
+    rb, br = context_embeddings(["push the red, then the blue button", "push the blue, then the red button"])
+    assert (rb[20] - br[20]).abs().max() > 0.05  # the same words in another order differ
+    assert text_encoder("context") is context_embeddings and torch.equal(context_embeddings(["a b"]),
+                                                                         context_embeddings(["A, b!"]))
+
+
 def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     out = tmp_path / "pol"
     cfg = rvt_train_config(steps=300, batch_size=4, lr=5e-4, min_lr=5e-6, warmup=20, ckpt_every=150, log_every=10, seed=1)

@@ -8,6 +8,17 @@ by the word's CRC-32, at position k; the other positions are 0. It carries which
 in what order (enough to tell tasks and variations apart), no meaning; and it has no weights to
 train, so a policy trained on it has learnt nothing about the embedding itself.
 
+"context" is the same words made contextual, as CLIP's outputs are: CLIP's causal transformer
+leaves something of the whole instruction at every one of the 77 positions, while "hashed" puts
+a colour word on one token of 77, so that early in training an image token's attention (over
+77 language and all image tokens) finds the word with a weight of about 1/250. "context" gives
+every position the sentence: s = (bag + ordered) / |bag + ordered|, where bag is the sum of the
+word vectors (which words) and ordered the sum of each word vector times a fixed random +-1
+vector of its position (which word where: "red, then blue" differs from "blue, then red", which
+a bag of tokens without positions cannot tell); position k < n words holds
+(word_k + s) / |word_k + s|, the positions after the words hold s. Like "hashed" it has no
+weights and carries no meaning beyond the words (docs/policy.md, "language").
+
 "clip" is RVT's own: CLIP RN50's text transformer run on weights from a local file
 (mvpdata.models.clip_text), with CLIP's BPE vocabulary file.
 """
@@ -23,7 +34,7 @@ import torch
 
 LANG_LEN = 77
 LANG_DIM = 512
-TEXT_ENCODERS = ("hashed", "clip")
+TEXT_ENCODERS = ("hashed", "context", "clip")
 
 
 @functools.lru_cache(maxsize=4096)
@@ -39,6 +50,38 @@ def hashed_embeddings(instructions: list[str]) -> torch.Tensor:
         for k, w in enumerate(re.findall(r"[a-z0-9]+", text.lower())[:LANG_LEN]):
             out[i, k] = _word_vector(w)
     return torch.from_numpy(out)
+
+
+@functools.lru_cache(maxsize=LANG_LEN)
+def _position_signs(k: int) -> np.ndarray:
+    return np.where(np.random.default_rng(zlib.crc32(f"position {k}".encode())).random(LANG_DIM) < 0.5,
+                    -1.0, 1.0).astype(np.float32)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+@functools.lru_cache(maxsize=4096)
+def _context_rows(text: str) -> np.ndarray:
+    words = re.findall(r"[a-z0-9]+", text.lower())[:LANG_LEN]
+    out = np.zeros((LANG_LEN, LANG_DIM), np.float32)
+    if not words:
+        return out
+    vecs = np.stack([_word_vector(w) for w in words])
+    bag = vecs.sum(0)
+    ordered = sum(_position_signs(k) * v for k, v in enumerate(vecs))
+    s = _unit(bag + ordered)
+    out[:] = s
+    for k, v in enumerate(vecs):
+        out[k] = _unit(v + s)
+    return out
+
+
+def context_embeddings(instructions: list[str]) -> torch.Tensor:
+    """(B, 77, 512) float32 contextual word embeddings of the instructions (module docstring)."""
+    return torch.from_numpy(np.stack([_context_rows(t) for t in instructions]))
 
 
 @functools.lru_cache(maxsize=4)
@@ -61,6 +104,8 @@ def text_encoder(name: str = "hashed", clip_weights: str | None = None, clip_voc
     "clip" needs the weights file (and the vocabulary, else beside the weights)."""
     if name == "hashed":
         return hashed_embeddings
+    if name == "context":
+        return context_embeddings
     if name == "clip":
         if not clip_weights:
             raise ValueError("the clip text encoder needs CLIP's weights file (--clip-weights)")
