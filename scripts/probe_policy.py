@@ -1,6 +1,6 @@
 """How far off is a policy, keyframe by keyframe, on demonstrations it did not train on?
 
-    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16]
+    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16] [--every K]
 
 POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos store, best one of
 the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
@@ -29,7 +29,7 @@ from mvpdata.eval import decode_action  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
 
 
-def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
+def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str, dict]:
     from mvpdata.store.demos import open_demos
 
     model, info = load_policy(policy)
@@ -51,8 +51,9 @@ def probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
 
     rows: dict[str, list] = {}
     with torch.no_grad():
-        for start in range(0, len(ds), batch):
-            idx = list(range(start, min(start + batch, len(ds))))
+        chosen = list(range(0, len(ds), every))
+        for start in range(0, len(chosen), batch):
+            idx = chosen[start:start + batch]
             items = [ds[i] for i in idx]
             b = _collate(items)
             img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
@@ -87,8 +88,10 @@ def main() -> None:
     ap.add_argument("policy")
     ap.add_argument("demos")
     ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--every", type=int, default=1, help="every k-th sample only (e.g. 10 on a training store: the "
+                    "same figures on data the policy has seen, for the gap)")
     a = ap.parse_args()
-    table = probe(a.policy, a.demos, a.batch)
+    table = probe(a.policy, a.demos, a.batch, a.every)
     cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
             "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
