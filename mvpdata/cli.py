@@ -353,6 +353,16 @@ def train() -> None:
     `train policy` finetunes it, with an action decoder, on demonstrations."""
 
 
+def _precision(spec: str, device: str, quiet: bool) -> str:
+    """--precision as the run trains in it: auto measured here (and said)."""
+    from mvpdata.train.loop import resolve_precision
+
+    chosen = resolve_precision(spec, device)
+    if spec == "auto" and not quiet:
+        click.echo(f"--precision auto: {chosen} (the faster matmul on {device} here)", err=True)
+    return chosen
+
+
 @train.command("mae")
 @click.option("--views", "views_path", required=True,
               help="A views store from render-views; several as one: a glob ('data/views-*.zarr') or a comma list.")
@@ -375,8 +385,9 @@ def train() -> None:
 @click.option("--min-lr", default=1e-6, show_default=True)
 @click.option("--warmup", default=100, show_default=True, type=click.IntRange(min=0), help="Linear warm-up steps, then cosine decay.")
 @click.option("--weight-decay", default=0.01, show_default=True)
-@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True,
-              help="bf16: the forward pass under autocast (about 1.5x faster on this CPU's AMX; not bit-equal to fp32).")
+@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default="fp32", show_default=True,
+              help="bf16: the forward pass under autocast (2-2.5x faster on an AMX Xeon, 3-40x slower on a CPU "
+                   "without bf16 units; not bit-equal to fp32). auto: whichever a matmul measures faster here.")
 @click.option("--val-fraction", default=0.02, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Share of objects held out (by uid) for validation.")
 @click.option("--eval-every", default=100, show_default=True, type=click.IntRange(min=1))
 @click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
@@ -403,7 +414,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
                         decoder_heads=decoder_heads or (4 if small else 8))
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
-                          log_every=log_every, precision=precision)
+                          log_every=log_every, precision=_precision(precision, device, quiet))
         views_path = views_path.split(",") if "," in views_path else views_path
         man = train_mae(views_path, out, params=MaeParams(arch=model_size, mae=mae, val_fraction=val_fraction),
                         train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
@@ -457,7 +468,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="total: RVT's cosine period of all steps (it stops short of --min-lr); after_warmup: reach it.")
 @click.option("--weight-decay", default=1e-6, show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
 @click.option("--grad-clip", default=0.0, show_default=True, help="Clip the gradient norm (0: never, as RVT).")
-@click.option("--precision", type=click.Choice(["fp32", "bf16"]), default="fp32", show_default=True)
+@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default="fp32", show_default=True,
+              help="bf16: the forward pass under autocast (2-2.5x faster on an AMX Xeon, 3-40x slower on a CPU "
+                   "without bf16 units; not bit-equal to fp32). auto: whichever a matmul measures faster here.")
 @click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
 @click.option("--log-every", default=10, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True)
@@ -486,7 +499,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size
         cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
                           weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,
-                          log_every=log_every, eval_every=10 ** 9, precision=precision)
+                          log_every=log_every, eval_every=10 ** 9, precision=_precision(precision, device, quiet))
         try:
             snaps = tuple(int(x) for x in snapshots.split(",")) if snapshots else ()
         except ValueError:

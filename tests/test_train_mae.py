@@ -234,3 +234,31 @@ def test_bf16_training_learns_too(views, tmp_path, monkeypatch):
     assert losses[-1] < 0.6 * losses[0] and np.isfinite(man["summary"]["final_val_loss"])
     with pytest.raises(ValueError, match="precision 'fp16'"):
         TrainConfig(precision="fp16")
+
+
+def test_the_peak_is_measured_in_about_a_second_even_where_bf16_is_emulated():
+    import time
+
+    from mvpdata.train.loop import peak_flops
+
+    for precision in ("fp32", "bf16"):
+        t = time.perf_counter()
+        peak = peak_flops(precision)
+        assert peak > 1e8 and time.perf_counter() - t < 10, precision  # a 2048^3 bf16 product alone took minutes
+
+
+def test_precision_auto_records_what_it_measured_faster(views, tmp_path, monkeypatch):
+    from mvpdata.train.loop import peak_flops, resolve_precision
+
+    _small_model(monkeypatch)
+    assert resolve_precision("bf16") == "bf16" and resolve_precision("fp32") == "fp32"
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "run"), "--steps", "2",
+                                  "--precision", "auto", "--workers", "0", "--quiet"])
+    assert r.exit_code == 0, r.output
+    chosen = read_manifest(tmp_path / "run")["params"]["train"]["precision"]
+    ratio = peak_flops("bf16") / peak_flops("fp32")
+    if ratio > 1.6 or ratio < 1.0:  # clear cases (between them the two measurements may disagree)
+        assert chosen == ("bf16" if ratio > 1.6 else "fp32"), (chosen, ratio)
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    with pytest.raises(ValueError, match="torchrun"):
+        resolve_precision("auto")

@@ -164,25 +164,57 @@ def on_main(fn: Callable, *args, **kwargs):
     return res
 
 
-def peak_flops(precision: str = "fp32", device: str | torch.device = "cpu", n: int = 2048) -> float:
+def peak_flops(precision: str = "fp32", device: str | torch.device = "cpu", n: int = 2048,
+               budget_s: float = 1.0) -> float:
     """FLOP/s of an n^3 matrix product in the run's dtype on this device and its threads: the
-    peak a run's model FLOPs utilisation is measured against (best of 3, after a warm-up)."""
+    peak a run's model FLOPs utilisation is measured against (best of 3, after a warm-up).
+
+    The product grows from 256 towards n only while three products of the next size fit in
+    budget_s seconds: where the dtype is slow (bf16 on a CPU without AVX-512 BF16 or AMX runs at
+    about 1.4 GFLOP/s, one 2048^3 product taking 12 s) measuring still costs about a second."""
     device = torch.device(device)
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
-    g = torch.Generator().manual_seed(0)
-    a = torch.randn(n, n, generator=g).to(device, dtype)
-    b = torch.randn(n, n, generator=g).to(device, dtype)
-    best = float("inf")
-    for i in range(4):
+
+    def timed(a, b) -> float:
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         t = time.perf_counter()
         a @ b
         if device.type == "cuda":
             torch.cuda.synchronize(device)
-        if i:
-            best = min(best, time.perf_counter() - t)
-    return 2.0 * n ** 3 / best
+        return time.perf_counter() - t
+
+    g = torch.Generator().manual_seed(0)
+    size = 256
+    while True:  # grow while three products of the next size fit the budget (8x the work each time)
+        a = torch.randn(size, size, generator=g).to(device, dtype)
+        b = torch.randn(size, size, generator=g).to(device, dtype)
+        timed(a, b)  # warm-up
+        best = min(timed(a, b) for _ in range(3))
+        if size * 2 > n or 3 * 8 * best > budget_s:
+            return 2.0 * size ** 3 / best
+        size *= 2
+
+
+def pick_precision(device: str | torch.device = "cpu") -> str:
+    """"bf16" where a bf16 matrix product runs at least 1.3x faster than fp32 on this device and
+    its threads (AMX Xeons, GPUs), else "fp32" (CPUs without bf16 units, where bf16 is emulated
+    and 3-40x slower): what `--precision auto` resolves to, measured in about two seconds."""
+    if torch.device(device).type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if peak_flops("bf16", device) > 1.3 * peak_flops("fp32", device) else "fp32"
+
+
+def resolve_precision(spec: str, device: str | torch.device = "cpu") -> str:
+    """spec ("fp32", "bf16" or "auto") as the precision a run records and trains in; "auto" is
+    pick_precision's measurement. Refused under torchrun, where every process must train alike
+    and each would measure on its own: give fp32 or bf16 there."""
+    if spec != "auto":
+        return spec
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        raise ValueError("--precision auto measures in each process, which could disagree under torchrun: "
+                         "give --precision fp32 or bf16")
+    return pick_precision(device)
 
 
 def forward_flops(fn: Callable[[], object]) -> float:
@@ -424,7 +456,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     within the step's global batch (0 for one process), to draw per-sample randomness from.
     flops_per_sample (a training step's model FLOPs per sample: about 3 x the forward's), if
     given, puts model FLOPs utilisation in the log: flops_per_sample x samples/s over the FLOP/s
-    of a 2048^3 matmul in the run's dtype on the same device and threads (peak_flops), per process.
+    of a matmul in the run's dtype on the same device and threads (peak_flops), per process.
 
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
