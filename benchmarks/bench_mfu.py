@@ -1,12 +1,14 @@
 """Model FLOPs utilisation of train mae's step, and what stands in its way.
 
-Side by side in one process, on this machine's threads: the peak (a 2048^3 matrix product in
-each dtype, mvpdata.train.loop.peak_flops) and train mae's optimiser step (forward, MAE loss,
+Side by side in one process, on this machine's threads: the peak (a matrix product in each
+dtype, 2048^3 unless that dtype is too slow here: mvpdata.train.loop.peak_flops) and train mae's optimiser step (forward, MAE loss,
 backward, LAMB; 3D-MVP's batch of 3 at 220 px, 5 views, masking rgb, the paper's decoder) for each
 architecture and precision; MFU = model FLOPs a sample (3 x the forward's, FlopCounterMode) x
 samples/s / the peak. Then where the step's time goes, by operator family (torch.profiler), for
 each architecture in the precision that runs it faster. Random views stand in for a store: the
-step's cost does not depend on the pixels.
+step's cost does not depend on the pixels. A precision whose peak is under a third of the
+other's (bf16 emulated on a CPU without AVX-512 BF16 or AMX) is left out, and said so: its
+steps would take hours.
 
     python benchmarks/bench_mfu.py [--archs small,rvt] [--steps 3] [--batch-size 3] [--size 220]
 """
@@ -60,13 +62,16 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=220)
     a = ap.parse_args()
     peaks = {p: peak_flops(p) for p in ("fp32", "bf16")}
-    print(f"{torch.get_num_threads()} threads; peak (2048^3 matmul): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
-          f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s")
+    print(f"{torch.get_num_threads()} threads; peak (matmul): fp32 {peaks['fp32'] / 1e9:.1f} GFLOP/s, "
+          f"bf16 {peaks['bf16'] / 1e9:.1f} GFLOP/s")
+    precisions = [p for p in ("fp32", "bf16") if peaks[p] * 3 >= max(peaks.values())]
+    for p in sorted(set(peaks) - set(precisions)):
+        print(f"{p} left out: its matmul runs at {peaks[p] / max(peaks.values()):.3f}x the other's here")
     print("| arch | parameters | GFLOP / sample (step) | precision | s / step | samples / s | GFLOP/s | MFU |")
     print("|---|---|---|---|---|---|---|---|")
     best = {}
     for arch in a.archs.split(","):
-        for precision in ("fp32", "bf16"):
+        for precision in precisions:
             step, flops, n_par = step_fn(arch, a.size, a.batch_size, precision)
             step()  # warm-up
             t = time.perf_counter()
