@@ -1,0 +1,106 @@
+"""The paper's comparison and COLOSSEUM's robustness table from eval folders (docs/results.md).
+
+    python scripts/compare_table.py ROW=EVAL_DIR ... [--perturbed] [--png docs/img/compare.png]
+
+Each ROW=EVAL_DIR is one row (an `eval` out folder with results.json). Prints a markdown table:
+per-task successes, the mean over every evaluated episode with its Wilson 95% interval. With
+--perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
+pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
+episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
+--png draws it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+FACTORS = ("mo_color", "table_texture", "distractor", "camera_pose", "all_mixed")
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of k successes in n trials, as percentages."""
+    if n == 0:
+        return 0.0, 0.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return 100 * max(0.0, c - h), 100 * min(1.0, c + h)
+
+
+def episodes(folder: Path) -> list[dict]:
+    """The episodes of one eval folder (results.jsonl, one JSON per line)."""
+    path = folder / "results.jsonl"
+    if not path.is_file():
+        raise SystemExit(f"{folder}: no results.jsonl (has its eval run?)")
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def rate(eps: list[dict]) -> str:
+    k, n = sum(bool(e["success"]) for e in eps), len(eps)
+    lo, hi = wilson(k, n)
+    return f"{k}/{n} = {100 * k / n:.1f}% ({lo:.1f}-{hi:.1f}%)"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
+    ap.add_argument("--perturbed", action="store_true")
+    ap.add_argument("--png", default=None)
+    a = ap.parse_args()
+    rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
+    if not a.perturbed:
+        tasks = sorted({e["task"] for _, d in rows for e in episodes(d)})
+        print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |")
+        print("|---" * (len(tasks) + 2) + "|")
+        for name, d in rows:
+            eps = episodes(d)
+            per = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}" for t in tasks]
+            print(f"| {name} | " + " | ".join(per) + f" | {rate(eps)} |")
+        return
+    print("| encoder | factor | success (Wilson 95%) | same seeds unperturbed | change |")
+    print("|---|---|---|---|---|")
+    drawn = {}
+    for name, d in rows:
+        base = {(e["task"], e["seed"]): e for e in episodes(d)}
+        drawn[name] = []
+        for f in FACTORS:
+            fd = d.parent / f"{d.name}-{f}"
+            if not (fd / "results.jsonl").is_file():
+                continue
+            eps = episodes(fd)
+            ref = [base[(e["task"], e["seed"])] for e in eps if (e["task"], e["seed"]) in base]
+            s, s0 = sum(bool(e["success"]) for e in eps), sum(bool(e["success"]) for e in ref)
+            change = 100 * (s / len(eps) - s0 / max(1, len(ref)))
+            print(f"| {name} | {f} | {rate(eps)} | {rate(ref)} | {change:+.1f} points |")
+            drawn[name].append((f, 100 * s / len(eps), 100 * s0 / max(1, len(ref))))
+    if a.png:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+
+        fig, ax = plt.subplots(figsize=(7, 3.6), dpi=100)
+        width = 0.8 / max(1, len(drawn))
+        for i, (name, vals) in enumerate(drawn.items()):
+            x = np.arange(len(vals)) + i * width
+            ax.bar(x, [v[1] for v in vals], width, label=name)
+            ax.scatter(x, [v[2] for v in vals], color="k", marker="_", s=200, zorder=3,
+                       label="unperturbed, same seeds" if i == 0 else None)
+        first = next(iter(drawn.values()), [])
+        ax.set_xticks(np.arange(len(first)) + width * (len(drawn) - 1) / 2, [v[0] for v in first])
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("success rate (%)")
+        ax.legend(fontsize=8)
+        ax.set_title("COLOSSEUM factors, open_drawer / turn_tap / meat_off_grill", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(a.png)
+        print(f"wrote {a.png}")
+
+
+if __name__ == "__main__":
+    main()
