@@ -186,13 +186,16 @@ def test_objaverse_layout_with_licences_and_missing_objects(tmp_path):
 
 def test_builtin_pybullet_slice(tmp_path):
     uids = tmp_path / "uids.txt"
-    uids.write_text("duck\nmug\nrandom_urdfs/000\nrandom_urdfs/168\n")
+    uids.write_text("duck\nmug\nrandom_urdfs/000\nrandom_urdfs/168\nno_such_thing\n")
     res = CliRunner().invoke(main, ["build-objaverse", "--source", "builtin:pybullet", "--out", str(tmp_path / "b.zarr"),
                                     "--points", "2000", "--uids", str(uids), "--workers", "2", "--quiet"])
     assert res.exit_code == 0, res.output
     man = read_manifest(tmp_path / "b.zarr")
     status = {it["uid"]: it["status"] for it in man["items"]}
-    assert status == {"duck": "ok", "mug": "ok", "random_urdfs/000": "ok", "random_urdfs/168": "failed"}
+    assert status == {"duck": "ok", "mug": "ok", "random_urdfs/000": "ok", "random_urdfs/168": "failed",
+                      "no_such_thing": "failed"}  # a uid the source lacks is recorded, not dropped
+    reason = {it["uid"]: it.get("reason", "") for it in man["items"]}["no_such_thing"]
+    assert "not found in builtin:pybullet" in reason
     rgb = {uid: c for uid, _, c in open_points(tmp_path / "b.zarr")}
     assert np.median(rgb["mug"], axis=0).tolist() == [255, 51, 51]  # the URDF colour, rgba 1 0.2 0.2
     assert rgb["random_urdfs/000"][:, 2].mean() > 200  # its URDF colours it blue

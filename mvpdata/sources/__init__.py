@@ -34,8 +34,11 @@ def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] |
     if selection is not None and selection.active():
         raise LoadError("selecting by annotations (--min-likes, --lvis, --quality, --limit, ...) needs an Objaverse root")
     if uids is not None:
-        wanted = set(uids)
-        found = [it for it in found if it.uid in wanted]
+        # a uid the source lacks is an item that fails with the reason (recorded in the manifest,
+        # the rest built), as an Objaverse uid missing from disk is; never silently dropped
+        wanted, known = set(uids), {it.uid for it in found}
+        found = [it for it in found if it.uid in wanted] + [
+            Item(uid=u, path="", extra={"error": f"uid {u} not found in {source}"}) for u in sorted(wanted - known)]
     return found
 
 
