@@ -7,7 +7,9 @@ per-task successes, the mean over every evaluated episode with its Wilson 95% in
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
---png draws it.
+--png draws it. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
+the rows' training losses (log.jsonl) are drawn on one plot, with each one's loss at its last
+step printed.
 """
 
 from __future__ import annotations
@@ -45,13 +47,41 @@ def rate(eps: list[dict]) -> str:
     return f"{k}/{n} = {100 * k / n:.1f}% ({lo:.1f}-{hi:.1f}%)"
 
 
+def curves(rows: list[tuple[str, Path]], png: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.4), dpi=100)
+    for name, d in rows:
+        log = [json.loads(line) for line in (d / "log.jsonl").read_text().splitlines() if line.strip()]
+        log = [r for r in log if "loss" in r]
+        ax.plot([r["step"] for r in log], [r["loss"] for r in log], label=name)
+        marks = {r["step"]: r["loss"] for r in log}
+        print(f"{name}: loss " + ", ".join(f"{marks[s]:.2f} (step {s})" for s in sorted(marks)
+                                          if s in (100, 200, 300, 400, 600) or s == max(marks)))
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("training loss")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png)
+    print(f"wrote {png}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
     ap.add_argument("--perturbed", action="store_true")
     ap.add_argument("--png", default=None)
+    ap.add_argument("--curves", default=None, help="PNG of the training losses of train policy run folders")
     a = ap.parse_args()
     rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
+    if a.curves:
+        curves(rows, a.curves)
+        return
     if not a.perturbed:
         tasks = sorted({e["task"] for _, d in rows for e in episodes(d)})
         print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |")
