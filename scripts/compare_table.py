@@ -3,7 +3,11 @@
     python scripts/compare_table.py ROW=EVAL_DIR ... [--perturbed] [--png docs/img/compare.png]
 
 Each ROW=EVAL_DIR is one row (an `eval` out folder with results.json). Prints a markdown table:
-per-task successes, the mean over every evaluated episode with its Wilson 95% interval. With
+per-task successes, the mean over every evaluated episode with its Wilson 95% interval.
+ROW=DIR1,DIR2,... pools the evaluations of several training seeds of one row: the table sums
+their episodes and adds a column with each seed's own mean, since between seeds the success can
+move far more than a Wilson interval over the pooled episodes says; --png then draws each
+seed's mean (a dot) and the pooled mean with its interval (a bar) per row. With
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
@@ -71,6 +75,46 @@ def curves(rows: list[tuple[str, Path]], png: str) -> None:
     print(f"wrote {png}")
 
 
+def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
+    """The unperturbed table: one row per name, its seeds' evaluations pooled."""
+    seeded = any(len(dirs) > 1 for _, dirs in rows)
+    runs = {name: [episodes(d) for d in dirs] for name, dirs in rows}
+    tasks = sorted({e["task"] for per in runs.values() for eps in per for e in eps})
+    print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |" + (" per seed |" if seeded else ""))
+    print("|---" * (len(tasks) + 2 + seeded) + "|")
+    for name, per in runs.items():
+        eps = [e for run in per for e in run]
+        cells = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}"
+                 for t in tasks]
+        seeds = " " + ", ".join(f"{100 * sum(bool(e['success']) for e in run) / len(run):.1f}%" for run in per)
+        print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else ""))
+    if not png:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.4), dpi=100)
+    for i, (name, per) in enumerate(runs.items()):
+        eps = [e for run in per for e in run]
+        k, n = sum(bool(e["success"]) for e in eps), len(eps)
+        lo, hi = wilson(k, n)
+        m = 100 * k / n
+        ax.bar(i, m, 0.6, yerr=[[m - lo], [hi - m]], capsize=4, color="C0" if i == 0 else "C1", alpha=0.6,
+               label="pooled mean, Wilson 95%" if i == 0 else None)
+        ax.scatter([i] * len(per), [100 * sum(bool(e["success"]) for e in run) / len(run) for run in per],
+                   color="k", zorder=3, label="one training seed" if i == 0 else None)
+    ax.set_xticks(range(len(runs)), list(runs), fontsize=8)
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title(", ".join(tasks), fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png)
+    print(f"wrote {png}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
@@ -78,19 +122,13 @@ def main() -> None:
     ap.add_argument("--png", default=None)
     ap.add_argument("--curves", default=None, help="PNG of the training losses of train policy run folders")
     a = ap.parse_args()
-    rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
     if a.curves:
-        curves(rows, a.curves)
+        curves([(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows], a.curves)
         return
     if not a.perturbed:
-        tasks = sorted({e["task"] for _, d in rows for e in episodes(d)})
-        print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |")
-        print("|---" * (len(tasks) + 2) + "|")
-        for name, d in rows:
-            eps = episodes(d)
-            per = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}" for t in tasks]
-            print(f"| {name} | " + " | ".join(per) + f" | {rate(eps)} |")
+        table([(r.split("=", 1)[0], [Path(d) for d in r.split("=", 1)[1].split(",")]) for r in a.rows], a.png)
         return
+    rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
     print("| encoder | factor | success (Wilson 95%) | same seeds unperturbed | change |")
     print("|---|---|---|---|---|")
     drawn = {}

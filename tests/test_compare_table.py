@@ -1,0 +1,65 @@
+"""scripts/compare_table.py: the tables docs/results.md reports come out right."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "scripts" / "compare_table.py"
+
+
+@pytest.fixture()
+def ct():
+    spec = importlib.util.spec_from_file_location("compare_table", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def write_eval(folder: Path, outcomes: dict[str, list[bool]]) -> Path:
+    folder.mkdir(parents=True)
+    lines = [json.dumps({"task": t, "seed": i, "success": s, "steps": 5 if s else 25})
+             for t, outs in outcomes.items() for i, s in enumerate(outs)]
+    (folder / "results.jsonl").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_wilson_interval_matches_known_values(ct):
+    lo, hi = ct.wilson(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(27.75, abs=0.01)
+    lo, hi = ct.wilson(29, 75)
+    assert (round(lo, 1), round(hi, 1)) == (28.5, 50.0)
+
+
+def test_seeds_of_a_row_are_pooled_and_listed(ct, tmp_path, monkeypatch, capsys):
+    a = write_eval(tmp_path / "eval-a", {"open_drawer": [True] * 3 + [False], "turn_tap": [False] * 4})
+    b = write_eval(tmp_path / "eval-a-seed1", {"open_drawer": [False] * 4, "turn_tap": [True] + [False] * 3})
+    c = write_eval(tmp_path / "eval-c", {"open_drawer": [True] * 2 + [False] * 2, "turn_tap": [False] * 4})
+    png = tmp_path / "table.png"
+    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"a={a},{b}", f"c={c}", "--png", str(png)])
+    ct.main()
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed |"
+    row_a = next(line for line in out if line.startswith("| a |"))
+    assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% |")
+    row_c = next(line for line in out if line.startswith("| c |"))
+    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% |")
+    assert png.stat().st_size > 1000
+
+
+def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, capsys):
+    base = write_eval(tmp_path / "eval-x", {"open_drawer": [True, True, False, False, True]})
+    write_eval(tmp_path / "eval-x-mo_color", {"open_drawer": [True, False]})  # seeds 0, 1 of the base
+    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={base}", "--perturbed"])
+    ct.main()
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| x | mo_color"))
+    assert "1/2 = 50.0%" in row and "2/2 = 100.0%" in row and row.endswith("-50.0 points |")
+
+
+def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch):
+    (tmp_path / "empty").mkdir()
+    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={tmp_path / 'empty'}"])
+    with pytest.raises(SystemExit, match="empty: no results.jsonl"):
+        ct.main()
