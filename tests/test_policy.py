@@ -71,6 +71,10 @@ def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     man = train_policy(demos, out, params=p, train=cfg, workers=0, progress=False)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert rows[-1]["loss"] < 0.7 * rows[0]["loss"]
+    # every row holds the loss's terms too (their means over its steps), which add up to it
+    assert all(set(r["terms"]) == {"trans", "rot_x", "rot_y", "rot_z", "grip", "collide"} for r in rows)
+    assert all(abs(sum(r["terms"].values()) - r["loss"]) < 1e-3 * r["loss"] for r in rows)
+    assert rows[-1]["terms"]["trans"] < rows[0]["terms"]["trans"]
     # on its training samples the decoded heatmaps land near the keyframe positions (a point drawn
     # at random in the 1 m workspace is about 0.5 m off)
     model, info = load_policy(out)

@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from mvpdata import actions, contract
 from mvpdata.cli import main
-from mvpdata.models.rvt import ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, split_feat
+from mvpdata.models.rvt import (ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, model_flops, split_feat,
+                                upsample_conv)
 from mvpdata.rvt_io import export_rvt, infer_config, read_rvt_checkpoint, write_rvt_checkpoint
 from mvpdata.train.loop import Lamb, TrainConfig, lr_at, read_model_file
 from mvpdata.render import augment_views
@@ -35,6 +36,40 @@ def test_rvt1_has_every_name_and_shape_of_rvts_own_network():
     assert list(ours) == list(table)  # same keys, registered in the same order
     assert ours == table
     assert len(ours) == 129 and count_parameters(model) == 36_348_093
+
+
+@pytest.mark.parametrize("size_in, size_out, kernel", [(4, 44, 11), (6, 66, 11), (3, 30, 11), (5, 20, 5)])
+def test_the_fused_upsampling_convolution_is_rvts_two_steps(size_in, size_out, kernel):
+    # RVT's up0: bilinear upsampling (align_corners=False), then a conv with replicate padding;
+    # the fused path must give its outputs and gradients, borders included
+    g = torch.Generator().manual_seed(size_in)
+    x = torch.randn(3, 4, size_in, size_in, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(5, 4, kernel, kernel, generator=g, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(5, generator=g, dtype=torch.float64, requires_grad=True)
+    up = torch.nn.functional.interpolate(x, size=size_out, mode="bilinear", align_corners=False)
+    ref = torch.nn.functional.conv2d(torch.nn.functional.pad(up, (kernel // 2,) * 4, mode="replicate"), w, b)
+    out = upsample_conv(x, w, b, size_out)
+    assert out.shape == ref.shape == (3, 5, size_out, size_out)
+    assert torch.allclose(out, ref, rtol=1e-10, atol=1e-10)
+    gy = torch.randn(ref.shape, generator=g, dtype=torch.float64)
+    for a, c in zip(torch.autograd.grad(ref, (x, w, b), gy), torch.autograd.grad(out, (x, w, b), gy)):
+        assert torch.allclose(a, c, rtol=1e-9, atol=1e-9)
+
+
+def test_the_network_runs_up0_fused_with_rvts_weights_and_outputs():
+    model = RVTMVT(SMALL).eval()
+    assert [k for k in model.state_dict() if k.startswith("up0.")] == [
+        "up0.conv_up.0.conv2d.weight", "up0.conv_up.0.conv2d.bias", "up0.conv_up.2.conv2d.weight",
+        "up0.conv_up.2.conv2d.bias"]
+    img, prop, lang = torch.rand(2, 5, 10, 44, 44) * 2 - 1, torch.rand(2, 4), torch.randn(2, 77, 512)
+    with torch.no_grad():
+        fused = model(img, prop, lang)
+        model.up0.fused = False
+        plain = model(img, prop, lang)
+    assert torch.allclose(fused["trans"], plain["trans"], atol=1e-4)
+    assert torch.allclose(fused["feat"], plain["feat"], atol=1e-5)
+    # the FLOPs a run reports are the ones it does: far fewer than up0 as written
+    assert model_flops(SMALL) < 0.5 * model_flops(SMALL, fused=False)
 
 
 def test_the_encoder_is_the_network_before_language_and_loads_into_it():

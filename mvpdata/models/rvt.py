@@ -147,11 +147,41 @@ class Conv2DBlock(nn.Module):
         return self.activation(x) if self.activation is not None else x
 
 
-class Conv2DUpsampleBlock(nn.Module):
-    """conv (kernel k) -> bilinear upsampling to out_size -> conv (kernel k, made odd)."""
+def upsample_taps(size_in: int, size_out: int, kernel: int, *, dtype=torch.float32, device=None) -> torch.Tensor:
+    """(kernel, size_out, size_in): tap a of a kernel-wide convolution (replicate padding, kernel // 2)
+    after 1-D linear upsampling from size_in to size_out (align_corners=False), as one matrix per
+    tap: row r reads the upsampled signal at clamp(r + a - kernel // 2)."""
+    eye = torch.eye(size_in, dtype=torch.float64)[:, None, :]
+    up = F.interpolate(eye, size=size_out, mode="linear", align_corners=False)[:, 0, :].T  # (out, in)
+    rows = (torch.arange(size_out)[None, :] + torch.arange(kernel)[:, None] - kernel // 2).clamp(0, size_out - 1)
+    return up[rows].to(dtype=dtype, device=device)
 
-    def __init__(self, cin: int, cout: int, kernel: int, out_size: int):
+
+def upsample_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, size_out: int) -> torch.Tensor:
+    """conv2d(weight, bias, replicate padding k // 2) of the bilinear upsampling (align_corners=False)
+    of x (N, Cin, h, w) to (size_out, size_out), without making the upsampled image: both steps are
+    linear and separable, so the k x k taps fold into per-tap (size_out, h) and (size_out, w)
+    interpolation matrices. -> (N, Cout, size_out, size_out), equal to the two steps up to float
+    rounding at a fraction of the work (RVT's up0 at 66 px and patch 11: about 20x fewer FLOPs)."""
+    k = weight.shape[-1]
+    rows = upsample_taps(x.shape[-2], size_out, k, dtype=x.dtype, device=x.device)  # (k, S, h)
+    cols = rows if x.shape[-1] == x.shape[-2] else upsample_taps(x.shape[-1], size_out, k, dtype=x.dtype,
+                                                                 device=x.device)
+    w_cols = torch.einsum("oiab,bcq->oiacq", weight, cols)  # the column taps folded into the weight
+    z = torch.einsum("nipq,oiacq->noapc", x, w_cols)  # (N, Cout, k, h, S)
+    y = torch.einsum("arp,noapc->norc", rows, z)
+    return y if bias is None else y + bias[None, :, None, None]
+
+
+class Conv2DUpsampleBlock(nn.Module):
+    """conv (kernel k) -> bilinear upsampling to out_size -> conv (kernel k, made odd).
+
+    RVT's layers and parameter names (conv_up.0, conv_up.2); the upsampling and the second
+    convolution run fused (upsample_conv) unless fused is False, which runs them as written."""
+
+    def __init__(self, cin: int, cout: int, kernel: int, out_size: int, fused: bool = True):
         super().__init__()
+        self.fused, self.out_size = fused, out_size
         self.conv_up = nn.Sequential(
             Conv2DBlock(cin, cout, kernel, 1),
             nn.Upsample(size=out_size, mode="bilinear", align_corners=False),
@@ -159,7 +189,13 @@ class Conv2DUpsampleBlock(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.conv_up(x)
+        if not self.fused:
+            return self.conv_up(x)
+        last = self.conv_up[2]
+        y = upsample_conv(self.conv_up[0](x), last.conv2d.weight, last.conv2d.bias, self.out_size)
+        if last.norm is not None:
+            y = last.norm(y)
+        return last.activation(y) if last.activation is not None else y
 
 
 class DenseBlock(nn.Module):
@@ -370,8 +406,10 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
-def model_flops(cfg: RVTConfig) -> float:
-    """Forward multiply-adds x 2 per sample (convolutions, dense layers, attention), a close estimate."""
+def model_flops(cfg: RVTConfig, fused: bool = True) -> float:
+    """Forward multiply-adds x 2 per sample (convolutions, dense layers, attention), a close estimate;
+    fused: up0 as the network runs it (upsample_conv), else as RVT writes it (a convolution over the
+    upsampled image)."""
     v, s, g, im, d = cfg.num_img, cfg.img_size, cfg.grid, cfg.im_channels, cfg.attn_dim
     p, inner = cfg.img_patch_size, cfg.attn_heads * cfg.attn_dim_head
     t, L = v * g * g, cfg.lang_len
@@ -382,7 +420,11 @@ def model_flops(cfg: RVTConfig) -> float:
         n, ctx = (t, g * g) if i < cfg.within else ((t + L, t + L) if i >= cfg.lang_at else (t, t))
         macs += n * d * inner * 3 + n * inner * d + 2 * n * ctx * inner + n * d * 8 * d + n * 4 * d * d
     k2 = p + 1 if p % 2 == 0 else p
-    macs += v * (g + (1 - p % 2)) ** 2 * 2 * im * im * p * p + v * s * s * im * im * k2 * k2  # up0
+    macs += v * (g + (1 - p % 2)) ** 2 * 2 * im * im * p * p  # up0's first convolution, on the grid
+    if fused:  # upsample_conv's three products
+        macs += im * im * k2 * s * g * k2 + v * im * k2 * g * s * im * g + v * im * s * s * k2 * g
+    else:
+        macs += v * s * s * im * im * k2 * k2
     macs += v * s * s * (2 * im * im * 9 + im * 9)  # final, trans_decoder
     return 2.0 * macs
 

@@ -413,13 +413,25 @@ def plot_curve(rows: list[dict], path: Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    terms = sorted({k for r in rows for k in r.get("terms", {})})
+    fig, axes = plt.subplots(1, 2 if terms else 1, figsize=(11 if terms else 6, 3.6), dpi=100, squeeze=False)
+    ax = axes[0, 0]
     tr = [(r["step"], r["loss"]) for r in rows if "loss" in r]
     va = [(r["step"], r["val_loss"]) for r in rows if "val_loss" in r]
     if tr:
         ax.plot(*zip(*tr), label="train", lw=1)
     if va:
         ax.plot(*zip(*va), "o-", label="validation", ms=3)
+    if terms:  # each term of the training loss, to see one head stall while the sum falls
+        tx = axes[0, 1]
+        for k in terms:
+            pts = [(r["step"], max(r["terms"][k], 1e-6)) for r in rows if k in r.get("terms", {})]
+            tx.plot(*zip(*pts), label=k, lw=1)
+        tx.set_xlabel("step")
+        tx.set_ylabel("training loss term")
+        tx.set_yscale("log")
+        tx.grid(alpha=0.3)
+        tx.legend(fontsize=7)
     ax.set_xlabel("step")
     ax.set_ylabel("loss")
     ax.set_yscale("log")
@@ -461,8 +473,9 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
     loss_fn(model, batch, step) -> scalar loss for one collated batch (moved to the device by
-    loss_fn itself); evaluate(model) -> validation loss, called every cfg.eval_every steps and at
-    the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
+    loss_fn itself), or (loss, {name: float}): named terms, which each log row also holds as
+    their means over its steps ("terms"); evaluate(model) -> validation loss, called every
+    cfg.eval_every steps and at the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
     from tqdm import tqdm
 
     device = init_distributed(device)
@@ -510,6 +523,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                dynamic_ncols=True)
     wait = busy = 0.0
     window_loss: list[float] = []
+    window_terms: list[dict] = []
     last_val = None
     t_mark = time.perf_counter()
     model.train()
@@ -528,6 +542,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                     loss = loss_fn(net, batch, step, first)
             else:
                 loss = loss_fn(net, batch, step, first)
+            loss, parts = loss if isinstance(loss, tuple) else (loss, None)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
             opt.zero_grad(set_to_none=True)
@@ -536,6 +551,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                 torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
             window_loss.append(loss.item())
+            if parts:
+                window_terms.append(parts)
             t2 = time.perf_counter()
             wait += t1 - t0
             busy += t2 - t1
@@ -543,21 +560,24 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             bar.update(1)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 now = time.perf_counter()
-                mean_loss = float(np.mean(window_loss))
-                if nproc > 1:  # the global batch's loss: the mean of the processes' means
+                names = sorted(window_terms[0]) if window_terms else []
+                means = [float(np.mean(window_loss))] + [float(np.mean([t[k] for t in window_terms])) for k in names]
+                if nproc > 1:  # the global batch's losses: the mean of the processes' means
                     import torch.distributed as dist
 
-                    t = torch.tensor([mean_loss], dtype=torch.float64)
+                    t = torch.tensor(means, dtype=torch.float64)
                     dist.all_reduce(t)
-                    mean_loss = float(t.item()) / nproc
-                row = {"step": step, "loss": mean_loss, "lr": lr,
+                    means = [float(x) / nproc for x in t]
+                row = {"step": step, "loss": means[0], "lr": lr,
                        "samples_per_s": len(window_loss) * cfg.batch_size * nproc / max(now - t_mark, 1e-9)}
+                if names:
+                    row["terms"] = dict(zip(names, means[1:]))
                 if peak:
                     row["mfu"] = flops_per_sample * row["samples_per_s"] / nproc / peak
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{row['loss']:.4f}")
-                window_loss, t_mark = [], now
+                window_loss, window_terms, t_mark = [], [], now
             if evaluate is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
                 if main:
                     last_val = evaluate(model)

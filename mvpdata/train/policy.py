@@ -279,7 +279,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         img, prop, lang, act = prepare_batch(batch, step, train.seed, params, device, first=first)
         loss, parts = policy_loss(m(img, prop, lang), {k: v.to(device) for k, v in targets(act, params.image_size).items()})
         terms.append(parts)
-        return loss
+        return loss, parts
 
     tasks = sorted({e["task"] for e in ds.episodes if e.get("success")})
 
