@@ -468,7 +468,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     within the step's global batch (0 for one process), to draw per-sample randomness from.
     flops_per_sample (a training step's model FLOPs per sample: about 3 x the forward's), if
     given, puts model FLOPs utilisation in the log: flops_per_sample x samples/s over the FLOP/s
-    of a matmul in the run's dtype on the same device and threads (peak_flops), per process.
+    of a matmul in the run's dtype on the same device and threads (peak_flops), per process: the
+    highest of its measurements at the start and at every checkpoint.
 
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
@@ -590,6 +591,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                 on_step(model, step)
             if step % cfg.ckpt_every == 0 or step == cfg.steps:
                 checkpoint(step)
+                if peak:  # measured again: one taken while another process held the cores reads low
+                    peak = max(peak, peak_flops(cfg.precision, device))
                 t_mark = time.perf_counter()
         for _ in it:  # the sampler is spent: this ends the loader and stops its workers here
             pass
