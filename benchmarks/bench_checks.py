@@ -4,7 +4,9 @@ hash recomputed, mvpdata.manifest.verify). Side by side in one process, on built
 
   * the check of a point store against render-views of that store (the stage it guards), and
   * the check of the views store against one pass of the views reader over it (what a training
-    epoch reads), with 2 DataLoader workers as train mae reads.
+    epoch reads), with 2 DataLoader workers as train mae reads, and
+  * the same check where a full one has already vouched for the store's files
+    (mvpdata.parallel.record_verified: their sizes and mtimes compared, nothing rehashed).
 
 Prints seconds and the check's share. The reader itself does no per-sample check (a sample that
 cannot be decompressed is an error naming the store and the sample, at no cost).
@@ -23,6 +25,7 @@ from pathlib import Path
 import torch
 
 from mvpdata.manifest import verify
+from mvpdata.parallel import record_verified, unchanged_since_verified
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.render_views import ViewParams, render_views_stage
 from mvpdata.store.views import collate_stored, open_views
@@ -47,6 +50,11 @@ def main() -> None:
         t = time.perf_counter()
         assert verify(tmp / "v.zarr") == []
         t_check_v = time.perf_counter() - t
+        time.sleep(2.1)  # a record taken within 2 s of a file's mtime vouches for nothing (racily clean)
+        record_verified(tmp / "v.zarr")
+        t = time.perf_counter()
+        assert unchanged_since_verified(tmp / "v.zarr")
+        t_stamp_v = time.perf_counter() - t
         ds = open_views(tmp / "v.zarr", decode=False)
         loader = torch.utils.data.DataLoader(ds, batch_size=3, num_workers=2, collate_fn=collate_stored)
         t = time.perf_counter()
@@ -58,6 +66,8 @@ def main() -> None:
               f"check / stage {100 * t_check_p / t_render:5.1f}%")
         print(f"  check the views store   {t_check_v:7.2f} s   one pass of the reader {t_read:7.2f} s   "
               f"check / pass {100 * t_check_v / t_read:5.1f}%")
+        print(f"  the same, recorded      {t_stamp_v:7.3f} s   full check {t_check_v:7.2f} s   "
+              f"{t_check_v / t_stamp_v:5.0f}x")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

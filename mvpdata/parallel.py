@@ -218,6 +218,7 @@ def remove_output(out: Path, inputs: Sequence[Path | str] = ()) -> None:
     if not is_mvpdata_output(out):
         raise StageError(f"{out}: holds no manifest.json or {BUILD_FILE} of an mvpdata stage, so --overwrite will not "
                          "delete it (it may hold files of yours); remove it yourself or choose another --out")
+    forget_verified(out)
     shutil.rmtree(out)
 
 
@@ -239,10 +240,81 @@ def _manifest_stamp(path):
     return (st.st_mtime_ns, st.st_size)
 
 
+_RACY_NS = 2_000_000_000  # wider than any file system's mtime granularity (FAT's is 2 s)
+
+
+def _stamp_path(out: Path) -> Path:
+    o = Path(out).resolve()
+    return o.parent / f".{o.name}.verified.json"
+
+
+def _tree(out: Path) -> list:
+    """Every file below out as [relative path, size, mtime in ns], in a fixed order."""
+    rows = []
+    for root, dirs, files in os.walk(out):
+        dirs.sort()
+        for f in sorted(files):
+            full = os.path.join(root, f)
+            st = os.stat(full)
+            rows.append([os.path.relpath(full, out), st.st_size, st.st_mtime_ns])
+    return rows
+
+
+def record_verified(out: Path) -> None:
+    """Note, beside a local store whose every byte was just checked against its manifest, the size
+    and mtime of each of its files, so that a later process can trust it
+    without rehashing it (git's index does the same for a work tree). Best effort: a store on a
+    read-only disk is simply checked in full each time."""
+    from mvpdata.store import location as loc
+
+    if loc.is_url(out):
+        return
+    stamp = _stamp_path(out)
+    tmp = stamp.with_name(stamp.name + f".{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(), "files": _tree(Path(out))}))
+        os.replace(tmp, stamp)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
+def unchanged_since_verified(out: Path) -> bool:
+    """Whether every file of a local store has the size and mtime it had when record_verified()
+    last vouched for it (none added, none removed). False for a URL, or when nothing was recorded."""
+    from mvpdata.store import location as loc
+
+    if loc.is_url(out):
+        return False
+    try:
+        rec = json.loads(_stamp_path(out).read_text())
+        files, taken = rec["files"], int(rec["taken_ns"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    # a file written just before the record could be rewritten within the same tick of the file
+    # system's clock and keep its mtime ("racily clean", in git's words): such a record vouches for
+    # nothing, and the store is rehashed (and recorded again, later than its files by then)
+    if any(taken - mtime < _RACY_NS for _, _, mtime in files):
+        return False
+    try:
+        return files == _tree(Path(out))
+    except OSError:
+        return False
+
+
+def forget_verified(out: Path) -> None:
+    from mvpdata.store import location as loc
+
+    if not loc.is_url(out):
+        _stamp_path(out).unlink(missing_ok=True)
+
+
 def check_input(path: Path | str, what: str = "input") -> None:
     """Refuse to read a damaged or unfinished store: its manifest must exist and every output hash
     must match it (mvpdata.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
-    data, and both change the content hash). Verified once per process unless its manifest changes."""
+    data, and both change the content hash). Verified once per process unless its manifest changes,
+    and not rehashed at all while its files keep the sizes and mtimes they had when a full check by
+    its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
+    manifest verify` always rehashes."""
     from mvpdata.manifest import verify
 
     from mvpdata.store import location as loc
@@ -255,6 +327,9 @@ def check_input(path: Path | str, what: str = "input") -> None:
         raise StageError(f"{path}: no manifest.json: not a finished mvpdata store (did the stage that makes it "
                          "finish?)") from None
     if _VERIFIED.get(key) == stamp:
+        return
+    if unchanged_since_verified(path):
+        _VERIFIED[key] = stamp
         return
     try:
         problems = verify(path)
@@ -352,8 +427,9 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
             if man.get("identity") == identity:
                 from mvpdata.manifest import verify
 
-                damage = verify(out)
+                damage = [] if unchanged_since_verified(out) else verify(out)
                 if not damage:
+                    record_verified(out)
                     _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
                     unlock_output(out, remove=True)
                     return man  # up to date

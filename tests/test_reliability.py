@@ -185,6 +185,64 @@ def test_a_consumer_never_reads_damage_as_data_and_a_rebuild_repairs_it(stores, 
     assert code == 1 and "v2.zarr" in out and "Traceback" not in out
 
 
+def _age(store: Path, seconds: float = 60) -> None:
+    """Date every file of a store as if it had been written that many seconds ago."""
+    import os
+
+    import time
+
+    ns = time.time_ns() - int(seconds * 1e9)
+    for f in store.rglob("*"):
+        if f.is_file():
+            os.utime(f, ns=(ns, ns))
+
+
+def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_not(stores, tmp_path, monkeypatch):
+    import mvpdata.manifest as manifest
+    import mvpdata.parallel as parallel
+
+    p = _copy(stores / "p.zarr", tmp_path / "p.zarr")
+    build = ("build-objaverse", "--source", "builtin:pybullet", "--out", p, "--points", 500,
+             "--objects-per-shard", 2, "--uids", _uids_file(tmp_path, ["duck", "mug", "lego"]))
+    calls = []
+    real = manifest.verify
+    monkeypatch.setattr(manifest, "verify", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
+
+    def fresh_check():
+        parallel._VERIFIED.clear()  # as a new process
+        parallel.check_input(p, "point store")
+
+    _age(p, 0)  # written just now (copytree keeps the fixture's older mtimes)
+    assert invoke(*build)[0] == 0 and len(calls) == 1  # the first up-to-date check rehashes...
+    fresh_check()
+    assert len(calls) == 2  # ...but its files were written within the last 2 s: racily clean, not trusted
+    _age(p)
+    assert invoke(*build)[0] == 0 and len(calls) == 3  # rehashed, and now recorded
+    fresh_check()
+    assert invoke(*build)[0] == 0 and len(calls) == 3  # trusted twice without a hash
+    # a changed chunk (new mtime), an added file and a removed one all send it back to a full check
+    f = _chunk_files(p, "xyz")[0]
+    raw = bytearray(f.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    f.write_bytes(bytes(raw))
+    with pytest.raises(parallel.StageError, match="point store is damaged"):
+        fresh_check()
+    assert len(calls) == 4
+    assert invoke(*build)[0] == 0 and invoke("manifest", "verify", p)[0] == 0  # rebuilt
+    _age(p)
+    assert invoke(*build)[0] == 0
+    n = len(calls)
+    (p / "stray.bin").write_bytes(b"x")
+    fresh_check()
+    assert len(calls) == n + 1
+    # `manifest verify` always rehashes, whatever was recorded
+    assert invoke("manifest", "verify", p)[0] == 0 and len(calls) == n + 2
+    # --overwrite forgets the record with the store
+    assert (p.parent / ".p.zarr.verified.json").is_file()
+    assert invoke(*build, "--overwrite")[0] == 0
+    assert not (p.parent / ".p.zarr.verified.json").exists()
+
+
 def _uids_file(tmp: Path, uids: list[str]) -> Path:
     f = tmp / "uids.txt"
     f.write_text("\n".join(uids) + "\n")
