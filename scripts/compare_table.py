@@ -3,7 +3,8 @@
     python scripts/compare_table.py ROW=EVAL_DIR ... [--perturbed] [--png docs/img/compare.png]
 
 Each ROW=EVAL_DIR is one row (an `eval` out folder with results.json). Prints a markdown table:
-per-task successes, the mean over every evaluated episode with its Wilson 95% interval.
+per-task successes, the mean over every evaluated episode with its Wilson 95% interval, and how
+many failed episodes never once closed the gripper (the collapse docs/results.md describes).
 ROW=DIR1,DIR2,... pools the evaluations of several training seeds of one row: the table sums
 their episodes and adds a column with each seed's own mean, since between seeds the success can
 move far more than a Wilson interval over the pooled episodes says; --png then draws each
@@ -45,6 +46,20 @@ def episodes(folder: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+GRIP_OPEN = 7  # index of "gripper open" in an action (mvpdata/actions.py: position, quaternion, open, ignore collisions)
+
+
+def never_closed(eps: list[dict]) -> str:
+    """Of the failed episodes, those in which the policy never once closed the gripper (the
+    collapse of docs/results.md's sixth measurement): "k of n failures"; "-" when the episodes
+    hold no actions."""
+    failed = [e for e in eps if not e["success"]]
+    if any("actions" not in e for e in failed):
+        return "-"
+    k = sum(bool(e["actions"]) and all(a[GRIP_OPEN] > 0.5 for a in e["actions"]) for e in failed)
+    return f"{k} of {len(failed)}"
+
+
 def rate(eps: list[dict]) -> str:
     k, n = sum(bool(e["success"]) for e in eps), len(eps)
     lo, hi = wilson(k, n)
@@ -80,14 +95,16 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     seeded = any(len(dirs) > 1 for _, dirs in rows)
     runs = {name: [episodes(d) for d in dirs] for name, dirs in rows}
     tasks = sorted({e["task"] for per in runs.values() for eps in per for e in eps})
-    print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |" + (" per seed |" if seeded else ""))
-    print("|---" * (len(tasks) + 2 + seeded) + "|")
+    print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |" + (" per seed |" if seeded else "")
+          + " gripper never closed |")
+    print("|---" * (len(tasks) + 3 + seeded) + "|")
     for name, per in runs.items():
         eps = [e for run in per for e in run]
         cells = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}"
                  for t in tasks]
         seeds = " " + ", ".join(f"{100 * sum(bool(e['success']) for e in run) / len(run):.1f}%" for run in per)
-        print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else ""))
+        print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else "")
+              + f" {never_closed(eps)} |")
     if not png:
         return
     import matplotlib

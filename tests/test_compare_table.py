@@ -18,9 +18,15 @@ def ct():
     return mod
 
 
-def write_eval(folder: Path, outcomes: dict[str, list[bool]]) -> Path:
+def write_eval(folder: Path, outcomes: dict[str, list[bool]], open_only: set[tuple[str, int]] = frozenset()) -> Path:
+    """results.jsonl as eval writes it; the episodes in open_only never close the gripper."""
     folder.mkdir(parents=True)
-    lines = [json.dumps({"task": t, "seed": i, "success": s, "steps": 5 if s else 25})
+
+    def actions(t, i):
+        shut = 0.0 if (t, i) not in open_only else 1.0
+        return [[0.3, 0.0, 0.9, 0, 0, 0, 1, 1.0, 0.0], [0.3, 0.0, 0.8, 0, 0, 0, 1, shut, 0.0]]
+
+    lines = [json.dumps({"task": t, "seed": i, "success": s, "steps": 5 if s else 25, "actions": actions(t, i)})
              for t, outs in outcomes.items() for i, s in enumerate(outs)]
     (folder / "results.jsonl").write_text("\n".join(lines) + "\n")
     return folder
@@ -34,18 +40,19 @@ def test_wilson_interval_matches_known_values(ct):
 
 
 def test_seeds_of_a_row_are_pooled_and_listed(ct, tmp_path, monkeypatch, capsys):
-    a = write_eval(tmp_path / "eval-a", {"open_drawer": [True] * 3 + [False], "turn_tap": [False] * 4})
+    a = write_eval(tmp_path / "eval-a", {"open_drawer": [True] * 3 + [False], "turn_tap": [False] * 4},
+                   open_only={("turn_tap", 1), ("turn_tap", 2), ("open_drawer", 0)})  # the last: a success
     b = write_eval(tmp_path / "eval-a-seed1", {"open_drawer": [False] * 4, "turn_tap": [True] + [False] * 3})
     c = write_eval(tmp_path / "eval-c", {"open_drawer": [True] * 2 + [False] * 2, "turn_tap": [False] * 4})
     png = tmp_path / "table.png"
     monkeypatch.setattr(sys, "argv", ["compare_table.py", f"a={a},{b}", f"c={c}", "--png", str(png)])
     ct.main()
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed |"
+    assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed | gripper never closed |"
     row_a = next(line for line in out if line.startswith("| a |"))
-    assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% |")
+    assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% | 2 of 12 |")
     row_c = next(line for line in out if line.startswith("| c |"))
-    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% |")
+    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% | 0 of 6 |")
     assert png.stat().st_size > 1000
 
 
