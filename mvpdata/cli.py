@@ -466,6 +466,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--warmup", default=2000, show_default=True, type=click.IntRange(min=0))
 @click.option("--cosine-span", type=click.Choice(["total", "after_warmup"]), default="total", show_default=True,
               help="total: RVT's cosine period of all steps (it stops short of --min-lr); after_warmup: reach it.")
+@click.option("--encoder-lr-scale", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Multiply --lr and --min-lr by this for the encoder's pretrained weights (with --encoder or "
+                   "--init-rvt); 1: one rate for all, as RVT and the paper.")
 @click.option("--weight-decay", default=1e-6, show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
 @click.option("--grad-clip", default=0.0, show_default=True, help="Clip the gradient norm (0: never, as RVT).")
 @click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default="fp32", show_default=True,
@@ -480,8 +483,8 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--quiet", is_flag=True)
 def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size, no_augment, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
-                     batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, weight_decay, grad_clip,
-                     precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
+                     batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, encoder_lr_scale,
+                     weight_decay, grad_clip, precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
     """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
     or from an RVT checkpoint), rendering its views on the fly. Resumes from the run folder's last
     checkpoint. Defaults: RVT-1's recipe (docs/policy.md lists each and every difference)."""
@@ -498,7 +501,8 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size
         steps = steps if steps is not None else rvt_steps(batch_size)
         cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
-                          weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every,
+                          pretrained_lr_scale=encoder_lr_scale, weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip,
+                          seed=seed, ckpt_every=ckpt_every,
                           log_every=log_every, eval_every=10 ** 9, precision=_precision(precision, device, quiet))
         try:
             snaps = tuple(int(x) for x in snapshots.split(",")) if snapshots else ()

@@ -137,6 +137,19 @@ def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, t
     after, _ = load_policy(tmp_path / "again")
     assert man["identity"]["start"]["init_rvt"]
     assert all(torch.allclose(before.state_dict()[k], v, atol=1e-6) for k, v in after.state_dict().items())
+    # --encoder-lr-scale: the pretrained encoder learns at a fraction of the rate, the rest at the full rate
+    gentle = rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2, lr=1e-2, pretrained_lr_scale=1e-9)
+    man = train_policy(demos, tmp_path / "gentle", encoder=tmp_path / "mae", params=SMALL, train=gentle, workers=0,
+                       progress=False)
+    assert man["identity"]["train"]["pretrained_lr_scale"] == 1e-9
+    tuned, _ = load_policy(tmp_path / "gentle")
+    tuned = tuned.state_dict()
+    assert all(torch.allclose(tuned[k], v, atol=1e-6) for k, v in enc.state_dict().items())
+    moved = [k for k in state if k not in enc.state_dict() and not torch.allclose(tuned[k], state[k], atol=1e-4)]
+    assert any(k.startswith("feat_fc.") for k in moved) and any(k.startswith("up0.") for k in moved)
+    with pytest.raises(Exception, match="encoder-lr-scale applies to pretrained weights"):
+        train_policy(demos, tmp_path / "y", params=SMALL, train=gentle, workers=0, progress=False)
+    assert not (tmp_path / "y").exists()
 
 
 def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, monkeypatch):

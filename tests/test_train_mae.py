@@ -125,6 +125,26 @@ def test_schedule_warms_up_then_decays_to_min_lr():
     assert all(a >= b for a, b in zip(lrs[9:], lrs[10:])) and lrs[-1] == pytest.approx(1e-5, rel=0.05)
 
 
+@pytest.mark.parametrize("optimizer", ["adamw", "lamb"])
+def test_pretrained_parameters_get_their_own_rate(optimizer):
+    from mvpdata.train.loop import make_optimizer
+
+    model = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
+    cfg = TrainConfig(optimizer=optimizer, lr=1e-3, pretrained_lr_scale=0.25)
+    opt = make_optimizer(model, cfg, pretrained=["0.weight", "0.bias"])
+    scales = {id(p): g.get("lr_scale", 1.0) for g in opt.param_groups for p in g["params"]}
+    assert scales == {id(model[0].weight): 0.25, id(model[0].bias): 0.25,
+                      id(model[1].weight): 1.0, id(model[1].bias): 1.0}
+    # the default: one rate for all, and the groups as before the setting existed
+    assert len(make_optimizer(model, TrainConfig(optimizer=optimizer), pretrained=["0.weight"]).param_groups) == \
+        len(make_optimizer(model, TrainConfig(optimizer=optimizer)).param_groups)
+    assert "pretrained_lr_scale" not in TrainConfig().to_dict()
+    with pytest.raises(ValueError, match="lacks"):
+        make_optimizer(model, cfg, pretrained=["2.weight"])
+    with pytest.raises(ValueError, match="pretrained_lr_scale"):
+        TrainConfig(pretrained_lr_scale=0)
+
+
 def _params(masking="rgb"):
     return MaeParams(arch="small", mae=MaeConfig(masking=masking, **DEC), val_fraction=0.2)
 

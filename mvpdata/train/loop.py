@@ -31,7 +31,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Collection, Iterator
 
 import numpy as np
 import torch
@@ -67,6 +67,9 @@ class TrainConfig:
     ckpt_every: int = 100
     log_every: int = 10
     precision: str = "fp32"  # or "bf16": the loss under torch.autocast (AMX on recent Xeons, tensor cores on GPUs)
+    #: multiplies lr and min_lr for the parameters fit() is told are pretrained (a finetuned encoder's),
+    #: so that they move more gently than the freshly drawn ones; 1: one rate for all
+    pretrained_lr_scale: float = 1.0
 
     def __post_init__(self):
         for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
@@ -84,9 +87,14 @@ class TrainConfig:
             raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
         if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
             raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
+        if not self.pretrained_lr_scale > 0:
+            raise ValueError(f"pretrained_lr_scale must be positive (got {self.pretrained_lr_scale})")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["pretrained_lr_scale"] == 1.0:  # runs made before the setting existed keep their identity
+            del d["pretrained_lr_scale"]
+        return d
 
 
 def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int) -> TrainConfig:
@@ -280,17 +288,34 @@ class Lamb(torch.optim.Optimizer):
         return loss
 
 
-def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, pretrained: Collection[str] = ()) -> torch.optim.Optimizer:
     """AdamW with weight decay on weights of two or more dimensions (not on biases, norms, embeddings'
     one-dimensional tokens), or LAMB as RVT builds it (betas (0.9, 0.999), eps 1e-6, weight decay
-    on every parameter: RVT's lambda_weight_l2)."""
-    params = [p for p in model.parameters() if p.requires_grad]
+    on every parameter: RVT's lambda_weight_l2).
+
+    pretrained: names (model.named_parameters()) of the parameters whose groups carry
+    lr_scale = cfg.pretrained_lr_scale, which fit() multiplies into every step's rate."""
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    pretrained = set(pretrained)
+    unknown = pretrained - {n for n, _ in named}
+    if unknown:
+        raise ValueError(f"pretrained parameters the model lacks: {sorted(unknown)[:5]}")
+    split = bool(pretrained) and cfg.pretrained_lr_scale != 1.0
+
+    def groups(params: list[tuple[str, torch.nn.Parameter]], **extra) -> list[dict]:
+        if not split:
+            return [{"params": [p for _, p in params], **extra}]
+        new = [p for n, p in params if n not in pretrained]
+        old = [p for n, p in params if n in pretrained]
+        return [g for g in ({"params": new, **extra}, {"params": old, "lr_scale": cfg.pretrained_lr_scale, **extra})
+                if g["params"]]
+
     if cfg.optimizer == "lamb":
-        return Lamb(params, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
-    decay = [p for p in params if p.dim() >= 2]
-    rest = [p for p in params if p.dim() < 2]
-    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": rest, "weight_decay": 0.0}]
-    return torch.optim.AdamW(groups, lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
+        return Lamb(groups(named), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
+    decay = [(n, p) for n, p in named if p.dim() >= 2]
+    rest = [(n, p) for n, p in named if p.dim() < 2]
+    return torch.optim.AdamW(groups(decay, weight_decay=cfg.weight_decay) + groups(rest, weight_decay=0.0),
+                             lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
 
 
 def check_device(device: str | torch.device) -> torch.device:
@@ -460,7 +485,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         cfg: TrainConfig, out: Path, *, evaluate: Callable[[torch.nn.Module], float] | None = None, workers: int = 0,
         device: str | torch.device = "cpu", collate=None, progress: bool = True, title: str = "",
         stop_after: int | None = None, on_step: Callable[[torch.nn.Module, int], None] | None = None,
-        flops_per_sample: float | None = None) -> FitResult:
+        flops_per_sample: float | None = None, pretrained: Collection[str] = ()) -> FitResult:
     """Train model on dataset[train_indices] for cfg.steps steps, resuming from out/ckpt.pt if present.
 
     Under torchrun each process runs fit() on its part of every step's batch (module docstring);
@@ -476,7 +501,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     loss_fn(model, batch, step) -> scalar loss for one collated batch (moved to the device by
     loss_fn itself), or (loss, {name: float}): named terms, which each log row also holds as
     their means over its steps ("terms"); evaluate(model) -> validation loss, called every
-    cfg.eval_every steps and at the end. stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
+    cfg.eval_every steps and at the end. pretrained: parameter names that learn at
+    cfg.pretrained_lr_scale times the rate (make_optimizer). stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
     from tqdm import tqdm
 
     device = init_distributed(device)
@@ -489,7 +515,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         from torch.nn.parallel import DistributedDataParallel
 
         net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    opt = make_optimizer(model, cfg)
+    opt = make_optimizer(model, cfg, pretrained)
     step = 0
     ckpt_path = out / CKPT_NAME
     if ckpt_path.is_file():
@@ -536,7 +562,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             t1 = time.perf_counter()
             lr = lr_at(step, cfg, nproc)
             for g in opt.param_groups:
-                g["lr"] = lr
+                g["lr"] = lr * g.get("lr_scale", 1.0)
             first = rank * cfg.batch_size
             if cfg.precision == "bf16":
                 with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16):

@@ -251,6 +251,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                               **({} if params.patch_size is None else {"img_patch_size": params.patch_size}))
         except ValueError as exc:
             raise StageError(str(exc)) from None
+    if train.pretrained_lr_scale != 1.0 and start is None:
+        raise StageError("--encoder-lr-scale applies to pretrained weights: give --encoder or --init-rvt")
     width = params.embed()(["a"]).shape[-1]
     if width != cfg.lang_dim:
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
@@ -273,6 +275,9 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     if done is not None:
         return done
     model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed)
+    # the encoder E's parameters, the part a pretrained start brings (an RVT checkpoint brings all,
+    # but its encoder is what 3D-MVP compares)
+    pretrained = () if start is None else sorted(set(model.encoder_keys()) & {n for n, _ in model.named_parameters()})
     terms: list[dict] = []
 
     def loss_fn(m, batch, step, first=0):
@@ -297,7 +302,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
 
     res = fit(model, ds, np.arange(len(ds)), loss_fn, train, out, workers=workers, device=device, collate=_collate,
               flops_per_sample=3 * model_flops(cfg),
-              progress=progress, stop_after=stop_after, title=f"train policy: {loc.name(demos)}, {begun}", on_step=on_step)
+              progress=progress, stop_after=stop_after, title=f"train policy: {loc.name(demos)}, {begun}", on_step=on_step,
+              pretrained=pretrained)
     if res.step < train.steps:
         return None
     return on_main(_finish, model, ds, out, params, info_at(res.step), identity, workers, device, demos_id, paths,
