@@ -1,0 +1,112 @@
+"""How far apart a task's keyframes lie, in pixels of the virtual views (docs/results.md).
+
+    python scripts/keyframe_steps.py DEMOS.zarr [--image-size 66] [--eval EVAL_DIR ...]
+
+For each task of a demos store: the distance between consecutive keyframe positions (the
+translations a policy must predict), over the steps that move at all (more than 5 mm), as the
+median in cm and in pixels of an --image-size view of the scene bounds, and the share under
+2 pixels: a heatmap policy that is one pixel off predicts where the gripper already is. With
+--eval, for each failed episode of those evaluations: the largest move of the predicted position
+over its last 10 steps, in pixels (a policy that has stalled moves under one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mvpdata import contract  # noqa: E402
+
+MOVES = 0.005  # m: shorter keyframe steps (a gripper closing in place) are not moves
+
+
+def pixel_size(image_size: int) -> float:
+    """Metres per pixel of a virtual view: the scene bounds' extent over the image size."""
+    extent = float(np.max(contract.BOUNDS_MAX - contract.BOUNDS_MIN))
+    return extent / image_size
+
+
+def keyframe_steps(positions: np.ndarray, ends: np.ndarray) -> list[np.ndarray]:
+    """Per episode, the distances (m) between consecutive keyframe positions.
+
+    positions: (K, 3) keyframe positions of all episodes in order; ends: (E,) the exclusive end
+    of each episode's keyframes in positions (a store's keyframe_ends)."""
+    out, start = [], 0
+    for end in ends:
+        out.append(np.linalg.norm(np.diff(positions[start:end], axis=0), axis=1))
+        start = int(end)
+    return out
+
+
+def summary(steps: np.ndarray, image_size: int) -> dict:
+    """Median step (cm, px) and the share under 2 px of the steps that move; steps in m."""
+    moving = steps[steps > MOVES]
+    if moving.size == 0:
+        return {"moves": 0}
+    px = moving / pixel_size(image_size)
+    return {"moves": int(moving.size), "median_cm": 100 * float(np.median(moving)),
+            "median_px": float(np.median(px)), "under_2px": float(np.mean(px < 2))}
+
+
+def stalled_moves(actions: np.ndarray, image_size: int, last: int = 10) -> float:
+    """The largest move (px) of the predicted position over an episode's last steps.
+
+    actions: (T, >=3) the episode's actions, position first, metres."""
+    a = np.asarray(actions, dtype=np.float64)[-last:, :3]
+    if len(a) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(a, axis=0), axis=1).max() / pixel_size(image_size))
+
+
+def stall_report(episodes: list[dict], image_size: int) -> dict[str, list[float]]:
+    """Per task, the stalled_moves (px) of each failed episode of an evaluation's results.json
+    episodes, in ascending order; tasks without a failure are left out."""
+    report: dict[str, list[float]] = {}
+    for e in episodes:
+        if not e["success"] and e.get("actions"):
+            report.setdefault(e["task"], []).append(stalled_moves(e["actions"], image_size))
+    return {task: sorted(m) for task, m in sorted(report.items())}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("demos", type=Path)
+    ap.add_argument("--image-size", type=int, default=66)
+    ap.add_argument("--eval", type=Path, nargs="*", default=[])
+    args = ap.parse_args(argv)
+
+    import zarr
+
+    from mvpdata.store.common import read_strings
+
+    if not args.demos.exists():
+        raise SystemExit(f"{args.demos}: no such demos store")
+    root = zarr.open_group(str(args.demos), mode="r")
+    episodes = [json.loads(s) for s in read_strings(root["episodes"])]
+    per_episode = keyframe_steps(root["action"][:, :3], root["keyframe_ends"][:])
+    print(f"{args.demos}: keyframe steps at {args.image_size} px ({100 * pixel_size(args.image_size):.2f} cm a pixel)")
+    for task in sorted({e["task"] for e in episodes}):
+        steps = np.concatenate([d for d, e in zip(per_episode, episodes) if e["task"] == task and e.get("success")])
+        s = summary(steps, args.image_size)
+        if s["moves"]:
+            print(f"  {task:<28} {s['moves']:5d} moves, median {s['median_cm']:.1f} cm = {s['median_px']:.2f} px,"
+                  f" {100 * s['under_2px']:.0f}% under 2 px")
+    for ev in args.eval:
+        path = ev / "results.json"
+        if not path.is_file():
+            raise SystemExit(f"{ev}: no results.json")
+        eps = json.loads(path.read_text())["episodes"]
+        print(f"{ev}: failed episodes, largest move over their last 10 steps (px)")
+        for task, moves in stall_report(eps, args.image_size).items():
+            under = sum(m <= 1.05 for m in moves)  # results.json rounds positions to 0.1 mm
+            print(f"  {task:<28} {len(moves)} failed, {under} moved at most 1 px: " + " ".join(f"{m:.1f}" for m in moves))
+
+if __name__ == "__main__":
+    main()
