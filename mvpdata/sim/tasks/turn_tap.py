@@ -1,6 +1,12 @@
 """turn_tap: turn the left or the right tap (RLBench: 2 variations). The tap has two lever
-handles on vertical revolute joints; the expert pushes the named lever round a quarter turn with
-its closed fingers, in short steps along the lever tip's arc."""
+handles on vertical revolute joints; the expert grips the named lever's hub between its fingers
+and turns its wrist by 100 degrees about the hub's axis: one motion, as RLBench's expert turns
+the tap between two waypoints (the lever's start and end).
+
+Why a wrist turn and not a push: an earlier expert pushed the lever round in 25-degree steps
+along its tip's arc, keyframes 2.2 cm apart, under 1.5 pixels of a 66 px view, so a learnt
+translation heatmap could not tell one step from the next (docs/results.md, ninth measurement).
+The wrist turn's keyframes differ in the gripper's state and a 100-degree yaw instead."""
 
 from __future__ import annotations
 
@@ -13,7 +19,7 @@ BASE_HALF = (0.04, 0.12, 0.03)
 HANDLE_Y = 0.075  # the levers' axes, either side of the spout
 LEVER = 0.06  # lever length from its axis
 LEVER_Z = 2 * BASE_HALF[2] + 0.012  # lever centre height above the table
-PUSH_R = 0.045  # where the fingers push along the lever
+WRIST_TURN_DEG = 100.0  # the expert's turn (the joint stops at 90 + 11 degrees)
 TURNED = np.pi / 3  # a tap counts as turned past this angle
 METAL, RED, BLUE = (0.75, 0.75, 0.78, 1.0), (0.8, 0.1, 0.1, 1.0), (0.1, 0.2, 0.8, 1.0)
 
@@ -55,18 +61,19 @@ class TurnTap(Task):
         _, yaw = body_pose(scene, ep.bodies["tap"])
         # the left lever turns clockwise seen from above (outwards), the right one anticlockwise
         turn = -1.0 if ep.info["joint"] == 0 else 1.0
-        q = down_quat(symmetric_yaw(yaw + np.pi / 2))  # the closed fingers lined up with the lever
-        z = TABLE_TOP_Z + LEVER_Z
-        acts = []
-        for k, theta in enumerate(np.deg2rad([0, 0, 25, 50, 75, 100]) * turn):
-            axis, d, t = self._lever(scene, ep, theta)
-            xy = axis + PUSH_R * d - turn * 0.022 * t  # behind the lever, on the side it turns away from
-            if k == 0:
-                acts.append(((xy[0], xy[1], z + 0.1), q, False, False))
-            else:
-                acts.append(((xy[0], xy[1], z), q, False, False))
-        acts.append(((acts[-1][0][0], acts[-1][0][1], z + 0.1), q, False, True))
-        return acts
+        axis, _, _ = self._lever(scene, ep, 0.0)
+        # fingers closing across the lever onto the hub's sides; of the two equivalent grasps (a
+        # half turn apart) the one whose turn is centred on the wrist's middle
+        half = np.deg2rad(WRIST_TURN_DEG) / 2
+        mid = symmetric_yaw(yaw + np.pi / 2 + turn * half)
+        start, end = down_quat(mid - turn * half), down_quat(mid + turn * half)
+        x, y, z = axis[0], axis[1], TABLE_TOP_Z + LEVER_Z
+        return [((x, y, z + 0.1), start, True, False),  # above the hub
+                ((x, y, z), start, True, False),  # fingers either side of it
+                ((x, y, z), start, False, False),  # grip
+                ((x, y, z), end, False, False),  # turn the wrist, the lever with it
+                ((x, y, z), end, True, False),  # let go
+                ((x, y, z + 0.1), end, True, True)]
 
     def success(self, scene, ep):
         import pybullet as p
