@@ -266,3 +266,31 @@ def test_size_perturbations_the_experts_adapt_to(name):
         assert res.success, (name, factor, scale, res.error)
     with pytest.raises(ValueError, match="cannot adapt"):
         perturb.factors_for(get_task("turn_tap"), "mo_size")
+
+
+@pytest.mark.parametrize("seed,variation", [(31, 0), (32, 1)])
+def test_turn_tap_keyframes_are_apart_at_66_px(seed, variation):
+    """Every step between turn_tap's keyframes is one a 66 px policy can tell apart: a move of 2
+    pixels or more, a change of the gripper's state, or a turn of several rotation bins. (The
+    earlier expert pushed the lever in 25-degree steps 1.5 px apart, and policies stalled.)"""
+    from scipy.spatial.transform import Rotation
+
+    from mvpdata.actions import ROT_BINS
+    from mvpdata.contract import SCENE_SIZE
+
+    res = run_episode(get_task("turn_tap"), seed, variation, render=False)
+    assert res.success, res.error
+    kf = np.concatenate([[0], res.keyframes])
+    pos = res.frames["gripper_pos"][kf].astype(np.float64)
+    rot = Rotation.from_quat(res.frames["gripper_quat"][kf].astype(np.float64))
+    grip = res.frames["gripper_open"][kf]
+    px = np.linalg.norm(np.diff(pos, axis=0), axis=1) / (SCENE_SIZE / 66)
+    turn_deg = np.degrees((rot[1:] * rot[:-1].inv()).magnitude())
+    changes = np.diff(grip.astype(int)) != 0
+    bin_deg = 360.0 / ROT_BINS
+    apart = (px >= 2) | changes | (turn_deg >= 4 * bin_deg)
+    turn = int(np.argmax(turn_deg[1:])) + 1  # the first step reaches the lever from the start pose
+    # approach, lower, grip, turn: the lever is past the success angle at the fourth keyframe
+    # (what follows, letting go and lifting, includes stops in place the keyframe rule finds)
+    assert turn == 3 and turn_deg[turn] > 90, (px.round(2), turn_deg.round(1))
+    assert apart[: turn + 1].all(), (px.round(2), turn_deg.round(1), changes)
