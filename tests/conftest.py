@@ -13,3 +13,18 @@ def corpus(tmp_path_factory):
     """A folder of good and broken mesh files, and uid -> expected outcome."""
     root = tmp_path_factory.mktemp("corpus")
     return root, write_corpus(root)
+
+
+@pytest.fixture()
+def script():
+    """Import one of scripts/*.py as a module: script("compare_table")."""
+    import importlib.util
+
+    def load(name: str):
+        path = Path(__file__).parent.parent / "scripts" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+
+    return load

@@ -1,21 +1,14 @@
 """scripts/compare_table.py: the tables docs/results.md reports come out right."""
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).parent.parent / "scripts" / "compare_table.py"
-
-
 @pytest.fixture()
-def ct():
-    spec = importlib.util.spec_from_file_location("compare_table", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def ct(script):
+    return script("compare_table")
 
 
 def write_eval(folder: Path, outcomes: dict[str, list[bool]], open_only: set[tuple[str, int]] = frozenset()) -> Path:

@@ -1,21 +1,13 @@
 """scripts/keyframe_steps.py: the keyframe spacing and stall figures docs/results.md reports."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).parent.parent / "scripts" / "keyframe_steps.py"
-
-
 @pytest.fixture()
-def ks():
-    spec = importlib.util.spec_from_file_location("keyframe_steps", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def ks(script):
+    return script("keyframe_steps")
 
 
 def test_a_pixel_is_the_scene_bounds_over_the_image_size(ks):

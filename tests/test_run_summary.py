@@ -1,20 +1,12 @@
 """scripts/run_summary.py: the loss terms and weight changes docs/results.md reports come out right."""
 
-import importlib.util
-from pathlib import Path
 
 import pytest
 import torch
 
-SCRIPT = Path(__file__).parent.parent / "scripts" / "run_summary.py"
-
-
 @pytest.fixture()
-def rs():
-    spec = importlib.util.spec_from_file_location("run_summary", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def rs(script):
+    return script("run_summary")
 
 
 def test_term_means_average_the_last_steps_only(rs):
