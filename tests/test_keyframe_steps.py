@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+
 @pytest.fixture()
 def ks(script):
     return script("keyframe_steps")

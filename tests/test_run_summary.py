@@ -4,6 +4,7 @@
 import pytest
 import torch
 
+
 @pytest.fixture()
 def rs(script):
     return script("run_summary")
