@@ -1,0 +1,100 @@
+"""Do failed episodes miss the grasp, or reach it and not close? Eval against the expert's eval.
+
+    python scripts/grip_failures.py EXPERT_EVAL EVAL_DIR [EVAL_DIR ...] [--near-cm 3]
+
+EXPERT_EVAL: `mvpdata eval --expert` over the same tasks, episodes and seed as the evaluations
+(so the same test-split episodes); its first closing action in an episode is that episode's
+grasp. For each failed episode of each EVAL_DIR found there: whether the policy's gripper ever
+closed, the nearest its predicted positions came to the expert's grasp (cm), and the steps at
+which they lay within --near-cm of it. Printed per task, split by whether the gripper closed: a
+policy whose gripper never closes although it reaches the grasp at the expert's step is failing
+in the gripper decision, not in where it goes (docs/results.md, eleventh measurement).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def read_results(folder: str | Path) -> dict[tuple[str, int], dict]:
+    """(task, seed) -> the episode's record of an eval folder's results.jsonl."""
+    path = Path(folder) / "results.jsonl"
+    if not path.is_file():
+        raise SystemExit(f"{folder}: no results.jsonl (is it an eval folder?)")
+    out = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                r = json.loads(line)
+                out[(r["task"], int(r["seed"]))] = r
+            except (ValueError, KeyError) as exc:
+                raise SystemExit(f"{path}: line {n} is not an episode record ({exc})") from None
+    return out
+
+
+def grasp_index(actions: np.ndarray) -> int | None:
+    """Index of the first action (N, 9) that closes the gripper (column 7 < 0.5), None if none."""
+    closing = np.flatnonzero(np.asarray(actions)[:, 7] < 0.5)
+    return int(closing[0]) if len(closing) else None
+
+
+def failure(policy_actions, expert_actions, near_cm: float = 3.0) -> dict | None:
+    """One failed episode against the expert's: closed (bool), close_step (the policy's first
+    closing action, None), nearest_cm, expert_step (the grasp's index), near_steps (indices of the policy's actions within near_cm of the grasp).
+    None when the expert never closes the gripper (a task without a grasp)."""
+    ex = np.asarray(expert_actions, dtype=float)
+    g = grasp_index(ex)
+    if g is None:
+        return None
+    a = np.asarray(policy_actions, dtype=float).reshape(-1, 9)
+    if len(a) == 0:
+        return {"closed": False, "close_step": None, "nearest_cm": float("inf"), "expert_step": g, "near_steps": []}
+    d = np.linalg.norm(a[:, :3] - ex[g, :3], axis=1) * 100.0
+    return {"closed": grasp_index(a) is not None, "close_step": grasp_index(a), "nearest_cm": float(d.min()),
+            "expert_step": g, "near_steps": np.flatnonzero(d < near_cm).tolist()}
+
+
+def summarise(expert: dict, evaluation: dict, near_cm: float = 3.0) -> dict[str, dict[bool, dict]]:
+    """task -> closed -> {n, median_cm, near (episodes within near_cm), near_at_expert_step,
+    closed_at_expert_step (episodes whose first close is at the expert's grasp step)}."""
+    rows: dict[str, dict[bool, list[dict]]] = {}
+    for key, r in evaluation.items():
+        if r.get("success") or key not in expert:
+            continue
+        f = failure(r.get("actions", []), expert[key]["actions"], near_cm)
+        if f is not None:
+            rows.setdefault(key[0], {}).setdefault(f["closed"], []).append(f)
+    out = {}
+    for task, by in sorted(rows.items()):
+        out[task] = {c: {"n": len(fs), "median_cm": float(np.median([f["nearest_cm"] for f in fs])),
+                         "near": sum(bool(f["near_steps"]) for f in fs),
+                         "near_at_expert_step": sum(f["expert_step"] in f["near_steps"] for f in fs),
+                         "closed_at_expert_step": sum(f["close_step"] == f["expert_step"] for f in fs)}
+                     for c, fs in sorted(by.items())}
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("expert_eval")
+    ap.add_argument("evals", nargs="+")
+    ap.add_argument("--near-cm", type=float, default=3.0)
+    args = ap.parse_args(argv)
+    expert = read_results(args.expert_eval)
+    print(f"failed episodes against the expert's grasp ({args.expert_eval}); near: within {args.near_cm:g} cm")
+    print(f"{'eval':44s} {'task':16s} {'gripper':>13s} {'n':>3s} {'nearest cm':>10s} {'near':>5s} "
+          f"{'near at expert step':>19s} {'closed at expert step':>21s}")
+    for folder in args.evals:
+        for task, by in summarise(expert, read_results(folder), args.near_cm).items():
+            for closed, s in by.items():
+                print(f"{Path(folder).name[:44]:44s} {task:16s} {'closed' if closed else 'never closed':>13s} "
+                      f"{s['n']:3d} {s['median_cm']:10.1f} {s['near']:5d} {s['near_at_expert_step']:19d} {s['closed_at_expert_step']:21d}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

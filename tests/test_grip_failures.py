@@ -1,0 +1,60 @@
+"""scripts/grip_failures.py: the gripper-failure figures docs/results.md reports."""
+
+import json
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture()
+def gf(script):
+    return script("grip_failures")
+
+
+def _act(x, grip=1.0):
+    return [x, 0.0, 0.8, 0.0, 0.0, 0.0, 1.0, grip, 0.0]
+
+
+def _write(folder, episodes):
+    folder.mkdir()
+    with open(folder / "results.jsonl", "w") as f:
+        for task, seed, success, actions in episodes:
+            f.write(json.dumps({"task": task, "seed": seed, "success": success, "actions": actions}) + "\n")
+    return folder
+
+
+def test_the_grasp_is_the_first_closing_action(gf):
+    assert gf.grasp_index(np.array([_act(0), _act(0.1), _act(0.2, 0.0), _act(0.3, 0.0)])) == 2
+    assert gf.grasp_index(np.array([_act(0), _act(0.1)])) is None
+
+
+def test_a_failure_that_reaches_the_grasp_and_stays_open(gf):
+    expert = [_act(0.0), _act(0.1), _act(0.3, 0.0)]
+    f = gf.failure([_act(0.0), _act(0.1), _act(0.31), _act(0.5)], expert, near_cm=3.0)
+    assert f["closed"] is False and f["close_step"] is None and f["expert_step"] == 2
+    assert f["nearest_cm"] == pytest.approx(1.0) and f["near_steps"] == [2]
+    g = gf.failure([_act(0.0), _act(0.2, 0.0)], expert)
+    assert g["closed"] and g["close_step"] == 1 and g["nearest_cm"] == pytest.approx(10.0) and g["near_steps"] == []
+    assert gf.failure([_act(0.0)], [_act(0.0), _act(0.1)]) is None  # the expert never grasps
+
+
+def test_summary_counts_failed_episodes_per_task_and_gripper(gf, tmp_path):
+    expert = _write(tmp_path / "expert", [("meat", 1, True, [_act(0), _act(0.1), _act(0.3, 0.0)]),
+                                          ("meat", 2, True, [_act(0), _act(0.1), _act(0.3, 0.0)]),
+                                          ("meat", 3, True, [_act(0), _act(0.1), _act(0.3, 0.0)])])
+    ev = _write(tmp_path / "eval", [("meat", 1, False, [_act(0), _act(0.1), _act(0.3)]),      # near, open
+                                    ("meat", 2, False, [_act(0), _act(0.1), _act(0.9, 0.0)]),  # closes far, on time
+                                    ("meat", 3, True, [_act(0), _act(0.1), _act(0.3, 0.0)]),   # success: left out
+                                    ("meat", 4, False, [_act(0)])])                            # no expert episode
+    s = gf.summarise(gf.read_results(expert), gf.read_results(ev))
+    assert s["meat"][False] == {"n": 1, "median_cm": 0.0, "near": 1, "near_at_expert_step": 1, "closed_at_expert_step": 0}
+    assert s["meat"][True]["n"] == 1 and s["meat"][True]["closed_at_expert_step"] == 1
+    assert s["meat"][True]["median_cm"] == pytest.approx(20.0)  # its second action, 0.1 m from the grasp at 0.3
+
+
+def test_a_folder_without_results_is_named(gf, tmp_path):
+    with pytest.raises(SystemExit, match="no results.jsonl"):
+        gf.read_results(tmp_path)
+    (tmp_path / "results.jsonl").write_text("not json\n")
+    with pytest.raises(SystemExit, match="line 1"):
+        gf.read_results(tmp_path)
