@@ -10,7 +10,10 @@ cm), the held-out translation cross-entropy (RVT's loss term), the rotation's an
 target's (degrees; share under 10), gripper and collision accuracy; the share over 8 cm (a wrong
 object: the next jar, button or target is farther than that); and lang_tv, how much the
 instruction matters: the total variation between the heatmaps under the sample's instruction and
-under another instruction of its task (0: the policy ignores the words; 1: disjoint heatmaps). Offline, seconds per hundred samples:
+under another instruction of its task (0: the policy ignores the words; 1: disjoint heatmaps);
+and grip_prop, how much the gripper reads the proprioception: the share of gripper predictions
+that change when the sample's proprioception is replaced by an episode's first (open, fingers
+apart, step 0). Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
 """
 
@@ -26,6 +29,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mvpdata.eval import decode_action  # noqa: E402
+from mvpdata.models.rvt import split_feat  # noqa: E402
+from mvpdata.store.demos import proprio  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
 
 
@@ -59,9 +64,12 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str,
             img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
             out = model(img, prop, lang)
             alt = model(img, prop, embed([other(it["task"], it["instruction"]) for it in items]).to(lang))
+            start = torch.from_numpy(proprio(1.0, np.full(2, 0.04), 0)).to(prop).expand_as(prop)
+            grip_start = split_feat(model(img, start, lang)["feat"])["grip"].argmax(-1)
             heat = torch.softmax(out["trans"].flatten(2).float(), -1)
             tv = 0.5 * (torch.softmax(alt["trans"].flatten(2).float(), -1) - heat).abs().sum(-1).mean(1)
             pred = decode_action(out)
+            grip = split_feat(out["feat"])["grip"].argmax(-1)
             tgt = targets(act, params.image_size)
             logp = torch.log_softmax(out["trans"].flatten(2).float(), -1)
             ce = -(tgt["trans"].flatten(2) * logp).sum(-1).mean(1)
@@ -72,14 +80,15 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str,
                 task = items[k]["task"]
                 rows.setdefault(task, []).append([np.linalg.norm(pred[k, :3] - act[k, :3].numpy()) * 100, ce[k].item(),
                                                   float(rot_deg[k]), float(pred[k, 7] == tgt["grip"][k].item()),
-                                                  float(pred[k, 8] == tgt["collide"][k].item()), tv[k].item()])
+                                                  float(pred[k, 8] == tgt["collide"][k].item()), tv[k].item(),
+                                                  float(grip_start[k].item() != grip[k].item())])
     table = {}
     for task, r in sorted(rows.items()):
         a = np.array(r)
         table[task] = {"samples": len(a), "trans_cm_mean": a[:, 0].mean(), "trans_cm_median": float(np.median(a[:, 0])),
                        "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "over_8cm": (a[:, 0] > 8).mean(), "trans_ce": a[:, 1].mean(),
                        "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean(),
-                       "lang_tv": a[:, 5].mean()}
+                       "lang_tv": a[:, 5].mean(), "grip_prop": a[:, 6].mean()}
     return table
 
 
@@ -93,7 +102,7 @@ def main() -> None:
     a = ap.parse_args()
     table = probe(a.policy, a.demos, a.batch, a.every)
     cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
-            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv"]
+            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
     for task, row in table.items():
         print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))
