@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import textwrap
 from pathlib import Path
 
 FACTORS = ("mo_color", "table_texture", "distractor", "camera_pose", "all_mixed")
@@ -122,7 +123,7 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
                label="pooled mean, Wilson 95%" if i == 0 else None)
         ax.scatter([i] * len(per), [100 * sum(bool(e["success"]) for e in run) / len(run) for run in per],
                    color="k", zorder=3, label="one training seed" if i == 0 else None)
-    ax.set_xticks(range(len(runs)), list(runs), fontsize=8)
+    ax.set_xticks(range(len(runs)), [textwrap.fill(r, 24) for r in runs], fontsize=8)  # long row names wrap
     ax.set_ylim(0, 100)
     ax.set_ylabel("success rate (%)")
     ax.set_title(", ".join(tasks), fontsize=9)
