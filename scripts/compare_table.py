@@ -8,7 +8,11 @@ many failed episodes never once closed the gripper (the collapse docs/results.md
 ROW=DIR1,DIR2,... pools the evaluations of several training seeds of one row: the table sums
 their episodes and adds a column with each seed's own mean, since between seeds the success can
 move far more than a Wilson interval over the pooled episodes says; --png then draws each
-seed's mean (a dot) and the pooled mean with its interval (a bar) per row. With
+seed's mean (a dot) and the pooled mean with its interval (a bar) per row. The last column
+compares each row's pooled mean with the first row's: the difference in points and the two-sided
+p of a two-proportion z test over the pooled episodes. That test counts only the episodes' chance;
+the spread between training seeds (the per-seed column) is not in it, so read its p as a lower
+bound on how much chance can explain. With
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
@@ -67,6 +71,18 @@ def rate(eps: list[dict]) -> str:
     return f"{k}/{n} = {100 * k / n:.1f}% ({lo:.1f}-{hi:.1f}%)"
 
 
+def versus(eps: list[dict], ref: list[dict]) -> str:
+    """Difference of eps's success rate from ref's, in points, and the two-sided p of a
+    two-proportion z test (pooled variance) over the two sets of episodes."""
+    k1, n1 = sum(bool(e["success"]) for e in eps), len(eps)
+    k0, n0 = sum(bool(e["success"]) for e in ref), len(ref)
+    diff = k1 / n1 - k0 / n0
+    pool = (k1 + k0) / (n1 + n0)
+    se = math.sqrt(pool * (1 - pool) * (1 / n1 + 1 / n0))
+    p = 1.0 if se == 0 else math.erfc(abs(diff) / se / math.sqrt(2))
+    return f"{100 * diff:+.1f} points, p = {p:.2f}"
+
+
 def curves(rows: list[tuple[str, Path]], png: str) -> None:
     import matplotlib
 
@@ -97,15 +113,16 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     runs = {name: [episodes(d) for d in dirs] for name, dirs in rows}
     tasks = sorted({e["task"] for per in runs.values() for eps in per for e in eps})
     print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |" + (" per seed |" if seeded else "")
-          + " gripper never closed |")
-    print("|---" * (len(tasks) + 3 + seeded) + "|")
-    for name, per in runs.items():
+          + " gripper never closed | against the first row |")
+    print("|---" * (len(tasks) + 4 + seeded) + "|")
+    first = [e for run in next(iter(runs.values())) for e in run]
+    for i, (name, per) in enumerate(runs.items()):
         eps = [e for run in per for e in run]
         cells = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}"
                  for t in tasks]
         seeds = " " + ", ".join(f"{100 * sum(bool(e['success']) for e in run) / len(run):.1f}%" for run in per)
         print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else "")
-              + f" {never_closed(eps)} |")
+              + f" {never_closed(eps)} | {versus(eps, first) if i else '-'} |")
     if not png:
         return
     import matplotlib

@@ -42,12 +42,22 @@ def test_seeds_of_a_row_are_pooled_and_listed(ct, tmp_path, monkeypatch, capsys)
     monkeypatch.setattr(sys, "argv", ["compare_table.py", f"a={a},{b}", f"c={c}", "--png", str(png)])
     ct.main()
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed | gripper never closed |"
+    assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed | gripper never closed | against the first row |"
     row_a = next(line for line in out if line.startswith("| a |"))
-    assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% | 2 of 12 |")
+    assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% | 2 of 12 | - |")
     row_c = next(line for line in out if line.startswith("| c |"))
-    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% | 0 of 6 |")
+    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% | 0 of 6 | +0.0 points, p = 1.00 |")
     assert png.stat().st_size > 1000
+
+
+def test_the_difference_from_the_first_row_has_a_z_test(ct):
+    def eps(k, n):
+        return [{"success": i < k} for i in range(n)]
+
+    # 58/150 against 73/150: z = 1.74, p = 0.082 (by hand)
+    assert ct.versus(eps(73, 150), eps(58, 150)) == "+10.0 points, p = 0.08"
+    assert ct.versus(eps(58, 150), eps(73, 150)) == "-10.0 points, p = 0.08"
+    assert ct.versus(eps(0, 10), eps(0, 20)) == "+0.0 points, p = 1.00"
 
 
 def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, capsys):
