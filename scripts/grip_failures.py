@@ -9,6 +9,10 @@ closed, the nearest its predicted positions came to the expert's grasp (cm), and
 which they lay within --near-cm of it. Printed per task, split by whether the gripper closed: a
 policy whose gripper never closes although it reaches the grasp at the expert's step is failing
 in the gripper decision, not in where it goes (docs/results.md, eleventh measurement).
+With --episodes, every episode of each EVAL_DIR (successes too) is listed instead: where the
+policy's gripper first closed against the expert's grasp (x, y, z and distance, cm) and how far
+the next action turned the gripper (degrees), to tell a missed grasp from one that was made and
+did not do the task (docs/results.md, twelfth measurement).
 """
 
 from __future__ import annotations
@@ -59,6 +63,26 @@ def failure(policy_actions, expert_actions, near_cm: float = 3.0) -> dict | None
             "expert_step": g, "near_steps": np.flatnonzero(d < near_cm).tolist()}
 
 
+def turn_deg(q0, q1) -> float:
+    """Angle (degrees) of the rotation between two unit quaternions (x, y, z, w)."""
+    c = abs(float(np.dot(np.asarray(q0, float), np.asarray(q1, float))))
+    return float(np.degrees(2 * np.arccos(min(1.0, c))))
+
+
+def at_close(policy_actions, expert_actions) -> dict | None:
+    """Where an episode's policy first closed the gripper against the expert's grasp: close_step,
+    offset_cm (3,) and dist_cm at that action, turn_deg of the next action (None if none). None
+    when the policy never closed or the expert never grasps."""
+    ex = np.asarray(expert_actions, dtype=float)
+    a = np.asarray(policy_actions, dtype=float).reshape(-1, 9)
+    g, c = grasp_index(ex), grasp_index(a) if len(a) else None
+    if g is None or c is None:
+        return None
+    off = (a[c, :3] - ex[g, :3]) * 100.0
+    turn = turn_deg(a[c, 3:7], a[c + 1, 3:7]) if c + 1 < len(a) else None
+    return {"close_step": c, "offset_cm": off.tolist(), "dist_cm": float(np.linalg.norm(off)), "turn_deg": turn}
+
+
 def summarise(expert: dict, evaluation: dict, near_cm: float = 3.0) -> dict[str, dict[bool, dict]]:
     """task -> closed -> {n, median_cm, near (episodes within near_cm), near_at_expert_step,
     closed_at_expert_step (episodes whose first close is at the expert's grasp step)}."""
@@ -84,8 +108,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("expert_eval")
     ap.add_argument("evals", nargs="+")
     ap.add_argument("--near-cm", type=float, default=3.0)
+    ap.add_argument("--episodes", action="store_true", help="list every episode's first close against the grasp")
     args = ap.parse_args(argv)
     expert = read_results(args.expert_eval)
+    if args.episodes:
+        print(f"each episode's first close against the expert's grasp ({args.expert_eval})")
+        print(f"{'eval':36s} {'task':16s} {'seed':>20s} {'success':>7s} {'close step':>10s} "
+              f"{'x, y, z cm':>18s} {'dist cm':>7s} {'next turn deg':>13s}")
+        for folder in args.evals:
+            for (task, seed), r in sorted(read_results(folder).items()):
+                if (task, seed) not in expert:
+                    continue
+                c = at_close(r.get("actions", []), expert[(task, seed)]["actions"])
+                head = f"{Path(folder).name[:36]:36s} {task:16s} {seed:20d} {str(bool(r.get('success'))):>7s}"
+                if c is None:
+                    print(head + f" {'never':>10s}")
+                    continue
+                off = ", ".join(f"{v:+.1f}" for v in c["offset_cm"])
+                turn = "-" if c["turn_deg"] is None else f"{c['turn_deg']:.0f}"
+                print(head + f" {c['close_step']:10d} {off:>18s} {c['dist_cm']:7.1f} {turn:>13s}")
+        return
     print(f"failed episodes against the expert's grasp ({args.expert_eval}); near: within {args.near_cm:g} cm")
     print(f"{'eval':44s} {'task':16s} {'gripper':>13s} {'n':>3s} {'nearest cm':>10s} {'near':>5s} "
           f"{'near at expert step':>19s} {'closed at expert step':>21s}")
