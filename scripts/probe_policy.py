@@ -1,6 +1,6 @@
 """How far off is a policy, keyframe by keyframe, on demonstrations it did not train on?
 
-    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16] [--every K]
+    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16] [--every K] [--switches]
 
 POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos store, best one of
 the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
@@ -13,7 +13,10 @@ instruction matters: the total variation between the heatmaps under the sample's
 under another instruction of its task (0: the policy ignores the words; 1: disjoint heatmaps);
 and grip_prop, how much the gripper reads the proprioception: the share of gripper predictions
 that change when the sample's proprioception is replaced by an episode's first (open, fingers
-apart, step 0). Offline, seconds per hundred samples:
+apart, step 0); switch_ok, the gripper's accuracy on the samples whose target gripper state differs
+from the current one (the grasp and the release: 6% of the samples of the 5-demonstration
+store; a policy that copies the current state is right on every other sample), nan where a task
+has none. --switches probes those samples only. Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
 """
 
@@ -34,7 +37,12 @@ from mvpdata.store.demos import proprio  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
 
 
-def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str, dict]:
+def is_switch(item: dict) -> bool:
+    """Whether a sample's target gripper state (action[7]) differs from its current one (proprio[0])."""
+    return (float(item["action"][7]) > 0.5) != (float(item["proprio"][0]) > 0.5)
+
+
+def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bool = False) -> dict[str, dict]:
     from mvpdata.store.demos import open_demos
 
     model, info = load_policy(policy)
@@ -57,6 +65,8 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str,
     rows: dict[str, list] = {}
     with torch.no_grad():
         chosen = list(range(0, len(ds), every))
+        if switches:
+            chosen = [i for i in chosen if is_switch(ds[i])]
         for start in range(0, len(chosen), batch):
             idx = chosen[start:start + batch]
             items = [ds[i] for i in idx]
@@ -81,14 +91,16 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1) -> dict[str,
                 rows.setdefault(task, []).append([np.linalg.norm(pred[k, :3] - act[k, :3].numpy()) * 100, ce[k].item(),
                                                   float(rot_deg[k]), float(pred[k, 7] == tgt["grip"][k].item()),
                                                   float(pred[k, 8] == tgt["collide"][k].item()), tv[k].item(),
-                                                  float(grip_start[k].item() != grip[k].item())])
+                                                  float(grip_start[k].item() != grip[k].item()),
+                                                  float(pred[k, 7] == tgt["grip"][k].item()) if is_switch(items[k]) else np.nan])
     table = {}
     for task, r in sorted(rows.items()):
         a = np.array(r)
         table[task] = {"samples": len(a), "trans_cm_mean": a[:, 0].mean(), "trans_cm_median": float(np.median(a[:, 0])),
                        "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "over_8cm": (a[:, 0] > 8).mean(), "trans_ce": a[:, 1].mean(),
                        "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean(),
-                       "lang_tv": a[:, 5].mean(), "grip_prop": a[:, 6].mean()}
+                       "lang_tv": a[:, 5].mean(), "grip_prop": a[:, 6].mean(),
+                       "switch_ok": float(np.nanmean(a[:, 7])) if not np.isnan(a[:, 7]).all() else float("nan")}
     return table
 
 
@@ -99,10 +111,12 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--every", type=int, default=1, help="every k-th sample only (e.g. 10 on a training store: the "
                     "same figures on data the policy has seen, for the gap)")
+    ap.add_argument("--switches", action="store_true", help="only the samples whose target gripper state differs "
+                    "from the current one")
     a = ap.parse_args()
-    table = probe(a.policy, a.demos, a.batch, a.every)
+    table = probe(a.policy, a.demos, a.batch, a.every, a.switches)
     cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
-            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop"]
+            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop", "switch_ok"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
     for task, row in table.items():
         print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))

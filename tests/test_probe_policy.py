@@ -1,0 +1,40 @@
+"""scripts/probe_policy.py: the offline figures docs/results.md reports, the gripper's switches above all."""
+
+import numpy as np
+import pytest
+
+from mvpdata.stages.collect_demos import DemoParams, collect_demos
+from mvpdata.store.demos import open_demos
+from mvpdata.train.policy import PolicyParams, rvt_train_config, train_policy
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("probe")
+    demos = root / "demos.zarr"
+    collect_demos(["close_jar"], demos, params=DemoParams(episodes=1, image_size=64, camera_every=20), progress=False)
+    cfg = rvt_train_config(steps=4, batch_size=4, lr=5e-4, min_lr=5e-6, warmup=2, ckpt_every=4, log_every=2, seed=0)
+    train_policy(demos, root / "pol", params=PolicyParams(arch="small", image_size=44, augment=False, img_aug=0.0),
+                 train=cfg, workers=0, progress=False)
+    return demos, root / "pol"
+
+
+def test_a_switch_is_a_target_gripper_state_unlike_the_current_one(script):
+    pp = script("probe_policy")
+    assert pp.is_switch({"action": np.r_[np.zeros(7), 0.0, 0.0], "proprio": np.array([1.0, 0.04, 0.04, 0.6])})
+    assert not pp.is_switch({"action": np.r_[np.zeros(7), 1.0, 0.0], "proprio": np.array([1.0, 0.04, 0.04, 0.6])})
+    assert pp.is_switch({"action": np.r_[np.zeros(7), 1.0, 0.0], "proprio": np.array([0.0, 0.01, 0.01, 0.2])})
+
+
+def test_switches_only_probes_the_grasp_and_release_samples(script, run):
+    pp = script("probe_policy")
+    demos, pol = run
+    ds = open_demos(demos)
+    n_switch = sum(pp.is_switch(ds[i]) for i in range(len(ds)))
+    assert 0 < n_switch < len(ds)  # close_jar grasps the lid and lets it go
+    full = pp.probe(str(pol), str(demos))["close_jar"]
+    only = pp.probe(str(pol), str(demos), switches=True)["close_jar"]
+    assert full["samples"] == len(ds) and only["samples"] == n_switch
+    assert 0.0 <= only["switch_ok"] <= 1.0
+    # over the switches alone, the gripper accuracy is the switch accuracy of the full probe
+    assert only["grip_ok"] == pytest.approx(only["switch_ok"]) == pytest.approx(full["switch_ok"])
