@@ -9,10 +9,13 @@ ROW=DIR1,DIR2,... pools the evaluations of several training seeds of one row: th
 their episodes and adds a column with each seed's own mean, since between seeds the success can
 move far more than a Wilson interval over the pooled episodes says; --png then draws each
 seed's mean (a dot) and the pooled mean with its interval (a bar) per row. The last column
-compares each row's pooled mean with the first row's: the difference in points and the two-sided
-p of a two-proportion z test over the pooled episodes. That test counts only the episodes' chance;
-the spread between training seeds (the per-seed column) is not in it, so read its p as a lower
-bound on how much chance can explain. With
+compares each row's pooled mean with the first row's: the difference in points, the two-sided p
+of a two-proportion z test over the pooled episodes ("episodes"), and, where both rows have two
+or more seeds, the two-sided p of an exact permutation test over the seeds' means ("seeds": of
+all the ways to split the two rows' seeds into groups of their sizes, the share whose means
+differ at least as much). The z test counts only the episodes' chance, not the spread between
+training seeds, so its p is a lower bound on how much chance can explain; the seeds' test
+counts both but, over a few seeds, cannot go below 2 / C(n, k) (0.1 for 3 seeds against 3). With
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
@@ -71,16 +74,39 @@ def rate(eps: list[dict]) -> str:
     return f"{k}/{n} = {100 * k / n:.1f}% ({lo:.1f}-{hi:.1f}%)"
 
 
-def versus(eps: list[dict], ref: list[dict]) -> str:
-    """Difference of eps's success rate from ref's, in points, and the two-sided p of a
-    two-proportion z test (pooled variance) over the two sets of episodes."""
+def fmt_p(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}" if p < 0.01 else f"p = {p:.2f}"
+
+
+def seed_permutation_p(a: list[float], b: list[float]) -> float:
+    """Two-sided exact permutation p of the difference between the means of a and b."""
+    from itertools import combinations
+
+    pool, k = a + b, len(a)
+    obs = abs(sum(a) / len(a) - sum(b) / len(b))
+    splits = list(combinations(range(len(pool)), k))
+    hits = 0
+    for s in splits:
+        x = [pool[i] for i in s]
+        y = [pool[i] for i in range(len(pool)) if i not in s]
+        hits += abs(sum(x) / len(x) - sum(y) / len(y)) >= obs - 1e-12
+    return hits / len(splits)
+
+
+def versus(eps: list[dict], ref: list[dict], seeds: list[float] | None = None, ref_seeds: list[float] | None = None) -> str:
+    """Difference of eps's success rate from ref's, in points; the two-sided p of a two-proportion z
+    test (pooled variance) over the two sets of episodes; with two or more seed means on each side,
+    the exact permutation p over them too."""
     k1, n1 = sum(bool(e["success"]) for e in eps), len(eps)
     k0, n0 = sum(bool(e["success"]) for e in ref), len(ref)
     diff = k1 / n1 - k0 / n0
     pool = (k1 + k0) / (n1 + n0)
     se = math.sqrt(pool * (1 - pool) * (1 / n1 + 1 / n0))
     p = 1.0 if se == 0 else math.erfc(abs(diff) / se / math.sqrt(2))
-    return f"{100 * diff:+.1f} points, p = {p:.2f}"
+    out = f"{100 * diff:+.1f} points, {fmt_p(p)}"
+    if seeds and ref_seeds and len(seeds) > 1 and len(ref_seeds) > 1:
+        return out + f" (episodes), {fmt_p(seed_permutation_p(seeds, ref_seeds))} (seeds)"
+    return out
 
 
 def curves(rows: list[tuple[str, Path]], png: str) -> None:
@@ -116,13 +142,14 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
           + " gripper never closed | against the first row |")
     print("|---" * (len(tasks) + 4 + seeded) + "|")
     first = [e for run in next(iter(runs.values())) for e in run]
+    first_seeds = [sum(bool(e["success"]) for e in run) / len(run) for run in next(iter(runs.values()))]
     for i, (name, per) in enumerate(runs.items()):
         eps = [e for run in per for e in run]
         cells = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}"
                  for t in tasks]
         seeds = " " + ", ".join(f"{100 * sum(bool(e['success']) for e in run) / len(run):.1f}%" for run in per)
         print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else "")
-              + f" {never_closed(eps)} | {versus(eps, first) if i else '-'} |")
+              + f" {never_closed(eps)} | {versus(eps, first, [sum(bool(e['success']) for e in run) / len(run) for run in per], first_seeds) if i else '-'} |")
     if not png:
         return
     import matplotlib

@@ -58,6 +58,14 @@ def test_the_difference_from_the_first_row_has_a_z_test(ct):
     assert ct.versus(eps(73, 150), eps(58, 150)) == "+10.0 points, p = 0.08"
     assert ct.versus(eps(58, 150), eps(73, 150)) == "-10.0 points, p = 0.08"
     assert ct.versus(eps(0, 10), eps(0, 20)) == "+0.0 points, p = 1.00"
+    assert ct.versus(eps(102, 225), eps(72, 225)) == "+13.3 points, p = 0.004"
+    assert ct.versus(eps(30, 30), eps(0, 30)) == "+100.0 points, p < 0.001"
+    # seeds: 3 against 3, all of one row above all of the other: 2 of the 20 splits are as far apart
+    assert ct.seed_permutation_p([0.53, 0.44, 0.41], [0.40, 0.37, 0.19]) == pytest.approx(0.1)
+    assert ct.seed_permutation_p([0.5, 0.4], [0.4, 0.5]) == pytest.approx(1.0)
+    assert ct.versus(eps(73, 150), eps(58, 150), [0.53, 0.44], [0.40, 0.37]).endswith(
+        "p = 0.08 (episodes), p = 0.33 (seeds)")
+    assert "(seeds)" not in ct.versus(eps(73, 150), eps(58, 150), [0.53], [0.40, 0.37])  # one seed: no test
 
 
 def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, capsys):
