@@ -7,7 +7,10 @@ translations a policy must predict), over the steps that move at all (more than 
 median in cm and in pixels of an --image-size view of the scene bounds, and the share under
 2 pixels: a heatmap policy that is one pixel off predicts where the gripper already is. With
 --eval, for each failed episode of those evaluations: the largest move of the predicted position
-over its last 10 steps, in pixels (a policy that has stalled moves under one).
+over its last 10 steps, in pixels (a policy that has stalled moves under one). With --by-step,
+each task's steps keyframe by keyframe too: the mean and largest distance (cm) from keyframe k to
+k + 1 over the episodes that have it, moves or not (a step the expert means to hold in place,
+such as a wrist turn, shows how far the recorded gripper pose drifts there).
 """
 
 from __future__ import annotations
@@ -55,6 +58,15 @@ def summary(steps: np.ndarray, image_size: int) -> dict:
             "median_px": float(np.median(px)), "under_2px": float(np.mean(px < 2))}
 
 
+def steps_by_index(per_episode: list[np.ndarray]) -> dict[int, np.ndarray]:
+    """k -> the distances (m) from keyframe k to k + 1 of every episode that has that step."""
+    out: dict[int, list[float]] = {}
+    for d in per_episode:
+        for k, v in enumerate(d):
+            out.setdefault(k, []).append(float(v))
+    return {k: np.array(v) for k, v in sorted(out.items())}
+
+
 def stalled_moves(actions: np.ndarray, image_size: int, last: int = 10) -> float:
     """The largest move (px) of the predicted position over an episode's last steps.
 
@@ -80,6 +92,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("demos", type=Path)
     ap.add_argument("--image-size", type=int, default=66)
     ap.add_argument("--eval", type=Path, nargs="*", default=[])
+    ap.add_argument("--by-step", action="store_true", help="each task's steps keyframe by keyframe")
     args = ap.parse_args(argv)
 
     import zarr
@@ -98,6 +111,10 @@ def main(argv: list[str] | None = None) -> None:
         if s["moves"]:
             print(f"  {task:<28} {s['moves']:5d} moves, median {s['median_cm']:.1f} cm = {s['median_px']:.2f} px,"
                   f" {100 * s['under_2px']:.0f}% under 2 px")
+        if args.by_step:
+            mine = [d for d, e in zip(per_episode, episodes) if e["task"] == task and e.get("success")]
+            for k, d in steps_by_index(mine).items():
+                print(f"    keyframe {k} -> {k + 1}: {len(d):4d} episodes, mean {100 * d.mean():.1f} cm, largest {100 * d.max():.1f} cm")
     for ev in args.eval:
         path = ev / "results.json"
         if not path.is_file():

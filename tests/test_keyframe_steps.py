@@ -49,3 +49,9 @@ def test_failed_episodes_are_reported_per_task_and_a_missing_store_is_named(ks, 
     assert list(report) == ["turn_tap"] and report["turn_tap"] == pytest.approx([0.0, 1.0])
     with pytest.raises(SystemExit, match="missing.zarr: no such demos store"):
         ks.main([str(tmp_path / "missing.zarr")])
+
+
+def test_steps_keyframe_by_keyframe_gather_every_episode_that_has_the_step(ks):
+    by = ks.steps_by_index([np.array([0.1, 0.0, 0.05]), np.array([0.3, 0.02])])
+    assert sorted(by) == [0, 1, 2]
+    assert by[0] == pytest.approx([0.1, 0.3]) and by[1] == pytest.approx([0.0, 0.02]) and by[2] == pytest.approx([0.05])
