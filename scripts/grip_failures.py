@@ -11,7 +11,7 @@ policy whose gripper never closes although it reaches the grasp at the expert's 
 in the gripper decision, not in where it goes (docs/results.md, eleventh measurement).
 With --episodes, every episode of each EVAL_DIR (successes too) is listed instead: where the
 policy's gripper first closed against the expert's grasp (x, y, z and distance, cm) and how far
-the next action turned the gripper (degrees), to tell a missed grasp from one that was made and
+the next action moved (cm) and turned (degrees) the gripper, to tell a missed grasp from one that was made and
 did not do the task (docs/results.md, twelfth measurement).
 """
 
@@ -71,7 +71,8 @@ def turn_deg(q0, q1) -> float:
 
 def at_close(policy_actions, expert_actions) -> dict | None:
     """Where an episode's policy first closed the gripper against the expert's grasp: close_step,
-    offset_cm (3,) and dist_cm at that action, turn_deg of the next action (None if none). None
+    offset_cm (3,) and dist_cm at that action, next_move_cm and turn_deg of the next action (None
+    if none). None
     when the policy never closed or the expert never grasps."""
     ex = np.asarray(expert_actions, dtype=float)
     a = np.asarray(policy_actions, dtype=float).reshape(-1, 9)
@@ -79,8 +80,11 @@ def at_close(policy_actions, expert_actions) -> dict | None:
     if g is None or c is None:
         return None
     off = (a[c, :3] - ex[g, :3]) * 100.0
-    turn = turn_deg(a[c, 3:7], a[c + 1, 3:7]) if c + 1 < len(a) else None
-    return {"close_step": c, "offset_cm": off.tolist(), "dist_cm": float(np.linalg.norm(off)), "turn_deg": turn}
+    nxt = c + 1 < len(a)
+    turn = turn_deg(a[c, 3:7], a[c + 1, 3:7]) if nxt else None
+    move = float(np.linalg.norm(a[c + 1, :3] - a[c, :3]) * 100.0) if nxt else None
+    return {"close_step": c, "offset_cm": off.tolist(), "dist_cm": float(np.linalg.norm(off)), "next_move_cm": move,
+            "turn_deg": turn}
 
 
 def summarise(expert: dict, evaluation: dict, near_cm: float = 3.0) -> dict[str, dict[bool, dict]]:
@@ -114,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.episodes:
         print(f"each episode's first close against the expert's grasp ({args.expert_eval})")
         print(f"{'eval':36s} {'task':16s} {'seed':>20s} {'success':>7s} {'close step':>10s} "
-              f"{'x, y, z cm':>18s} {'dist cm':>7s} {'next turn deg':>13s}")
+              f"{'x, y, z cm':>18s} {'dist cm':>7s} {'next move cm':>12s} {'next turn deg':>13s}")
         for folder in args.evals:
             for (task, seed), r in sorted(read_results(folder).items()):
                 if (task, seed) not in expert:
@@ -126,7 +130,8 @@ def main(argv: list[str] | None = None) -> None:
                     continue
                 off = ", ".join(f"{v:+.1f}" for v in c["offset_cm"])
                 turn = "-" if c["turn_deg"] is None else f"{c['turn_deg']:.0f}"
-                print(head + f" {c['close_step']:10d} {off:>18s} {c['dist_cm']:7.1f} {turn:>13s}")
+                move = "-" if c["next_move_cm"] is None else f"{c['next_move_cm']:.1f}"
+                print(head + f" {c['close_step']:10d} {off:>18s} {c['dist_cm']:7.1f} {move:>12s} {turn:>13s}")
         return
     print(f"failed episodes against the expert's grasp ({args.expert_eval}); near: within {args.near_cm:g} cm")
     print(f"{'eval':44s} {'task':16s} {'gripper':>13s} {'n':>3s} {'nearest cm':>10s} {'near':>5s} "

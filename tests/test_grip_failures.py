@@ -66,7 +66,8 @@ def test_where_the_gripper_first_closed_and_how_far_it_turned_next(gf):
     turned[3:7] = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]  # 90 degrees about z
     c = gf.at_close([_act(0.0), _act(0.32, 0.0), turned], expert)
     assert c["close_step"] == 1 and c["offset_cm"] == pytest.approx([2.0, 0.0, 0.0]) and c["dist_cm"] == pytest.approx(2.0)
-    assert c["turn_deg"] == pytest.approx(90.0)
+    assert c["turn_deg"] == pytest.approx(90.0) and c["next_move_cm"] == pytest.approx(0.0)
+    assert gf.at_close([_act(0.0), _act(0.3, 0.0), _act(0.35, 0.0)], expert)["next_move_cm"] == pytest.approx(5.0)
     assert gf.at_close([_act(0.0), _act(0.3, 0.0)], expert)["turn_deg"] is None  # no action after the close
     assert gf.at_close([_act(0.0), _act(0.3)], expert) is None  # never closed
     assert gf.turn_deg([0, 0, 0, 1], [0, 0, 0, -1]) == pytest.approx(0.0)  # q and -q: one rotation
