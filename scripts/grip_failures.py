@@ -107,6 +107,16 @@ def summarise(expert: dict, evaluation: dict, near_cm: float = 3.0) -> dict[str,
     return out
 
 
+def totals(summary: dict[str, dict[bool, dict]]) -> dict[str, int]:
+    """Over every task of a summarise() result: failed, never_closed, closed, closed_at_expert_step."""
+    closed = [s for by in summary.values() for c, s in by.items() if c]
+    never = [s for by in summary.values() for c, s in by.items() if not c]
+    out = {"never_closed": sum(s["n"] for s in never), "closed": sum(s["n"] for s in closed),
+           "closed_at_expert_step": sum(s["closed_at_expert_step"] for s in closed)}
+    out["failed"] = out["never_closed"] + out["closed"]
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("expert_eval")
@@ -137,10 +147,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'eval':44s} {'task':16s} {'gripper':>13s} {'n':>3s} {'nearest cm':>10s} {'near':>5s} "
           f"{'near at expert step':>19s} {'closed at expert step':>21s}")
     for folder in args.evals:
-        for task, by in summarise(expert, read_results(folder), args.near_cm).items():
+        summary = summarise(expert, read_results(folder), args.near_cm)
+        for task, by in summary.items():
             for closed, s in by.items():
                 print(f"{Path(folder).name[:44]:44s} {task:16s} {'closed' if closed else 'never closed':>13s} "
                       f"{s['n']:3d} {s['median_cm']:10.1f} {s['near']:5d} {s['near_at_expert_step']:19d} {s['closed_at_expert_step']:21d}")
+        t = totals(summary)
+        print(f"{Path(folder).name[:44]:44s} {'all tasks':16s} failures {t['failed']}: {t['never_closed']} never closed, "
+              f"{t['closed']} closed, {t['closed_at_expert_step']} of them at the expert's grasp step")
 
 
 if __name__ == "__main__":

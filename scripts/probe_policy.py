@@ -15,8 +15,8 @@ and grip_prop, how much the gripper reads the proprioception: the share of gripp
 that change when the sample's proprioception is replaced by an episode's first (open, fingers
 apart, step 0); switch_ok, the gripper's accuracy on the samples whose target gripper state differs
 from the current one (the grasp and the release: 6% of the samples of the 5-demonstration
-store; a policy that copies the current state is right on every other sample), nan where a task
-has none. --switches probes those samples only. Offline, seconds per hundred samples:
+store; a policy that copies the current state is right on every other sample), and grasp_ok,
+the same over the switches whose target is closed (the grasps alone); nan where a task has none. --switches probes those samples only. Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
 """
 
@@ -35,6 +35,10 @@ from mvpdata.eval import decode_action  # noqa: E402
 from mvpdata.models.rvt import split_feat  # noqa: E402
 from mvpdata.store.demos import proprio  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
+
+
+def nanmean(a: np.ndarray) -> float:
+    return float(np.nanmean(a)) if not np.isnan(a).all() else float("nan")
 
 
 def is_switch(item: dict) -> bool:
@@ -92,7 +96,9 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
                                                   float(rot_deg[k]), float(pred[k, 7] == tgt["grip"][k].item()),
                                                   float(pred[k, 8] == tgt["collide"][k].item()), tv[k].item(),
                                                   float(grip_start[k].item() != grip[k].item()),
-                                                  float(pred[k, 7] == tgt["grip"][k].item()) if is_switch(items[k]) else np.nan])
+                                                  float(pred[k, 7] == tgt["grip"][k].item()) if is_switch(items[k]) else np.nan,
+                                                  float(pred[k, 7] == tgt["grip"][k].item())
+                                                  if is_switch(items[k]) and float(items[k]["action"][7]) < 0.5 else np.nan])
     table = {}
     for task, r in sorted(rows.items()):
         a = np.array(r)
@@ -100,7 +106,7 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
                        "under_1cm": (a[:, 0] < 1).mean(), "under_3cm": (a[:, 0] < 3).mean(), "over_8cm": (a[:, 0] > 8).mean(), "trans_ce": a[:, 1].mean(),
                        "rot_deg_mean": a[:, 2].mean(), "rot_under_10deg": (a[:, 2] < 10).mean(), "grip_ok": a[:, 3].mean(), "collide_ok": a[:, 4].mean(),
                        "lang_tv": a[:, 5].mean(), "grip_prop": a[:, 6].mean(),
-                       "switch_ok": float(np.nanmean(a[:, 7])) if not np.isnan(a[:, 7]).all() else float("nan")}
+                       "switch_ok": nanmean(a[:, 7]), "grasp_ok": nanmean(a[:, 8])}
     return table
 
 
@@ -116,7 +122,7 @@ def main() -> None:
     a = ap.parse_args()
     table = probe(a.policy, a.demos, a.batch, a.every, a.switches)
     cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
-            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop", "switch_ok"]
+            "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop", "switch_ok", "grasp_ok"]
     print("task".ljust(30) + "".join(c.rjust(16) for c in cols))
     for task, row in table.items():
         print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))

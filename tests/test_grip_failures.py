@@ -50,6 +50,7 @@ def test_summary_counts_failed_episodes_per_task_and_gripper(gf, tmp_path):
     assert s["meat"][False] == {"n": 1, "median_cm": 0.0, "near": 1, "near_at_expert_step": 1, "closed_at_expert_step": 0}
     assert s["meat"][True]["n"] == 1 and s["meat"][True]["closed_at_expert_step"] == 1
     assert s["meat"][True]["median_cm"] == pytest.approx(20.0)  # its second action, 0.1 m from the grasp at 0.3
+    assert gf.totals(s) == {"failed": 2, "never_closed": 1, "closed": 1, "closed_at_expert_step": 1}
 
 
 def test_a_folder_without_results_is_named(gf, tmp_path):

@@ -35,6 +35,6 @@ def test_switches_only_probes_the_grasp_and_release_samples(script, run):
     full = pp.probe(str(pol), str(demos))["close_jar"]
     only = pp.probe(str(pol), str(demos), switches=True)["close_jar"]
     assert full["samples"] == len(ds) and only["samples"] == n_switch
-    assert 0.0 <= only["switch_ok"] <= 1.0
+    assert 0.0 <= only["switch_ok"] <= 1.0 and 0.0 <= only["grasp_ok"] <= 1.0
     # over the switches alone, the gripper accuracy is the switch accuracy of the full probe
     assert only["grip_ok"] == pytest.approx(only["switch_ok"]) == pytest.approx(full["switch_ok"])
