@@ -633,16 +633,32 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
 @click.option("--rebuild-changed", is_flag=True,
               help="Rebuild outputs made with other settings or inputs (otherwise the run stops at them).")
 @click.option("--dry-run", is_flag=True, help="Print each stage's command and run nothing.")
-def run_cmd(pipeline_file, only, rebuild_changed, dry_run):
+@click.option("--set", "sets", multiple=True, metavar="STAGE.OPTION=VALUE",
+              help="Change or add one stage's option for this run (repeatable), e.g. --set policy.seed=4 "
+                   "--set policy.out=runs/x-seed4; later stages' ${policy} follow the new out.")
+@click.option("--reseed", default=None, metavar="STAGE=N",
+              help="Run stage STAGE with seed N, writing its output and those of the stages that read it "
+                   "to <out>-seedN (the stages before it are shared); N equal to the file's seed changes nothing.")
+def run_cmd(pipeline_file, only, rebuild_changed, dry_run, sets, reseed):
     """Run the stages of a pipeline file in order, skipping those whose output is up to date.
 
     Each stage is an mvpdata command with its options (see pipelines/default.toml); "${name}"
     stands for the output of the earlier stage called name."""
-    from mvpdata.pipeline import PipelineError, run_pipeline
+    from mvpdata.pipeline import PipelineError, parse_override, run_pipeline
+    from mvpdata.pipeline import reseed as reseed_overrides
 
     try:
+        overrides: dict[str, dict] = {}
+        if reseed is not None:
+            stage, eq, n = reseed.partition("=")
+            if not eq or not n.strip().lstrip("-").isdigit():
+                raise PipelineError(f"--reseed {reseed!r}: write STAGE=N (e.g. policy=4)")
+            overrides, _ = reseed_overrides(pipeline_file, main, stage.strip(), int(n))
+        for text in sets:
+            stage, key, value = parse_override(text)
+            overrides.setdefault(stage, {})[key] = value
         runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
-                            dry_run=dry_run, echo=click.echo)
+                            dry_run=dry_run, overrides=overrides, echo=click.echo)
     except PipelineError as exc:
         _fail(exc)
     if dry_run:

@@ -23,6 +23,15 @@ the content hashes of its inputs), resumes an unfinished output, and by default 
 output made with other settings; run_pipeline(rebuild_changed=True) rebuilds those instead, so
 a change upstream flows down. Paths are taken relative to the current directory.
 
+Options can be changed for one run without editing the file: overrides {"policy": {"seed": 4,
+"out": "runs/x-seed4"}} (`mvpdata run FILE --set policy.seed=4 --set policy.out=runs/x-seed4`)
+replace or add those options of that stage before references are filled, so a later stage's
+"${policy}" follows the new out. reseed() writes the overrides of one common case: another seed
+for one stage (`--reseed policy=4`), its output and those of every stage that reads it, directly
+or not, renamed "<out>-seed4". That is how one committed file runs many training seeds, one after
+another or as a Slurm array (scripts/slurm/seeds.sbatch); each output's manifest records the
+command line it was made with.
+
 Before anything runs (and in a dry run) the whole file is checked: only [[stage]] tables at the
 top level; each stage's command exists and every option is one of that command's, with a value of
 its type (paths excepted: earlier stages make them); no two stages write one output; a train mae
@@ -145,10 +154,31 @@ def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
                                 f"{patch} px patches")
 
 
-def load_pipeline(path: str | Path, commands) -> list[Stage]:
+def parse_override(text: str) -> tuple[str, str, object]:
+    """"STAGE.OPTION=VALUE" -> (stage, option, value). VALUE is read as a TOML value where it is
+    one (4, 0.5, true, "a b") and as a plain string otherwise (runs/x-seed4, open_drawer,turn_tap);
+    dashes in OPTION count as underscores, as on the command line."""
+    target, eq, raw = text.partition("=")
+    stage, dot, key = target.strip().partition(".")
+    if not eq or not dot or not stage or not key:
+        raise PipelineError(f"--set {text!r}: write STAGE.OPTION=VALUE (e.g. policy.seed=4)")
+    key = key.strip().replace("-", "_")
+    if key in ("name", "command"):
+        raise PipelineError(f"--set {text!r}: a stage's {key} cannot be changed from the command line")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return stage, key, value
+
+
+def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | None = None) -> list[Stage]:
     """Read and check a pipeline file (module docstring) against the click group `commands`.
-    Returns the stages in file order with their references filled in."""
+    overrides: {stage name: {option: value}} replacing or adding options of those stages
+    (parse_override reads them from "STAGE.OPTION=VALUE"). Returns the stages in file order with
+    their references filled in."""
     main = commands
+    overrides = overrides or {}
     path = Path(path)
     if path.is_dir():
         raise PipelineError(f"{path}: is a folder, not a pipeline file (e.g. pipelines/default.toml)")
@@ -166,10 +196,16 @@ def load_pipeline(path: str | Path, commands) -> list[Stage]:
         raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
     if extra:
         raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} (a pipeline holds [[stage]] tables only)")
+    names = [t.get("name") for t in raw if isinstance(t, dict)]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise PipelineError(f"{path}: --set names no stage called {', '.join(unknown)} "
+                            f"(its stages: {', '.join(str(n) for n in names)})")
     stages: dict[str, Stage] = {}
     for i, table in enumerate(raw):
         table = dict(table)
         name = table.pop("name", None)
+        table.update(overrides.get(name, {}))
         where = f"{path}: stage {i + 1}" + (f" ({name})" if name else "")
         if not name or not isinstance(name, str):
             raise PipelineError(f"{where}: needs a name")
@@ -232,6 +268,46 @@ def load_pipeline(path: str | Path, commands) -> list[Stage]:
     return result
 
 
+_SUFFIXED = (".zarr", ".png", ".json", ".jsonl", ".pt", ".npz")
+
+
+def _suffixed(out: str, suffix: str) -> str:
+    p = Path(out)
+    if p.suffix in _SUFFIXED:
+        return str(p.with_name(p.stem + suffix + p.suffix))
+    return out.rstrip("/") + suffix
+
+
+def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str, dict], list[str]]:
+    """The overrides that run stage `stage` of a pipeline file with `seed`, and the names of the
+    stages they touch (that stage and every later one that reads its output, directly or not).
+
+    Their outputs are renamed "<out>-seed<seed>" ("x.zarr" -> "x-seed<seed>.zarr"), so each seed
+    keeps its own runs beside the file's; the stages before it (data, a pretrained encoder) are
+    shared. A seed equal to the file's own gives no overrides: the file's outputs, as committed."""
+    stages = load_pipeline(path, commands)
+    by_name = {s.name: s for s in stages}
+    if stage not in by_name:
+        raise PipelineError(f"{path}: --reseed names no stage called {stage} (its stages: {', '.join(by_name)})")
+    cmd = commands
+    for w in by_name[stage].command:
+        cmd = cmd.commands[w]
+    param = next((p for p in cmd.params if p.name == "seed"), None)
+    if param is None:
+        raise PipelineError(f"{path}: stage {stage} (mvpdata {' '.join(by_name[stage].command)}) takes no --seed")
+    touched = [stage]
+    for st in stages:
+        if st.name not in touched and any(n in touched for n in st.needs):
+            touched.append(st.name)
+    if int(by_name[stage].options.get("seed", param.default)) == seed:
+        return {}, touched
+    overrides: dict[str, dict] = {stage: {"seed": seed}}
+    for name in touched:
+        if by_name[name].out is not None:
+            overrides.setdefault(name, {})["out"] = _suffixed(by_name[name].out, f"-seed{seed}")
+    return overrides, touched
+
+
 @dataclass
 class StageRun:
     name: str
@@ -250,16 +326,17 @@ def _manifest_state(stage: Stage) -> str | None:
 
 
 def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, rebuild_changed: bool = False,
-                 dry_run: bool = False, echo=print) -> list[StageRun]:
+                 dry_run: bool = False, overrides: dict[str, dict] | None = None, echo=print) -> list[StageRun]:
     """Run the stages of a pipeline file in order with the click group `commands`; stop at the
     first that fails.
 
     only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
-    with other settings or inputs instead of stopping at them. Returns one record per stage."""
+    with other settings or inputs instead of stopping at them. overrides: as load_pipeline's.
+    Returns one record per stage."""
     from mvpdata.parallel import replace_changed
 
     main = commands
-    stages = load_pipeline(path, commands)
+    stages = load_pipeline(path, commands, overrides=overrides)
     if only:
         unknown = sorted(set(only) - {s.name for s in stages})
         if unknown:

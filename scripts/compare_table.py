@@ -7,7 +7,9 @@ per-task successes, the mean over every evaluated episode with its Wilson 95% in
 many failed episodes never once closed the gripper (the collapse docs/results.md describes).
 ROW=DIR1,DIR2,... pools the evaluations of several training seeds of one row: the table sums
 their episodes and adds a column with each seed's own mean, since between seeds the success can
-move far more than a Wilson interval over the pooled episodes says; --png then draws each
+move far more than a Wilson interval over the pooled episodes says (a DIR may be a glob:
+"runs/eval-x-seed*" takes every seed folder of scripts/slurm/seeds.sbatch, in seed order, and
+leaves out the perturbed evaluations beside them); --png then draws each
 seed's mean (a dot) and the pooled mean with its interval (a bar) per row. The last column
 compares each row's pooled mean with the first row's: the difference in points, the two-sided p
 of a two-proportion z test over the pooled episodes ("episodes"), and, where both rows have two
@@ -27,8 +29,10 @@ step printed.
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import math
+import re
 import textwrap
 from pathlib import Path
 
@@ -52,6 +56,22 @@ def episodes(folder: Path) -> list[dict]:
     if not path.is_file():
         raise SystemExit(f"{folder}: no results.jsonl (has its eval run?)")
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def folders(spec: str) -> list[Path]:
+    """The eval folders of one row: "DIR1,DIR2,..." with any DIR a glob (matches in natural order,
+    seed2 before seed10, the perturbed evaluations DIR-<factor> left out; each once)."""
+    out: list[Path] = []
+    for part in spec.split(","):
+        if not any(c in part for c in "*?["):
+            out.append(Path(part))
+            continue
+        hits = [h for h in glob.glob(part) if not h.endswith(tuple(f"-{f}" for f in FACTORS))]
+        if not hits:
+            raise SystemExit(f"{part}: matches no folder")
+        out += [Path(h) for h in sorted(hits, key=lambda h: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", h)])]
+    seen: set[str] = set()
+    return [d for d in out if not (str(d) in seen or seen.add(str(d)))]
 
 
 GRIP_OPEN = 7  # index of "gripper open" in an action (mvpdata/actions.py: position, quaternion, open, ignore collisions)
@@ -188,7 +208,7 @@ def main() -> None:
         curves([(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows], a.curves)
         return
     if not a.perturbed:
-        table([(r.split("=", 1)[0], [Path(d) for d in r.split("=", 1)[1].split(",")]) for r in a.rows], a.png)
+        table([(r.split("=", 1)[0], folders(r.split("=", 1)[1])) for r in a.rows], a.png)
         return
     rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
     print("| encoder | factor | success (Wilson 95%) | same seeds unperturbed | change |")

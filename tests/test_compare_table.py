@@ -82,3 +82,13 @@ def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={tmp_path / 'empty'}"])
     with pytest.raises(SystemExit, match="empty: no results.jsonl"):
         ct.main()
+
+
+def test_a_glob_takes_the_seed_folders_in_seed_order(ct, tmp_path):
+    for name in ("eval-x", "eval-x-seed1", "eval-x-seed10", "eval-x-seed2", "eval-x-seed2-mo_color", "eval-y-seed1"):
+        write_eval(tmp_path / name, {"open_drawer": [True]})
+    got = ct.folders(f"{tmp_path}/eval-x,{tmp_path}/eval-x-seed*")
+    assert [d.name for d in got] == ["eval-x", "eval-x-seed1", "eval-x-seed2", "eval-x-seed10"]
+    assert [d.name for d in ct.folders(f"{tmp_path}/eval-x-seed1,{tmp_path}/eval-x-seed?")] == ["eval-x-seed1", "eval-x-seed2"]
+    with pytest.raises(SystemExit, match="eval-z-seed.: matches no folder"):
+        ct.folders(f"{tmp_path}/eval-z-seed*")

@@ -2,6 +2,9 @@
 rebuilding what changed."""
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -9,7 +12,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.manifest import read_manifest
-from mvpdata.pipeline import PipelineError, load_pipeline, run_pipeline
+from mvpdata.pipeline import PipelineError, load_pipeline, parse_override, reseed, run_pipeline
 
 PIPE = """
 [[stage]]
@@ -107,6 +110,66 @@ def test_cli_run_reports_each_stage_and_fails_with_the_failing_stage(tmp_path):
     bad.write_text(p.read_text().replace('args = ["${views}"]', 'args = ["/no/such/store"]'))
     r = CliRunner().invoke(main, ["run", str(bad)])
     assert r.exit_code == 1 and "failed" in r.output
+
+
+def test_set_changes_a_stage_for_one_run_and_references_follow_its_new_out(tmp_path):
+    p = _write(tmp_path)
+    assert parse_override("views.image-size=48") == ("views", "image_size", 48)
+    assert parse_override("views.out=runs/v-seed4.zarr") == ("views", "out", "runs/v-seed4.zarr")
+    assert parse_override("views.quiet=false") == ("views", "quiet", False)
+    assert parse_override("policy.tasks=open_drawer,turn_tap") == ("policy", "tasks", "open_drawer,turn_tap")
+    stages = load_pipeline(p, main, overrides={"views": {"image_size": 48, "out": f"{tmp_path}/v2.zarr", "quiet": False}})
+    views = stages[1].argv()
+    assert views[views.index("--image-size") + 1] == "48" and "--quiet" not in views
+    assert stages[2].argv()[:2] == ["preview", f"{tmp_path}/v2.zarr"]  # ${views} follows
+    plain = load_pipeline(p, main)[1].argv()  # the file itself is unchanged
+    assert plain[plain.index("--image-size") + 1] == "32" and "--quiet" in plain
+    with pytest.raises(PipelineError, match="no stage called veiws"):
+        load_pipeline(p, main, overrides={"veiws": {"renders": 2}})
+    with pytest.raises(PipelineError, match="'render' is not an option of this command .did you mean 'renders'"):
+        load_pipeline(p, main, overrides={"views": {"render": 2}})
+    with pytest.raises(PipelineError, match="renders = 'two'"):
+        load_pipeline(p, main, overrides={"views": {"renders": "two"}})
+    for bad in ("seed=4", "policy.command=eval", "policy.seed"):
+        with pytest.raises(PipelineError, match="--set"):
+            parse_override(bad)
+    r = CliRunner().invoke(main, ["run", str(p), "--dry-run", "--set", "views.renders=3", "--set", f"views.out={tmp_path}/v3.zarr"])
+    assert r.exit_code == 0, r.output
+    assert "--renders 3" in r.output and f"[look] mvpdata preview {tmp_path}/v3.zarr" in r.output
+    r = CliRunner().invoke(main, ["run", str(p), "--dry-run", "--set", "views.renders"])
+    assert r.exit_code != 0 and "STAGE.OPTION=VALUE" in r.output
+
+
+def test_reseed_renames_the_stage_and_what_reads_it_and_shares_what_comes_before(tmp_path):
+    p = _write(tmp_path)
+    overrides, touched = reseed(p, main, "views", 3)
+    assert touched == ["views", "look"]
+    assert overrides == {"views": {"seed": 3, "out": f"{tmp_path}/views-seed3.zarr"}, "look": {"out": f"{tmp_path}/v-seed3.png"}}
+    assert reseed(p, main, "views", 0) == ({}, ["views", "look"])  # render-views' own seed: the file as committed
+    with pytest.raises(PipelineError, match="no stage called policy"):
+        reseed(p, main, "policy", 3)
+    with pytest.raises(PipelineError, match="stage look .mvpdata preview. takes no --seed"):
+        reseed(p, main, "look", 3)
+    r = CliRunner().invoke(main, ["run", str(p), "--dry-run", "--reseed", "views=3"])
+    assert r.exit_code == 0, r.output
+    assert f"--out {tmp_path}/points.zarr" in r.output and f"--out {tmp_path}/views-seed3.zarr" in r.output
+    assert "--seed 3" in r.output and f"preview {tmp_path}/views-seed3.zarr --out {tmp_path}/v-seed3.png" in r.output
+
+
+def test_the_slurm_seeds_job_runs_the_reseeded_stages_only(tmp_path):
+    p = _write(tmp_path)
+    job = Path(__file__).parent.parent / "scripts" / "slurm" / "seeds.sbatch"
+    env = dict(os.environ, MVP=f"{sys.executable} -m mvpdata", MVP_PY=sys.executable, STAGE="views", SLURM_ARRAY_TASK_ID="4")
+    r = subprocess.run(["bash", str(job), str(p), "--dry-run"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = [line for line in r.stdout.splitlines() if line.startswith("[")]
+    assert [line.split("]")[0] for line in lines] == ["[views", "[look"]  # points: the first job's
+    assert f"--out {tmp_path}/views-seed4.zarr" in lines[0] and "--seed 4" in lines[0]
+    env.pop("SLURM_ARRAY_TASK_ID")  # not an array task: the whole file as committed
+    r = subprocess.run(["bash", str(job), str(p), "--dry-run"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert [line.split("]")[0] for line in r.stdout.splitlines() if line.startswith("[")] == ["[points", "[views", "[look"]
+    assert "seed4" not in r.stdout
 
 
 PIPELINES = sorted(p.name for p in (Path(__file__).parent.parent / "pipelines").glob("*.toml"))

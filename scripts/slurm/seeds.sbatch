@@ -1,0 +1,33 @@
+#!/bin/bash
+# Training seeds of one committed pipeline file as a Slurm array: array task I trains stage $STAGE
+# (default: policy) with seed I and writes it, and every later stage that reads it (the eval), to
+# "<out>-seedI"; the stages before it (demonstrations, a pretrained encoder) are shared, read only.
+# Without --array the job runs the whole file as committed (its own seed): submit that first, so
+# the shared stages exist before the array tasks start:
+#   P=pipelines/compare-scratch-5demos-1200.toml
+#   jid=$(sbatch --parsable scripts/slurm/seeds.sbatch $P)
+#   sbatch --dependency=afterok:$jid --array=1-19 scripts/slurm/seeds.sbatch $P
+#   python scripts/compare_table.py "from scratch=runs/eval-compare-scratch-5demos-1200,runs/eval-compare-scratch-5demos-1200-seed*"
+# Options after the file go to `mvpdata run` (e.g. --set policy.device=cuda --set eval.device=cuda).
+# A requeued or resubmitted task resumes its run from its checkpoint; a finished one is up to date.
+#SBATCH --job-name=mvp-seeds
+#SBATCH --cpus-per-task=4
+#SBATCH --mem=16G
+#SBATCH --time=4:00:00
+#SBATCH --requeue
+set -euo pipefail
+PIPE=${1:?pipeline file}
+shift
+STAGE=${STAGE:-policy}
+MVP=${MVP:-.venv/bin/mvpdata}
+MVP_PY=${MVP_PY:-.venv/bin/python}
+if [ -z "${SLURM_ARRAY_TASK_ID:-}" ]; then
+  exec $MVP run "$PIPE" "$@"
+fi
+I=$SLURM_ARRAY_TASK_ID
+# only the reseeded stage and those after it: the shared ones are the first job's
+ONLY=$($MVP_PY -c 'import sys
+from mvpdata.cli import main
+from mvpdata.pipeline import reseed
+print(",".join(reseed(sys.argv[1], main, sys.argv[2], int(sys.argv[3]))[1]))' "$PIPE" "$STAGE" "$I")
+exec $MVP run "$PIPE" --reseed "$STAGE=$I" --only "$ONLY" "$@"
