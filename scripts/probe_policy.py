@@ -1,6 +1,7 @@
 """How far off is a policy, keyframe by keyframe, on demonstrations it did not train on?
 
     .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16] [--every K] [--switches]
+    .venv/bin/python scripts/probe_policy.py POLICY DEMOS --time
 
 POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos store, best one of
 the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
@@ -18,6 +19,14 @@ from the current one (the grasp and the release: 6% of the samples of the 5-demo
 store; a policy that copies the current state is right on every other sample), and grasp_ok,
 the same over the switches whose target is closed (the grasps alone); nan where a task has none. --switches probes those samples only. Offline, seconds per hundred samples:
 a learning signal for comparing runs before the minutes a closed-loop eval takes.
+
+--time asks what the gripper's grasp decision reads: the time step (the proprioception's last
+input) or the images. Over the grasps (samples whose gripper is open and whose target is closed)
+and the samples before a grasp (open, target open, at an earlier step), it prints per task the
+share of "close" predictions with the sample's own time input and with only the time input moved:
+a grasp moved to step 0 and to the step before its own, a pre-grasp sample moved to its task's
+grasp step. A decision locked to the time step closes on the moved pre-grasp samples and not on
+the moved grasps; one read from the images keeps its own answers when the time moves.
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mvpdata.eval import decode_action  # noqa: E402
 from mvpdata.models.rvt import split_feat  # noqa: E402
-from mvpdata.store.demos import proprio  # noqa: E402
+from mvpdata.store.demos import MAX_KEYFRAMES, proprio  # noqa: E402
 from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
 
 
@@ -110,6 +119,54 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
     return table
 
 
+def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
+    """Per task: the grasp decision with the sample's own time input and with the time moved (--time)."""
+    from mvpdata.store.demos import open_demos
+
+    model, info = load_policy(policy)
+    params = PolicyParams(image_size=info["image_size"], text=info.get("text", "hashed"),
+                          clip_weights=(info.get("text_files") or {}).get("clip_weights", {}).get("path"),
+                          clip_vocab=(info.get("text_files") or {}).get("clip_vocab", {}).get("path"))
+    ds = open_demos(demos)
+    meta = [(i, info["task"], info["step"], info["open"], info["target_open"])
+            for i, info in ((i, ds.sample_info(i)) for i in range(len(ds)))]
+    grasp_step = {}
+    for _, task, step, was_open, want_open in meta:
+        if was_open and not want_open:
+            grasp_step.setdefault(task, []).append(step)
+    grasp_step = {t: int(np.median(v)) for t, v in grasp_step.items()}
+    grasps = [m for m in meta if m[3] and not m[4]]
+    before = [m for m in meta if m[3] and m[4] and m[1] in grasp_step and m[2] < grasp_step[m[1]]]
+
+    def closes(chosen: list, moves: list) -> dict[str, dict[str, list[float]]]:
+        """For each move (name, function of the sample's step -> the step put in): 1 where it closes."""
+        got: dict[str, dict[str, list[float]]] = {}
+        with torch.no_grad():
+            for start in range(0, len(chosen), batch):
+                part = chosen[start:start + batch]
+                items = [ds[m[0]] for m in part]
+                img, prop, lang, _ = prepare_batch(_collate(items), 0, 0, params, "cpu", training=False)
+                for name, to_step in moves:
+                    moved = prop.clone()
+                    for k, m in enumerate(part):
+                        moved[k, 3] = (1.0 - to_step(m) / MAX_KEYFRAMES) * 2.0 - 1.0
+                    grip = split_feat(model(img, moved, lang)["feat"])["grip"].argmax(-1)
+                    for k, m in enumerate(part):  # grip class 1 is "open" (mvpdata.train.policy.targets)
+                        got.setdefault(m[1], {}).setdefault(name, []).append(float(grip[k].item() == 0))
+        return got
+
+    g = closes(grasps, [("grasp_own", lambda m: m[2]), ("grasp_at_0", lambda m: 0), ("grasp_step_before", lambda m: m[2] - 1)])
+    b = closes(before, [("before_own", lambda m: m[2]), ("before_at_grasp", lambda m: grasp_step[m[1]])])
+    table = {}
+    for task in sorted(set(g) | set(b)):
+        row = {"grasps": len(g.get(task, {}).get("grasp_own", [])), "before": len(b.get(task, {}).get("before_own", []))}
+        for src in (g, b):
+            for name, v in src.get(task, {}).items():
+                row[name] = float(np.mean(v))
+        table[task] = row
+    return table
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("policy")
@@ -119,7 +176,16 @@ def main() -> None:
                     "same figures on data the policy has seen, for the gap)")
     ap.add_argument("--switches", action="store_true", help="only the samples whose target gripper state differs "
                     "from the current one")
+    ap.add_argument("--time", action="store_true", help="the grasp decision with the time input moved (see above)")
     a = ap.parse_args()
+    if a.time:
+        table = time_probe(a.policy, a.demos, a.batch)
+        cols = ["grasps", "grasp_own", "grasp_at_0", "grasp_step_before", "before", "before_own", "before_at_grasp"]
+        print("task".ljust(30) + "".join(c.rjust(19) for c in cols))
+        for task, row in table.items():
+            print(task.ljust(30) + "".join((f"{row.get(c, 0):19d}" if c in ("grasps", "before") else f"{row.get(c, float('nan')):19.3f}")
+                                          for c in cols))
+        return
     table = probe(a.policy, a.demos, a.batch, a.every, a.switches)
     cols = ["samples", "trans_cm_mean", "trans_cm_median", "under_1cm", "under_3cm", "over_8cm", "trans_ce", "rot_deg_mean",
             "rot_under_10deg", "grip_ok", "collide_ok", "lang_tv", "grip_prop", "switch_ok", "grasp_ok"]

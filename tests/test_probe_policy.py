@@ -38,3 +38,26 @@ def test_switches_only_probes_the_grasp_and_release_samples(script, run):
     assert 0.0 <= only["switch_ok"] <= 1.0 and 0.0 <= only["grasp_ok"] <= 1.0
     # over the switches alone, the gripper accuracy is the switch accuracy of the full probe
     assert only["grip_ok"] == pytest.approx(only["switch_ok"]) == pytest.approx(full["switch_ok"])
+
+
+def test_sample_info_gives_each_samples_labels_without_its_images(run):
+    demos, _ = run
+    ds = open_demos(demos)
+    for i in range(len(ds)):
+        item, info = ds[i], ds.sample_info(i)
+        assert info["task"] == item["task"] and info["episode"] == item["episode"]
+        assert info["open"] == (float(item["proprio"][0]) > 0.5) and info["target_open"] == (float(item["action"][7]) > 0.5)
+        assert float(item["proprio"][3]) == pytest.approx((1 - info["step"] / 25) * 2 - 1)
+
+
+def test_time_probe_moves_only_the_time_input(script, run):
+    pp = script("probe_policy")
+    demos, pol = run
+    ds = open_demos(demos)
+    n_grasps = sum(ds.sample_info(i)["open"] and not ds.sample_info(i)["target_open"] for i in range(len(ds)))
+    row = pp.time_probe(str(pol), str(demos))["close_jar"]
+    assert row["grasps"] == n_grasps > 0 and row["before"] > 0
+    for k in ("grasp_own", "grasp_at_0", "grasp_step_before", "before_own", "before_at_grasp"):
+        assert 0.0 <= row[k] <= 1.0
+    # with its own time input, the share of grasps it closes on is probe's grasp accuracy
+    assert row["grasp_own"] == pytest.approx(pp.probe(str(pol), str(demos), switches=True)["close_jar"]["grasp_ok"])

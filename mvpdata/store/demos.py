@@ -184,6 +184,14 @@ class DemosDataset(torch.utils.data.Dataset):
         state["_root"] = None
         return state
 
+    def sample_info(self, i: int) -> dict:
+        """Sample i's labels without reading its images: task, episode, step (the keyframe index
+        its action leads to, the proprioception's time), open (the gripper now) and target_open
+        (at the next keyframe)."""
+        c, k, step, e = self._samples[int(i)]
+        return {"task": self.episodes[e]["task"], "episode": e, "step": step,
+                "open": bool(self._open[int(self._cam_frame[c])] > 0.5), "target_open": bool(self._action[k][7] > 0.5)}
+
     def __getitem__(self, i: int) -> dict:
         import zarr
 
@@ -230,6 +238,12 @@ class ManyDemos(ConcatStores, torch.utils.data.Dataset):
         item = self.parts[k][j]
         item["episode"] += self._ep_offset[k]
         return item
+
+    def sample_info(self, i: int) -> dict:
+        k, j = self._locate(int(i))
+        info = self.parts[k].sample_info(j)
+        info["episode"] += self._ep_offset[k]
+        return info
 
 
 def open_demos(path):
