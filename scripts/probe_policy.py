@@ -25,8 +25,9 @@ input) or the images. Over the grasps (samples whose gripper is open and whose t
 and the samples before a grasp (open, target open, at an earlier step), it prints per task the
 share of "close" predictions with the sample's own time input and with only the time input moved:
 a grasp moved to step 0 and to the step before its own, a pre-grasp sample moved to its task's
-grasp step. A decision locked to the time step closes on the moved pre-grasp samples and not on
-the moved grasps; one read from the images keeps its own answers when the time moves.
+grasp step; and the same pooled over the tasks ("all tasks"). A decision locked to the time step
+closes on the moved pre-grasp samples and not on the moved grasps; one read from the images keeps
+its own answers when the time moves.
 """
 
 from __future__ import annotations
@@ -157,11 +158,14 @@ def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
 
     g = closes(grasps, [("grasp_own", lambda m: m[2]), ("grasp_at_0", lambda m: 0), ("grasp_step_before", lambda m: m[2] - 1)])
     b = closes(before, [("before_own", lambda m: m[2]), ("before_at_grasp", lambda m: grasp_step[m[1]])])
+    pooled = {src_key: {name: [x for per in src.values() for x in per.get(name, [])] for name in names}
+              for src_key, src, names in (("g", g, ("grasp_own", "grasp_at_0", "grasp_step_before")),
+                                          ("b", b, ("before_own", "before_at_grasp")))}
     table = {}
-    for task in sorted(set(g) | set(b)):
-        row = {"grasps": len(g.get(task, {}).get("grasp_own", [])), "before": len(b.get(task, {}).get("before_own", []))}
-        for src in (g, b):
-            for name, v in src.get(task, {}).items():
+    for task, gt, bt in [(t, g.get(t, {}), b.get(t, {})) for t in sorted(set(g) | set(b))] + [("all tasks", pooled["g"], pooled["b"])]:
+        row = {"grasps": len(gt.get("grasp_own", [])), "before": len(bt.get("before_own", []))}
+        for name, v in (*gt.items(), *bt.items()):
+            if v:
                 row[name] = float(np.mean(v))
         table[task] = row
     return table

@@ -55,8 +55,10 @@ def test_time_probe_moves_only_the_time_input(script, run):
     demos, pol = run
     ds = open_demos(demos)
     n_grasps = sum(ds.sample_info(i)["open"] and not ds.sample_info(i)["target_open"] for i in range(len(ds)))
-    row = pp.time_probe(str(pol), str(demos))["close_jar"]
+    table = pp.time_probe(str(pol), str(demos))
+    row = table["close_jar"]
     assert row["grasps"] == n_grasps > 0 and row["before"] > 0
+    assert table["all tasks"] == row  # one task: the pooled row is its row
     for k in ("grasp_own", "grasp_at_0", "grasp_step_before", "before_own", "before_at_grasp"):
         assert 0.0 <= row[k] <= 1.0
     # with its own time input, the share of grasps it closes on is probe's grasp accuracy
