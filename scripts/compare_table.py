@@ -177,7 +177,7 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.4), dpi=100)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.7 * len(rows)), 3.4), dpi=100)
     for i, (name, per) in enumerate(runs.items()):
         eps = [e for run in per for e in run]
         k, n = sum(bool(e["success"]) for e in eps), len(eps)
