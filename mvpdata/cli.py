@@ -440,6 +440,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--patch-size", default=None, type=click.IntRange(min=1),
               help="Patch size in pixels when starting from scratch [the arch's: 11, RVT's at 220 px]; must divide --image-size.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
+@click.option("--no-time", is_flag=True,
+              help="Hold the proprioception's time input at 0 in training and eval, so that the policy cannot "
+                   "read the keyframe index (an ablation; RVT feeds it). docs/policy.md.")
 @click.option("--aug-translation", default=0.125, show_default=True, type=click.FloatRange(min=0),
               help="SE(3) augmentation: largest shift per axis, as a share of the bounds' extent (RVT: 0.125).")
 @click.option("--aug-yaw", default=45.0, show_default=True, type=click.FloatRange(min=0, max=180),
@@ -481,7 +484,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size, no_augment, aug_translation, aug_yaw, img_aug, text, clip_weights,
+def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size, no_augment, no_time, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
                      batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, encoder_lr_scale,
                      weight_decay, grad_clip, precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
@@ -495,7 +498,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, arch, image_size, patch_size
         text = "clip" if clip_weights else text
         params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
                               aug_yaw=aug_yaw, img_aug=img_aug, text=text,
-                              clip_weights=clip_weights, clip_vocab=clip_vocab)
+                              clip_weights=clip_weights, clip_vocab=clip_vocab, time_input=not no_time)
         from mvpdata.train.policy import rvt_steps
 
         steps = steps if steps is not None else rvt_steps(batch_size)

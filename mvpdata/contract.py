@@ -95,6 +95,14 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
 DEMO_CAMERAS: tuple[str, ...] = ("front", "left_shoulder", "right_shoulder", "wrist")
 CAMERA_NEAR, CAMERA_FAR = 0.01, 4.5
 
+# --------------------------------------------------------------------------- proprioception
+#: RVT's (and PerAct's) proprioception: [gripper open, finger 1, finger 2, time], fingers
+#: clipped to [0, 0.04] m; time = (1 - keyframe index / MAX_KEYFRAMES) * 2 - 1, from 1 at the
+#: first keyframe down (RVT's episode_length 25).
+PROPRIO_DIM = 4
+PROPRIO_TIME = 3
+MAX_KEYFRAMES = 25
+
 # --------------------------------------------------------------------------- channels
 #: The ten channels of a virtual image, in order.
 CHANNELS: tuple[str, ...] = ("x", "y", "z", "r", "g", "b", "depth", "view_loc", "row_loc", "col_loc")

@@ -81,20 +81,22 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
 class PolicyActor:
     """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act)."""
 
-    def __init__(self, model, image_size: int, device="cpu", embed=None):
+    def __init__(self, model, image_size: int, device="cpu", embed=None, time_input: bool = True):
         from mvpdata.models.language import hashed_embeddings
 
         self.model, self.s, self.device = model.to(device).eval(), image_size, device
         self.embed = embed or hashed_embeddings
+        self.time_input = time_input  # False: the policy was trained with the time held at 0 (--no-time)
 
     @torch.no_grad()
     def __call__(self, obs: dict, step: int) -> np.ndarray:
         from mvpdata.contract import CAMERA_FAR as FAR
-        from mvpdata.train.policy import render_batch
+        from mvpdata.train.policy import model_proprio, render_batch
 
         xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
         img = render_batch([xyz], [rgb], self.s, self.device)
-        out = self.model(img, torch.from_numpy(obs["proprio"])[None].to(self.device),
+        prop = model_proprio(torch.from_numpy(obs["proprio"])[None], self.time_input)
+        out = self.model(img, prop.to(self.device),
                          self.embed([obs["instruction"]]).to(self.device))
         return decode_action(out)[0]
 
@@ -324,7 +326,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 actor = ExpertActor() if oracle_size is None else OracleActor(oracle_size)
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
             else:
-                actor = PolicyActor(model, info["image_size"], device, embed)
+                actor = PolicyActor(model, info["image_size"], device, embed, time_input=info.get("time_input", True))
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
                                 image_size=info.get("camera_size", 128))
             f.write(json.dumps(asdict(o)) + "\n")

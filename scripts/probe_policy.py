@@ -43,8 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mvpdata.eval import decode_action  # noqa: E402
 from mvpdata.models.rvt import split_feat  # noqa: E402
-from mvpdata.store.demos import MAX_KEYFRAMES, proprio  # noqa: E402
-from mvpdata.train.policy import PolicyParams, _collate, load_policy, prepare_batch, targets  # noqa: E402
+from mvpdata.store.demos import proprio, time_input  # noqa: E402
+from mvpdata.train.policy import _collate, load_policy, model_proprio, policy_params, prepare_batch, targets  # noqa: E402
 
 
 def nanmean(a: np.ndarray) -> float:
@@ -60,9 +60,7 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
     from mvpdata.store.demos import open_demos
 
     model, info = load_policy(policy)
-    params = PolicyParams(image_size=info["image_size"], text=info.get("text", "hashed"),
-                          clip_weights=(info.get("text_files") or {}).get("clip_weights", {}).get("path"),
-                          clip_vocab=(info.get("text_files") or {}).get("clip_vocab", {}).get("path"))
+    params = policy_params(info)
     ds = open_demos(demos)
     by_task: dict[str, list[str]] = {}
     for e in ds.episodes:
@@ -88,7 +86,8 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
             img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
             out = model(img, prop, lang)
             alt = model(img, prop, embed([other(it["task"], it["instruction"]) for it in items]).to(lang))
-            start = torch.from_numpy(proprio(1.0, np.full(2, 0.04), 0)).to(prop).expand_as(prop)
+            start = model_proprio(torch.from_numpy(proprio(1.0, np.full(2, 0.04), 0)).to(prop).expand_as(prop),
+                                  params.time_input)
             grip_start = split_feat(model(img, start, lang)["feat"])["grip"].argmax(-1)
             heat = torch.softmax(out["trans"].flatten(2).float(), -1)
             tv = 0.5 * (torch.softmax(alt["trans"].flatten(2).float(), -1) - heat).abs().sum(-1).mean(1)
@@ -125,9 +124,7 @@ def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
     from mvpdata.store.demos import open_demos
 
     model, info = load_policy(policy)
-    params = PolicyParams(image_size=info["image_size"], text=info.get("text", "hashed"),
-                          clip_weights=(info.get("text_files") or {}).get("clip_weights", {}).get("path"),
-                          clip_vocab=(info.get("text_files") or {}).get("clip_vocab", {}).get("path"))
+    params = policy_params(info)
     ds = open_demos(demos)
     meta = [(i, info["task"], info["step"], info["open"], info["target_open"])
             for i, info in ((i, ds.sample_info(i)) for i in range(len(ds)))]
@@ -150,7 +147,8 @@ def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
                 for name, to_step in moves:
                     moved = prop.clone()
                     for k, m in enumerate(part):
-                        moved[k, 3] = (1.0 - to_step(m) / MAX_KEYFRAMES) * 2.0 - 1.0
+                        moved[k, 3] = time_input(to_step(m))
+                    moved = model_proprio(moved, params.time_input)  # a --no-time policy never sees a time
                     grip = split_feat(model(img, moved, lang)["feat"])["grip"].argmax(-1)
                     for k, m in enumerate(part):  # grip class 1 is "open" (mvpdata.train.policy.targets)
                         got.setdefault(m[1], {}).setdefault(name, []).append(float(grip[k].item() == 0))

@@ -238,3 +238,66 @@ def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
                    progress=False)
     assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
     assert man["identity"]["perturb"] == "table_color"
+
+
+def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeypatch):
+    """--no-time: the proprioception's time reaches the network as 0 in training, in the saved
+    policy's eval and in its identity; the default feeds it (and the network reads it)."""
+    from mvpdata.eval import PolicyActor
+    from mvpdata.train.policy import policy_params
+
+    ds = open_demos(demos)
+    later = [i for i in range(len(ds)) if ds.sample_info(i)["step"] > 0]
+    batch = _collate([ds[i] for i in [0, *later[:2]]])
+    assert len(set(batch["proprio"][:, contract.PROPRIO_TIME].tolist())) > 1  # different keyframes, times
+    _, prop, _, _ = prepare_batch(batch, 0, 0, PolicyParams(arch="small", image_size=S, time_input=False), "cpu",
+                                  training=False)
+    assert torch.all(prop[:, contract.PROPRIO_TIME] == 0)
+    assert torch.equal(prop[:, :3], batch["proprio"][:, :3])
+    img, own, lang, _ = prepare_batch(batch, 0, 0, SMALL, "cpu", training=False)
+    assert torch.equal(own, batch["proprio"])
+
+    r = CliRunner().invoke(main, ["train", "policy", "--demos", str(demos), "--out", str(tmp_path / "pol"), "--arch", "small",
+                                  "--image-size", str(S), "--steps", "2", "--batch-size", "2", "--warmup", "1",
+                                  "--workers", "0", "--no-time", "--quiet"])
+    assert r.exit_code == 0, r.output
+    model, info = load_policy(tmp_path / "pol")
+    assert info["time_input"] is False and policy_params(info).time_input is False
+    assert read_manifest(tmp_path / "pol")["identity"]["time_input"] is False
+    moved = own.clone()
+    moved[:, contract.PROPRIO_TIME] = -own[:, contract.PROPRIO_TIME]
+    with torch.no_grad():  # the network does read the time input when it is given
+        assert not torch.allclose(model(img, own, lang)["feat"], model(img, moved, lang)["feat"])
+
+    seen = []
+
+    class Recording(torch.nn.Module):
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def forward(self, img, prop, lang):
+            seen.append(prop.clone())
+            return self.inner(img, prop, lang)
+
+    it = ds[later[0]]
+    obs = {"rgb": it["rgb"].numpy(), "points": it["points"].numpy(), "depth": it["depth"].numpy(),
+           "proprio": it["proprio"].numpy(), "instruction": it["instruction"]}
+    assert obs["proprio"][contract.PROPRIO_TIME] != 0
+    for flag in (info["time_input"], True):
+        PolicyActor(Recording(model), S, time_input=flag)(obs, 0)
+    assert seen[0][0, contract.PROPRIO_TIME] == 0 and torch.equal(seen[0][0, :3], it["proprio"][:3])
+    assert torch.equal(seen[1][0], it["proprio"])
+
+    import mvpdata.eval as ev
+
+    made = []
+
+    class Noted(PolicyActor):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append(self.time_input)
+
+    monkeypatch.setattr(ev, "PolicyActor", Noted)
+    evaluate(tmp_path / "pol", tmp_path / "ev", tasks=["close_jar"], episodes=1, max_steps=1, progress=False)
+    assert made == [False]  # eval takes the policy's own setting

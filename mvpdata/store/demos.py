@@ -27,15 +27,18 @@ from mvpdata.store.location import location
 
 FRAME_FIELDS = ("joints", "velocities", "gripper_pos", "gripper_quat", "gripper_open", "ignore_collisions")
 CAMERA_FIELDS = ("rgb", "depth", "intrinsics", "extrinsics")
-#: Proprioception of RVT/PerAct: gripper open, the two finger joints clipped to [0, 0.04], time.
-PROPRIO_DIM = 4
-MAX_KEYFRAMES = 25
+PROPRIO_DIM, MAX_KEYFRAMES = contract.PROPRIO_DIM, contract.MAX_KEYFRAMES  # names readers used before
+
+
+def time_input(step: int) -> float:
+    """The proprioception's time at keyframe index step: (1 - step / 25) * 2 - 1 (1 at the first)."""
+    return (1.0 - step / MAX_KEYFRAMES) * 2.0 - 1.0
 
 
 def proprio(gripper_open: float, fingers: np.ndarray, step: int) -> np.ndarray:
-    """[open, finger 1, finger 2, time] with time = (1 - step / 25) * 2 - 1."""
+    """[open, finger 1, finger 2, time] (contract.PROPRIO_DIM), fingers clipped to [0, 0.04] m."""
     f = np.clip(np.asarray(fingers, np.float32), 0.0, 0.04)
-    return np.array([float(gripper_open), f[0], f[1], (1.0 - step / MAX_KEYFRAMES) * 2.0 - 1.0], np.float32)
+    return np.array([float(gripper_open), f[0], f[1], time_input(step)], np.float32)
 
 
 def keyframe_actions(frames: dict, kf: np.ndarray) -> np.ndarray:

@@ -73,10 +73,30 @@ class PolicyParams:
     text: str = "hashed"  # or "clip" (RVT's): CLIP's text transformer on clip_weights
     clip_weights: str | None = None
     clip_vocab: str | None = None
+    time_input: bool = True  # RVT's proprioception time; False holds it at 0 (an ablation, docs/policy.md)
 
     def embed(self):
         """The instruction embedder: list of B str -> (B, 77, 512)."""
         return text_encoder(self.text, self.clip_weights, self.clip_vocab)
+
+
+def policy_params(info: dict) -> PolicyParams:
+    """The PolicyParams a trained policy's inputs need (its policy.pt's info): view size, text
+    encoder, time input."""
+    files = info.get("text_files") or {}
+    return PolicyParams(image_size=info["image_size"], text=info.get("text", "hashed"),
+                        clip_weights=files.get("clip_weights", {}).get("path"),
+                        clip_vocab=files.get("clip_vocab", {}).get("path"), time_input=info.get("time_input", True))
+
+
+def model_proprio(prop: torch.Tensor, time_input: bool = True) -> torch.Tensor:
+    """(B, 4) proprioception as the network takes it: as is, or (time_input False) with the time
+    held at 0, so that the keyframe index cannot be read."""
+    if time_input:
+        return prop
+    out = prop.clone()
+    out[..., contract.PROPRIO_TIME] = 0.0
+    return out
 
 
 def rvt_train_config(**overrides) -> TrainConfig:
@@ -161,7 +181,7 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
         img = augment_views(img, params.img_aug, generator=torch.Generator().manual_seed(seed_for("img-aug", seed, step)),
                             sample_seeds=[seed_for("img-noise", seed, step, first + i) for i in range(len(xyz))])
     lang = params.embed()(batch["instruction"]).to(device)
-    return img, batch["proprio"].to(device), lang, torch.from_numpy(np.stack(acts))
+    return img, model_proprio(batch["proprio"], params.time_input).to(device), lang, torch.from_numpy(np.stack(acts))
 
 
 def build_policy(cfg: RVTConfig, encoder_state: dict | None = None, *, init_state: dict | None = None,
@@ -266,6 +286,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
                 **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
                    {"aug_translation": params.aug_translation, "aug_yaw": params.aug_yaw}),
+                **({} if params.time_input else {"time_input": False}),
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": demos_id,
                 "snapshots": sorted(snapshots),
@@ -291,7 +312,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     def info_at(step: int) -> dict:
         return {"demos": demos_id, "tasks": tasks, "image_size": params.image_size, "start": start,
                 "text": params.text, "text_files": text_files, "camera_size": int(ds.attrs.get("image_size", 128)),
-                "steps": step, "seed": train.seed}
+                "time_input": params.time_input, "steps": step, "seed": train.seed}
 
     def on_step(m, step: int) -> None:
         if step in snapshots:
