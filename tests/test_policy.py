@@ -123,6 +123,18 @@ def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, t
     assert not all(torch.equal(fresh[k], v) for k, v in enc.state_dict().items())
     # the rest (the action decoder) is the fresh network's
     assert all(torch.equal(state[k], fresh[k]) for k in state if k not in enc.state_dict())
+    # --fresh-proprio: the pretrained encoder but for fc_bef_attn's proprio-half columns, which are
+    # the scratch network's (the same seed draws them)
+    half = build_policy(enc.cfg, enc.state_dict(), fresh_proprio=True).state_dict()
+    im, key = enc.cfg.im_channels, "fc_bef_attn.linear.weight"
+    assert torch.equal(half[key][:, im:], fresh[key][:, im:])
+    assert not torch.equal(half[key][:, im:], state[key][:, im:])
+    assert torch.equal(half[key][:, :im], state[key][:, :im])
+    assert all(torch.equal(half[k], state[k]) for k in state if k != key)
+    with pytest.raises(ValueError, match="encoder_state"):
+        build_policy(enc.cfg, fresh_proprio=True)
+    with pytest.raises(Exception, match="--fresh-proprio applies to a pretrained encoder"):
+        train_policy(demos, tmp_path / "y", params=SMALL, fresh_proprio=True)
     # the size of the views must match the encoder's
     with pytest.raises(Exception, match="takes 44 px views, not 66"):
         train_policy(demos, tmp_path / "x", encoder=tmp_path / "mae", params=PolicyParams(arch="small", image_size=66))
