@@ -434,9 +434,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
               help="Start the encoder from train mae's encoder.pt (or its run folder): 3D-MVP. Else from scratch.")
 @click.option("--init-rvt", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Start every weight from an RVT checkpoint (RVT's model_*.pth or `mvpdata export rvt`'s file).")
-@click.option("--fresh-proprio", is_flag=True,
-              help="With --encoder: fc_bef_attn's proprio-half columns start fresh, as from scratch, not as "
-                   "pretraining left them (an ablation; docs/policy.md).")
+@click.option("--pretrained-proprio", is_flag=True,
+              help="With --encoder: load fc_bef_attn's proprio-half columns too, as pretraining left them "
+                   "(tuned to the position encoding); by default they start fresh, as from scratch. docs/policy.md.")
 @click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default="rvt", show_default=True,
               help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
 @click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
@@ -487,7 +487,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--device", default="cpu", show_default=True)
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def train_policy_cmd(demos, out, encoder, init_rvt, fresh_proprio, arch, image_size, patch_size, no_augment, no_time, aug_translation, aug_yaw, img_aug, text, clip_weights,
+def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, image_size, patch_size, no_augment, no_time, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
                      batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, encoder_lr_scale,
                      weight_decay, grad_clip, precision, ckpt_every, log_every, seed, workers, device, overwrite, quiet):
@@ -517,7 +517,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, fresh_proprio, arch, image_s
         demos = demos.split(",") if "," in demos else demos
         man = train_policy(demos, out, params=params, encoder=encoder, init_rvt=init_rvt, train=cfg, epochs=epochs,
                            workers=workers, device=device, overwrite=overwrite, progress=not quiet, snapshots=snaps,
-                           fresh_proprio=fresh_proprio)
+                           pretrained_proprio=pretrained_proprio)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]

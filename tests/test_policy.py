@@ -116,25 +116,25 @@ def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, t
     train_mae(tmp_path / "v.zarr", tmp_path / "mae", params=MaeParams(mae=MaeConfig(decoder_dim=32, decoder_heads=4, decoder_depth=1)),
               train=TrainConfig(steps=2, batch_size=2, warmup=1), workers=0, progress=False)
     enc = load_encoder(tmp_path / "mae")
-    pol = build_policy(enc.cfg, enc.state_dict())
+    pol = build_policy(enc.cfg, enc.state_dict(), pretrained_proprio=True)
     scratch = build_policy(enc.cfg)
     state, fresh = pol.state_dict(), scratch.state_dict()
     assert all(torch.equal(state[k], v) for k, v in enc.state_dict().items())
     assert not all(torch.equal(fresh[k], v) for k, v in enc.state_dict().items())
     # the rest (the action decoder) is the fresh network's
     assert all(torch.equal(state[k], fresh[k]) for k in state if k not in enc.state_dict())
-    # --fresh-proprio: the pretrained encoder but for fc_bef_attn's proprio-half columns, which are
-    # the scratch network's (the same seed draws them)
-    half = build_policy(enc.cfg, enc.state_dict(), fresh_proprio=True).state_dict()
+    # by default, every encoder weight but fc_bef_attn's proprio-half columns, which are the
+    # scratch network's (the same seed draws them)
+    half = build_policy(enc.cfg, enc.state_dict()).state_dict()
     im, key = enc.cfg.im_channels, "fc_bef_attn.linear.weight"
     assert torch.equal(half[key][:, im:], fresh[key][:, im:])
     assert not torch.equal(half[key][:, im:], state[key][:, im:])
     assert torch.equal(half[key][:, :im], state[key][:, :im])
     assert all(torch.equal(half[k], state[k]) for k in state if k != key)
     with pytest.raises(ValueError, match="encoder_state"):
-        build_policy(enc.cfg, fresh_proprio=True)
-    with pytest.raises(Exception, match="--fresh-proprio applies to a pretrained encoder"):
-        train_policy(demos, tmp_path / "y", params=SMALL, fresh_proprio=True)
+        build_policy(enc.cfg, pretrained_proprio=True)
+    with pytest.raises(Exception, match="--pretrained-proprio applies to a pretrained encoder"):
+        train_policy(demos, tmp_path / "y", params=SMALL, pretrained_proprio=True)
     # the size of the views must match the encoder's
     with pytest.raises(Exception, match="takes 44 px views, not 66"):
         train_policy(demos, tmp_path / "x", encoder=tmp_path / "mae", params=PolicyParams(arch="small", image_size=66))
@@ -156,7 +156,8 @@ def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, t
     assert man["identity"]["train"]["pretrained_lr_scale"] == 1e-9
     tuned, _ = load_policy(tmp_path / "gentle")
     tuned = tuned.state_dict()
-    assert all(torch.allclose(tuned[k], v, atol=1e-6) for k, v in enc.state_dict().items())
+    assert man["identity"]["fresh_proprio"] is True
+    assert all(torch.allclose(tuned[k], half[k], atol=1e-6) for k in enc.state_dict())
     moved = [k for k in state if k not in enc.state_dict() and not torch.allclose(tuned[k], state[k], atol=1e-4)]
     assert any(k.startswith("feat_fc.") for k in moved) and any(k.startswith("up0.") for k in moved)
     with pytest.raises(Exception, match="encoder-lr-scale applies to pretrained weights"):

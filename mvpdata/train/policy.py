@@ -185,22 +185,24 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
 
 
 def build_policy(cfg: RVTConfig, encoder_state: dict | None = None, *, init_state: dict | None = None,
-                 seed: int = 0, fresh_proprio: bool = False) -> RVTMVT:
+                 seed: int = 0, pretrained_proprio: bool = False) -> RVTMVT:
     """A fresh network (initial weights drawn from seed); encoder_state (train mae's encoder) or
     init_state (a whole network's, e.g. from an RVT checkpoint) replace its weights if given.
-    fresh_proprio (with encoder_state): fc_bef_attn's proprio-half input columns keep their fresh
-    values, as from scratch, instead of the pretrained ones (an ablation, docs/policy.md)."""
+
+    With encoder_state, fc_bef_attn's proprio-half input columns keep their fresh values (as from
+    scratch): pretraining has no proprioception and feeds zeros there, so those columns learnt to
+    read only the position encoding's proprio half, and a policy that starts from them reads the
+    proprioception less (docs/policy.md, docs/results.md's fifteenth measurement).
+    pretrained_proprio: load them too (mvpdata's behaviour before that measurement)."""
     torch.manual_seed(seed_for("init", seed))
     model = RVTMVT(cfg)
-    if fresh_proprio and encoder_state is None:
-        raise ValueError("fresh_proprio keeps part of a fresh network beside a pretrained encoder: give encoder_state")
+    if pretrained_proprio and encoder_state is None:
+        raise ValueError("pretrained_proprio loads part of a pretrained encoder: give encoder_state")
     if encoder_state is not None:
         w = model.fc_bef_attn.linear.weight
         kept = w.detach()[:, cfg.im_channels:].clone()
         model.load_encoder(encoder_state)
-        if fresh_proprio:
-            # pretraining feeds zeros in the proprio half, so these columns learnt to read only the
-            # position encoding's proprio half; here they start as a scratch network's do
+        if not pretrained_proprio:
             with torch.no_grad():
                 w[:, cfg.im_channels:] = kept
     if init_state is not None:
@@ -227,23 +229,23 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                  train: TrainConfig | None = None, epochs: float | None = None, workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
                  stop_after: int | None = None, snapshots: tuple[int, ...] = (),
-                 fresh_proprio: bool = False) -> dict | None:
+                 pretrained_proprio: bool = False) -> dict | None:
     """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early.
 
     The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
     (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
     checkpoint, e.g. one of RVT's released models). train: RVT's recipe when None. snapshots: steps
     at which a policy file is also kept (`policy-<step>.pt`, loadable by eval like policy.pt), for
-    learning curves. fresh_proprio (with `encoder`): fc_bef_attn's proprio columns start fresh
-    (build_policy; an ablation)."""
+    learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
+    pretrained_proprio (build_policy)."""
     from mvpdata.rvt_io import read_rvt_checkpoint
     from mvpdata.store.demos import open_demos
     from mvpdata.train.mae import ENCODER_NAME, load_encoder
 
     if encoder is not None and init_rvt is not None:
         raise StageError("give --encoder or --init-rvt, not both")
-    if fresh_proprio and encoder is None:
-        raise StageError("--fresh-proprio applies to a pretrained encoder: give --encoder")
+    if pretrained_proprio and encoder is None:
+        raise StageError("--pretrained-proprio applies to a pretrained encoder: give --encoder")
     from mvpdata.store.common import expand_stores
 
     paths, out = expand_stores(demos, "demos store"), Path(out)
@@ -302,7 +304,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                 **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
                    {"aug_translation": params.aug_translation, "aug_yaw": params.aug_yaw}),
                 **({} if params.time_input else {"time_input": False}),
-                **({"fresh_proprio": True} if fresh_proprio else {}),
+                # absent for runs that loaded every encoder weight, as all did before the option
+                **({"fresh_proprio": True} if encoder is not None and not pretrained_proprio else {}),
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
                 "image_size": params.image_size, "train": train.to_dict(), "demos": demos_id,
                 "snapshots": sorted(snapshots),
@@ -311,7 +314,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
-    model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed, fresh_proprio=fresh_proprio)
+    model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed,
+                         pretrained_proprio=pretrained_proprio)
     # the encoder E's parameters, the part a pretrained start brings (an RVT checkpoint brings all,
     # but its encoder is what 3D-MVP compares)
     pretrained = () if start is None else sorted(set(model.encoder_keys()) & {n for n, _ in model.named_parameters()})
