@@ -76,7 +76,12 @@ def _start_state(run: Path, how: str, model):
         raise SystemExit(f"{run}: started from no pretrained encoder; give --start fresh")
     if file_record(path)["sha256"] != want:
         raise SystemExit(f"{path}: not the encoder {run} started from (its sha256 differs from the manifest's)")
-    return load_encoder(path).state_dict()
+    ident = read_manifest(run)["identity"]
+    enc = load_encoder(path).state_dict()
+    if ident.get("fresh_proprio"):  # fc_bef_attn's proprio columns started fresh, not from the encoder
+        start = build_policy(model.cfg, enc, seed=ident["train"]["seed"]).state_dict()
+        return {k: start[k] for k in enc}
+    return enc
 
 
 def main(argv: list[str] | None = None) -> int:
