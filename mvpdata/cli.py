@@ -213,12 +213,15 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
                    "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
 @click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default="lowpoly", show_default=True,
               help="The Panda's visual meshes in camera images: decimated (2.5x faster frames) or pybullet_data's.")
+@click.option("--detours", default=0, show_default=True, type=click.IntRange(min=0),
+              help="The expert first makes 0 to N extra waypoints (drawn per episode), so that its grasp's keyframe "
+                   "index varies: the time input stops telling when to grasp. The scenes are unchanged.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Collect only slice I of N (I/N) of the tasks x episodes; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, workers,
-                      shard, overwrite, quiet):
+def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, detours,
+                      workers, shard, overwrite, quiet):
     """Collect seeded expert demonstrations in pybullet into a demos store.
 
     The same command regenerates the same bytes, for any worker count."""
@@ -228,7 +231,7 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
     try:
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
         params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
-                            perturb=perturb, robot_visuals=robot_visuals)
+                            perturb=perturb, robot_visuals=robot_visuals, detours=detours)
         from mvpdata.parallel import parse_shard
 
         man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet,

@@ -196,6 +196,48 @@ def test_perturbations_change_only_their_factor_and_are_stored(tmp_path):
     assert again.perturbation == twice.perturbation and np.array_equal(again.cams["rgb"], twice.cams["rgb"])
 
 
+def test_detours_move_the_grasp_to_other_keyframes_in_the_same_scene(tmp_path):
+    """--detours N: the expert first makes 0 to N extra waypoints (drawn per episode), so the
+    keyframe at which the gripper first closes varies; the scene (its objects' start poses) and
+    what the expert does after the detours are the episode's without them."""
+    from mvpdata.sim.episode import detour_actions
+
+    task = get_task("meat_off_grill")
+    grasp_at = set()
+    for seed in (0, 1, 2, 3):
+        base = run_episode(task, seed, 0, render=False)
+        res = run_episode(task, seed, 0, render=False, detours=2)
+        assert res.success and base.success, res.error
+        assert base.detours == 0 and 0 <= res.detours <= 2
+        closed = [int(np.argmax(r.frames["gripper_open"][r.keyframes] == 0)) for r in (base, res)]
+        assert closed[1] == closed[0] + res.detours  # one keyframe per detour, before the grasp
+        grasp_at.add(closed[1])
+        assert res.instruction == base.instruction
+        # after the last detour the expert goes where it went without them
+        g = res.frames["gripper_pos"][res.keyframes[res.detours:]]
+        g0 = base.frames["gripper_pos"][base.keyframes]
+        assert np.allclose(g[closed[0]], g0[closed[0]], atol=0.01)
+        again = run_episode(task, seed, 0, render=False, detours=2)
+        assert again.detours == res.detours and np.array_equal(again.frames["joints"], res.frames["joints"])
+    assert len(grasp_at) >= 2  # over four episodes the grasp's keyframe index is not one number
+    rng = np.random.default_rng(0)
+    points = detour_actions((0.0, 0.0, 1.0), ((0.4, 0.0, 0.8), (1, 0, 0, 0), False, False), 3, rng)
+    assert len(points) == 3 and all(p[2] is True and p[1] == (1, 0, 0, 0) for p in points)
+    xs = [p[0][0] for p in points]
+    assert xs == sorted(xs) and 0.0 < xs[0] and xs[-1] < 0.4 + 0.06  # spread along the way
+    # the stage records each episode's detours and keeps the identity of stores made without them
+    out = tmp_path / "d.zarr"
+    man = collect_demos(["meat_off_grill"], out, params=DemoParams(episodes=2, camera_every=1000, detours=2),
+                        progress=False)
+    assert man["identity"]["detours"] == 2
+    assert [m["detours"] for m in open_demos(out).episodes] == [m["detours"] for m in man["items"]]
+    plain = collect_demos(["meat_off_grill"], tmp_path / "p.zarr", params=DemoParams(episodes=1, camera_every=1000),
+                          progress=False)
+    assert "detours" not in plain["identity"] and "detours" not in plain["items"][0]
+    with pytest.raises(ValueError, match="--detours must not be negative"):
+        DemoParams(detours=-1)
+
+
 def test_a_factor_that_does_not_apply_is_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="does not apply to stack_blocks"):
         collect_demos(["stack_blocks"], tmp_path / "x.zarr", params=DemoParams(episodes=1, perturb="mo_color"),

@@ -14,7 +14,7 @@ import numpy as np
 from mvpdata.sim import cameras
 from mvpdata.sim.controller import ActionError, Recorder, execute
 from mvpdata.keyframes import keyframes
-from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, make_scene
+from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, gripper_pose, make_scene
 from mvpdata.sim.tasks import Task
 
 
@@ -32,6 +32,29 @@ class EpisodeResult:
     success: bool
     error: str | None = None
     perturbation: dict | None = None  # {"factor": name, "values": {factor: drawn values}}
+    detours: int = 0  # waypoints the expert made before its first action (run_episode's detours)
+
+
+#: The seed stream of an episode's detours, apart from its scene's and its perturbation's.
+DETOUR_STREAM = 0x44455452
+
+
+def detour_actions(start, first_action, n: int, rng: np.random.Generator) -> list[tuple]:
+    """n waypoints on the way from the gripper's start position (3,) m to the expert's first
+    action: each a point spread evenly along the segment, moved by up to 6 cm sideways and raised
+    by up to 8 cm (uniform draws from rng), the gripper open and turned as in the first action.
+
+    Why: every expert of the suite makes the same number of moves before it grasps, so the
+    keyframe index (the time input) alone tells a policy when to close the gripper. Detours
+    make that index vary from one demonstration to the next without changing what is grasped."""
+    start = np.asarray(start, dtype=np.float64)
+    goal = np.asarray(first_action[0], dtype=np.float64)
+    out = []
+    for i in range(n):
+        point = start + (goal - start) * (i + 1) / (n + 1)
+        point = point + np.array([rng.uniform(-0.06, 0.06), rng.uniform(-0.06, 0.06), rng.uniform(0.0, 0.08)])
+        out.append((tuple(float(v) for v in point), tuple(first_action[1]), True, False))
+    return out
 
 
 def _bodies(scene: Scene) -> list[int]:
@@ -88,11 +111,14 @@ def setup_episode(scene: Scene, task: Task, seed: int, variation: int, perturb: 
 
 def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10,
                 image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly",
-                perturb: str | None = None) -> EpisodeResult:
+                perturb: str | None = None, detours: int = 0) -> EpisodeResult:
     """One seeded episode of task at variation, the expert acting; cameras rendered afterwards.
 
     perturb: a COLOSSEUM factor or all_mixed (mvpdata.sim.perturb), drawn from its own generator
-    seeded by `seed`, so the scene is otherwise the unperturbed episode's."""
+    seeded by `seed`, so the scene is otherwise the unperturbed episode's.
+    detours: the expert first makes between 0 and this many extra waypoints (detour_actions; the
+    number and the points drawn from their own generator seeded by `seed`), so that its grasp
+    falls at a keyframe index that varies; the scene is the one without detours."""
     scene = make_scene(robot_visuals=robot_visuals)
     try:
         ep, values = setup_episode(scene, task, seed, variation, perturb)
@@ -112,8 +138,14 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
         poses.append(_snapshot(scene, bodies))
         ignore.append(False)
         error = None
+        n_detours = 0
         try:
-            for action in task.expert(scene, ep):
+            actions = task.expert(scene, ep)
+            if detours > 0:
+                drng = np.random.default_rng([seed, DETOUR_STREAM])
+                n_detours = int(drng.integers(0, detours + 1))
+                actions = detour_actions(gripper_pose(scene)[0], actions[0], n_detours, drng) + list(actions)
+            for action in actions:
                 current_ignore[0] = bool(action[3])
                 execute(scene, action, rec, on_frame=on_frame)
         except ActionError as exc:
@@ -141,6 +173,7 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
                     cams["intrinsics"][c, k], cams["extrinsics"][c, k] = fr.intrinsics, fr.extrinsics
         return EpisodeResult(frames=frames, camera_frames=chosen, cams=cams, keyframes=kf, instruction=ep.instruction,
                              variation=variation, success=bool(success), error=error,
-                             perturbation=None if perturb is None else {"factor": perturb, "values": values})
+                             perturbation=None if perturb is None else {"factor": perturb, "values": values},
+                             detours=n_detours)
     finally:
         scene.close()

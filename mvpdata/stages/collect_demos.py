@@ -37,11 +37,14 @@ class DemoParams:
     image_size: int = 128
     robot_visuals: str = "lowpoly"
     perturb: str | None = None  # a COLOSSEUM factor, or all_mixed (mvpdata.sim.perturb)
+    detours: int = 0  # the expert's extra waypoints before its first action: 0 to this many (run_episode)
 
     def __post_init__(self):
         for name in ("episodes", "camera_every", "image_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if self.detours < 0:
+            raise ValueError(f"--detours must not be negative (got {self.detours})")
         if self.max_retries < 0:
             raise ValueError(f"--max-retries must not be negative (got {self.max_retries})")
         if self.split not in ("train", "test"):
@@ -66,7 +69,7 @@ def _collect(unit: tuple) -> dict:
     for attempt in range(p.max_retries + 1):
         seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
         res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size,
-                          robot_visuals=p.robot_visuals, perturb=p.perturb)
+                          robot_visuals=p.robot_visuals, perturb=p.perturb, detours=p.detours)
         if res.success:
             break
         errors.append(res.error or "the expert did not succeed")
@@ -84,6 +87,8 @@ def _collect(unit: tuple) -> dict:
             "success": res.success, "retries": attempt, "split": p.split, "perturbation": res.perturbation,
             "n_frames": int(len(res.frames["joints"])), "n_camera_frames": int(len(res.camera_frames)),
             "n_keyframes": int(len(res.keyframes))}
+    if p.detours:
+        meta["detours"] = res.detours
     if not res.success:
         meta["reason"] = f"{task_name} episode {index}: failed {attempt + 1} attempts: {errors[-1]}"
     return {"unit": uid, "meta": meta, "n_items": 1, "n_failed": int(not res.success)}
@@ -134,6 +139,8 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
         raise ValueError(f"--shard {shard[0]}/{shard[1]}: no episodes fall in this slice")
     units = [(u, t, i) for u, (t, i) in enumerate(pairs)]
     pdict = asdict(params)
+    if not params.detours:  # stores made before --detours existed keep their identity
+        del pdict["detours"]
     identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}
     if shard != (0, 1):
         identity["shard"] = list(shard)
