@@ -20,8 +20,10 @@ training seeds, so its p is a lower bound on how much chance can explain; the se
 counts both but, over a few seeds, cannot go below 2 / C(n, k) (0.1 for 3 seeds against 3). With
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
-episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR);
---png draws it. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
+episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR),
+with the episodes the factor lost (solved unperturbed, failed perturbed) and gained and the
+two-sided exact McNemar p over those pairs (the same scenes with and without the factor, so a
+paired test); --png draws it. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
 the rows' training losses (log.jsonl) are drawn on one plot, with each one's loss at its last
 step printed.
 """
@@ -111,6 +113,16 @@ def seed_permutation_p(a: list[float], b: list[float]) -> float:
         y = [pool[i] for i in range(len(pool)) if i not in s]
         hits += abs(sum(x) / len(x) - sum(y) / len(y)) >= obs - 1e-12
     return hits / len(splits)
+
+
+def mcnemar_p(lost: int, gained: int) -> float:
+    """Two-sided exact McNemar p of paired outcomes: lost episodes succeeded on the reference and
+    failed perturbed, gained the other way round; under no effect each discordant pair is a fair
+    coin."""
+    n, k = lost + gained, min(lost, gained)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
 
 
 def versus(eps: list[dict], ref: list[dict], seeds: list[float] | None = None, ref_seeds: list[float] | None = None) -> str:
@@ -211,8 +223,8 @@ def main() -> None:
         table([(r.split("=", 1)[0], folders(r.split("=", 1)[1])) for r in a.rows], a.png)
         return
     rows = [(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows]
-    print("| encoder | factor | success (Wilson 95%) | same seeds unperturbed | change |")
-    print("|---|---|---|---|---|")
+    print("| encoder | factor | success (Wilson 95%) | same seeds unperturbed | change | lost, gained (McNemar) |")
+    print("|---|---|---|---|---|---|")
     drawn = {}
     for name, d in rows:
         base = {(e["task"], e["seed"]): e for e in episodes(d)}
@@ -222,10 +234,14 @@ def main() -> None:
             if not (fd / "results.jsonl").is_file():
                 continue
             eps = episodes(fd)
-            ref = [base[(e["task"], e["seed"])] for e in eps if (e["task"], e["seed"]) in base]
+            paired = [(e, base[(e["task"], e["seed"])]) for e in eps if (e["task"], e["seed"]) in base]
+            ref = [r for _, r in paired]
             s, s0 = sum(bool(e["success"]) for e in eps), sum(bool(e["success"]) for e in ref)
             change = 100 * (s / len(eps) - s0 / max(1, len(ref)))
-            print(f"| {name} | {f} | {rate(eps)} | {rate(ref)} | {change:+.1f} points |")
+            lost = sum(bool(r["success"]) and not e["success"] for e, r in paired)
+            gained = sum(bool(e["success"]) and not r["success"] for e, r in paired)
+            print(f"| {name} | {f} | {rate(eps)} | {rate(ref)} | {change:+.1f} points "
+                  f"| {lost}, {gained} ({fmt_p(mcnemar_p(lost, gained))}) |")
             drawn[name].append((f, 100 * s / len(eps), 100 * s0 / max(1, len(ref))))
     if a.png:
         import matplotlib

@@ -74,7 +74,10 @@ def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, c
     monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={base}", "--perturbed"])
     ct.main()
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| x | mo_color"))
-    assert "1/2 = 50.0%" in row and "2/2 = 100.0%" in row and row.endswith("-50.0 points |")
+    assert "1/2 = 50.0%" in row and "2/2 = 100.0%" in row and row.endswith("-50.0 points | 1, 0 (p = 1.00) |")
+    # McNemar, exact: 6 lost and none gained is 2 / 2**6; 6 and 1 is 2 * 8 / 2**7
+    assert ct.mcnemar_p(6, 0) == pytest.approx(2 / 64) and ct.mcnemar_p(1, 6) == pytest.approx(16 / 128)
+    assert ct.mcnemar_p(0, 0) == 1.0 and ct.mcnemar_p(3, 3) == 1.0
 
 
 def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch):
