@@ -23,7 +23,9 @@ pipelines' eval-<factor> stages) and the table gives, per factor, the success ov
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR),
 with the episodes the factor lost (solved unperturbed, failed perturbed) and gained and the
 two-sided exact McNemar p over those pairs (the same scenes with and without the factor, so a
-paired test); --png draws it. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
+paired test); a second table sets each row against the first on the same episodes, unperturbed,
+per factor and over the factors pooled (solved by one row only, by the other only, McNemar p);
+--png draws the first. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
 the rows' training losses (log.jsonl) are drawn on one plot, with each one's loss at its last
 step printed.
 """
@@ -209,6 +211,30 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     print(f"wrote {png}")
 
 
+def against_first(rows: list[tuple[str, Path]]) -> None:
+    """Each row against the first on the episodes both ran, unperturbed and under each factor:
+    the episodes only the row solved, only the first solved, and the paired McNemar p; then the
+    factors pooled. The same scenes under the same perturbation make the rows' outcomes pairs."""
+    name0, d0 = rows[0]
+    print(f"\n| encoder | factor | solved by it only, by {name0} only (McNemar) |")
+    print("|---|---|---|")
+    for name, d in rows[1:]:
+        pooled = [0, 0]
+        for f in ("",) + FACTORS:
+            fd, fd0 = (d.parent / f"{d.name}-{f}", d0.parent / f"{d0.name}-{f}") if f else (d, d0)
+            if not ((fd / "results.jsonl").is_file() and (fd0 / "results.jsonl").is_file()):
+                continue
+            mine = {(e["task"], e["seed"]): bool(e["success"]) for e in episodes(fd)}
+            ref = {(e["task"], e["seed"]): bool(e["success"]) for e in episodes(fd0)}
+            both = set(mine) & set(ref)
+            only, only0 = sum(mine[k] and not ref[k] for k in both), sum(ref[k] and not mine[k] for k in both)
+            if f:
+                pooled[0] += only
+                pooled[1] += only0
+            print(f"| {name} | {f or 'none'} | {only}, {only0} ({fmt_p(mcnemar_p(only, only0))}) |")
+        print(f"| {name} | the factors pooled | {pooled[0]}, {pooled[1]} ({fmt_p(mcnemar_p(*pooled))}) |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
@@ -243,6 +269,8 @@ def main() -> None:
             print(f"| {name} | {f} | {rate(eps)} | {rate(ref)} | {change:+.1f} points "
                   f"| {lost}, {gained} ({fmt_p(mcnemar_p(lost, gained))}) |")
             drawn[name].append((f, 100 * s / len(eps), 100 * s0 / max(1, len(ref))))
+    if len(rows) > 1:
+        against_first(rows)
     if a.png:
         import matplotlib
 

@@ -78,6 +78,14 @@ def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, c
     # McNemar, exact: 6 lost and none gained is 2 / 2**6; 6 and 1 is 2 * 8 / 2**7
     assert ct.mcnemar_p(6, 0) == pytest.approx(2 / 64) and ct.mcnemar_p(1, 6) == pytest.approx(16 / 128)
     assert ct.mcnemar_p(0, 0) == 1.0 and ct.mcnemar_p(3, 3) == 1.0
+    # a second row, against the first on the same perturbed episodes
+    other = write_eval(tmp_path / "eval-y", {"open_drawer": [False, True, False, False, True]})
+    write_eval(tmp_path / "eval-y-mo_color", {"open_drawer": [False, True]})
+    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={base}", f"y={other}", "--perturbed"])
+    ct.main()
+    out = capsys.readouterr().out.splitlines()
+    assert "| y | none | 0, 1 (p = 1.00) |" in out  # seed 0: x solved it, y did not
+    assert "| y | mo_color | 1, 1 (p = 1.00) |" in out and "| y | the factors pooled | 1, 1 (p = 1.00) |" in out
 
 
 def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch):
