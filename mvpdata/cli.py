@@ -570,14 +570,20 @@ def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrit
 @export_group.command("rvt")
 @click.argument("source", type=click.Path(exists=True, path_type=Path))
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="The .pth file to write.")
-def export_rvt_cmd(source, out):
+@click.option("--pretrained-proprio", is_flag=True,
+              help="For an encoder: write fc_bef_attn's proprio-half columns as pretraining left them "
+                   "(by default they are a fresh draw, as train policy --encoder starts them).")
+@click.option("--seed", default=0, show_default=True, type=int,
+              help="For an encoder: the seed of the fresh proprio-half columns (train policy's --seed draws the same).")
+def export_rvt_cmd(source, out, pretrained_proprio, seed):
     """A policy.pt or encoder.pt (or its run folder) as an RVT checkpoint: {"epoch", "model_state"}
     with the weights under RVT's names (mvt1.*). A policy's file loads into RVT's MVT strictly; an
-    encoder's with strict=False, the keys it lacks printed here."""
+    encoder's with strict=False, the keys it lacks printed here; its fc_bef_attn columns that
+    receive the proprioception start fresh, as in train policy --encoder (docs/policy.md)."""
     from mvpdata.rvt_io import export_rvt
 
     try:
-        path, missing = export_rvt(source, out)
+        path, missing = export_rvt(source, out, pretrained_proprio=pretrained_proprio, seed=seed)
     except (ValueError, OSError) as exc:
         _fail(exc)
     if missing:

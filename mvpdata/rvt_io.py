@@ -84,23 +84,36 @@ def infer_config(state: dict, path: str | Path = "") -> RVTConfig:
                      img_patch_size=patch, final_dim=im)
 
 
-def export_rvt(source: str | Path, out: str | Path) -> tuple[Path, list[str]]:
+def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool = False,
+               seed: int = 0) -> tuple[Path, list[str]]:
     """Write source (a policy.pt or encoder.pt, or their run folders) as an RVT checkpoint.
+
+    An encoder's fc_bef_attn proprio-half input columns are written as a fresh network drawn from
+    seed has them, as `train policy --encoder` starts them (pretraining tuned them to the position
+    encoding, not to proprioception: docs/results.md, fifteenth measurement), so that RVT started
+    from the file begins where `train policy --encoder ... --seed seed` does; pretrained_proprio
+    writes them as pretraining left them. A policy's file is written as it is.
 
     Returns (path, missing): missing lists the RVT keys the file lacks (for an encoder: the action
     decoder's and heads'; load it with strict=False)."""
     from mvpdata.train.mae import ENCODER_NAME, load_encoder
-    from mvpdata.train.policy import POLICY_NAME, load_policy
+    from mvpdata.train.policy import POLICY_NAME, build_policy, load_policy
 
     source = Path(source)
     name = source.name if source.is_file() else None
     is_policy = name == POLICY_NAME or (source.is_dir() and (source / POLICY_NAME).is_file())
     if is_policy:
+        if pretrained_proprio:
+            raise ValueError(f"{source}: a policy's weights are exported as trained; "
+                             "pretrained_proprio applies to an encoder.pt")
         model, _ = load_policy(source)
         state, cfg = model.state_dict(), model.cfg
     elif name == ENCODER_NAME or (source.is_dir() and (source / ENCODER_NAME).is_file()) or source.is_file():
         enc = load_encoder(source)
         state, cfg = enc.state_dict(), enc.cfg
+        if not pretrained_proprio:
+            start = build_policy(cfg, state, seed=seed).state_dict()
+            state = {k: start[k] for k in state}
     else:
         raise FileNotFoundError(f"{source}: neither a policy.pt nor an encoder.pt (nor a run folder holding one)")
     full = RVTMVT(cfg).state_dict()

@@ -290,6 +290,46 @@ def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys
     assert r.exit_code == 0 and "strict=False" in r.output and "mvt1.feat_fc.0.weight" in r.output
 
 
+def test_an_exported_encoder_starts_rvt_where_train_policy_starts_with_fresh_proprio_columns(tmp_path):
+    from mvpdata.train.mae import save_encoder
+    from mvpdata.train.policy import build_policy
+
+    torch.manual_seed(5)
+    enc = RVTEncoder(SMALL)
+    with torch.no_grad():  # "pretrained": every weight moved off its fresh draw
+        for p in enc.parameters():
+            p.add_(torch.randn_like(p))
+    save_encoder(tmp_path / "encoder.pt", enc, {})
+    pre = enc.state_dict()
+    im = SMALL.im_channels
+    for seed in (0, 2):
+        r = CliRunner().invoke(main, ["export", "rvt", str(tmp_path / "encoder.pt"), "--out", str(tmp_path / f"e{seed}.pth"),
+                                      "--seed", str(seed)])
+        assert r.exit_code == 0, r.output
+        state, _ = read_rvt_checkpoint(tmp_path / f"e{seed}.pth")
+        assert set(state) == set(pre)
+        start = build_policy(SMALL, pre, seed=seed).state_dict()  # what train policy --encoder --seed starts from
+        assert all(torch.equal(state[k], start[k]) for k in state)
+        w, w_pre = state["fc_bef_attn.linear.weight"], pre["fc_bef_attn.linear.weight"]
+        assert torch.equal(w[:, :im], w_pre[:, :im]) and not torch.equal(w[:, im:], w_pre[:, im:])
+        assert all(torch.equal(state[k], pre[k]) for k in state if k != "fc_bef_attn.linear.weight")
+    a, _ = read_rvt_checkpoint(tmp_path / "e0.pth")
+    b, _ = read_rvt_checkpoint(tmp_path / "e2.pth")
+    assert not torch.equal(a["fc_bef_attn.linear.weight"], b["fc_bef_attn.linear.weight"])
+
+    r = CliRunner().invoke(main, ["export", "rvt", str(tmp_path / "encoder.pt"), "--out", str(tmp_path / "p.pth"),
+                                  "--pretrained-proprio"])
+    assert r.exit_code == 0, r.output
+    state, _ = read_rvt_checkpoint(tmp_path / "p.pth")
+    assert all(torch.equal(state[k], pre[k]) for k in pre)
+
+    from mvpdata.train.policy import save_policy
+    save_policy(tmp_path / "policy.pt", RVTMVT(SMALL), {"image_size": 44})
+    r = CliRunner().invoke(main, ["export", "rvt", str(tmp_path / "policy.pt"), "--out", str(tmp_path / "q.pth"),
+                                  "--pretrained-proprio"])
+    assert r.exit_code != 0 and "policy.pt" in r.output and "encoder" in r.output
+
+
 class _Payload:
     def __reduce__(self):
         return (Path.touch, (Path(_Payload.marker),))
