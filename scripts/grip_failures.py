@@ -13,6 +13,12 @@ With --episodes, every episode of each EVAL_DIR (successes too) is listed instea
 policy's gripper first closed against the expert's grasp (x, y, z and distance, cm) and how far
 the next action moved (cm) and turned (degrees) the gripper, to tell a missed grasp from one that was made and
 did not do the task (docs/results.md, twelfth measurement).
+
+    python scripts/grip_failures.py --first-close EVAL_DIR [EVAL_DIR ...]
+
+needs no expert: for each task of each EVAL_DIR, how many episodes first closed the gripper at
+each keyframe index (and how many never closed), successes and failures apart: a policy whose
+every first close falls at one index is time-locked (docs/results.md, eighteenth measurement).
 """
 
 from __future__ import annotations
@@ -117,13 +123,38 @@ def totals(summary: dict[str, dict[bool, dict]]) -> dict[str, int]:
     return out
 
 
+def first_closes(evaluation: dict) -> dict[str, dict[bool, dict[int | None, int]]]:
+    """task -> success -> first closing action's index (None: never closed) -> episodes."""
+    out: dict[str, dict[bool, dict[int | None, int]]] = {}
+    for (task, _), r in sorted(evaluation.items()):
+        a = np.asarray(r.get("actions", []), dtype=float).reshape(-1, 9)
+        c = grasp_index(a) if len(a) else None
+        by = out.setdefault(task, {}).setdefault(bool(r.get("success")), {})
+        by[c] = by.get(c, 0) + 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("expert_eval")
-    ap.add_argument("evals", nargs="+")
+    ap.add_argument("folders", nargs="+", metavar="EXPERT_EVAL EVAL_DIR",
+                    help="the expert's eval, then the evals (with --first-close: the evals only)")
     ap.add_argument("--near-cm", type=float, default=3.0)
     ap.add_argument("--episodes", action="store_true", help="list every episode's first close against the grasp")
+    ap.add_argument("--first-close", action="store_true",
+                    help="count each eval's episodes by the keyframe index of their first close (no expert)")
     args = ap.parse_args(argv)
+    if args.first_close:
+        print("episodes by the index of the first closing action (never: the gripper never closed)")
+        for folder in args.folders:
+            for task, by in first_closes(read_results(folder)).items():
+                for success, counts in sorted(by.items()):
+                    text = ", ".join(f"{'never' if c is None else c}: {n}"
+                                     for c, n in sorted(counts.items(), key=lambda kv: (kv[0] is None, kv[0] or 0)))
+                    print(f"{Path(folder).name[:48]:48s} {task:16s} {'success' if success else 'failure':8s} {text}")
+        return
+    if len(args.folders) < 2:
+        ap.error("give the expert's eval folder and at least one eval folder")
+    args.expert_eval, args.evals = args.folders[0], args.folders[1:]
     expert = read_results(args.expert_eval)
     if args.episodes:
         print(f"each episode's first close against the expert's grasp ({args.expert_eval})")

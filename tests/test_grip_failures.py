@@ -72,3 +72,21 @@ def test_where_the_gripper_first_closed_and_how_far_it_turned_next(gf):
     assert gf.at_close([_act(0.0), _act(0.3, 0.0)], expert)["turn_deg"] is None  # no action after the close
     assert gf.at_close([_act(0.0), _act(0.3)], expert) is None  # never closed
     assert gf.turn_deg([0, 0, 0, 1], [0, 0, 0, -1]) == pytest.approx(0.0)  # q and -q: one rotation
+
+
+def test_first_closes_count_episodes_by_the_index_of_their_first_close(gf, tmp_path):
+    ev = _write(tmp_path / "eval", [("meat", 1, True, [_act(0), _act(0.1), _act(0.3, 0.0), _act(0.4, 0.0)]),
+                                    ("meat", 2, False, [_act(0), _act(0.1), _act(0.9, 0.0)]),
+                                    ("meat", 3, False, [_act(0), _act(0.1), _act(0.2), _act(0.3, 0.0)]),
+                                    ("meat", 4, False, [_act(0), _act(0.1)]),
+                                    ("tap", 5, True, [])])
+    counts = gf.first_closes(gf.read_results(ev))
+    assert counts == {"meat": {True: {2: 1}, False: {2: 1, 3: 1, None: 1}}, "tap": {True: {None: 1}}}
+
+
+def test_the_first_close_mode_needs_no_expert_and_the_others_do(gf, tmp_path, capsys):
+    ev = _write(tmp_path / "eval", [("meat", 1, True, [_act(0), _act(0.3, 0.0)])])
+    gf.main(["--first-close", str(ev)])
+    assert "success  1: 1" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        gf.main([str(ev)])  # without --first-close the expert's eval and an eval are both needed
