@@ -19,6 +19,26 @@ did not do the task (docs/results.md, twelfth measurement).
 needs no expert: for each task of each EVAL_DIR, how many episodes first closed the gripper at
 each keyframe index (and how many never closed), successes and failures apart: a policy whose
 every first close falls at one index is time-locked (docs/results.md, eighteenth measurement).
+
+    python scripts/grip_failures.py --tracking --demos STORE EXPERT_EVAL EVAL_DIR [EVAL_DIR ...]
+
+does the policy's grasp follow the object? For each task, over the episodes whose gripper closed:
+the slope of the policy's first-close position on the expert's grasp position, per world axis
+(least squares over the episodes: 1 follows the object, 0 goes to one place whatever the
+scene; shown where the expert's grasps spread 1 cm or more), the expert's spread on that axis,
+the root mean square of the miss on it, the median distance to the expert's grasp in
+successes and failures, and the median distance of the policy's grasps and of the expert's to the
+nearest grasp of the training demonstrations in STORE (a policy that goes where its training
+demonstrations grasped sits nearer them than the test grasps do; nineteenth measurement).
+
+    python scripts/grip_failures.py --targets EVAL_DIR [EVAL_DIR ...] [--near-cm 4]
+
+needs no expert eval but the simulator: each episode's scene is set up again under every
+variation of its task (the scene is drawn from the seed alone, the variation picks the target)
+and the expert's grasp of each taken; each episode's first close is counted by the target it
+lies nearest (the instructed one or another) and whether within --near-cm of it, successes and
+failures apart: a policy that closes on another variation's target is not reading the
+instruction; one that closes far from every target is not finding it.
 """
 
 from __future__ import annotations
@@ -134,15 +154,130 @@ def first_closes(evaluation: dict) -> dict[str, dict[bool, dict[int | None, int]
     return out
 
 
+def train_grasps(store: str | Path) -> dict[str, np.ndarray]:
+    """task -> (N, 3) world positions (m) of the first closing action of each successful episode
+    of a demos store (the grasps its demonstrations teach)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from mvpdata import contract
+    from mvpdata.store.common import check_schema, open_group_read, read_strings
+
+    root = open_group_read(store, "demos store")
+    check_schema(root, store, contract.DEMOS_SCHEMA, contract.DEMOS_SCHEMA_VERSION)
+    action, ends = root["action"][:], root["keyframe_ends"][:]
+    out: dict[str, list] = {}
+    for e, meta in enumerate(json.loads(m) for m in read_strings(root["episodes"])):
+        a = action[(ends[e - 1] if e else 0):ends[e]]
+        g = grasp_index(a) if meta.get("success") else None
+        if g is not None:
+            out.setdefault(meta["task"], []).append(a[g, :3])
+    return {t: np.asarray(v, dtype=float) for t, v in out.items()}
+
+
+def tracking(expert: dict, evaluation: dict, grasps: dict[str, np.ndarray]) -> dict[str, dict]:
+    """task -> {n (episodes whose policy and expert both closed), slope (3,) of the policy's
+    first-close position on the expert's grasp per axis (nan where the expert's grasps spread less
+    than 1 cm), expert_std_cm (3,), rms_cm (3,) (root mean square of the policy's miss per axis), success_cm / failure_cm (median distance to the expert's grasp; nan if
+    none), to_train_cm (median distance of the policy's grasps to the nearest training grasp),
+    expert_to_train_cm (the same for the expert's grasps)}."""
+    rows: dict[str, list] = {}
+    for key, r in sorted(evaluation.items()):
+        if key not in expert:
+            continue
+        a = np.asarray(r.get("actions", []), dtype=float).reshape(-1, 9)
+        ex = np.asarray(expert[key]["actions"], dtype=float)
+        c, g = (grasp_index(a) if len(a) else None), grasp_index(ex)
+        if c is not None and g is not None:
+            rows.setdefault(key[0], []).append((a[c, :3], ex[g, :3], bool(r.get("success"))))
+    out = {}
+    for task, rr in rows.items():
+        p = np.array([x[0] for x in rr])
+        e = np.array([x[1] for x in rr])
+        ok = np.array([x[2] for x in rr])
+        pc, ec = p - p.mean(0), e - e.mean(0)
+        var = (ec ** 2).sum(0)
+        # an axis along which the grasps spread less than 1 cm gives a slope of noise, not a figure
+        slope = np.where(e.std(0) >= 0.01, (pc * ec).sum(0) / np.maximum(var, 1e-12), np.nan)
+        d = np.linalg.norm(p - e, axis=1) * 100.0
+        med = lambda v: float(np.median(v)) if len(v) else float("nan")  # noqa: E731
+        train = grasps.get(task)
+        near = (lambda q: np.linalg.norm(q[:, None] - train[None], axis=2).min(1) * 100.0) if train is not None \
+            else (lambda q: np.full(len(q), np.nan))
+        out[task] = {"n": len(rr), "slope": slope.tolist(), "expert_std_cm": (e.std(0) * 100.0).tolist(),
+                     "rms_cm": (np.sqrt(((p - e) ** 2).mean(0)) * 100.0).tolist(),
+                     "success_cm": med(d[ok]), "failure_cm": med(d[~ok]), "to_train_cm": med(near(p)),
+                     "expert_to_train_cm": med(near(e))}
+    return out
+
+
+def variation_grasps(task_name: str, seed: int) -> np.ndarray:
+    """(V, 3) world positions (m) of the expert's first closing waypoint in episode seed's scene,
+    one per variation of the task (the same scene, each variation's target)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from mvpdata.sim.episode import setup_episode
+    from mvpdata.sim.scene import make_scene
+    from mvpdata.sim.tasks import get_task
+
+    task, out = get_task(task_name), []
+    for v in range(task.n_variations):
+        scene = make_scene(robot_visuals="lowpoly")
+        try:
+            ep, _ = setup_episode(scene, task, seed, v)
+            closing = [w[0] for w in task.expert(scene, ep) if not w[2]]
+            out.append(np.asarray(closing[0], dtype=float) if closing else np.full(3, np.nan))
+        finally:
+            scene.close()
+    return np.asarray(out)
+
+
+def target_choices(evaluation: dict, grasps: dict, near_cm: float = 4.0) -> dict[str, dict[bool, dict[str, int]]]:
+    """task -> success -> {"instructed", "instructed, far", "other", "other, far", "never"} ->
+    episodes: each episode's first close by the variation's target it lies nearest (grasps:
+    (task, seed) -> (V, 3), variation_grasps) and whether within near_cm of it."""
+    out: dict[str, dict[bool, dict[str, int]]] = {}
+    for key, r in sorted(evaluation.items()):
+        a = np.asarray(r.get("actions", []), dtype=float).reshape(-1, 9)
+        c = grasp_index(a) if len(a) else None
+        if c is None:
+            kind = "never"
+        else:
+            d = np.linalg.norm(grasps[key] - a[c, :3], axis=1) * 100.0
+            j = int(np.nanargmin(d))
+            kind = ("instructed" if j == int(r["variation"]) else "other") + ("" if d[j] <= near_cm else ", far")
+        by = out.setdefault(key[0], {}).setdefault(bool(r.get("success")), {})
+        by[kind] = by.get(kind, 0) + 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", metavar="EXPERT_EVAL EVAL_DIR",
                     help="the expert's eval, then the evals (with --first-close: the evals only)")
-    ap.add_argument("--near-cm", type=float, default=3.0)
+    ap.add_argument("--near-cm", type=float, default=None, help="3 cm, 4 with --targets")
     ap.add_argument("--episodes", action="store_true", help="list every episode's first close against the grasp")
     ap.add_argument("--first-close", action="store_true",
                     help="count each eval's episodes by the keyframe index of their first close (no expert)")
+    ap.add_argument("--tracking", action="store_true",
+                    help="does the policy's grasp follow the expert's? slopes per axis, distances (needs --demos)")
+    ap.add_argument("--targets", action="store_true",
+                    help="count first closes by the variation's target they lie nearest (the simulator, no expert)")
+    ap.add_argument("--demos", metavar="STORE", help="with --tracking: the training demonstrations' store")
     args = ap.parse_args(argv)
+    if args.near_cm is None:
+        args.near_cm = 4.0 if args.targets else 3.0
+    if args.targets:
+        near = args.near_cm
+        print(f"first closes by the target they lie nearest: the instructed variation's or another's; far: over {near:g} cm")
+        scenes: dict = {}
+        for folder in args.folders:
+            ev = read_results(folder)
+            for key in ev:
+                if key not in scenes:
+                    scenes[key] = variation_grasps(*key)
+            for task, by in target_choices(ev, scenes, near).items():
+                for success, counts in sorted(by.items()):
+                    text = ", ".join(f"{k}: {n}" for k, n in sorted(counts.items()))
+                    print(f"{Path(folder).name[:48]:48s} {task:16s} {'success' if success else 'failure':8s} {text}")
+        return
     if args.first_close:
         print("episodes by the index of the first closing action (never: the gripper never closed)")
         for folder in args.folders:
@@ -156,6 +291,21 @@ def main(argv: list[str] | None = None) -> None:
         ap.error("give the expert's eval folder and at least one eval folder")
     args.expert_eval, args.evals = args.folders[0], args.folders[1:]
     expert = read_results(args.expert_eval)
+    if args.tracking:
+        if not args.demos:
+            ap.error("--tracking needs --demos STORE, the policy's training demonstrations")
+        grasps = train_grasps(args.demos)
+        print(f"the policy's first close against the expert's grasp ({args.expert_eval}); training grasps of {args.demos}")
+        print(f"{'eval':44s} {'task':16s} {'n':>3s} {'slope x, y, z':>18s} {'expert std cm':>15s} "
+              f"{'miss rms x, y, z cm':>19s} {'success cm':>10s} {'failure cm':>10s} {'to train cm':>11s} {'expert to train cm':>18s}")
+        for folder in args.evals:
+            for task, t in sorted(tracking(expert, read_results(folder), grasps).items()):
+                sl = ", ".join("-" if v != v else f"{v:.2f}" for v in t["slope"])
+                sd = ", ".join(f"{v:.1f}" for v in t["expert_std_cm"])
+                rm = ", ".join(f"{v:.1f}" for v in t["rms_cm"])
+                print(f"{Path(folder).name[:44]:44s} {task:16s} {t['n']:3d} {sl:>18s} {sd:>15s} {rm:>19s} {t['success_cm']:10.1f} "
+                      f"{t['failure_cm']:10.1f} {t['to_train_cm']:11.1f} {t['expert_to_train_cm']:18.1f}")
+        return
     if args.episodes:
         print(f"each episode's first close against the expert's grasp ({args.expert_eval})")
         print(f"{'eval':36s} {'task':16s} {'seed':>20s} {'success':>7s} {'close step':>10s} "

@@ -90,3 +90,68 @@ def test_the_first_close_mode_needs_no_expert_and_the_others_do(gf, tmp_path, ca
     assert "success  1: 1" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         gf.main([str(ev)])  # without --first-close the expert's eval and an eval are both needed
+
+
+def _at(x, y, grip=1.0):
+    a = _act(x, grip)
+    a[1] = y
+    return a
+
+
+def test_tracking_slopes_tell_a_grasp_that_follows_the_object_from_one_that_stays(gf, tmp_path):
+    ys = [-0.1, 0.0, 0.1, 0.2]
+    expert = _write(tmp_path / "expert", [("meat", i, True, [_at(0.0, 0.0), _at(0.3, y, 0.0)]) for i, y in enumerate(ys)])
+    follows = _write(tmp_path / "follows", [("meat", i, True, [_at(0.0, 0.0), _at(0.3, y + 0.01, 0.0)])
+                                            for i, y in enumerate(ys)])
+    stays = _write(tmp_path / "stays", [("meat", i, i == 1, [_at(0.0, 0.0), _at(0.3, 0.0, 0.0)]) for i in range(4)]
+                   + [("meat", 9, False, [_at(0.0, 0.0)])])  # never closes: left out
+    train = {"meat": np.array([[0.3, 0.0, 0.8], [0.3, 0.1, 0.8]])}
+    ex = gf.read_results(expert)
+    f = gf.tracking(ex, gf.read_results(follows), train)["meat"]
+    assert f["n"] == 4 and f["slope"][1] == pytest.approx(1.0)
+    assert np.isnan(f["slope"][0]) and np.isnan(f["slope"][2])  # the grasps do not spread along x or z
+    assert f["success_cm"] == pytest.approx(1.0) and np.isnan(f["failure_cm"]) and f["rms_cm"][1] == pytest.approx(1.0)
+    s = gf.tracking(ex, gf.read_results(stays), train)["meat"]
+    assert s["n"] == 4 and s["slope"][1] == pytest.approx(0.0) and s["to_train_cm"] == pytest.approx(0.0)
+    assert s["success_cm"] == pytest.approx(0.0) and s["failure_cm"] == pytest.approx(10.0)  # 10, 10, 20 cm off
+    assert s["expert_to_train_cm"] == pytest.approx(0.0 + 5.0)  # 10, 0, 0, 10 cm from the nearest training grasp
+
+
+def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path):
+    from mvpdata.stages.collect_demos import DemoParams, collect_demos
+    from mvpdata.store.demos import open_demos
+
+    store = tmp_path / "demos.zarr"
+    collect_demos(["close_jar"], store, params=DemoParams(episodes=1, image_size=64, camera_every=40), progress=False)
+    grasps = gf.train_grasps(store)
+    assert list(grasps) == ["close_jar"] and grasps["close_jar"].shape == (1, 3)
+    ds = open_demos(store)
+    closing = [item for item in (ds[i] for i in range(len(ds))) if item["action"][7] < 0.5]
+    assert np.allclose(grasps["close_jar"][0], closing[0]["action"][:3], atol=1e-6)  # the first sample that closes
+    with pytest.raises(SystemExit):
+        gf.main(["--tracking", str(tmp_path), str(tmp_path)])  # --tracking needs --demos
+
+
+def test_variation_grasps_are_the_experts_grasps_of_each_target_in_one_scene(gf):
+    from mvpdata.eval import ExpertActor, closed_loop, episode_plan
+
+    task, variation, seed = episode_plan(["turn_tap"], 2, seed=0)[1]
+    grasps = gf.variation_grasps(task, seed)
+    assert grasps.shape == (2, 3) and np.linalg.norm(grasps[0] - grasps[1]) > 0.05  # the two taps' handles
+    actor = ExpertActor()
+    out = closed_loop(task, seed, variation, actor, on_setup=actor.on_setup, max_steps=4)
+    a = np.asarray(out.actions)
+    assert np.allclose(a[gf.grasp_index(a), :3], grasps[variation], atol=1e-3)  # what eval --expert closes on
+
+
+def test_target_choices_name_the_instructed_target_another_or_none(gf, tmp_path):
+    ev = _write(tmp_path / "eval", [("tap", 1, True, [_at(0.0, 0.0), _at(0.3, 0.1, 0.0)]),
+                                    ("tap", 2, False, [_at(0.0, 0.0), _at(0.3, -0.1, 0.0)]),
+                                    ("tap", 3, False, [_at(0.0, 0.0), _at(0.3, 0.3, 0.0)]),
+                                    ("tap", 4, False, [_at(0.0, 0.0)])])
+    results = gf.read_results(ev)
+    for key, r in results.items():
+        r["variation"] = 1
+    grasps = {("tap", s): np.array([[0.3, -0.1, 0.8], [0.3, 0.1, 0.8]]) for s in (1, 2, 3, 4)}
+    c = gf.target_choices(results, grasps, near_cm=4.0)
+    assert c == {"tap": {True: {"instructed": 1}, False: {"other": 1, "instructed, far": 1, "never": 1}}}
