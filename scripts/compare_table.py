@@ -27,7 +27,9 @@ paired test); a second table sets each row against the first on the same episode
 per factor and over the factors pooled (solved by one row only, by the other only, McNemar p);
 --png draws the first. With --curves PNG, each ROW=RUN_DIR is a train policy run folder instead, and
 the rows' training losses (log.jsonl) are drawn on one plot, with each one's loss at its last
-step printed.
+step printed. With --by-variation, the table gives each row's successes per task and variation
+(its instruction's target), pooled over the row's seeds; --demos STORE adds to each column's
+head how many successful training demonstrations of that variation the store holds.
 """
 
 from __future__ import annotations
@@ -235,13 +237,55 @@ def against_first(rows: list[tuple[str, Path]]) -> None:
         print(f"| {name} | the factors pooled | {pooled[0]}, {pooled[1]} ({fmt_p(mcnemar_p(*pooled))}) |")
 
 
+def by_variation(eps: list[dict]) -> dict[tuple[str, int], tuple[int, int]]:
+    """(task, variation) -> (successes, episodes)."""
+    out: dict[tuple[str, int], tuple[int, int]] = {}
+    for e in eps:
+        key = (e["task"], int(e["variation"]))
+        k, n = out.get(key, (0, 0))
+        out[key] = (k + bool(e["success"]), n + 1)
+    return out
+
+
+def demo_variations(store: str) -> dict[tuple[str, int], int]:
+    """(task, variation) -> successful episodes of a demos store."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from mvpdata.store.demos import open_demos
+
+    out: dict[tuple[str, int], int] = {}
+    for meta in open_demos(store).episodes:
+        if meta.get("success"):
+            key = (meta["task"], int(meta["variation"]))
+            out[key] = out.get(key, 0) + 1
+    return out
+
+
+def variation_table(rows: list[tuple[str, list[Path]]], demos: dict | None = None) -> None:
+    counts = [(name, by_variation([e for d in dirs for e in episodes(d)])) for name, dirs in rows]
+    keys = sorted({k for _, c in counts for k in c})
+    head = [f"{t} {v}" + (f" ({demos.get((t, v), 0)} demos)" if demos is not None else "") for t, v in keys]
+    print("| row | " + " | ".join(head) + " |")
+    print("|---|" + "---|" * len(keys))
+    for name, c in counts:
+        cells = [f"{c[k][0]}/{c[k][1]}" if k in c else "-" for k in keys]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
     ap.add_argument("--perturbed", action="store_true")
     ap.add_argument("--png", default=None)
     ap.add_argument("--curves", default=None, help="PNG of the training losses of train policy run folders")
+    ap.add_argument("--by-variation", action="store_true", help="successes per task and variation")
+    ap.add_argument("--demos", default=None, help="with --by-variation: the training store, for its demos per variation")
     a = ap.parse_args()
+    if a.by_variation:
+        variation_table([(r.split("=", 1)[0], folders(r.split("=", 1)[1])) for r in a.rows],
+                        demo_variations(a.demos) if a.demos else None)
+        return
     if a.curves:
         curves([(r.split("=", 1)[0], Path(r.split("=", 1)[1])) for r in a.rows], a.curves)
         return

@@ -103,3 +103,15 @@ def test_a_glob_takes_the_seed_folders_in_seed_order(ct, tmp_path):
     assert [d.name for d in ct.folders(f"{tmp_path}/eval-x-seed1,{tmp_path}/eval-x-seed?")] == ["eval-x-seed1", "eval-x-seed2"]
     with pytest.raises(SystemExit, match="eval-z-seed.: matches no folder"):
         ct.folders(f"{tmp_path}/eval-z-seed*")
+
+
+def test_by_variation_pools_seeds_per_task_and_variation(ct, tmp_path, monkeypatch, capsys):
+    a = write_eval(tmp_path / "eval-a", {"turn_tap": [True, False, True, True]})
+    b = write_eval(tmp_path / "eval-a-seed1", {"turn_tap": [False, False, True, False]})
+    for folder in (a, b):  # eval's plan: variation i % 2
+        eps = [json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines()]
+        (folder / "results.jsonl").write_text("".join(json.dumps({**e, "variation": e["seed"] % 2}) + "\n" for e in eps))
+    monkeypatch.setattr(sys, "argv", ["compare_table.py", "--by-variation", f"a={a},{b}"])
+    ct.main()
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| row | turn_tap 0 | turn_tap 1 |" and out[2] == "| a | 3/4 | 1/4 |"
