@@ -296,14 +296,14 @@ def main(argv: list[str] | None = None) -> None:
             ap.error("--tracking needs --demos STORE, the policy's training demonstrations")
         grasps = train_grasps(args.demos)
         print(f"the policy's first close against the expert's grasp ({args.expert_eval}); training grasps of {args.demos}")
-        print(f"{'eval':56s} {'task':16s} {'n':>3s} {'slope x, y, z':>18s} {'expert std cm':>15s} "
+        print(f"{'eval':64s} {'task':16s} {'n':>3s} {'slope x, y, z':>18s} {'expert std cm':>15s} "
               f"{'miss rms x, y, z cm':>19s} {'success cm':>10s} {'failure cm':>10s} {'to train cm':>11s} {'expert to train cm':>18s}")
         for folder in args.evals:
             for task, t in sorted(tracking(expert, read_results(folder), grasps).items()):
                 sl = ", ".join("-" if v != v else f"{v:.2f}" for v in t["slope"])
                 sd = ", ".join(f"{v:.1f}" for v in t["expert_std_cm"])
                 rm = ", ".join(f"{v:.1f}" for v in t["rms_cm"])
-                print(f"{Path(folder).name[:56]:56s} {task:16s} {t['n']:3d} {sl:>18s} {sd:>15s} {rm:>19s} {t['success_cm']:10.1f} "
+                print(f"{Path(folder).name[:64]:64s} {task:16s} {t['n']:3d} {sl:>18s} {sd:>15s} {rm:>19s} {t['success_cm']:10.1f} "
                       f"{t['failure_cm']:10.1f} {t['to_train_cm']:11.1f} {t['expert_to_train_cm']:18.1f}")
         return
     if args.episodes:
