@@ -151,9 +151,11 @@ def bins_to_quat(idx: np.ndarray, bins: int = ROT_BINS) -> np.ndarray:
     return Rotation.from_euler("xyz", eul, degrees=True).as_quat().reshape(*lead, 4).astype(np.float32)
 
 
-def augment_se3(xyz: np.ndarray, action: np.ndarray, rng: np.random.Generator, *, translation: float = 0.125,
-                yaw_deg: float = 45.0) -> tuple[np.ndarray, np.ndarray, dict]:
+def augment_se3(xyz: np.ndarray, action: np.ndarray, rng: np.random.Generator, *,
+                translation: float | np.ndarray = 0.125, yaw_deg: float = 45.0) -> tuple[np.ndarray, np.ndarray, dict]:
     """RVT's SE(3) augmentation of cloud (N, 3) and action (9,) together (module docstring).
+    translation: the largest shift as a share of the bounds' extent, one for every axis or (3,)
+    per axis (RVT's transform_augmentation_xyz).
 
     Returns (xyz, action, {"translation": [...] metres, "yaw": degrees}). The action's quaternion
     comes out normalised with w >= 0, as RVT's agent leaves it."""

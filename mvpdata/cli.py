@@ -429,6 +429,17 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
     click.echo(f"{out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {out / 'encoder.pt'}")
 
 
+def shares(text: str, option: str) -> float | tuple[float, float, float]:
+    """A share of the bounds' extent for every axis ("0.125") or per axis ("0.125,0.125,0"), each >= 0."""
+    try:
+        vals = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: give one number or three, x,y,z", param_hint=option) from None
+    if len(vals) not in (1, 3) or any(v < 0 for v in vals):
+        raise click.BadParameter(f"{text!r}: give one number or three, x,y,z, none below 0", param_hint=option)
+    return vals[0] if len(vals) == 1 else (vals[0], vals[1], vals[2])
+
+
 @train.command("policy")
 @click.option("--demos", required=True,
               help="A demos store from collect-demos; several as one: a glob ('data/demos-*.zarr') or a comma list.")
@@ -449,8 +460,9 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
 @click.option("--no-time", is_flag=True,
               help="Hold the proprioception's time input at 0 in training and eval, so that the policy cannot "
                    "read the keyframe index (an ablation; RVT feeds it). docs/policy.md.")
-@click.option("--aug-translation", default=0.125, show_default=True, type=click.FloatRange(min=0),
-              help="SE(3) augmentation: largest shift per axis, as a share of the bounds' extent (RVT: 0.125).")
+@click.option("--aug-translation", default="0.125", show_default=True, metavar="S|X,Y,Z",
+              help="SE(3) augmentation: largest shift, as a share of the bounds' extent, on every axis or per "
+                   "axis x,y,z (RVT's transform_augmentation_xyz: 0.125 on each).")
 @click.option("--aug-yaw", default=45.0, show_default=True, type=click.FloatRange(min=0, max=180),
               help="SE(3) augmentation: largest yaw in degrees (RVT: 45).")
 @click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
@@ -502,6 +514,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
 
     try:
         text = "clip" if clip_weights else text
+        aug_translation = shares(aug_translation, "--aug-translation")
         params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
                               aug_yaw=aug_yaw, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab, time_input=not no_time)

@@ -314,3 +314,18 @@ def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeyp
     monkeypatch.setattr(ev, "PolicyActor", Noted)
     evaluate(tmp_path / "pol", tmp_path / "ev", tasks=["close_jar"], episodes=1, max_steps=1, progress=False)
     assert made == [False]  # eval takes the policy's own setting
+
+
+def test_the_translation_augmentation_can_leave_an_axis_alone(demos, tmp_path):
+    ds = open_demos(demos)
+    batch = _collate([ds[i] for i in range(4)])
+    xy_only = PolicyParams(arch="small", image_size=S, aug_translation=(0.125, 0.125, 0.0), aug_yaw=0.0)
+    _, _, _, acts = prepare_batch(batch, 0, 0, xy_only, "cpu")
+    assert torch.equal(acts[:, 2], batch["action"][:, 2].float()) and not torch.equal(acts[:, :2], batch["action"][:, :2])
+    args = ["train", "policy", "--demos", str(demos), "--arch", "small", "--image-size", str(S), "--steps", "2",
+            "--batch-size", "2", "--warmup", "1", "--workers", "0", "--quiet"]
+    r = CliRunner().invoke(main, args + ["--out", str(tmp_path / "pol"), "--aug-translation", "0.125,0.125,0"])
+    assert r.exit_code == 0, r.output
+    assert read_manifest(tmp_path / "pol")["identity"]["aug_translation"] == [0.125, 0.125, 0.0]
+    r = CliRunner().invoke(main, args + ["--out", str(tmp_path / "bad"), "--aug-translation", "0.1,0.1"])
+    assert r.exit_code == 2 and "--aug-translation" in r.output and "three" in r.output

@@ -207,6 +207,23 @@ def test_se3_augmentation_keeps_cloud_and_action_consistent_and_in_bounds():
     assert contract.in_bounds(b[None, :3])[0]
 
 
+def test_se3_augmentation_takes_a_shift_per_axis():
+    rng = np.random.default_rng(4)
+    xyz = contract.cube_to_world(rng.uniform(-0.9, 0.9, size=(50, 3))).astype(np.float32)
+    a = np.r_[xyz[0], Rotation.from_euler("xyz", [180, 0, 30], degrees=True).as_quat(), 1, 0].astype(np.float32)
+    shifts = []
+    for k in range(20):  # x and y move by up to 0.125 of the extent, z not at all (RVT's [0.125, 0.125, 0])
+        moved, b, draw = actions.augment_se3(xyz, a, np.random.default_rng(k), translation=np.array([0.125, 0.125, 0.0]),
+                                             yaw_deg=0.0)
+        assert draw["translation"][2] == 0.0 and b[2] == a[2] and np.array_equal(moved[:, 2], xyz[:, 2])
+        shifts.append(draw["translation"][:2])
+    assert 0.05 < np.abs(shifts).max() <= 0.125
+    # one share for every axis gives the same bytes as a float or as a 0-d array
+    one = actions.augment_se3(xyz, a, np.random.default_rng(7), translation=0.125)
+    arr = actions.augment_se3(xyz, a, np.random.default_rng(7), translation=np.asarray(0.125))
+    assert np.array_equal(one[0], arr[0]) and np.array_equal(one[1], arr[1])
+
+
 def test_the_loss_is_rvts_sum_with_every_rotation_axis_at_full_weight():
     torch.manual_seed(1)
     b, s = 3, 44

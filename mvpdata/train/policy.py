@@ -67,7 +67,9 @@ class PolicyParams:
     image_size: int = contract.IMAGE_SIZE
     patch_size: int | None = None  # the network's patch, when starting from scratch; None: the arch's (RVT: 11)
     augment: bool = True  # RVT's SE(3) augmentation
-    aug_translation: float = 0.125  # RVT's transform_augmentation_xyz: share of the bounds' extent
+    # RVT's transform_augmentation_xyz: the largest shift, as a share of the bounds' extent, on every
+    # axis (a float) or per axis (x, y, z)
+    aug_translation: float | tuple[float, float, float] = 0.125
     aug_yaw: float = 45.0  # RVT's transform_augmentation_rpy (yaw), degrees
     img_aug: float = IMG_AUG
     text: str = "hashed"  # or "clip" (RVT's): CLIP's text transformer on clip_weights
@@ -171,7 +173,8 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
     for i, (x, a) in enumerate(zip(batch["xyz"], batch["action"].numpy())):
         if training and params.augment:
             x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", seed, step, first + i)),
-                                          translation=params.aug_translation, yaw_deg=params.aug_yaw)
+                                          translation=np.asarray(params.aug_translation, np.float64),
+                                          yaw_deg=params.aug_yaw)
         xyz.append(x)
         acts.append(a)
     img = render_batch(xyz, batch["rgb"], params.image_size, device)
@@ -302,7 +305,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
                 "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
                 **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
-                   {"aug_translation": params.aug_translation, "aug_yaw": params.aug_yaw}),
+                   {"aug_translation": params.aug_translation if isinstance(params.aug_translation, (int, float))
+                    else [float(v) for v in params.aug_translation], "aug_yaw": params.aug_yaw}),
                 **({} if params.time_input else {"time_input": False}),
                 # absent for runs that loaded every encoder weight, as all did before the option
                 **({"fresh_proprio": True} if encoder is not None and not pretrained_proprio else {}),
