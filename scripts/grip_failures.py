@@ -248,6 +248,50 @@ def target_choices(evaluation: dict, grasps: dict, near_cm: float = 4.0) -> dict
     return out
 
 
+def tracking_png(expert: dict, evals: list[tuple[str, dict]], grasps: dict[str, np.ndarray], path: str,
+                 axis: int = 1) -> None:
+    """One panel a task: the policy's first-close position against the expert's grasp along one
+    world axis (cm), a series per eval, the diagonal (a grasp that follows the object) and the
+    training demonstrations' grasps as ticks along the bottom."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({k[0] for _, ev in evals for k in ev})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 4.2), dpi=100, squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        lo, hi = np.inf, -np.inf
+        for name, ev in evals:
+            pts = []
+            for key, r in sorted(ev.items()):
+                if key[0] != task or key not in expert:
+                    continue
+                a = np.asarray(r.get("actions", []), dtype=float).reshape(-1, 9)
+                ex = np.asarray(expert[key]["actions"], dtype=float)
+                c, g = (grasp_index(a) if len(a) else None), grasp_index(ex)
+                if c is not None and g is not None:
+                    pts.append((ex[g, axis] * 100.0, a[c, axis] * 100.0, bool(r.get("success"))))
+            if not pts:
+                continue
+            e, q, ok = (np.array(v) for v in zip(*pts))
+            sc = ax.scatter(e[ok], q[ok], s=16, label=f"{name} (success)")
+            ax.scatter(e[~ok], q[~ok], s=16, facecolors="none", edgecolors=sc.get_facecolor()[0], label=f"{name} (failure)")
+            lo, hi = min(lo, e.min(), q.min()), max(hi, e.max(), q.max())
+        if task in grasps:
+            t = grasps[task][:, axis] * 100.0
+            ax.plot(t, np.full(len(t), lo - 1.0), "k|", ms=12, label="training grasps")
+        ax.plot([lo, hi], [lo, hi], color="0.6", lw=1)
+        ax.set_title(task, fontsize=9)
+        ax.set_xlabel(f"expert's grasp, {'xyz'[axis]} (cm)")
+        ax.set_ylabel(f"policy's first close, {'xyz'[axis]} (cm)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(3, len(labels)))
+    fig.tight_layout(rect=(0, 0.05 * ((len(labels) + 2) // 3) + 0.02, 1, 1))
+    fig.savefig(path)
+    print(f"wrote {path}")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", metavar="EXPERT_EVAL EVAL_DIR",
@@ -260,6 +304,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="does the policy's grasp follow the expert's? slopes per axis, distances (needs --demos)")
     ap.add_argument("--targets", action="store_true",
                     help="count first closes by the variation's target they lie nearest (the simulator, no expert)")
+    ap.add_argument("--png", default=None, help="with --tracking: the policies' grasps against the expert's along y")
     ap.add_argument("--demos", metavar="STORE", help="with --tracking: the training demonstrations' store")
     args = ap.parse_args(argv)
     if args.near_cm is None:
@@ -305,6 +350,8 @@ def main(argv: list[str] | None = None) -> None:
                 rm = ", ".join(f"{v:.1f}" for v in t["rms_cm"])
                 print(f"{Path(folder).name[:64]:64s} {task:16s} {t['n']:3d} {sl:>18s} {sd:>15s} {rm:>19s} {t['success_cm']:10.1f} "
                       f"{t['failure_cm']:10.1f} {t['to_train_cm']:11.1f} {t['expert_to_train_cm']:18.1f}")
+        if args.png:
+            tracking_png(expert, [(Path(f).name.removeprefix("eval-"), read_results(f)) for f in args.evals], grasps, args.png)
         return
     if args.episodes:
         print(f"each episode's first close against the expert's grasp ({args.expert_eval})")

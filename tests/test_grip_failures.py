@@ -115,6 +115,9 @@ def test_tracking_slopes_tell_a_grasp_that_follows_the_object_from_one_that_stay
     assert s["n"] == 4 and s["slope"][1] == pytest.approx(0.0) and s["to_train_cm"] == pytest.approx(0.0)
     assert s["success_cm"] == pytest.approx(0.0) and s["failure_cm"] == pytest.approx(10.0)  # 10, 10, 20 cm off
     assert s["expert_to_train_cm"] == pytest.approx(0.0 + 5.0)  # 10, 0, 0, 10 cm from the nearest training grasp
+    png = tmp_path / "tracking.png"
+    gf.tracking_png(ex, [("follows", gf.read_results(follows)), ("stays", gf.read_results(stays))], train, str(png))
+    assert png.stat().st_size > 5000
 
 
 def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path):
