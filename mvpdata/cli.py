@@ -20,6 +20,27 @@ def _exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
                            f"(mvpdata manifest show {out})"))
 
 
+def parse_indices(text: str, option: str) -> tuple[int, ...]:
+    """'0,3,5-9' -> (0, 3, 5, 6, 7, 8, 9): whole numbers from 0 and ranges A-B (A <= B, both
+    ends given), each index once, in the order written; anything else is a ValueError naming
+    the option and the item."""
+    out: list[int] = []
+    for part in text.split(","):
+        item = part.strip()
+        a, dash, b = item.partition("-")
+        if not (a.isdigit() and (not dash or b.isdigit())):
+            raise ValueError(f"{option} {text!r}: {item!r} is not an index or a range A-B of indices from 0 "
+                             "(write e.g. 0,3,5-9)")
+        lo, hi = int(a), int(b) if dash else int(a)
+        if hi < lo:
+            raise ValueError(f"{option} {text!r}: the range {item!r} runs backwards (write {hi}-{lo})")
+        for i in range(lo, hi + 1):
+            if i in out:
+                raise ValueError(f"{option} {text!r}: index {i} is named more than once")
+            out.append(i)
+    return tuple(out)
+
+
 def _fail(exc: Exception) -> None:
     click.echo(f"mvpdata: error: {exc}", err=True)
     sys.exit(1)
@@ -45,7 +66,7 @@ def main() -> None:
 @click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0), help="Worker processes (the output does not depend on it).")
-@click.option("--shard", default=None, help="Build only slice I of N (I/N), e.g. for cluster array jobs.")
+@click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N), e.g. for cluster array jobs.")
 @click.option("--uids", "uids_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="A file with one uid per line: build only these.")
 @click.option("--license", "licenses", default=None, help="Comma-separated Objaverse licences to keep (e.g. by,by-sa,cc0).")
@@ -129,7 +150,7 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
               help="Architecture kinds to keep: any of floor, wall, ceiling, other (or 'none').")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
-@click.option("--shard", default=None, help="Build only slice I of N (I/N).")
+@click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N).")
 @click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True))
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
@@ -172,7 +193,7 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
-@click.option("--shard", default=None, help="Build only slice I of N (I/N) of the scenes; `mvpdata merge` joins them.")
+@click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N) of the scenes; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, shard, overwrite, quiet):
@@ -217,7 +238,7 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
               help="The expert first makes 0 to N extra waypoints (drawn per episode), so that its grasp's keyframe "
                    "index varies: the time input stops telling when to grasp. The scenes are unchanged.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
-@click.option("--shard", default=None, help="Collect only slice I of N (I/N) of the tasks x episodes; `mvpdata merge` joins them.")
+@click.option("--shard", default=None, help="Collect only slice I of N (I/N, I counting from 0: 0 <= I < N) of the tasks x episodes; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, detours,
@@ -256,9 +277,11 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
               help="Keep the cameras of every Nth frame (and of every keyframe); RLBench records all.")
 @click.option("--seed", default=0, show_default=True, help="Picks each episode's instruction among its variation's.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
+@click.option("--follow-symlinks", is_flag=True,
+              help="Read files that links in ROOT lead to outside it (by default such an episode is left out).")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
-def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, overwrite, quiet):
+def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, follow_symlinks, overwrite, quiet):
     """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
     ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
     into a demos store with collect-demos' schema. docs/rlbench.md."""
@@ -269,13 +292,15 @@ def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, o
         params = ImportParams(cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
                               camera_every=camera_every, seed=seed)
         man = import_rlbench(root, out, tasks=names, params=params, workers=workers, overwrite=overwrite,
-                             progress=not quiet)
+                             progress=not quiet, follow_symlinks=follow_symlinks)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     s = man["summary"]
     for item in man["items"]:
         if item["status"] != "ok":
             click.echo(f"left out {item['uid']}: {item['reason']}", err=True)
+    if s.get("skipped_folders"):
+        click.echo(f"{s['skipped_folders']} folders skipped (their reasons above)", err=True)
     click.echo(f"{out}: {s['ok']} episodes imported, {s['failed']} left out, {s['keyframes']} keyframes, "
                f"{s['camera_frames']} camera frames of {s['image_size']} px")
 
@@ -323,7 +348,7 @@ def merge_cmd(shards, out, overwrite, quiet):
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--samples-per-shard", default=16, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
-@click.option("--shard", default=None, help="Render only slice I of N (I/N) of the samples; `mvpdata merge` joins them.")
+@click.option("--shard", default=None, help="Render only slice I of N (I/N, I counting from 0: 0 <= I < N) of the samples; `mvpdata merge` joins them.")
 @click.option("--overwrite", is_flag=True)
 @click.option("--quiet", is_flag=True)
 def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw, keep_pose,
@@ -564,14 +589,9 @@ def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrit
     from mvpdata.stages.export_lerobot import ExportParams, export_lerobot
 
     try:
-        eps = None
-        if episodes:
-            eps = []
-            for part in episodes.split(","):
-                a, _, b = part.strip().partition("-")
-                eps += list(range(int(a), int(b) + 1)) if b else [int(a)]
-        params = ExportParams(fps=fps, vcodec=vcodec, crf=crf, episodes=tuple(eps) if eps is not None else None,
-                              cameras=tuple(c.strip() for c in cameras.split(",")) if cameras else None)
+        eps = parse_indices(episodes, "--episodes") if episodes is not None else None
+        params = ExportParams(fps=fps, vcodec=vcodec, crf=crf, episodes=eps,
+                              cameras=tuple(c.strip() for c in cameras.split(",")) if cameras is not None else None)
         man = export_lerobot(demos, out, params=params, overwrite=overwrite, progress=not quiet)
     except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
@@ -597,7 +617,7 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
 
     try:
         path, missing = export_rvt(source, out, pretrained_proprio=pretrained_proprio, seed=seed)
-    except (ValueError, OSError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         _fail(exc)
     if missing:
         click.echo(f"{path}: the encoder E; RVT's network also has {len(missing)} keys it lacks "
@@ -716,6 +736,11 @@ def preview(store, index, out, scale, episode, gif):
     from mvpdata import contract
 
     try:
+        from mvpdata.parallel import check_output_path
+
+        for target in (out, gif):
+            if target is not None:
+                check_output_path(target, [store])
         kind = zarr.open_group(str(store), mode="r").attrs.get("schema")
         from mvpdata.preview import save_views_png
 
@@ -741,7 +766,7 @@ def preview(store, index, out, scale, episode, gif):
             save_views_png(render_views(xyz, rgb), contract.VIEWS, out, title=uid, scale=scale)
         else:
             raise ValueError(f"{store}: not a views or point store (schema {kind!r})")
-    except (ValueError, OSError, IndexError) as exc:
+    except (ValueError, RuntimeError, OSError, IndexError) as exc:
         _fail(exc)
     click.echo(f"wrote {out}")
 

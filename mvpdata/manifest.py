@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
 import sys
 import time
@@ -88,9 +87,9 @@ def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | N
 def write_manifest(store: str | Path, manifest: dict) -> Path:
     """Write manifest.json atomically into a store folder."""
     path = Path(store) / contract.MANIFEST_NAME
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
-    os.replace(tmp, path)
+    from mvpdata.files import atomic_write
+
+    atomic_write(path, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return path
 
 

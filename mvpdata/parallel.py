@@ -65,9 +65,9 @@ def read_ledger(ledger: Path) -> dict[int, dict]:
 
 
 def _write_entry(ledger: Path, unit: int, result: dict) -> None:
-    tmp = ledger / f".{unit:08d}.tmp"
-    tmp.write_text(json.dumps(result))
-    os.replace(tmp, ledger / f"{unit:08d}.json")
+    from mvpdata.files import atomic_write
+
+    atomic_write(ledger / f"{unit:08d}.json", json.dumps(result))
 
 
 def _context(start: str):
@@ -186,10 +186,10 @@ def is_mvpdata_output(out: Path) -> bool:
 def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
     """Refuse an output that is, contains or lies inside one of the command's inputs, or that is
     the current directory, an ancestor of it, the home folder or a file system root."""
-    from mvpdata.store.location import refuse_url_output
+    from mvpdata.store import location as loc
 
     try:
-        refuse_url_output(out)
+        loc.refuse_url_output(out)
     except ValueError as exc:
         raise StageError(str(exc)) from None
     o = Path(out).resolve()
@@ -199,9 +199,17 @@ def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
     if o == Path.home().resolve() or o == Path(o.anchor):
         raise StageError(f"{out}: is the home folder or a file system root; give an output folder of its own")
     for p in inputs:
-        if p is None or (isinstance(p, str) and ":" in p and not Path(p).exists()):
-            continue  # not a path (builtin:pybullet)
-        ip = Path(p).resolve()
+        if p is None:
+            continue
+        if loc.is_url(p):
+            lp = loc.local_path(p)  # a file:// input is the folder it names
+            if lp is None:
+                continue  # an object store or web server: an output on a file system cannot lie inside it
+        elif isinstance(p, str) and ":" in p and not Path(p).exists():
+            continue  # a source name, not a path (builtin:pybullet)
+        else:
+            lp = Path(p)
+        ip = lp.resolve()
         if ip == o:
             raise StageError(f"{out}: is the command's own input; choose another --out")
         if ip in o.parents:
@@ -231,10 +239,7 @@ def _manifest_stamp(path):
     from mvpdata.store import location as loc
 
     if loc.is_url(path):  # no reliable mtime on every object store: the manifest's own bytes
-        try:
-            return hashlib.sha256(loc.read_bytes(loc.join(path, contract.MANIFEST_NAME))).hexdigest()
-        except (FileNotFoundError, ValueError) as exc:
-            raise OSError(str(exc)) from None
+        return hashlib.sha256(loc.read_bytes(loc.join(path, contract.MANIFEST_NAME))).hexdigest()
     m = Path(path) / contract.MANIFEST_NAME
     st = m.stat()
     return (st.st_mtime_ns, st.st_size)
@@ -269,13 +274,13 @@ def record_verified(out: Path) -> None:
 
     if loc.is_url(out):
         return
-    stamp = _stamp_path(out)
-    tmp = stamp.with_name(stamp.name + f".{os.getpid()}.tmp")
+    from mvpdata.files import atomic_write
+
     try:
-        tmp.write_text(json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(), "files": _tree(Path(out))}))
-        os.replace(tmp, stamp)
+        atomic_write(_stamp_path(out), json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(),
+                                                   "files": _tree(Path(out))}))
     except OSError:
-        tmp.unlink(missing_ok=True)
+        pass
 
 
 def unchanged_since_verified(out: Path) -> bool:
@@ -323,6 +328,8 @@ def check_input(path: Path | str, what: str = "input") -> None:
     key = loc.identity(path)
     try:
         stamp = _manifest_stamp(path)
+    except ValueError as exc:  # a URL whose scheme is unknown or whose package is missing
+        raise StageError(str(exc)) from None
     except OSError:
         raise StageError(f"{path}: no manifest.json: not a finished mvpdata store (did the stage that makes it "
                          "finish?)") from None
@@ -355,14 +362,23 @@ def _lock_path(out: Path) -> Path:
 def lock_output(out: Path) -> bool:
     """Take the output's writer lock, or raise StageError naming who holds it. Re-entrant within
     a process (a stage resumed in the same process keeps it). Returns whether the lock file was
-    made here (a refused command removes it again: it leaves nothing behind)."""
+    made here (a refused command removes it again: it leaves nothing behind).
+
+    The lock file is opened without following links and only ever rewritten when it is a plain
+    file holding an mvpdata lock's text (mvpdata.files.open_lock_file). A file system whose locks
+    cannot be taken (Lustre mounted without `flock`) is an error, not a silent pass; one whose
+    locks are node-local (Lustre's `localflock`) is warned about (docs/cluster.md)."""
+    from mvpdata.files import LinkRefused, mount_options, open_lock_file
+
     key = str(Path(out).resolve())
     if key in _LOCKS:
         return False
     path = _lock_path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    created = not path.exists()
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fd, created = open_lock_file(path)
+    except LinkRefused as exc:
+        raise StageError(str(exc)) from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -370,6 +386,18 @@ def lock_output(out: Path) -> bool:
         os.close(fd)
         raise StageError(f"{out}: another mvpdata process is writing it ({holder}); wait for it to finish, "
                          "or choose another --out") from None
+    except OSError as exc:
+        os.close(fd)
+        if created:
+            path.unlink(missing_ok=True)
+        raise StageError(f"{out}: its writer lock {path} cannot be taken on this file system ({exc.strerror or exc}); "
+                         "mvpdata refuses to write without one. On Lustre, mount with -o flock (docs/cluster.md); "
+                         "else write to a file system with working flock(2) locks") from None
+    mount = mount_options(path.parent)
+    if mount and mount[0] == "lustre" and "localflock" in mount[1].split(","):
+        print(f"mvpdata: warning: {path.parent} is on Lustre mounted with localflock: the writer lock of {out} "
+              "keeps out writers on this node only; never run two jobs on one output (docs/cluster.md)",
+              file=sys.stderr)
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}".encode(), 0)
     _LOCKS[key] = fd

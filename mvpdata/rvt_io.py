@@ -99,8 +99,16 @@ def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool 
     from mvpdata.train.mae import ENCODER_NAME, load_encoder
     from mvpdata.train.policy import POLICY_NAME, build_policy, load_policy
 
+    from mvpdata import contract
+    from mvpdata.parallel import check_output_path
+
     source = Path(source)
     name = source.name if source.is_file() else None
+    # the file written is an output like any other: never the model file itself, nor inside the run
+    # folder that holds it (its manifest vouches for what is there)
+    model_file = source / (POLICY_NAME if (source / POLICY_NAME).is_file() else ENCODER_NAME) if source.is_dir() else source
+    run_dir = model_file.parent if (model_file.parent / contract.MANIFEST_NAME).is_file() else None
+    check_output_path(Path(out), [p for p in (source, model_file, run_dir) if p is not None])
     is_policy = name == POLICY_NAME or (source.is_dir() and (source / POLICY_NAME).is_file())
     if is_policy:
         if pretrained_proprio:

@@ -27,8 +27,10 @@ naming it, so a crafted pickle runs nothing.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
+import os
 import pickle
 import re
 from dataclasses import dataclass
@@ -74,9 +76,19 @@ class Observation(Record):
     """rlbench.backend.observation.Observation: the low-dimensional fields and misc."""
 
 
-def _array_reconstruct(subtype, shape, dtype):
+def _array_reconstruct(subtype, shape, dtype, *, limit: int):
     if subtype is not np.ndarray:
         raise pickle.UnpicklingError(f"numpy _reconstruct of {subtype!r} refused (only numpy.ndarray)")
+    try:
+        n = int(np.prod([int(x) for x in (shape if isinstance(shape, (tuple, list)) else (shape,))], dtype=object))
+        nbytes = n * np.dtype(dtype).itemsize
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise pickle.UnpicklingError(f"numpy _reconstruct with shape {shape!r}: {exc}") from None
+    # numpy pickles an array as an empty one (shape (0,)) whose state then brings the data, so an
+    # honest file never asks for more than it holds: a larger request is a crafted allocation
+    if nbytes > limit:
+        raise pickle.UnpicklingError(f"numpy _reconstruct asks for a {shape!r} {np.dtype(dtype)} array "
+                                     f"({nbytes:,} bytes), more than the {limit:,}-byte file holds")
     return np.ndarray.__new__(np.ndarray, shape, dtype)
 
 
@@ -114,24 +126,31 @@ _ALLOWED[("builtins", "object")] = object
 
 
 class _Unpickler(pickle.Unpickler):
+    def __init__(self, data: bytes):
+        super().__init__(io.BytesIO(data))
+        self.limit = len(data)
+
     def find_class(self, module: str, name: str):
         try:
-            return _ALLOWED[(module, name)]
+            found = _ALLOWED[(module, name)]
         except KeyError:
             raise pickle.UnpicklingError(f"refused to load {module}.{name}: an RLBench pickle holds only "
                                          "Demo, Observation and numpy arrays") from None
+        if found is _array_reconstruct:
+            return functools.partial(_array_reconstruct, limit=self.limit)
+        return found
 
 
 def load_pickle(path: str | Path):
     """The object in an RLBench pickle, Demo and Observation as Records; raises RLBenchError naming
-    the file (a refused global, a truncated or unreadable file)."""
+    the file (a refused global, a truncated or unreadable file, an array larger than the file)."""
     path = Path(path)
     try:
         data = path.read_bytes()
-        return _Unpickler(io.BytesIO(data)).load()
+        return _Unpickler(data).load()
     except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, TypeError, ValueError,
-            OSError) as exc:
-        raise RLBenchError(f"{path}: cannot read this pickle: {exc}") from None
+            OSError, OverflowError, MemoryError, RecursionError) as exc:
+        raise RLBenchError(f"{path}: cannot read this pickle: {type(exc).__name__}: {exc}") from None
 
 
 # --- layouts --------------------------------------------------------------------------------------
@@ -153,22 +172,76 @@ class EpisodeRef:
         return f"{self.task}/{var}/episode{self.index}"
 
 
-def _numbered(folder: Path, prefix: str) -> list[tuple[int, Path]]:
-    out = []
+def printable(path: Path | str) -> str:
+    """A path as text that any file, terminal or JSON takes (bytes that are not UTF-8 shown as \\xNN)."""
+    return os.fsencode(str(path)).decode("utf-8", "backslashreplace")
+
+
+def _utf8(name: str) -> bool:
+    try:
+        name.encode("utf-8")
+        return True
+    except UnicodeEncodeError:  # os.listdir's surrogate escapes of bytes that are not UTF-8
+        return False
+
+
+def outside(path: Path, root: Path) -> bool:
+    """Whether path, its links followed, lies outside root (its links followed too)."""
+    try:
+        Path(path).resolve().relative_to(Path(root).resolve())
+        return False
+    except ValueError:
+        return True
+
+
+def _numbered(folder: Path, prefix: str, skipped: list) -> list[tuple[int, Path]]:
+    """The folders <prefix><N> in folder by N. Where two spell one number (episode1, episode01),
+    the one RLBench's loader reads (`prefix%d`, rlbench/utils.py get_stored_demos) is kept and the
+    others are left out (skipped: (path, reason))."""
+    found: dict[int, list[Path]] = {}
     for p in folder.iterdir() if folder.is_dir() else ():
         m = re.fullmatch(re.escape(prefix) + r"(\d+)", p.name)
         if m and p.is_dir():
-            out.append((int(m.group(1)), p))
-    return sorted(out)
+            found.setdefault(int(m.group(1)), []).append(p)
+    out = []
+    for n, paths in sorted(found.items()):
+        if len(paths) > 1:
+            keep = next((p for p in paths if p.name == f"{prefix}{n}"), None)
+            for p in sorted(paths):
+                if p is not keep:
+                    skipped.append((p, f"{printable(p)}: spells {prefix} number {n} as "
+                                       + ", ".join(printable(q.name) for q in sorted(paths))
+                                       + f" do; RLBench reads {prefix}{n}"
+                                       + ("" if keep else ", which is not there: none of them is imported")))
+            if keep is None:
+                continue
+            paths = [keep]
+        out.append((n, paths[0]))
+    return out
 
 
 def find_episodes(root: str | Path, tasks: list[str] | None = None) -> list[EpisodeRef]:
     """Every episode under root (a folder of task folders), both layouts, sorted by task,
     variation and episode number. tasks: only these (each must exist)."""
+    return scan_episodes(root, tasks)[0]
+
+
+def scan_episodes(root: str | Path, tasks: list[str] | None = None) -> tuple[list[EpisodeRef], list[tuple[Path, str]]]:
+    """(episodes, skipped) under root: find_episodes' episodes, and the folders left out with
+    their reasons (a name that is not UTF-8, a second spelling of one episode number)."""
     root = Path(root)
     if not root.is_dir():
         raise RLBenchError(f"{root}: not a folder")
-    task_dirs = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith((".", "_")))
+    skipped: list[tuple[Path, str]] = []
+    task_dirs = []
+    for p in sorted(root.iterdir()):
+        if not p.is_dir() or p.name.startswith((".", "_")):
+            continue
+        if not _utf8(p.name):
+            skipped.append((p, f"{printable(p)}: a task folder whose name is not UTF-8 (RLBench's task names are "
+                               "ASCII): left out"))
+            continue
+        task_dirs.append(p)
     if tasks:
         names = {p.name for p in task_dirs}
         missing = [t for t in tasks if t not in names]
@@ -177,15 +250,16 @@ def find_episodes(root: str | Path, tasks: list[str] | None = None) -> list[Epis
         task_dirs = [p for p in task_dirs if p.name in tasks]
     refs: list[EpisodeRef] = []
     for tdir in task_dirs:
-        for var, vdir in _numbered(tdir, "variation"):
-            for k, edir in _numbered(vdir / "episodes", "episode"):
+        for var, vdir in _numbered(tdir, "variation", skipped):
+            for k, edir in _numbered(vdir / "episodes", "episode", skipped):
                 refs.append(EpisodeRef(tdir.name, var, k, edir, vdir / VARIATION_DESCRIPTIONS))
-        for k, edir in _numbered(tdir / ALL_VARIATIONS / "episodes", "episode"):
+        for k, edir in _numbered(tdir / ALL_VARIATIONS / "episodes", "episode", skipped):
             refs.append(EpisodeRef(tdir.name, None, k, edir, edir / VARIATION_DESCRIPTIONS))
     if not refs:
         raise RLBenchError(f"{root}: no episodes (expected <task>/variation<N>/episodes/episode<K>/ or "
-                           f"<task>/all_variations/episodes/episode<K>/)")
-    return refs
+                           f"<task>/all_variations/episodes/episode<K>/)"
+                           + (f"; left out: {skipped[0][1]}" if skipped else ""))
+    return refs, skipped
 
 
 # --- cameras and depth ----------------------------------------------------------------------------
@@ -225,32 +299,65 @@ def _field(obs, name: str, i: int, path: Path, shape=None, default=None):
     v = getattr(obs, name, default)
     if v is None:
         raise RLBenchError(f"{path}: observation {i} has no {name}")
-    a = np.asarray(v, np.float64)
+    try:
+        a = np.asarray(v, np.float64)
+    except (ValueError, TypeError, OverflowError) as exc:
+        raise RLBenchError(f"{path}: observation {i}: {name} is not numbers ({type(v).__name__}: {exc})") from None
     if shape is not None and a.shape != shape:
         raise RLBenchError(f"{path}: observation {i}: {name} has shape {a.shape}, expected {shape}")
+    if not np.isfinite(a).all():
+        raise RLBenchError(f"{path}: observation {i}: {name} holds NaN or infinity")
     return a
+
+
+def _flag(obs, name: str, i: int, path: Path, default=None) -> bool:
+    """A per-observation 0/1 field (gripper_open, ignore_collisions): a number, not an array."""
+    v = getattr(obs, name, default)
+    if v is None:
+        raise RLBenchError(f"{path}: observation {i} has no {name}")
+    a = np.asarray(v) if not isinstance(v, (str, bytes)) else None
+    if a is None or a.ndim != 0 or a.dtype.kind not in "biuf" or not np.isfinite(a):
+        raise RLBenchError(f"{path}: observation {i}: {name} must be one number, not {type(v).__name__} {v!r:.40}")
+    return bool(float(a) > 0.5)
 
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int = 1, seed: int = 0) -> tuple[dict, dict]:
+def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int = 1, seed: int = 0,
+                 follow_symlinks: bool = False) -> tuple[dict, dict]:
     """(arrays, meta) of one episode in the demos store's staging layout
-    (mvpdata.store.demos.write_demos). Raises RLBenchError naming the file and the reason."""
+    (mvpdata.store.demos.write_demos). Raises RLBenchError naming the file and the reason.
+
+    Every file read must lie under the data set's root (<root>/<task>/<variation>/episodes/
+    episode<K>) once links are followed, unless follow_symlinks: a link planted in a data set
+    cannot bring a file from elsewhere into a store."""
     from PIL import Image
 
     from mvpdata.keyframes import keyframes
 
+    root = ref.path.parents[3]  # <root>/<task>/<variation folder>/episodes/episode<K>
+
+    def check(p: Path) -> Path:
+        if not follow_symlinks and outside(p, root):
+            raise RLBenchError(f"{printable(p)}: a link to {printable(Path(p).resolve())}, outside the data set "
+                               f"{printable(root)}: left out (pass --follow-symlinks if the data set is linked "
+                               "on purpose)")
+        return p
+
+    check(ref.path)
     low = ref.path / LOW_DIM_PICKLE
     if not low.is_file():
         raise RLBenchError(f"{low}: missing")
+    check(low)
     demo = load_pickle(low)
     obs = getattr(demo, "_observations", None) if isinstance(demo, Demo) else None
     if not isinstance(obs, list) or not obs or not all(isinstance(o, Observation) for o in obs):
         raise RLBenchError(f"{low}: not an RLBench Demo of Observations")
     if not ref.descriptions.is_file():
         raise RLBenchError(f"{ref.descriptions}: missing")
+    check(ref.descriptions)
     descriptions = load_pickle(ref.descriptions)
     if not isinstance(descriptions, (list, tuple)) or not descriptions or not all(isinstance(d, str) for d in descriptions):
         raise RLBenchError(f"{ref.descriptions}: expected a list of instruction strings")
@@ -259,7 +366,7 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
         vfile = ref.path / VARIATION_NUMBER
         if not vfile.is_file():
             raise RLBenchError(f"{vfile}: missing (the all_variations layout keeps each episode's variation there)")
-        v = load_pickle(vfile)
+        v = load_pickle(check(vfile))
         if not isinstance(v, (int, np.integer)):
             raise RLBenchError(f"{vfile}: expected an integer, got {type(v).__name__}")
         variation = int(v)
@@ -268,14 +375,17 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
     jv = np.stack([_field(o, "joint_velocities", i, low, (7,)) for i, o in enumerate(obs)])
     fingers = np.stack([_field(o, "gripper_joint_positions", i, low, (2,)) for i, o in enumerate(obs)])
     pose = np.stack([_field(o, "gripper_pose", i, low, (7,)) for i, o in enumerate(obs)])
-    grip = np.array([float(_field(o, "gripper_open", i, low)) > 0.5 for i, o in enumerate(obs)])
+    grip = np.array([_flag(o, "gripper_open", i, low) for i, o in enumerate(obs)])
     # PerAct's fork records ignore_collisions per observation; RLBench's own Observation has none (then 0)
-    ignore = np.array([bool(getattr(o, "ignore_collisions", 0) or 0) for o in obs])
+    ignore = np.array([_flag(o, "ignore_collisions", i, low, default=0) for i, o in enumerate(obs)])
     frames = {"joints": np.concatenate([jp, fingers], 1).astype(np.float32),
               "velocities": np.concatenate([jv, np.zeros((t, 2))], 1).astype(np.float32),
               "gripper_pos": pose[:, :3].astype(np.float32), "gripper_quat": pose[:, 3:7].astype(np.float32),
               "gripper_open": grip.astype(np.uint8), "ignore_collisions": ignore.astype(np.uint8)}
     kf = np.asarray(keyframes(grip, jv), np.int64)
+    if len(kf) == 0:
+        raise RLBenchError(f"{low}: {t} observation(s) and no keyframe (the gripper never changes and the arm never "
+                           "stops): not a demonstration a policy can learn from")
     chosen = np.array(sorted(set(range(0, t, camera_every)) | set(kf.tolist())), np.int64)
 
     files = [low, ref.descriptions] + ([ref.path / VARIATION_NUMBER] if ref.variation is None else [])
@@ -293,11 +403,20 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
                 near, far = float(misc[f"{cam}_camera_near"]), float(misc[f"{cam}_camera_far"])
             except (KeyError, ValueError, TypeError) as exc:
                 raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters unreadable ({exc})") from None
+            if not (np.isfinite(k).all() and np.isfinite(e).all() and np.isfinite([near, far]).all()):
+                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters hold NaN or infinity")
+            if not 0 <= near < far:
+                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s near {near} and far {far} planes: "
+                                   "need 0 <= near < far")
+            if k[0, 0] == 0 or k[1, 1] == 0 or abs(np.linalg.det(e[:3, :3])) < 1e-6:
+                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s intrinsics have a zero focal length or "
+                                   "its extrinsics a singular rotation")
             imgs = []
             for kind in ("rgb", "depth"):
                 p = ref.path / f"{cam}_{kind}" / f"{f}.png"
                 if not p.is_file():
                     raise RLBenchError(f"{p}: missing (the episode has {t} observations)")
+                check(p)
                 try:
                     with Image.open(p) as im:
                         a = np.asarray(im.convert("RGB"))
@@ -328,7 +447,6 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
     rng = np.random.default_rng(int.from_bytes(hashlib.sha256(f"{seed}/{ref.uid}".encode()).digest()[:8], "little"))
     instruction = descriptions[int(rng.integers(len(descriptions)))]
     digest = hashlib.sha256()
-    root = ref.path.parents[3]  # <root>/<task>/<variation folder>/episodes/episode<K>
     for p in files:
         digest.update(f"{p.relative_to(root)} {_sha256(p)}\n".encode())
     meta = {"task": ref.task, "variation": variation, "index": ref.index, "seed": None, "origin": "rlbench",

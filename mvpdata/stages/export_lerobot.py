@@ -70,6 +70,16 @@ class ExportParams:
             raise ValueError(f"--fps must be at least 1 (got {self.fps})")
         if self.vcodec not in CODECS:
             raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
+        for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):
+            if values is not None:
+                twice = sorted({v for v in values if list(values).count(v) > 1}, key=str)
+                if twice:
+                    raise ValueError(f"--{name} names {', '.join(map(str, twice))} more than once")
+                if not values:
+                    raise ValueError(f"--{name}: name at least one")
+        if self.episodes is not None and any(isinstance(e, bool) or not isinstance(e, int) or e < 0
+                                             for e in self.episodes):
+            raise ValueError(f"--episodes: store episode indices are whole numbers from 0 (got {list(self.episodes)})")
 
 
 def _next_keyframe_actions(frames: np.ndarray, kf: np.ndarray, act: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
 from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
-from mvpdata.sources.rlbench import RLBENCH_CAMERAS, RLBenchError, find_episodes, read_episode
+from mvpdata.sources.rlbench import RLBENCH_CAMERAS, RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos
 
 STAGING = "_staging"
@@ -49,13 +49,15 @@ class ImportParams:
 
 def _import(unit: tuple) -> dict:
     """Worker: one episode, staged as an .npz (or its reason)."""
-    uid, ref, pdict, staging = unit
+    uid, ref, pdict, staging, follow = unit
     p = ImportParams(**{**pdict, "cameras": tuple(pdict["cameras"])})
     try:
-        arrays, meta = read_episode(ref, cameras=p.cameras, camera_every=p.camera_every, seed=p.seed)
-    except RLBenchError as exc:
-        meta = {"task": ref.task, "variation": ref.variation, "index": ref.index, "source": str(ref.path),
-                "success": False, "reason": str(exc)}
+        arrays, meta = read_episode(ref, cameras=p.cameras, camera_every=p.camera_every, seed=p.seed,
+                                    follow_symlinks=follow)
+    except Exception as exc:  # RLBenchError names the file; anything else is a bug or a case not foreseen
+        reason = str(exc) if isinstance(exc, RLBenchError) else f"{printable(ref.path)}: {type(exc).__name__}: {exc}"
+        meta = {"task": ref.task, "variation": ref.variation, "index": ref.index, "source": printable(ref.path),
+                "success": False, "reason": reason}
         return {"unit": uid, "meta": meta, "n_items": 1, "n_failed": 1}
     tmp = Path(staging) / f".{uid:06d}.npz"
     with open(tmp, "wb") as fh:
@@ -66,26 +68,33 @@ def _import(unit: tuple) -> dict:
 
 def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None = None,
                    params: ImportParams = ImportParams(), workers: int = 1, overwrite: bool = False,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, follow_symlinks: bool = False) -> dict:
     """Import the episodes under root (a folder of RLBench task folders) into a demos store at out
-    (or resume, or find it up to date). Returns the manifest."""
+    (or resume, or find it up to date). Returns the manifest.
+
+    follow_symlinks: read files that links inside root lead to outside it (by default such an
+    episode is left out, naming the link)."""
     import zarr
 
     root, out = Path(root), Path(out)
     try:
-        refs = find_episodes(root, tasks)
+        refs, skipped = scan_episodes(root, tasks)
     except RLBenchError as exc:
         raise StageError(str(exc)) from None
     pdict = {**asdict(params), "cameras": list(params.cameras)}
     identity = {**pdict, "stage": "import-rlbench", "root": str(root.resolve()), "tasks": sorted(tasks or []),
                 "episodes": [r.uid for r in refs]}
+    if follow_symlinks:
+        identity["follow_symlinks"] = True
+    if skipped:
+        identity["skipped"] = [printable(p) for p, _ in skipped]
     done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[root],
                               create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
     if done_man is not None:
         return done_man
     staging = out / STAGING
     staging.mkdir(exist_ok=True)
-    units = [(u, ref, pdict, str(staging)) for u, ref in enumerate(refs)]
+    units = [(u, ref, pdict, str(staging), follow_symlinks) for u, ref in enumerate(refs)]
     done = run_units(_import, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc="import-rlbench",
                      progress=progress)
     metas = [done[u]["meta"] for u, *_ in units]
@@ -109,7 +118,10 @@ def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None
     man["outputs"] = outputs
     man["params"]["workers"] = workers
     man["items"] = [dict(m, uid=refs[i].uid, status="ok" if m.get("success") else "failed") for i, m in enumerate(metas)]
-    man["summary"] = {"episodes": len(metas), "ok": len(good), "failed": len(metas) - len(good), **totals,
+    man["items"] += [{"uid": printable(p.relative_to(root)), "source": printable(p), "success": False,
+                      "status": "skipped", "reason": why} for p, why in skipped]
+    man["summary"] = {"episodes": len(metas), "ok": len(good), "failed": len(metas) - len(good),
+                      "skipped_folders": len(skipped), **totals,
                       "tasks": sorted({metas[u]["task"] for u in good}), "image_size": size}
     shutil.rmtree(staging, ignore_errors=True)
     return finish_output(out, man)

@@ -63,7 +63,12 @@ def check_shards(shards: list[Path]) -> tuple[str, list[dict]]:
     slices = [_shard_of(m["identity"]) for m in mans]
     ns = {n for _, n in slices}
     if len(ns) > 1:
-        raise StageError(f"merge: shards cut in different numbers of slices ({', '.join(map(str, sorted(ns)))})")
+        by_n = {n: [str(p) for p, (_, m) in zip(shards, slices) if m == n] for n in sorted(ns)}
+        whole = f"; {', '.join(by_n[1])} {'is a whole build' if len(by_n[1]) == 1 else 'are whole builds'} " \
+                "(a merged or unsharded store), not a shard" if 1 in by_n else ""
+        raise StageError("merge: shards cut in different numbers of slices: "
+                         + "; ".join(f"{n} slice{'s' if n > 1 else ''}: {', '.join(ps)}" for n, ps in by_n.items())
+                         + whole)
     n = ns.pop()
     seen: dict[int, Path] = {}
     for p, (i, _) in zip(shards, slices):
@@ -81,7 +86,15 @@ def merge(shards, out: str | Path, *, overwrite: bool = False, progress: bool = 
     """Merge shards (paths, or a glob) into out; returns out's manifest."""
     from mvpdata.store.common import expand_stores
 
-    paths = expand_stores(shards, "shard")
+    from mvpdata.store import location as loc
+
+    paths = []
+    for p in expand_stores(shards, "shard"):
+        local = loc.local_path(p)
+        if local is None:
+            raise StageError(f"{p}: merge reads shards from a file system (it hashes and rewrites every array); "
+                             "copy the shards there first (e.g. `aws s3 sync`)")
+        paths.append(local)
     out = Path(out)
     stage, mans = check_shards(paths)
     identity = dict(_common(mans[0]["identity"]))

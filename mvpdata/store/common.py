@@ -101,7 +101,7 @@ def expand_stores(spec, kind: str = "store") -> list:
             out.append(loc.location(s))
     seen = set()
     for p in out:
-        key = loc.identity(p)
+        key = loc.canonical(p)
         if key in seen:
             raise ValueError(f"{p}: given twice")
         seen.add(key)
@@ -124,6 +124,13 @@ class ConcatStores:
                 if p.attrs.get(key) != first.get(key):
                     raise ValueError(f"{path}: {key} {p.attrs.get(key)!r} differs from {paths[0]}'s "
                                      f"{first.get(key)!r}; stores read as one must agree")
+        seen: dict = {}
+        for p, path in zip(parts, paths):
+            for key in (p.item_keys() if hasattr(p, "item_keys") else ()):
+                other = seen.setdefault(key, path)
+                if other is not path:
+                    raise ValueError(f"{path} and {other} both hold {key!r}: stores read as one must not repeat an "
+                                     "item (does a pattern match a merged store and its own shards?)")
         self.attrs = dict(first)
         self._ends = []
         n = 0

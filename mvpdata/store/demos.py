@@ -182,6 +182,12 @@ class DemosDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self._samples)
 
+    def item_keys(self) -> list:
+        """What names an episode across stores: its task, variation, split, seed, perturbation and
+        source (an imported episode's folder)."""
+        return [tuple(str(m.get(k)) for k in ("task", "variation", "split", "seed", "perturbation", "source", "index"))
+                for m in self.episodes if m.get("success")]
+
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_root"] = None

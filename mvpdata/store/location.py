@@ -27,13 +27,53 @@ def location(x) -> Path | str:
     return Path(x)
 
 
+_LOCAL_SCHEMES = ("file", "local")
+
+#: the package fsspec needs for each common protocol (what `pip install` brings it)
+_PACKAGES = {"s3": "s3fs (pip install 'mvpdata[cloud]')", "s3a": "s3fs (pip install 'mvpdata[cloud]')",
+             "gs": "gcsfs", "gcs": "gcsfs", "az": "adlfs", "abfs": "adlfs", "abfss": "adlfs",
+             "http": "aiohttp and requests (pip install aiohttp requests)",
+             "https": "aiohttp and requests (pip install aiohttp requests)",
+             "hf": "huggingface_hub", "ssh": "paramiko", "sftp": "paramiko"}
+
+
+def scheme(x) -> str | None:
+    """A URL's protocol, lower case ('s3' for 's3://bucket/a.zarr'); None for a path."""
+    return str(x).split("://", 1)[0].lower() if is_url(x) else None
+
+
+def local_path(x) -> Path | None:
+    """The local path a location names: a path itself, a `file://` (or `local://`) URL's path as
+    fsspec reads it, None for any other URL (an object store, a web server)."""
+    if not is_url(x):
+        return Path(x)
+    if scheme(x) not in _LOCAL_SCHEMES:
+        return None
+    from fsspec.implementations.local import LocalFileSystem
+
+    return Path(LocalFileSystem._strip_protocol(x))
+
+
+def canonical(x) -> str:
+    """One name for one place: the resolved path of a local store (also when given as file://),
+    else the URL. What duplicate and in/out checks compare."""
+    p = local_path(x)
+    return str(p.resolve()) if p is not None else str(x).rstrip("/")
+
+
 def _fs(url: str):
     import fsspec
 
     try:
         return fsspec.core.url_to_fs(url)
-    except (ImportError, ValueError) as exc:  # an unknown protocol, or its package (s3fs, gcsfs) missing
-        raise ValueError(f"{url}: cannot open this URL ({exc}); for s3:// install mvpdata[cloud]") from None
+    except ImportError as exc:  # the protocol's package (s3fs, gcsfs, aiohttp) is missing
+        need = _PACKAGES.get(scheme(url) or "", "the package fsspec names")
+        raise ValueError(f"{url}: reading {scheme(url)}:// needs {need} ({exc})") from None
+    except ValueError as exc:  # a protocol fsspec does not know
+        if "protocol" in str(exc).lower():
+            raise ValueError(f"{url}: unknown URL scheme {scheme(url)!r} (fsspec knows file://, s3://, gs://, "
+                             "http(s)://, memory://, ...)") from None
+        raise ValueError(f"{url}: cannot open this URL ({exc})") from None
 
 
 def join(loc, name: str) -> Path | str:
@@ -77,9 +117,8 @@ def open_binary(loc):
     """A file opened for reading bytes (a context manager)."""
     if not is_url(loc):
         return open(loc, "rb")
-    import fsspec
-
-    return fsspec.open(loc, "rb").open()
+    fs, path = _fs(loc)
+    return fs.open(path, "rb")
 
 
 def read_bytes(loc) -> bytes:

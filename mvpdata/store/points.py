@@ -21,7 +21,8 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import block_digest
-from mvpdata.store.common import check_schema, create_array, open_group_read, read_error, read_strings, write_strings
+from mvpdata.store.common import (ConcatStores, check_schema, create_array, expand_stores, open_group_read, read_error,
+                                 read_strings, write_strings)
 from mvpdata.store.location import location
 
 POINT_ARRAYS = ("xyz", "rgb", "normals")
@@ -130,6 +131,10 @@ class PointsStore(Sequence):
     def uids(self) -> list[str]:
         return [self._uids[j] for j in self._index]
 
+    def item_keys(self) -> list:
+        """What names an object across stores: its uid."""
+        return self.uids
+
     def _rows(self, i: int) -> tuple[int, int]:
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} objects")
@@ -180,6 +185,38 @@ class PointsStore(Sequence):
         return self._arrays["normals"][a:b]
 
 
-def open_points(path: str | Path, *, include_failed: bool = False) -> PointsStore:
-    """Open a point store written by build-objaverse, build-3dfront or build-scenes."""
-    return PointsStore(path, include_failed=include_failed)
+class ManyPoints(ConcatStores):
+    """Several point stores (e.g. built in shards) as one PointsStore: objects in store order."""
+
+    def __init__(self, paths: list, *, include_failed: bool = False):
+        parts = [PointsStore(p, include_failed=include_failed) for p in paths]
+        super().__init__(parts, paths, same=())
+
+    @property
+    def uids(self) -> list[str]:
+        return [u for p in self.parts for u in p.uids]
+
+    def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        by_part: dict[int, list[tuple[int, int]]] = {}
+        for pos, i in enumerate(indices):
+            k, j = self._locate(int(i))
+            by_part.setdefault(k, []).append((pos, j))
+        out: list = [None] * len(indices)
+        for k, rows in by_part.items():
+            for (pos, _), item in zip(rows, self.parts[k].get_many([j for _, j in rows])):
+                out[pos] = item
+        return out
+
+    def normals(self, i: int) -> np.ndarray:
+        k, j = self._locate(int(i))
+        return self.parts[k].normals(j)
+
+
+def open_points(path, *, include_failed: bool = False) -> PointsStore | ManyPoints:
+    """Open a point store written by build-objaverse, build-3dfront or build-scenes; a list of
+    stores or a glob pattern ('points-*.zarr', as shards are named) opens them as one
+    (ManyPoints), in order. Two stores holding one uid are refused, naming both."""
+    paths = expand_stores(path, "point store")
+    if len(paths) == 1:
+        return PointsStore(paths[0], include_failed=include_failed)
+    return ManyPoints(paths, include_failed=include_failed)

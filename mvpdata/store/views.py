@@ -188,6 +188,10 @@ class ViewsDataset(torch.utils.data.Dataset):
         """The uid of each item, in item order (without reading any sample)."""
         return [self._uids[int(j)] for j in self._index]
 
+    def item_keys(self) -> list:
+        """What names a sample across stores: (uid, render)."""
+        return [(self._uids[int(j)], int(self._render[j])) for j in self._index]
+
     def _arrays(self):
         if self._root is None:
             import zarr

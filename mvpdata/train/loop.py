@@ -376,9 +376,15 @@ class StepBatches(torch.utils.data.Sampler):
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """torch.save to a temporary file, then rename: a kill leaves the previous checkpoint whole."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    from mvpdata.files import temp_beside
+
+    tmp = temp_beside(path)  # a fresh name: never a link planted where the temporary file goes
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def safe_load(path: Path, map_location="cpu"):

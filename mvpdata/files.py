@@ -1,0 +1,102 @@
+"""Files written where someone else may have planted a link: every file mvpdata makes beside or
+inside an output is written under a fresh temporary name (created with O_EXCL, so never through a
+link that was waiting there) and renamed into place (a rename replaces a link, it does not follow
+it); lock files are opened with O_NOFOLLOW and are refused when they are not a plain file that
+mvpdata made.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import re
+import stat
+import tempfile
+from pathlib import Path
+
+#: what mvpdata writes into its lock files (parallel.lock_output)
+LOCK_TEXT = re.compile(r"pid \d+ on \S* since \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> None:
+    """Write data to path through a new temporary file in the same folder, then rename: a kill
+    leaves the old file or the new one, and a link planted at path or at any temporary name is
+    replaced, never written through."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def temp_beside(path: str | Path) -> Path:
+    """A fresh, empty temporary file beside path (created here with O_EXCL), for writers that need
+    a file name (torch.save, a video muxer): write it, then os.replace it onto path."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    return Path(tmp)
+
+
+class LinkRefused(OSError):
+    """A file mvpdata writes is a symbolic link, a hard link or not a plain file."""
+
+
+def open_lock_file(path: Path) -> tuple[int, bool]:
+    """(fd, created) for a lock file opened read-write without following a link. Refuses
+    (LinkRefused) a symbolic link, a file with other hard links, anything but a plain file, and a
+    file that holds text other than an mvpdata lock's, naming it: such a file may be someone's
+    data, and a lock is truncated and rewritten."""
+    flags = os.O_RDWR | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
+    created = True
+    try:
+        fd = os.open(path, flags | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        created = False
+        try:
+            fd = os.open(path, flags)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise LinkRefused(f"{path}: is a symbolic link where mvpdata keeps a writer lock (mvpdata never "
+                                  "makes one; it could point at a file the lock would overwrite): remove it") from None
+            raise
+    st = os.fstat(fd)
+    reason = None
+    if not stat.S_ISREG(st.st_mode):
+        reason = "is not a plain file"
+    elif st.st_nlink != 1:
+        reason = f"has {st.st_nlink} hard links (a lock mvpdata made has one)"
+    else:
+        text = os.pread(fd, 400, 0).decode(errors="replace").strip()
+        if text and not LOCK_TEXT.fullmatch(text):
+            reason = "holds other text than an mvpdata lock's"
+    if reason:
+        os.close(fd)
+        raise LinkRefused(f"{path}: {reason}, where mvpdata keeps a writer lock; it is left as it is: "
+                          "remove it if it is not yours")
+    return fd, created
+
+
+def mount_options(path: Path) -> tuple[str, str] | None:
+    """(file system type, its mount and super options) of the mount that holds path, from
+    /proc/self/mountinfo (Linux), or None."""
+    try:
+        lines = Path("/proc/self/mountinfo").read_text().splitlines()
+    except OSError:
+        return None
+    target = str(Path(path).resolve())
+    best = None
+    for line in lines:
+        left, _, right = line.partition(" - ")
+        f = left.split()
+        r = right.split()
+        if len(f) < 6 or len(r) < 3:
+            continue
+        mnt = f[4].replace("\\040", " ")
+        if (target == mnt or target.startswith(mnt.rstrip("/") + "/")) and (best is None or len(mnt) > len(best[0])):
+            best = (mnt, r[0], f[5] + "," + r[2])
+    return None if best is None else (best[1], best[2])
