@@ -543,9 +543,10 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
         params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
                               aug_yaw=aug_yaw, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab, time_input=not no_time)
+        from mvpdata.train.loop import world
         from mvpdata.train.policy import rvt_steps
 
-        steps = steps if steps is not None else rvt_steps(batch_size)
+        steps = steps if steps is not None else rvt_steps(batch_size, world()[1])
         cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
                           lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
                           pretrained_lr_scale=encoder_lr_scale, weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip,

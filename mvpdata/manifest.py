@@ -238,4 +238,19 @@ def format_manifest(man: dict, *, max_failures: int = 20) -> str:
 def params_match(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """Names of parameters that differ between two runs."""
     keys = sorted(set(old) | set(new))
-    return [k for k in keys if old.get(k) != new.get(k)]
+    out = []
+    for k in keys:
+        a, b = old.get(k), new.get(k)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):  # name the setting inside: train.batch_size
+            out += [f"{k}.{d}" for d in params_match(a, b)]
+        elif _short(a) and _short(b):
+            out.append(f"{k} {json.dumps(a)} -> {json.dumps(b)}")
+        else:
+            out.append(k)
+    return out
+
+
+def _short(v) -> bool:
+    return v is None or isinstance(v, (bool, int, float)) or (isinstance(v, str) and len(v) <= 40)

@@ -97,13 +97,24 @@ class TrainConfig:
         return d
 
 
-def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int) -> TrainConfig:
-    """cfg with steps = ceil(epochs * n_samples / batch_size) when epochs is given."""
+def train_identity(cfg: TrainConfig) -> dict:
+    """cfg as a run's identity records it: its settings with batch_size the global batch
+    (per-process batch x processes), which decides the training; how it is split over processes
+    does not, so a run resumes exactly under any split of the same global batch."""
+    d = cfg.to_dict()
+    d["batch_size"] = cfg.batch_size * world()[1]
+    return d
+
+
+def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int, processes: int | None = None) -> TrainConfig:
+    """cfg with steps = ceil(epochs * n_samples / (batch_size * processes)) when epochs is given:
+    a step takes the global batch (processes: this run's, by default world()'s)."""
     if epochs is None:
         return cfg
     if epochs <= 0:
         raise ValueError(f"epochs must be positive (got {epochs})")
-    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / cfg.batch_size)))
+    w = world()[1] if processes is None else processes
+    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / (cfg.batch_size * w))))
 
 
 def world() -> tuple[int, int]:
@@ -526,6 +537,16 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     ckpt_path = out / CKPT_NAME
     if ckpt_path.is_file():
         ck = safe_load(ckpt_path, map_location=device)
+        # step s's global batch is positions [s G, (s + 1) G) of the data sequence (G = B x W): a
+        # resume under another G would skip or repeat samples and change the per-sample rate
+        prev_w = int(ck.get("processes", 1))
+        prev_b = int((ck.get("train_config") or {}).get("batch_size", cfg.batch_size))
+        if prev_w * prev_b != nproc * cfg.batch_size:
+            g = prev_w * prev_b
+            raise ValueError(f"{ckpt_path}: trained with a global batch of {g} ({prev_w} process(es) x --batch-size "
+                             f"{prev_b}); resuming as {nproc} x {cfg.batch_size} = {nproc * cfg.batch_size} would "
+                             "change the training (the samples each step sees, the per-sample learning rate). "
+                             f"Resume with processes x --batch-size = {g}, or start again with --overwrite")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         step = int(ck["step"])

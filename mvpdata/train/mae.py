@@ -23,7 +23,7 @@ from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
 from mvpdata.store import location as loc
-from mvpdata.train.loop import (TrainConfig, check_device, fit, forward_flops, init_distributed, on_main, read_model_file,
+from mvpdata.train.loop import (TrainConfig, check_device, fit, train_identity, forward_flops, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,
                                 with_epochs)
 
@@ -100,7 +100,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     train = with_epochs(train, epochs, len(train_idx))
     src_mans = [read_manifest(p) for p in paths]
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
-    identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train.to_dict(),
+    identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train_identity(train),
                 "val_fraction": params.val_fraction,
                 "views": loc.identity(views) if len(paths) == 1 else [loc.identity(p) for p in paths],
                 "views_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}

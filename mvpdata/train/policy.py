@@ -33,7 +33,7 @@ from mvpdata.models.language import text_encoder
 from mvpdata.models.rvt import RVTConfig, RVTMVT, arch_config, split_feat
 from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
 from mvpdata.store import location as loc
-from mvpdata.train.loop import (TrainConfig, check_device, fit, init_distributed, on_main, read_model_file,
+from mvpdata.train.loop import (TrainConfig, check_device, fit, train_identity, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,
                                 with_epochs)
 
@@ -311,7 +311,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                 # absent for runs that loaded every encoder weight, as all did before the option
                 **({"fresh_proprio": True} if encoder is not None and not pretrained_proprio else {}),
                 "text_files": {k: v["sha256"] for k, v in text_files.items()},
-                "image_size": params.image_size, "train": train.to_dict(), "demos": demos_id,
+                "image_size": params.image_size, "train": train_identity(train), "demos": demos_id,
                 "snapshots": sorted(snapshots),
                 "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
     inputs = list(paths) + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]

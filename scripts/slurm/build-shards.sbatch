@@ -1,6 +1,9 @@
 #!/bin/bash
-# One array task per shard: points, then views, of slice $SLURM_ARRAY_TASK_ID of $SLURM_ARRAY_TASK_COUNT.
-# Submit:   sbatch --array=0-31 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp
+# One array task per shard: points, then views, of slice $SLURM_ARRAY_TASK_ID of N, the build's
+# number of shards, given as the third argument: it is fixed by the build, not by the array's size,
+# so that one failed slice can be rerun alone with the same N (a one-task array has COUNT 1).
+# Submit:   sbatch --array=0-31 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp 32
+# Rerun 7:  sbatch --array=7 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp 32
 # Then:     sbatch --dependency=afterok:<job id> scripts/slurm/merge.sbatch /shared/mvp
 # A resubmitted or requeued task resumes its own shard (each stage resumes from its ledger; one
 # writer per output is enforced by a lock beside it, so a duplicate task exits with the holder named).
@@ -12,8 +15,12 @@
 set -euo pipefail
 SRC=${1:?objaverse root (or builtin:pybullet)}
 DATA=${2:?shared output folder}
-I=${SLURM_ARRAY_TASK_ID:?run as an array job}
-N=${SLURM_ARRAY_TASK_COUNT:?run as an array job}
+N=${3:?the number of shards of the build (e.g. 32), the same for every task and rerun}
+I=${SLURM_ARRAY_TASK_ID:?run as an array job: sbatch --array=0-$((N - 1)) ...}
+if [ "$I" -ge "$N" ]; then
+  echo "build-shards: array task $I is not a slice of $N (slices are 0 to $((N - 1)))" >&2
+  exit 2
+fi
 MVP=${MVP:-.venv/bin/mvpdata}
 mkdir -p "$DATA"
 $MVP build-objaverse --source "$SRC" --out "$DATA/points-$I.zarr" --shard "$I/$N" --workers "$SLURM_CPUS_PER_TASK" --quiet

@@ -8,7 +8,9 @@
 #   jid=$(sbatch --parsable scripts/slurm/seeds.sbatch $P)
 #   sbatch --dependency=afterok:$jid --array=1-19 scripts/slurm/seeds.sbatch $P
 #   python scripts/compare_table.py "from scratch=runs/eval-compare-scratch-5demos-1200,runs/eval-compare-scratch-5demos-1200-seed*"
-# Options after the file go to `mvpdata run` (e.g. --set policy.device=cuda --set eval.device=cuda).
+# Options after the file go to `mvpdata run` (e.g. --set policy.device=cuda --set eval.device=cuda);
+# the job asks for no GPU itself (a CPU cluster has none to give): for cuda, ask for one when you
+# submit (sbatch --gpus=1 ...), and the task refuses to start a cuda run without one.
 # A requeued or resubmitted task resumes its run from its checkpoint; a finished one is up to date.
 #SBATCH --job-name=mvp-seeds
 #SBATCH --cpus-per-task=4
@@ -25,6 +27,13 @@ if [ -z "${SLURM_ARRAY_TASK_ID:-}" ]; then
   exec $MVP run "$PIPE" "$@"
 fi
 I=$SLURM_ARRAY_TASK_ID
+case " $* " in
+  *device=cuda*)
+    if [ -z "${CUDA_VISIBLE_DEVICES:-}" ] && [ -z "${SLURM_GPUS_ON_NODE:-}" ] && [ -z "${SLURM_JOB_GPUS:-}" ]; then
+      echo "seeds: a cuda run but no GPU was allocated: submit with sbatch --gpus=1 (or drop device=cuda)" >&2
+      exit 2
+    fi ;;
+esac
 # only the reseeded stage and those after it: the shared ones are the first job's
 ONLY=$($MVP_PY -c 'import sys
 from mvpdata.cli import main
