@@ -282,3 +282,20 @@ def test_build_objaverse_records_the_selection_and_shards_keep_it(tmp_path):
         assert res.exit_code == 0, res.output
         shards += [it["uid"] for it in read_manifest(tmp_path / f"s{i}.zarr")["items"]]
     assert sorted(shards) == [it["uid"] for it in man["items"]]  # the sample is drawn before slicing
+
+
+def test_the_warm_worker_pool_gives_the_bytes_of_one_process(tmp_path):
+    """`mvpdata build-objaverse --workers 2` (no torch loaded: forked workers started before the
+    store is made, importing trimesh and the kernel meanwhile) writes what one process writes."""
+    import subprocess
+    import sys
+
+    uids = tmp_path / "uids.txt"
+    uids.write_text("\n".join(["duck", "mug", "lego", "teddy"] + [f"random_urdfs/{i:03d}" for i in range(8)]))
+    args = ["--source", "builtin:pybullet", "--points", "500", "--uids", str(uids), "--objects-per-shard", "2", "--quiet"]
+    r = subprocess.run([sys.executable, "-m", "mvpdata", "build-objaverse", "--out", str(tmp_path / "two.zarr"),
+                        "--workers", "2", *args], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    res = CliRunner().invoke(main, ["build-objaverse", "--out", str(tmp_path / "one.zarr"), "--workers", "1", *args])
+    assert res.exit_code == 0, res.output
+    assert read_manifest(tmp_path / "two.zarr")["outputs"] == read_manifest(tmp_path / "one.zarr")["outputs"]

@@ -81,6 +81,11 @@ def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None
         refs, skipped = scan_episodes(root, tasks)
     except RLBenchError as exc:
         raise StageError(str(exc)) from None
+    from collections import Counter
+
+    twice = sorted(u for u, n in Counter(r.uid for r in refs).items() if n > 1)
+    if twice:  # scan_episodes keeps one folder a number; anything else is a bug to stop at
+        raise StageError(f"{root}: episodes with one uid: {', '.join(twice[:3])}")
     pdict = {**asdict(params), "cameras": list(params.cameras)}
     identity = {**pdict, "stage": "import-rlbench", "root": str(root.resolve()), "tasks": sorted(tasks or []),
                 "episodes": [r.uid for r in refs]}
