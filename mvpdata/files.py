@@ -7,9 +7,11 @@ mvpdata made.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import re
+import shutil
 import stat
 import tempfile
 from pathlib import Path
@@ -33,13 +35,21 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         raise
 
 
-def temp_beside(path: str | Path) -> Path:
-    """A fresh, empty temporary file beside path (created here with O_EXCL), for writers that need
-    a file name (torch.save, a video muxer): write it, then os.replace it onto path."""
+@contextlib.contextmanager
+def replaced(path: str | Path):
+    """For writers that need a file name (torch.save, a video muxer): yields a name in a fresh
+    private folder beside path (made with mkdir's O_EXCL semantics, so nothing can wait in it),
+    whose last component is `<name>.tmp` as a fixed temporary name would be (torch.save records
+    the file's stem inside its archive: the bytes do not depend on the folder); on success the
+    file is renamed onto path. The folder is removed either way."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    return Path(tmp)
+    folder = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    tmp = folder / f"{path.name}.tmp"
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 class LinkRefused(OSError):

@@ -387,15 +387,10 @@ class StepBatches(torch.utils.data.Sampler):
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """torch.save to a temporary file, then rename: a kill leaves the previous checkpoint whole."""
-    from mvpdata.files import temp_beside
+    from mvpdata.files import replaced
 
-    tmp = temp_beside(path)  # a fresh name: never a link planted where the temporary file goes
-    try:
+    with replaced(path) as tmp:  # a fresh folder: never a link planted where the temporary file goes
         torch.save(state, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def safe_load(path: Path, map_location="cpu"):
