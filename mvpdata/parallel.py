@@ -78,32 +78,14 @@ def _context(start: str):
     return mp.get_context(start)
 
 
-def worker_init(warm: Callable[[], None] | None = None) -> None:
+def worker_init() -> None:
     """In a stage's worker process: the workers share the cores, so one compute thread each
     (mvpdata.render reads MVPDATA_THREADS; torch and OpenMP read OMP_NUM_THREADS when imported,
-    and a torch already imported is told directly); then warm(), if given."""
+    and a torch already imported is told directly)."""
     os.environ["MVPDATA_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
-    if warm is not None:
-        warm()
-
-
-def _noop() -> None:
-    return None
-
-
-def start_pool(workers: int, *, start: str = "fork", warm: Callable[[], None] | None = None) -> ProcessPoolExecutor | None:
-    """A pool of `workers` processes started now, each running warm() (imports, compiled kernels'
-    first load) while the caller goes on with its own setup; None for fewer than 2 workers. Give
-    it to run_units(pool=...), and shut it down afterwards. With fork every process starts at the
-    first submit, so one no-op starts them all."""
-    if workers <= 1:
-        return None
-    pool = ProcessPoolExecutor(workers, mp_context=_context(start), initializer=worker_init, initargs=(warm,))
-    pool.submit(_noop)
-    return pool
 
 
 def run_units(
@@ -118,13 +100,11 @@ def run_units(
     on_result: Callable[[dict], None] | None = None,
     progress: bool = True,
     start: str = "fork",
-    pool: ProcessPoolExecutor | None = None,
 ) -> dict[int, dict]:
     """Run fn over units (each a tuple whose first element is its integer id), resuming from ledger.
 
     fn returns a JSON-serialisable dict, with "n_failed" counting failed items in it. Returns
-    {unit id: result} for all units. on_result sees each new result in the main process. pool:
-    a pool from start_pool to run them on (the caller shuts it down), instead of a new one."""
+    {unit id: result} for all units. on_result sees each new result in the main process."""
     ledger.mkdir(parents=True, exist_ok=True)
     done = read_ledger(ledger)
     todo = [u for u in units if u[0] not in done]
@@ -140,9 +120,8 @@ def run_units(
             return
         # a worker that dies (a segfault in a library, the OOM killer) raises BrokenProcessPool
         # here instead of hanging; what finished is in the ledger
-        with (contextlib.nullcontext(pool) if pool is not None else
-              ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start), initializer=worker_init)) as ex:
-            futures = [ex.submit(fn, u) for u in todo]
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start), initializer=worker_init) as pool:
+            futures = [pool.submit(fn, u) for u in todo]
             try:
                 for fut in as_completed(futures):
                     yield fut.result()

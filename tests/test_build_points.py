@@ -284,9 +284,9 @@ def test_build_objaverse_records_the_selection_and_shards_keep_it(tmp_path):
     assert sorted(shards) == [it["uid"] for it in man["items"]]  # the sample is drawn before slicing
 
 
-def test_the_warm_worker_pool_gives_the_bytes_of_one_process(tmp_path):
-    """`mvpdata build-objaverse --workers 2` (no torch loaded: forked workers started before the
-    store is made, importing trimesh and the kernel meanwhile) writes what one process writes."""
+def test_two_forked_workers_give_the_bytes_of_one_process(tmp_path):
+    """`mvpdata build-objaverse --workers 2` in its own process (no torch loaded, so the workers
+    are forked, as a user's command forks them) writes what one process writes."""
     import subprocess
     import sys
 

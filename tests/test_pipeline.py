@@ -225,15 +225,25 @@ def shrink(text: str, tmp_path: Path) -> str:
     return "\n\n".join(out) + "\n"
 
 
+@pytest.fixture(scope="module")
+def shared_folder(tmp_path_factory):
+    """One working folder for every tiny pipeline: the stages that two committed files share
+    (the same demonstrations, the same pretraining, under the same output names and with the
+    same settings) are made by the first and found up to date, verified against their manifests,
+    by the others, as `mvpdata run` does for a user with both files; an output of one name and
+    other settings is rebuilt (--rebuild-changed)."""
+    return tmp_path_factory.mktemp("pipelines")
+
+
 @pytest.mark.parametrize("name", PIPELINES)
-def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, tmp_path, monkeypatch):
+def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, shared_folder, monkeypatch):
     src = Path(__file__).parent.parent / "pipelines" / name
-    tiny = tmp_path / name
-    tiny.write_text(shrink(src.read_text(), tmp_path))
-    monkeypatch.chdir(tmp_path)
-    r = CliRunner().invoke(main, ["run", str(tiny)])
+    tiny = shared_folder / name
+    tiny.write_text(shrink(src.read_text(), shared_folder))
+    monkeypatch.chdir(shared_folder)
+    r = CliRunner().invoke(main, ["run", str(tiny), "--rebuild-changed"])
     assert r.exit_code == 0, r.output[-3000:]
     stages = load_pipeline(tiny, main)
     for st in stages:
         if st.out and st.command[0] != "preview":
-            assert (tmp_path / st.out / "manifest.json").is_file() or (tmp_path / st.out).is_file(), st.name
+            assert (shared_folder / st.out / "manifest.json").is_file() or (shared_folder / st.out).is_file(), st.name

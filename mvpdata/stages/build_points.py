@@ -15,7 +15,7 @@ import numpy as np
 
 from mvpdata import contract, geometry
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record
-from mvpdata.parallel import StageError, finish_output, prepare_output, run_units, slice_of, start_pool
+from mvpdata.parallel import StageError, finish_output, prepare_output, run_units, slice_of
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 
@@ -139,36 +139,6 @@ def build_points(
     """Build (or resume, or find up to date) a point store from a source; returns its manifest.
 
     items/source_info let other stages (3D-FRONT crops, robot scenes) reuse this writer."""
-    start = "spawn" if "torch" in sys.modules else "fork"  # fork is unsafe once torch runs
-    # the workers start first and import trimesh and load the sampling kernel (about 2 s each)
-    # while this process lists the source and creates the store
-    pool = start_pool(workers, start=start, warm=_warm) if start == "fork" else None
-    try:
-        return _build_points(source, out, params=params, workers=workers, shard=shard, uids=uids, licenses=licenses,
-                             up=up, download=download, max_failures=max_failures, overwrite=overwrite,
-                             progress=progress, stage=stage, items=items, source_info=source_info, inputs=inputs,
-                             selection=selection, start=start, pool=pool)
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-
-
-def _warm() -> None:
-    """What a worker needs before its first object: trimesh, zarr and the sampling kernel."""
-    import trimesh  # noqa: F401
-    import zarr  # noqa: F401
-
-    from mvpdata import kernels
-
-    v = np.zeros((3, 3))
-    v[1, 0] = v[2, 1] = 1.0
-    xyz = np.empty((1, 3), np.float32)
-    kernels.sample_triangles(v, np.array([[0, 1, 2]], np.int64), np.zeros(1, np.int64), np.full((1, 2), 0.25, np.float32),
-                             xyz, np.empty_like(xyz), np.empty_like(xyz))
-
-
-def _build_points(source, out, *, params, workers, shard, uids, licenses, up, download, max_failures, overwrite,
-                  progress, stage, items, source_info, inputs, selection, start, pool) -> dict:
     out = Path(out)
     chosen: dict = {}
     if items is None:
@@ -207,7 +177,7 @@ def _build_points(source, out, *, params, workers, shard, uids, licenses, up, do
 
     done = run_units(_process_group, units, ledger=out / contract.LEDGER_DIR, workers=workers, desc=stage,
                      unit_size=lambda u: len(u[1]), max_failures=max_failures, on_result=report, progress=progress,
-                     start=start, pool=pool)
+                     start="spawn" if "torch" in sys.modules else "fork")  # fork is unsafe once torch runs
 
     records = [rec for g in range(len(units)) for rec in done[g]["records"]]
     offsets = np.array([rec["offsets"] for rec in records], dtype=np.int64)
