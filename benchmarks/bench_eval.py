@@ -3,7 +3,7 @@
     python benchmarks/bench_eval.py [--episodes 3] [--tasks open_drawer,turn_tap,meat_off_grill]
                                     [--arch small] [--image-size 66]
 
-Runs `mvpdata.eval.closed_loop` exactly as `mvpdata eval` does, with an actor that does all of a
+Runs `mvpdata.stages.eval.closed_loop` exactly as `mvpdata eval` does, with an actor that does all of a
 policy's work on every observation (fuse the four cameras into a cloud, render RVT's five virtual
 views, the network's forward, decode its action) and then executes the scripted expert's action
 instead, so the episodes move through the task as a good policy's would (a fresh network's

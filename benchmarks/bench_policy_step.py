@@ -33,7 +33,8 @@ from mvpdata.models.rvt import RVTMVT, arch_config, count_parameters, model_flop
 from mvpdata.stages.collect_demos import DemoParams, collect_demos
 from mvpdata.store.demos import open_demos
 from mvpdata.train.loop import make_optimizer, seed_for
-from mvpdata.train.policy import _collate, policy_loss, render_batch, rvt_train_config, targets
+from mvpdata.policy import collate, policy_loss, render_batch, targets
+from mvpdata.train.policy import rvt_train_config
 
 OLD_COMMIT = "358d138"
 
@@ -81,7 +82,7 @@ def main() -> None:
         for step in range(args.steps + 1):
             items = [ds[(step * b + i) % len(ds)] for i in range(b)]
             t0 = time.perf_counter()
-            batch = _collate(items)
+            batch = collate(items)
             xyz, acts = [], []
             for i, (x, a) in enumerate(zip(batch["xyz"], batch["action"].numpy())):
                 x, a, _ = actions.augment_se3(x, a, np.random.default_rng(seed_for("aug", 0, step, i)))

@@ -31,8 +31,8 @@ import numba as nb  # noqa: E402
 import numpy as np
 
 from mvpdata import contract, kernels
-from mvpdata.kernels import _splat
-from mvpdata.render import _Job, view_axes
+from mvpdata.kernels import splat
+from mvpdata.render import RenderJob, view_axes
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.store import open_points
 
@@ -46,7 +46,7 @@ for _m in range(512):
 
 @nb.njit(nogil=True)
 def splat_kernel(n, s, r2, k, pr, pc, pd, pi, featf, cntf, accf, fullf):
-    _splat(1, n, s, r2, k, 0, s, pr, pc, pd, pi, featf, cntf, accf, fullf)
+    splat(1, n, s, r2, k, 0, s, pr, pc, pd, pi, featf, cntf, accf, fullf)
 
 
 @nb.njit(nogil=True)
@@ -238,7 +238,7 @@ def main() -> None:
         uids = [f"random_urdfs/{i:03d}" for i in range(args.objects - 4)] + ["duck", "teddy", "mug", "lego"]
         build_points("builtin:pybullet", tmp / "p.zarr", params=PointParams(points=20000), uids=uids, progress=False)
         s = contract.IMAGE_SIZE
-        job = _Job(view_axes(contract.VIEWS), contract.VIEWS, s, contract.POINT_RADIUS_NDC, 5, True)
+        job = RenderJob(view_axes(contract.VIEWS), contract.VIEWS, s, contract.POINT_RADIUS_NDC, 5, True)
         r2 = (np.float32(contract.POINT_RADIUS_NDC) * np.float32(s / 2)) ** 2
         prepared = []
         for _, x, c in open_points(tmp / "p.zarr"):

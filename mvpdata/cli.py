@@ -202,7 +202,7 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
     from mvpdata.stages.build_points import PointParams, build_points
 
     try:
-        from mvpdata.parallel import check_input
+        from mvpdata.outputs import check_input
 
         if every != "keyframe" and (not every.isdigit() or int(every) < 1):
             raise ValueError("--every takes 'keyframe' or a whole number of at least 1")
@@ -614,7 +614,7 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
     with the weights under RVT's names (mvt1.*). A policy's file loads into RVT's MVT strictly; an
     encoder's with strict=False, the keys it lacks printed here; its fc_bef_attn columns that
     receive the proprioception start fresh, as in train policy --encoder (docs/policy.md)."""
-    from mvpdata.rvt_io import export_rvt
+    from mvpdata.stages.export_rvt import export_rvt
 
     try:
         path, missing = export_rvt(source, out, pretrained_proprio=pretrained_proprio, seed=seed)
@@ -654,7 +654,7 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
-    from mvpdata.eval import evaluate
+    from mvpdata.stages.eval import evaluate
 
     if (policy is None) == (not expert):
         _fail(ValueError("give --policy or --expert"))
@@ -737,7 +737,7 @@ def preview(store, index, out, scale, episode, gif):
     from mvpdata import contract
 
     try:
-        from mvpdata.parallel import check_output_path
+        from mvpdata.outputs import check_output_path
 
         for target in (out, gif):
             if target is not None:

@@ -187,7 +187,7 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- sampling
-def _bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear lookup (repeat wrapping) of texture (h, w, 3) uint8 at uv (n, 2), origin lower-left.
 
     Returns (n, 3) float32 linear colours (texels decoded from sRGB before filtering)."""
@@ -244,7 +244,7 @@ def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator)
         if s.textured:
             uv = np.empty((hi - lo, 2), np.float64)
             kernels.interpolate(np.ascontiguousarray(s.uv, dtype=np.float64), faces, fidx, b, uv)
-            col *= _bilinear(s.texture, uv)
+            col *= bilinear(s.texture, uv)
         if s.vertex_colors is not None:
             vc = np.empty((hi - lo, 3), np.float32)
             kernels.interpolate(np.ascontiguousarray(s.vertex_colors, dtype=np.float32), faces, fidx, b, vc)

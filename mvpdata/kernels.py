@@ -154,7 +154,7 @@ def depth_order(feats, n, axes, v, s, prow, pcol, pdep, pidx, keys_a, keys_b, id
 
 
 @nb.njit(inline="always", nogil=True)
-def _splat(w, n, s, r2, k, row_lo, row_hi, pr, pc, pd, pi, featf, cntf, accf, fullf):
+def splat(w, n, s, r2, k, row_lo, row_hi, pr, pc, pd, pi, featf, cntf, accf, fullf):
     # Inlined twice by raster_sorted: once with w = 1 (the window at RVT's sizes), a constant that
     # lets LLVM unroll the 3 x 3 loop, and once for any w.
     one = np.float32(1.0)
@@ -247,9 +247,9 @@ def raster_sorted(feats, n, prow, pcol, pdep, pidx, s, radius, k, w, row_lo, row
         # the rows of other threads never fill here: their windows are never skipped (safe)
         full[row_lo:row_hi + 2 * w + 1] = full_init[row_lo:row_hi + 2 * w + 1]
         if w == 1:
-            _splat(1, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
+            splat(1, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
         else:
-            _splat(w, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
+            splat(w, n, s, r2, k, row_lo, row_hi, prow[v], pcol[v], pdep[v], pidx[v], featf, cntf, accf, fullf)
         dsum = 0.0
         dcount = 0
         lv = loc_view[v]

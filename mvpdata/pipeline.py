@@ -333,7 +333,7 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
     only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
     with other settings or inputs instead of stopping at them. overrides: as load_pipeline's.
     Returns one record per stage."""
-    from mvpdata.parallel import replace_changed
+    from mvpdata.outputs import replace_changed
 
     main = commands
     stages = load_pipeline(path, commands, overrides=overrides)

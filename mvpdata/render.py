@@ -161,7 +161,7 @@ def render_views_and_means(xyz, rgb, *, image_size: int = contract.IMAGE_SIZE, v
 
 
 @functools.lru_cache(maxsize=16)
-def _location_values(views: tuple[str, ...], s: int) -> tuple[np.ndarray, np.ndarray]:
+def location_values(views: tuple[str, ...], s: int) -> tuple[np.ndarray, np.ndarray]:
     loc = location_channels(views, s)
     return np.ascontiguousarray(loc[:, 0, 0, 0].numpy()), np.ascontiguousarray(loc[0, 1, :, 0].numpy())
 
@@ -272,7 +272,7 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.T
     means = torch.zeros(b, nv, dtype=torch.float32)
     filled = _OUTPUTS.tensor((b, nv, s, s), torch.bool)
     out_np, means_np, filled_np = out.numpy(), means.numpy(), filled.numpy()
-    job = _Job(axes, views, s, radius, k, col.dtype.kind in "ui")
+    job = RenderJob(axes, views, s, radius, k, col.dtype.kind in "ui")
     n_threads = min(_threads(), max(nv, b))
     if n_threads > 1 and _POOL is None:
         _POOL = ThreadPoolExecutor(n_threads, thread_name_prefix="mvpdata-render")
@@ -294,7 +294,7 @@ def _render_numba(xyz, rgb, lengths, axes, views, s, radius, k) -> tuple[torch.T
     return (out[0], means[0], filled[0]) if single else (out, means, filled)
 
 
-class _Job:
+class RenderJob:
     """The settings of one render_views call, and the kernel calls for one cloud."""
 
     def __init__(self, axes, views, s, radius, k, integer_rgb: bool):
@@ -302,7 +302,7 @@ class _Job:
         self.radius = np.float32(radius)
         self.w = window(s, radius)
         self.rgb_scale = np.float32(1 / 255) if integer_rgb else np.float32(1)
-        self.loc_view, self.loc_lin = _location_values(tuple(views), s)
+        self.loc_view, self.loc_lin = location_values(tuple(views), s)
         self.center = contract.SCENE_CENTER.astype(np.float32)
         self.cube_scale = np.float32(contract.CUBE_SCALE)
 

@@ -14,7 +14,7 @@ root = Path(sys.argv[1]).resolve()
 sys.path[:0] = ([sys.argv[2]] if len(sys.argv) > 2 else []) + [str(root), str(root / "rvt")]
 import torch
 stub = types.ModuleType("mvt.renderer"); stub.select_feat_from_hm = None
-import mvt  # the rvt/mvt folder as top-level 'mvt' (RVT's code imports it so)
+import mvt  # the rvt/mvt folder as top-level 'mvt' (RVT's code imports it so)  # noqa: F401  (RVT's package must import)
 sys.modules["mvt.renderer"] = stub
 from rvt.mvt.mvt_single import MVT
 from rvt.mvt.config import get_cfg_defaults
@@ -79,7 +79,7 @@ print("worst output difference", worst, "PASS" if worst < 1e-5 else "FAIL")
 # files written by `mvpdata export rvt` load into RVT's MVT wrapper as RVT's load_agent loads them
 import tempfile
 from mvpdata.models.rvt import RVTEncoder
-from mvpdata.rvt_io import export_rvt
+from mvpdata.stages.export_rvt import export_rvt
 from mvpdata.train.mae import save_encoder
 from mvpdata.train.policy import save_policy
 

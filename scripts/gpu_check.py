@@ -98,7 +98,7 @@ def step_check(kind: str, arch: str, dev: torch.device, size: int, batch: int, r
            "samples_per_s": rate, "model_flops_per_sample": flops, "mfu": flops * rate / peak}
     if dev.type == "cuda":
         row["peak_memory_gib"] = torch.cuda.max_memory_allocated(dev) / 2 ** 30
-    del model, opt
+    model = opt = None  # frees them (the closures above hold the names)
     if dev.type == "cuda":
         torch.cuda.empty_cache()
     return row

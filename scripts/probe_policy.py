@@ -41,10 +41,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mvpdata.eval import decode_action  # noqa: E402
+from mvpdata.stages.eval import decode_action  # noqa: E402
 from mvpdata.models.rvt import split_feat  # noqa: E402
 from mvpdata.store.demos import proprio, time_input  # noqa: E402
-from mvpdata.train.policy import _collate, load_policy, model_proprio, policy_params, prepare_batch, targets  # noqa: E402
+from mvpdata.policy import collate, load_policy, model_proprio, policy_params, prepare_batch, targets  # noqa: E402
 
 
 def nanmean(a: np.ndarray) -> float:
@@ -82,7 +82,7 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
         for start in range(0, len(chosen), batch):
             idx = chosen[start:start + batch]
             items = [ds[i] for i in idx]
-            b = _collate(items)
+            b = collate(items)
             img, prop, lang, act = prepare_batch(b, 0, 0, params, "cpu", training=False)
             out = model(img, prop, lang)
             alt = model(img, prop, embed([other(it["task"], it["instruction"]) for it in items]).to(lang))
@@ -143,7 +143,7 @@ def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
             for start in range(0, len(chosen), batch):
                 part = chosen[start:start + batch]
                 items = [ds[m[0]] for m in part]
-                img, prop, lang, _ = prepare_batch(_collate(items), 0, 0, params, "cpu", training=False)
+                img, prop, lang, _ = prepare_batch(collate(items), 0, 0, params, "cpu", training=False)
                 for name, to_step in moves:
                     moved = prop.clone()
                     for k, m in enumerate(part):

@@ -104,3 +104,19 @@ def test_contract_is_the_floor_and_click_stays_in_the_cli():
                          any((getattr(n, "module", None) or a.name).split(".")[0] == "click" for a in n.names)
                          for n in ast.walk(tree))
         assert not uses_click or name == "mvpdata.cli", name
+
+
+def test_the_simulator_knows_no_model_and_eval_no_trainer():
+    g = _graph()
+
+    def reaches(name: str) -> set[str]:
+        return set(g[name])
+
+    for name in g:
+        if name.startswith("mvpdata.sim"):
+            bad = {d for d in reaches(name) if d.startswith(("mvpdata.models", "mvpdata.train", "mvpdata.stages"))
+                   or d == "mvpdata.policy"}
+            assert not bad, (name, bad)
+        if name.startswith("mvpdata.models"):
+            assert not {d for d in reaches(name) if d.startswith("mvpdata.train")}, name
+    assert not {d for d in reaches("mvpdata.stages.eval") if d.startswith("mvpdata.train")}

@@ -207,7 +207,8 @@ def test_the_lock_is_an_error_where_the_file_system_takes_none_and_a_warning_whe
     import errno
     import fcntl
 
-    from mvpdata import files, parallel
+    from mvpdata import files
+    from mvpdata import outputs as parallel
 
     real = fcntl.flock
 

@@ -1,6 +1,5 @@
 """scripts/keyframe_steps.py: the keyframe spacing and stall figures docs/results.md reports."""
 
-import json
 
 import numpy as np
 import pytest

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from mvpdata.manifest import verify
-from mvpdata.parallel import StageError
+from mvpdata.outputs import StageError
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.collect_demos import DemoParams, collect_demos
 from mvpdata.stages.merge import merge

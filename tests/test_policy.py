@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from mvpdata import actions, contract
 from mvpdata.cli import main
-from mvpdata.eval import evaluate, success_table, EpisodeOutcome
+from mvpdata.stages.eval import evaluate, success_table, EpisodeOutcome
 from mvpdata.manifest import read_manifest
 from mvpdata.models.language import hashed_embeddings
 from mvpdata.models.mae import MaeConfig
@@ -21,7 +21,7 @@ from mvpdata.stages.render_views import ViewParams, render_views_stage
 from mvpdata.train.loop import TrainConfig
 from mvpdata.train.mae import MaeParams, load_encoder, train_mae
 from mvpdata.store.demos import open_demos
-from mvpdata.train.policy import (PolicyParams, _collate, build_policy, load_policy, prepare_batch, rvt_train_config,
+from mvpdata.train.policy import (PolicyParams, collate, build_policy, load_policy, prepare_batch, rvt_train_config,
                                   train_policy)
 
 S = 44
@@ -81,7 +81,7 @@ def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     ds = open_demos(demos)
     errors = []
     for i in range(0, len(ds), 4):
-        img, prop, lang, act = prepare_batch(_collate([ds[i]]), 0, 0, p, "cpu", training=False)
+        img, prop, lang, act = prepare_batch(collate([ds[i]]), 0, 0, p, "cpu", training=False)
         with torch.no_grad():
             heat = model(img, prop, lang)["trans"][0]
         errors.append(np.linalg.norm(actions.heatmaps_to_point(heat).numpy() - act[0, :3].numpy()))
@@ -108,7 +108,7 @@ def test_a_stopped_policy_run_resumes_to_the_uninterrupted_weights(demos, tmp_pa
 
 
 def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, tmp_path):
-    from mvpdata.rvt_io import export_rvt
+    from mvpdata.stages.export_rvt import export_rvt
 
     pts = tmp_path / "p.zarr"
     build_points("builtin:pybullet", pts, params=PointParams(points=2000), uids=["duck", "mug"], progress=False)
@@ -166,7 +166,7 @@ def test_a_policy_starts_from_a_pretrained_encoder_or_an_rvt_checkpoint(demos, t
 
 
 def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, monkeypatch):
-    import mvpdata.eval as ev
+    import mvpdata.stages.eval as ev
 
     real, calls = ev.closed_loop, []
 
@@ -256,12 +256,12 @@ def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
 def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeypatch):
     """--no-time: the proprioception's time reaches the network as 0 in training, in the saved
     policy's eval and in its identity; the default feeds it (and the network reads it)."""
-    from mvpdata.eval import PolicyActor
+    from mvpdata.stages.eval import PolicyActor
     from mvpdata.train.policy import policy_params
 
     ds = open_demos(demos)
     later = [i for i in range(len(ds)) if ds.sample_info(i)["step"] > 0]
-    batch = _collate([ds[i] for i in [0, *later[:2]]])
+    batch = collate([ds[i] for i in [0, *later[:2]]])
     assert len(set(batch["proprio"][:, contract.PROPRIO_TIME].tolist())) > 1  # different keyframes, times
     _, prop, _, _ = prepare_batch(batch, 0, 0, PolicyParams(arch="small", image_size=S, time_input=False), "cpu",
                                   training=False)
@@ -302,7 +302,7 @@ def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeyp
     assert seen[0][0, contract.PROPRIO_TIME] == 0 and torch.equal(seen[0][0, :3], it["proprio"][:3])
     assert torch.equal(seen[1][0], it["proprio"])
 
-    import mvpdata.eval as ev
+    import mvpdata.stages.eval as ev
 
     made = []
 
@@ -318,7 +318,7 @@ def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeyp
 
 def test_the_translation_augmentation_can_leave_an_axis_alone(demos, tmp_path):
     ds = open_demos(demos)
-    batch = _collate([ds[i] for i in range(4)])
+    batch = collate([ds[i] for i in range(4)])
     xy_only = PolicyParams(arch="small", image_size=S, aug_translation=(0.125, 0.125, 0.0), aug_yaw=0.0)
     _, _, _, acts = prepare_batch(batch, 0, 0, xy_only, "cpu")
     assert torch.equal(acts[:, 2], batch["action"][:, 2].float()) and not torch.equal(acts[:, :2], batch["action"][:, :2])

@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
@@ -199,7 +198,7 @@ def _age(store: Path, seconds: float = 60) -> None:
 
 def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_not(stores, tmp_path, monkeypatch):
     import mvpdata.manifest as manifest
-    import mvpdata.parallel as parallel
+    import mvpdata.outputs as parallel
 
     p = _copy(stores / "p.zarr", tmp_path / "p.zarr")
     build = ("build-objaverse", "--source", "builtin:pybullet", "--out", p, "--points", 500,
@@ -264,7 +263,7 @@ def test_a_damaged_sample_read_directly_names_the_store_and_the_sample(stores, t
 LOCKER = """
 import sys, time
 from pathlib import Path
-from mvpdata.parallel import lock_output
+from mvpdata.outputs import lock_output
 lock_output(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(120)

@@ -15,7 +15,8 @@ from mvpdata import actions, contract
 from mvpdata.cli import main
 from mvpdata.models.rvt import (ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, model_flops, split_feat,
                                 upsample_conv)
-from mvpdata.rvt_io import export_rvt, infer_config, read_rvt_checkpoint, write_rvt_checkpoint
+from mvpdata.rvt_io import infer_config, read_rvt_checkpoint
+from mvpdata.stages.export_rvt import export_rvt
 from mvpdata.train.loop import Lamb, TrainConfig, lr_at, read_model_file
 from mvpdata.render import augment_views
 from mvpdata.train.policy import policy_loss, targets

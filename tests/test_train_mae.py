@@ -12,7 +12,7 @@ from mvpdata.cli import main
 from mvpdata.manifest import read_manifest, verify
 from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder, arch_config
-from mvpdata.parallel import StageError
+from mvpdata.outputs import StageError
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.render_views import ViewParams, render_views_stage
 from mvpdata.train.loop import StepBatches, TrainConfig, lr_at

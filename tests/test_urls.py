@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from mvpdata.cli import main
 from mvpdata.manifest import read_manifest, verify
 from mvpdata.models.mae import MaeConfig
-from mvpdata.parallel import StageError
+from mvpdata.outputs import StageError
 from mvpdata.stages.build_points import PointParams, build_points
 from mvpdata.stages.collect_demos import DemoParams, collect_demos
 from mvpdata.stages.render_views import ViewParams, render_views_stage

@@ -77,14 +77,14 @@ def baked_faces(path: Path) -> list[tuple[np.ndarray, np.ndarray, tuple[int, int
     face takes its palette colour (the texture at its centroid's UV, or the material colour)."""
     import trimesh
 
-    from mvpdata.geometry import _bilinear, linear_to_srgb_u8, submeshes_from_trimesh
+    from mvpdata.geometry import bilinear, linear_to_srgb_u8, submeshes_from_trimesh
 
     subs = submeshes_from_trimesh(trimesh.load(str(path), process=False))
     out: dict[tuple, list] = {}
     for sm in subs:
         if sm.textured:
             uv = sm.uv[sm.faces].mean(axis=1)
-            lin = _bilinear(sm.texture, uv) * sm.factor
+            lin = bilinear(sm.texture, uv) * sm.factor
         elif sm.face_colors is not None:
             lin = sm.face_colors
         elif sm.vertex_colors is not None:

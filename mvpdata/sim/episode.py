@@ -7,6 +7,8 @@ frame are rendered, after the episode, by putting the robot and the objects back
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +18,14 @@ from mvpdata.sim.controller import ActionError, Recorder, execute
 from mvpdata.keyframes import keyframes
 from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, gripper_pose, make_scene
 from mvpdata.sim.tasks import Task
+
+
+def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
+    """The simulator seed of one episode: a stable hash of the data set's seed, its split, the
+    task, the variation, the episode's index and the attempt (collect-demos retries a failed
+    one); eval draws its test episodes from the same function."""
+    h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
+    return int.from_bytes(h[:8], "little") % (2 ** 63)
 
 
 @dataclass

@@ -15,7 +15,8 @@ import numpy as np
 
 from mvpdata import contract, geometry
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record
-from mvpdata.parallel import StageError, finish_output, prepare_output, run_units, slice_of
+from mvpdata.parallel import run_units, slice_of
+from mvpdata.outputs import StageError, finish_output, prepare_output
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 

@@ -9,8 +9,6 @@ store in episode order, so a kill loses at most the episodes in flight.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,7 +17,8 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
-from mvpdata.parallel import finish_output, prepare_output, run_units, slice_of
+from mvpdata.parallel import run_units, slice_of
+from mvpdata.outputs import finish_output, prepare_output
 from mvpdata.store.demos import keyframe_actions, write_demos
 
 STAGING = "_staging"
@@ -51,15 +50,10 @@ class DemoParams:
             raise ValueError(f"--split {self.split!r}: choose train or test")
 
 
-def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
-    h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
-    return int.from_bytes(h[:8], "little") % (2 ** 63)
-
-
 def _collect(unit: tuple) -> dict:
     """Worker: one episode (with retries), staged as an .npz."""
     uid, task_name, index, pdict, staging = unit
-    from mvpdata.sim.episode import run_episode
+    from mvpdata.sim.episode import episode_seed, run_episode
     from mvpdata.sim.tasks import get_task
 
     p = DemoParams(**pdict)

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata.manifest import file_record, new_manifest, read_manifest
-from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 
 CODEBASE_VERSION = "v3.0"
 LEROBOT_VERSION = "0.4.4"

@@ -20,7 +20,8 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
-from mvpdata.parallel import StageError, finish_output, prepare_output, run_units
+from mvpdata.parallel import run_units
+from mvpdata.outputs import StageError, finish_output, prepare_output
 from mvpdata.sources.rlbench import RLBENCH_CAMERAS, RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest, verify
-from mvpdata.parallel import StageError, finish_output, prepare_output
+from mvpdata.outputs import StageError, finish_output, prepare_output
 
 POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
 MERGEABLE = POINT_STAGES + ("render-views", "collect-demos")

@@ -18,7 +18,8 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.parallel import StageError, check_input, finish_output, prepare_output, run_units, slice_of
+from mvpdata.parallel import run_units, slice_of
+from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
 

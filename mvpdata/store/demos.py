@@ -147,7 +147,6 @@ class DemosDataset(torch.utils.data.Dataset):
     Frames after an episode's last keyframe are not samples; only successful episodes are used."""
 
     def __init__(self, path: str | Path):
-        import zarr
 
         self.path = location(path)
         root = open_group_read(self.path, "demos store")

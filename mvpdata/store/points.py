@@ -110,7 +110,6 @@ class PointsStore(Sequence):
     `normals(i)` gives the (N, 3) float32 normals of item i."""
 
     def __init__(self, path: str | Path, *, include_failed: bool = False):
-        import zarr
 
         self.path = location(path)
         self._root = open_group_read(self.path, "point store")

@@ -57,11 +57,11 @@ def decode_stored(rgb: np.ndarray, depth: np.ndarray, views: tuple[str, ...]) ->
     """One stored sample in depth mode, (V, 3, H, W) uint8 and (V, H, W) uint16 as read from the
     store -> (V, 10, H, W) float32, by a compiled one-pass kernel (what the reader uses)."""
     from mvpdata import kernels
-    from mvpdata.render import _location_values, view_axes
+    from mvpdata.render import location_values, view_axes
 
     s = depth.shape[-1]
     out = torch.empty(len(views), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
-    loc_view, loc_lin = _location_values(tuple(views), s)
+    loc_view, loc_lin = location_values(tuple(views), s)
     kernels.decode_views(np.ascontiguousarray(rgb), np.ascontiguousarray(depth), view_axes(views),
                          np.float32(DEPTH_SCALE), loc_view, loc_lin, out.numpy())
     return out
@@ -164,7 +164,6 @@ class ViewsDataset(torch.utils.data.Dataset):
     float32 samples between processes spends more on that than on reading them)."""
 
     def __init__(self, path: str | Path, *, decode: bool = True):
-        import zarr
 
         self.decode = decode
         self.path = location(path)

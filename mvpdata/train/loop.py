@@ -24,7 +24,6 @@ is a model, a dataset and a loss function; fit() does the rest:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -35,6 +34,15 @@ from typing import Callable, Collection, Iterator
 
 import numpy as np
 import torch
+
+from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
+from mvpdata.runtime import check_device, seed_for
+
+#: what other modules read from here; the checkpoint and runtime helpers live in their own rooms
+__all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distributed", "is_main", "barrier",
+           "broadcast", "on_main", "peak_flops", "pick_precision", "resolve_precision", "forward_flops", "lr_at",
+           "Lamb", "make_optimizer", "StepBatches", "read_log", "plot_curve", "FitResult", "fit", "CKPT_NAME",
+           "LOG_NAME", "CURVE_NAME", "check_device", "seed_for", "read_model_file", "safe_load", "save_checkpoint"]
 
 CKPT_NAME = "ckpt.pt"
 LOG_NAME = "log.jsonl"
@@ -329,28 +337,6 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, pretrained: Collect
                              lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
 
 
-def check_device(device: str | torch.device) -> torch.device:
-    """The torch device named by `device`, or ValueError saying why it cannot be used here."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise ValueError(f"--device {device!r}: not a device name (cpu, cuda, cuda:1, ...): {exc}") from None
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(f"--device {device}: no CUDA device is available here (torch.cuda.is_available() is False)")
-        if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s) here")
-    elif dev.type not in ("cpu", "mps", "xpu"):
-        raise ValueError(f"--device {device}: choose cpu or cuda")
-    return dev
-
-
-def seed_for(*parts) -> int:
-    """A 63-bit seed from any parts (stable across runs and machines)."""
-    h = hashlib.sha256(json.dumps([str(p) for p in parts]).encode()).digest()
-    return int.from_bytes(h[:8], "little") >> 1
-
-
 class StepBatches(torch.utils.data.Sampler):
     """Batches of dataset indices for steps [start, stop): step s takes positions [s B, (s + 1) B) of
     the sequence formed by one permutation of `indices` per epoch, epoch e's drawn from (seed, e)."""
@@ -383,44 +369,6 @@ class StepBatches(torch.utils.data.Sampler):
                     cache[e] = self._epoch(e)
                 batch.append(int(cache[e][pos % n]))
             yield batch
-
-
-def save_checkpoint(path: Path, state: dict) -> None:
-    """torch.save to a temporary file, then rename: a kill leaves the previous checkpoint whole."""
-    from mvpdata.files import replaced
-
-    with replaced(path) as tmp:  # a fresh folder: never a link planted where the temporary file goes
-        torch.save(state, tmp)
-
-
-def safe_load(path: Path, map_location="cpu"):
-    """torch.load with weights_only=True: tensors, numbers, strings and containers only, so that a
-    crafted file cannot run code; any failure is an error naming the file."""
-    try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle errors, truncation, refused globals
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"{path}: cannot be read as a model file ({reason})") from None
-
-
-def read_model_file(path: str | Path, default_name: str, fmt: str, version: int, made_by: str,
-                    map_location="cpu", min_version: int = 1) -> dict:
-    """Load a model file written with save_checkpoint({"format": fmt, "version": v, ...}) (path may
-    be its run folder), checking its format and that min_version <= its version <= `version`."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / default_name
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file (did {made_by} finish?)")
-    ck = safe_load(path, map_location)
-    if not isinstance(ck, dict) or ck.get("format") != fmt:
-        raise ValueError(f"{path}: not a {fmt} file (one written by {made_by})")
-    if ck.get("version", 0) > version:
-        raise ValueError(f"{path}: {fmt} version {ck['version']} is newer than this mvpdata reads ({version})")
-    if ck.get("version", 0) < min_version:
-        raise ValueError(f"{path}: {fmt} version {ck.get('version')} holds the network of an earlier mvpdata "
-                         f"(before RVT's own architecture); run {made_by} again")
-    return ck
 
 
 def _rng_state() -> dict:

@@ -21,7 +21,7 @@ from mvpdata import contract
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MaeConfig, MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
-from mvpdata.parallel import StageError, check_input, finish_output, prepare_output
+from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.store import location as loc
 from mvpdata.train.loop import (TrainConfig, check_device, fit, train_identity, forward_flops, init_distributed, on_main, read_model_file,
                                 save_checkpoint, seed_for,

@@ -91,7 +91,7 @@ class PolicyActor:
     @torch.no_grad()
     def __call__(self, obs: dict, step: int) -> np.ndarray:
         from mvpdata.contract import CAMERA_FAR as FAR
-        from mvpdata.train.policy import model_proprio, render_batch
+        from mvpdata.policy import model_proprio, render_batch
 
         xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
         img = render_batch([xyz], [rgb], self.s, self.device)
@@ -141,7 +141,7 @@ class OracleActor(ExpertActor):
         self.s = image_size
 
     def __call__(self, obs: dict, step: int) -> np.ndarray:
-        from mvpdata.train.policy import targets
+        from mvpdata.policy import targets
 
         a = torch.from_numpy(super().__call__(obs, step)[None])
         tgt = targets(a, self.s)
@@ -154,7 +154,7 @@ class OracleActor(ExpertActor):
 def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, int, int]]:
     """(task, variation, seed) of each evaluation episode: seeds of the "test" split."""
     from mvpdata.sim.tasks import get_task
-    from mvpdata.stages.collect_demos import episode_seed
+    from mvpdata.sim.episode import episode_seed
 
     plan = []
     for t in tasks:
@@ -264,10 +264,10 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     from tqdm import tqdm
 
     from mvpdata.manifest import file_record, new_manifest
-    from mvpdata.parallel import finish_output, prepare_output
+    from mvpdata.outputs import finish_output, prepare_output
     from mvpdata.sim.tasks import get_task
 
-    from mvpdata.train.loop import check_device
+    from mvpdata.runtime import check_device
 
     out = Path(out)
     check_device(device)
@@ -284,7 +284,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
-        from mvpdata.train.policy import POLICY_NAME, load_policy
+        from mvpdata.policy import POLICY_NAME, load_policy
 
         path = Path(policy)
         model, info = load_policy(path)

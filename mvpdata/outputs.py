@@ -1,0 +1,377 @@
+"""An output's life, for every stage, training and evaluation: the checks on where it may be
+(never an input, a folder around one, the current directory), the writer lock beside it, the
+decision to resume, rebuild or find it up to date (prepare_output), the inputs' check against
+their manifests (check_input, with verified stamps so an unchanged store is not rehashed), and
+the finish (finish_output). The work itself is mapped over units by mvpdata.parallel.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import socket
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+
+BUILD_FILE = "_build.json"
+
+
+class StageError(RuntimeError):
+    """A stage that cannot start or finish; the message says why and what to do."""
+
+
+_REPLACE_CHANGED = contextvars.ContextVar("replace_changed", default=False)
+
+
+@contextlib.contextmanager
+def replace_changed():
+    """Within this block, a stage whose output was made with other settings or inputs replaces it
+    instead of refusing (what a pipeline run asks for: outputs follow their inputs)."""
+    token = _REPLACE_CHANGED.set(True)
+    try:
+        yield
+    finally:
+        _REPLACE_CHANGED.reset(token)
+
+
+def is_mvpdata_output(out: Path) -> bool:
+    """Whether a folder is one mvpdata wrote: it holds a stage's build file, or a manifest with the
+    header every stage writes (stage and mvpdata_version)."""
+    from mvpdata import contract
+
+    if (out / BUILD_FILE).is_file():
+        return True
+    m = out / contract.MANIFEST_NAME
+    if not m.is_file():
+        return False
+    try:
+        man = json.loads(m.read_text())
+    except (ValueError, OSError):
+        return False
+    return isinstance(man, dict) and "stage" in man and "mvpdata_version" in man
+
+
+def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
+    """Refuse an output that is, contains or lies inside one of the command's inputs, or that is
+    the current directory, an ancestor of it, the home folder or a file system root."""
+    from mvpdata.store import location as loc
+
+    try:
+        loc.refuse_url_output(out)
+    except ValueError as exc:
+        raise StageError(str(exc)) from None
+    o = Path(out).resolve()
+    cwd = Path.cwd().resolve()
+    if o == cwd or o in cwd.parents:
+        raise StageError(f"{out}: is the current directory or one of its parents; give an output folder of its own")
+    if o == Path.home().resolve() or o == Path(o.anchor):
+        raise StageError(f"{out}: is the home folder or a file system root; give an output folder of its own")
+    for p in inputs:
+        if p is None:
+            continue
+        if loc.is_url(p):
+            lp = loc.local_path(p)  # a file:// input is the folder it names
+            if lp is None:
+                continue  # an object store or web server: an output on a file system cannot lie inside it
+        elif isinstance(p, str) and ":" in p and not Path(p).exists():
+            continue  # a source name, not a path (builtin:pybullet)
+        else:
+            lp = Path(p)
+        ip = lp.resolve()
+        if ip == o:
+            raise StageError(f"{out}: is the command's own input; choose another --out")
+        if ip in o.parents:
+            raise StageError(f"{out}: lies inside the command's input {p}; choose an --out outside it")
+        if o in ip.parents:
+            raise StageError(f"{out}: contains the command's input {p}; choose another --out")
+
+
+def remove_output(out: Path, inputs: Sequence[Path | str] = ()) -> None:
+    """Delete an output folder for --overwrite, only if mvpdata wrote it and it is no input."""
+    check_output_path(out, inputs)
+    if out.is_symlink() or not out.is_dir():
+        raise StageError(f"{out}: is not a folder mvpdata wrote (a file or a link); remove it yourself")
+    if not is_mvpdata_output(out):
+        raise StageError(f"{out}: holds no manifest.json or {BUILD_FILE} of an mvpdata stage, so --overwrite will not "
+                         "delete it (it may hold files of yours); remove it yourself or choose another --out")
+    forget_verified(out)
+    shutil.rmtree(out)
+
+
+# stores verified against their manifests in this process: (path) -> manifest file's (mtime, size)
+_VERIFIED: dict[str, tuple] = {}
+
+
+def _manifest_stamp(path):
+    from mvpdata import contract
+    from mvpdata.store import location as loc
+
+    if loc.is_url(path):  # no reliable mtime on every object store: the manifest's own bytes
+        return hashlib.sha256(loc.read_bytes(loc.join(path, contract.MANIFEST_NAME))).hexdigest()
+    m = Path(path) / contract.MANIFEST_NAME
+    st = m.stat()
+    return (st.st_mtime_ns, st.st_size)
+
+
+_RACY_NS = 2_000_000_000  # wider than any file system's mtime granularity (FAT's is 2 s)
+
+
+def _stamp_path(out: Path) -> Path:
+    o = Path(out).resolve()
+    return o.parent / f".{o.name}.verified.json"
+
+
+def _tree(out: Path) -> list:
+    """Every file below out as [relative path, size, mtime in ns], in a fixed order."""
+    rows = []
+    for root, dirs, files in os.walk(out):
+        dirs.sort()
+        for f in sorted(files):
+            full = os.path.join(root, f)
+            st = os.stat(full)
+            rows.append([os.path.relpath(full, out), st.st_size, st.st_mtime_ns])
+    return rows
+
+
+def record_verified(out: Path) -> None:
+    """Note, beside a local store whose every byte was just checked against its manifest, the size
+    and mtime of each of its files, so that a later process can trust it
+    without rehashing it (git's index does the same for a work tree). Best effort: a store on a
+    read-only disk is simply checked in full each time."""
+    from mvpdata.store import location as loc
+
+    if loc.is_url(out):
+        return
+    from mvpdata.files import atomic_write
+
+    try:
+        atomic_write(_stamp_path(out), json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(),
+                                                   "files": _tree(Path(out))}))
+    except OSError:
+        pass
+
+
+def unchanged_since_verified(out: Path) -> bool:
+    """Whether every file of a local store has the size and mtime it had when record_verified()
+    last vouched for it (none added, none removed). False for a URL, or when nothing was recorded."""
+    from mvpdata.store import location as loc
+
+    if loc.is_url(out):
+        return False
+    try:
+        rec = json.loads(_stamp_path(out).read_text())
+        files, taken = rec["files"], int(rec["taken_ns"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    # a file written just before the record could be rewritten within the same tick of the file
+    # system's clock and keep its mtime ("racily clean", in git's words): such a record vouches for
+    # nothing, and the store is rehashed (and recorded again, later than its files by then)
+    if any(taken - mtime < _RACY_NS for _, _, mtime in files):
+        return False
+    try:
+        return files == _tree(Path(out))
+    except OSError:
+        return False
+
+
+def forget_verified(out: Path) -> None:
+    from mvpdata.store import location as loc
+
+    if not loc.is_url(out):
+        _stamp_path(out).unlink(missing_ok=True)
+
+
+def check_input(path: Path | str, what: str = "input") -> None:
+    """Refuse to read a damaged or unfinished store: its manifest must exist and every output hash
+    must match it (mvpdata.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
+    data, and both change the content hash). Verified once per process unless its manifest changes,
+    and not rehashed at all while its files keep the sizes and mtimes they had when a full check by
+    its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
+    manifest verify` always rehashes."""
+    from mvpdata.manifest import verify
+
+    from mvpdata.store import location as loc
+
+    path = loc.location(path)
+    key = loc.identity(path)
+    try:
+        stamp = _manifest_stamp(path)
+    except ValueError as exc:  # a URL whose scheme is unknown or whose package is missing
+        raise StageError(str(exc)) from None
+    except OSError:
+        raise StageError(f"{path}: no manifest.json: not a finished mvpdata store (did the stage that makes it "
+                         "finish?)") from None
+    if _VERIFIED.get(key) == stamp:
+        return
+    if unchanged_since_verified(path):
+        _VERIFIED[key] = stamp
+        return
+    try:
+        problems = verify(path)
+    except (OSError, ValueError) as exc:
+        raise StageError(f"{path}: cannot be checked ({exc})") from None
+    if problems:
+        shown = "; ".join(problems[:4]) + (f"; and {len(problems) - 4} more" if len(problems) > 4 else "")
+        raise StageError(f"{path}: the {what} is damaged ({shown}); rerun the command that made it: it finds the "
+                         "damage and rebuilds")
+    _VERIFIED[key] = stamp
+
+
+# one writer per output: an flock on a file beside the output, held by the writing process (the
+# kernel drops it when the process dies, kill -9 included, so a killed build resumes)
+_LOCKS: dict[str, int] = {}
+
+
+def _lock_path(out: Path) -> Path:
+    o = Path(out).resolve()
+    return o.parent / f".{o.name}.lock"
+
+
+def lock_output(out: Path) -> bool:
+    """Take the output's writer lock, or raise StageError naming who holds it. Re-entrant within
+    a process (a stage resumed in the same process keeps it). Returns whether the lock file was
+    made here (a refused command removes it again: it leaves nothing behind).
+
+    The lock file is opened without following links and only ever rewritten when it is a plain
+    file holding an mvpdata lock's text (mvpdata.files.open_lock_file). A file system whose locks
+    cannot be taken (Lustre mounted without `flock`) is an error, not a silent pass; one whose
+    locks are node-local (Lustre's `localflock`) is warned about (docs/cluster.md)."""
+    from mvpdata.files import LinkRefused, mount_options, open_lock_file
+
+    key = str(Path(out).resolve())
+    if key in _LOCKS:
+        return False
+    path = _lock_path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fd, created = open_lock_file(path)
+    except LinkRefused as exc:
+        raise StageError(str(exc)) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise StageError(f"{out}: another mvpdata process is writing it ({holder}); wait for it to finish, "
+                         "or choose another --out") from None
+    except OSError as exc:
+        os.close(fd)
+        if created:
+            path.unlink(missing_ok=True)
+        raise StageError(f"{out}: its writer lock {path} cannot be taken on this file system ({exc.strerror or exc}); "
+                         "mvpdata refuses to write without one. On Lustre, mount with -o flock (docs/cluster.md); "
+                         "else write to a file system with working flock(2) locks") from None
+    mount = mount_options(path.parent)
+    if mount and mount[0] == "lustre" and "localflock" in mount[1].split(","):
+        print(f"mvpdata: warning: {path.parent} is on Lustre mounted with localflock: the writer lock of {out} "
+              "keeps out writers on this node only; never run two jobs on one output (docs/cluster.md)",
+              file=sys.stderr)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}".encode(), 0)
+    _LOCKS[key] = fd
+    return created
+
+
+def unlock_output(out: Path, *, remove: bool = False) -> None:
+    """Release the output's writer lock (remove: and delete the lock file, while still holding it)."""
+    fd = _LOCKS.pop(str(Path(out).resolve()), None)
+    if fd is not None:
+        if remove:
+            _lock_path(out).unlink(missing_ok=True)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None],
+                   inputs: Sequence[Path | str] = ()) -> dict | None:
+    """Decide what a stage does with its output folder, holding its writer lock from here on.
+
+    Returns the finished manifest when out already holds this exact build (nothing to do; the lock
+    is released); otherwise resumes an unfinished build with the same identity, or (for a new
+    out, or with overwrite) calls create() to make a fresh store. Refuses an out built with other
+    settings, unless inside replace_changed(); refuses an out that is one of `inputs` or the
+    current directory; deletes only folders mvpdata wrote (remove_output)."""
+    check_output_path(out, inputs)
+    created = lock_output(out)
+    try:
+        return _prepare(out, identity, overwrite, create, inputs)
+    except BaseException:
+        if not out.exists():
+            unlock_output(out, remove=created)
+        elif created and not (out / BUILD_FILE).exists():
+            unlock_output(out, remove=True)  # refused before writing anything
+        raise
+
+
+def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:
+    from mvpdata import contract
+    from mvpdata.manifest import params_match
+
+    build_file = out / BUILD_FILE
+    if out.exists() and not out.is_dir():
+        raise StageError(f"{out}: is a file, not an output folder; choose another --out")
+    if out.exists() and not overwrite and _REPLACE_CHANGED.get():
+        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
+        if prev is None and (out / contract.MANIFEST_NAME).is_file():
+            prev = json.loads((out / contract.MANIFEST_NAME).read_text()).get("identity")
+        if prev is not None and prev != identity:
+            overwrite = True  # made with other settings or inputs: rebuilt
+    if out.exists() and not overwrite:
+        prev = json.loads(build_file.read_text()) if build_file.is_file() else None
+        if prev is None and (out / contract.MANIFEST_NAME).is_file():
+            man = json.loads((out / contract.MANIFEST_NAME).read_text())
+            if man.get("identity") == identity:
+                from mvpdata.manifest import verify
+
+                damage = [] if unchanged_since_verified(out) else verify(out)
+                if not damage:
+                    record_verified(out)
+                    _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
+                    unlock_output(out, remove=True)
+                    return man  # up to date
+                # damaged since it was built: rebuilt from scratch (its inputs decide its bytes)
+                print(f"{out}: damaged ({'; '.join(damage[:3])}); rebuilding it", file=sys.stderr)
+                remove_output(out, inputs)
+                create()
+                build_file.write_text(json.dumps(identity, indent=1))
+                return None
+            prev = man.get("identity")
+        if prev is None:
+            if not any(out.iterdir()):  # an empty folder (made by hand, or by a killed run): ours to fill
+                out.rmdir()
+                create()
+                build_file.write_text(json.dumps(identity, indent=1))
+                return None
+            what = "an mvpdata output of another stage" if is_mvpdata_output(out) else "not an mvpdata output"
+            raise StageError(f"{out}: exists and is {what} (no unfinished run of this stage); choose another --out"
+                             + (", or pass --overwrite to replace it" if is_mvpdata_output(out) else ""))
+        diff = params_match(prev, identity)
+        if diff:
+            raise StageError(f"{out}: an earlier run used other settings ({', '.join(diff)}); "
+                             "pass --overwrite to start again, or choose another --out")
+        return None
+    if out.exists():
+        remove_output(out, inputs)
+    create()
+    build_file.write_text(json.dumps(identity, indent=1))
+    return None
+
+
+def finish_output(out: Path, manifest: dict) -> dict:
+    """Write the manifest, then drop the resume ledger and the build file."""
+    from mvpdata import contract
+    from mvpdata.manifest import write_manifest
+
+    write_manifest(out, manifest)
+    shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
+    (out / BUILD_FILE).unlink(missing_ok=True)
+    unlock_output(out, remove=True)
+    return manifest
