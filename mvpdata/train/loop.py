@@ -1,4 +1,7 @@
 """The training loop shared by every training: optimiser, schedule, data order, checkpoints, logs.
+Its parts live beside it, one job a file, as MAE's code splits them: config.py (TrainConfig),
+optim.py (AdamW, LAMB, the schedule), dist.py (torchrun's processes), flops.py (MFU, precision);
+this file is the loop itself (fit), its data order and its logs.
 
 Short and explicit, in the manner of nanoGPT's train.py: no framework. What a training supplies
 is a model, a dataset and a loss function; fit() does the rest:
@@ -25,10 +28,9 @@ is a model, a dataset and a loss function; fit() does the rest:
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Collection, Iterator
 
@@ -37,8 +39,14 @@ import torch
 
 from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
 from mvpdata.runtime import check_device, seed_for
+from mvpdata.train.config import TrainConfig, train_identity, with_epochs
+from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
+from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, resolve_precision
+from mvpdata.train.optim import Lamb, lr_at, make_optimizer
 
-#: what other modules read from here; the checkpoint and runtime helpers live in their own rooms
+#: what other modules read from here: the loop's own names, and those of the rooms beside it (the
+#: settings in config.py, processes in dist.py, FLOPs in flops.py, optimisers in optim.py; model
+#: files in mvpdata.checkpoint, seeds and devices in mvpdata.runtime)
 __all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distributed", "is_main", "barrier",
            "broadcast", "on_main", "peak_flops", "pick_precision", "resolve_precision", "forward_flops", "lr_at",
            "Lamb", "make_optimizer", "StepBatches", "read_log", "plot_curve", "FitResult", "fit", "CKPT_NAME",
@@ -47,294 +55,6 @@ __all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distri
 CKPT_NAME = "ckpt.pt"
 LOG_NAME = "log.jsonl"
 CURVE_NAME = "curve.png"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Optimisation settings. Defaults: 3D-MVP's pretraining (AdamW, lr 1e-4, weight decay 0.01,
-    batch 3); warm-up and decay as RVT's (warm-up then cosine)."""
-
-    steps: int = 1000
-    batch_size: int = 3
-    lr: float = 1e-4
-    min_lr: float = 1e-6
-    warmup: int = 100
-    weight_decay: float = 0.01
-    beta1: float = 0.9
-    beta2: float = 0.95
-    grad_clip: float = 1.0
-    optimizer: str = "adamw"  # or "lamb" (RVT)
-    #: "absolute", or "per_sample": lr and min_lr are multiplied by the batch size (RVT's rule)
-    lr_scale: str = "absolute"
-    #: the cosine's period: "after_warmup" (ends at min_lr on the last step) or "total" (RVT:
-    #: CosineAnnealingLR with T_max = all steps, started after the warm-up)
-    cosine_span: str = "after_warmup"
-    seed: int = 0
-    eval_every: int = 100
-    eval_batches: int = 4
-    ckpt_every: int = 100
-    log_every: int = 10
-    precision: str = "fp32"  # or "bf16": the loss under torch.autocast (AMX on recent Xeons, tensor cores on GPUs)
-    #: multiplies lr and min_lr for the parameters fit() is told are pretrained (a finetuned encoder's),
-    #: so that they move more gently than the freshly drawn ones; 1: one rate for all
-    pretrained_lr_scale: float = 1.0
-
-    def __post_init__(self):
-        for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
-        if self.optimizer not in ("adamw", "lamb"):
-            raise ValueError(f"optimizer {self.optimizer!r}: choose adamw or lamb")
-        if self.lr_scale not in ("absolute", "per_sample"):
-            raise ValueError(f"lr_scale {self.lr_scale!r}: choose absolute or per_sample")
-        if self.cosine_span not in ("after_warmup", "total"):
-            raise ValueError(f"cosine_span {self.cosine_span!r}: choose after_warmup or total")
-        if self.warmup < 0 or self.grad_clip < 0 or self.weight_decay < 0:
-            raise ValueError("warmup, grad_clip and weight_decay must not be negative")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
-        if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
-            raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
-        if not self.pretrained_lr_scale > 0:
-            raise ValueError(f"pretrained_lr_scale must be positive (got {self.pretrained_lr_scale})")
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        if d["pretrained_lr_scale"] == 1.0:  # runs made before the setting existed keep their identity
-            del d["pretrained_lr_scale"]
-        return d
-
-
-def train_identity(cfg: TrainConfig) -> dict:
-    """cfg as a run's identity records it: its settings with batch_size the global batch
-    (per-process batch x processes), which decides the training; how it is split over processes
-    does not, so a run resumes exactly under any split of the same global batch."""
-    d = cfg.to_dict()
-    d["batch_size"] = cfg.batch_size * world()[1]
-    return d
-
-
-def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int, processes: int | None = None) -> TrainConfig:
-    """cfg with steps = ceil(epochs * n_samples / (batch_size * processes)) when epochs is given:
-    a step takes the global batch (processes: this run's, by default world()'s)."""
-    if epochs is None:
-        return cfg
-    if epochs <= 0:
-        raise ValueError(f"epochs must be positive (got {epochs})")
-    w = world()[1] if processes is None else processes
-    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / (cfg.batch_size * w))))
-
-
-def world() -> tuple[int, int]:
-    """(rank, number of processes) of this training: torchrun's RANK and WORLD_SIZE, else (0, 1)."""
-    import torch.distributed as dist
-
-    if dist.is_available() and dist.is_initialized():
-        return dist.get_rank(), dist.get_world_size()
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-
-
-def init_distributed(device: str | torch.device) -> torch.device:
-    """Join torchrun's process group when there is one (WORLD_SIZE > 1): NCCL for CUDA, gloo for
-    CPU. Returns this process's device (cuda:LOCAL_RANK for CUDA)."""
-    import torch.distributed as dist
-
-    device = torch.device(device)
-    rank, n = world()
-    if n <= 1:
-        return device
-    if device.type == "cuda":
-        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-        torch.cuda.set_device(device)
-    if not dist.is_initialized():
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    return device
-
-
-def is_main() -> bool:
-    """Whether this process writes outputs (rank 0, or the only process)."""
-    return world()[0] == 0
-
-
-def barrier() -> None:
-    import torch.distributed as dist
-
-    if dist.is_available() and dist.is_initialized():
-        dist.barrier()
-
-
-def broadcast(obj):
-    """obj as rank 0 has it, on every rank (itself when there is one process)."""
-    import torch.distributed as dist
-
-    if not (dist.is_available() and dist.is_initialized()):
-        return obj
-    box = [obj]
-    dist.broadcast_object_list(box, src=0)
-    return box[0]
-
-
-def on_main(fn: Callable, *args, **kwargs):
-    """fn(*args, **kwargs) on rank 0 alone (what writes outputs), its result (or its exception)
-    handed to every rank."""
-    if world()[1] <= 1:
-        return fn(*args, **kwargs)
-    res = err = None
-    if is_main():
-        try:
-            res = fn(*args, **kwargs)
-        except Exception as exc:  # raised on every rank, not only here
-            err = exc
-    res, err = broadcast((res, err))
-    if err is not None:
-        raise err
-    return res
-
-
-def peak_flops(precision: str = "fp32", device: str | torch.device = "cpu", n: int = 2048,
-               budget_s: float = 1.0) -> float:
-    """FLOP/s of an n^3 matrix product in the run's dtype on this device and its threads: the
-    peak a run's model FLOPs utilisation is measured against (best of 3, after a warm-up).
-
-    The product grows from 256 towards n only while three products of the next size fit in
-    budget_s seconds: where the dtype is slow (bf16 on a CPU without AVX-512 BF16 or AMX runs at
-    about 1.4 GFLOP/s, one 2048^3 product taking 12 s) measuring still costs about a second."""
-    device = torch.device(device)
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
-
-    def timed(a, b) -> float:
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        t = time.perf_counter()
-        a @ b
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-        return time.perf_counter() - t
-
-    g = torch.Generator().manual_seed(0)
-    size = 256
-    while True:  # grow while three products of the next size fit the budget (8x the work each time)
-        a = torch.randn(size, size, generator=g).to(device, dtype)
-        b = torch.randn(size, size, generator=g).to(device, dtype)
-        timed(a, b)  # warm-up
-        best = min(timed(a, b) for _ in range(3))
-        if size * 2 > n or 3 * 8 * best > budget_s:
-            return 2.0 * size ** 3 / best
-        size *= 2
-
-
-def pick_precision(device: str | torch.device = "cpu") -> str:
-    """"bf16" where a bf16 matrix product runs at least 1.3x faster than fp32 on this device and
-    its threads (AMX Xeons, GPUs), else "fp32" (CPUs without bf16 units, where bf16 is emulated
-    and 3-40x slower): what `--precision auto` resolves to, measured in about two seconds."""
-    if torch.device(device).type == "cuda":
-        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    return "bf16" if peak_flops("bf16", device) > 1.3 * peak_flops("fp32", device) else "fp32"
-
-
-def resolve_precision(spec: str, device: str | torch.device = "cpu") -> str:
-    """spec ("fp32", "bf16" or "auto") as the precision a run records and trains in; "auto" is
-    pick_precision's measurement. Refused under torchrun, where every process must train alike
-    and each would measure on its own: give fp32 or bf16 there."""
-    if spec != "auto":
-        return spec
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        raise ValueError("--precision auto measures in each process, which could disagree under torchrun: "
-                         "give --precision fp32 or bf16")
-    return pick_precision(device)
-
-
-def forward_flops(fn: Callable[[], object]) -> float:
-    """FLOPs that fn() spends in torch operators (torch.utils.flop_counter), run without grad."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with torch.no_grad(), FlopCounterMode(display=False) as counter:
-        fn()
-    return float(counter.get_total_flops())
-
-
-def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:
-    """Learning rate for step (0-based): linear warm-up over cfg.warmup steps (step s < warmup
-    takes lr (s + 1) / warmup), then cosine from lr to min_lr over the steps after the warm-up, or
-    (cosine_span "total", RVT's GradualWarmupScheduler + CosineAnnealingLR(T_max = steps)) over
-    as many steps as the whole run, so that it stops short of min_lr. Per-sample rates are
-    multiplied by the batch size times the number of processes (RVT: lr x bs x GPUs)."""
-    k = cfg.batch_size * processes if cfg.lr_scale == "per_sample" else 1
-    lr, min_lr = cfg.lr * k, cfg.min_lr * k
-    if step < cfg.warmup:
-        return lr * (step + 1) / cfg.warmup
-    span = max(1, cfg.steps if cfg.cosine_span == "total" else cfg.steps - cfg.warmup)
-    t = min(1.0, (step - cfg.warmup) / span)
-    return min_lr + 0.5 * (lr - min_lr) * (1.0 + math.cos(math.pi * t))
-
-
-class Lamb(torch.optim.Optimizer):
-    """LAMB as RVT uses it (PerAct's copy of cybertronai/pytorch-lamb, adam=False): Adam's moments
-    without bias correction, the step m / (sqrt(v) + eps) plus weight_decay * w, scaled by the
-    trust ratio ||w|| (clamped to [0, 10]) / ||step|| (1 where either norm is 0)."""
-
-    def __init__(self, params, lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-6,
-                 weight_decay: float = 0.0):
-        if lr < 0 or eps < 0 or weight_decay < 0 or not (0 <= betas[0] < 1 and 0 <= betas[1] < 1):
-            raise ValueError(f"invalid LAMB settings lr={lr} betas={betas} eps={eps} weight_decay={weight_decay}")
-        super().__init__(params, dict(lr=lr, betas=betas, eps=eps, weight_decay=weight_decay))
-
-    @torch.no_grad()
-    def step(self, closure=None):
-        loss = None if closure is None else closure()
-        for group in self.param_groups:
-            b1, b2 = group["betas"]
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                g = p.grad
-                state = self.state[p]
-                if not state:
-                    state["step"] = torch.zeros((), dtype=torch.float32)
-                    state["exp_avg"] = torch.zeros_like(p)
-                    state["exp_avg_sq"] = torch.zeros_like(p)
-                state["step"] += 1
-                m, v = state["exp_avg"], state["exp_avg_sq"]
-                m.mul_(b1).add_(g, alpha=1 - b1)
-                v.mul_(b2).addcmul_(g, g, value=1 - b2)
-                upd = m / v.sqrt().add(group["eps"])
-                if group["weight_decay"]:
-                    upd.add_(p, alpha=group["weight_decay"])
-                w_norm = p.norm().clamp(0, 10)
-                u_norm = upd.norm()
-                trust = torch.where((w_norm > 0) & (u_norm > 0), w_norm / u_norm, torch.ones_like(w_norm))
-                p.add_(upd * trust, alpha=-group["lr"])
-        return loss
-
-
-def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, pretrained: Collection[str] = ()) -> torch.optim.Optimizer:
-    """AdamW with weight decay on weights of two or more dimensions (not on biases, norms, embeddings'
-    one-dimensional tokens), or LAMB as RVT builds it (betas (0.9, 0.999), eps 1e-6, weight decay
-    on every parameter: RVT's lambda_weight_l2).
-
-    pretrained: names (model.named_parameters()) of the parameters whose groups carry
-    lr_scale = cfg.pretrained_lr_scale, which fit() multiplies into every step's rate."""
-    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
-    pretrained = set(pretrained)
-    unknown = pretrained - {n for n, _ in named}
-    if unknown:
-        raise ValueError(f"pretrained parameters the model lacks: {sorted(unknown)[:5]}")
-    split = bool(pretrained) and cfg.pretrained_lr_scale != 1.0
-
-    def groups(params: list[tuple[str, torch.nn.Parameter]], **extra) -> list[dict]:
-        if not split:
-            return [{"params": [p for _, p in params], **extra}]
-        new = [p for n, p in params if n not in pretrained]
-        old = [p for n, p in params if n in pretrained]
-        return [g for g in ({"params": new, **extra}, {"params": old, "lr_scale": cfg.pretrained_lr_scale, **extra})
-                if g["params"]]
-
-    if cfg.optimizer == "lamb":
-        return Lamb(groups(named), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2), weight_decay=cfg.weight_decay)
-    decay = [(n, p) for n, p in named if p.dim() >= 2]
-    rest = [(n, p) for n, p in named if p.dim() < 2]
-    return torch.optim.AdamW(groups(decay, weight_decay=cfg.weight_decay) + groups(rest, weight_decay=0.0),
-                             lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
 
 
 class StepBatches(torch.utils.data.Sampler):
