@@ -5,6 +5,7 @@ This is the only module that imports click.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
@@ -44,6 +45,22 @@ def parse_indices(text: str, option: str) -> tuple[int, ...]:
 def _fail(exc: Exception) -> None:
     click.echo(f"mvpdata: error: {exc}", err=True)
     sys.exit(1)
+
+
+@contextlib.contextmanager
+def reported_errors(*extra: type[BaseException]):
+    """Every command's one error path: a ValueError, RuntimeError or OSError (and the extra kinds
+    given) raised inside becomes one line, `mvpdata: error: ...`, and exit status 1."""
+    try:
+        yield
+    except (ValueError, RuntimeError, OSError, *extra) as exc:
+        _fail(exc)
+
+
+#: the options every stage that writes an output shares
+overwrite_option = click.option("--overwrite", is_flag=True,
+                                help="Replace an output made with other settings or inputs (only one mvpdata wrote).")
+quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -95,8 +112,8 @@ def main() -> None:
 @click.option("--limit", default=None, type=click.IntRange(min=1),
               help="Then keep this many, drawn with --seed from what the other rules kept (the paper: 200K, or 18K).")
 @click.option("--max-failures", default=None, type=click.IntRange(min=0), help="Stop once more objects than this have failed.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing store built with other settings.")
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@overwrite_option
+@quiet_option
 def build_objaverse(source, out, points, seed, workers, shard, uids_file, licenses, up, download, fill, random_yaw,
                     scale_jitter, voxel_size, min_faces, max_faces, require_texture, objects_per_shard,
                     min_face_count, max_face_count, min_vertex_count, max_vertex_count, min_likes, min_views,
@@ -109,7 +126,7 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
     from mvpdata.parallel import parse_shard
     from mvpdata.stages.build_points import PointParams, build_points
 
-    try:
+    with reported_errors():
         uids = [u.strip() for u in uids_file.read_text().splitlines() if u.strip()] if uids_file else None
         params = PointParams(points=points, seed=seed, fill=fill, random_yaw=random_yaw, scale_jitter=scale_jitter,
                              voxel_size=voxel_size, min_faces=min_faces, max_faces=max_faces,
@@ -124,8 +141,6 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
         man = build_points(source, out, params=params, workers=workers, shard=parse_shard(shard), uids=uids,
                            licenses=licenses.split(",") if licenses else None, up=up, download=download,
                            max_failures=max_failures, overwrite=overwrite, progress=not quiet, selection=selection)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     if man.get("selection"):
         sel = man["selection"]
@@ -154,8 +169,8 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
 @click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True))
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, arch, seed, workers, shard, voxel_size,
                   objects_per_shard, max_failures, overwrite, quiet):
     """Cut 3D-FRONT rooms into crops and sample them into a point store (as build-objaverse)."""
@@ -163,7 +178,7 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
     from mvpdata.sources import front3d
     from mvpdata.stages.build_points import PointParams, build_points
 
-    try:
+    with reported_errors():
         kinds = () if arch == "none" else tuple(a.strip() for a in arch.split(","))
         bad = [k for k in kinds if k not in front3d.ARCH_KINDS]
         if bad:
@@ -176,8 +191,6 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
                                         "crop": crop, "crop_size": crop_size, "crops_per_room": crops_per_room,
                                         "arch": list(kinds)},
                            inputs=[front, future], max_failures=max_failures, overwrite=overwrite, progress=not quiet, stage="build-3dfront")
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
     _exit_if_none_ok(out, s, "crop")
@@ -194,14 +207,14 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
 @click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N) of the scenes; `mvpdata merge` joins them.")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, shard, overwrite, quiet):
     """Fuse the camera point clouds of collected demonstrations into a point store (robot scenes)."""
     from mvpdata.sources import scenes
     from mvpdata.stages.build_points import PointParams, build_points
 
-    try:
+    with reported_errors():
         from mvpdata.outputs import check_input
 
         if every != "keyframe" and (not every.isdigit() or int(every) < 1):
@@ -214,8 +227,6 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
         man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items, shard=parse_shard(shard),
                            source_info={"kind": "robot-scenes", "demos": str(demos.resolve()), "every": every},
                            inputs=[demos], overwrite=overwrite, progress=not quiet, stage="build-scenes")
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} scenes ok, {s['failed']} failed, {s['points']} points")
     _exit_if_none_ok(out, s, "scene")
@@ -239,8 +250,8 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
                    "index varies: the time input stops telling when to grasp. The scenes are unchanged.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Collect only slice I of N (I/N, I counting from 0: 0 <= I < N) of the tasks x episodes; `mvpdata merge` joins them.")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retries, perturb, robot_visuals, detours,
                       workers, shard, overwrite, quiet):
     """Collect seeded expert demonstrations in pybullet into a demos store.
@@ -249,7 +260,7 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
     from mvpdata.sim.tasks import TASKS
     from mvpdata.stages.collect_demos import DemoParams, collect_demos
 
-    try:
+    with reported_errors():
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
         params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
                             perturb=perturb, robot_visuals=robot_visuals, detours=detours)
@@ -257,8 +268,6 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 
         man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet,
                             skip_inapplicable=tasks == "all", shard=parse_shard(shard))
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     for name, why in s.get("skipped_tasks", {}).items():
         click.echo(f"skipped {name}: {why}")
@@ -279,22 +288,20 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--follow-symlinks", is_flag=True,
               help="Read files that links in ROOT lead to outside it (by default such an episode is left out).")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, follow_symlinks, overwrite, quiet):
     """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
     ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
     into a demos store with collect-demos' schema. docs/rlbench.md."""
     from mvpdata.stages.import_rlbench import ImportParams, import_rlbench
 
-    try:
+    with reported_errors():
         names = [t.strip() for t in tasks.split(",") if t.strip()] if tasks else None
         params = ImportParams(cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
                               camera_every=camera_every, seed=seed)
         man = import_rlbench(root, out, tasks=names, params=params, workers=workers, overwrite=overwrite,
                              progress=not quiet, follow_symlinks=follow_symlinks)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     for item in man["items"]:
         if item["status"] != "ok":
@@ -308,18 +315,16 @@ def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, f
 @main.command("merge")
 @click.argument("shards", nargs=-1, required=True)
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="The merged store.")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def merge_cmd(shards, out, overwrite, quiet):
     """Join the N shards of one build (--shard I/N of build-objaverse, build-3dfront, build-scenes,
     render-views or collect-demos; paths or a quoted glob) into the store the same command writes
     on one machine, hash for hash. Refuses unfinished, damaged, missing or foreign shards."""
     from mvpdata.stages.merge import merge
 
-    try:
+    with reported_errors():
         man = merge(list(shards), out, overwrite=overwrite, progress=not quiet)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     what = ", ".join(f"{v} {k}" for k, v in s.items() if isinstance(v, int) and k in ("objects", "samples", "episodes", "ok", "failed"))
     click.echo(f"{out}: {man['stage']} store merged from {len(man['params']['merged_from'])} shards ({what})")
@@ -349,8 +354,8 @@ def merge_cmd(shards, out, overwrite, quiet):
 @click.option("--samples-per-shard", default=16, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Render only slice I of N (I/N, I counting from 0: 0 <= I < N) of the samples; `mvpdata merge` joins them.")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def render_views_cmd(points, out, image_size, views, renders, objects_per_scene, scenes, scale_min, scale_max, no_yaw, keep_pose,
                      table_points, xyz_mode, limit, seed, workers, samples_per_shard, max_failures, shard, overwrite, quiet):
     """Render a point store into RVT's ten-channel virtual views (a views store).
@@ -358,7 +363,7 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
     Each object is rendered --renders times under augmentation drawn from (seed, uid, k)."""
     from mvpdata.stages.render_views import ViewParams, render_views_stage
 
-    try:
+    with reported_errors():
         params = ViewParams(image_size=image_size, views=tuple(v.strip() for v in views.split(",")), renders=renders,
                             seed=seed, objects_per_scene=objects_per_scene, yaw=not no_yaw, scale_min=scale_min,
                             scale_max=scale_max, table_points=table_points, xyz_mode=xyz_mode,
@@ -368,8 +373,6 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
         man = render_views_stage(points, out, params=params, workers=workers, scenes=scenes, limit=limit,
                                  overwrite=overwrite, progress=not quiet, max_failures=max_failures,
                                  shard=parse_shard(shard))
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['ok']} samples ok, {s['failed']} failed")
     _exit_if_none_ok(out, s, "sample")
@@ -423,8 +426,8 @@ def _precision(spec: str, device: str, quiet: bool) -> str:
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
-@click.option("--overwrite", is_flag=True, help="Replace a run made with other settings.")
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, decoder_dim, decoder_depth, decoder_heads,
                   steps, epochs, batch_size, lr, min_lr, warmup, weight_decay, precision, val_fraction, eval_every,
                   ckpt_every, log_every, seed, workers, device, overwrite, quiet):
@@ -436,7 +439,7 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
     from mvpdata.train.mae import MaeParams, train_mae
 
     small = model_size == "small"
-    try:
+    with reported_errors():
         mae = MaeConfig(masking=masking, mask_ratio=mask_ratio, loss_on=loss_on,
                         decoder_dim=decoder_dim or (128 if small else 512), decoder_depth=decoder_depth,
                         decoder_heads=decoder_heads or (4 if small else 8))
@@ -447,8 +450,6 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
         man = train_mae(views_path, out, params=MaeParams(arch=model_size, mae=mae, val_fraction=val_fraction),
                         train=cfg, epochs=epochs, workers=workers, device=device, overwrite=overwrite,
                         progress=not quiet)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     val = f", validation loss {s['final_val_loss']:.4f}" if s.get("final_val_loss") is not None else ""
     click.echo(f"{out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {out / 'encoder.pt'}")
@@ -525,8 +526,8 @@ def shares(text: str, option: str) -> float | tuple[float, float, float]:
 @click.option("--seed", default=0, show_default=True)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True)
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, image_size, patch_size, no_augment, no_time, aug_translation, aug_yaw, img_aug, text, clip_weights,
                      clip_vocab, steps, epochs,
                      batch_size, snapshots, optimizer, lr, min_lr, lr_absolute, warmup, cosine_span, encoder_lr_scale,
@@ -537,7 +538,7 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
     from mvpdata.train.loop import TrainConfig
     from mvpdata.train.policy import PolicyParams, train_policy
 
-    try:
+    with reported_errors():
         text = "clip" if clip_weights else text
         aug_translation = shares(aug_translation, "--aug-translation")
         params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
@@ -560,8 +561,6 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
         man = train_policy(demos, out, params=params, encoder=encoder, init_rvt=init_rvt, train=cfg, epochs=epochs,
                            workers=workers, device=device, overwrite=overwrite, progress=not quiet, snapshots=snaps,
                            pretrained_proprio=pretrained_proprio)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: {s['steps']} steps on {s['samples']} samples of {', '.join(s['tasks'])}, loss {s['final_loss']:.4f}; "
                f"policy in {out / 'policy.pt'}")
@@ -581,21 +580,19 @@ def export_group() -> None:
 @click.option("--vcodec", type=click.Choice(["libsvtav1", "h264"]), default="libsvtav1", show_default=True,
               help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
 @click.option("--crf", default=30, show_default=True, type=click.IntRange(min=0, max=63), help="Video quality (LeRobot's: 30).")
-@click.option("--overwrite", is_flag=True)
-@click.option("--quiet", is_flag=True)
+@overwrite_option
+@quiet_option
 def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrite, quiet):
     """A demos store as a LeRobot dataset (codebase_version v3.0, as LeRobot 0.4.4 writes it):
     joint state, gripper pose, the next keyframe's action, one video per camera, the instruction
     as the task. Open it with LeRobotDataset(repo_id, root=OUT). docs/lerobot.md."""
     from mvpdata.stages.export_lerobot import ExportParams, export_lerobot
 
-    try:
+    with reported_errors():
         eps = parse_indices(episodes, "--episodes") if episodes is not None else None
         params = ExportParams(fps=fps, vcodec=vcodec, crf=crf, episodes=eps,
                               cameras=tuple(c.strip() for c in cameras.split(",")) if cameras is not None else None)
         man = export_lerobot(demos, out, params=params, overwrite=overwrite, progress=not quiet)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     s = man["summary"]
     click.echo(f"{out}: LeRobot {s['codebase_version']} dataset, {s['episodes']} episodes, {s['frames']} frames, "
                f"{s['tasks']} tasks, videos of {', '.join(s['cameras'])}")
@@ -616,10 +613,8 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
     receive the proprioception start fresh, as in train policy --encoder (docs/policy.md)."""
     from mvpdata.stages.export_rvt import export_rvt
 
-    try:
+    with reported_errors():
         path, missing = export_rvt(source, out, pretrained_proprio=pretrained_proprio, seed=seed)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     if missing:
         click.echo(f"{path}: the encoder E; RVT's network also has {len(missing)} keys it lacks "
                    f"(load with strict=False): " + ", ".join(missing))
@@ -644,11 +639,11 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
 @click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
-@click.option("--overwrite", is_flag=True, help="Replace an evaluation made with another policy or settings.")
+@overwrite_option
 @click.option("--clip-weights", default=None, type=click.Path(exists=True, dir_okay=False),
               help="For a policy trained with --text clip: its CLIP weights file, if no longer where training read it.")
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False))
-@click.option("--quiet", is_flag=True)
+@quiet_option
 def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max_steps, perturb, seed, device, overwrite,
              clip_weights, clip_vocab, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
@@ -658,7 +653,7 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
 
     if (policy is None) == (not expert):
         _fail(ValueError("give --policy or --expert"))
-    try:
+    with reported_errors():
         from mvpdata.sim.tasks import TASKS
 
         if tasks is None and episodes_of is None:
@@ -670,8 +665,6 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
         man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed, episodes_of=episodes_of,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
                        overwrite=overwrite, progress=not quiet, clip_weights=clip_weights, clip_vocab=clip_vocab)
-    except (ValueError, RuntimeError, OSError) as exc:
-        _fail(exc)
     for name, row in man["summary"]["table"].items():
         click.echo(f"  {name:<32} {row['successes']:>3}/{row['episodes']:<3} {row['success_rate']:5.1f}%")
     click.echo(f"{out}: results.json, success.png")
@@ -736,7 +729,7 @@ def preview(store, index, out, scale, episode, gif):
 
     from mvpdata import contract
 
-    try:
+    with reported_errors(IndexError):
         from mvpdata.outputs import check_output_path
 
         for target in (out, gif):
@@ -767,8 +760,6 @@ def preview(store, index, out, scale, episode, gif):
             save_views_png(render_views(xyz, rgb), contract.VIEWS, out, title=uid, scale=scale)
         else:
             raise ValueError(f"{store}: not a views or point store (schema {kind!r})")
-    except (ValueError, RuntimeError, OSError, IndexError) as exc:
-        _fail(exc)
     click.echo(f"wrote {out}")
 
 
@@ -786,10 +777,8 @@ def manifest_show(path, as_json):
 
     from mvpdata.manifest import format_manifest, read_manifest
 
-    try:
+    with reported_errors():
         man = read_manifest(path)
-    except (ValueError, OSError) as exc:
-        _fail(exc)
     click.echo(json.dumps(man, indent=1) if as_json else format_manifest(man))
 
 
@@ -806,7 +795,7 @@ def manifest_verify(paths, against):
     from mvpdata.store.common import expand_stores
 
     failed = False
-    try:
+    with reported_errors():
         stores = expand_stores(list(paths), "store")
         if against and len(stores) > 1:
             raise ValueError("--against compares one store; give one path")
@@ -824,8 +813,6 @@ def manifest_verify(paths, against):
                 failed = True
             else:
                 click.echo(f"{path}: ok, every output matches its manifest")
-    except (ValueError, OSError) as exc:
-        _fail(exc)
     if failed:
         sys.exit(1)
 
