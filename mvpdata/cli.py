@@ -12,6 +12,10 @@ from pathlib import Path
 import click
 
 from mvpdata import __version__, contract
+from mvpdata.config import NO_VALIDATION, RVT_RECIPE, SMALL_DECODER, MaeConfig, MaeParams, PolicyParams, TrainConfig
+
+#: the defaults every option below shows and passes on: read from the settings, never restated
+_TC, _MAE, _MP, _PP = TrainConfig(), MaeConfig(), MaeParams(), PolicyParams()
 
 
 def _exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
@@ -398,32 +402,32 @@ def _precision(spec: str, device: str, quiet: bool) -> str:
 @click.option("--views", "views_path", required=True,
               help="A views store from render-views; several as one: a glob ('data/views-*.zarr') or a comma list.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Run folder (checkpoints, logs, encoder.pt).")
-@click.option("--arch", "model_size", type=click.Choice(["small", "rvt", "3dmvp"]), default="small", show_default=True,
+@click.option("--arch", "model_size", type=click.Choice(["small", "rvt", "3dmvp"]), default=_MP.arch, show_default=True,
               help="Network whose encoder is pretrained: small (RVT's at a CPU size), rvt (RVT-1), 3dmvp (the "
                    "paper's: 8 encoder layers of 1024, patch 10).")
-@click.option("--masking", type=click.Choice(["rgb", "all"]), default="rgb", show_default=True,
+@click.option("--masking", type=click.Choice(["rgb", "all"]), default=_MAE.masking, show_default=True,
               help="Hide only the RGB of masked patches (the paper's best) or every channel.")
-@click.option("--mask-ratio", default=0.75, show_default=True, type=click.FloatRange(min=0, max=1, min_open=True, max_open=True), help="Share of each view's patches masked.")
-@click.option("--loss-on", type=click.Choice(["masked", "all"]), default="masked", show_default=True,
+@click.option("--mask-ratio", default=_MAE.mask_ratio, show_default=True, type=click.FloatRange(min=0, max=1, min_open=True, max_open=True), help="Share of each view's patches masked.")
+@click.option("--loss-on", type=click.Choice(["masked", "all"]), default=_MAE.loss_on, show_default=True,
               help="Average the squared error over masked patches (MAE) or over every patch.")
-@click.option("--decoder-dim", default=None, type=click.IntRange(min=1), help="MAE decoder width [512; small: 128].")
-@click.option("--decoder-depth", default=2, show_default=True, type=click.IntRange(min=0))
-@click.option("--decoder-heads", default=None, type=click.IntRange(min=1), help="[8; small: 4]")
-@click.option("--steps", default=1000, show_default=True, type=click.IntRange(min=1), help="Optimiser steps.")
+@click.option("--decoder-dim", default=None, type=click.IntRange(min=1), help=f"MAE decoder width [{_MAE.decoder_dim}; small: {SMALL_DECODER['decoder_dim']}].")
+@click.option("--decoder-depth", default=_MAE.decoder_depth, show_default=True, type=click.IntRange(min=0))
+@click.option("--decoder-heads", default=None, type=click.IntRange(min=1), help=f"[{_MAE.decoder_heads}; small: {SMALL_DECODER['decoder_heads']}]")
+@click.option("--steps", default=_TC.steps, show_default=True, type=click.IntRange(min=1), help="Optimiser steps.")
 @click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the training samples instead of --steps (the paper: 15).")
-@click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
-@click.option("--lr", default=1e-4, show_default=True)
-@click.option("--min-lr", default=1e-6, show_default=True)
-@click.option("--warmup", default=100, show_default=True, type=click.IntRange(min=0), help="Linear warm-up steps, then cosine decay.")
-@click.option("--weight-decay", default=0.01, show_default=True)
-@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default="fp32", show_default=True,
+@click.option("--batch-size", default=_TC.batch_size, show_default=True, type=click.IntRange(min=1))
+@click.option("--lr", default=_TC.lr, show_default=True)
+@click.option("--min-lr", default=_TC.min_lr, show_default=True)
+@click.option("--warmup", default=_TC.warmup, show_default=True, type=click.IntRange(min=0), help="Linear warm-up steps, then cosine decay.")
+@click.option("--weight-decay", default=_TC.weight_decay, show_default=True)
+@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default=_TC.precision, show_default=True,
               help="bf16: the forward pass under autocast (2-2.5x faster on an AMX Xeon, 3-40x slower on a CPU "
                    "without bf16 units; not bit-equal to fp32). auto: whichever a matmul measures faster here.")
-@click.option("--val-fraction", default=0.02, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Share of objects held out (by uid) for validation.")
-@click.option("--eval-every", default=100, show_default=True, type=click.IntRange(min=1))
-@click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
-@click.option("--log-every", default=10, show_default=True, type=click.IntRange(min=1))
-@click.option("--seed", default=0, show_default=True)
+@click.option("--val-fraction", default=_MP.val_fraction, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Share of objects held out (by uid) for validation.")
+@click.option("--eval-every", default=_TC.eval_every, show_default=True, type=click.IntRange(min=1))
+@click.option("--ckpt-every", default=_TC.ckpt_every, show_default=True, type=click.IntRange(min=1))
+@click.option("--log-every", default=_TC.log_every, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=_TC.seed, show_default=True)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda, cuda:1, ...")
 @overwrite_option
@@ -434,15 +438,12 @@ def train_mae_cmd(views_path, out, model_size, masking, mask_ratio, loss_on, dec
     """Pretrain the multi-view encoder as a masked autoencoder (3D-MVP) on a views store.
 
     Resumes from the run folder's last checkpoint; a finished run is left as it is."""
-    from mvpdata.models.mae import MaeConfig
-    from mvpdata.train.loop import TrainConfig
-    from mvpdata.train.mae import MaeParams, train_mae
+    from mvpdata.config import mae_config
+    from mvpdata.train.mae import train_mae
 
-    small = model_size == "small"
     with reported_errors():
-        mae = MaeConfig(masking=masking, mask_ratio=mask_ratio, loss_on=loss_on,
-                        decoder_dim=decoder_dim or (128 if small else 512), decoder_depth=decoder_depth,
-                        decoder_heads=decoder_heads or (4 if small else 8))
+        mae = mae_config(model_size, masking=masking, mask_ratio=mask_ratio, loss_on=loss_on, decoder_dim=decoder_dim,
+                         decoder_depth=decoder_depth, decoder_heads=decoder_heads)
         cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=lr, min_lr=min_lr, warmup=warmup,
                           weight_decay=weight_decay, seed=seed, eval_every=eval_every, ckpt_every=ckpt_every,
                           log_every=log_every, precision=_precision(precision, device, quiet))
@@ -477,22 +478,22 @@ def shares(text: str, option: str) -> float | tuple[float, float, float]:
 @click.option("--pretrained-proprio", is_flag=True,
               help="With --encoder: load fc_bef_attn's proprio-half columns too, as pretraining left them "
                    "(tuned to the position encoding); by default they start fresh, as from scratch. docs/policy.md.")
-@click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default="rvt", show_default=True,
+@click.option("--arch", type=click.Choice(["rvt", "small", "3dmvp"]), default=_PP.arch, show_default=True,
               help="Network when starting from scratch: rvt (RVT-1), small (RVT's at a CPU size), 3dmvp (the paper's).")
-@click.option("--image-size", default=contract.IMAGE_SIZE, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
+@click.option("--image-size", default=_PP.image_size, show_default=True, type=click.IntRange(min=1), help="Virtual view size in pixels.")
 @click.option("--patch-size", default=None, type=click.IntRange(min=1),
               help="Patch size in pixels when starting from scratch [the arch's: 11, RVT's at 220 px]; must divide --image-size.")
 @click.option("--no-augment", is_flag=True, help="No SE(3) augmentation of cloud and action.")
 @click.option("--no-time", is_flag=True,
               help="Hold the proprioception's time input at 0 in training and eval, so that the policy cannot "
                    "read the keyframe index (an ablation; RVT feeds it). docs/policy.md.")
-@click.option("--aug-translation", default="0.125", show_default=True, metavar="S|X,Y,Z",
+@click.option("--aug-translation", default=str(_PP.aug_translation), show_default=True, metavar="S|X,Y,Z",
               help="SE(3) augmentation: largest shift, as a share of the bounds' extent, on every axis or per "
                    "axis x,y,z (RVT's transform_augmentation_xyz: 0.125 on each).")
-@click.option("--aug-yaw", default=45.0, show_default=True, type=click.FloatRange(min=0, max=180),
+@click.option("--aug-yaw", default=_PP.aug_yaw, show_default=True, type=click.FloatRange(min=0, max=180),
               help="SE(3) augmentation: largest yaw in degrees (RVT: 45).")
-@click.option("--img-aug", default=0.1, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
-@click.option("--text", type=click.Choice(["hashed", "context", "clip"]), default="hashed", show_default=True,
+@click.option("--img-aug", default=_PP.img_aug, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
+@click.option("--text", type=click.Choice(["hashed", "context", "clip"]), default=_PP.text, show_default=True,
               help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), context "
                    "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), or clip "
                    "(RVT's: CLIP RN50's text transformer on --clip-weights). docs/policy.md.")
@@ -503,27 +504,27 @@ def shares(text: str, option: str) -> float | tuple[float, float, float]:
 @click.option("--steps", default=None, type=click.IntRange(min=1),
               help="Optimiser steps [RVT's schedule: 15 epochs of 160,000 samples, i.e. 2,400,000 / --batch-size].")
 @click.option("--epochs", default=None, type=click.FloatRange(min=0, min_open=True), help="Passes over the samples instead of --steps.")
-@click.option("--batch-size", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--batch-size", default=RVT_RECIPE["batch_size"], show_default=True, type=click.IntRange(min=1))
 @click.option("--snapshots", default=None,
               help="Comma-separated steps at which a policy file is also kept (policy-<step>.pt), for learning curves.")
-@click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default="lamb", show_default=True)
-@click.option("--lr", default=1e-4, show_default=True, help="Learning rate (per sample: times the batch size, as RVT).")
-@click.option("--min-lr", default=1e-6, show_default=True, help="Where the cosine heads (per sample too).")
+@click.option("--optimizer", type=click.Choice(["lamb", "adamw"]), default=RVT_RECIPE["optimizer"], show_default=True)
+@click.option("--lr", default=RVT_RECIPE["lr"], show_default=True, help="Learning rate (per sample: times the batch size, as RVT).")
+@click.option("--min-lr", default=RVT_RECIPE["min_lr"], show_default=True, help="Where the cosine heads (per sample too).")
 @click.option("--lr-absolute", is_flag=True, help="Take --lr and --min-lr as they are, not per sample.")
-@click.option("--warmup", default=2000, show_default=True, type=click.IntRange(min=0))
-@click.option("--cosine-span", type=click.Choice(["total", "after_warmup"]), default="total", show_default=True,
+@click.option("--warmup", default=RVT_RECIPE["warmup"], show_default=True, type=click.IntRange(min=0))
+@click.option("--cosine-span", type=click.Choice(["total", "after_warmup"]), default=RVT_RECIPE["cosine_span"], show_default=True,
               help="total: RVT's cosine period of all steps (it stops short of --min-lr); after_warmup: reach it.")
 @click.option("--encoder-lr-scale", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True),
               help="Multiply --lr and --min-lr by this for the encoder's pretrained weights (with --encoder or "
                    "--init-rvt); 1: one rate for all, as RVT and the paper.")
-@click.option("--weight-decay", default=1e-6, show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
-@click.option("--grad-clip", default=0.0, show_default=True, help="Clip the gradient norm (0: never, as RVT).")
-@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default="fp32", show_default=True,
+@click.option("--weight-decay", default=RVT_RECIPE["weight_decay"], show_default=True, help="RVT's lambda_weight_l2 (every parameter with LAMB).")
+@click.option("--grad-clip", default=RVT_RECIPE["grad_clip"], show_default=True, help="Clip the gradient norm (0: never, as RVT).")
+@click.option("--precision", type=click.Choice(["fp32", "bf16", "auto"]), default=_TC.precision, show_default=True,
               help="bf16: the forward pass under autocast (2-2.5x faster on an AMX Xeon, 3-40x slower on a CPU "
                    "without bf16 units; not bit-equal to fp32). auto: whichever a matmul measures faster here.")
-@click.option("--ckpt-every", default=100, show_default=True, type=click.IntRange(min=1))
-@click.option("--log-every", default=10, show_default=True, type=click.IntRange(min=1))
-@click.option("--seed", default=0, show_default=True)
+@click.option("--ckpt-every", default=_TC.ckpt_every, show_default=True, type=click.IntRange(min=1))
+@click.option("--log-every", default=_TC.log_every, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=_TC.seed, show_default=True)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0), help="DataLoader workers (the result does not depend on it).")
 @click.option("--device", default="cpu", show_default=True)
 @overwrite_option
@@ -535,8 +536,8 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
     """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
     or from an RVT checkpoint), rendering its views on the fly. Resumes from the run folder's last
     checkpoint. Defaults: RVT-1's recipe (docs/policy.md lists each and every difference)."""
-    from mvpdata.train.loop import TrainConfig
-    from mvpdata.train.policy import PolicyParams, train_policy
+    from mvpdata.config import rvt_train_config
+    from mvpdata.train.policy import train_policy
 
     with reported_errors():
         text = "clip" if clip_weights else text
@@ -544,15 +545,15 @@ def train_policy_cmd(demos, out, encoder, init_rvt, pretrained_proprio, arch, im
         params = PolicyParams(arch=arch, image_size=image_size, patch_size=patch_size, augment=not no_augment, aug_translation=aug_translation,
                               aug_yaw=aug_yaw, img_aug=img_aug, text=text,
                               clip_weights=clip_weights, clip_vocab=clip_vocab, time_input=not no_time)
-        from mvpdata.train.loop import world
-        from mvpdata.train.policy import rvt_steps
+        from mvpdata.config import rvt_steps
+        from mvpdata.train.dist import world
 
         steps = steps if steps is not None else rvt_steps(batch_size, world()[1])
-        cfg = TrainConfig(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
-                          lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup, cosine_span=cosine_span,
-                          pretrained_lr_scale=encoder_lr_scale, weight_decay=weight_decay, beta2=0.999, grad_clip=grad_clip,
-                          seed=seed, ckpt_every=ckpt_every,
-                          log_every=log_every, eval_every=10 ** 9, precision=_precision(precision, device, quiet))
+        cfg = rvt_train_config(steps=steps, batch_size=batch_size, optimizer=optimizer, lr=lr, min_lr=min_lr,
+                               lr_scale="absolute" if lr_absolute else "per_sample", warmup=warmup,
+                               cosine_span=cosine_span, pretrained_lr_scale=encoder_lr_scale, weight_decay=weight_decay,
+                               grad_clip=grad_clip, seed=seed, ckpt_every=ckpt_every, log_every=log_every,
+                               eval_every=NO_VALIDATION, precision=_precision(precision, device, quiet))
         try:
             snaps = tuple(int(x) for x in snapshots.split(",")) if snapshots else ()
         except ValueError:

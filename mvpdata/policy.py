@@ -7,7 +7,6 @@ loss. The trainer (mvpdata.train.policy) adds the optimisation; eval adds the si
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,36 +15,15 @@ import torch.nn.functional as F
 
 from mvpdata import actions, contract
 from mvpdata.checkpoint import read_model_file, save_checkpoint
-from mvpdata.models.language import text_encoder
+from mvpdata.config import IMG_AUG, PolicyParams
 from mvpdata.models.rvt import RVTConfig, RVTMVT, split_feat
 from mvpdata.runtime import seed_for
 
+#: the settings live in mvpdata.config (torch-free, read by the CLI); here for the policy's users
+__all__ = ["IMG_AUG", "POLICY_NAME", "PolicyParams", "policy_params", "model_proprio", "collate", "render_batch",
+           "targets", "policy_loss", "prepare_batch", "build_policy", "save_policy", "load_policy"]
+
 POLICY_NAME = "policy.pt"
-#: RVT's rvt.img_aug: the largest image noise.
-IMG_AUG = 0.1
-
-
-@dataclass(frozen=True)
-class PolicyParams:
-    """What train policy takes beyond the optimiser settings."""
-
-    arch: str = "rvt"  # mvpdata.models.rvt.ARCHS, when starting from scratch
-    image_size: int = contract.IMAGE_SIZE
-    patch_size: int | None = None  # the network's patch, when starting from scratch; None: the arch's (RVT: 11)
-    augment: bool = True  # RVT's SE(3) augmentation
-    # RVT's transform_augmentation_xyz: the largest shift, as a share of the bounds' extent, on every
-    # axis (a float) or per axis (x, y, z)
-    aug_translation: float | tuple[float, float, float] = 0.125
-    aug_yaw: float = 45.0  # RVT's transform_augmentation_rpy (yaw), degrees
-    img_aug: float = IMG_AUG
-    text: str = "hashed"  # or "clip" (RVT's): CLIP's text transformer on clip_weights
-    clip_weights: str | None = None
-    clip_vocab: str | None = None
-    time_input: bool = True  # RVT's proprioception time; False holds it at 0 (an ablation, docs/policy.md)
-
-    def embed(self):
-        """The instruction embedder: list of B str -> (B, 77, 512)."""
-        return text_encoder(self.text, self.clip_weights, self.clip_vocab)
 
 
 def policy_params(info: dict) -> PolicyParams:

@@ -22,38 +22,18 @@ RVT's layer type; the loss is the per-pixel squared error, averaged over the mas
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 
 from mvpdata import contract
+from mvpdata.config import MASKINGS, MaeConfig
+
+#: the MAE's settings live in mvpdata.config (torch-free, read by the CLI); importable from here too
+__all__ = ["MASKINGS", "MaeConfig", "TARGET_CHANNELS", "MVTMAE", "patchify", "unpatchify", "random_masking"]
 from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
 
-MASKINGS = ("rgb", "all")
 #: Channels each strategy reconstructs.
 TARGET_CHANNELS = {"rgb": (3, 4, 5), "all": (0, 1, 2, 3, 4, 5, 6)}
-
-
-@dataclass(frozen=True)
-class MaeConfig:
-    masking: str = "rgb"
-    mask_ratio: float = 0.75
-    decoder_dim: int = 512
-    decoder_depth: int = 2
-    decoder_heads: int = 8
-    loss_on: str = "masked"
-
-    def __post_init__(self):
-        if self.masking not in MASKINGS:
-            raise ValueError(f"unknown masking {self.masking!r} (choose from {', '.join(MASKINGS)})")
-        if not 0.0 < self.mask_ratio < 1.0:
-            raise ValueError(f"mask ratio {self.mask_ratio} must lie strictly between 0 and 1")
-        if self.loss_on not in ("masked", "all"):
-            raise ValueError(f"loss_on {self.loss_on!r}: choose masked or all")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def patchify(x: torch.Tensor, p: int) -> torch.Tensor:

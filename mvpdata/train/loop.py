@@ -1,6 +1,6 @@
 """The training loop shared by every training: optimiser, schedule, data order, checkpoints, logs.
-Its parts live beside it, one job a file, as MAE's code splits them: config.py (TrainConfig),
-optim.py (AdamW, LAMB, the schedule), dist.py (torchrun's processes), flops.py (MFU, precision);
+Its parts live beside it, one job a file, as MAE's code splits them (TrainConfig in
+mvpdata.config): optim.py (AdamW, LAMB, the schedule), dist.py (torchrun's processes), flops.py (MFU, precision);
 this file is the loop itself (fit), its data order and its logs.
 
 Short and explicit, in the manner of nanoGPT's train.py: no framework. What a training supplies
@@ -39,13 +39,13 @@ import torch
 
 from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
 from mvpdata.runtime import check_device, seed_for
-from mvpdata.train.config import TrainConfig, train_identity, with_epochs
+from mvpdata.config import TrainConfig, train_identity, with_epochs
 from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
 from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, resolve_precision
 from mvpdata.train.optim import Lamb, lr_at, make_optimizer
 
 #: what other modules read from here: the loop's own names, and those of the rooms beside it (the
-#: settings in config.py, processes in dist.py, FLOPs in flops.py, optimisers in optim.py; model
+#: settings in mvpdata.config, processes in dist.py, FLOPs in flops.py, optimisers in optim.py; model
 #: files in mvpdata.checkpoint, seeds and devices in mvpdata.runtime)
 __all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distributed", "is_main", "barrier",
            "broadcast", "on_main", "peak_flops", "pick_precision", "resolve_precision", "forward_flops", "lr_at",

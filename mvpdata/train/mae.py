@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from mvpdata import contract
+from mvpdata.config import MaeParams
 from mvpdata.manifest import file_record, new_manifest, read_manifest
-from mvpdata.models.mae import MaeConfig, MVTMAE
+from mvpdata.models.mae import MVTMAE
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
 from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.store import location as loc
@@ -58,15 +58,6 @@ def load_encoder(path: str | Path, map_location="cpu") -> RVTEncoder:
     enc = RVTEncoder(RVTConfig(**ck["config"]))
     enc.load_state_dict(ck["state_dict"])
     return enc
-
-
-@dataclass(frozen=True)
-class MaeParams:
-    """What train mae takes beyond the optimiser settings (TrainConfig)."""
-
-    arch: str = "small"  # mvpdata.models.rvt.ARCHS
-    mae: MaeConfig = MaeConfig()
-    val_fraction: float = 0.02
 
 
 def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),

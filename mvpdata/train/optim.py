@@ -8,7 +8,7 @@ from collections.abc import Collection
 
 import torch
 
-from mvpdata.train.config import TrainConfig
+from mvpdata.config import TrainConfig
 
 
 def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:

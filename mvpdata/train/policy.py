@@ -26,10 +26,12 @@ import numpy as np
 import torch
 
 from mvpdata import actions, contract
+from mvpdata.config import RVT_EPOCHS, RVT_RECIPE, RVT_TRAIN_ITER, rvt_steps, rvt_train_config
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.rvt import RVTMVT, arch_config
 from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
-from mvpdata.policy import (IMG_AUG, POLICY_NAME, PolicyParams, build_policy, collate, load_policy, model_proprio,
+from mvpdata.config import IMG_AUG
+from mvpdata.policy import (POLICY_NAME, PolicyParams, build_policy, collate, load_policy, model_proprio,
                             policy_loss, policy_params, prepare_batch, render_batch, save_policy, targets)
 from mvpdata.store import location as loc
 from mvpdata.train.loop import TrainConfig, check_device, fit, init_distributed, on_main, train_identity, with_epochs
@@ -41,28 +43,6 @@ __all__ = ["IMG_AUG", "POLICY_NAME", "PolicyParams", "build_policy", "collate", 
            "snapshot_name", "save_heatmaps"]
 
 HEATMAPS_NAME = "heatmaps.png"
-
-#: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
-#: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
-#: steps down towards lr / 100, lambda_weight_l2 1e-6 on every parameter, no gradient clipping,
-#: betas (0.9, 0.999), batch 3 per GPU.
-RVT_RECIPE = dict(optimizer="lamb", lr=1e-4, min_lr=1e-6, lr_scale="per_sample", warmup=2000, cosine_span="total",
-                  weight_decay=1e-6, beta1=0.9, beta2=0.999, grad_clip=0.0, batch_size=3)
-#: RVT's schedule (rvt/configs/rvt.yaml epochs, rvt/config.py train_iter): 15 "epochs" of 160,000
-#: samples each, whatever the data set's size.
-RVT_EPOCHS, RVT_TRAIN_ITER = 15, 16 * 10000
-
-
-def rvt_steps(batch_size: int, processes: int = 1) -> int:
-    """RVT's number of optimiser steps at this batch size per process (rvt/train.py
-    TRAINING_ITERATIONS x EPOCHS): 100,000 at RVT-1's 3 x 8 GPUs, 800,000 at batch 3 alone."""
-    return RVT_EPOCHS * (RVT_TRAIN_ITER // (batch_size * processes))
-
-
-def rvt_train_config(**overrides) -> TrainConfig:
-    """TrainConfig with RVT's recipe (RVT_RECIPE), fields replaced by overrides."""
-    return TrainConfig(**{**RVT_RECIPE, **overrides})
-
 
 def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(),
                  encoder: str | Path | None = None, init_rvt: str | Path | None = None,
