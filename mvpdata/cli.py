@@ -6,16 +6,28 @@ This is the only module that imports click.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import click
 
 from mvpdata import __version__, contract
-from mvpdata.config import NO_VALIDATION, RVT_RECIPE, SMALL_DECODER, MaeConfig, MaeParams, PolicyParams, TrainConfig
+from mvpdata.config import (NO_VALIDATION, RVT_RECIPE, SMALL_DECODER, DemoParams, ExportParams, ImportParams, MaeConfig,
+                            MaeParams, PointParams, PolicyParams, TrainConfig, ViewParams)
+
+
+
+def _defaults(cls) -> SimpleNamespace:
+    """A settings dataclass's field defaults, read without building one (no validation runs)."""
+    return SimpleNamespace(**{f.name: f.default for f in dataclasses.fields(cls)
+                              if f.default is not dataclasses.MISSING})
+
 
 #: the defaults every option below shows and passes on: read from the settings, never restated
-_TC, _MAE, _MP, _PP = TrainConfig(), MaeConfig(), MaeParams(), PolicyParams()
+_TC, _MAE, _MP, _PP = (_defaults(c) for c in (TrainConfig, MaeConfig, MaeParams, PolicyParams))
+_PT, _VP, _DP, _IP, _EP = (_defaults(c) for c in (PointParams, ViewParams, DemoParams, ImportParams, ExportParams))
 
 
 def _exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
@@ -84,8 +96,8 @@ def main() -> None:
 @main.command("build-objaverse")
 @click.option("--source", required=True, help="builtin:pybullet, an Objaverse download root, or a folder of meshes.")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output zarr store (a folder).")
-@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--points", default=_PT.points, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
+@click.option("--seed", default=_PT.seed, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0), help="Worker processes (the output does not depend on it).")
 @click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N), e.g. for cluster array jobs.")
 @click.option("--uids", "uids_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -94,14 +106,14 @@ def main() -> None:
 @click.option("--up", type=click.Choice(["auto", "y", "z"]), default="auto", show_default=True,
               help="Up axis of mesh files (auto: y for glTF/GLB, z otherwise). Objaverse is y-up.")
 @click.option("--download", is_flag=True, help="Fetch --uids missing from an Objaverse root through the objaverse package.")
-@click.option("--fill", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True, max=1), help="Longest side of an object as a fraction of the 1 m workspace.")
+@click.option("--fill", default=_PT.fill, show_default=True, type=click.FloatRange(min=0, min_open=True, max=1), help="Longest side of an object as a fraction of the 1 m workspace.")
 @click.option("--random-yaw", is_flag=True, help="Rotate each object by a random yaw drawn from (seed, uid).")
-@click.option("--scale-jitter", default=0.0, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
-@click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True), help="Open3D voxel down-sampling, in metres (after normalising).")
-@click.option("--min-faces", default=2, show_default=True, type=click.IntRange(min=1), help="Reject objects with fewer triangles.")
-@click.option("--max-faces", default=2_000_000, show_default=True, type=click.IntRange(min=1), help="Reject objects with more triangles.")
+@click.option("--scale-jitter", default=_PT.scale_jitter, show_default=True, type=click.FloatRange(min=0, max=1, max_open=True), help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
+@click.option("--voxel-size", default=_PT.voxel_size, type=click.FloatRange(min=0, min_open=True), help="Open3D voxel down-sampling, in metres (after normalising).")
+@click.option("--min-faces", default=_PT.min_faces, show_default=True, type=click.IntRange(min=1), help="Reject objects with fewer triangles.")
+@click.option("--max-faces", default=_PT.max_faces, show_default=True, type=click.IntRange(min=1), help="Reject objects with more triangles.")
 @click.option("--require-texture", is_flag=True, help="Reject objects without a texture.")
-@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1), help="Objects per zarr shard (one worker task).")
+@click.option("--objects-per-shard", default=_PT.objects_per_shard, show_default=True, type=click.IntRange(min=1), help="Objects per zarr shard (one worker task).")
 @click.option("--min-face-count", default=None, type=click.IntRange(min=0), help="Objaverse: keep objects annotated with at least this many faces.")
 @click.option("--max-face-count", default=None, type=click.IntRange(min=0), help="Objaverse: ... at most this many faces.")
 @click.option("--min-vertex-count", default=None, type=click.IntRange(min=0), help="Objaverse: ... at least this many vertices.")
@@ -160,18 +172,18 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
 @click.option("--future", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="The 3D-FUTURE-model folder (<jid>/raw_model.obj).")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1))
+@click.option("--points", default=_PT.points, show_default=True, type=click.IntRange(min=1))
 @click.option("--crop", type=click.Choice(["furniture", "random", "room"]), default="furniture", show_default=True,
               help="furniture: a cube around each furniture item; random: --crops-per-room random cubes; room: the whole room.")
 @click.option("--crop-size", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
 @click.option("--crops-per-room", default=4, show_default=True, type=click.IntRange(min=1))
 @click.option("--arch", default="floor,wall", show_default=True,
               help="Architecture kinds to keep: any of floor, wall, ceiling, other (or 'none').")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--seed", default=_PT.seed, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N).")
-@click.option("--voxel-size", default=None, type=click.FloatRange(min=0, min_open=True))
-@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
+@click.option("--voxel-size", default=_PT.voxel_size, type=click.FloatRange(min=0, min_open=True))
+@click.option("--objects-per-shard", default=_PT.objects_per_shard, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
 @overwrite_option
 @quiet_option
@@ -204,12 +216,12 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
 @click.option("--demos", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="A demos store written by collect-demos.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--points", default=20000, show_default=True, type=click.IntRange(min=1))
+@click.option("--points", default=_PT.points, show_default=True, type=click.IntRange(min=1))
 @click.option("--every", default="keyframe", show_default=True,
               help="'keyframe': one sample per keyframe; N: every Nth camera frame.")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--seed", default=_PT.seed, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
-@click.option("--objects-per-shard", default=32, show_default=True, type=click.IntRange(min=1))
+@click.option("--objects-per-shard", default=_PT.objects_per_shard, show_default=True, type=click.IntRange(min=1))
 @click.option("--shard", default=None, help="Build only slice I of N (I/N, I counting from 0: 0 <= I < N) of the scenes; `mvpdata merge` joins them.")
 @overwrite_option
 @quiet_option
@@ -238,18 +250,18 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
 
 @main.command("collect-demos")
 @click.option("--tasks", required=True, help="Comma-separated RLBench task names, or 'all'.")
-@click.option("--episodes", default=20, show_default=True, type=click.IntRange(min=1), help="Episodes per task.")
+@click.option("--episodes", default=_DP.episodes, show_default=True, type=click.IntRange(min=1), help="Episodes per task.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
-@click.option("--seed", default=0, show_default=True)
-@click.option("--split", default="train", show_default=True, type=click.Choice(["train", "test"]), help="train or test: derives other episode seeds.")
-@click.option("--camera-every", default=10, show_default=True, type=click.IntRange(min=1), help="Render the cameras every Nth frame (and at keyframes).")
-@click.option("--max-retries", default=5, show_default=True, type=click.IntRange(min=0), help="Retries of a failed expert episode, with the next seed.")
-@click.option("--perturb", default=None,
+@click.option("--seed", default=_DP.seed, show_default=True)
+@click.option("--split", default=_DP.split, show_default=True, type=click.Choice(["train", "test"]), help="train or test: derives other episode seeds.")
+@click.option("--camera-every", default=_DP.camera_every, show_default=True, type=click.IntRange(min=1), help="Render the cameras every Nth frame (and at keyframes).")
+@click.option("--max-retries", default=_DP.max_retries, show_default=True, type=click.IntRange(min=0), help="Retries of a failed expert episode, with the next seed.")
+@click.option("--perturb", default=_DP.perturb,
               help="A COLOSSEUM factor (mo_color, ro_color, mo_texture, ro_texture, mo_size, ro_size, light_color, "
                    "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
-@click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default="lowpoly", show_default=True,
+@click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default=_DP.robot_visuals, show_default=True,
               help="The Panda's visual meshes in camera images: decimated (2.5x faster frames) or pybullet_data's.")
-@click.option("--detours", default=0, show_default=True, type=click.IntRange(min=0),
+@click.option("--detours", default=_DP.detours, show_default=True, type=click.IntRange(min=0),
               help="The expert first makes 0 to N extra waypoints (drawn per episode), so that its grasp's keyframe "
                    "index varies: the time input stops telling when to grasp. The scenes are unchanged.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
@@ -283,12 +295,12 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 @click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output demos store (a folder).")
 @click.option("--tasks", default=None, help="Comma-separated task folders to import [all under ROOT].")
-@click.option("--cameras", default=",".join(contract.DEMO_CAMERAS), show_default=True,
+@click.option("--cameras", default=",".join(_IP.cameras), show_default=True,
               help="Comma-separated RLBench cameras to keep, in store order (RLBench's: front, left_shoulder, "
                    "right_shoulder, wrist, overhead).")
-@click.option("--camera-every", default=1, show_default=True, type=click.IntRange(min=1),
+@click.option("--camera-every", default=_IP.camera_every, show_default=True, type=click.IntRange(min=1),
               help="Keep the cameras of every Nth frame (and of every keyframe); RLBench records all.")
-@click.option("--seed", default=0, show_default=True, help="Picks each episode's instruction among its variation's.")
+@click.option("--seed", default=_IP.seed, show_default=True, help="Picks each episode's instruction among its variation's.")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
 @click.option("--follow-symlinks", is_flag=True,
               help="Read files that links in ROOT lead to outside it (by default such an episode is left out).")
@@ -337,25 +349,25 @@ def merge_cmd(shards, out, overwrite, quiet):
 @main.command("render-views")
 @click.option("--points", "points", required=True, help="A point store: a folder, or a URL fsspec opens (s3://...).")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="Output views store (a folder).")
-@click.option("--image-size", default=220, show_default=True, type=click.IntRange(min=1), help="Pixels per side (RVT-1: 220).")
-@click.option("--views", default=",".join(("top", "front", "back", "left", "right")), show_default=True,
+@click.option("--image-size", default=_VP.image_size, show_default=True, type=click.IntRange(min=1), help="Pixels per side (RVT-1: 220).")
+@click.option("--views", default=",".join(_VP.views), show_default=True,
               help="Comma-separated views, in tensor order.")
-@click.option("--renders", default=1, show_default=True, type=click.IntRange(min=1), help="Augmented renders per object (or scene).")
-@click.option("--objects-per-scene", default=1, show_default=True, type=click.IntRange(min=1),
+@click.option("--renders", default=_VP.renders, show_default=True, type=click.IntRange(min=1), help="Augmented renders per object (or scene).")
+@click.option("--objects-per-scene", default=_VP.objects_per_scene, show_default=True, type=click.IntRange(min=1),
               help="M > 1 places M objects on a table plane per sample (tabletop-like).")
 @click.option("--scenes", default=None, type=click.IntRange(min=1), help="Number of scenes (default: objects / M).")
-@click.option("--scale-min", default=0.75, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, lower end.")
-@click.option("--scale-max", default=1.0, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, upper end.")
+@click.option("--scale-min", default=_VP.scale_min, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, lower end.")
+@click.option("--scale-max", default=_VP.scale_max, show_default=True, type=click.FloatRange(min=0, min_open=True), help="Object scale augmentation, upper end.")
 @click.option("--no-yaw", is_flag=True, help="No random yaw.")
 @click.option("--keep-pose", is_flag=True, help="No augmentation: render clouds where they are (robot scenes).")
-@click.option("--table-points", default=20000, show_default=True, type=click.IntRange(min=0), help="Points on the table plane of a scene.")
-@click.option("--xyz", "xyz_mode", type=click.Choice(["depth", "composite"]), default="depth", show_default=True,
+@click.option("--table-points", default=_VP.table_points, show_default=True, type=click.IntRange(min=0), help="Points on the table plane of a scene.")
+@click.option("--xyz", "xyz_mode", type=click.Choice(["depth", "composite"]), default=_VP.xyz_mode, show_default=True,
               help="depth: xyz channels recomputed from stored depth (compact); composite: store RVT's "
                    "composited xyz as float16 (about 4x larger).")
 @click.option("--limit", default=None, type=click.IntRange(min=1), help="Render only the first N objects of the store.")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--seed", default=_VP.seed, show_default=True)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=0))
-@click.option("--samples-per-shard", default=16, show_default=True, type=click.IntRange(min=1))
+@click.option("--samples-per-shard", default=_VP.samples_per_shard, show_default=True, type=click.IntRange(min=1))
 @click.option("--max-failures", default=None, type=click.IntRange(min=0))
 @click.option("--shard", default=None, help="Render only slice I of N (I/N, I counting from 0: 0 <= I < N) of the samples; `mvpdata merge` joins them.")
 @overwrite_option
@@ -575,12 +587,12 @@ def export_group() -> None:
 @export_group.command("lerobot")
 @click.argument("demos", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="The dataset folder to write.")
-@click.option("--episodes", default=None, help="Store episode indices to export, e.g. 0,3,5-9 [every successful one].")
-@click.option("--cameras", default=None, help="Comma-separated cameras to export as videos [all of the store's].")
-@click.option("--fps", default=10, show_default=True, type=click.IntRange(min=1), help="Frames per second in the videos and timestamps.")
-@click.option("--vcodec", type=click.Choice(["libsvtav1", "h264"]), default="libsvtav1", show_default=True,
+@click.option("--episodes", default=_EP.episodes, help="Store episode indices to export, e.g. 0,3,5-9 [every successful one].")
+@click.option("--cameras", default=_EP.cameras, help="Comma-separated cameras to export as videos [all of the store's].")
+@click.option("--fps", default=_EP.fps, show_default=True, type=click.IntRange(min=1), help="Frames per second in the videos and timestamps.")
+@click.option("--vcodec", type=click.Choice(["libsvtav1", "h264"]), default=_EP.vcodec, show_default=True,
               help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
-@click.option("--crf", default=30, show_default=True, type=click.IntRange(min=0, max=63), help="Video quality (LeRobot's: 30).")
+@click.option("--crf", default=_EP.crf, show_default=True, type=click.IntRange(min=0, max=63), help="Video quality (LeRobot's: 30).")
 @overwrite_option
 @quiet_option
 def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrite, quiet):
@@ -728,7 +740,6 @@ def preview(store, index, out, scale, episode, gif):
     A views store shows its stored sample; a point store renders object --index on the fly."""
     import zarr
 
-    from mvpdata import contract
 
     with reported_errors(IndexError):
         from mvpdata.outputs import check_output_path

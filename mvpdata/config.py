@@ -1,8 +1,10 @@
 """Every training's settings in one place, as dataclasses, with nothing heavier than the contract
 imported, so that the command line reads its defaults here (one source for each default):
-TrainConfig (the optimisation, 3D-MVP's pretraining by default), RVT_RECIPE (RVT-1's
-finetuning), MaeConfig and MaeParams (the masked autoencoder), PolicyParams (what train policy
-takes beyond the optimiser), and the identity a run records of them.
+the stages' settings (PointParams, ViewParams, DemoParams, ImportParams, ExportParams: each
+"everything that decides an output's bytes"), TrainConfig (the optimisation, 3D-MVP's
+pretraining by default), RVT_RECIPE (RVT-1's finetuning), MaeConfig and MaeParams (the masked
+autoencoder), PolicyParams (what train policy takes beyond the optimiser), and the identity a run
+records of them. Each stage module imports its own from here.
 """
 
 from __future__ import annotations
@@ -185,3 +187,146 @@ class MaeParams:
     arch: str = "small"  # mvpdata.models.rvt.ARCHS
     mae: MaeConfig = MaeConfig()
     val_fraction: float = 0.02
+
+
+# --- the stages' settings ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PointParams:
+    """Everything that decides a point store's bytes (written to the manifest)."""
+
+    points: int = 20000
+    seed: int = 0
+    fill: float = 0.8
+    random_yaw: bool = False
+    scale_jitter: float = 0.0
+    voxel_size: float | None = None
+    min_faces: int = 2
+    max_faces: int = 2_000_000
+    require_texture: bool = False
+    objects_per_shard: int = 32
+
+    def __post_init__(self):
+        for name in ("points", "objects_per_shard", "min_faces", "max_faces"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if not 0 < self.fill <= 1:
+            raise ValueError(f"--fill must lie in (0, 1] (got {self.fill})")
+        if not 0 <= self.scale_jitter < 1:
+            raise ValueError(f"--scale-jitter must lie in [0, 1) (got {self.scale_jitter})")
+        if self.voxel_size is not None and self.voxel_size <= 0:
+            raise ValueError(f"--voxel-size must be positive (got {self.voxel_size})")
+        if self.min_faces > self.max_faces:
+            raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
+
+
+@dataclass(frozen=True)
+class ViewParams:
+    """Everything that decides a views store's bytes."""
+
+    image_size: int = contract.IMAGE_SIZE
+    views: tuple[str, ...] = contract.VIEWS
+    renders: int = 1
+    seed: int = 0
+    objects_per_scene: int = 1
+    yaw: bool = True
+    scale_min: float = 0.75
+    scale_max: float = 1.0
+    table_points: int = 20000
+    xyz_mode: str = "depth"
+    samples_per_shard: int = 16
+    keep_pose: bool = False
+
+    def __post_init__(self):
+        from mvpdata.render import view_axes
+
+        for name in ("image_size", "renders", "objects_per_scene", "samples_per_shard"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if not self.views or len(set(self.views)) != len(self.views):
+            raise ValueError(f"--views {','.join(self.views)}: give each view once")
+        view_axes(self.views)  # unknown names: an error now, before any work
+        if not 0 < self.scale_min <= self.scale_max:
+            raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
+        if self.table_points < 0:
+            raise ValueError(f"--table-points must not be negative (got {self.table_points})")
+        if self.xyz_mode not in ("depth", "composite"):
+            raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
+
+
+@dataclass(frozen=True)
+class DemoParams:
+    """Everything that decides a demos store's bytes."""
+
+    episodes: int = 20
+    seed: int = 0
+    split: str = "train"
+    camera_every: int = 10
+    max_retries: int = 5
+    image_size: int = 128
+    robot_visuals: str = "lowpoly"
+    perturb: str | None = None  # a COLOSSEUM factor, or all_mixed (mvpdata.sim.perturb)
+    detours: int = 0  # the expert's extra waypoints before its first action: 0 to this many (run_episode)
+
+    def __post_init__(self):
+        for name in ("episodes", "camera_every", "image_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if self.detours < 0:
+            raise ValueError(f"--detours must not be negative (got {self.detours})")
+        if self.max_retries < 0:
+            raise ValueError(f"--max-retries must not be negative (got {self.max_retries})")
+        if self.split not in ("train", "test"):
+            raise ValueError(f"--split {self.split!r}: choose train or test")
+
+
+@dataclass(frozen=True)
+class ImportParams:
+    """Everything besides the files that decides the store's bytes."""
+
+    cameras: tuple[str, ...] = contract.DEMO_CAMERAS
+    camera_every: int = 1  # RLBench records the cameras at every frame; keep every n-th (and the keyframes)
+    seed: int = 0  # picks each episode's instruction among its variation's descriptions
+
+    def __post_init__(self):
+        if self.camera_every < 1:
+            raise ValueError(f"--camera-every must be at least 1 (got {self.camera_every})")
+        if not self.cameras:
+            raise ValueError("--cameras: name at least one camera")
+        bad = [c for c in self.cameras if c not in contract.RLBENCH_CAMERAS]
+        if bad:
+            raise ValueError(f"--cameras {', '.join(bad)}: RLBench's cameras are {', '.join(contract.RLBENCH_CAMERAS)}")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError("--cameras names a camera more than once")
+
+
+#: LeRobot's codec names (video_utils VALID_VIDEO_CODECS) -> the encoder PyAV opens.
+CODECS = {"libsvtav1": "libsvtav1", "h264": "libx264"}
+#: the canonical names get_video_info records
+CANONICAL = {"libsvtav1": "av1", "h264": "h264"}
+
+
+@dataclass(frozen=True)
+class ExportParams:
+    fps: int = 10
+    cameras: tuple[str, ...] | None = None  # None: all of the store's
+    episodes: tuple[int, ...] | None = None  # store episode indices; None: every successful one
+    vcodec: str = "libsvtav1"  # LeRobot's default
+    crf: int = 30  # LeRobot's default
+    robot_type: str = "panda"
+
+    def __post_init__(self):
+        if self.fps < 1:
+            raise ValueError(f"--fps must be at least 1 (got {self.fps})")
+        if self.vcodec not in CODECS:
+            raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
+        for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):
+            if values is not None:
+                twice = sorted({v for v in values if list(values).count(v) > 1}, key=str)
+                if twice:
+                    raise ValueError(f"--{name} names {', '.join(map(str, twice))} more than once")
+                if not values:
+                    raise ValueError(f"--{name}: name at least one")
+        if self.episodes is not None and any(isinstance(e, bool) or not isinstance(e, int) or e < 0
+                                             for e in self.episodes):
+            raise ValueError(f"--episodes: store episode indices are whole numbers from 0 (got {list(self.episodes)})")

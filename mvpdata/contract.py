@@ -93,6 +93,8 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
 #: The demonstrations' cameras (RLBench's four) and their near and far planes in metres: a depth
 #: at the far plane is no hit.
 DEMO_CAMERAS: tuple[str, ...] = ("front", "left_shoulder", "right_shoulder", "wrist")
+#: RLBench's camera names (rlbench/backend/const.py), the ones import-rlbench can keep.
+RLBENCH_CAMERAS: tuple[str, ...] = ("left_shoulder", "right_shoulder", "overhead", "wrist", "front")
 CAMERA_NEAR, CAMERA_FAR = 0.01, 4.5
 
 # --------------------------------------------------------------------------- proprioception

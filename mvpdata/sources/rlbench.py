@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-#: RLBench's camera names (rlbench/backend/const.py).
-RLBENCH_CAMERAS = ("left_shoulder", "right_shoulder", "overhead", "wrist", "front")
+from mvpdata.contract import RLBENCH_CAMERAS  # noqa: F401  (rlbench/backend/const.py's names, read from here too)
+
 #: rlbench/backend/const.py DEPTH_SCALE.
 DEPTH_SCALE = 2 ** 24 - 1
 LOW_DIM_PICKLE = "low_dim_obs.pkl"

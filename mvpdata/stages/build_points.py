@@ -8,11 +8,12 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from mvpdata.config import PointParams
 from mvpdata import contract, geometry
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record
 from mvpdata.parallel import run_units, slice_of
@@ -20,35 +21,6 @@ from mvpdata.outputs import StageError, finish_output, prepare_output
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 
-
-
-@dataclass(frozen=True)
-class PointParams:
-    """Everything that decides a point store's bytes (written to the manifest)."""
-
-    points: int = 20000
-    seed: int = 0
-    fill: float = 0.8
-    random_yaw: bool = False
-    scale_jitter: float = 0.0
-    voxel_size: float | None = None
-    min_faces: int = 2
-    max_faces: int = 2_000_000
-    require_texture: bool = False
-    objects_per_shard: int = 32
-
-    def __post_init__(self):
-        for name in ("points", "objects_per_shard", "min_faces", "max_faces"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
-        if not 0 < self.fill <= 1:
-            raise ValueError(f"--fill must lie in (0, 1] (got {self.fill})")
-        if not 0 <= self.scale_jitter < 1:
-            raise ValueError(f"--scale-jitter must lie in [0, 1) (got {self.scale_jitter})")
-        if self.voxel_size is not None and self.voxel_size <= 0:
-            raise ValueError(f"--voxel-size must be positive (got {self.voxel_size})")
-        if self.min_faces > self.max_faces:
-            raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
 
 
 def item_rng(seed: int, *keys: str | int) -> np.random.Generator:

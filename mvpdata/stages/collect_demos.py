@@ -10,11 +10,12 @@ store in episode order, so a kill loses at most the episodes in flight.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from mvpdata.config import DemoParams
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
 from mvpdata.parallel import run_units, slice_of
@@ -22,32 +23,6 @@ from mvpdata.outputs import finish_output, prepare_output
 from mvpdata.store.demos import keyframe_actions, write_demos
 
 STAGING = "_staging"
-
-
-@dataclass(frozen=True)
-class DemoParams:
-    """Everything that decides a demos store's bytes."""
-
-    episodes: int = 20
-    seed: int = 0
-    split: str = "train"
-    camera_every: int = 10
-    max_retries: int = 5
-    image_size: int = 128
-    robot_visuals: str = "lowpoly"
-    perturb: str | None = None  # a COLOSSEUM factor, or all_mixed (mvpdata.sim.perturb)
-    detours: int = 0  # the expert's extra waypoints before its first action: 0 to this many (run_episode)
-
-    def __post_init__(self):
-        for name in ("episodes", "camera_every", "image_size"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
-        if self.detours < 0:
-            raise ValueError(f"--detours must not be negative (got {self.detours})")
-        if self.max_retries < 0:
-            raise ValueError(f"--max-retries must not be negative (got {self.max_retries})")
-        if self.split not in ("train", "test"):
-            raise ValueError(f"--split {self.split!r}: choose train or test")
 
 
 def _collect(unit: tuple) -> dict:

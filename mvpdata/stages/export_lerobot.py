@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from mvpdata.config import CANONICAL, CODECS, ExportParams
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 
@@ -50,38 +51,6 @@ EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.par
 JOINT_NAMES = [f"panda_joint{i}" for i in range(1, 8)] + ["panda_finger_joint1", "panda_finger_joint2"]
 POSE_NAMES = ["x", "y", "z", "qx", "qy", "qz", "qw"]
 ACTION_NAMES = POSE_NAMES + ["gripper_open", "ignore_collisions"]
-#: LeRobot's codec names (video_utils VALID_VIDEO_CODECS) -> the encoder PyAV opens.
-CODECS = {"libsvtav1": "libsvtav1", "h264": "libx264"}
-#: the canonical names get_video_info records
-CANONICAL = {"libsvtav1": "av1", "h264": "h264"}
-
-
-@dataclass(frozen=True)
-class ExportParams:
-    fps: int = 10
-    cameras: tuple[str, ...] | None = None  # None: all of the store's
-    episodes: tuple[int, ...] | None = None  # store episode indices; None: every successful one
-    vcodec: str = "libsvtav1"  # LeRobot's default
-    crf: int = 30  # LeRobot's default
-    robot_type: str = "panda"
-
-    def __post_init__(self):
-        if self.fps < 1:
-            raise ValueError(f"--fps must be at least 1 (got {self.fps})")
-        if self.vcodec not in CODECS:
-            raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
-        for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):
-            if values is not None:
-                twice = sorted({v for v in values if list(values).count(v) > 1}, key=str)
-                if twice:
-                    raise ValueError(f"--{name} names {', '.join(map(str, twice))} more than once")
-                if not values:
-                    raise ValueError(f"--{name}: name at least one")
-        if self.episodes is not None and any(isinstance(e, bool) or not isinstance(e, int) or e < 0
-                                             for e in self.episodes):
-            raise ValueError(f"--episodes: store episode indices are whole numbers from 0 (got {list(self.episodes)})")
-
-
 def _next_keyframe_actions(frames: np.ndarray, kf: np.ndarray, act: np.ndarray) -> np.ndarray:
     """(C, 9): for each camera frame, the action of the first keyframe after it (the last
     keyframe's for frames at or after it): the sample train policy makes of that frame."""

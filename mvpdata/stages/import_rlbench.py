@@ -13,39 +13,20 @@ from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from mvpdata.config import ImportParams
 from mvpdata import contract
 from mvpdata.manifest import new_manifest
 from mvpdata.parallel import run_units
 from mvpdata.outputs import StageError, finish_output, prepare_output
-from mvpdata.sources.rlbench import RLBENCH_CAMERAS, RLBenchError, printable, read_episode, scan_episodes
+from mvpdata.sources.rlbench import RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos
 
 STAGING = "_staging"
-
-
-@dataclass(frozen=True)
-class ImportParams:
-    """Everything besides the files that decides the store's bytes."""
-
-    cameras: tuple[str, ...] = contract.DEMO_CAMERAS
-    camera_every: int = 1  # RLBench records the cameras at every frame; keep every n-th (and the keyframes)
-    seed: int = 0  # picks each episode's instruction among its variation's descriptions
-
-    def __post_init__(self):
-        if self.camera_every < 1:
-            raise ValueError(f"--camera-every must be at least 1 (got {self.camera_every})")
-        if not self.cameras:
-            raise ValueError("--cameras: name at least one camera")
-        bad = [c for c in self.cameras if c not in RLBENCH_CAMERAS]
-        if bad:
-            raise ValueError(f"--cameras {', '.join(bad)}: RLBench's cameras are {', '.join(RLBENCH_CAMERAS)}")
-        if len(set(self.cameras)) != len(self.cameras):
-            raise ValueError("--cameras names a camera more than once")
 
 
 def _import(unit: tuple) -> dict:

@@ -11,11 +11,12 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from mvpdata.config import ViewParams
 from mvpdata import contract
 from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
 from mvpdata.parallel import run_units, slice_of
@@ -25,40 +26,6 @@ from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, enc
 
 #: Height of the table top in world metres (RLBench's table is at about 0.75 m).
 TABLE_Z = 0.76
-
-
-@dataclass(frozen=True)
-class ViewParams:
-    """Everything that decides a views store's bytes."""
-
-    image_size: int = contract.IMAGE_SIZE
-    views: tuple[str, ...] = contract.VIEWS
-    renders: int = 1
-    seed: int = 0
-    objects_per_scene: int = 1
-    yaw: bool = True
-    scale_min: float = 0.75
-    scale_max: float = 1.0
-    table_points: int = 20000
-    xyz_mode: str = "depth"
-    samples_per_shard: int = 16
-    keep_pose: bool = False
-
-    def __post_init__(self):
-        from mvpdata.render import view_axes
-
-        for name in ("image_size", "renders", "objects_per_scene", "samples_per_shard"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
-        if not self.views or len(set(self.views)) != len(self.views):
-            raise ValueError(f"--views {','.join(self.views)}: give each view once")
-        view_axes(self.views)  # unknown names: an error now, before any work
-        if not 0 < self.scale_min <= self.scale_max:
-            raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
-        if self.table_points < 0:
-            raise ValueError(f"--table-points must not be negative (got {self.table_points})")
-        if self.xyz_mode not in ("depth", "composite"):
-            raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
 
 
 def yaw_rotate(xyz: np.ndarray, yaw: float, about: np.ndarray) -> np.ndarray:
