@@ -42,6 +42,26 @@ def peak_flops(precision: str = "fp32", device: str | torch.device = "cpu", n: i
         size *= 2
 
 
+#: (precision, device, threads) -> (FLOP/s, when measured), for recent_peak
+_PEAKS: dict[tuple, tuple[float, float]] = {}
+
+
+def recent_peak(precision: str = "fp32", device: str | torch.device = "cpu", max_age_s: float = 60.0) -> float:
+    """peak_flops, measured again only when this process's last measurement for the same dtype,
+    device and thread count is older than max_age_s: a run's checkpoints minutes apart each
+    measure (the highest reading counts, one taken while another process held the cores reads
+    low), while many short runs in one process (a test suite, a pipeline of tiny stages) do not pay
+    half a second a checkpoint for it."""
+    key = (precision, str(torch.device(device)), torch.get_num_threads())
+    now = time.monotonic()
+    hit = _PEAKS.get(key)
+    if hit is not None and now - hit[1] < max_age_s:
+        return hit[0]
+    value = peak_flops(precision, device)
+    _PEAKS[key] = (value, now)
+    return value
+
+
 def pick_precision(device: str | torch.device = "cpu") -> str:
     """"bf16" where a bf16 matrix product runs at least 1.3x faster than fp32 on this device and
     its threads (AMX Xeons, GPUs), else "fp32" (CPUs without bf16 units, where bf16 is emulated

@@ -41,14 +41,14 @@ from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
 from mvpdata.runtime import check_device, seed_for
 from mvpdata.config import TrainConfig, train_identity, with_epochs
 from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
-from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, resolve_precision
+from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, recent_peak, resolve_precision
 from mvpdata.train.optim import Lamb, lr_at, make_optimizer
 
 #: what other modules read from here: the loop's own names, and those of the rooms beside it (the
 #: settings in mvpdata.config, processes in dist.py, FLOPs in flops.py, optimisers in optim.py; model
 #: files in mvpdata.checkpoint, seeds and devices in mvpdata.runtime)
 __all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distributed", "is_main", "barrier",
-           "broadcast", "on_main", "peak_flops", "pick_precision", "resolve_precision", "forward_flops", "lr_at",
+           "broadcast", "on_main", "peak_flops", "recent_peak", "pick_precision", "resolve_precision", "forward_flops", "lr_at",
            "Lamb", "make_optimizer", "StepBatches", "read_log", "plot_curve", "FitResult", "fit", "CKPT_NAME",
            "LOG_NAME", "CURVE_NAME", "check_device", "seed_for", "read_model_file", "safe_load", "save_checkpoint"]
 
@@ -174,7 +174,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     flops_per_sample (a training step's model FLOPs per sample: about 3 x the forward's), if
     given, puts model FLOPs utilisation in the log: flops_per_sample x samples/s over the FLOP/s
     of a matmul in the run's dtype on the same device and threads (peak_flops), per process: the
-    highest of its measurements at the start and at every checkpoint.
+    highest of its measurements at the start and at the checkpoints (recent_peak: at most one a
+    minute).
 
     on_step(model, step), if given, is called after every optimiser step, before that step's
     checkpoint (so what it writes at a checkpointed step is never redone differently).
@@ -234,7 +235,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                                          # its own generator: the loader's seed draw must not move torch's RNG
                                          generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
                                          prefetch_factor=4 if workers else None)
-    peak = peak_flops(cfg.precision, device) if flops_per_sample else None
+    peak = recent_peak(cfg.precision, device) if flops_per_sample else None
     log = open(out / LOG_NAME, "a") if main else open(os.devnull, "w")
     bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or not main,
                dynamic_ncols=True)
@@ -308,7 +309,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             if step % cfg.ckpt_every == 0 or step == cfg.steps:
                 checkpoint(step)
                 if peak:  # measured again: one taken while another process held the cores reads low
-                    peak = max(peak, peak_flops(cfg.precision, device))
+                    peak = max(peak, recent_peak(cfg.precision, device))
                 t_mark = time.perf_counter()
         for _ in it:  # the sampler is spent: this ends the loader and stops its workers here
             pass
