@@ -189,6 +189,17 @@ class MaeParams:
     val_fraction: float = 0.02
 
 
+def _check_counts(obj, *, at_least_one: tuple[str, ...] = (), not_negative: tuple[str, ...] = ()) -> None:
+    """The options' range checks every stage's settings share, named as the command line names them."""
+    for name in at_least_one:
+        if getattr(obj, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(obj, name)})")
+    for name in not_negative:
+        if getattr(obj, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must not be negative (got {getattr(obj, name)})")
+
+
+
 # --- the stages' settings ----------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -240,16 +251,13 @@ class ViewParams:
     def __post_init__(self):
         from mvpdata.render import view_axes
 
-        for name in ("image_size", "renders", "objects_per_scene", "samples_per_shard"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        _check_counts(self, at_least_one=("image_size", "renders", "objects_per_scene", "samples_per_shard"),
+                      not_negative=("table_points",))
         if not self.views or len(set(self.views)) != len(self.views):
             raise ValueError(f"--views {','.join(self.views)}: give each view once")
         view_axes(self.views)  # unknown names: an error now, before any work
         if not 0 < self.scale_min <= self.scale_max:
             raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
-        if self.table_points < 0:
-            raise ValueError(f"--table-points must not be negative (got {self.table_points})")
         if self.xyz_mode not in ("depth", "composite"):
             raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
 
@@ -269,13 +277,8 @@ class DemoParams:
     detours: int = 0  # the expert's extra waypoints before its first action: 0 to this many (run_episode)
 
     def __post_init__(self):
-        for name in ("episodes", "camera_every", "image_size"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
-        if self.detours < 0:
-            raise ValueError(f"--detours must not be negative (got {self.detours})")
-        if self.max_retries < 0:
-            raise ValueError(f"--max-retries must not be negative (got {self.max_retries})")
+        _check_counts(self, at_least_one=("episodes", "camera_every", "image_size"),
+                      not_negative=("detours", "max_retries"))
         if self.split not in ("train", "test"):
             raise ValueError(f"--split {self.split!r}: choose train or test")
 
