@@ -42,6 +42,7 @@ def parse_indices(text: str, option: str) -> tuple[int, ...]:
     ends given), each index once, in the order written; anything else is a ValueError naming
     the option and the item."""
     out: list[int] = []
+    seen: set[int] = set()
     for part in text.split(","):
         item = part.strip()
         a, dash, b = item.partition("-")
@@ -52,8 +53,9 @@ def parse_indices(text: str, option: str) -> tuple[int, ...]:
         if hi < lo:
             raise ValueError(f"{option} {text!r}: the range {item!r} runs backwards (write {hi}-{lo})")
         for i in range(lo, hi + 1):
-            if i in out:
+            if i in seen:
                 raise ValueError(f"{option} {text!r}: index {i} is named more than once")
+            seen.add(i)
             out.append(i)
     return tuple(out)
 

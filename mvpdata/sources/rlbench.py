@@ -338,9 +338,10 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
     from mvpdata.keyframes import keyframes
 
     root = ref.path.parents[3]  # <root>/<task>/<variation folder>/episodes/episode<K>
+    real_root = root.resolve()  # once: check() runs for every PNG of the episode
 
     def check(p: Path) -> Path:
-        if not follow_symlinks and outside(p, root):
+        if not follow_symlinks and outside(p, real_root):
             raise RLBenchError(f"{printable(p)}: a link to {printable(Path(p).resolve())}, outside the data set "
                                f"{printable(root)}: left out (pass --follow-symlinks if the data set is linked "
                                "on purpose)")
