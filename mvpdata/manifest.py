@@ -10,6 +10,7 @@ block.
 
 from __future__ import annotations
 
+import contextvars
 import hashlib
 import json
 import subprocess
@@ -64,6 +65,10 @@ def git_commit() -> str | None:
     return None
 
 
+#: set by `mvpdata run` while a stage runs: the pipeline file, its variants and changes, the stage
+pipeline_context: contextvars.ContextVar[dict | None] = contextvars.ContextVar("pipeline_context", default=None)
+
+
 def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | None = None) -> dict:
     """The header of a stage's manifest; the stage fills inputs, items and outputs."""
     return {
@@ -72,6 +77,7 @@ def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | N
         "mvpdata_version": __version__,
         "git_commit": git_commit(),
         "command": [Path(sys.argv[0]).name] + sys.argv[1:],
+        "pipeline": pipeline_context.get(),
         "params": params,
         "seed": seed,
         "source": source,
@@ -88,6 +94,8 @@ def write_manifest(store: str | Path, manifest: dict) -> Path:
     """Write manifest.json atomically into a store folder."""
     path = Path(store) / contract.MANIFEST_NAME
     from mvpdata.files import atomic_write
+
+    manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())  # with "created": the stage's wall time
 
     atomic_write(path, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return path

@@ -172,30 +172,24 @@ def parse_override(text: str) -> tuple[str, str, object]:
     return stage, key, value
 
 
-def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | None = None) -> list[Stage]:
+def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | None = None,
+                  drop: set[str] | frozenset = frozenset()) -> list[Stage]:
     """Read and check a pipeline file (module docstring) against the click group `commands`.
     overrides: {stage name: {option: value}} replacing or adding options of those stages
-    (parse_override reads them from "STAGE.OPTION=VALUE"). Returns the stages in file order with
-    their references filled in."""
+    (parse_override reads them from "STAGE.OPTION=VALUE"); drop: names of stages left out (resolve
+    drops those nothing reads any more). Returns the stages in file order with their references
+    filled in."""
     main = commands
     overrides = overrides or {}
     path = Path(path)
-    if path.is_dir():
-        raise PipelineError(f"{path}: is a folder, not a pipeline file (e.g. pipelines/default.toml)")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise PipelineError(f"{path}: no such pipeline file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise PipelineError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise PipelineError(f"{path}: cannot be read ({exc.strerror})") from None
-    extra = sorted(set(doc) - {"stage"})
+    doc = _read(path)
+    extra = sorted(set(doc) - {"stage", "variant"})
     raw = doc.get("stage")
     if not isinstance(raw, list) or not raw:
         raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
     if extra:
-        raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} (a pipeline holds [[stage]] tables only)")
+        raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} "
+                            "(a pipeline holds [[stage]] and [variant.NAME] tables only)")
     names = [t.get("name") for t in raw if isinstance(t, dict)]
     unknown = sorted(set(overrides) - set(names))
     if unknown:
@@ -206,6 +200,10 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
         table = dict(table)
         name = table.pop("name", None)
         table.update(overrides.get(name, {}))
+        if not isinstance(table.pop("only_if_read", False), bool):
+            raise PipelineError(f"{path}: stage {i + 1} ({name}): only_if_read = true or false")
+        if name in drop:
+            continue
         where = f"{path}: stage {i + 1}" + (f" ({name})" if name else "")
         if not name or not isinstance(name, str):
             raise PipelineError(f"{where}: needs a name")
@@ -240,6 +238,8 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
             def sub(m):
                 ref = m.group(1)
                 if ref not in stages:
+                    if ref in drop:
+                        raise PipelineError(f"{where}: ${{{ref}}} is a stage left out of this run")
                     later = any(t.get("name") == ref for t in raw[i + 1:])
                     why = "comes later in the file" if later else "is not a stage of this pipeline"
                     raise PipelineError(f"{where}: ${{{ref}}} {why}")
@@ -308,6 +308,208 @@ def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str,
     return overrides, touched
 
 
+
+#: options that say how a stage runs, not what it makes: changing them renames no output
+RUNTIME_KEYS = frozenset({"out", "device", "workers", "quiet", "overwrite", "log_every", "ckpt_every"})
+_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
+
+
+@dataclass
+class Change:
+    """One setting a run changes: stage.key = value, given by `by` ("variant NAME", "--set",
+    "--reseed"), naming the outputs it touches with `label` (None: renames nothing)."""
+    stage: str
+    key: str
+    value: object
+    by: str
+    label: str | None
+
+
+@dataclass
+class Resolved:
+    """A pipeline file with variants, --set changes and reseeds applied: the stages as they run."""
+    path: Path
+    stages: list[Stage]
+    variants: list[str]
+    changes: list[Change]
+    labels: dict[str, list[str]]  # per stage: the labels its output name carries
+    dropped: list[str] = field(default_factory=list)  # stages nothing reads under these changes
+
+    def settings(self) -> dict:
+        """{stage: {"command", "args", "options"}}: everything the run's outputs depend on, as run."""
+        return {s.name: {"command": " ".join(s.command), "args": list(s.args), "options": dict(s.options)}
+                for s in self.stages}
+
+    def settings_sha256(self) -> str:
+        import hashlib
+        import json
+
+        return hashlib.sha256(json.dumps(self.settings(), sort_keys=True, default=str).encode()).hexdigest()
+
+    def describe(self) -> dict:
+        """What a manifest records of the run that made it (the file, its variants, the changes)."""
+        import hashlib
+
+        return {"file": str(self.path), "file_sha256": hashlib.sha256(self.path.read_bytes()).hexdigest(),
+                "variants": list(self.variants),
+                "changes": [{"stage": c.stage, "key": c.key, "value": c.value, "by": c.by} for c in self.changes],
+                "dropped": list(self.dropped),
+                "settings_sha256": self.settings_sha256()}
+
+
+def _read(path: Path) -> dict:
+    if path.is_dir():
+        raise PipelineError(f"{path}: is a folder, not a pipeline file (e.g. pipelines/default.toml)")
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise PipelineError(f"{path}: no such pipeline file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise PipelineError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise PipelineError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def _suggest(word: str, known) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, list(known), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _command(commands, words: list[str]):
+    cmd = commands
+    for w in words:
+        cmd = getattr(cmd, "commands", {}).get(w)
+        if cmd is None:
+            return None
+    return cmd
+
+
+def variant_names(path: str | Path) -> dict[str, str]:
+    """{variant name: its `about` line ("" if none)} of a pipeline file, in file order."""
+    doc = _read(Path(path))
+    return {k: str(v.get("about", "")) if isinstance(v, dict) else "" for k, v in doc.get("variant", {}).items()}
+
+
+def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> Resolved:
+    """A pipeline file as one run runs it: its [variant.NAME] tables `variants` applied in order,
+    then `sets` ((stage, option, value), as parse_override reads "--set STAGE.OPTION=VALUE"), then
+    `reseeds` ((stage, seed): that stage's --seed).
+
+    Every stage whose settings change, and every stage that reads its output directly or not,
+    writes to its out renamed after the changes, in the order given: "runs/policy" with variant
+    5demos and seed 3 becomes "runs/policy-5demos-seed3" ("x.zarr" -> "x-5demos-seed3.zarr"), so
+    runs of one file never collide and a rerun finds its own outputs; the stages upstream are
+    shared. A --set names its output "<option><value>" (steps2400); a change of how a stage runs
+    (RUNTIME_KEYS: device, workers, ...) renames nothing, and neither does a change that leaves a
+    setting as it was (seed 0 of a file whose seed is 0: the file's own outputs). An explicit out
+    change is taken as given. Unknown variants, stages and options are refused before anything
+    runs, with the nearest name."""
+    path = Path(path)
+    doc = _read(path)
+    raw = doc.get("stage")
+    tables = {t.get("name"): t for t in raw if isinstance(t, dict)} if isinstance(raw, list) else {}
+    declared = doc.get("variant", {})
+    if not isinstance(declared, dict) or not all(isinstance(v, dict) for v in declared.values()):
+        raise PipelineError(f"{path}: variants are tables: [variant.NAME] with \"stage.option\" = value lines")
+    for name in declared:
+        if not _LABEL.match(name):
+            raise PipelineError(f"{path}: variant name {name!r}: letters, digits, '_', '.', '-' only (it names outputs)")
+
+    def option_of(where: str, stage: str, key: str):
+        if stage not in tables:
+            raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
+                                f"(its stages: {', '.join(str(n) for n in tables)})")
+        cmd = _command(commands, str(tables[stage].get("command", "")).split())
+        if cmd is None:
+            return None  # load_pipeline names the bad command
+        flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
+        if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
+            raise PipelineError(f"{path}: {where}: {key!r} is not an option of stage {stage} "
+                                f"(mvpdata {tables[stage]['command']}){_suggest(key, flags)}")
+        return flags[key]
+
+    changes: list[Change] = []
+    for v in variants:
+        if v not in declared:
+            known = ", ".join(declared) or "none"
+            raise PipelineError(f"{path}: no variant called {v!r}{_suggest(v, declared)} (its variants: {known})")
+        for target, value in declared[v].items():
+            if target == "about":
+                continue
+            stage, dot, key = target.partition(".")
+            if not dot:
+                raise PipelineError(f"{path}: variant {v}: {target!r}: write \"stage.option\" = value")
+            key = key.replace("-", "_")
+            option_of(f"variant {v}", stage, key)
+            changes.append(Change(stage, key, value, f"variant {v}", v))
+    for stage, key, value in sets:
+        option_of(f"--set {stage}.{key}", stage, key)
+        text = "" if value is True else re.sub(r"[^A-Za-z0-9.]+", "_", str(value)).strip("_")
+        changes.append(Change(stage, key, value, "--set", key.replace("_", "") + text))
+    for stage, seed in reseeds:
+        try:
+            option_of(f"--reseed {stage}={seed}", stage, "seed")
+        except PipelineError as exc:
+            if stage not in tables:
+                raise
+            raise PipelineError(f"{path}: --reseed: stage {stage} (mvpdata {tables[stage]['command']}) takes no --seed") from exc
+        changes.append(Change(stage, "seed", int(seed), "--reseed", f"seed{int(seed)}"))
+
+    final: dict[tuple[str, str], Change] = {}
+    for c in changes:
+        final[(c.stage, c.key)] = c
+    overrides: dict[str, dict] = {}
+    own: dict[str, list[str]] = {}
+    order: list[str] = []
+    for (stage, key), c in final.items():
+        param = option_of(c.by, stage, key)
+        base = tables[stage].get(key, tables[stage].get(key.replace("_", "-"), getattr(param, "default", None)))
+        if c.value == base or (isinstance(base, (int, float)) and not isinstance(base, bool)
+                               and isinstance(c.value, (int, float)) and float(c.value) == float(base)):
+            continue
+        overrides.setdefault(stage, {})[key] = c.value
+        if c.label is not None and key not in RUNTIME_KEYS:
+            own.setdefault(stage, []).append(c.label)
+    for c in changes:
+        if c.label not in order:
+            order.append(c.label)
+
+    def refs(value) -> set[str]:
+        if isinstance(value, list):
+            return set().union(*(refs(v) for v in value)) if value else set()
+        return set(REF.findall(value)) if isinstance(value, str) else set()
+
+    # a stage that something reads in the file (or marked only_if_read) and that no kept stage
+    # reads under these changes is not run: a variant that drops the encoder drops its pretraining
+    def reads(name: str, table: dict) -> set[str]:
+        merged = {**table, **overrides.get(name, {})}
+        return set().union(*(refs(v) for k, v in merged.items() if k not in ("name", "command") and v is not False))
+
+    read_in_file = set().union(*(refs(v) for t in tables.values() for k, v in t.items() if k not in ("name", "command")))
+    kept: set[str] = set()
+    for name in reversed(list(tables)):
+        if not (name in read_in_file or tables[name].get("only_if_read")) or any(
+                name in reads(n, tables[n]) for n in kept):
+            kept.add(name)
+    dropped = {n for n in tables if n not in kept}
+    labels: dict[str, list[str]] = {}
+    for name, table in tables.items():
+        got = set(own.get(name, []))
+        for k, v in table.items():
+            if k not in ("name", "command"):
+                for r in refs(v):
+                    got |= set(labels.get(r, []))
+        labels[name] = [lab for lab in order if lab in got]
+        out = table.get("out")
+        if labels[name] and out is not None and "out" not in overrides.get(name, {}):
+            overrides.setdefault(name, {})["out"] = _suffixed(str(out), "-" + "-".join(labels[name]))
+    stages = load_pipeline(path, commands, overrides=overrides, drop=dropped)
+    return Resolved(path, stages, list(variants), changes, {n: v for n, v in labels.items() if n in kept},
+                    sorted(dropped, key=list(tables).index))
+
+
 @dataclass
 class StageRun:
     name: str
@@ -326,23 +528,34 @@ def _manifest_state(stage: Stage) -> str | None:
 
 
 def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, rebuild_changed: bool = False,
-                 dry_run: bool = False, overrides: dict[str, dict] | None = None, echo=print) -> list[StageRun]:
+                 dry_run: bool = False, overrides: dict[str, dict] | None = None, resolved: Resolved | None = None,
+                 echo=print) -> list[StageRun]:
     """Run the stages of a pipeline file in order with the click group `commands`; stop at the
     first that fails.
 
     only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
-    with other settings or inputs instead of stopping at them. overrides: as load_pipeline's.
-    Returns one record per stage."""
+    with other settings or inputs instead of stopping at them. overrides: as load_pipeline's;
+    resolved: the file as resolve() gave it (variants, --set, reseeds), whose description every
+    output's manifest records under "pipeline". Returns one record per stage."""
+    from mvpdata.manifest import pipeline_context
     from mvpdata.outputs import replace_changed
 
     main = commands
-    stages = load_pipeline(path, commands, overrides=overrides)
+    if resolved is None:
+        resolved = Resolved(Path(path), load_pipeline(path, commands, overrides=overrides), [], [], {})
+    stages = resolved.stages
     if only:
         unknown = sorted(set(only) - {s.name for s in stages})
         if unknown:
             raise PipelineError(f"{path}: no stage called {', '.join(unknown)}")
+    described = resolved.describe()
+    changed = {}
+    for c in resolved.changes:
+        changed.setdefault(c.stage, {})[c.key] = c.by
     runs: list[StageRun] = []
     failed = False
+    if dry_run and resolved.dropped:
+        echo(f"(not run: {', '.join(resolved.dropped)}: no stage reads them under these changes)")
     for st in stages:
         if (only and st.name not in only) or failed:
             runs.append(StageRun(st.name, "skipped", 0.0))
@@ -350,12 +563,18 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
         argv = st.argv()
         echo(f"[{st.name}] mvpdata {shlex.join(argv)}")
         if dry_run:
+            notes = [f"{k} ({by})" for k, by in changed.get(st.name, {}).items()]
+            if resolved.labels.get(st.name) and st.out:
+                notes.append(f"out {st.out} ({', '.join(resolved.labels[st.name])})")
+            if notes:
+                echo("    changed: " + "; ".join(notes))
             runs.append(StageRun(st.name, "skipped", 0.0, "dry run"))
             continue
         before = _manifest_state(st)
         t = time.perf_counter()
         saved_argv = sys.argv
         sys.argv = ["mvpdata", *argv]  # manifests record the stage's own command line
+        token = pipeline_context.set(dict(described, stage=st.name))
         try:
             if rebuild_changed:
                 with replace_changed():
@@ -370,6 +589,7 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
             code = 1
         finally:
             sys.argv = saved_argv
+            pipeline_context.reset(token)
         dt = time.perf_counter() - t
         if code:
             echo(f"[{st.name}] failed (exit status {code}); the stages after it were not run"

@@ -103,7 +103,7 @@ def test_contract_is_the_floor_and_click_stays_in_the_cli():
         uses_click = any(isinstance(n, (ast.Import, ast.ImportFrom)) and
                          any((getattr(n, "module", None) or a.name).split(".")[0] == "click" for a in n.names)
                          for n in ast.walk(tree))
-        assert not uses_click or name == "mvpdata.cli", name
+        assert not uses_click or name == "mvpdata.cli" or name.startswith("mvpdata.cli."), name
 
 
 def test_the_simulator_knows_no_model_and_eval_no_trainer():

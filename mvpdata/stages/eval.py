@@ -6,7 +6,8 @@ views, the policy predicts the next keyframe action, the controller moves the ar
 (mvpdata.sim.controller.execute; an unreachable pose ends the episode as a failure), and the
 task's success check runs. This is where a policy meets the simulator: sim/ knows no models.
 
-Out: results.json (per episode: task, variation, seed, success, steps, error), a success-rate
+Out: results.json (per episode: task, variation, simulator seed, split, success, steps, error,
+the actions taken), a success-rate
 table per task, success.png (a bar per task) and manifest.json.
 """
 
@@ -34,6 +35,7 @@ class EpisodeOutcome:
     steps: int
     error: str | None = None
     actions: list = field(default_factory=list)
+    split: str = "test"  # whose seeds: "test" (episode_plan) or "train" (a demos store's episodes)
 
 
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
@@ -297,7 +299,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     else:
         plan = episode_plan(tasks, episodes, seed)
     identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
-                "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb}
+                "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb,
+                "split": "train" if episodes_of is not None else "test"}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
     if episodes_of is not None:
@@ -329,6 +332,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 actor = PolicyActor(model, info["image_size"], device, embed, time_input=info.get("time_input", True))
                 o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
                                 image_size=info.get("camera_size", 128))
+            o.split = identity["split"]
             f.write(json.dumps(asdict(o)) + "\n")
             f.flush()
             outcomes.append(o)

@@ -1,98 +1,27 @@
-"""The `mvpdata` command: parse options, call one stage function, print the result.
-
-This is the only module that imports click.
-"""
+"""The stage commands: parse options, call one stage function, print the result."""
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import click
 
-from mvpdata import __version__, contract
+from mvpdata import contract
+from mvpdata.cli.common import defaults, fail, main, overwrite_option, parse_indices, quiet_option, reported_errors
 from mvpdata.config import (NO_VALIDATION, RVT_RECIPE, SMALL_DECODER, DemoParams, ExportParams, ImportParams, MaeConfig,
                             MaeParams, PointParams, PolicyParams, TrainConfig, ViewParams)
 
-
-
-def _defaults(cls) -> SimpleNamespace:
-    """A settings dataclass's field defaults, read without building one (no validation runs)."""
-    return SimpleNamespace(**{f.name: f.default for f in dataclasses.fields(cls)
-                              if f.default is not dataclasses.MISSING})
-
-
 #: the defaults every option below shows and passes on: read from the settings, never restated
-_TC, _MAE, _MP, _PP = (_defaults(c) for c in (TrainConfig, MaeConfig, MaeParams, PolicyParams))
-_PT, _VP, _DP, _IP, _EP = (_defaults(c) for c in (PointParams, ViewParams, DemoParams, ImportParams, ExportParams))
+_TC, _MAE, _MP, _PP = (defaults(c) for c in (TrainConfig, MaeConfig, MaeParams, PolicyParams))
+_PT, _VP, _DP, _IP, _EP = (defaults(c) for c in (PointParams, ViewParams, DemoParams, ImportParams, ExportParams))
 
 
 def _exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
     """A stage whose every unit failed exits non-zero (the manifest keeps the reasons)."""
     if summary.get("ok", 1) == 0:
-        _fail(RuntimeError(f"{out}: every {what} failed; the reasons are in its manifest "
-                           f"(mvpdata manifest show {out})"))
-
-
-def parse_indices(text: str, option: str) -> tuple[int, ...]:
-    """'0,3,5-9' -> (0, 3, 5, 6, 7, 8, 9): whole numbers from 0 and ranges A-B (A <= B, both
-    ends given), each index once, in the order written; anything else is a ValueError naming
-    the option and the item."""
-    out: list[int] = []
-    seen: set[int] = set()
-    for part in text.split(","):
-        item = part.strip()
-        a, dash, b = item.partition("-")
-        if not (a.isdigit() and (not dash or b.isdigit())):
-            raise ValueError(f"{option} {text!r}: {item!r} is not an index or a range A-B of indices from 0 "
-                             "(write e.g. 0,3,5-9)")
-        lo, hi = int(a), int(b) if dash else int(a)
-        if hi < lo:
-            raise ValueError(f"{option} {text!r}: the range {item!r} runs backwards (write {hi}-{lo})")
-        for i in range(lo, hi + 1):
-            if i in seen:
-                raise ValueError(f"{option} {text!r}: index {i} is named more than once")
-            seen.add(i)
-            out.append(i)
-    return tuple(out)
-
-
-def _fail(exc: Exception) -> None:
-    click.echo(f"mvpdata: error: {exc}", err=True)
-    sys.exit(1)
-
-
-@contextlib.contextmanager
-def reported_errors(*extra: type[BaseException]):
-    """Every command's one error path: a ValueError, RuntimeError or OSError (and the extra kinds
-    given) raised inside becomes one line, `mvpdata: error: ...`, and exit status 1."""
-    try:
-        yield
-    except (ValueError, RuntimeError, OSError, *extra) as exc:
-        _fail(exc)
-
-
-#: the options every stage that writes an output shares
-overwrite_option = click.option("--overwrite", is_flag=True,
-                                help="Replace an output made with other settings or inputs (only one mvpdata wrote).")
-quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
-
-
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.version_option(__version__, prog_name="mvpdata")
-def main() -> None:
-    """Offline data pipelines for 3D multi-view pretraining for manipulation (3D-MVP).
-
-    Mesh corpora, 3D-FRONT rooms and robot scenes become point clouds (build-objaverse,
-    build-3dfront, build-scenes); point clouds become RVT's ten-channel virtual views
-    (render-views); the pybullet suite gives demonstrations (collect-demos), RLBench's come in
-    (import-rlbench) and go out to LeRobot (export lerobot); views pretrain the multi-view encoder
-    as a masked autoencoder (train mae); demonstrations finetune it into a policy (train policy),
-    evaluated closed loop in the simulator (eval). `run` runs a pipeline
-    file. Every output carries a manifest (manifest show/verify)."""
+        fail(RuntimeError(f"{out}: every {what} failed; the reasons are in its manifest "
+                          f"(mvpdata manifest show {out})"))
 
 
 @main.command("build-objaverse")
@@ -667,7 +596,7 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
     from mvpdata.stages.eval import evaluate
 
     if (policy is None) == (not expert):
-        _fail(ValueError("give --policy or --expert"))
+        fail(ValueError("give --policy or --expert"))
     with reported_errors():
         from mvpdata.sim.tasks import TASKS
 
@@ -683,49 +612,6 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
     for name, row in man["summary"]["table"].items():
         click.echo(f"  {name:<32} {row['successes']:>3}/{row['episodes']:<3} {row['success_rate']:5.1f}%")
     click.echo(f"{out}: results.json, success.png")
-
-
-@main.command("run")
-@click.argument("pipeline_file", type=click.Path(path_type=Path))
-@click.option("--only", default=None, help="Comma-separated stage names: run just these.")
-@click.option("--rebuild-changed", is_flag=True,
-              help="Rebuild outputs made with other settings or inputs (otherwise the run stops at them).")
-@click.option("--dry-run", is_flag=True, help="Print each stage's command and run nothing.")
-@click.option("--set", "sets", multiple=True, metavar="STAGE.OPTION=VALUE",
-              help="Change or add one stage's option for this run (repeatable), e.g. --set policy.seed=4 "
-                   "--set policy.out=runs/x-seed4; later stages' ${policy} follow the new out.")
-@click.option("--reseed", default=None, metavar="STAGE=N",
-              help="Run stage STAGE with seed N, writing its output and those of the stages that read it "
-                   "to <out>-seedN (the stages before it are shared); N equal to the file's seed changes nothing.")
-def run_cmd(pipeline_file, only, rebuild_changed, dry_run, sets, reseed):
-    """Run the stages of a pipeline file in order, skipping those whose output is up to date.
-
-    Each stage is an mvpdata command with its options (see pipelines/default.toml); "${name}"
-    stands for the output of the earlier stage called name."""
-    from mvpdata.pipeline import PipelineError, parse_override, run_pipeline
-    from mvpdata.pipeline import reseed as reseed_overrides
-
-    try:
-        overrides: dict[str, dict] = {}
-        if reseed is not None:
-            stage, eq, n = reseed.partition("=")
-            if not eq or not n.strip().lstrip("-").isdigit():
-                raise PipelineError(f"--reseed {reseed!r}: write STAGE=N (e.g. policy=4)")
-            overrides, _ = reseed_overrides(pipeline_file, main, stage.strip(), int(n))
-        for text in sets:
-            stage, key, value = parse_override(text)
-            overrides.setdefault(stage, {})[key] = value
-        runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
-                            dry_run=dry_run, overrides=overrides, echo=click.echo)
-    except PipelineError as exc:
-        _fail(exc)
-    if dry_run:
-        return
-    click.echo(f"{pipeline_file}:")
-    for r in runs:
-        click.echo(f"  {r.name:<20} {r.status:<11} {r.seconds:8.1f} s  {r.message}".rstrip())
-    if any(r.status == "failed" for r in runs):
-        sys.exit(1)
 
 
 @main.command("preview")
@@ -831,5 +717,3 @@ def manifest_verify(paths, against):
         sys.exit(1)
 
 
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,77 @@
+"""The `mvpdata` command group and what its commands share: the error path, the common options,
+the index-list parser."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import sys
+from types import SimpleNamespace
+
+import click
+
+from mvpdata import __version__
+
+
+def defaults(cls) -> SimpleNamespace:
+    """A settings dataclass's field defaults, read without building one (no validation runs)."""
+    return SimpleNamespace(**{f.name: f.default for f in dataclasses.fields(cls)
+                              if f.default is not dataclasses.MISSING})
+
+
+def parse_indices(text: str, option: str) -> tuple[int, ...]:
+    """'0,3,5-9' -> (0, 3, 5, 6, 7, 8, 9): whole numbers from 0 and ranges A-B (A <= B, both
+    ends given), each index once, in the order written; anything else is a ValueError naming
+    the option and the item."""
+    out: list[int] = []
+    seen: set[int] = set()
+    for part in text.split(","):
+        item = part.strip()
+        a, dash, b = item.partition("-")
+        if not (a.isdigit() and (not dash or b.isdigit())):
+            raise ValueError(f"{option} {text!r}: {item!r} is not an index or a range A-B of indices from 0 "
+                             "(write e.g. 0,3,5-9)")
+        lo, hi = int(a), int(b) if dash else int(a)
+        if hi < lo:
+            raise ValueError(f"{option} {text!r}: the range {item!r} runs backwards (write {hi}-{lo})")
+        for i in range(lo, hi + 1):
+            if i in seen:
+                raise ValueError(f"{option} {text!r}: index {i} is named more than once")
+            seen.add(i)
+            out.append(i)
+    return tuple(out)
+
+
+def fail(exc: Exception) -> None:
+    click.echo(f"mvpdata: error: {exc}", err=True)
+    sys.exit(1)
+
+
+@contextlib.contextmanager
+def reported_errors(*extra: type[BaseException]):
+    """Every command's one error path: a ValueError, RuntimeError or OSError (and the extra kinds
+    given) raised inside becomes one line, `mvpdata: error: ...`, and exit status 1."""
+    try:
+        yield
+    except (ValueError, RuntimeError, OSError, *extra) as exc:
+        fail(exc)
+
+
+#: the options every stage that writes an output shares
+overwrite_option = click.option("--overwrite", is_flag=True,
+                                help="Replace an output made with other settings or inputs (only one mvpdata wrote).")
+quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="mvpdata")
+def main() -> None:
+    """Offline data pipelines for 3D multi-view pretraining for manipulation (3D-MVP).
+
+    Mesh corpora, 3D-FRONT rooms and robot scenes become point clouds (build-objaverse,
+    build-3dfront, build-scenes); point clouds become RVT's ten-channel virtual views
+    (render-views); the pybullet suite gives demonstrations (collect-demos), RLBench's come in
+    (import-rlbench) and go out to LeRobot (export lerobot); views pretrain the multi-view encoder
+    as a masked autoencoder (train mae); demonstrations finetune it into a policy (train policy),
+    evaluated closed loop in the simulator (eval). `run` runs a pipeline
+    file. Every output carries a manifest (manifest show/verify)."""

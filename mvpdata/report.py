@@ -1,0 +1,173 @@
+"""`mvpdata report`: a study's tables and figure, from its committed records alone.
+
+The tables are markdown, deterministic (the same records give the same bytes), so that
+docs/results.md can hold them between markers and a test can hold the page to the records:
+
+    <!-- report studies/NAME.toml -->
+    ...what report_markdown prints...
+    <!-- end report -->
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+from mvpdata import stats
+from mvpdata.study import Study, load_records
+
+BEGIN = "<!-- report {path} -->"
+END = "<!-- end report -->"
+
+
+def _pct(x: float) -> str:
+    return "n/a" if math.isnan(x) else f"{x:.1f}"
+
+
+def _interval(lo: float, hi: float) -> str:
+    return "n/a" if math.isnan(lo) else f"{lo:.1f} to {hi:.1f}"
+
+
+def _p(p: float) -> str:
+    if math.isnan(p):
+        return "n/a"
+    return "<0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def outcomes(records: dict[tuple[str, int], dict]) -> dict[str, dict[int, dict]]:
+    """{row: {seed: {(task, variation, simulator seed): success}}} of a study's records."""
+    out: dict[str, dict[int, dict]] = {}
+    for (row, seed), rec in records.items():
+        eps = {(e["task"], e["variation"], e["seed"]): bool(e["success"]) for e in rec["measure"]["episodes"]}
+        out.setdefault(row, {})[seed] = eps
+    return out
+
+
+def study_tables(study: Study, records: dict[tuple[str, int], dict], current: dict[tuple[str, int], str] | None = None) -> str:
+    """The markdown of a study's report. current: {(row, seed): settings hash the study resolves
+    to now}; a record made with other settings is marked stale."""
+    res = outcomes(records)
+    lines = [f"**{study.name}** ({study.path.as_posix()}): {study.about}".rstrip(": "), ""]
+    lines += ["| row | seeds | success per seed (%) | mean (%) | 95% t-interval over seeds | pooled, Wilson 95% | episodes |",
+              "|---|---|---|---|---|---|---|"]
+    summaries = {}
+    for row in study.rows:
+        got = res.get(row.label, {})
+        if not got:
+            lines.append(f"| {row.label} | 0 of {len(row.seeds)} | not run | | | | |")
+            continue
+        s = stats.summarise({seed: list(ep.values()) for seed, ep in got.items()})
+        summaries[row.label] = s
+        per = ", ".join(f"{v:.1f}" for v in s.per_seed)
+        lines.append(f"| {row.label} | {len(s.seeds)} of {len(row.seeds)} | {per} | {_pct(s.mean)} | "
+                     f"{_interval(s.low, s.high)} | {100 * s.successes / s.episodes:.1f} "
+                     f"({s.wilson_low:.1f} to {s.wilson_high:.1f}) | {s.episodes} |")
+    tasks = sorted({k[0] for per_row in res.values() for ep in per_row.values() for k in ep})
+    if tasks:
+        lines += ["", "Per task, the mean over seeds (%):", "",
+                  "| row | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        for row in study.rows:
+            got = res.get(row.label)
+            if not got:
+                continue
+            cells = []
+            for t in tasks:
+                rates = [100 * sum(v for k, v in ep.items() if k[0] == t) / n for ep in got.values()
+                         if (n := sum(1 for k in ep if k[0] == t))]
+                cells.append(f"{sum(rates) / len(rates):.1f}" if rates else "")
+            lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
+    if study.contrasts:
+        done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
+        results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
+        perm = stats.holm([results[c.label].permutation_p if c in done else math.nan for c in study.contrasts])
+        mcn = stats.holm([results[c.label].mcnemar_p if c in done else math.nan for c in study.contrasts])
+        primary = "seed-level sign-flip permutation" if study.primary == "seeds" else "stratified exact McNemar"
+        lines += ["", f"Contrasts (declared before the runs; primary test: {primary}; p Holm-adjusted over the "
+                  f"{len(study.contrasts)} contrasts):", "",
+                  "| contrast | paired seeds | difference of means (points) | 95% t-interval | "
+                  "permutation p (Holm) | episodes gained / lost | McNemar p (Holm) | per seed: gained / lost, p |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for i, c in enumerate(study.contrasts):
+            if c not in done:
+                lines.append(f"| {c.label} | 0 | not run | | | | | |")
+                continue
+            r = results[c.label]
+            per = "; ".join(f"s{s}: {g}/{ls}, {_p(p)}" for s, (g, ls, p) in zip(r.seeds, r.per_seed))
+            lines.append(f"| {c.label} | {len(r.seeds)} | {r.mean:+.1f} | {_interval(r.low, r.high)} | "
+                         f"{_p(r.permutation_p)} ({_p(perm[i])}) | {r.gained} / {r.lost} | "
+                         f"{_p(r.mcnemar_p)} ({_p(mcn[i])}) | {per} |")
+    missing = [f"{r.label} seed {s}" for r, s in study.runs() if (r.label, s) not in records]
+    if missing:
+        lines += ["", f"Not yet run ({len(missing)} of {len(study.runs())}): " + ", ".join(missing) + "."]
+    if current:
+        stale = [f"{row} seed {s}" for (row, s), rec in sorted(records.items())
+                 if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"])]
+        if stale:
+            lines += ["", "Stale (made with other settings than the study now resolves to): " + ", ".join(stale) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def report_markdown(study: Study, commands=None) -> str:
+    """The study's tables from its records; with commands (the click group), records whose
+    settings differ from what the study resolves to now are marked stale."""
+    records = load_records(study)
+    current = None
+    if commands is not None:
+        from mvpdata.study import resolve_run
+
+        current = {(r.label, s): resolve_run(study, r, s, commands).settings_sha256() for r, s in study.runs()}
+    return study_tables(study, records, current)
+
+
+def embedded(page: str, study_path: str | Path) -> str | None:
+    """The block of a page between a study's report markers (None if the page has none)."""
+    begin = BEGIN.format(path=Path(study_path).as_posix())
+    m = re.search(re.escape(begin) + r"\n(.*?)" + re.escape(END), page, flags=re.S)
+    return None if m is None else m.group(1)
+
+
+def write_into(page_path: str | Path, study_path: str | Path, text: str) -> bool:
+    """Replace the block of a study's report in a page; True if it changed."""
+    from mvpdata.files import atomic_write
+
+    page_path = Path(page_path)
+    page = page_path.read_text()
+    begin = BEGIN.format(path=Path(study_path).as_posix())
+    old = embedded(page, study_path)
+    if old is None:
+        raise ValueError(f"{page_path}: has no '{begin}' ... '{END}' block for {study_path}")
+    if old == text:
+        return False
+    atomic_write(page_path, page.replace(begin + "\n" + old + END, begin + "\n" + text + END))
+    return True
+
+
+def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | Path) -> Path:
+    """A PNG: a bar per row at the mean over seeds, its t-interval, each seed as a dot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = outcomes(records)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(study.rows)), 3.4), dpi=120)
+    for i, row in enumerate(study.rows):
+        got = res.get(row.label)
+        if not got:
+            continue
+        s = stats.summarise({seed: list(ep.values()) for seed, ep in got.items()})
+        ax.bar(i, s.mean, color="#8fb3d9", width=0.6)
+        if not math.isnan(s.low):
+            ax.errorbar(i, s.mean, yerr=[[s.mean - s.low], [s.high - s.mean]], color="k", capsize=4)
+        ax.scatter([i] * len(s.per_seed), s.per_seed, color="k", s=12, zorder=3)
+    ax.set_xticks(range(len(study.rows)), [r.label for r in study.rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{study.name}: mean over seeds, 95% t-interval, seeds as dots", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
