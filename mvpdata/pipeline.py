@@ -373,7 +373,7 @@ def _read(path: Path) -> dict:
 def _suggest(word: str, known) -> str:
     import difflib
 
-    close = difflib.get_close_matches(word, list(known), n=1)
+    close = difflib.get_close_matches(word, list(known), n=1, cutoff=0.5)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -422,8 +422,8 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
             raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
                                 f"(its stages: {', '.join(str(n) for n in tables)})")
         cmd = _command(commands, str(tables[stage].get("command", "")).split())
-        if cmd is None:
-            return None  # load_pipeline names the bad command
+        if cmd is None or key == "args":
+            return None  # load_pipeline names a bad command and checks the positional arguments
         flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
         if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
             raise PipelineError(f"{path}: {where}: {key!r} is not an option of stage {stage} "

@@ -1,0 +1,309 @@
+"""Variants of a pipeline file, studies of rows x seeds, their records and `mvpdata report`."""
+
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from mvpdata.cli import main
+from mvpdata.pipeline import PipelineError, load_pipeline, resolve, variant_names
+from mvpdata.report import embedded, report_markdown, study_tables
+from mvpdata.study import StudyError, load_records, load_study, resolve_run
+
+ROOT = Path(__file__).parent.parent
+
+PIPE = """
+[variant.big]
+about = "more points"
+"points.points" = 800
+
+[variant.r2]
+"views.renders" = 2
+
+[variant.bare]
+"look.args" = ["${{points}}"]
+
+[[stage]]
+name = "points"
+command = "build-objaverse"
+source = "builtin:pybullet"
+uids = "{uids}"
+out = "{tmp}/points.zarr"
+points = 500
+quiet = true
+
+[[stage]]
+name = "views"
+command = "render-views"
+points = "${{points}}"
+out = "{tmp}/views.zarr"
+image_size = 32
+renders = 1
+quiet = true
+
+[[stage]]
+name = "look"
+command = "preview"
+args = ["${{views}}"]
+out = "{tmp}/v.png"
+"""
+
+
+def _write(tmp_path):
+    uids = tmp_path / "uids.txt"
+    uids.write_text("duck\nmug\n")
+    p = tmp_path / "p.toml"
+    p.write_text(PIPE.format(uids=uids, tmp=tmp_path))
+    return p
+
+
+def test_a_variant_renames_what_it_changes_and_what_reads_it_and_shares_what_comes_before(tmp_path):
+    p = _write(tmp_path)
+    r = resolve(p, main, variants=["r2"])
+    outs = {s.name: s.out for s in r.stages}
+    assert outs == {"points": f"{tmp_path}/points.zarr", "views": f"{tmp_path}/views-r2.zarr", "look": f"{tmp_path}/v-r2.png"}
+    assert r.stages[2].args == [f"{tmp_path}/views-r2.zarr"]
+    # in order, and a reseed after them; each name once
+    r = resolve(p, main, variants=["big", "r2"], reseeds=[("views", 3)], sets=[("views", "image_size", 48)])
+    outs = {s.name: s.out for s in r.stages}
+    assert outs["points"] == f"{tmp_path}/points-big.zarr"
+    assert outs["views"] == f"{tmp_path}/views-big-r2-image_size48-seed3.zarr".replace("image_size", "imagesize")
+    assert r.labels["look"] == ["big", "r2", "imagesize48", "seed3"]
+    # a change that changes nothing names nothing: the file's own outputs
+    r = resolve(p, main, sets=[("points", "points", 500), ("views", "workers", 2)], reseeds=[("views", 0)])
+    assert [s.out for s in r.stages] == [f"{tmp_path}/points.zarr", f"{tmp_path}/views.zarr", f"{tmp_path}/v.png"]
+    assert r.settings_sha256() != resolve(p, main).settings_sha256()  # workers is recorded, not named
+    assert resolve(p, main).settings_sha256() == resolve(p, main, reseeds=[("views", 0)]).settings_sha256()
+    assert variant_names(p) == {"big": "more points", "r2": "", "bare": ""}
+
+
+def test_a_stage_nothing_reads_any_more_is_not_run(tmp_path):
+    p = _write(tmp_path)
+    r = resolve(p, main, variants=["bare"])
+    assert [s.name for s in r.stages] == ["points", "look"] and r.dropped == ["views"]
+    res = CliRunner().invoke(main, ["run", str(p), "--variant", "bare", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "not run: views" in res.output and "[views]" not in res.output
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--variant", "r3"], "no variant called 'r3' (did you mean 'r2'?)"),
+    (["--set", "veiws.renders=2"], "names no stage called 'veiws' (did you mean 'views'?)"),
+    (["--set", "views.render=2"], "'render' is not an option of stage views (mvpdata render-views) (did you mean 'renders'?)"),
+    (["--reseed", "look=2"], "stage look (mvpdata preview) takes no --seed"),
+    (["--reseed", "views"], "write STAGE=N"),
+])
+def test_unknown_variants_stages_and_options_are_refused_before_anything_runs(tmp_path, argv, message):
+    p = _write(tmp_path)
+    res = CliRunner().invoke(main, ["run", str(p), *argv])
+    assert res.exit_code == 1 and message in res.output, res.output
+    assert not (tmp_path / "points.zarr").exists()
+
+
+def test_a_bad_variant_table_names_the_variant(tmp_path):
+    p = _write(tmp_path)
+    p.write_text(p.read_text().replace('"points.points" = 800', '"points.pionts" = 800'))
+    with pytest.raises(PipelineError, match=r"variant big: 'pionts' is not an option of stage points \(mvpdata build-objaverse\) \(did you mean 'points'"):
+        resolve(p, main, variants=["big"])
+    load_pipeline(p, main)  # the file itself, without the variant, is fine
+
+
+def test_the_run_manifest_records_the_variants_and_the_resolved_settings(tmp_path):
+    p = _write(tmp_path)
+    res = CliRunner().invoke(main, ["run", str(p), "--variant", "r2"])
+    assert res.exit_code == 0, res.output
+    man = json.loads((tmp_path / "views-r2.zarr" / "manifest.json").read_text())
+    r = resolve(p, main, variants=["r2"])
+    assert man["pipeline"]["variants"] == ["r2"] and man["pipeline"]["stage"] == "views"
+    assert man["pipeline"]["settings_sha256"] == r.settings_sha256()
+    assert {"stage": "views", "key": "renders", "value": 2, "by": "variant r2"} in man["pipeline"]["changes"]
+    # the plain file's outputs are untouched and still to be made
+    assert not (tmp_path / "views.zarr").exists()
+
+
+TINY = """
+[variant.two]
+about = "two episodes a task"
+"demos.episodes" = 2
+
+[[stage]]
+name = "demos"
+command = "collect-demos"
+tasks = "open_drawer"
+episodes = 1
+out = "data/demos.zarr"
+seed = 0
+quiet = true
+
+[[stage]]
+name = "policy"
+command = "train policy"
+demos = "${demos}"
+arch = "small"
+out = "runs/policy"
+image_size = 22
+patch_size = 11
+no_augment = true
+batch_size = 2
+steps = 2
+warmup = 1
+ckpt_every = 2
+log_every = 1
+seed = 0
+quiet = true
+
+[[stage]]
+name = "eval"
+command = "eval"
+policy = "${policy}"
+tasks = "open_drawer"
+episodes = 2
+max_steps = 2
+out = "runs/eval"
+quiet = true
+"""
+
+STUDY = """
+[study]
+name = "tiny"
+about = "one task, two rows"
+seeds = [0, 1]
+reseed = ["demos", "policy"]
+
+[[row]]
+label = "one"
+pipeline = "tiny.toml"
+
+[[row]]
+label = "two"
+pipeline = "tiny.toml"
+variants = ["two"]
+seeds = [0]
+
+[[contrast]]
+a = "two"
+b = "one"
+"""
+
+
+def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("tiny.toml").write_text(TINY)
+    Path("tiny-study.toml").write_text(STUDY)
+    res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--print-commands"])
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines() == [
+        "mvpdata run tiny.toml --reseed demos=0,policy=0 --record results/tiny/one/seed-0.json",
+        "mvpdata run tiny.toml --reseed demos=1,policy=1 --record results/tiny/one/seed-1.json",
+        "mvpdata run tiny.toml --variant two --reseed demos=0,policy=0 --record results/tiny/two/seed-0.json"]
+    res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1"])
+    assert res.exit_code == 0, res.output
+    rec = json.loads(Path("results/tiny/one/seed-1.json").read_text())
+    assert (rec["study"], rec["row"], rec["seed"]) == ("tiny", "one", 1)
+    assert rec["settings"]["policy"]["options"]["seed"] == 1 and rec["settings"]["demos"]["options"]["seed"] == 1
+    assert rec["settings"]["policy"]["options"]["out"] == "runs/policy-seed1"
+    eps = rec["measure"]["episodes"]
+    assert len(eps) == 2 and set(eps[0]) == {"task", "variation", "seed", "split", "success", "steps", "error"}
+    assert {e["split"] for e in eps} == {"test"} and rec["machine"]["cores"] >= 1
+    assert rec["stage_seconds"]["policy"] is not None and len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
+    # the same line as `mvpdata run` gives the same record's settings; a finished run is skipped
+    res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1", "--dry-run"])
+    assert res.exit_code == 0 and "done" in res.output, res.output
+    res = CliRunner().invoke(main, ["study", "tiny-study.toml"])
+    assert res.exit_code == 0, res.output
+    st = load_study("tiny-study.toml")
+    recs = load_records(st)
+    assert sorted(recs) == [("one", 0), ("one", 1), ("two", 0)]
+    assert all(r["pipeline"]["settings_sha256"] == resolve_run(st, st.row(k[0]), k[1], main).settings_sha256()
+               for k, r in recs.items())
+    res = CliRunner().invoke(main, ["report", "tiny-study.toml", "--png", "img"])
+    assert res.exit_code == 0, res.output
+    assert "| one | 2 of 2 |" in res.output and "| two vs one | 1 |" in res.output and Path("img/tiny.png").is_file()
+    # a record whose settings the study no longer resolves to is marked stale
+    Path("tiny.toml").write_text(TINY.replace("steps = 2", "steps = 3"))
+    assert "Stale" in report_markdown(load_study("tiny-study.toml"), main)
+
+
+def _record(study, row, seed, outcomes):
+    return {"record_version": 1, "study": study, "row": row, "seed": seed, "pipeline": {"settings_sha256": "x"},
+            "measure": {"episodes": [{"task": t, "variation": 0, "seed": i, "split": "test", "success": s, "steps": 1,
+                                      "error": None} for i, (t, s) in enumerate(outcomes)]}}
+
+
+def test_the_report_tables_from_made_up_records(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("p.toml").write_text("[[stage]]\nname='eval'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='e'\n")
+    Path("s.toml").write_text(STUDY.replace("tiny.toml", "p.toml").replace('reseed = ["demos", "policy"]', "reseed = []")
+                              .replace('variants = ["two"]\n', ""))
+    st = load_study("s.toml")
+    recs = {("one", 0): _record("tiny", "one", 0, [("a", True), ("a", False), ("b", False), ("b", False)]),
+            ("one", 1): _record("tiny", "one", 1, [("a", True), ("a", True), ("b", False), ("b", False)]),
+            ("two", 0): _record("tiny", "two", 0, [("a", True), ("a", True), ("b", True), ("b", False)])}
+    text = study_tables(st, recs)
+    assert "| one | 2 of 2 | 25.0, 50.0 | 37.5 | -121.3 to 196.3 | 37.5 (13.7 to 69.4) | 8 |" in text
+    assert "| two | 1 of 1 | 75.0 | 75.0 | n/a | 75.0 (30.1 to 95.4) | 4 |" in text
+    assert "| one | 75.0 | 0.0 |" in text  # per task: a 50% and 100% -> 75, b 0
+    # two vs one on seed 0: episodes 1 and 2 gained, none lost; 50 points
+    assert "| two vs one | 1 | +50.0 | n/a | 1.000 (1.000) | 2 / 0 | 0.500 (0.500) | s0: 2/0, 0.500 |" in text
+
+
+def test_a_study_file_is_checked_before_anything_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("tiny.toml").write_text(TINY)
+    for bad, message in [(STUDY.replace('b = "one"', 'b = "three"'), "'three' is not a row"),
+                         (STUDY.replace('pipeline = "tiny.toml"\nvariants', 'pipeline = "no.toml"\nvariants'), "no pipeline file no.toml"),
+                         (STUDY.replace('label = "two"', 'label = "one"'), "a row label is used twice"),
+                         (STUDY.replace("[study]", "[studdy]"), "unknown top-level key"),
+                         (STUDY.replace('label = "two"', 'label = "a b"'), "label: letters")]:
+        Path("s.toml").write_text(bad)
+        with pytest.raises(StudyError, match=message):
+            load_study("s.toml")
+    Path("s.toml").write_text(STUDY.replace('variants = ["two"]', 'variants = ["three"]'))
+    res = CliRunner().invoke(main, ["study", "s.toml", "--dry-run"])
+    assert res.exit_code == 1 and "no variant called 'three'" in res.output
+
+
+STUDIES = sorted((ROOT / "studies").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.name)
+def test_every_committed_study_row_resolves_and_prints_its_commands(path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    st = load_study(path.relative_to(ROOT))
+    runs = st.runs()
+    for row, seed in runs:
+        resolve_run(st, row, seed, main)
+    res = CliRunner().invoke(main, ["study", str(path.relative_to(ROOT)), "--print-commands"])
+    assert res.exit_code == 0 and len(res.output.splitlines()) == len(runs), res.output
+    load_records(st)  # every committed record belongs to a declared run
+
+
+PIPELINES = sorted((ROOT / "pipelines").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", PIPELINES, ids=lambda p: p.name)
+def test_every_variant_of_every_committed_pipeline_resolves(path):
+    for name in variant_names(path):
+        r = resolve(path, main, variants=[name])
+        assert any(name in labels for labels in r.labels.values()), name
+
+
+def test_the_results_page_holds_exactly_what_the_report_prints_from_the_committed_records(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    page = (ROOT / "docs" / "results.md").read_text()
+    found = 0
+    for path in STUDIES:
+        rel = path.relative_to(ROOT)
+        block = embedded(page, rel)
+        if block is None:
+            continue
+        found += 1
+        assert block == report_markdown(load_study(rel), main), f"mvpdata report {rel} --write-into docs/results.md"
+    assert found, "docs/results.md embeds no study report"
+
+
+def test_study_toml_is_valid_toml_for_every_committed_study():
+    for path in STUDIES:
+        assert "study" in tomllib.loads(path.read_text())
