@@ -200,9 +200,12 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
         table = dict(table)
         name = table.pop("name", None)
         table.update(overrides.get(name, {}))
-        if not isinstance(table.pop("only_if_read", False), bool):
-            raise PipelineError(f"{path}: stage {i + 1} ({name}): only_if_read = true or false")
-        if name in drop:
+        for flag in ("only_if_read", "enabled"):
+            if not isinstance(table.get(flag, False), bool):
+                raise PipelineError(f"{path}: stage {i + 1} ({name}): {flag} = true or false")
+        table.pop("only_if_read", None)
+        if name in drop or table.pop("enabled", True) is False:
+            drop = set(drop) | {name}
             continue
         where = f"{path}: stage {i + 1}" + (f" ({name})" if name else "")
         if not name or not isinstance(name, str):
@@ -310,7 +313,7 @@ def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str,
 
 
 #: options that say how a stage runs, not what it makes: changing them renames no output
-RUNTIME_KEYS = frozenset({"out", "device", "workers", "quiet", "overwrite", "log_every", "ckpt_every"})
+RUNTIME_KEYS = frozenset({"out", "device", "workers", "quiet", "overwrite", "log_every", "ckpt_every", "enabled"})
 _LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
 
 
@@ -422,7 +425,7 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
             raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
                                 f"(its stages: {', '.join(str(n) for n in tables)})")
         cmd = _command(commands, str(tables[stage].get("command", "")).split())
-        if cmd is None or key == "args":
+        if cmd is None or key in ("args", "enabled", "only_if_read"):
             return None  # load_pipeline names a bad command and checks the positional arguments
         flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
         if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
@@ -490,6 +493,8 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
     read_in_file = set().union(*(refs(v) for t in tables.values() for k, v in t.items() if k not in ("name", "command")))
     kept: set[str] = set()
     for name in reversed(list(tables)):
+        if {**tables[name], **overrides.get(name, {})}.get("enabled", True) is False:
+            continue
         if not (name in read_in_file or tables[name].get("only_if_read")) or any(
                 name in reads(n, tables[n]) for n in kept):
             kept.add(name)

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.manifest import read_manifest
-from mvpdata.pipeline import PipelineError, load_pipeline, parse_override, reseed, run_pipeline
+from mvpdata.pipeline import PipelineError, load_pipeline, parse_override, reseed, resolve, run_pipeline
 
 PIPE = """
 [[stage]]
@@ -243,7 +243,6 @@ def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, shared_
     monkeypatch.chdir(shared_folder)
     r = CliRunner().invoke(main, ["run", str(tiny), "--rebuild-changed"])
     assert r.exit_code == 0, r.output[-3000:]
-    stages = load_pipeline(tiny, main)
-    for st in stages:
+    for st in resolve(tiny, main).stages:  # the stages a plain run runs (not those nothing reads)
         if st.out and st.command[0] != "preview":
             assert (shared_folder / st.out / "manifest.json").is_file() or (shared_folder / st.out).is_file(), st.name

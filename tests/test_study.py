@@ -285,9 +285,12 @@ PIPELINES = sorted((ROOT / "pipelines").glob("*.toml"))
 
 @pytest.mark.parametrize("path", PIPELINES, ids=lambda p: p.name)
 def test_every_variant_of_every_committed_pipeline_resolves(path):
+    base = resolve(path, main)
     for name in variant_names(path):
-        r = resolve(path, main, variants=[name])
-        assert any(name in labels for labels in r.labels.values()), name
+        r = resolve(path, main, variants=[name])  # the dry run's resolution
+        assert r.settings_sha256() != base.settings_sha256(), f"variant {name} changes nothing"
+        changed = {c.stage for c in r.changes if c.key != "enabled"}
+        assert all(name in r.labels[s] for s in changed if s in r.labels), name
 
 
 def test_the_results_page_holds_exactly_what_the_report_prints_from_the_committed_records(monkeypatch):
