@@ -17,7 +17,7 @@ def corpus(tmp_path_factory):
 
 @pytest.fixture()
 def script():
-    """Import one of scripts/*.py as a module: script("compare_table")."""
+    """Import one of the scripts/*.py that remain as a module: script("compare_rvt")."""
     import importlib.util
 
     def load(name: str):
@@ -28,3 +28,21 @@ def script():
         return mod
 
     return load
+
+
+@pytest.fixture()
+def analyze():
+    """Run `mvpdata analyze NAME ARGV...` as a user does; print its output (for capsys) and raise
+    SystemExit with it if the command failed."""
+    from click.testing import CliRunner
+
+    from mvpdata.cli import main
+
+    def run(name: str, argv: list[str]) -> str:
+        r = CliRunner().invoke(main, ["analyze", name, *map(str, argv)])
+        print(r.output, end="")
+        if r.exit_code != 0:
+            raise SystemExit(r.output or repr(r.exception))
+        return r.output
+
+    return run

@@ -1,7 +1,7 @@
-"""scripts/compare_table.py: the tables docs/results.md reports come out right."""
+"""mvpdata analyze evals (mvpdata/analyze/evals.py): the tables docs/results.md reports come out right."""
 
+import importlib
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -9,7 +9,7 @@ import pytest
 
 @pytest.fixture()
 def ct(script):
-    return script("compare_table")
+    return importlib.import_module("mvpdata.analyze.evals")
 
 
 def write_eval(folder: Path, outcomes: dict[str, list[bool]], open_only: set[tuple[str, int]] = frozenset()) -> Path:
@@ -33,46 +33,45 @@ def test_wilson_interval_matches_known_values(ct):
     assert (round(lo, 1), round(hi, 1)) == (28.5, 50.0)
 
 
-def test_seeds_of_a_row_are_pooled_and_listed(ct, tmp_path, monkeypatch, capsys):
+def test_seeds_of_a_row_are_pooled_and_listed(ct, tmp_path, monkeypatch, capsys, analyze):
     a = write_eval(tmp_path / "eval-a", {"open_drawer": [True] * 3 + [False], "turn_tap": [False] * 4},
                    open_only={("turn_tap", 1), ("turn_tap", 2), ("open_drawer", 0)})  # the last: a success
     b = write_eval(tmp_path / "eval-a-seed1", {"open_drawer": [False] * 4, "turn_tap": [True] + [False] * 3})
     c = write_eval(tmp_path / "eval-c", {"open_drawer": [True] * 2 + [False] * 2, "turn_tap": [False] * 4})
     png = tmp_path / "table.png"
-    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"a={a},{b}", f"c={c}", "--png", str(png)])
-    ct.main()
+    analyze("evals", [f"a={a},{b}", f"c={c}", "--png", str(png)])
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "| encoder | open_drawer | turn_tap | mean (Wilson 95%) | per seed | gripper never closed | against the first row |"
     row_a = next(line for line in out if line.startswith("| a |"))
     assert "| 3/8 | 1/8 | 4/16 = 25.0%" in row_a and row_a.endswith("| 37.5%, 12.5% | 2 of 12 | - |")
     row_c = next(line for line in out if line.startswith("| c |"))
-    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% | 0 of 6 | +0.0 points, p = 1.00 |")
+    assert "| 2/4 | 0/4 | 2/8 = 25.0%" in row_c and row_c.endswith("| 25.0% | 0 of 6 | +0.0 points; paired episodes 0 gained, 1 lost, McNemar p = 1.00 |")
     assert png.stat().st_size > 1000
 
 
-def test_the_difference_from_the_first_row_has_a_z_test(ct):
-    def eps(k, n):
-        return [{"success": i < k} for i in range(n)]
+def test_a_row_against_the_first_is_a_paired_test_and_a_seed_test_not_a_pooled_z_test(ct):
+    def run(outcomes):
+        return [{"task": "t", "seed": i, "success": s} for i, s in enumerate(outcomes)]
 
-    # 58/150 against 73/150: z = 1.74, p = 0.082 (by hand)
-    assert ct.versus(eps(73, 150), eps(58, 150)) == "+10.0 points, p = 0.08"
-    assert ct.versus(eps(58, 150), eps(73, 150)) == "-10.0 points, p = 0.08"
-    assert ct.versus(eps(0, 10), eps(0, 20)) == "+0.0 points, p = 1.00"
-    assert ct.versus(eps(102, 225), eps(72, 225)) == "+13.3 points, p = 0.004"
-    assert ct.versus(eps(30, 30), eps(0, 30)) == "+100.0 points, p < 0.001"
+    a = run([True] * 6 + [False] * 4)   # 60%
+    b = run([True] * 2 + [False] * 8)   # 20%: episodes 2-5 gained, none lost
+    # 4 discordant pairs all one way: exact McNemar 2 / 2**4
+    assert ct.versus([a], [b]) == "+40.0 points; paired episodes 4 gained, 0 lost, McNemar p = 0.12"
+    assert ct.versus([b], [a]) == "-40.0 points; paired episodes 0 gained, 4 lost, McNemar p = 0.12"
+    # two seeds a row: discordant pairs summed over seed i against seed i; the seeds' means tested too
+    c = run([True] * 5 + [False] * 5)
+    assert ct.versus([a, c], [b, b]) == ("+35.0 points; paired episodes 7 gained, 0 lost, McNemar p = 0.02; "
+                                         "seeds p = 0.33")
     # seeds: 3 against 3, all of one row above all of the other: 2 of the 20 splits are as far apart
     assert ct.seed_permutation_p([0.53, 0.44, 0.41], [0.40, 0.37, 0.19]) == pytest.approx(0.1)
     assert ct.seed_permutation_p([0.5, 0.4], [0.4, 0.5]) == pytest.approx(1.0)
-    assert ct.versus(eps(73, 150), eps(58, 150), [0.53, 0.44], [0.40, 0.37]).endswith(
-        "p = 0.08 (episodes), p = 0.33 (seeds)")
-    assert "(seeds)" not in ct.versus(eps(73, 150), eps(58, 150), [0.53], [0.40, 0.37])  # one seed: no test
+    assert "seeds" not in ct.versus([a], [b, b])  # one seed: no seed test
 
 
-def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, capsys):
+def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, capsys, analyze):
     base = write_eval(tmp_path / "eval-x", {"open_drawer": [True, True, False, False, True]})
     write_eval(tmp_path / "eval-x-mo_color", {"open_drawer": [True, False]})  # seeds 0, 1 of the base
-    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={base}", "--perturbed"])
-    ct.main()
+    analyze("evals", [f"x={base}", "--perturbed"])
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| x | mo_color"))
     assert "1/2 = 50.0%" in row and "2/2 = 100.0%" in row and row.endswith("-50.0 points | 1, 0 (p = 1.00) |")
     # McNemar, exact: 6 lost and none gained is 2 / 2**6; 6 and 1 is 2 * 8 / 2**7
@@ -81,18 +80,16 @@ def test_perturbed_change_is_against_the_same_seeds(ct, tmp_path, monkeypatch, c
     # a second row, against the first on the same perturbed episodes
     other = write_eval(tmp_path / "eval-y", {"open_drawer": [False, True, False, False, True]})
     write_eval(tmp_path / "eval-y-mo_color", {"open_drawer": [False, True]})
-    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={base}", f"y={other}", "--perturbed"])
-    ct.main()
+    analyze("evals", [f"x={base}", f"y={other}", "--perturbed"])
     out = capsys.readouterr().out.splitlines()
     assert "| y | none | 0, 1 (p = 1.00) |" in out  # seed 0: x solved it, y did not
     assert "| y | mo_color | 1, 1 (p = 1.00) |" in out and "| y | the factors pooled | 1, 1 (p = 1.00) |" in out
 
 
-def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch):
+def test_a_folder_without_results_names_itself(ct, tmp_path, monkeypatch, analyze):
     (tmp_path / "empty").mkdir()
-    monkeypatch.setattr(sys, "argv", ["compare_table.py", f"x={tmp_path / 'empty'}"])
     with pytest.raises(SystemExit, match="empty: no results.jsonl"):
-        ct.main()
+        analyze("evals", [f"x={tmp_path / 'empty'}"])
 
 
 def test_a_glob_takes_the_seed_folders_in_seed_order(ct, tmp_path):
@@ -101,17 +98,16 @@ def test_a_glob_takes_the_seed_folders_in_seed_order(ct, tmp_path):
     got = ct.folders(f"{tmp_path}/eval-x,{tmp_path}/eval-x-seed*")
     assert [d.name for d in got] == ["eval-x", "eval-x-seed1", "eval-x-seed2", "eval-x-seed10"]
     assert [d.name for d in ct.folders(f"{tmp_path}/eval-x-seed1,{tmp_path}/eval-x-seed?")] == ["eval-x-seed1", "eval-x-seed2"]
-    with pytest.raises(SystemExit, match="eval-z-seed.: matches no folder"):
+    with pytest.raises(ValueError, match="eval-z-seed.: matches no folder"):
         ct.folders(f"{tmp_path}/eval-z-seed*")
 
 
-def test_by_variation_pools_seeds_per_task_and_variation(ct, tmp_path, monkeypatch, capsys):
+def test_by_variation_pools_seeds_per_task_and_variation(ct, tmp_path, monkeypatch, capsys, analyze):
     a = write_eval(tmp_path / "eval-a", {"turn_tap": [True, False, True, True]})
     b = write_eval(tmp_path / "eval-a-seed1", {"turn_tap": [False, False, True, False]})
     for folder in (a, b):  # eval's plan: variation i % 2
         eps = [json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines()]
         (folder / "results.jsonl").write_text("".join(json.dumps({**e, "variation": e["seed"] % 2}) + "\n" for e in eps))
-    monkeypatch.setattr(sys, "argv", ["compare_table.py", "--by-variation", f"a={a},{b}"])
-    ct.main()
+    analyze("evals", ["--by-variation", f"a={a},{b}"])
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "| row | turn_tap 0 | turn_tap 1 |" and out[2] == "| a | 3/4 | 1/4 |"

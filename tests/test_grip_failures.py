@@ -1,5 +1,6 @@
-"""scripts/grip_failures.py: the gripper-failure figures docs/results.md reports."""
+"""mvpdata analyze grips (mvpdata/analyze/grips.py): the gripper-failure figures docs/results.md reports."""
 
+import importlib
 import json
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 
 @pytest.fixture()
 def gf(script):
-    return script("grip_failures")
+    return importlib.import_module("mvpdata.analyze.grips")
 
 
 def _act(x, grip=1.0):
@@ -54,10 +55,10 @@ def test_summary_counts_failed_episodes_per_task_and_gripper(gf, tmp_path):
 
 
 def test_a_folder_without_results_is_named(gf, tmp_path):
-    with pytest.raises(SystemExit, match="no results.jsonl"):
+    with pytest.raises(ValueError, match="no results.jsonl"):
         gf.read_results(tmp_path)
     (tmp_path / "results.jsonl").write_text("not json\n")
-    with pytest.raises(SystemExit, match="line 1"):
+    with pytest.raises(ValueError, match="line 1"):
         gf.read_results(tmp_path)
 
 
@@ -84,12 +85,12 @@ def test_first_closes_count_episodes_by_the_index_of_their_first_close(gf, tmp_p
     assert counts == {"meat": {True: {2: 1}, False: {2: 1, 3: 1, None: 1}}, "tap": {True: {None: 1}}}
 
 
-def test_the_first_close_mode_needs_no_expert_and_the_others_do(gf, tmp_path, capsys):
+def test_the_first_close_mode_needs_no_expert_and_the_others_do(gf, tmp_path, capsys, analyze):
     ev = _write(tmp_path / "eval", [("meat", 1, True, [_act(0), _act(0.3, 0.0)])])
-    gf.main(["--first-close", str(ev)])
+    analyze("grips", ["--first-close", str(ev)])
     assert "success  1: 1" in capsys.readouterr().out
     with pytest.raises(SystemExit):
-        gf.main([str(ev)])  # without --first-close the expert's eval and an eval are both needed
+        analyze("grips", [str(ev)])  # without --first-close the expert's eval and an eval are both needed
 
 
 def _at(x, y, grip=1.0):
@@ -120,7 +121,7 @@ def test_tracking_slopes_tell_a_grasp_that_follows_the_object_from_one_that_stay
     assert png.stat().st_size > 5000
 
 
-def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path):
+def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path, analyze):
     from mvpdata.stages.collect_demos import DemoParams, collect_demos
     from mvpdata.store.demos import open_demos
 
@@ -132,7 +133,7 @@ def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path
     closing = [item for item in (ds[i] for i in range(len(ds))) if item["action"][7] < 0.5]
     assert np.allclose(grasps["close_jar"][0], closing[0]["action"][:3], atol=1e-6)  # the first sample that closes
     with pytest.raises(SystemExit):
-        gf.main(["--tracking", str(tmp_path), str(tmp_path)])  # --tracking needs --demos
+        analyze("grips", ["--tracking", str(tmp_path), str(tmp_path)])  # --tracking needs --demos
 
 
 def test_variation_grasps_are_the_experts_grasps_of_each_target_in_one_scene(gf):

@@ -1,5 +1,6 @@
-"""scripts/keyframe_steps.py: the keyframe spacing and stall figures docs/results.md reports."""
+"""mvpdata analyze keyframe-steps (mvpdata/analyze/keyframe_steps.py): the keyframe spacing and stall figures docs/results.md reports."""
 
+import importlib
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import pytest
 
 @pytest.fixture()
 def ks(script):
-    return script("keyframe_steps")
+    return importlib.import_module("mvpdata.analyze.keyframe_steps")
 
 
 def test_a_pixel_is_the_scene_bounds_over_the_image_size(ks):
@@ -36,7 +37,7 @@ def test_a_stalled_episode_moves_under_a_pixel_at_the_end(ks):
     assert ks.stalled_moves([[0, 0, 0]], 66) == 0.0
 
 
-def test_failed_episodes_are_reported_per_task_and_a_missing_store_is_named(ks, tmp_path):
+def test_failed_episodes_are_reported_per_task_and_a_missing_store_is_named(ks, tmp_path, analyze):
     px = ks.pixel_size(66)
     still = [[0.3, 0.2, 0.8, 0, 0, 0, 1, 0, 0]] * 25
     dither = [[0.3 + px * (i % 2), 0.2, 0.8, 0, 0, 0, 1, 0, 0] for i in range(25)]
@@ -47,7 +48,7 @@ def test_failed_episodes_are_reported_per_task_and_a_missing_store_is_named(ks, 
     report = ks.stall_report(episodes, image_size=66)
     assert list(report) == ["turn_tap"] and report["turn_tap"] == pytest.approx([0.0, 1.0])
     with pytest.raises(SystemExit, match="missing.zarr: no such demos store"):
-        ks.main([str(tmp_path / "missing.zarr")])
+        analyze("keyframe-steps", [str(tmp_path / "missing.zarr")])
 
 
 def test_steps_keyframe_by_keyframe_gather_every_episode_that_has_the_step(ks):

@@ -1,5 +1,6 @@
-"""scripts/probe_policy.py: the offline figures docs/results.md reports, the gripper's switches above all."""
+"""mvpdata analyze probe (mvpdata/analyze/probe.py): the offline figures docs/results.md reports, the gripper's switches above all."""
 
+import importlib
 import numpy as np
 import pytest
 
@@ -20,14 +21,14 @@ def run(tmp_path_factory):
 
 
 def test_a_switch_is_a_target_gripper_state_unlike_the_current_one(script):
-    pp = script("probe_policy")
+    pp = importlib.import_module("mvpdata.analyze.probe")
     assert pp.is_switch({"action": np.r_[np.zeros(7), 0.0, 0.0], "proprio": np.array([1.0, 0.04, 0.04, 0.6])})
     assert not pp.is_switch({"action": np.r_[np.zeros(7), 1.0, 0.0], "proprio": np.array([1.0, 0.04, 0.04, 0.6])})
     assert pp.is_switch({"action": np.r_[np.zeros(7), 1.0, 0.0], "proprio": np.array([0.0, 0.01, 0.01, 0.2])})
 
 
 def test_switches_only_probes_the_grasp_and_release_samples(script, run):
-    pp = script("probe_policy")
+    pp = importlib.import_module("mvpdata.analyze.probe")
     demos, pol = run
     ds = open_demos(demos)
     n_switch = sum(pp.is_switch(ds[i]) for i in range(len(ds)))
@@ -51,7 +52,7 @@ def test_sample_info_gives_each_samples_labels_without_its_images(run):
 
 
 def test_time_probe_moves_only_the_time_input(script, run):
-    pp = script("probe_policy")
+    pp = importlib.import_module("mvpdata.analyze.probe")
     demos, pol = run
     ds = open_demos(demos)
     n_grasps = sum(ds.sample_info(i)["open"] and not ds.sample_info(i)["target_open"] for i in range(len(ds)))

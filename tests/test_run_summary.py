@@ -1,5 +1,6 @@
-"""scripts/run_summary.py: the loss terms and weight changes docs/results.md reports come out right."""
+"""mvpdata analyze runs (mvpdata/analyze/runs.py): the loss terms and weight changes docs/results.md reports come out right."""
 
+import importlib
 
 import pytest
 import torch
@@ -7,7 +8,7 @@ import torch
 
 @pytest.fixture()
 def rs(script):
-    return script("run_summary")
+    return importlib.import_module("mvpdata.analyze.runs")
 
 
 def test_term_means_average_the_last_steps_only(rs):
@@ -28,6 +29,6 @@ def test_relative_change_splits_columns_and_skips_what_starts_at_zero(rs):
     assert rs.relative_change(start, end)["w"] == pytest.approx(2 * 2 / (8 ** 0.5))
 
 
-def test_a_folder_that_is_no_run_names_itself(rs, tmp_path):
+def test_a_folder_that_is_no_run_names_itself(rs, tmp_path, analyze):
     with pytest.raises(SystemExit, match="no log.jsonl"):
-        rs.main([str(tmp_path)])
+        analyze("runs", [str(tmp_path)])

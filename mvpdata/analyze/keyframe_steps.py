@@ -1,6 +1,6 @@
 """How far apart a task's keyframes lie, in pixels of the virtual views (docs/results.md).
 
-    python scripts/keyframe_steps.py DEMOS.zarr [--image-size 66] [--eval EVAL_DIR ...]
+    mvpdata analyze keyframe-steps DEMOS.zarr [--image-size 66] [--eval EVAL_DIR ...]
 
 For each task of a demos store: the distance between consecutive keyframe positions (the
 translations a policy must predict), over the steps that move at all (more than 5 mm), as the
@@ -15,17 +15,11 @@ such as a wrist turn, shows how far the recorded gripper pose drifts there).
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from mvpdata import contract  # noqa: E402
+from mvpdata import contract
 
 MOVES = 0.005  # m: shorter keyframe steps (a gripper closing in place) are not moves
 
@@ -87,20 +81,15 @@ def stall_report(episodes: list[dict], image_size: int) -> dict[str, list[float]
     return {task: sorted(m) for task, m in sorted(report.items())}
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("demos", type=Path)
-    ap.add_argument("--image-size", type=int, default=66)
-    ap.add_argument("--eval", type=Path, nargs="*", default=[])
-    ap.add_argument("--by-step", action="store_true", help="each task's steps keyframe by keyframe")
-    args = ap.parse_args(argv)
+def run(args) -> None:
+    """The `mvpdata analyze keyframe-steps` command: args holds its options (cli/analyze.py)."""
 
     import zarr
 
     from mvpdata.store.common import read_strings
 
     if not args.demos.exists():
-        raise SystemExit(f"{args.demos}: no such demos store")
+        raise ValueError(f"{args.demos}: no such demos store")
     root = zarr.open_group(str(args.demos), mode="r")
     episodes = [json.loads(s) for s in read_strings(root["episodes"])]
     per_episode = keyframe_steps(root["action"][:, :3], root["keyframe_ends"][:])
@@ -118,12 +107,9 @@ def main(argv: list[str] | None = None) -> None:
     for ev in args.eval:
         path = ev / "results.json"
         if not path.is_file():
-            raise SystemExit(f"{ev}: no results.json")
+            raise ValueError(f"{ev}: no results.json")
         eps = json.loads(path.read_text())["episodes"]
         print(f"{ev}: failed episodes, largest move over their last 10 steps (px)")
         for task, moves in stall_report(eps, args.image_size).items():
             under = sum(m <= 1.05 for m in moves)  # results.json rounds positions to 0.1 mm
             print(f"  {task:<28} {len(moves)} failed, {under} moved at most 1 px: " + " ".join(f"{m:.1f}" for m in moves))
-
-if __name__ == "__main__":
-    main()

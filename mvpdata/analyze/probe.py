@@ -1,7 +1,7 @@
 """How far off is a policy, keyframe by keyframe, on demonstrations it did not train on?
 
-    .venv/bin/python scripts/probe_policy.py POLICY DEMOS [--batch 16] [--every K] [--switches]
-    .venv/bin/python scripts/probe_policy.py POLICY DEMOS --time
+    mvpdata analyze probe POLICY DEMOS [--batch 16] [--every K] [--switches]
+    mvpdata analyze probe POLICY DEMOS --time
 
 POLICY: a policy.pt (or policy-<step>.pt, or the run folder); DEMOS: a demos store, best one of
 the test split (`collect-demos --split test`), whose seeds are eval's episodes. For every sample
@@ -32,19 +32,15 @@ its own answers when the time moves.
 
 from __future__ import annotations
 
-import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mvpdata.stages.eval import decode_action  # noqa: E402
-from mvpdata.models.rvt import split_feat  # noqa: E402
-from mvpdata.store.demos import proprio, time_input  # noqa: E402
-from mvpdata.policy import collate, load_policy, model_proprio, policy_params, prepare_batch, targets  # noqa: E402
+from mvpdata.stages.eval import decode_action
+from mvpdata.models.rvt import split_feat
+from mvpdata.store.demos import proprio, time_input
+from mvpdata.policy import collate, load_policy, model_proprio, policy_params, prepare_batch, targets
 
 
 def nanmean(a: np.ndarray) -> float:
@@ -169,17 +165,8 @@ def time_probe(policy: str, demos: str, batch: int = 16) -> dict[str, dict]:
     return table
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("policy")
-    ap.add_argument("demos")
-    ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--every", type=int, default=1, help="every k-th sample only (e.g. 10 on a training store: the "
-                    "same figures on data the policy has seen, for the gap)")
-    ap.add_argument("--switches", action="store_true", help="only the samples whose target gripper state differs "
-                    "from the current one")
-    ap.add_argument("--time", action="store_true", help="the grasp decision with the time input moved (see above)")
-    a = ap.parse_args()
+def run(a) -> None:
+    """The `mvpdata analyze probe` command: a holds its options (cli/analyze.py)."""
     if a.time:
         table = time_probe(a.policy, a.demos, a.batch)
         cols = ["grasps", "grasp_own", "grasp_at_0", "grasp_step_before", "before", "before_own", "before_at_grasp"]
@@ -195,6 +182,3 @@ def main() -> None:
     for task, row in table.items():
         print(task.ljust(30) + "".join((f"{row[c]:16d}" if c == "samples" else f"{row[c]:16.3f}") for c in cols))
 
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """The paper's comparison and COLOSSEUM's robustness table from eval folders (docs/results.md).
 
-    python scripts/compare_table.py ROW=EVAL_DIR ... [--perturbed] [--png docs/img/compare.png]
+    mvpdata analyze evals ROW=EVAL_DIR ... [--perturbed] [--png docs/img/compare.png]
 
 Each ROW=EVAL_DIR is one row (an `eval` out folder with results.json). Prints a markdown table:
 per-task successes, the mean over every evaluated episode with its Wilson 95% interval, and how
@@ -11,13 +11,13 @@ move far more than a Wilson interval over the pooled episodes says (a DIR may be
 "runs/eval-x-seed*" takes every seed folder of scripts/slurm/seeds.sbatch, in seed order, and
 leaves out the perturbed evaluations beside them); --png then draws each
 seed's mean (a dot) and the pooled mean with its interval (a bar) per row. The last column
-compares each row's pooled mean with the first row's: the difference in points, the two-sided p
-of a two-proportion z test over the pooled episodes ("episodes"), and, where both rows have two
-or more seeds, the two-sided p of an exact permutation test over the seeds' means ("seeds": of
-all the ways to split the two rows' seeds into groups of their sizes, the share whose means
-differ at least as much). The z test counts only the episodes' chance, not the spread between
-training seeds, so its p is a lower bound on how much chance can explain; the seeds' test
-counts both but, over a few seeds, cannot go below 2 / C(n, k) (0.1 for 3 seeds against 3). With
+compares each row with the first: the difference of the means over seeds in points, the exact
+McNemar test on the episodes both rows ran (seed i against seed i, stratified over the seeds),
+and, where both rows have two or more seeds, the two-sided p of an exact permutation test over
+the seeds' means ("seeds": of all the ways to split the two rows' seeds into groups of their
+sizes, the share whose means differ at least as much; over a few seeds it cannot go below
+2 / C(n, k), 0.1 for 3 seeds against 3). A study's rows are better reported by `mvpdata report`,
+which pairs the seeds by their declared reseeding; this command reads loose eval folders. With
 --perturbed, each ROW's factors are read from EVAL_DIR-<factor> beside it (the comparison
 pipelines' eval-<factor> stages) and the table gives, per factor, the success over those
 episodes and its change against the same seeds unperturbed (the first episodes of EVAL_DIR),
@@ -34,10 +34,8 @@ head how many successful training demonstrations of that variation the store hol
 
 from __future__ import annotations
 
-import argparse
 import glob
 import json
-import math
 import re
 import textwrap
 from pathlib import Path
@@ -46,21 +44,20 @@ FACTORS = ("mo_color", "table_texture", "distractor", "camera_pose", "all_mixed"
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of k successes in n trials, as percentages."""
+    """Wilson score interval of k successes in n trials, as percentages (mvpdata.stats.wilson)."""
+    from mvpdata.stats import wilson as interval
+
     if n == 0:
         return 0.0, 0.0
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return 100 * max(0.0, c - h), 100 * min(1.0, c + h)
+    lo, hi = interval(k, n, z)
+    return 100 * lo, 100 * hi
 
 
 def episodes(folder: Path) -> list[dict]:
     """The episodes of one eval folder (results.jsonl, one JSON per line)."""
     path = folder / "results.jsonl"
     if not path.is_file():
-        raise SystemExit(f"{folder}: no results.jsonl (has its eval run?)")
+        raise ValueError(f"{folder}: no results.jsonl (has its eval run?)")
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
@@ -74,7 +71,7 @@ def folders(spec: str) -> list[Path]:
             continue
         hits = [h for h in glob.glob(part) if not h.endswith(tuple(f"-{f}" for f in FACTORS))]
         if not hits:
-            raise SystemExit(f"{part}: matches no folder")
+            raise ValueError(f"{part}: matches no folder")
         out += [Path(h) for h in sorted(hits, key=lambda h: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", h)])]
     seen: set[str] = set()
     return [d for d in out if not (str(d) in seen or seen.add(str(d)))]
@@ -120,28 +117,37 @@ def seed_permutation_p(a: list[float], b: list[float]) -> float:
 
 
 def mcnemar_p(lost: int, gained: int) -> float:
-    """Two-sided exact McNemar p of paired outcomes: lost episodes succeeded on the reference and
-    failed perturbed, gained the other way round; under no effect each discordant pair is a fair
-    coin."""
-    n, k = lost + gained, min(lost, gained)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+    """Two-sided exact McNemar p of paired outcomes (mvpdata.stats.mcnemar_exact)."""
+    from mvpdata.stats import mcnemar_exact
+
+    return mcnemar_exact(lost, gained)
 
 
-def versus(eps: list[dict], ref: list[dict], seeds: list[float] | None = None, ref_seeds: list[float] | None = None) -> str:
-    """Difference of eps's success rate from ref's, in points; the two-sided p of a two-proportion z
-    test (pooled variance) over the two sets of episodes; with two or more seed means on each side,
-    the exact permutation p over them too."""
-    k1, n1 = sum(bool(e["success"]) for e in eps), len(eps)
-    k0, n0 = sum(bool(e["success"]) for e in ref), len(ref)
-    diff = k1 / n1 - k0 / n0
-    pool = (k1 + k0) / (n1 + n0)
-    se = math.sqrt(pool * (1 - pool) * (1 / n1 + 1 / n0))
-    p = 1.0 if se == 0 else math.erfc(abs(diff) / se / math.sqrt(2))
-    out = f"{100 * diff:+.1f} points, {fmt_p(p)}"
-    if seeds and ref_seeds and len(seeds) > 1 and len(ref_seeds) > 1:
-        return out + f" (episodes), {fmt_p(seed_permutation_p(seeds, ref_seeds))} (seeds)"
+def versus(per: list[list[dict]], ref_per: list[list[dict]]) -> str:
+    """A row against the first: per and ref_per hold each seed's episodes. The difference of the
+    means over seeds, in points; the exact McNemar test on the episodes both ran (seed i of one
+    row against seed i of the other, the same task and simulator seed: the rows' evaluations are
+    paired), stratified over the seeds by summing their discordant pairs; and with two or more
+    seeds on each side, the exact permutation test over the seeds' means. No unpaired test over
+    pooled episodes: it would ignore both the pairing and the spread between training seeds."""
+    from mvpdata.stats import mcnemar_exact
+
+    def mean(runs):
+        return sum(sum(bool(e["success"]) for e in run) / len(run) for run in runs) / len(runs)
+
+    diff = mean(per) - mean(ref_per)
+    gained = lost = 0
+    for run, ref in zip(per, ref_per):
+        mine = {(e["task"], e["seed"]): bool(e["success"]) for e in run}
+        theirs = {(e["task"], e["seed"]): bool(e["success"]) for e in ref}
+        both = set(mine) & set(theirs)
+        gained += sum(mine[k] and not theirs[k] for k in both)
+        lost += sum(theirs[k] and not mine[k] for k in both)
+    out = f"{100 * diff:+.1f} points; paired episodes {gained} gained, {lost} lost, McNemar {fmt_p(mcnemar_exact(gained, lost))}"
+    if len(per) > 1 and len(ref_per) > 1:
+        seeds = [sum(bool(e["success"]) for e in run) / len(run) for run in per]
+        ref_seeds = [sum(bool(e["success"]) for e in run) / len(run) for run in ref_per]
+        return out + f"; seeds {fmt_p(seed_permutation_p(seeds, ref_seeds))}"
     return out
 
 
@@ -177,15 +183,14 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     print("| encoder | " + " | ".join(tasks) + " | mean (Wilson 95%) |" + (" per seed |" if seeded else "")
           + " gripper never closed | against the first row |")
     print("|---" * (len(tasks) + 4 + seeded) + "|")
-    first = [e for run in next(iter(runs.values())) for e in run]
-    first_seeds = [sum(bool(e["success"]) for e in run) / len(run) for run in next(iter(runs.values()))]
+    first = next(iter(runs.values()))
     for i, (name, per) in enumerate(runs.items()):
         eps = [e for run in per for e in run]
         cells = [f"{sum(bool(e['success']) for e in eps if e['task'] == t)}/{sum(e['task'] == t for e in eps)}"
                  for t in tasks]
         seeds = " " + ", ".join(f"{100 * sum(bool(e['success']) for e in run) / len(run):.1f}%" for run in per)
         print(f"| {name} | " + " | ".join(cells) + f" | {rate(eps)} |" + (seeds + " |" if seeded else "")
-              + f" {never_closed(eps)} | {versus(eps, first, [sum(bool(e['success']) for e in run) / len(run) for run in per], first_seeds) if i else '-'} |")
+              + f" {never_closed(eps)} | {versus(per, first) if i else '-'} |")
     if not png:
         return
     import matplotlib
@@ -249,9 +254,7 @@ def by_variation(eps: list[dict]) -> dict[tuple[str, int], tuple[int, int]]:
 
 def demo_variations(store: str) -> dict[tuple[str, int], int]:
     """(task, variation) -> successful episodes of a demos store."""
-    import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from mvpdata.store.demos import open_demos
 
     out: dict[tuple[str, int], int] = {}
@@ -273,15 +276,8 @@ def variation_table(rows: list[tuple[str, list[Path]]], demos: dict | None = Non
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("rows", nargs="+", help="NAME=EVAL_DIR")
-    ap.add_argument("--perturbed", action="store_true")
-    ap.add_argument("--png", default=None)
-    ap.add_argument("--curves", default=None, help="PNG of the training losses of train policy run folders")
-    ap.add_argument("--by-variation", action="store_true", help="successes per task and variation")
-    ap.add_argument("--demos", default=None, help="with --by-variation: the training store, for its demos per variation")
-    a = ap.parse_args()
+def run(a) -> None:
+    """The `mvpdata analyze evals` command: a holds its options (cli/analyze.py)."""
     if a.by_variation:
         variation_table([(r.split("=", 1)[0], folders(r.split("=", 1)[1])) for r in a.rows],
                         demo_variations(a.demos) if a.demos else None)
@@ -339,6 +335,3 @@ def main() -> None:
         fig.savefig(a.png)
         print(f"wrote {a.png}")
 
-
-if __name__ == "__main__":
-    main()

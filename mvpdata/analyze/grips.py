@@ -1,6 +1,6 @@
 """Do failed episodes miss the grasp, or reach it and not close? Eval against the expert's eval.
 
-    python scripts/grip_failures.py EXPERT_EVAL EVAL_DIR [EVAL_DIR ...] [--near-cm 3]
+    mvpdata analyze grips EXPERT_EVAL EVAL_DIR [EVAL_DIR ...] [--near-cm 3]
 
 EXPERT_EVAL: `mvpdata eval --expert` over the same tasks, episodes and seed as the evaluations
 (so the same test-split episodes); its first closing action in an episode is that episode's
@@ -14,13 +14,13 @@ policy's gripper first closed against the expert's grasp (x, y, z and distance, 
 the next action moved (cm) and turned (degrees) the gripper, to tell a missed grasp from one that was made and
 did not do the task (docs/results.md, twelfth measurement).
 
-    python scripts/grip_failures.py --first-close EVAL_DIR [EVAL_DIR ...]
+    mvpdata analyze grips --first-close EVAL_DIR [EVAL_DIR ...]
 
 needs no expert: for each task of each EVAL_DIR, how many episodes first closed the gripper at
 each keyframe index (and how many never closed), successes and failures apart: a policy whose
 every first close falls at one index is time-locked (docs/results.md, eighteenth measurement).
 
-    python scripts/grip_failures.py --tracking --demos STORE EXPERT_EVAL EVAL_DIR [EVAL_DIR ...]
+    mvpdata analyze grips --tracking --demos STORE EXPERT_EVAL EVAL_DIR [EVAL_DIR ...]
 
 does the policy's grasp follow the object? For each task, over the episodes whose gripper closed:
 the slope of the policy's first-close position on the expert's grasp position, per world axis
@@ -31,7 +31,7 @@ successes and failures, and the median distance of the policy's grasps and of th
 nearest grasp of the training demonstrations in STORE (a policy that goes where its training
 demonstrations grasped sits nearer them than the test grasps do; nineteenth measurement).
 
-    python scripts/grip_failures.py --targets EVAL_DIR [EVAL_DIR ...] [--near-cm 4]
+    mvpdata analyze grips --targets EVAL_DIR [EVAL_DIR ...] [--near-cm 4]
 
 needs no expert eval but the simulator: each episode's scene is set up again under every
 variation of its task (the scene is drawn from the seed alone, the variation picks the target)
@@ -43,9 +43,7 @@ instruction; one that closes far from every target is not finding it.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +53,7 @@ def read_results(folder: str | Path) -> dict[tuple[str, int], dict]:
     """(task, seed) -> the episode's record of an eval folder's results.jsonl."""
     path = Path(folder) / "results.jsonl"
     if not path.is_file():
-        raise SystemExit(f"{folder}: no results.jsonl (is it an eval folder?)")
+        raise ValueError(f"{folder}: no results.jsonl (is it an eval folder?)")
     out = {}
     for n, line in enumerate(path.read_text().splitlines(), 1):
         if line.strip():
@@ -63,7 +61,7 @@ def read_results(folder: str | Path) -> dict[tuple[str, int], dict]:
                 r = json.loads(line)
                 out[(r["task"], int(r["seed"]))] = r
             except (ValueError, KeyError) as exc:
-                raise SystemExit(f"{path}: line {n} is not an episode record ({exc})") from None
+                raise ValueError(f"{path}: line {n} is not an episode record ({exc})") from None
     return out
 
 
@@ -157,7 +155,6 @@ def first_closes(evaluation: dict) -> dict[str, dict[bool, dict[int | None, int]
 def train_grasps(store: str | Path) -> dict[str, np.ndarray]:
     """task -> (N, 3) world positions (m) of the first closing action of each successful episode
     of a demos store (the grasps its demonstrations teach)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from mvpdata import contract
     from mvpdata.store.common import check_schema, open_group_read, read_strings
 
@@ -212,7 +209,6 @@ def tracking(expert: dict, evaluation: dict, grasps: dict[str, np.ndarray]) -> d
 def variation_grasps(task_name: str, seed: int) -> np.ndarray:
     """(V, 3) world positions (m) of the expert's first closing waypoint in episode seed's scene,
     one per variation of the task (the same scene, each variation's target)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from mvpdata.sim.episode import setup_episode
     from mvpdata.sim.scene import make_scene
     from mvpdata.sim.tasks import get_task
@@ -292,21 +288,8 @@ def tracking_png(expert: dict, evals: list[tuple[str, dict]], grasps: dict[str, 
     print(f"wrote {path}")
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", metavar="EXPERT_EVAL EVAL_DIR",
-                    help="the expert's eval, then the evals (with --first-close: the evals only)")
-    ap.add_argument("--near-cm", type=float, default=None, help="3 cm, 4 with --targets")
-    ap.add_argument("--episodes", action="store_true", help="list every episode's first close against the grasp")
-    ap.add_argument("--first-close", action="store_true",
-                    help="count each eval's episodes by the keyframe index of their first close (no expert)")
-    ap.add_argument("--tracking", action="store_true",
-                    help="does the policy's grasp follow the expert's? slopes per axis, distances (needs --demos)")
-    ap.add_argument("--targets", action="store_true",
-                    help="count first closes by the variation's target they lie nearest (the simulator, no expert)")
-    ap.add_argument("--png", default=None, help="with --tracking: the policies' grasps against the expert's along y")
-    ap.add_argument("--demos", metavar="STORE", help="with --tracking: the training demonstrations' store")
-    args = ap.parse_args(argv)
+def run(args) -> None:
+    """The `mvpdata analyze grips` command: args holds its options (cli/analyze.py)."""
     if args.near_cm is None:
         args.near_cm = 4.0 if args.targets else 3.0
     if args.targets:
@@ -333,12 +316,12 @@ def main(argv: list[str] | None = None) -> None:
                     print(f"{Path(folder).name[:48]:48s} {task:16s} {'success' if success else 'failure':8s} {text}")
         return
     if len(args.folders) < 2:
-        ap.error("give the expert's eval folder and at least one eval folder")
+        raise ValueError("give the expert's eval folder and at least one eval folder")
     args.expert_eval, args.evals = args.folders[0], args.folders[1:]
     expert = read_results(args.expert_eval)
     if args.tracking:
         if not args.demos:
-            ap.error("--tracking needs --demos STORE, the policy's training demonstrations")
+            raise ValueError("--tracking needs --demos STORE, the policy's training demonstrations")
         grasps = train_grasps(args.demos)
         print(f"the policy's first close against the expert's grasp ({args.expert_eval}); training grasps of {args.demos}")
         print(f"{'eval':64s} {'task':16s} {'n':>3s} {'slope x, y, z':>18s} {'expert std cm':>15s} "
@@ -384,6 +367,3 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{Path(folder).name[:44]:44s} {'all tasks':16s} failures {t['failed']}: {t['never_closed']} never closed, "
               f"{t['closed']} closed, {t['closed_at_expert_step']} of them at the expert's grasp step")
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Where does a policy's episode leave the expert's path? Eval's actions against the expert's keyframes.
 
-    .venv/bin/python scripts/eval_vs_expert.py EVAL_DIR DEMOS [--episodes 10] [--choice-cm 8]
+    mvpdata analyze vs-expert EVAL_DIR DEMOS [--episodes 10] [--choice-cm 8]
 
 EVAL_DIR: an eval run (its results.jsonl); DEMOS: the test-split demos of the same seeds
 (`collect-demos --split test --episodes 10`: eval's first episodes per task). For each episode
@@ -12,14 +12,11 @@ object chosen, not an imprecise one). Prints one line per episode and the per-ke
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def expert_keyframes(demos: str) -> dict[tuple[str, int], np.ndarray]:
@@ -50,13 +47,8 @@ def compare(results: list[dict], expert: dict, episodes: int, choice_cm: float) 
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("eval_dir")
-    ap.add_argument("demos")
-    ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--choice-cm", type=float, default=8.0)
-    a = ap.parse_args()
+def run(a) -> None:
+    """The `mvpdata analyze vs-expert` command: a holds its options (cli/analyze.py)."""
     results = [json.loads(line) for line in (Path(a.eval_dir) / "results.jsonl").read_text().splitlines() if line]
     table = compare(results, expert_keyframes(a.demos), a.episodes, a.choice_cm)
     for task, t in table.items():
@@ -66,6 +58,3 @@ def main() -> None:
                   + " ".join(f"{x:.1f}" for x in e))
         print(f"  share within {a.choice_cm:g} cm, keyframe by keyframe: " + " ".join(f"{x:.0%}" for x in t["within"]))
 
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """What a train policy run's log and weights say about where it went (docs/results.md).
 
-    python scripts/run_summary.py RUN_DIR ... [--last 200] [--start ENCODER|fresh]
+    mvpdata analyze runs RUN_DIR ... [--last 200] [--start ENCODER|fresh]
 
 For each RUN_DIR (a `train policy` out folder): the mean training loss and each loss term's mean
 over the log rows of the last --last steps (translation, yaw, gripper, collision: the numbers
@@ -15,7 +15,6 @@ token, which pretraining never sees: it is zero there).
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 from pathlib import Path
@@ -73,9 +72,9 @@ def _start_state(run: Path, how: str, model):
     path = Path(how) / ENCODER_NAME if Path(how).is_dir() else Path(how)
     want = (read_manifest(run)["identity"].get("start") or {}).get("encoder")
     if want is None:
-        raise SystemExit(f"{run}: started from no pretrained encoder; give --start fresh")
+        raise ValueError(f"{run}: started from no pretrained encoder; give --start fresh")
     if file_record(path)["sha256"] != want:
-        raise SystemExit(f"{path}: not the encoder {run} started from (its sha256 differs from the manifest's)")
+        raise ValueError(f"{path}: not the encoder {run} started from (its sha256 differs from the manifest's)")
     ident = read_manifest(run)["identity"]
     enc = load_encoder(path).state_dict()
     if ident.get("fresh_proprio"):  # fc_bef_attn's proprio columns started fresh, not from the encoder
@@ -84,16 +83,12 @@ def _start_state(run: Path, how: str, model):
     return enc
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", type=Path)
-    ap.add_argument("--last", type=int, default=200, help="steps at the end to average the terms over")
-    ap.add_argument("--start", help="fresh, or the encoder the run started from: also print how far its weights moved")
-    args = ap.parse_args(argv)
+def run(args) -> None:
+    """The `mvpdata analyze runs` command: args holds its options (cli/analyze.py)."""
     for run in args.runs:
         log = run / "log.jsonl"
         if not log.is_file():
-            raise SystemExit(f"{run}: no log.jsonl (not a train policy run folder)")
+            raise ValueError(f"{run}: no log.jsonl (not a train policy run folder)")
         rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         m = term_means(rows, args.last)
         grip = " ".join(f"{r['step']}:{r['terms']['grip']:.3f}" for r in rows
@@ -113,8 +108,5 @@ def main(argv: list[str] | None = None) -> int:
             layers = [v for k, v in ch.items() if k.startswith("layers.")]
             if layers:
                 print(f"  attention layers: median {statistics.median(layers):.3f} over {len(layers)} tensors")
-    return 0
+    return None
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

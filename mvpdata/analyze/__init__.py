@@ -1,0 +1,1 @@
+"""Analyses behind docs/results.md and docs/log/: tables of eval folders (evals), offline probes of a policy (probe), the gripper failures (grips), keyframe spacing and stalls (keyframe_steps), what a training run says (runs), a policy against the expert (vs_expert). Each is `mvpdata analyze NAME`."""
