@@ -131,7 +131,7 @@ def build_policy(cfg: RVTConfig, encoder_state: dict | None = None, *, init_stat
     With encoder_state, fc_bef_attn's proprio-half input columns keep their fresh values (as from
     scratch): pretraining has no proprioception and feeds zeros there, so those columns learnt to
     read only the position encoding's proprio half, and a policy that starts from them reads the
-    proprioception less (docs/policy.md, docs/results.md's fifteenth measurement).
+    proprioception less (docs/policy.md, docs/log/2026-12-20-15-fresh-proprio-columns.md).
     pretrained_proprio: load them too (mvpdata's behaviour before that measurement)."""
     torch.manual_seed(seed_for("init", seed))
     model = RVTMVT(cfg)

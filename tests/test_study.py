@@ -226,6 +226,25 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     assert "Stale" in report_markdown(load_study("tiny-study.toml"), main)
 
 
+def test_the_slurm_study_job_runs_line_i_of_the_studys_commands(tmp_path, monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    monkeypatch.chdir(tmp_path)
+    Path("tiny.toml").write_text(TINY)
+    Path("tiny-study.toml").write_text(STUDY)
+    job = ROOT / "scripts" / "slurm" / "study.sbatch"
+    env = dict(os.environ, MVP=f"{sys.executable} -m mvpdata", SLURM_ARRAY_TASK_ID="1")
+    r = subprocess.run(["bash", str(job), "tiny-study.toml", "--dry-run"], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "--out data/demos-seed1.zarr --seed 1" in r.stdout and "runs/eval-seed1" in r.stdout
+    env["SLURM_ARRAY_TASK_ID"] = "3"  # the study has three runs: 0, 1, 2
+    r = subprocess.run(["bash", str(job), "tiny-study.toml"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "fewer runs (3)" in r.stderr
+
+
 def _record(study, row, seed, outcomes):
     return {"record_version": 1, "study": study, "row": row, "seed": seed, "pipeline": {"settings_sha256": "x"},
             "measure": {"episodes": [{"task": t, "variation": 0, "seed": i, "split": "test", "success": s, "steps": 1,

@@ -82,7 +82,7 @@ GRIP_OPEN = 7  # index of "gripper open" in an action (mvpdata/actions.py: posit
 
 def never_closed(eps: list[dict]) -> str:
     """Of the failed episodes, those in which the policy never once closed the gripper (the
-    collapse of docs/results.md's sixth measurement): "k of n failures"; "-" when the episodes
+    collapse of docs/log/2026-12-18-06-paper-comparison-2400-steps.md): "k of n failures"; "-" when the episodes
     hold no actions."""
     failed = [e for e in eps if not e["success"]]
     if any("actions" not in e for e in failed):

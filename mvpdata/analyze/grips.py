@@ -8,17 +8,17 @@ grasp. For each failed episode of each EVAL_DIR found there: whether the policy'
 closed, the nearest its predicted positions came to the expert's grasp (cm), and the steps at
 which they lay within --near-cm of it. Printed per task, split by whether the gripper closed: a
 policy whose gripper never closes although it reaches the grasp at the expert's step is failing
-in the gripper decision, not in where it goes (docs/results.md, eleventh measurement).
+in the gripper decision, not in where it goes (docs/log/2026-12-19-11-gripper-collapse.md).
 With --episodes, every episode of each EVAL_DIR (successes too) is listed instead: where the
 policy's gripper first closed against the expert's grasp (x, y, z and distance, cm) and how far
 the next action moved (cm) and turned (degrees) the gripper, to tell a missed grasp from one that was made and
-did not do the task (docs/results.md, twelfth measurement).
+did not do the task (docs/log/2026-12-20-12-four-seeds-at-5-demos.md).
 
     mvpdata analyze grips --first-close EVAL_DIR [EVAL_DIR ...]
 
 needs no expert: for each task of each EVAL_DIR, how many episodes first closed the gripper at
 each keyframe index (and how many never closed), successes and failures apart: a policy whose
-every first close falls at one index is time-locked (docs/results.md, eighteenth measurement).
+every first close falls at one index is time-locked (docs/log/2026-12-20-18-five-demos-fresh-columns.md).
 
     mvpdata analyze grips --tracking --demos STORE EXPERT_EVAL EVAL_DIR [EVAL_DIR ...]
 
@@ -29,7 +29,7 @@ scene; shown where the expert's grasps spread 1 cm or more), the expert's spread
 the root mean square of the miss on it, the median distance to the expert's grasp in
 successes and failures, and the median distance of the policy's grasps and of the expert's to the
 nearest grasp of the training demonstrations in STORE (a policy that goes where its training
-demonstrations grasped sits nearer them than the test grasps do; nineteenth measurement).
+demonstrations grasped sits nearer them than the test grasps do; docs/log/2026-12-21-19-where-5-demo-policies-go-and-translation-augmentation.md).
 
     mvpdata analyze grips --targets EVAL_DIR [EVAL_DIR ...] [--near-cm 4]
 

@@ -73,5 +73,6 @@ def main() -> None:
     (render-views); the pybullet suite gives demonstrations (collect-demos), RLBench's come in
     (import-rlbench) and go out to LeRobot (export lerobot); views pretrain the multi-view encoder
     as a masked autoencoder (train mae); demonstrations finetune it into a policy (train policy),
-    evaluated closed loop in the simulator (eval). `run` runs a pipeline
-    file. Every output carries a manifest (manifest show/verify)."""
+    evaluated closed loop in the simulator (eval). `run` runs a pipeline file and its variants,
+    `study` a study's rows x seeds, leaving records that `report` turns into tables; `analyze`
+    holds the analyses behind docs/log/. Every output carries a manifest (manifest show/verify)."""

@@ -18,7 +18,7 @@ def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool 
 
     An encoder's fc_bef_attn proprio-half input columns are written as a fresh network drawn from
     seed has them, as `train policy --encoder` starts them (pretraining tuned them to the position
-    encoding, not to proprioception: docs/results.md, fifteenth measurement), so that RVT started
+    encoding, not to proprioception: docs/log/2026-12-20-15-fresh-proprio-columns.md), so that RVT started
     from the file begins where `train policy --encoder ... --seed seed` does; pretrained_proprio
     writes them as pretraining left them. A policy's file is written as it is.
 

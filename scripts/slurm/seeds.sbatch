@@ -4,10 +4,11 @@
 # "<out>-seedI"; the stages before it (demonstrations, a pretrained encoder) are shared, read only.
 # Without --array the job runs the whole file as committed (its own seed): submit that first, so
 # the shared stages exist before the array tasks start:
-#   P=pipelines/compare-scratch-5demos-1200.toml
-#   jid=$(sbatch --parsable scripts/slurm/seeds.sbatch $P)
-#   sbatch --dependency=afterok:$jid --array=1-19 scripts/slurm/seeds.sbatch $P
-#   python scripts/compare_table.py "from scratch=runs/eval-compare-scratch-5demos-1200,runs/eval-compare-scratch-5demos-1200-seed*"
+#   P=pipelines/compare.toml
+#   jid=$(sbatch --parsable scripts/slurm/seeds.sbatch $P --variant scratch,5demos)
+#   sbatch --dependency=afterok:$jid --array=1-19 scripts/slurm/seeds.sbatch $P --variant scratch,5demos
+#   .venv/bin/mvpdata analyze evals "scratch=runs/eval-compare-scratch-5demos,runs/eval-compare-scratch-5demos-seed*"
+# A study's runs (rows x seeds, each leaving a record): scripts/slurm/study.sbatch.
 # Options after the file go to `mvpdata run` (e.g. --set policy.device=cuda --set eval.device=cuda);
 # the job asks for no GPU itself (a CPU cluster has none to give): for cuda, ask for one when you
 # submit (sbatch --gpus=1 ...), and the task refuses to start a cuda run without one.

@@ -5,7 +5,7 @@ the tap between two waypoints (the lever's start and end).
 
 Why a wrist turn and not a push: an earlier expert pushed the lever round in 25-degree steps
 along its tip's arc, keyframes 2.2 cm apart, under 1.5 pixels of a 66 px view, so a learnt
-translation heatmap could not tell one step from the next (docs/results.md, ninth measurement).
+translation heatmap could not tell one step from the next (docs/log/2026-12-19-09-3000-steps.md).
 The wrist turn's keyframes differ in the gripper's state and a 100-degree yaw instead."""
 
 from __future__ import annotations
