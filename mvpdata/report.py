@@ -97,9 +97,14 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
             lines.append(f"| {c.label} | {len(r.seeds)} | {r.mean:+.1f} | {_interval(r.low, r.high)} | "
                          f"{_p(r.permutation_p)} ({_p(perm[i])}) | {r.gained} / {r.lost} | "
                          f"{_p(r.mcnemar_p)} ({_p(mcn[i])}) | {per} |")
-    missing = [f"{r.label} seed {s}" for r, s in study.runs() if (r.label, s) not in records]
+    missing: dict[str, list[str]] = {}
+    for r, s in study.runs():
+        if (r.label, s) not in records:
+            missing.setdefault(r.label, []).append(str(s))
     if missing:
-        lines += ["", f"Not yet run ({len(missing)} of {len(study.runs())}): " + ", ".join(missing) + "."]
+        n = sum(len(v) for v in missing.values())
+        lines += ["", f"Not yet run ({n} of {len(study.runs())} runs): "
+                  + "; ".join(f"{row} seed{'s' if len(v) > 1 else ''} {', '.join(v)}" for row, v in missing.items()) + "."]
     if current:
         stale = [f"{row} seed {s}" for (row, s), rec in sorted(records.items())
                  if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"])]
