@@ -279,8 +279,8 @@ class DemoParams:
     def __post_init__(self):
         _check_counts(self, at_least_one=("episodes", "camera_every", "image_size"),
                       not_negative=("detours", "max_retries"))
-        if self.split not in ("train", "test"):
-            raise ValueError(f"--split {self.split!r}: choose train or test")
+        if self.split not in contract.SPLITS:
+            raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.SPLITS)}")
 
 
 @dataclass(frozen=True)

@@ -89,6 +89,15 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
     return col, row, 1.0 + abd[:, 2]
 
 
+# --------------------------------------------------------------------------- episode splits
+#: The simulator's episode splits: demonstrations are collected on train; every choice (recipe,
+#: steps, checkpoint, augmentation, a default) is made on val; test reports a finished choice.
+#: Each split's episode seeds are a hash of its name (mvpdata.sim.episode.episode_seed).
+SPLITS: tuple[str, ...] = ("train", "val", "test")
+#: the splits eval draws its episodes from (train's episodes are evaluated with --episodes-of)
+EVAL_SPLITS: tuple[str, ...] = ("val", "test")
+
+
 # --------------------------------------------------------------------------- demo cameras
 #: The demonstrations' cameras (RLBench's four) and their near and far planes in metres: a depth
 #: at the far plane is no hit.

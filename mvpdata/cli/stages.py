@@ -184,7 +184,8 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
 @click.option("--episodes", default=_DP.episodes, show_default=True, type=click.IntRange(min=1), help="Episodes per task.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
 @click.option("--seed", default=_DP.seed, show_default=True)
-@click.option("--split", default=_DP.split, show_default=True, type=click.Choice(["train", "test"]), help="train or test: derives other episode seeds.")
+@click.option("--split", default=_DP.split, show_default=True, type=click.Choice(list(contract.SPLITS)),
+              help="train, val or test: each derives its own episode seeds (demonstrations train on train).")
 @click.option("--camera-every", default=_DP.camera_every, show_default=True, type=click.IntRange(min=1), help="Render the cameras every Nth frame (and at keyframes).")
 @click.option("--max-retries", default=_DP.max_retries, show_default=True, type=click.IntRange(min=0), help="Retries of a failed expert episode, with the next seed.")
 @click.option("--perturb", default=_DP.perturb,
@@ -574,7 +575,9 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
               help="With --expert: pass the experts' actions through the policy's action representation at "
                    "this view size (the success a perfect policy would reach).")
 @click.option("--tasks", default=None, help="Comma-separated task names, or 'all'.")
-@click.option("--episodes", default=25, show_default=True, type=click.IntRange(min=1), help="Episodes per task (seeds of the test split).")
+@click.option("--episodes", default=25, show_default=True, type=click.IntRange(min=1), help="Episodes per task (seeds of --split).")
+@click.option("--split", default="test", show_default=True, type=click.Choice(list(contract.EVAL_SPLITS)),
+              help="Whose episodes: val for every choice (recipe, steps, checkpoint), test for the final table of a finished one.")
 @click.option("--episodes-of", default=None, type=click.Path(exists=True, path_type=Path),
               help="Run the episodes of this demos store instead (their seeds, of the train split): does the "
                    "policy reproduce what it was trained on? --tasks then selects among them.")
@@ -588,7 +591,7 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
               help="For a policy trained with --text clip: its CLIP weights file, if no longer where training read it.")
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False))
 @quiet_option
-def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max_steps, perturb, seed, device, overwrite,
+def eval_cmd(policy, expert, oracle_size, tasks, episodes, split, episodes_of, out, max_steps, perturb, seed, device, overwrite,
              clip_weights, clip_vocab, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
@@ -606,7 +609,9 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, episodes_of, out, max
             names = [] if episodes_of is not None else sorted(TASKS)
         else:
             names = [t.strip() for t in tasks.split(",")]
-        man = evaluate(policy, out, tasks=names, episodes=episodes, seed=seed, episodes_of=episodes_of,
+        if episodes_of is not None and split != "test":
+            raise ValueError("--split and --episodes-of: the episodes of a demos store are its own (train split)")
+        man = evaluate(policy, out, tasks=names, episodes=episodes, split=split, seed=seed, episodes_of=episodes_of,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
                        overwrite=overwrite, progress=not quiet, clip_weights=clip_weights, clip_vocab=clip_vocab)
     for name, row in man["summary"]["table"].items():

@@ -23,7 +23,8 @@ from mvpdata.sim.tasks import Task
 def episode_seed(seed: int, split: str, task: str, variation: int, index: int, attempt: int) -> int:
     """The simulator seed of one episode: a stable hash of the data set's seed, its split, the
     task, the variation, the episode's index and the attempt (collect-demos retries a failed
-    one); eval draws its test episodes from the same function."""
+    one); eval draws its val and test episodes from the same function. The split's name is part
+    of the hash, so the splits' seeds are disjoint streams (contract.SPLITS)."""
     h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
     return int.from_bytes(h[:8], "little") % (2 ** 63)
 

@@ -1,6 +1,7 @@
 """`eval`: a policy acting closed loop in the simulator, episode by episode, as RLBench evaluates.
 
-Each episode: a task set up from a seed of the "test" split (never a training seed), then up to
+Each episode: a task set up from a seed of the "val" or "test" split (never a training seed;
+val for choosing, test for reporting a finished choice), then up to
 25 steps: the four cameras are rendered, fused into a cloud and turned into the five virtual
 views, the policy predicts the next keyframe action, the controller moves the arm there
 (mvpdata.sim.controller.execute; an unreachable pose ends the episode as a failure), and the
@@ -153,8 +154,15 @@ class OracleActor(ExpertActor):
         return decode_action({"trans": torch.log(tgt["trans"].clamp_min(1e-30)), "feat": feat})[0]
 
 
-def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, int, int]]:
-    """(task, variation, seed) of each evaluation episode: seeds of the "test" split."""
+def episode_plan(tasks: list[str], episodes: int, seed: int, split: str = "test") -> list[tuple[str, int, int]]:
+    """(task, variation, simulator seed) of each evaluation episode: seeds of `split` ("val" for
+    choosing, "test" for reporting; contract.EVAL_SPLITS), episode i of a task in variation
+    i % its variations."""
+    from mvpdata import contract
+
+    if split not in contract.EVAL_SPLITS:
+        raise ValueError(f"split {split!r}: eval draws from {' or '.join(contract.EVAL_SPLITS)} "
+                         "(a demos store's own episodes: --episodes-of)")
     from mvpdata.sim.tasks import get_task
     from mvpdata.sim.episode import episode_seed
 
@@ -162,7 +170,7 @@ def episode_plan(tasks: list[str], episodes: int, seed: int) -> list[tuple[str, 
     for t in tasks:
         n_var = get_task(t).n_variations
         for i in range(episodes):
-            plan.append((t, i % n_var, episode_seed(seed, "test", t, i % n_var, i, 0)))
+            plan.append((t, i % n_var, episode_seed(seed, split, t, i % n_var, i, 0)))
     return plan
 
 
@@ -248,6 +256,7 @@ def policy_text_encoder(info: dict, clip_weights: str | Path | None = None, clip
 
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
+             split: str = "test",
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
              oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None) -> dict:
@@ -297,10 +306,10 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         plan = demo_episodes(episodes_of, tasks, episodes)
         tasks = sorted({t for t, _, _ in plan})
     else:
-        plan = episode_plan(tasks, episodes, seed)
+        plan = episode_plan(tasks, episodes, seed, split)
     identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
                 "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb,
-                "split": "train" if episodes_of is not None else "test"}
+                "split": "train" if episodes_of is not None else split}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
     if episodes_of is not None:
