@@ -106,10 +106,15 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
         lines += ["", f"Not yet run ({n} of {len(study.runs())} runs): "
                   + "; ".join(f"{row} seed{'s' if len(v) > 1 else ''} {', '.join(v)}" for row, v in missing.items()) + "."]
     if current:
+        from mvpdata.sim.tasks import SUITE_VERSION
+
         stale = [f"{row} seed {s}" for (row, s), rec in sorted(records.items())
-                 if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"])]
+                 if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"])
+                 or rec["measure"].get("suite", 1) != SUITE_VERSION]
         if stale:
-            lines += ["", "Stale (made with other settings than the study now resolves to): " + ", ".join(stale) + "."]
+            lines += ["", "Stale (made with other settings than the study now resolves to, or judged under another "
+                      "version of the task suite; `mvpdata study --rebuild-changed` redoes what changed): "
+                      + ", ".join(stale) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -28,7 +28,8 @@ seed is judged on the same episodes (paired). Seed 0 of a file whose stages use 
 file's own outputs.
 
 A run's record, results/<study>/<row>/seed-<s>.json: the resolved settings and their hash, the
-commit, the machine, each stage's wall time and the measure stage's per-episode outcomes. A few
+commit, the machine, each stage's wall time, the task suite's version the episodes were judged
+under (mvpdata.sim.tasks.SUITE_VERSION) and the measure stage's per-episode outcomes. A few
 kilobytes, committed: the report reads these alone.
 """
 
@@ -265,12 +266,13 @@ def make_record(resolved, measure: str, *, study: str | None = None, row: str | 
     for st in resolved.stages:
         if st.out and (Path(st.out) / "manifest.json").is_file():
             seconds[st.name] = _seconds(read_manifest(st.out))
-    split = read_manifest(out).get("params", {}).get("split", "test")
+    params = read_manifest(out).get("params", {})
+    split = params.get("split", "test")
     episodes = [{k: e.get(k, split if k == "split" else None) for k in EPISODE_FIELDS} for e in results["episodes"]]
     return {"record_version": RECORD_VERSION, "study": study, "row": row, "seed": seed,
             "pipeline": resolved.describe(), "settings": resolved.settings(),
             "commit": git_commit(), "machine": machine(), "stage_seconds": seconds,
-            "measure": {"stage": measure, "out": str(out), "episodes": episodes}}
+            "measure": {"stage": measure, "out": str(out), "suite": params.get("suite", 1), "episodes": episodes}}
 
 
 def write_record(path: str | Path, record: dict) -> Path:

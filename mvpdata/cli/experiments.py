@@ -120,7 +120,10 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
         for row, seed in chosen:
             resolved = resolve_run(st, row, seed, main)
             rec = records.get((row.label, seed))
+            from mvpdata.sim.tasks import SUITE_VERSION
+
             state = ("done" if rec is not None and rec["pipeline"]["settings_sha256"] == resolved.settings_sha256()
+                     and rec["measure"].get("suite", 1) == SUITE_VERSION
                      else "stale" if rec is not None else "missing")
             click.echo(f"  {row.label:<28} seed {seed:<3} {state:<8} {st.record_path(row, seed)}")
             if state != "done":

@@ -276,7 +276,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
 
     from mvpdata.manifest import file_record, new_manifest
     from mvpdata.outputs import finish_output, prepare_output
-    from mvpdata.sim.tasks import get_task
+    from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
     from mvpdata.runtime import check_device
 
@@ -309,7 +309,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         plan = episode_plan(tasks, episodes, seed, split)
     identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
                 "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb,
-                "split": "train" if episodes_of is not None else split}
+                "split": "train" if episodes_of is not None else split, "suite": SUITE_VERSION}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
     if episodes_of is not None:

@@ -13,6 +13,14 @@ from mvpdata.sim.tasks.slide_block_to_color_target import SlideBlockToColorTarge
 from mvpdata.sim.tasks.stack_blocks import StackBlocks
 from mvpdata.sim.tasks.turn_tap import TurnTap
 
+#: The suite's version: raised whenever a task's success rule or expert changes, so that what a
+#: policy scored under one rule is never compared with another's. eval records it in its output's
+#: identity (a rerun under a new version evaluates again) and a study record carries it.
+#: 2: open_drawer, turn_tap and meat_off_grill judged by RLBench's own conditions; NothingGrasped
+#:    added where RLBench has it (close_jar, stack_blocks, light_bulb_in, put_groceries_in_cupboard);
+#:    docs/demos.md, "Success rules".
+SUITE_VERSION = 2
+
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
     CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceWineAtRackLocation, PushButtons,
     PutGroceriesInCupboard, PutItemInDrawer, SlideBlockToColorTarget, StackBlocks, TurnTap)}
@@ -24,4 +32,4 @@ def get_task(name: str) -> Task:
     return TASKS[name]()
 
 
-__all__ = ["TASKS", "Task", "Episode", "get_task"]
+__all__ = ["SUITE_VERSION", "TASKS", "Task", "Episode", "get_task"]

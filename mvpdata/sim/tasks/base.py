@@ -140,6 +140,18 @@ def body_pose(scene: Scene, body: int) -> tuple[np.ndarray, float]:
     return np.asarray(pos), float(p.getEulerFromQuaternion(orn)[2])
 
 
+def grasped_bodies(scene: Scene) -> set[int]:
+    """The bodies the gripper holds: those both fingers touch (pybullet's contacts). RLBench's
+    NothingGrasped condition, in the simulator's own terms, is `not grasped_bodies(scene)`."""
+    import pybullet as p
+
+    from mvpdata.sim.scene import FINGER_JOINTS
+
+    touched = [{c[2] for c in p.getContactPoints(bodyA=scene.robot, linkIndexA=link, physicsClientId=scene.client)
+                if c[2] != scene.robot} for link in FINGER_JOINTS]
+    return touched[0] & touched[1]
+
+
 def rot2(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s], [s, c]])

@@ -56,4 +56,8 @@ class CloseJar(Task):
         cid = scene.client
         lid, _ = p.getBasePositionAndOrientation(ep.bodies["lid"], physicsClientId=cid)
         jar, _ = p.getBasePositionAndOrientation(ep.bodies["jars"][0], physicsClientId=cid)
-        return bool(np.hypot(lid[0] - jar[0], lid[1] - jar[1]) < 0.015 and lid[2] > TABLE_TOP_Z + ep.info["jar_h"])
+        from mvpdata.sim.tasks.base import grasped_bodies
+
+        # RLBench's close_jar adds NothingGrasped to the lid's DetectedCondition (rlbench/tasks/close_jar.py)
+        return bool(np.hypot(lid[0] - jar[0], lid[1] - jar[1]) < 0.015 and lid[2] > TABLE_TOP_Z + ep.info["jar_h"]
+                    and not grasped_bodies(scene))

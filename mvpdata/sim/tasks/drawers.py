@@ -17,8 +17,10 @@ BODY_HALF = (0.1, 0.16, 0.2)  # the cabinet; its front face at x = -0.1 in its f
 LEVELS = ("bottom", "middle", "top")
 DRAWER_Z = (0.1, 0.2, 0.3)  # drawer centres above the table
 HANDLE_X = -0.135  # the handle bar's axis, in the cabinet frame (a drawer closed)
-PULL = 0.15
-OPENED = 0.1  # a drawer counts as open when pulled out this far
+PULL = 0.16  # the expert's pull (the joint stops at 0.17)
+# RLBench's open_drawer: JointCondition(drawer joint, 0.15), met when the prismatic joint has moved
+# more than 0.15 m from where it started (rlbench/tasks/open_drawer.py, rlbench/backend/conditions.py)
+OPENED = 0.15
 TILT = np.pi / 4  # the gripper points this far below the horizontal
 WOOD, DARK = (0.55, 0.4, 0.3, 1.0), (0.2, 0.2, 0.2, 1.0)
 
@@ -96,7 +98,7 @@ class OpenDrawer(Task):
         return open_actions(scene, ep.bodies["cabinet"], ep.info["level"])
 
     def success(self, scene, ep):
-        return drawer_opening(scene, ep.bodies["cabinet"], ep.info["level"]) >= OPENED
+        return drawer_opening(scene, ep.bodies["cabinet"], ep.info["level"]) > OPENED
 
 
 ITEM = 0.02  # half size of the item, a cube

@@ -73,4 +73,8 @@ class LightBulbIn(Task):
     def success(self, scene, ep):
         bulb, _ = body_pose(scene, ep.bodies["bulbs"][0])
         lamp, _ = body_pose(scene, ep.bodies["lamp"])
-        return bool(np.hypot(bulb[0] - lamp[0], bulb[1] - lamp[1]) < COLLAR and bulb[2] > ep.info["lamp_top"] - 0.005)
+        from mvpdata.sim.tasks.base import grasped_bodies
+
+        # RLBench's light_bulb_in: DetectedCondition and NothingGrasped (rlbench/tasks/light_bulb_in.py)
+        return bool(np.hypot(bulb[0] - lamp[0], bulb[1] - lamp[1]) < COLLAR and bulb[2] > ep.info["lamp_top"] - 0.005
+                    and not grasped_bodies(scene))

@@ -34,7 +34,7 @@ class MeatOffGrill(Task):
         side = 1.0 if gy < 0 else -1.0  # put it down on the table beside the grill, the roomier side
         ep = Episode(variation=variation, instruction=f"take the {target} off the grill",
                      bodies={"grill": grill, "meat": [pieces[n] for n in names]},
-                     info={"target": target, "index": names.index(target), "top": top,
+                     info={"target": target, "index": names.index(target), "top": top, "grill_half": list(grill_half[:2]),
                            "half": [h * scene.scales["mo"] for h in MEAT[target][0]],
                            "drop": (gx, gy + side * (grill_half[1] + 0.1))})
         scene.bodies.update(ep.bodies)
@@ -54,11 +54,22 @@ class MeatOffGrill(Task):
         return pick_and_place(pos, yaw, (drop[0], drop[1], TABLE_TOP_Z + half[2] + 0.005), lift=0.2)
 
     def success(self, scene, ep):
+        """RLBench's meat_off_grill: DetectedCondition(the chosen meat, the success sensor beside the
+        grill) and NothingGrasped (rlbench/tasks/meat_off_grill.py). Here the sensor is the table
+        beside the grill: the piece rests on the table (its centre within 2 cm of its resting
+        height) outside the grill's footprint; and the gripper holds nothing. The other piece
+        stays on the grill (RLBench's sensor would not see it either)."""
         import pybullet as p
 
+        from mvpdata.sim.tasks.base import body_pose, grasped_bodies, rot2
+
         cid = scene.client
-        pos, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][ep.info["index"]], physicsClientId=cid)
+        body = ep.bodies["meat"][ep.info["index"]]
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         other, _ = p.getBasePositionAndOrientation(ep.bodies["meat"][1 - ep.info["index"]], physicsClientId=cid)
-        on_table = pos[2] < TABLE_TOP_Z + 0.03
-        other_stays = other[2] > ep.info["top"]
-        return bool(on_table and other_stays)
+        grill, yaw = body_pose(scene, ep.bodies["grill"])
+        local = rot2(-yaw) @ (np.asarray(pos[:2]) - grill[:2])
+        gx, gy = ep.info["grill_half"]
+        off_grill = abs(local[0]) > gx or abs(local[1]) > gy
+        resting = pos[2] < TABLE_TOP_Z + max(ep.info["half"]) + 0.02
+        return bool(resting and off_grill and other[2] > ep.info["top"] and not grasped_bodies(scene))

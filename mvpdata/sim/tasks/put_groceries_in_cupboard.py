@@ -68,4 +68,8 @@ class PutGroceriesInCupboard(Task):
         pos, _ = body_pose(scene, ep.bodies["groceries"][0])
         cup, cyaw = body_pose(scene, ep.bodies["cupboard"])
         local = rot2(-cyaw) @ (pos[:2] - cup[:2])
-        return bool(abs(local[0]) < INNER[0] and abs(local[1]) < INNER[1] and pos[2] < TABLE_TOP_Z + WALL_H + 0.05)
+        from mvpdata.sim.tasks.base import grasped_bodies
+
+        # RLBench's put_groceries_in_cupboard: DetectedCondition and NothingGrasped (rlbench/tasks/put_groceries_in_cupboard.py)
+        return bool(abs(local[0]) < INNER[0] and abs(local[1]) < INNER[1] and pos[2] < TABLE_TOP_Z + WALL_H + 0.05
+                    and not grasped_bodies(scene))

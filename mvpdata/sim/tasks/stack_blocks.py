@@ -60,4 +60,7 @@ class StackBlocks(Task):
             pos, _ = p.getBasePositionAndOrientation(block, physicsClientId=cid)
             if np.hypot(pos[0] - target[0], pos[1] - target[1]) < 0.03:
                 on += 1
-        return on >= ep.info["count"]
+        from mvpdata.sim.tasks.base import grasped_bodies
+
+        # RLBench's stack_blocks: DetectedSeveralCondition and NothingGrasped (rlbench/tasks/stack_blocks.py)
+        return on >= ep.info["count"] and not grasped_bodies(scene)

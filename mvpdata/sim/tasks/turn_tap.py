@@ -20,7 +20,9 @@ HANDLE_Y = 0.075  # the levers' axes, either side of the spout
 LEVER = 0.06  # lever length from its axis
 LEVER_Z = 2 * BASE_HALF[2] + 0.012  # lever centre height above the table
 WRIST_TURN_DEG = 100.0  # the expert's turn (the joint stops at 90 + 11 degrees)
-TURNED = np.pi / 3  # a tap counts as turned past this angle
+# RLBench's turn_tap: JointCondition(the chosen tap's joint, 1.57), met when the revolute joint has
+# turned more than 1.57 rad either way from where it started (rlbench/tasks/turn_tap.py)
+TURNED = 1.57
 METAL, RED, BLUE = (0.75, 0.75, 0.78, 1.0), (0.8, 0.1, 0.1, 1.0), (0.1, 0.2, 0.8, 1.0)
 
 
@@ -79,4 +81,4 @@ class TurnTap(Task):
         import pybullet as p
 
         angle = p.getJointState(ep.bodies["tap"], ep.info["joint"], physicsClientId=scene.client)[0]
-        return bool(abs(angle) >= TURNED)
+        return bool(abs(angle) > TURNED)  # the joint starts at 0
