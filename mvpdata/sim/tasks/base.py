@@ -186,13 +186,20 @@ def down_quat(yaw: float) -> tuple:
     return p.getQuaternionFromEuler((np.pi, 0.0, yaw))
 
 
-def pick_and_place(grasp, yaw: float, place, *, lift: float = 0.15, place_yaw: float = 0.0) -> list[tuple]:
+def pick_and_place(grasp, yaw: float, place, *, lift: float = 0.15, place_yaw: float = 0.0,
+                   compact: bool = False) -> list[tuple]:
     """Keyframe actions that pick an object at grasp (x, y, z of the grasp point, turned by yaw)
     and set it down with the grasp point at place: approach, grasp, close, lift, carry, lower,
-    open, retreat. Carrying ignores collisions, as RLBench's experts do."""
+    open, retreat. Carrying ignores collisions, as RLBench's experts do. compact: six keyframes,
+    the fingers closing at the end of the move to the grasp and opening at the end of the move
+    to the place (the controller moves, then works the gripper), as RLBench's waypoints do: what
+    lets stack_blocks' four blocks fit eval's 25 steps with the blocks let go."""
     q, qp = down_quat(yaw), down_quat(place_yaw)
     above = (grasp[0], grasp[1], TABLE_TOP_Z + lift)
     over = (place[0], place[1], place[2] + 0.12)
+    if compact:
+        return [(above, q, True, False), (tuple(grasp), q, False, False), (above, q, False, True),
+                (over, qp, False, True), (tuple(place), qp, True, False), (over, qp, True, True)]
     return [(above, q, True, False), (tuple(grasp), q, True, False), (tuple(grasp), q, False, False),
             (above, q, False, True), (over, qp, False, True), (tuple(place), qp, False, False),
             (tuple(place), qp, True, False), (over, qp, True, True)]

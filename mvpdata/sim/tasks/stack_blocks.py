@@ -47,7 +47,7 @@ class StackBlocks(Task):
             pos, orn = p.getBasePositionAndOrientation(block, physicsClientId=cid)
             yaw = p.getEulerFromQuaternion(orn)[2]
             place_z = base_z + (2 * level + 1) * ep.info["half"] + 0.005
-            actions += pick_and_place(pos, yaw, (target[0], target[1], place_z))
+            actions += pick_and_place(pos, yaw, (target[0], target[1], place_z), compact=True)
         return actions
 
     def success(self, scene, ep):
