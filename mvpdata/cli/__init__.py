@@ -6,6 +6,3 @@ from mvpdata.cli import analyze, experiments, stages  # noqa: F401  (each regist
 from mvpdata.cli.common import main, parse_indices
 
 __all__ = ["main", "parse_indices"]
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,3 @@
+from mvpdata.cli import main
+
+main()
