@@ -20,6 +20,12 @@ from pathlib import Path
 LOCK_TEXT = re.compile(r"pid \d+ on \S* since \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | Path, data: bytes | str) -> None:
     """Write data to path through a new temporary file in the same folder, then rename: a kill
     leaves the old file or the new one, and a link planted at path or at any temporary name is
@@ -27,6 +33,9 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp makes the file 0600; the file it becomes gets the mode a plain open would give
+        # (0666 less the umask), so a data set's manifest stays readable to the group it is shared with
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)

@@ -355,7 +355,8 @@ class Resolved:
 
         return {"file": str(self.path), "file_sha256": hashlib.sha256(self.path.read_bytes()).hexdigest(),
                 "variants": list(self.variants),
-                "changes": [{"stage": c.stage, "key": c.key, "value": c.value, "by": c.by} for c in self.changes],
+                "changes": [{"stage": c.stage, "key": c.key, "value": c.value, "by": c.by} for c in self.changes
+                            if c.stage not in self.dropped],
                 "dropped": list(self.dropped),
                 "settings_sha256": self.settings_sha256()}
 
@@ -579,7 +580,8 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
         t = time.perf_counter()
         saved_argv = sys.argv
         sys.argv = ["mvpdata", *argv]  # manifests record the stage's own command line
-        token = pipeline_context.set(dict(described, stage=st.name))
+        token = pipeline_context.set(dict(described, stage=st.name,
+                                          started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
         try:
             if rebuild_changed:
                 with replace_changed():

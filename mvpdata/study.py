@@ -240,8 +240,10 @@ def machine() -> dict:
 
 
 def _seconds(manifest: dict) -> float | None:
+    """A stage's wall time from its manifest: from when `mvpdata run` started it (the manifest's
+    pipeline.started; a resumed stage counts its last run only) to when its manifest was written."""
     try:
-        a = datetime.strptime(manifest["created"], "%Y-%m-%dT%H:%M:%SZ")
+        a = datetime.strptime((manifest.get("pipeline") or {}).get("started") or manifest["created"], "%Y-%m-%dT%H:%M:%SZ")
         b = datetime.strptime(manifest["finished"], "%Y-%m-%dT%H:%M:%SZ")
     except (KeyError, ValueError, TypeError):
         return None

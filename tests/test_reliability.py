@@ -362,3 +362,19 @@ def test_a_linked_folder_of_a_mesh_source_is_read(tmp_path):
     (src / "linked").symlink_to(real, target_is_directory=True)
     (src / "loop").symlink_to(src, target_is_directory=True)  # a link back up: visited once
     assert [p.relative_to(src).as_posix() for p in walk_meshes(src)] == ["linked/box.obj"]
+
+
+def test_files_written_atomically_get_the_mode_a_plain_write_would(tmp_path):
+    import os
+
+    from mvpdata.files import atomic_write
+
+    old = os.umask(0o022)
+    try:
+        atomic_write(tmp_path / "m.json", "{}")
+        assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600: shared data sets stay readable
+        os.umask(0o077)
+        atomic_write(tmp_path / "m.json", "{}")
+        assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)

@@ -207,7 +207,7 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     eps = rec["measure"]["episodes"]
     assert len(eps) == 2 and set(eps[0]) == {"task", "variation", "seed", "split", "success", "steps", "error"}
     assert {e["split"] for e in eps} == {"test"} and rec["machine"]["cores"] >= 1
-    assert rec["stage_seconds"]["policy"] is not None and len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
+    assert rec["stage_seconds"]["policy"] >= 1 and len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
     # the same line as `mvpdata run` gives the same record's settings; a finished run is skipped
     res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1", "--dry-run"])
     assert res.exit_code == 0 and "done" in res.output, res.output
