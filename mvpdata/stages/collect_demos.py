@@ -110,7 +110,10 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     pdict = asdict(params)
     if not params.detours:  # stores made before --detours existed keep their identity
         del pdict["detours"]
-    identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos"}
+    from mvpdata.sim.tasks import SUITE_VERSION
+
+    # the experts' version: demonstrations of another version are other data (a rerun collects again)
+    identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos", "suite": SUITE_VERSION}
     if shard != (0, 1):
         identity["shard"] = list(shard)
     done_man = prepare_output(out, identity, overwrite=overwrite,
@@ -130,6 +133,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     man["identity"] = identity
     man["outputs"] = outputs
     man["params"]["workers"] = workers
+    man["params"]["suite"] = SUITE_VERSION
     if shard != (0, 1):
         man["params"]["shard"] = f"{shard[0]}/{shard[1]}"
     man["items"] = [dict(m, uid=f"{m['task']}/{m['index']}", status="ok" if m["success"] else "failed") for m in metas]

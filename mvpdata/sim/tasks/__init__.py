@@ -14,8 +14,9 @@ from mvpdata.sim.tasks.stack_blocks import StackBlocks
 from mvpdata.sim.tasks.turn_tap import TurnTap
 
 #: The suite's version: raised whenever a task's success rule or expert changes, so that what a
-#: policy scored under one rule is never compared with another's. eval records it in its output's
-#: identity (a rerun under a new version evaluates again) and a study record carries it.
+#: policy scored under one rule is never compared with another's. eval and collect-demos record it
+#: in their outputs' identity (a rerun under a new version evaluates, or collects, again) and a
+#: study record carries it.
 #: 2: open_drawer, turn_tap and meat_off_grill judged by RLBench's own conditions; NothingGrasped
 #:    added where RLBench has it (close_jar, stack_blocks, light_bulb_in, put_groceries_in_cupboard);
 #:    docs/demos.md, "Success rules".
