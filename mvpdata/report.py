@@ -46,7 +46,20 @@ def outcomes(records: dict[tuple[str, int], dict]) -> dict[str, dict[int, dict]]
 
 def study_tables(study: Study, records: dict[tuple[str, int], dict], current: dict[tuple[str, int], str] | None = None) -> str:
     """The markdown of a study's report. current: {(row, seed): settings hash the study resolves
-    to now}; a record made with other settings is marked stale."""
+    to now}; a record made with other settings, or judged under another suite version, is stale:
+    listed, and left out of every table and test."""
+    stale: list[str] = []
+    if current is not None:
+        from mvpdata.sim.tasks import SUITE_VERSION
+
+        kept = {}
+        for (row, s), rec in sorted(records.items()):
+            if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"]) or \
+                    rec["measure"].get("suite", 1) != SUITE_VERSION:
+                stale.append(f"{row} seed {s}")
+            else:
+                kept[(row, s)] = rec
+        records = kept
     res = outcomes(records)
     lines = [f"**{study.name}** ({study.path.as_posix()}): {study.about}".rstrip(": "), ""]
     lines += ["| row | seeds | success per seed (%) | mean (%) | 95% t-interval over seeds | pooled, Wilson 95% | episodes |",
@@ -99,22 +112,16 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
                          f"{_p(r.mcnemar_p)} ({_p(mcn[i])}) | {per} |")
     missing: dict[str, list[str]] = {}
     for r, s in study.runs():
-        if (r.label, s) not in records:
+        if (r.label, s) not in records and f"{r.label} seed {s}" not in stale:
             missing.setdefault(r.label, []).append(str(s))
     if missing:
         n = sum(len(v) for v in missing.values())
         lines += ["", f"Not yet run ({n} of {len(study.runs())} runs): "
                   + "; ".join(f"{row} seed{'s' if len(v) > 1 else ''} {', '.join(v)}" for row, v in missing.items()) + "."]
-    if current:
-        from mvpdata.sim.tasks import SUITE_VERSION
-
-        stale = [f"{row} seed {s}" for (row, s), rec in sorted(records.items())
-                 if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"])
-                 or rec["measure"].get("suite", 1) != SUITE_VERSION]
-        if stale:
-            lines += ["", "Stale (made with other settings than the study now resolves to, or judged under another "
-                      "version of the task suite; `mvpdata study --rebuild-changed` redoes what changed): "
-                      + ", ".join(stale) + "."]
+    if stale:
+        lines += ["", "Stale, left out of the tables (made with other settings than the study now resolves to, or "
+                  "judged under another version of the task suite; `mvpdata study --rebuild-changed` redoes what "
+                  "changed): " + ", ".join(stale) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -223,7 +223,9 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     assert "| one | 2 of 2 |" in res.output and "| two vs one | 1 |" in res.output and Path("img/tiny.png").is_file()
     # a record whose settings the study no longer resolves to is marked stale
     Path("tiny.toml").write_text(TINY.replace("steps = 2", "steps = 3"))
-    assert "Stale" in report_markdown(load_study("tiny-study.toml"), main)
+    text = report_markdown(load_study("tiny-study.toml"), main)
+    assert "Stale, left out of the tables" in text and "one seed 0, one seed 1" in text
+    assert "| one | 0 of 2 | not run |" in text  # a stale record counts in no table or test
 
 
 def test_the_slurm_study_job_runs_line_i_of_the_studys_commands(tmp_path, monkeypatch):
