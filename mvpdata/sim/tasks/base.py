@@ -24,12 +24,17 @@ DOWN = (1.0, 0.0, 0.0, 0.0)
 
 @dataclass
 class Episode:
-    """What set-up drew: the variation, its instruction, the bodies that matter and their roles."""
+    """What set-up drew: the variation, its instruction, the bodies that matter and their roles.
+
+    descriptions: every phrasing RLBench's task gives this variation, in RLBench's order (its
+    init_episode's return); instruction is the first, the one RVT trains and evaluates on
+    (rvt/utils/dataset.py reads descs[0], rvt/utils/custom_rlbench_env.py desc[0])."""
 
     variation: int
     instruction: str
     bodies: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    descriptions: list = field(default_factory=list)
 
 
 class Task:
@@ -60,6 +65,11 @@ class Task:
     def on_frame(self, scene: Scene, ep: Episode) -> None:
         """Called after every simulated frame: tasks whose success is an event (a button pressed)
         record it here."""
+
+
+def templates(phrasings, *words) -> list[str]:
+    """RLBench's instruction templates filled in: each phrasing's {} replaced by words, in order."""
+    return [t.format(*words) for t in phrasings]
 
 
 def add_box(scene: Scene, half_extents, pos, rgba, *, mass: float = 0.1, yaw: float = 0.0, friction: float = 1.0) -> int:
