@@ -9,6 +9,7 @@ from mvpdata.sim.tasks.meat_off_grill import MeatOffGrill
 from mvpdata.sim.tasks.place_wine_at_rack_location import PlaceWineAtRackLocation
 from mvpdata.sim.tasks.push_buttons import PushButtons
 from mvpdata.sim.tasks.put_groceries_in_cupboard import PutGroceriesInCupboard
+from mvpdata.sim.tasks.put_money_in_safe import PutMoneyInSafe
 from mvpdata.sim.tasks.reach_and_drag import ReachAndDrag
 from mvpdata.sim.tasks.slide_block_to_color_target import SlideBlockToColorTarget
 from mvpdata.sim.tasks.stack_blocks import StackBlocks
@@ -26,7 +27,7 @@ SUITE_VERSION = 2
 
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
     CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceWineAtRackLocation, PushButtons,
-    PutGroceriesInCupboard, PutItemInDrawer, ReachAndDrag, SlideBlockToColorTarget, StackBlocks, SweepToDustpanOfSize, TurnTap)}
+    PutGroceriesInCupboard, PutItemInDrawer, PutMoneyInSafe, ReachAndDrag, SlideBlockToColorTarget, StackBlocks, SweepToDustpanOfSize, TurnTap)}
 
 
 def get_task(name: str) -> Task:
