@@ -13,6 +13,7 @@ from mvpdata.sim.tasks.put_money_in_safe import PutMoneyInSafe
 from mvpdata.sim.tasks.reach_and_drag import ReachAndDrag
 from mvpdata.sim.tasks.slide_block_to_color_target import SlideBlockToColorTarget
 from mvpdata.sim.tasks.stack_blocks import StackBlocks
+from mvpdata.sim.tasks.stack_cups import StackCups
 from mvpdata.sim.tasks.sweep_to_dustpan_of_size import SweepToDustpanOfSize
 from mvpdata.sim.tasks.turn_tap import TurnTap
 
@@ -27,7 +28,7 @@ SUITE_VERSION = 2
 
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
     CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceWineAtRackLocation, PushButtons,
-    PutGroceriesInCupboard, PutItemInDrawer, PutMoneyInSafe, ReachAndDrag, SlideBlockToColorTarget, StackBlocks, SweepToDustpanOfSize, TurnTap)}
+    PutGroceriesInCupboard, PutItemInDrawer, PutMoneyInSafe, ReachAndDrag, SlideBlockToColorTarget, StackBlocks, StackCups, SweepToDustpanOfSize, TurnTap)}
 
 
 def get_task(name: str) -> Task:
