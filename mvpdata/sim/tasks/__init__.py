@@ -6,6 +6,7 @@ from mvpdata.sim.tasks.drawers import OpenDrawer, PutItemInDrawer
 from mvpdata.sim.tasks.insert_onto_square_peg import InsertOntoSquarePeg
 from mvpdata.sim.tasks.light_bulb_in import LightBulbIn
 from mvpdata.sim.tasks.meat_off_grill import MeatOffGrill
+from mvpdata.sim.tasks.place_cups import PlaceCups
 from mvpdata.sim.tasks.place_shape_in_shape_sorter import PlaceShapeInShapeSorter
 from mvpdata.sim.tasks.place_wine_at_rack_location import PlaceWineAtRackLocation
 from mvpdata.sim.tasks.push_buttons import PushButtons
@@ -28,7 +29,7 @@ from mvpdata.sim.tasks.turn_tap import TurnTap
 SUITE_VERSION = 2
 
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
-    CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceShapeInShapeSorter, PlaceWineAtRackLocation, PushButtons,
+    CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceCups, PlaceShapeInShapeSorter, PlaceWineAtRackLocation, PushButtons,
     PutGroceriesInCupboard, PutItemInDrawer, PutMoneyInSafe, ReachAndDrag, SlideBlockToColorTarget, StackBlocks, StackCups, SweepToDustpanOfSize, TurnTap)}
 
 
