@@ -133,7 +133,8 @@ def test_robot_scenes_render_where_they_are(demos, tmp_path):
 @pytest.mark.parametrize("name,seed,variation", [
     ("close_jar", 11, 3), ("meat_off_grill", 12, 0), ("meat_off_grill", 13, 1), ("light_bulb_in", 14, 5),
     ("insert_onto_square_peg", 15, 2), ("put_item_in_drawer", 16, 2), ("place_wine_at_rack_location", 17, 1),
-    ("put_groceries_in_cupboard", 18, 4)])
+    ("put_groceries_in_cupboard", 18, 4), ("place_cups", 19, 2), ("place_shape_in_shape_sorter", 20, 4),
+    ("put_money_in_safe", 26, 2), ("stack_cups", 27, 5)])
 def test_pick_and_place_experts(name, seed, variation):
     res = run_episode(get_task(name), seed, variation, render=False)
     assert res.success, (res.instruction, res.error)
@@ -141,9 +142,11 @@ def test_pick_and_place_experts(name, seed, variation):
 
 
 @pytest.mark.parametrize("name,seed,variation", [("open_drawer", 21, 0), ("open_drawer", 22, 2), ("turn_tap", 23, 0),
-                                                 ("turn_tap", 24, 1), ("slide_block_to_color_target", 25, 3)])
+                                                 ("turn_tap", 24, 1), ("slide_block_to_color_target", 25, 3),
+                                                 ("reach_and_drag", 28, 1), ("sweep_to_dustpan_of_size", 29, 0)])
 def test_articulated_and_pushing_experts(name, seed, variation):
-    """The state the success check reads really changes: a drawer slides out, a lever turns, a block moves."""
+    """The state the success check reads really changes: a drawer slides out, a lever turns, a block
+    moves, a tool drags a cube or sweeps the dirt."""
     import pybullet as p
 
     from mvpdata.sim.scene import make_scene
@@ -161,11 +164,11 @@ def test_articulated_and_pushing_experts(name, seed, variation):
         scene.close()
 
 
-def test_ten_tasks_with_instructions_per_variation():
+def test_rvt_s_eighteen_tasks_with_instructions_per_variation():
     from mvpdata.sim.scene import make_scene
     from mvpdata.sim.tasks import TASKS
 
-    assert len(TASKS) >= 10
+    assert len(TASKS) == 18
     for name in TASKS:
         task = get_task(name)
         texts = set()

@@ -44,6 +44,7 @@ class EpisodeResult:
     error: str | None = None
     perturbation: dict | None = None  # {"factor": name, "values": {factor: drawn values}}
     detours: int = 0  # waypoints the expert made before its first action (run_episode's detours)
+    descriptions: tuple = ()  # every phrasing of the variation, RLBench's order (instruction is the first)
 
 
 #: The seed stream of an episode's detours, apart from its scene's and its perturbation's.
@@ -185,6 +186,6 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
         return EpisodeResult(frames=frames, camera_frames=chosen, cams=cams, keyframes=kf, instruction=ep.instruction,
                              variation=variation, success=bool(success), error=error,
                              perturbation=None if perturb is None else {"factor": perturb, "values": values},
-                             detours=n_detours)
+                             detours=n_detours, descriptions=tuple(ep.descriptions))
     finally:
         scene.close()

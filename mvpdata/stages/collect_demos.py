@@ -53,7 +53,7 @@ def _collect(unit: tuple) -> dict:
         np.savez(fh, **arrays)
     os.replace(tmp, Path(staging) / f"{uid:06d}.npz")
     meta = {"task": task_name, "variation": variation, "index": index, "seed": seed, "instruction": res.instruction,
-            "success": res.success, "retries": attempt, "split": p.split, "perturbation": res.perturbation,
+            "descriptions": list(res.descriptions), "success": res.success, "retries": attempt, "split": p.split, "perturbation": res.perturbation,
             "n_frames": int(len(res.frames["joints"])), "n_camera_frames": int(len(res.camera_frames)),
             "n_keyframes": int(len(res.keyframes))}
     if p.detours:

@@ -26,7 +26,12 @@ from mvpdata.sim.tasks.turn_tap import TurnTap
 #: 2: open_drawer, turn_tap and meat_off_grill judged by RLBench's own conditions; NothingGrasped
 #:    added where RLBench has it (close_jar, stack_blocks, light_bulb_in, put_groceries_in_cupboard);
 #:    docs/demos.md, "Success rules".
-SUITE_VERSION = 2
+#: 3: RVT's 18 tasks (place_cups, place_shape_in_shape_sorter, put_money_in_safe, reach_and_drag,
+#:    stack_cups, sweep_to_dustpan_of_size added); every task's phrasings as PerAct's fork gives them
+#:    (Episode.descriptions); push_buttons' variations, instructions and rule as RLBench's (1 mm,
+#:    in order), NothingGrasped for place_wine_at_rack_location, insert_onto_square_peg's ring down
+#:    the spoke's lower half.
+SUITE_VERSION = 3
 
 TASKS: dict[str, type[Task]] = {t.name: t for t in (
     CloseJar, InsertOntoSquarePeg, LightBulbIn, MeatOffGrill, OpenDrawer, PlaceCups, PlaceShapeInShapeSorter, PlaceWineAtRackLocation, PushButtons,

@@ -5,10 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, free_spots, pick_and_place
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, free_spots, pick_and_place, templates
 
 JAR_R, JAR_H = 0.035, 0.08
 LID_R, LID_H = 0.03, 0.02  # at most 7.5 cm across when scaled by 1.25: the open gripper spans 8
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/close_jar.py), in its order; the first is RVT's.
+TEMPLATES = ('close the {0} jar',
+    'screw on the {0} jar lid',
+    'grasping the lid, lift it from the table and use it to seal the {0} jar',
+    'pick up the lid from the table and put it on the {0} jar')
 
 
 def add_cylinder(scene, radius, height, pos, rgba, mass):
@@ -37,7 +44,8 @@ class CloseJar(Task):
         jars = [add_cylinder(scene, jar_r, jar_h, (x, y, TABLE_TOP_Z + jar_h / 2), (*COLOURS[c], 1.0), 0.0)
                 for (x, y), c in zip(spots[:2], (colour, other))]
         lid = add_cylinder(scene, lid_r, lid_h, (spots[2][0], spots[2][1], TABLE_TOP_Z + lid_h / 2), (0.6, 0.6, 0.6, 1.0), 0.05)
-        ep = Episode(variation=variation, instruction=f"close the {colour} jar",
+        texts = templates(TEMPLATES, colour)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"jars": jars, "lid": lid}, info={"colour": colour, "jar_h": jar_h, "lid_h": lid_h})
         scene.bodies.update(ep.bodies)
         return ep

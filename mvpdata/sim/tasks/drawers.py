@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, pick_and_place, rot2
+from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, pick_and_place, rot2, templates
 
 BODY_HALF = (0.1, 0.16, 0.2)  # the cabinet; its front face at x = -0.1 in its frame
 LEVELS = ("bottom", "middle", "top")
@@ -23,6 +23,19 @@ PULL = 0.16  # the expert's pull (the joint stops at 0.17)
 OPENED = 0.15
 TILT = np.pi / 4  # the gripper points this far below the horizontal
 WOOD, DARK = (0.55, 0.4, 0.3, 1.0), (0.2, 0.2, 0.2, 1.0)
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/open_drawer.py), in its order; the first is RVT's.
+TEMPLATES_OPEN_DRAWER = ('open the {0} drawer',
+    'grip the {0} handle and pull the {0} drawer open',
+    'slide the {0} drawer open')
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/put_item_in_drawer.py), in its order; the first is RVT's.
+TEMPLATES_PUT_ITEM_IN_DRAWER = ('put the item in the {0} drawer',
+    'put the block away in the {0} drawer',
+    'open the {0} drawer and place the block inside of it',
+    'leave the block in the {0} drawer')
 
 
 def drawer_parts():
@@ -89,7 +102,8 @@ class OpenDrawer(Task):
     def setup(self, scene, rng, variation):
         cabinet, _ = make_cabinet(scene, rng)
         level = variation % 3
-        ep = Episode(variation=variation, instruction=f"open the {LEVELS[level]} drawer",
+        texts = templates(TEMPLATES_OPEN_DRAWER, LEVELS[level])
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"cabinet": cabinet}, info={"level": level})
         scene.bodies.update(ep.bodies)
         return ep
@@ -118,7 +132,8 @@ class PutItemInDrawer(Task):
         ix, iy = rng.uniform(0.1, 0.25), pos[1] + side * rng.uniform(0.25, 0.32)
         item = add_box(scene, (ITEM,) * 3, (ix, iy, TABLE_TOP_Z + ITEM), (0.1, 0.3, 0.9, 1.0), mass=0.05,
                        yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-        ep = Episode(variation=variation, instruction=f"put the item in the {LEVELS[level]} drawer",
+        texts = templates(TEMPLATES_PUT_ITEM_IN_DRAWER, LEVELS[level])
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"cabinet": cabinet, "item": item}, info={"level": level})
         scene.bodies.update(ep.bodies)
         return ep

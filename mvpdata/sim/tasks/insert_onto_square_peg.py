@@ -7,12 +7,18 @@ import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import (COLOUR_NAMES, COLOURS, Episode, Task, add_compound, body_pose, pick_and_place,
-                                    rot2)
+                                    rot2, templates)
 
 RING_INNER, RING_WALL, RING_H = 0.035, 0.012, 0.016  # inner half width, wall thickness, half height
 PEG_HALF, PEG_H = 0.01, 0.1
 BASE_HALF = (0.05, 0.2, 0.008)
 PEG_SPACING = 0.13
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/insert_onto_square_peg.py), in its order; the first is RVT's.
+TEMPLATES = ('put the ring on the {0} spoke',
+    'slide the ring onto the {0} colored spoke',
+    'place the ring onto the {0} spoke')
 
 
 def ring_parts(rgba):
@@ -42,7 +48,8 @@ class InsertOntoSquarePeg(Task):
         rx, ry = rng.uniform(0.12, 0.35), -side * rng.uniform(0.1, 0.25)
         ring = add_compound(scene, ring_parts((0.9, 0.9, 0.9, 1)), (rx, ry, TABLE_TOP_Z + RING_H), mass=0.04,
                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-        ep = Episode(variation=variation, instruction=f"put the ring on the {colour} spoke",
+        texts = templates(TEMPLATES, colour)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"base": base, "ring": ring}, info={"colour": colour, "slot": slot})
         scene.bodies.update(ep.bodies)
         return ep
@@ -71,4 +78,7 @@ class InsertOntoSquarePeg(Task):
         pos, _ = body_pose(scene, ep.bodies["ring"])
         peg = self._peg(scene, ep)
         top = TABLE_TOP_Z + 2 * BASE_HALF[2]
-        return bool(np.hypot(pos[0] - peg[0], pos[1] - peg[1]) < RING_INNER - PEG_HALF and pos[2] < top + PEG_H)
+        # RLBench's: a ConditionSet of DetectedCondition(ring, success_detector0..3), four sensors
+        # round the chosen spoke's foot (rlbench/tasks/insert_onto_square_peg.py): here the ring
+        # round the spoke and down in its lower half
+        return bool(np.hypot(pos[0] - peg[0], pos[1] - peg[1]) < RING_INNER - PEG_HALF and pos[2] < top + PEG_H / 2)

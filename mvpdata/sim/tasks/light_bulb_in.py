@@ -7,12 +7,19 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_compound, body_pose, free_spots, pick_and_place
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_compound, body_pose, free_spots, pick_and_place, templates
 
 BULB_R = 0.021  # the glass, a sphere
 BASE_R, BASE_H = 0.011, 0.024  # the screw base below it
 LAMP_HALF = (0.045, 0.045, 0.05)  # the lamp's body
 COLLAR = 0.018  # the socket's inner half width
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/light_bulb_in.py), in its order; the first is RVT's.
+TEMPLATES = ('screw in the {0} light bulb',
+    'screw the light bulb from the {0} holder into the lamp',
+    'pick up the light bulb from the {0} stand, lift it up to just above the lamp, then screw it down into the lamp in a clockwise fashion',
+    'put the light bulb from the {0} casing into the lamp')
 
 
 def grip_height(scale: float = 1.0) -> float:
@@ -56,7 +63,8 @@ class LightBulbIn(Task):
                             (spots[0][0], spots[0][1], TABLE_TOP_Z + half[2]), yaw=float(rng.uniform(-0.5, 0.5)))
         bulbs = [add_bulb(scene, (x, y, TABLE_TOP_Z), COLOURS[c], scene.scales["mo"])
                  for (x, y), c in zip(spots[1:], (colour, other))]
-        ep = Episode(variation=variation, instruction=f"screw in the {colour} light bulb",
+        texts = templates(TEMPLATES, colour)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"lamp": lamp, "bulbs": bulbs},
                      info={"colour": colour, "lamp_top": top, "grip_h": grip_height(scene.scales["mo"])})
         scene.bodies.update(ep.bodies)

@@ -5,10 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box
+from mvpdata.sim.tasks.base import Episode, Task, add_box, templates
 
 GRILL_HALF = (0.09, 0.12, 0.04)
 MEAT = {"chicken": ((0.02, 0.035, 0.015), (0.9, 0.75, 0.45, 1.0)), "steak": ((0.02, 0.04, 0.01), (0.55, 0.15, 0.1, 1.0))}
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/meat_off_grill.py), in its order; the first is RVT's.
+TEMPLATES = ('take the {0} off the grill',
+    'pick up the {0} and place it next to the grill',
+    'remove the {0} from the grill and set it down to the side')
 
 
 class MeatOffGrill(Task):
@@ -32,7 +38,8 @@ class MeatOffGrill(Task):
                                    yaw=float(rng.uniform(-0.3, 0.3)))
         target = names[variation % 2]
         side = 1.0 if gy < 0 else -1.0  # put it down on the table beside the grill, the roomier side
-        ep = Episode(variation=variation, instruction=f"take the {target} off the grill",
+        texts = templates(TEMPLATES, target)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"grill": grill, "meat": [pieces[n] for n in names]},
                      info={"target": target, "index": names.index(target), "top": top, "grill_half": list(grill_half[:2]),
                            "half": [h * scene.scales["mo"] for h in MEAT[target][0]],

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, pick_and_place, rot2
+from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, pick_and_place, rot2, templates
 
 BOTTLE_R, BOTTLE_H = 0.028, 0.13  # body
 NECK_R, NECK_H = 0.011, 0.05
@@ -16,6 +16,14 @@ SLOT_SPACING = 0.11
 HOLDER = 0.04  # a holder's inner half width
 BASE_HALF = (0.06, 0.19, 0.006)
 WOOD = (0.45, 0.3, 0.2, 1.0)
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/place_wine_at_rack_location.py), in its order; the first is RVT's.
+TEMPLATES = ('stack the wine bottle to the {0} of the rack',
+    'slide the bottle onto the {0} part of the rack',
+    'put the wine on the {0}',
+    'leave the wine on the {0} section of the shelf',
+    'grasp the bottle and put it away on the {0}')
 
 
 def add_bottle(scene, xy) -> int:
@@ -56,7 +64,8 @@ class PlaceWineAtRackLocation(Task):
         rack = add_compound(scene, parts, (rx, ry, TABLE_TOP_Z + BASE_HALF[2]), yaw=ryaw)
         bottle = add_bottle(scene, (rng.uniform(0.1, 0.3), -side * rng.uniform(0.15, 0.25)))
         slot = variation % 3
-        ep = Episode(variation=variation, instruction=f"stack the wine bottle to the {SLOTS[slot]} of the rack",
+        texts = templates(TEMPLATES, SLOTS[slot])
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"rack": rack, "bottle": bottle}, info={"slot": slot})
         scene.bodies.update(ep.bodies)
         return ep
@@ -78,5 +87,9 @@ class PlaceWineAtRackLocation(Task):
         pos, orn = p.getBasePositionAndOrientation(ep.bodies["bottle"], physicsClientId=scene.client)
         up = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 2]
         slot = self._slot(scene, ep)
+        from mvpdata.sim.tasks.base import grasped_bodies
+
+        # PerAct's fork: DetectedCondition(the bottle, the slot's sensor) and NothingGrasped
+        # (rlbench/tasks/place_wine_at_rack_location.py, branch peract)
         return bool(np.hypot(pos[0] - slot[0], pos[1] - slot[1]) < HOLDER - BOTTLE_R + 0.005 and up[2] > 0.95
-                    and pos[2] < TABLE_TOP_Z + 2 * BASE_HALF[2] + 0.01)
+                    and pos[2] < TABLE_TOP_Z + 2 * BASE_HALF[2] + 0.01 and not grasped_bodies(scene))

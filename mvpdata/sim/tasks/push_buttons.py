@@ -1,13 +1,29 @@
-"""push_buttons: push the buttons of the named colours, in order (RLBench: 1 to 3 buttons)."""
+"""push_buttons: push the buttons of the named colours, in order (RLBench: 1 to 3 buttons).
+
+As RLBench's: variation v pushes 1 + v % 3 buttons whose colours are the (v // 3)-th ordered
+triple of its 18 colours (red and lime left out: they mark a pressed button there), the buttons
+not to push get colours not among the targets; 50 variations. Success: each target's joint moved
+more than 1 mm (PerAct's fork; stepjam's has 3 mm), in the named order (a ConditionSet with
+order_matters: a target counts once the ones before it have), other buttons free to be pressed
+(rlbench/tasks/push_buttons.py, rlbench/backend/conditions.py)."""
 
 from __future__ import annotations
 
+import itertools
 
 from mvpdata.sim.scene import TABLE_TOP_Z, Scene
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, DOWN, Episode, Task, free_spots
+from mvpdata.sim.tasks.base import COLOURS, DOWN, Episode, Task, free_spots
 
 BUTTON_TRAVEL = 0.012
-PRESSED = 0.007
+#: PerAct's fork: JointCondition(target_button_joint, 0.001) (stepjam's RLBench: 0.003)
+PRESSED = 0.001
+#: RLBench's push_buttons colours (its own list: rlbench/tasks/push_buttons.py)
+BUTTON_COLOURS = ("maroon", "green", "blue", "navy", "yellow", "cyan", "magenta", "silver", "gray", "orange", "olive",
+                  "purple", "teal", "azure", "violet", "rose", "black", "white")
+#: The first 17 ordered triples are all the 50 variations use: itertools.permutations' order
+TRIPLES = list(itertools.islice(itertools.permutations(BUTTON_COLOURS, 3), 17))
+TEMPLATES = ("push the {0} button", "press the {0} button", "push down the button with the {0} base")
+THEN = (", then push the {0} button", ", then press the {0} button", ", then the {0} one")
 
 
 def make_button(scene: Scene, xy, rgb, scale: float = 1.0) -> int:
@@ -47,22 +63,29 @@ class PushButtons(Task):
     def setup(self, scene, rng, variation):
 
         count = 1 + variation % 3
-        colours = [COLOUR_NAMES[(variation // 3 + 7 * k) % len(COLOUR_NAMES)] for k in range(3)]
+        triple = TRIPLES[(variation % 50) // 3]
+        targets = list(triple[:count])
+        spare = [c for c in BUTTON_COLOURS if c not in targets]
+        colours = targets + [spare[i] for i in rng.choice(len(spare), size=3 - count, replace=False)]
         spots = free_spots(rng, 3, x=(0.05, 0.4), y=(-0.25, 0.25), min_dist=0.12)
         buttons = [make_button(scene, xy, COLOURS[c], scene.scales["mo"]) for xy, c in zip(spots, colours)]
-        targets = colours[:count]
-        text = "push the " + (targets[0] if count == 1 else ", then the ".join(targets)) + " button"
-        ep = Episode(variation=variation, instruction=text, bodies={"buttons": buttons},
-                     info={"colours": colours, "targets": targets, "order": [], "scale": scene.scales["mo"]})
+        texts = [first.format(targets[0]) + "".join(then.format(c) for c in targets[1:])
+                 for first, then in zip(TEMPLATES, THEN)]
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts, bodies={"buttons": buttons},
+                     info={"colours": colours, "targets": targets, "done": 0, "scale": scene.scales["mo"]})
         scene.bodies.update(ep.bodies)
         return ep
 
     def on_frame(self, scene, ep):
+        """RLBench's ordered ConditionSet, checked every frame: the next target counts once its
+        joint is down by more than PRESSED."""
         import pybullet as p
 
-        for k, b in enumerate(ep.bodies["buttons"]):
-            if k not in ep.info["order"] and p.getJointState(b, 0, physicsClientId=scene.client)[0] < -PRESSED:
-                ep.info["order"].append(k)
+        while ep.info["done"] < len(ep.info["targets"]):
+            k = ep.info["colours"].index(ep.info["targets"][ep.info["done"]])
+            if p.getJointState(ep.bodies["buttons"][k], 0, physicsClientId=scene.client)[0] >= -PRESSED:
+                break
+            ep.info["done"] += 1
 
     def expert(self, scene, ep):
         import pybullet as p
@@ -77,4 +100,4 @@ class PushButtons(Task):
         return actions
 
     def success(self, scene, ep):
-        return ep.info["order"] == [ep.info["colours"].index(c) for c in ep.info["targets"]]
+        return ep.info["done"] >= len(ep.info["targets"])

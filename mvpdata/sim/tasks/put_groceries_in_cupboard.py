@@ -7,7 +7,7 @@ from __future__ import annotations
 
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, free_spots, pick_and_place, rot2
+from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, free_spots, pick_and_place, rot2, templates
 
 #: RLBench's nine groceries: half extents (m) and colour. Boxes, all graspable across their width.
 GROCERIES = {
@@ -20,6 +20,13 @@ GROCERIES = {
 NAMES = tuple(GROCERIES)
 INNER = (0.08, 0.12)  # the cupboard's inner half depth and width
 WALL_H, WALL = 0.05, 0.006
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/put_groceries_in_cupboard.py), in its order; the first is RVT's.
+TEMPLATES = ('put the {0} in the cupboard',
+    'pick up the {0} and place it in the cupboard',
+    'move the {0} to the bottom shelf',
+    'put away the {0} in the cupboard')
 
 
 class PutGroceriesInCupboard(Task):
@@ -48,7 +55,8 @@ class PutGroceriesInCupboard(Task):
             items.append((str(name), add_box(scene, half, (x, y, TABLE_TOP_Z + half[2]), (*rgb, 1.0), mass=0.05,
                                             yaw=float(rng.uniform(-0.6, 0.6)))))
         items.sort(key=lambda it: names.index(it[0]))  # the named item first
-        ep = Episode(variation=variation, instruction=f"put the {target} in the cupboard",
+        texts = templates(TEMPLATES, target)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"cupboard": cupboard, "groceries": [b for _, b in items]},
                      info={"target": target, "names": [n for n, _ in items]})
         scene.bodies.update(ep.bodies)

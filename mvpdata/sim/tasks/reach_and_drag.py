@@ -1,8 +1,9 @@
 """reach_and_drag: pick up the stick and use it to drag the cube onto the target of the named
-colour (RLBench: 20 colours, one target; the paper's "drag stick").
+colour (RLBench: 20 colours; the paper's "drag stick").
 
-RLBench's scene: a stick lying on the table, a cube out of easy reach, a coloured target square
-between the cube and the robot. Here the same, from boxes: the expert grasps the stick near one
+RLBench's scene: a stick lying on the table, a cube out of easy reach, a target square of the
+named colour between the cube and the robot and, in PerAct's fork, three distractor squares of
+other colours. Here the same, from boxes: the expert grasps the stick near one
 end, lifts it, turns it across the drag direction, lowers it behind the cube (the cube's far side
 from the target) and drags the cube onto the target in three straight moves, as RLBench's expert
 moves between its waypoints. RLBench's success: DetectedCondition(cube, the target's sensor),
@@ -33,17 +34,26 @@ TEMPLATES = ("use the stick to drag the cube onto the {} target",
 class ReachAndDrag(Task):
     name = "reach_and_drag"
     n_variations = 20
-    manipulated, receivers, colour_cues = ("cube",), ("target",), ("target",)
+    manipulated, receivers, colour_cues = ("cube",), ("targets",), ("targets",)
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]
-        # the cube far out, the target between it and the robot
-        cx, cy = rng.uniform(0.33, 0.42), rng.uniform(-0.12, 0.12)
-        ang = float(np.pi + rng.uniform(-0.5, 0.5))  # the drag direction, towards the robot
-        u = np.array([np.cos(ang), np.sin(ang)])
-        tx, ty = np.array([cx, cy]) + DRAG * u
+        # the cube far out, four targets between it and the robot, fanned out; the named one at a
+        # random place among them, the other three coloured as PerAct's fork colours its
+        # distractors (colours index + 5, + 6, + 7)
+        cx, cy = rng.uniform(0.33, 0.42), rng.uniform(-0.08, 0.08)
+        fan = np.pi + np.array([-0.9, -0.3, 0.3, 0.9]) + rng.uniform(-0.1, 0.1)
+        slot = int(rng.integers(4))
+        others = [COLOUR_NAMES[(variation + k) % len(COLOUR_NAMES)] for k in (5, 6, 7)]
+        colours = others[:slot] + [colour] + others[slot:]
         th = TARGET_HALF * scene.scales["ro"]
-        target = add_marker(scene, (th, th, 0.0005), (tx, ty, TABLE_TOP_Z + 0.0005), (*COLOURS[colour], 1.0), yaw=ang)
+        targets = []
+        for a, c in zip(fan, colours):
+            xy = np.array([cx, cy]) + DRAG * np.array([np.cos(a), np.sin(a)])
+            targets.append(add_marker(scene, (th, th, 0.0005), (xy[0], xy[1], TABLE_TOP_Z + 0.0005), (*COLOURS[c], 1.0),
+                                      yaw=float(a)))
+        ang = float(fan[slot])  # the drag direction
+        tx, ty = np.array([cx, cy]) + DRAG * np.array([np.cos(ang), np.sin(ang)])
         half = CUBE * scene.scales["mo"]
         cube = add_box(scene, (half,) * 3, (cx, cy, TABLE_TOP_Z + half), (0.1, 0.1, 0.8, 1.0), mass=0.05,
                        yaw=float(rng.uniform(-0.6, 0.6)), friction=0.5)
@@ -55,7 +65,7 @@ class ReachAndDrag(Task):
                         yaw=syaw, friction=1.0)
         texts = templates(TEMPLATES, colour)
         ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
-                     bodies={"cube": cube, "target": target, "stick": stick},
+                     bodies={"cube": cube, "targets": targets, "stick": stick},
                      info={"colour": colour, "angle": ang, "target": (float(tx), float(ty)), "target_half": th,
                            "half": half})
         scene.bodies.update(ep.bodies)

@@ -6,13 +6,21 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_marker, body_pose, down_quat, symmetric_yaw
+from mvpdata.sim.tasks.base import Episode, Task, add_box, add_marker, body_pose, down_quat, symmetric_yaw, templates
 
 TARGETS = {"green": (0.0, 0.8, 0.0), "blue": (0.0, 0.2, 1.0), "pink": (1.0, 0.4, 0.7), "yellow": (1.0, 0.9, 0.0)}
 BLOCK = 0.025  # half size
 TARGET_HALF = 0.04
 DISTANCE = 0.15  # from the block to each target
 PUSHER = 0.028  # from the gripper centre to the block centre minus BLOCK at the end of a push (measured: the block slides on a little)
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/slide_block_to_color_target.py), in its order; the first is RVT's.
+TEMPLATES = ('slide the block to {0} target',
+    'slide the block onto the {0} square',
+    'push the block until it is sitting on top of the {0} target',
+    'slide the block towards the {0} plane',
+    'cover the {0} target with the block by pushing the block in its direction')
 
 
 class SlideBlockToColorTarget(Task):
@@ -39,7 +47,8 @@ class SlideBlockToColorTarget(Task):
         half = BLOCK * scene.scales["mo"]
         block = add_box(scene, (half,) * 3, (bx, by, TABLE_TOP_Z + half), (0.9, 0.1, 0.1, 1.0), mass=0.1,
                         yaw=turn, friction=0.4)
-        ep = Episode(variation=variation, instruction=f"slide the block to {colour} target",
+        texts = templates(TEMPLATES, colour)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"block": block, "targets": markers},
                      info={"colour": colour, "angle": dirs[colour][0], "target": dirs[colour][1], "half": half,
                            "target_half": TARGET_HALF * scene.scales["ro"]})

@@ -6,10 +6,19 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_box, free_spots, pick_and_place
+from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, add_box, free_spots, pick_and_place, templates
 
 HALF = 0.02  # blocks are 4 cm cubes
 PLATFORM_HALF = (0.05, 0.05, 0.003)
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/stack_blocks.py), in its order; the first is RVT's.
+TEMPLATES = ('stack {0} {1} blocks',
+    'place {0} of the {1} cubes on top of each other',
+    'pick up and set down {0} {1} blocks on top of each other',
+    'build a tall tower out of {0} {1} cubes',
+    'arrange {0} {1} blocks in a vertical stack on the table top',
+    'set {0} {1} cubes on top of each other')
 
 
 class StackBlocks(Task):
@@ -30,7 +39,8 @@ class StackBlocks(Task):
                           yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[1:5]]
         distractors = [add_box(scene, (half,) * 3, (x, y, TABLE_TOP_Z + half), (*COLOURS[other], 1.0), mass=0.05,
                                yaw=float(rng.uniform(-np.pi / 4, np.pi / 4))) for x, y in spots[5:7]]
-        ep = Episode(variation=variation, instruction=f"stack {count} {colour} blocks",
+        texts = templates(TEMPLATES, count, colour)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"platform": platform, "blocks": blocks, "distractors": distractors},
                      info={"count": count, "colour": colour, "half": half})
         scene.bodies.update(ep.bodies)

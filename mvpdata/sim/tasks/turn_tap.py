@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, down_quat, rot2, symmetric_yaw
+from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, down_quat, rot2, symmetric_yaw, templates
 
 BASE_HALF = (0.04, 0.12, 0.03)
 HANDLE_Y = 0.075  # the levers' axes, either side of the spout
@@ -24,6 +24,12 @@ WRIST_TURN_DEG = 100.0  # the expert's turn (the joint stops at 90 + 11 degrees)
 # turned more than 1.57 rad either way from where it started (rlbench/tasks/turn_tap.py)
 TURNED = 1.57
 METAL, RED, BLUE = (0.75, 0.75, 0.78, 1.0), (0.8, 0.1, 0.1, 1.0), (0.1, 0.2, 0.8, 1.0)
+
+
+#: RLBench's phrasings (PerAct's fork, rlbench/tasks/turn_tap.py), in its order; the first is RVT's.
+TEMPLATES = ('turn {0} tap',
+    'rotate the {0} tap',
+    'grasp the {0} tap and turn it')
 
 
 class TurnTap(Task):
@@ -45,7 +51,8 @@ class TurnTap(Task):
                               friction_force=0.05))
         tap = add_compound(scene, base, (x, y, TABLE_TOP_Z + BASE_HALF[2]), yaw=yaw, links=links)
         side = ("left", "right")[variation % 2]
-        ep = Episode(variation=variation, instruction=f"turn {side} tap", bodies={"tap": tap},
+        texts = templates(TEMPLATES, side)
+        ep = Episode(variation=variation, instruction=texts[0], descriptions=texts, bodies={"tap": tap},
                      info={"joint": variation % 2, "side": side})
         scene.bodies.update(ep.bodies)
         return ep
