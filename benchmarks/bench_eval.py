@@ -1,7 +1,7 @@
 """What an evaluation episode costs, split into its parts (docs/benchmarks.md, "eval").
 
-    python benchmarks/bench_eval.py [--episodes 3] [--tasks open_drawer,turn_tap,meat_off_grill]
-                                    [--arch small] [--image-size 66]
+    python benchmarks/bench_eval.py [--episodes 3] [--tasks open_drawer,turn_tap,meat_off_grill | all]
+                                    [--arch small] [--image-size 66] [--camera-size 128]
 
 Runs `mvpdata.stages.eval.closed_loop` exactly as `mvpdata eval` does, with an actor that does all of a
 policy's work on every observation (fuse the four cameras into a cloud, render RVT's five virtual
@@ -28,11 +28,11 @@ import mvpdata.sim.cameras
 import mvpdata.sim.controller
 import mvpdata.sim.episode
 import mvpdata.sim.scene
-import mvpdata.train.policy
-from mvpdata import eval as ev
+import mvpdata.policy
+from mvpdata.stages import eval as ev
 from mvpdata.models.language import context_embeddings
 from mvpdata.models.rvt import arch_config
-from mvpdata.train.policy import build_policy
+from mvpdata.policy import build_policy
 
 TIMES: dict[str, float] = defaultdict(float)
 
@@ -48,6 +48,8 @@ def timed(name: str, fn):
 
 
 class PolicyWorkExpertActs(ev.ExpertActor):
+    observes = True  # it does a policy's work on every observation, so the cameras render
+
     def __init__(self, policy: ev.PolicyActor):
         super().__init__()
         self.policy = policy
@@ -61,7 +63,8 @@ class PolicyWorkExpertActs(ev.ExpertActor):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=3, help="per task")
-    ap.add_argument("--tasks", default="open_drawer,turn_tap,meat_off_grill")
+    ap.add_argument("--tasks", default="open_drawer,turn_tap,meat_off_grill", help="comma-separated, or all")
+    ap.add_argument("--camera-size", type=int, default=128, help="the four cameras' size (px)")
     ap.add_argument("--arch", default="small")
     ap.add_argument("--image-size", type=int, default=66)
     a = ap.parse_args()
@@ -70,21 +73,25 @@ def main() -> None:
     mvpdata.sim.cameras.render_all = timed("cameras (4 x 128 px)", mvpdata.sim.cameras.render_all)
     mvpdata.sim.controller.execute = timed("simulation (execute a keyframe)", mvpdata.sim.controller.execute)
     mvpdata.actions.observation_cloud = timed("fuse the cameras", mvpdata.actions.observation_cloud)
-    mvpdata.train.policy.render_batch = timed("virtual views (5)", mvpdata.train.policy.render_batch)
+    mvpdata.policy.render_batch = timed("virtual views (5)", mvpdata.policy.render_batch)
     ev.decode_action = timed("decode", ev.decode_action)
     model = build_policy(arch_config(a.arch, img_size=a.image_size))
     policy = ev.PolicyActor(model, a.image_size, embed=timed("instruction embedding", context_embeddings))
     policy.model = timed("network forward", model)
-    print(f"{torch.get_num_threads()} threads; {a.arch} at {a.image_size} px; {a.episodes} episodes a task")
+    from mvpdata.sim.tasks import TASKS
+
+    tasks = sorted(TASKS) if a.tasks == "all" else a.tasks.split(",")
+    print(f"{torch.get_num_threads()} threads; {a.arch} at {a.image_size} px; cameras {a.camera_size} px; "
+          f"{a.episodes} episodes a task")
     wall, steps, ok = 0.0, 0, 0
-    for task, var, seed in ev.episode_plan(a.tasks.split(","), a.episodes, 0):
+    for task, var, seed in ev.episode_plan(tasks, a.episodes, 0, "val"):
         actor = PolicyWorkExpertActs(policy)
         t = time.perf_counter()
-        o = ev.closed_loop(task, seed, var, actor, on_setup=actor.on_setup)
+        o = ev.closed_loop(task, seed, var, actor, on_setup=actor.on_setup, image_size=a.camera_size)
         wall += time.perf_counter() - t
         steps += o.steps
         ok += o.success
-    n = a.episodes * len(a.tasks.split(","))
+    n = a.episodes * len(tasks)
     print(f"{n} episodes ({ok} solved by the expert's actions), {steps} steps: {wall / n:.2f} s an episode, "
           f"{1000 * wall / steps:.0f} ms a step")
     print("| part | ms a step | share of the episode |")

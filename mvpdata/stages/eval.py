@@ -46,7 +46,8 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
 
     observation: rgb (4, H, W, 3) uint8, points (4, H, W, 3) world metres, depth (4, H, W) metres,
     proprio (4,), instruction (str). on_setup(scene, task, episode) is called once after set-up
-    (a scripted actor reads the expert's plan there)."""
+    (a scripted actor reads the expert's plan there). An act with observes = False gets only
+    proprio and instruction: the cameras are not rendered."""
     from mvpdata.sim import cameras
     from mvpdata.sim.controller import ActionError, execute
     from mvpdata.sim.episode import setup_episode
@@ -61,12 +62,16 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
         ep, _ = setup_episode(scene, task, seed, variation, perturb)
         if on_setup is not None:
             on_setup(scene, task, ep)
+        # an actor that does not look (the scripted expert, the oracle) is spared the cameras:
+        # four 128 px frames a step were most of an expert episode's time (docs/benchmarks.md)
+        observes = getattr(act, "observes", True)
         for step in range(max_steps):
-            frames = cameras.render_all(scene, size=image_size)
-            obs = {"rgb": np.stack([f.rgb for f in frames.values()]), "points": np.stack([f.points for f in frames.values()]),
-                   "depth": np.stack([f.depth for f in frames.values()]),
-                   "proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], step),
+            obs = {"proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], step),
                    "instruction": ep.instruction}
+            if observes:
+                frames = cameras.render_all(scene, size=image_size)
+                obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
+                           depth=np.stack([f.depth for f in frames.values()]))
             a = np.asarray(act(obs, step), np.float32)
             taken.append(a.round(4).tolist())
             quat = a[3:7] / max(np.linalg.norm(a[3:7]), 1e-8)
@@ -120,7 +125,10 @@ def decode_action(out: dict) -> np.ndarray:
 
 class ExpertActor:
     """act() replaying the task's scripted expert: checks the loop, the controller and the success
-    tests end to end (an evaluation harness that fails its expert is broken)."""
+    tests end to end (an evaluation harness that fails its expert is broken). It reads the
+    simulator's state, not the cameras (observes = False: closed_loop renders nothing)."""
+
+    observes = False
 
     def __init__(self):
         self.plan: list = []
