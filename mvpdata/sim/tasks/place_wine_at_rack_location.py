@@ -11,7 +11,9 @@ from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, pick_
 
 BOTTLE_R, BOTTLE_H = 0.028, 0.13  # body
 NECK_R, NECK_H = 0.011, 0.05
-SLOTS = ("left", "middle", "right")
+SLOTS = ("left", "middle", "right")  # the rack's slots from +y to -y, seen from the robot
+#: Variation v asks for LOCATIONS[v], in PerAct's fork's order (self.locations)
+LOCATIONS = ("middle", "left", "right")
 SLOT_SPACING = 0.11
 HOLDER = 0.04  # a holder's inner half width
 BASE_HALF = (0.06, 0.19, 0.006)
@@ -63,7 +65,7 @@ class PlaceWineAtRackLocation(Task):
             parts += holder_parts((1 - k) * SLOT_SPACING)
         rack = add_compound(scene, parts, (rx, ry, TABLE_TOP_Z + BASE_HALF[2]), yaw=ryaw)
         bottle = add_bottle(scene, (rng.uniform(0.1, 0.3), -side * rng.uniform(0.15, 0.25)))
-        slot = variation % 3
+        slot = SLOTS.index(LOCATIONS[variation % 3])
         texts = templates(TEMPLATES, SLOTS[slot])
         ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
                      bodies={"rack": rack, "bottle": bottle}, info={"slot": slot})
