@@ -62,7 +62,7 @@ class PlaceCups(Task):
 
     def setup(self, scene, rng, variation):
         count = 1 + variation % 3
-        hx, hy = rng.uniform(0.33, 0.4), rng.uniform(-0.06, 0.06)
+        hx, hy = rng.uniform(0.36, 0.42), rng.uniform(-0.06, 0.06)
         hyaw = float(rng.uniform(-np.pi, np.pi))
         parts = [((0.012, 0.012, 0.06), (0, 0, 0.06), WOOD)]  # the post
         for k in range(3):
@@ -76,7 +76,8 @@ class PlaceCups(Task):
             a = hyaw + k * 2 * np.pi / 3
             xy = np.array([hx, hy]) + SPOKE_R / 2 * np.array([np.cos(a), np.sin(a)])
             add_compound(scene, [(part[0], (0, 0, 0.002), WOOD, False)], (xy[0], xy[1], TABLE_TOP_Z), yaw=float(a))
-        spots = free_spots(rng, 3, x=(0.02, 0.24), y=(-0.3, 0.3), min_dist=0.1)
+        # the mugs on the near half of the table, clear of the hung mugs' places (up to 0.14 m round the post)
+        spots = free_spots(rng, 3, x=(0.0, 0.17), y=(-0.3, 0.3), min_dist=0.1)
         mugs = [add_compound(scene, mug_parts(), (x, y, TABLE_TOP_Z), mass=0.1, yaw=float(rng.uniform(-np.pi, np.pi)))
                 for x, y in spots]
         texts = list(TEMPLATES_ONE) if count == 1 else templates(TEMPLATES_MANY, count)
@@ -90,6 +91,20 @@ class PlaceCups(Task):
         return [pos[:2] + SPOKE_R * np.array([np.cos(yaw + k * 2 * np.pi / 3), np.sin(yaw + k * 2 * np.pi / 3)])
                 for k in range(3)]
 
+    @staticmethod
+    def _reaches(scene, pos, g: float, centre, place_yaw: float) -> bool:
+        """Whether the arm reaches the grasp from above at yaw g and the place's approach at
+        place_yaw (solve_ik leaves the arm as it found it)."""
+        from mvpdata.sim.controller import ActionError, solve_ik
+        from mvpdata.sim.tasks.base import down_quat
+
+        try:
+            solve_ik(scene, (pos[0], pos[1], TABLE_TOP_Z + 0.16), down_quat(g))
+            solve_ik(scene, (centre[0], centre[1], TABLE_TOP_Z + GRASP_Z + 0.126), down_quat(place_yaw))
+        except ActionError:
+            return False
+        return True
+
     def expert(self, scene, ep):
         hpos, _ = body_pose(scene, ep.bodies["holder"])
         free = list(range(3))
@@ -102,8 +117,11 @@ class PlaceCups(Task):
                 out = (spokes[j] - hpos[:2]) / SPOKE_R
                 want = float(np.arctan2(-out[1], -out[0]))  # the handle (the mug's +x) towards the spoke
                 turn = float((want - yaw + np.pi) % (2 * np.pi) - np.pi)
+                centre = spokes[j] + HANDLE * out
                 for g in (yaw, yaw + np.pi):  # the fingers close across the mug either way round
-                    if reachable(g) and reachable(g + turn) and (best is None or abs(turn) < best[0]):
+                    if best is not None and abs(turn) >= best[0]:
+                        continue
+                    if reachable(g) and reachable(g + turn) and self._reaches(scene, pos, g, centre, g + turn):
                         best = (abs(turn), j, g, turn, out)
             if best is None:  # no grasp both ends of which the wrist reaches: try anyway
                 j = free[0]
