@@ -14,7 +14,9 @@ import argparse
 import numpy as np
 from PIL import Image, ImageDraw
 
-from mvpdata.sim.episode import episode_seed, run_episode
+from mvpdata.sim import cameras
+from mvpdata.sim.episode import episode_seed, run_episode, setup_episode
+from mvpdata.sim.scene import make_scene
 from mvpdata.sim.tasks import get_task
 
 PAD, TOP = 3, 14
@@ -58,8 +60,12 @@ def factor_sheet(tasks: list[str], size: int, variation: int = 1) -> Image.Image
                     perturb.factors_for(task, f)
             except ValueError:
                 continue  # the factor does not apply to this task
-            res = run_episode(task, seed, v, camera_every=10 ** 6, image_size=size, perturb=f)
-            cells[(f, name)] = res.cams["rgb"][0, 0]
+            scene = make_scene()
+            try:
+                setup_episode(scene, task, seed, v, f)
+                cells[(f, name)] = cameras.render_all(scene, size=size)["front"].rgb
+            finally:
+                scene.close()
     img = Image.new("RGB", (PAD + 90 + len(tasks) * (size + PAD), TOP + len(factors) * (size + PAD) + PAD),
                     (255, 255, 255))
     for c, name in enumerate(tasks):

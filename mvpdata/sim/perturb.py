@@ -213,7 +213,7 @@ def apply(scene, task, ep, values: dict, rng: np.random.Generator) -> None:
         tex = p.loadTexture(texture_file(values["background_texture"]), physicsClientId=cid)
         p.changeVisualShape(scene.plane, -1, textureUniqueId=tex, rgbaColor=(1, 1, 1, 1), physicsClientId=cid)
     if "distractor" in values:
-        placed = place_distractors(scene, values["distractor"]["objects"], rng)
+        placed = place_distractors(scene, values["distractor"]["objects"], rng, clear=task.keep_clear(scene, ep))
         values["distractor"]["placed"] = placed
         scene.bodies["distractor_objects"] = [d["body"] for d in placed]
         for d in placed:
@@ -221,8 +221,9 @@ def apply(scene, task, ep, values: dict, rng: np.random.Generator) -> None:
     scene.render_options = render_options(values)
 
 
-def place_distractors(scene, indices, rng: np.random.Generator) -> list[dict]:
-    """Load pybullet_data random_urdfs objects on the table, clear of every task body."""
+def place_distractors(scene, indices, rng: np.random.Generator, clear=()) -> list[dict]:
+    """Load pybullet_data random_urdfs objects on the table, clear of every task body and of the
+    regions in clear (xy lower, upper corners: where a task's tool sweeps)."""
     import pybullet as p
     import pybullet_data
 
@@ -236,6 +237,7 @@ def place_distractors(scene, indices, rng: np.random.Generator) -> list[dict]:
             continue
         lo, hi = p.getAABB(body, physicsClientId=cid)
         taken.append((np.array(lo[:2]), np.array(hi[:2])))
+    taken += [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in clear]
     out = []
     margin = 0.07  # from a distractor's centre to the nearest task body's bounding box
     for idx in indices:

@@ -62,6 +62,11 @@ class Task:
     def success(self, scene: Scene, ep: Episode) -> bool:
         raise NotImplementedError
 
+    def keep_clear(self, scene: Scene, ep: Episode) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Table regions (xy lower, upper corners, m) the expert's tool sweeps through beyond the
+        task's bodies: COLOSSEUM's distractors are kept out of them as out of the bodies' boxes."""
+        return []
+
     def on_frame(self, scene: Scene, ep: Episode) -> None:
         """Called after every simulated frame: tasks whose success is an event (a button pressed)
         record it here."""

@@ -71,6 +71,12 @@ class ReachAndDrag(Task):
         scene.bodies.update(ep.bodies)
         return ep
 
+    def _behind(self, scene, ep) -> np.ndarray:
+        """Where the stick meets the cube's far side at the drag's start (xy, m)."""
+        cube, _ = body_pose(scene, ep.bodies["cube"])
+        u = np.array([np.cos(ep.info["angle"]), np.sin(ep.info["angle"])])
+        return cube[:2] - (ep.info["half"] + STICK_HALF[1] + CLEAR) * u
+
     def expert(self, scene, ep):
         spos, syaw = body_pose(scene, ep.bodies["stick"])
         cube, _ = body_pose(scene, ep.bodies["cube"])
@@ -91,7 +97,7 @@ class ReachAndDrag(Task):
         turn = float(np.arctan2(a[0] * s[1] - a[1] * s[0], a @ s))
         q1 = down_quat(syaw + turn)
         reach = 0.6 * 2 * STICK_HALF[0] - GRIP  # the cube meets the stick there, past its middle
-        behind = cube[:2] - (ep.info["half"] + STICK_HALF[1] + CLEAR) * u
+        behind = self._behind(scene, ep)
         start = behind - reach * s
         end = np.asarray(ep.info["target"]) - (ep.info["half"] + STICK_HALF[1]) * u - reach * s
         z_drag = TABLE_TOP_Z + STICK_HALF[2] + 0.006
@@ -103,6 +109,16 @@ class ReachAndDrag(Task):
             xy = start + t * (end - start)
             acts.append(((xy[0], xy[1], z_drag), q1, False, False))
         return acts
+
+    def keep_clear(self, scene, ep):
+        """The box the held stick sweeps from the start of the drag to its end: both ends of
+        the stick at both places, 3 cm round."""
+        acts = self.expert(scene, ep)
+        start, end = np.asarray(acts[4][0][:2]), np.asarray(acts[-1][0][:2])
+        behind = np.asarray(self._behind(scene, ep))
+        s = (behind - start) / max(np.linalg.norm(behind - start), 1e-9)  # along the stick, from the grasp
+        ends = [p + d * s for p in (start, end) for d in (-GRIP, 2 * STICK_HALF[0] - GRIP)]
+        return [(np.min(ends, axis=0) - 0.03, np.max(ends, axis=0) + 0.03)]
 
     def success(self, scene, ep):
         pos, _ = body_pose(scene, ep.bodies["cube"])

@@ -104,6 +104,15 @@ class SweepToDustpanOfSize(Task):
             acts.append(((xy[0], xy[1], z_sweep), q1, False, False))
         return acts
 
+    def keep_clear(self, scene, ep):
+        """The box the held tool sweeps from the start of the sweep to its end (its whole length
+        either side of the gripper's path)."""
+        acts = self.expert(scene, ep)
+        path = np.array([a[0][:2] for a in acts[4:]])
+        reach = 2 * HANDLE_HALF[0] + 2 * HEAD_HALF[0] + HEAD_HALF[1]
+        lo, hi = path.min(axis=0) - reach, path.max(axis=0) + reach
+        return [(lo, hi)]
+
     def success(self, scene, ep):
         pan, yaw = body_pose(scene, ep.bodies["pans"][0])
         depth = PAN_FAR - PAN_NEAR
