@@ -339,3 +339,25 @@ def test_turn_tap_keyframes_are_apart_at_66_px(seed, variation):
     # (what follows, letting go and lifting, includes stops in place the keyframe rule finds)
     assert turn == 3 and turn_deg[turn] > 90, (px.round(2), turn_deg.round(1))
     assert apart[: turn + 1].all(), (px.round(2), turn_deg.round(1), changes)
+
+
+def test_distractors_stay_out_of_the_path_of_a_held_tool():
+    """reach_and_drag's stick sweeps the table beyond the task's bodies: COLOSSEUM's distractors
+    are kept out of that region (Task.keep_clear), and the expert still drags the cube home."""
+    import pybullet as p
+
+    from mvpdata.sim.episode import setup_episode
+    from mvpdata.sim.scene import make_scene
+
+    task = get_task("reach_and_drag")
+    for seed in (7, 12):  # seeds whose distractors fell in the stick's way before keep_clear
+        scene = make_scene()
+        try:
+            ep, values = setup_episode(scene, task, seed, 1, "distractor")
+            (lo, hi), = task.keep_clear(scene, ep)
+            for body in scene.bodies["distractor_objects"]:
+                pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+                assert np.any(np.asarray(pos[:2]) < lo) or np.any(np.asarray(pos[:2]) > hi), (seed, pos, lo, hi)
+        finally:
+            scene.close()
+        assert run_episode(task, seed, 1, render=False, perturb="distractor").success
