@@ -192,7 +192,7 @@ def shrink(text: str, tmp_path: Path) -> str:
     uids.write_text("duck\nmug\nlego\nteddy\n")
     doc = tomllib.loads(text)
     small = {"points": 500, "renders": 1, "episodes": 1, "steps": 2, "batch_size": 2, "warmup": 1, "ckpt_every": 1,
-             "log_every": 1, "eval_every": 1}
+             "log_every": 1, "eval_every": 1, "max_steps": 3}
     out = []
     for st in doc["stage"]:
         st = dict(st)
@@ -202,6 +202,8 @@ def shrink(text: str, tmp_path: Path) -> str:
         if st["command"] == "build-objaverse":
             st["uids"] = str(uids)
             st["source"] = "builtin:pybullet"  # the paper's pipeline names a local Objaverse root
+        if st["command"] == "eval":
+            st["max_steps"] = 3  # a 2-step policy fails every episode: three actions show the loop runs
         if st["command"].startswith("train"):
             st.pop("epochs", None)
             st["steps"] = 2

@@ -196,6 +196,19 @@ def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, mon
         evaluate(None, tmp_path / "ev", **{**kw, "episodes": 3})
 
 
+def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, tmp_path):
+    """Episodes in two processes (a trained policy loaded in each) give results.json byte for
+    byte as one process does, and the resume log holds every episode once."""
+    pol = tmp_path / "pol"
+    train_policy(demos, pol, params=SMALL, train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2,
+                                                                   log_every=1), workers=0, progress=False)
+    kw = dict(tasks=["close_jar", "push_buttons"], episodes=2, max_steps=2, progress=False)
+    evaluate(pol, tmp_path / "one", **kw)
+    evaluate(pol, tmp_path / "two", workers=2, **kw)
+    assert (tmp_path / "one" / "results.json").read_bytes() == (tmp_path / "two" / "results.json").read_bytes()
+    assert len((tmp_path / "two" / "results.jsonl").read_text().splitlines()) == 4
+
+
 def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
     kw = dict(tasks=["close_jar"], episodes=2, expert=True, progress=False)
     raw = evaluate(None, tmp_path / "expert", **kw)

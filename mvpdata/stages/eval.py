@@ -263,12 +263,53 @@ def policy_text_encoder(info: dict, clip_weights: str | Path | None = None, clip
     return text_encoder("clip", chosen["clip_weights"], chosen["clip_vocab"])
 
 
+#: The actor of this process (a worker's, or the main process's): what _run_episode acts with.
+_ACTOR: dict = {}
+
+
+def _make_actor(spec: dict, model=None, info=None, embed=None) -> dict:
+    """How this process builds each episode's actor: the expert, the oracle, or the policy (loaded
+    here unless given)."""
+    if spec["expert"]:
+        return {"spec": spec, "new": (lambda: ExpertActor()) if spec["oracle_size"] is None
+                else (lambda: OracleActor(spec["oracle_size"])), "camera_size": 128}
+    if model is None:
+        from mvpdata.policy import load_policy
+
+        model, info = load_policy(Path(spec["policy"]))
+        embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
+    return {"spec": spec, "camera_size": info.get("camera_size", 128),
+            "new": lambda: PolicyActor(model, info["image_size"], spec["device"], embed,
+                                       time_input=info.get("time_input", True))}
+
+
+def _init_worker(spec: dict) -> None:
+    from mvpdata.parallel import worker_init
+
+    worker_init()
+    _ACTOR.clear()
+    _ACTOR.update(_make_actor(spec))
+
+
+def _run_episode(key: tuple) -> "EpisodeOutcome":
+    t, var, s = key
+    spec, actor = _ACTOR["spec"], _ACTOR["new"]()
+    o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
+                    image_size=_ACTOR["camera_size"], on_setup=getattr(actor, "on_setup", None))
+    o.split = spec["split"]
+    return o
+
+
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
              split: str = "test",
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
              oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
-             progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None) -> dict:
+             progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
+             workers: int = 1) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
+
+    workers > 1 runs episodes in that many processes (one thread each; the policy loaded in each):
+    the episodes and results.json are the same for any number.
 
     With expert=True and oracle_size S, the experts' actions go through the policy's action
     representation at S x S views first (OracleActor): the success a perfect policy would reach.
@@ -336,23 +377,36 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 continue  # a line cut short by a kill: that episode runs again
             done[(o.task, o.variation, o.seed)] = o
     outcomes = []
-    with open(log, "a") as f:
-        for key in tqdm(plan, desc="eval", unit="episode", disable=not progress):
-            if key in done:
-                outcomes.append(done[key])
-                continue
-            t, var, s = key
-            if expert:
-                actor = ExpertActor() if oracle_size is None else OracleActor(oracle_size)
-                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb, on_setup=actor.on_setup)
-            else:
-                actor = PolicyActor(model, info["image_size"], device, embed, time_input=info.get("time_input", True))
-                o = closed_loop(t, s, var, actor, max_steps=max_steps, perturb=perturb,
-                                image_size=info.get("camera_size", 128))
-            o.split = identity["split"]
+    spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
+            "max_steps": max_steps, "perturb": perturb, "split": identity["split"],
+            "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
+    todo = [key for key in plan if key not in done]
+    with open(log, "a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
+                                   disable=not progress) as bar:
+        fresh = {}
+
+        def record(key, o: EpisodeOutcome) -> None:
             f.write(json.dumps(asdict(o)) + "\n")
             f.flush()
-            outcomes.append(o)
+            fresh[key] = o
+            bar.update(1)
+
+        if workers > 1 and len(todo) > 1:
+            # episodes are independent and seeded: any number of workers gives the same results.json
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            from mvpdata.parallel import _context
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=_context("spawn"), initializer=_init_worker,
+                                     initargs=(spec,)) as pool:
+                futures = {pool.submit(_run_episode, key): key for key in todo}
+                for fut in as_completed(futures):
+                    record(futures[fut], fut.result())
+        else:
+            _ACTOR.update(_make_actor(spec, model if not expert else None, info, embed if not expert else None))
+            for key in todo:
+                record(key, _run_episode(key))
+        outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     (out / "results.json").write_text(json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
     plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else ""))
