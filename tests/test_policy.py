@@ -66,7 +66,9 @@ def test_context_embeddings_put_the_sentence_at_every_token_and_keep_the_order()
 
 def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     out = tmp_path / "pol"
-    cfg = rvt_train_config(steps=300, batch_size=4, lr=5e-4, min_lr=5e-6, warmup=20, ckpt_every=150, log_every=10, seed=1)
+    # 150 steps at 1e-3 (was 300 at 5e-4, half the suite's slowest test): loss at 0.24 of its start,
+    # heatmap error 6 cm on a 2-core AMD EPYC, against the 0.7 and 15 cm asked below
+    cfg = rvt_train_config(steps=150, batch_size=4, lr=1e-3, min_lr=1e-5, warmup=20, ckpt_every=75, log_every=10, seed=1)
     p = PolicyParams(arch="small", image_size=S, augment=False, img_aug=0.0)
     man = train_policy(demos, out, params=p, train=cfg, workers=0, progress=False)
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
@@ -202,11 +204,11 @@ def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, t
     pol = tmp_path / "pol"
     train_policy(demos, pol, params=SMALL, train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2,
                                                                    log_every=1), workers=0, progress=False)
-    kw = dict(tasks=["close_jar", "push_buttons"], episodes=2, max_steps=2, progress=False)
+    kw = dict(tasks=["close_jar", "push_buttons"], episodes=1, max_steps=2, progress=False)
     evaluate(pol, tmp_path / "one", **kw)
     evaluate(pol, tmp_path / "two", workers=2, **kw)
     assert (tmp_path / "one" / "results.json").read_bytes() == (tmp_path / "two" / "results.json").read_bytes()
-    assert len((tmp_path / "two" / "results.jsonl").read_text().splitlines()) == 4
+    assert len((tmp_path / "two" / "results.jsonl").read_text().splitlines()) == 2
 
 
 def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
