@@ -63,7 +63,7 @@ def _write_entry(ledger: Path, unit: int, result: dict) -> None:
     atomic_write(ledger / f"{unit:08d}.json", json.dumps(result))
 
 
-def _context(start: str):
+def process_context(start: str):
     """fork starts workers in milliseconds, but is only safe before torch or numba have started
     thread pools in this process; stages that render use "spawn"."""
     if start == "fork" and not sys.platform.startswith("linux"):
@@ -113,7 +113,7 @@ def run_units(
             return
         # a worker that dies (a segfault in a library, the OOM killer) raises BrokenProcessPool
         # here instead of hanging; what finished is in the ledger
-        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=_context(start), initializer=worker_init) as pool:
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=process_context(start), initializer=worker_init) as pool:
             futures = [pool.submit(fn, u) for u in todo]
             try:
                 for fut in as_completed(futures):

@@ -395,9 +395,9 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
             # episodes are independent and seeded: any number of workers gives the same results.json
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            from mvpdata.parallel import _context
+            from mvpdata.parallel import process_context
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=_context("spawn"), initializer=_init_worker,
+            with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn"), initializer=_init_worker,
                                      initargs=(spec,)) as pool:
                 futures = {pool.submit(_run_episode, key): key for key in todo}
                 for fut in as_completed(futures):

@@ -24,7 +24,8 @@ if [ $((GLOBAL_BATCH % PROCS)) -ne 0 ]; then
   echo "train-torchrun: GLOBAL_BATCH $GLOBAL_BATCH does not split over $PROCS processes" >&2
   exit 2
 fi
-HEAD=$(scontrol show hostnames "$SLURM_JOB_NODELIST" | head -n 1)
+# sed reads every line: `head -n 1` closes the pipe early and, under pipefail, a long list dies of SIGPIPE (141)
+HEAD=$(scontrol show hostnames "$SLURM_JOB_NODELIST" | sed -n 1p)
 # a port of the job's own: two jobs whose head is one node must not meet at one rendezvous port
 PORT=$((20000 + SLURM_JOB_ID % 20000))
 # Slurm 22.05 and later no longer pass sbatch's --cpus-per-task on to srun: say it again
