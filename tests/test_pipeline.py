@@ -204,6 +204,10 @@ def shrink(text: str, tmp_path: Path) -> str:
             st["source"] = "builtin:pybullet"  # the paper's pipeline names a local Objaverse root
         if st["command"] == "eval":
             st["max_steps"] = 3  # a 2-step policy fails every episode: three actions show the loop runs
+        if st["command"] in ("render-views", "train policy"):
+            st["image_size"] = 44  # 220 px (the default) made a 2-step policy take 20 s on 2 cores
+            if "patch_size" in st:
+                st["patch_size"] = 11
         if st["command"].startswith("train"):
             st.pop("epochs", None)
             st["steps"] = 2
