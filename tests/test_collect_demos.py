@@ -252,8 +252,11 @@ def test_a_factor_that_does_not_apply_is_refused_before_any_work(tmp_path):
     # with every task (--tasks all), the ones it does not apply to are left out and named
     from mvpdata.sim.tasks import TASKS
 
+    # one shard of six: what is skipped is decided over all 18 before the shard is taken, and
+    # five sixths of the episodes are spared
     res = CliRunner().invoke(main, ["collect-demos", "--tasks", "all", "--episodes", "1", "--perturb", "mo_color",
-                                    "--camera-every", "1000", "--out", str(tmp_path / "all.zarr"), "--quiet"])
+                                    "--camera-every", "1000", "--shard", "0/6", "--out", str(tmp_path / "all.zarr"),
+                                    "--quiet"])
     assert res.exit_code == 0, res.output
     skipped = read_manifest(tmp_path / "all.zarr")["summary"]["skipped_tasks"]
     assert {"stack_blocks", "push_buttons", "light_bulb_in"} <= set(skipped) and "close_jar" not in skipped
