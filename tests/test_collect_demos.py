@@ -302,7 +302,7 @@ def test_kill_minus_nine_then_resume_gives_the_same_bytes(demos, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["stack_blocks", "slide_block_to_color_target", "meat_off_grill", "light_bulb_in",
-                                  "push_buttons"])
+                                  "push_buttons", "reach_and_drag", "place_shape_in_shape_sorter"])
 def test_size_perturbations_the_experts_adapt_to(name):
     from mvpdata.sim import perturb
 

@@ -129,6 +129,7 @@ class PlaceShapeInShapeSorter(Task):
     name = "place_shape_in_shape_sorter"
     n_variations = 5
     manipulated, receivers = ("shapes",), ("sorter",)
+    scalable = ("mo",)  # the shapes (at 1.25 the star's hull, 2.75 cm round, still fits a 3 cm hole)
 
     def setup(self, scene, rng, variation):
         target = SHAPE_NAMES[variation % 5]
@@ -141,11 +142,13 @@ class PlaceShapeInShapeSorter(Task):
             add_shape(scene, name, (xy[0], xy[1], TABLE_TOP_Z + HEIGHT + 0.0005), syaw, (0.15, 0.15, 0.15, 1.0),
                       visual_only=True, scale=0.45, half_h=0.0005)
         spots = free_spots(rng, 5, x=(0.05, 0.24), y=(-0.3, 0.3), min_dist=0.08)
-        shapes = [add_shape(scene, name, (x, y, TABLE_TOP_Z + SHAPE_H), float(rng.uniform(-np.pi, np.pi)),
-                            (*COLOURS[name], 1.0)) for (x, y), name in zip(spots, SHAPE_NAMES)]
+        k = scene.scales["mo"]
+        shapes = [add_shape(scene, name, (x, y, TABLE_TOP_Z + SHAPE_H * k), float(rng.uniform(-np.pi, np.pi)),
+                            (*COLOURS[name], 1.0), scale=k, half_h=SHAPE_H * k) for (x, y), name in zip(spots, SHAPE_NAMES)]
         texts = templates(TEMPLATES, target)
         ep = Episode(variation=variation, instruction=texts[0], descriptions=texts,
-                     bodies={"sorter": sorter, "shapes": shapes}, info={"target": target, "index": variation % 5})
+                     bodies={"sorter": sorter, "shapes": shapes},
+                     info={"target": target, "index": variation % 5, "scale": k})
         scene.bodies.update(ep.bodies)
         return ep
 
@@ -158,9 +161,10 @@ class PlaceShapeInShapeSorter(Task):
         period = SYMMETRY[ep.info["target"]]
         grasp, g_yaw = pos[:2], float((yaw + period / 2) % period - period / 2)
         if ep.info["target"] == "moon":  # close across the moon's thick back (1.2 cm behind its centre), not its horns
-            grasp, g_yaw = pos[:2] + rot2(yaw) @ np.array([-0.012, 0.0]), symmetric_yaw(yaw + np.pi / 2)
+            grasp = pos[:2] + rot2(yaw) @ np.array([-0.012 * ep.info.get("scale", 1.0), 0.0])
+            g_yaw = symmetric_yaw(yaw + np.pi / 2)
         shift = grasp - pos[:2]  # the grasp point from the shape's centre, kept as it is carried
-        drop = (hole[0] + shift[0], hole[1] + shift[1], TABLE_TOP_Z + HEIGHT + SHAPE_H + 0.012)
+        drop = (hole[0] + shift[0], hole[1] + shift[1], TABLE_TOP_Z + HEIGHT + SHAPE_H * ep.info.get("scale", 1.0) + 0.012)
         acts = pick_and_place((grasp[0], grasp[1], pos[2] + 0.004), g_yaw, drop, lift=0.14, place_yaw=g_yaw, compact=True)
         return acts
 

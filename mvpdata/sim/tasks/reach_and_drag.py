@@ -35,6 +35,7 @@ class ReachAndDrag(Task):
     name = "reach_and_drag"
     n_variations = 20
     manipulated, receivers, colour_cues = ("cube",), ("targets",), ("targets",)
+    scalable = ("mo", "ro")  # the cube's size and the squares' are read by the expert and the rule
 
     def setup(self, scene, rng, variation):
         colour = COLOUR_NAMES[variation % len(COLOUR_NAMES)]
