@@ -218,3 +218,19 @@ def pick_and_place(grasp, yaw: float, place, *, lift: float = 0.15, place_yaw: f
     return [(above, q, True, False), (tuple(grasp), q, True, False), (tuple(grasp), q, False, False),
             (above, q, False, True), (over, qp, False, True), (tuple(place), qp, False, False),
             (tuple(place), qp, True, False), (over, qp, True, True)]
+
+
+def tool_actions(grasp_xy, z_grasp: float, q_grasp, start, end, z_work: float, q_work, *, lift: float,
+                 moves: int = 3) -> list[tuple]:
+    """Keyframe actions that use a tool lying on the table (a stick, a broom): above its grasp
+    point (xy, m), down and close, lift to z = lift, carry (turned to q_work) over start, lower to
+    z_work, then `moves` straight moves to end. Carrying ignores collisions, as RLBench's experts do."""
+    g = (grasp_xy[0], grasp_xy[1])
+    start, end = np.asarray(start), np.asarray(end)
+    acts = [((*g, lift), q_grasp, True, False), ((*g, z_grasp), q_grasp, False, False),
+            ((*g, lift), q_grasp, False, True), ((start[0], start[1], lift), q_work, False, True),
+            ((start[0], start[1], z_work), q_work, False, False)]
+    for k in range(1, moves + 1):
+        xy = start + k / moves * (end - start)
+        acts.append(((xy[0], xy[1], z_work), q_work, False, False))
+    return acts

@@ -161,10 +161,10 @@ class PlaceShapeInShapeSorter(Task):
         period = SYMMETRY[ep.info["target"]]
         grasp, g_yaw = pos[:2], float((yaw + period / 2) % period - period / 2)
         if ep.info["target"] == "moon":  # close across the moon's thick back (1.2 cm behind its centre), not its horns
-            grasp = pos[:2] + rot2(yaw) @ np.array([-0.012 * ep.info.get("scale", 1.0), 0.0])
+            grasp = pos[:2] + rot2(yaw) @ np.array([-0.012 * ep.info["scale"], 0.0])
             g_yaw = symmetric_yaw(yaw + np.pi / 2)
         shift = grasp - pos[:2]  # the grasp point from the shape's centre, kept as it is carried
-        drop = (hole[0] + shift[0], hole[1] + shift[1], TABLE_TOP_Z + HEIGHT + SHAPE_H * ep.info.get("scale", 1.0) + 0.012)
+        drop = (hole[0] + shift[0], hole[1] + shift[1], TABLE_TOP_Z + HEIGHT + SHAPE_H * ep.info["scale"] + 0.012)
         acts = pick_and_place((grasp[0], grasp[1], pos[2] + 0.004), g_yaw, drop, lift=0.14, place_yaw=g_yaw, compact=True)
         return acts
 

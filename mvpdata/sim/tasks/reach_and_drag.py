@@ -17,7 +17,7 @@ import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import (COLOUR_NAMES, COLOURS, Episode, Task, add_box, add_marker, body_pose, down_quat,
-                                    rot2, templates)
+                                    rot2, templates, tool_actions)
 
 STICK_HALF = (0.15, 0.008, 0.012)  # along its length, across, up
 GRIP = 0.03  # the grasp point from the stick's end
@@ -102,14 +102,7 @@ class ReachAndDrag(Task):
         start = behind - reach * s
         end = np.asarray(ep.info["target"]) - (ep.info["half"] + STICK_HALF[1]) * u - reach * s
         z_drag = TABLE_TOP_Z + STICK_HALF[2] + 0.006
-        lift = TABLE_TOP_Z + 0.09
-        g = (grasp_xy[0], grasp_xy[1])
-        acts = [((*g, lift), q0, True, False), ((*g, z_grasp), q0, False, False), ((*g, lift), q0, False, True),
-                ((start[0], start[1], lift), q1, False, True), ((start[0], start[1], z_drag), q1, False, False)]
-        for t in (1 / 3, 2 / 3, 1.0):
-            xy = start + t * (end - start)
-            acts.append(((xy[0], xy[1], z_drag), q1, False, False))
-        return acts
+        return tool_actions(grasp_xy, z_grasp, q0, start, end, z_drag, q1, lift=TABLE_TOP_Z + 0.09)
 
     def keep_clear(self, scene, ep):
         """The box the held stick sweeps from the start of the drag to its end: both ends of

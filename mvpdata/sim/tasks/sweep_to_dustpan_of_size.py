@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, down_quat, rot2, templates
+from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, down_quat, rot2, templates, tool_actions
 
 HANDLE_HALF = (0.09, 0.008, 0.01)
 HEAD_HALF = (0.012, 0.05, 0.015)
@@ -95,14 +95,7 @@ class SweepToDustpanOfSize(Task):
         end = centre + (PAN_FAR - WALL - HEAD_HALF[0] - 0.03) * u - reach * u
         z_grasp = z_handle + 0.004
         z_sweep = z_grasp + HEAD_LIFT
-        lift = TABLE_TOP_Z + 0.1
-        g = (grasp[0], grasp[1])
-        acts = [((*g, lift), q0, True, False), ((*g, z_grasp), q0, False, False), ((*g, lift), q0, False, True),
-                ((start[0], start[1], lift), q1, False, True), ((start[0], start[1], z_sweep), q1, False, False)]
-        for t in (1 / 3, 2 / 3, 1.0):
-            xy = start + t * (end - start)
-            acts.append(((xy[0], xy[1], z_sweep), q1, False, False))
-        return acts
+        return tool_actions(grasp, z_grasp, q0, start, end, z_sweep, q1, lift=TABLE_TOP_Z + 0.1)
 
     def keep_clear(self, scene, ep):
         """The box the held tool sweeps from the start of the sweep to its end (its whole length
