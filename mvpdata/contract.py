@@ -114,6 +114,23 @@ PROPRIO_DIM = 4
 PROPRIO_TIME = 3
 MAX_KEYFRAMES = 25
 
+# --------------------------------------------------------------------------- language
+#: RVT's language slot: CLIP's 77 token outputs of width 512 a sample.
+LANG_LEN = 77
+LANG_DIM = 512
+#: The text encoders that fill it (mvpdata.models.language).
+TEXT_ENCODERS: tuple[str, ...] = ("hashed", "context", "lexicon", "clip")
+#: RLBench's colour names and RGB values in [0, 1] (rlbench/const.py `colors`), the words of the
+#: suite's colour variations; the lexicon text encoder reads the RGB of each.
+COLOURS: dict[str, tuple[float, float, float]] = {
+    "red": (1.0, 0.0, 0.0), "maroon": (0.5, 0.0, 0.0), "lime": (0.0, 1.0, 0.0), "green": (0.0, 0.5, 0.0),
+    "blue": (0.0, 0.0, 1.0), "navy": (0.0, 0.0, 0.5), "yellow": (1.0, 1.0, 0.0), "cyan": (0.0, 1.0, 1.0),
+    "magenta": (1.0, 0.0, 1.0), "silver": (0.75, 0.75, 0.75), "gray": (0.5, 0.5, 0.5), "orange": (1.0, 0.5, 0.0),
+    "olive": (0.5, 0.5, 0.0), "purple": (0.5, 0.0, 0.5), "teal": (0, 0.5, 0.5), "azure": (0.0, 0.5, 1.0),
+    "violet": (0.5, 0.0, 1.0), "rose": (1.0, 0.0, 0.5), "black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0),
+}
+COLOUR_NAMES: tuple[str, ...] = tuple(COLOURS)
+
 # --------------------------------------------------------------------------- channels
 #: The ten channels of a virtual image, in order.
 CHANNELS: tuple[str, ...] = ("x", "y", "z", "r", "g", "b", "depth", "view_loc", "row_loc", "col_loc")

@@ -437,9 +437,10 @@ def shares(text: str, option: str) -> float | tuple[float, float, float]:
 @click.option("--aug-yaw", default=_PP.aug_yaw, show_default=True, type=click.FloatRange(min=0, max=180),
               help="SE(3) augmentation: largest yaw in degrees (RVT: 45).")
 @click.option("--img-aug", default=_PP.img_aug, show_default=True, help="RVT's image noise: its largest amplitude (0: none).")
-@click.option("--text", type=click.Choice(["hashed", "context", "clip"]), default=_PP.text, show_default=True,
+@click.option("--text", type=click.Choice(list(contract.TEXT_ENCODERS)), default=_PP.text, show_default=True,
               help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), context "
-                   "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), or clip "
+                   "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), lexicon "
+                   "(context whose colour words carry their RGB; offline), or clip "
                    "(RVT's: CLIP RN50's text transformer on --clip-weights). docs/policy.md.")
 @click.option("--clip-weights", default=None, type=click.Path(exists=True, dir_okay=False),
               help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); implies --text clip.")

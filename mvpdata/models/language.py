@@ -19,6 +19,15 @@ a bag of tokens without positions cannot tell); position k < n words holds
 (word_k + s) / |word_k + s|, the positions after the words hold s. Like "hashed" it has no
 weights and carries no meaning beyond the words (docs/policy.md, "language").
 
+"lexicon" is "context" whose colour words also carry what they look like, the knowledge of the
+suite's words CLIP's weights would bring and offline embeddings lack: a word that names one of
+RLBench's colours (mvpdata.contract.COLOURS, rlbench/const.py) has the vector
+unit(0.5 hash(word) + F(rgb)), F fixed random Fourier features of the colour's RGB (512 of them,
+a Gaussian kernel of width 0.25 in RGB units, |F| about 1), so two colour words are as alike as
+their colours (red and maroon 0.14, red and blue 0.00, silver and gray 0.22 of the kernel), and
+an image token's colour can be matched to them by one learnt map for all twenty colours instead
+of twenty separate ones. Other words are as in "context".
+
 "clip" is RVT's own: CLIP RN50's text transformer run on weights from a local file
 (mvpdata.models.clip_text), with CLIP's BPE vocabulary file.
 """
@@ -32,9 +41,13 @@ import zlib
 import numpy as np
 import torch
 
-LANG_LEN = 77
-LANG_DIM = 512
-TEXT_ENCODERS = ("hashed", "context", "clip")
+from mvpdata.contract import COLOURS, LANG_DIM, LANG_LEN, TEXT_ENCODERS
+
+__all__ = ["LANG_LEN", "LANG_DIM", "TEXT_ENCODERS", "hashed_embeddings", "context_embeddings",
+           "lexicon_embeddings", "text_encoder"]
+
+#: the lexicon's colour kernel width in RGB units (module docstring)
+COLOUR_KERNEL_WIDTH = 0.25
 
 
 @functools.lru_cache(maxsize=4096)
@@ -63,13 +76,33 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n if n > 0 else v
 
 
+@functools.lru_cache(maxsize=1)
+def _fourier_basis() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(zlib.crc32(b"lexicon colour features"))
+    return rng.standard_normal((LANG_DIM, 3)) / COLOUR_KERNEL_WIDTH, rng.uniform(0, 2 * np.pi, LANG_DIM)
+
+
+def colour_features(rgb) -> np.ndarray:
+    """(512,) random Fourier features of an RGB colour in [0, 1]: their dot product approximates
+    exp(-|a - b|^2 / (2 w^2)), w = COLOUR_KERNEL_WIDTH."""
+    omega, phase = _fourier_basis()
+    return (np.sqrt(2.0 / LANG_DIM) * np.cos(omega @ np.asarray(rgb, np.float64) + phase)).astype(np.float32)
+
+
 @functools.lru_cache(maxsize=4096)
-def _context_rows(text: str) -> np.ndarray:
+def _lexicon_vector(word: str) -> np.ndarray:
+    if word not in COLOURS:
+        return _word_vector(word)
+    return _unit(0.5 * _word_vector(word) + colour_features(COLOURS[word])).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=4096)
+def _context_rows(text: str, lexicon: bool = False) -> np.ndarray:
     words = re.findall(r"[a-z0-9]+", text.lower())[:LANG_LEN]
     out = np.zeros((LANG_LEN, LANG_DIM), np.float32)
     if not words:
         return out
-    vecs = np.stack([_word_vector(w) for w in words])
+    vecs = np.stack([(_lexicon_vector if lexicon else _word_vector)(w) for w in words])
     bag = vecs.sum(0)
     ordered = sum(_position_signs(k) * v for k, v in enumerate(vecs))
     s = _unit(bag + ordered)
@@ -82,6 +115,11 @@ def _context_rows(text: str) -> np.ndarray:
 def context_embeddings(instructions: list[str]) -> torch.Tensor:
     """(B, 77, 512) float32 contextual word embeddings of the instructions (module docstring)."""
     return torch.from_numpy(np.stack([_context_rows(t) for t in instructions]))
+
+
+def lexicon_embeddings(instructions: list[str]) -> torch.Tensor:
+    """(B, 77, 512) float32 contextual embeddings whose colour words carry their colour (module docstring)."""
+    return torch.from_numpy(np.stack([_context_rows(t, True) for t in instructions]))
 
 
 @functools.lru_cache(maxsize=4)
@@ -106,6 +144,8 @@ def text_encoder(name: str = "hashed", clip_weights: str | None = None, clip_voc
         return hashed_embeddings
     if name == "context":
         return context_embeddings
+    if name == "lexicon":
+        return lexicon_embeddings
     if name == "clip":
         if not clip_weights:
             raise ValueError("the clip text encoder needs CLIP's weights file (--clip-weights)")

@@ -7,17 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# RLBench's colour names and RGB values live in the contract (the text encoders read them too).
+from mvpdata.contract import COLOUR_NAMES, COLOURS  # noqa: F401
 from mvpdata.sim.scene import TABLE_TOP_Z, Scene
 
-#: RLBench's colour names and RGB values used for variations.
-COLOURS = {
-    "red": (1.0, 0.0, 0.0), "maroon": (0.5, 0.0, 0.0), "lime": (0.0, 1.0, 0.0), "green": (0.0, 0.5, 0.0),
-    "blue": (0.0, 0.0, 1.0), "navy": (0.0, 0.0, 0.5), "yellow": (1.0, 1.0, 0.0), "cyan": (0.0, 1.0, 1.0),
-    "magenta": (1.0, 0.0, 1.0), "silver": (0.75, 0.75, 0.75), "gray": (0.5, 0.5, 0.5), "orange": (1.0, 0.5, 0.0),
-    "olive": (0.5, 0.5, 0.0), "purple": (0.5, 0.0, 0.5), "teal": (0, 0.5, 0.5), "azure": (0.0, 0.5, 1.0),
-    "violet": (0.5, 0.0, 1.0), "rose": (1.0, 0.0, 0.5), "black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0),
-}
-COLOUR_NAMES = tuple(COLOURS)
 #: The gripper pointing straight down, fingers along y (quaternion xyzw).
 DOWN = (1.0, 0.0, 0.0, 0.0)
 
