@@ -344,3 +344,57 @@ def test_the_translation_augmentation_can_leave_an_axis_alone(demos, tmp_path):
     assert read_manifest(tmp_path / "pol")["identity"]["aug_translation"] == [0.125, 0.125, 0.0]
     r = CliRunner().invoke(main, args + ["--out", str(tmp_path / "bad"), "--aug-translation", "0.1,0.1"])
     assert r.exit_code == 2 and "--aug-translation" in r.output and "three" in r.output
+
+
+def test_lexicon_embeddings_make_colour_words_as_alike_as_their_colours():
+    from mvpdata.models.language import context_embeddings, lexicon_embeddings, text_encoder
+
+    words = ["red", "maroon", "blue", "silver", "gray"]
+    lex = lexicon_embeddings([f"close the {w} jar" for w in words])[:, 2]  # the colour word's token
+    ctx = context_embeddings([f"close the {w} jar" for w in words])[:, 2]
+    sim = lex @ lex.T
+    assert lex.shape == (5, 512) and torch.allclose(lex.norm(dim=-1), torch.ones(5))
+    # red is nearer maroon than blue, silver nearer gray than red; the context words are not
+    assert sim[0, 1] > sim[0, 2] + 0.3 and sim[3, 4] > sim[3, 0] + 0.3
+    assert abs(float(ctx[0] @ ctx[1]) - float(ctx[0] @ ctx[2])) < 0.1 and abs(float(ctx[3] @ ctx[4]) - float(ctx[3] @ ctx[0])) < 0.2
+    # words that name no colour are the context encoder's
+    assert torch.equal(lexicon_embeddings(["open the middle drawer"]), context_embeddings(["open the middle drawer"]))
+    assert text_encoder("lexicon") is lexicon_embeddings
+
+
+def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by_its_own(tmp_path):
+    from mvpdata.sim.episode import episode_seed
+    from mvpdata.sim.tasks import TASKS, get_task
+    from mvpdata.stages.eval import ExpertActor, closed_loop, swapped_variation, variation_instruction
+
+    for name in sorted(TASKS):
+        n = get_task(name).n_variations
+        seed = episode_seed(0, "val", name, 0, 0, 0)
+        own, other = variation_instruction(name, seed, 0), variation_instruction(name, seed, swapped_variation(0, n))
+        assert other != own, name
+        if name in ("close_jar", "stack_blocks", "light_bulb_in", "stack_cups", "reach_and_drag"):
+            colours = [set(t.split()) & set(contract.COLOUR_NAMES) for t in (own, other)]
+            assert colours[0] and colours[1] and not colours[0] & colours[1], (name, own, other)
+    # every one of push_buttons' 50 variations starts at maroon (RLBench's ordered triples of its
+    # list): the swap names another sequence after it
+    assert variation_instruction("push_buttons", 1, swapped_variation(1, 50)).count("then") == 2
+
+    class Listening(ExpertActor):
+        heard: list = []
+
+        def __call__(self, obs, step):
+            self.heard.append(obs["instruction"])
+            return super().__call__(obs, step)
+
+    actor = Listening()
+    seed = episode_seed(0, "val", "close_jar", 0, 0, 0)
+    told = variation_instruction("close_jar", seed, 10)
+    o = closed_loop("close_jar", seed, 0, actor, on_setup=actor.on_setup, instruction=told)
+    assert set(actor.heard) == {told} and o.success  # told another jar; the expert, deaf, closes its own
+    kw = dict(tasks=["close_jar"], episodes=2, expert=True, progress=False)
+    own = evaluate(None, tmp_path / "own", **kw)
+    swapped = evaluate(None, tmp_path / "swapped", instruction="swapped", **kw)
+    assert swapped["identity"]["instruction"] == "swapped" and "instruction" not in own["identity"]
+    assert swapped["summary"]["table"] == own["summary"]["table"]  # the words do not move the expert
+    with pytest.raises(ValueError, match="instruction"):
+        evaluate(None, tmp_path / "x", instruction="shuffled", **kw)

@@ -593,9 +593,12 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False))
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=1),
               help="Episodes run in this many processes (one thread each); the results do not depend on it.")
+@click.option("--instruction", default="own", show_default=True, type=click.Choice(["own", "swapped"]),
+              help="swapped: tell each episode another variation's instruction (half its task's variations on) "
+                   "and judge it by its own, to measure grounding: the drop from own is how far the words are followed.")
 @quiet_option
 def eval_cmd(policy, expert, oracle_size, tasks, episodes, split, episodes_of, out, max_steps, perturb, seed, device, overwrite,
-             clip_weights, clip_vocab, workers, quiet):
+             clip_weights, clip_vocab, workers, instruction, quiet):
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
@@ -617,7 +620,7 @@ def eval_cmd(policy, expert, oracle_size, tasks, episodes, split, episodes_of, o
         man = evaluate(policy, out, tasks=names, episodes=episodes, split=split, seed=seed, episodes_of=episodes_of,
                        max_steps=max_steps, device=device, perturb=perturb, expert=expert, oracle_size=oracle_size,
                        overwrite=overwrite, progress=not quiet, clip_weights=clip_weights, clip_vocab=clip_vocab,
-                       workers=workers)
+                       workers=workers, instruction=instruction)
     for name, row in man["summary"]["table"].items():
         click.echo(f"  {name:<32} {row['successes']:>3}/{row['episodes']:<3} {row['success_rate']:5.1f}%")
     click.echo(f"{out}: results.json, success.png")

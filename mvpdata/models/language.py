@@ -22,9 +22,9 @@ weights and carries no meaning beyond the words (docs/policy.md, "language").
 "lexicon" is "context" whose colour words also carry what they look like, the knowledge of the
 suite's words CLIP's weights would bring and offline embeddings lack: a word that names one of
 RLBench's colours (mvpdata.contract.COLOURS, rlbench/const.py) has the vector
-unit(0.5 hash(word) + F(rgb)), F fixed random Fourier features of the colour's RGB (512 of them,
-a Gaussian kernel of width 0.25 in RGB units, |F| about 1), so two colour words are as alike as
-their colours (red and maroon 0.14, red and blue 0.00, silver and gray 0.22 of the kernel), and
+unit(0.25 hash(word) + F(rgb)), F fixed random Fourier features of the colour's RGB (512 of them,
+a Gaussian kernel of width 0.5 in RGB units, |F| about 1), so two colour words are as alike as
+their colours (the kernel: red and maroon 0.61, red and blue 0.02, silver and gray 0.69), and
 an image token's colour can be matched to them by one learnt map for all twenty colours instead
 of twenty separate ones. Other words are as in "context".
 
@@ -47,7 +47,7 @@ __all__ = ["LANG_LEN", "LANG_DIM", "TEXT_ENCODERS", "hashed_embeddings", "contex
            "lexicon_embeddings", "text_encoder"]
 
 #: the lexicon's colour kernel width in RGB units (module docstring)
-COLOUR_KERNEL_WIDTH = 0.25
+COLOUR_KERNEL_WIDTH = 0.5
 
 
 @functools.lru_cache(maxsize=4096)
@@ -93,7 +93,7 @@ def colour_features(rgb) -> np.ndarray:
 def _lexicon_vector(word: str) -> np.ndarray:
     if word not in COLOURS:
         return _word_vector(word)
-    return _unit(0.5 * _word_vector(word) + colour_features(COLOURS[word])).astype(np.float32)
+    return _unit(0.25 * _word_vector(word) + colour_features(COLOURS[word])).astype(np.float32)
 
 
 @functools.lru_cache(maxsize=4096)

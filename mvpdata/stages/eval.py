@@ -41,13 +41,15 @@ class EpisodeOutcome:
 
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
                 max_steps: int = MAX_STEPS, image_size: int = 128, robot_visuals: str = "lowpoly",
-                perturb: str | None = None, on_setup: Callable | None = None) -> EpisodeOutcome:
+                perturb: str | None = None, on_setup: Callable | None = None,
+                instruction: str | None = None) -> EpisodeOutcome:
     """One episode: act(observation, step) -> (9,) action, until success or max_steps.
 
     observation: rgb (4, H, W, 3) uint8, points (4, H, W, 3) world metres, depth (4, H, W) metres,
     proprio (4,), instruction (str). on_setup(scene, task, episode) is called once after set-up
     (a scripted actor reads the expert's plan there). An act with observes = False gets only
-    proprio and instruction: the cameras are not rendered."""
+    proprio and instruction: the cameras are not rendered. instruction, if given, is what the
+    actor is told instead of the episode's own (a grounding test); success is still the episode's."""
     from mvpdata.sim import cameras
     from mvpdata.sim.controller import ActionError, execute
     from mvpdata.sim.episode import setup_episode
@@ -67,7 +69,7 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
         observes = getattr(act, "observes", True)
         for step in range(max_steps):
             obs = {"proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], step),
-                   "instruction": ep.instruction}
+                   "instruction": ep.instruction if instruction is None else instruction}
             if observes:
                 frames = cameras.render_all(scene, size=image_size)
                 obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
@@ -160,6 +162,31 @@ class OracleActor(ExpertActor):
         feat = torch.cat([hot(tgt["rot"], actions.ROT_BINS).float().flatten(1), hot(tgt["grip"], 2).float(),
                           hot(tgt["collide"], 2).float()], dim=1)
         return decode_action({"trans": torch.log(tgt["trans"].clamp_min(1e-30)), "feat": feat})[0]
+
+
+#: What an evaluation's actor is told: the episode's own instruction, or another variation's
+#: (`swapped_variation`), for measuring whether the chosen target follows the words.
+INSTRUCTIONS = ("own", "swapped")
+
+
+def swapped_variation(variation: int, n_variations: int) -> int:
+    """The variation whose instruction a swapped episode is told: half the variations on, so that
+    it names another target (another colour in every colour task, another triple of buttons,
+    another count of blocks' colour) rather than a neighbour that may share the first word."""
+    return (variation + max(1, n_variations // 2)) % n_variations
+
+
+def variation_instruction(task_name: str, seed: int, variation: int) -> str:
+    """The instruction episode `seed` would have at `variation` (its scene set up and discarded)."""
+    from mvpdata.sim.episode import setup_episode
+    from mvpdata.sim.scene import make_scene
+    from mvpdata.sim.tasks import get_task
+
+    scene = make_scene()
+    try:
+        return setup_episode(scene, get_task(task_name), seed, variation)[0].instruction
+    finally:
+        scene.close()
 
 
 def episode_plan(tasks: list[str], episodes: int, seed: int, split: str = "test") -> list[tuple[str, int, int]]:
@@ -294,8 +321,13 @@ def _init_worker(spec: dict) -> None:
 def _run_episode(key: tuple) -> "EpisodeOutcome":
     t, var, s = key
     spec, actor = _ACTOR["spec"], _ACTOR["new"]()
+    told = None
+    if spec.get("instruction", "own") == "swapped":
+        from mvpdata.sim.tasks import get_task
+
+        told = variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
     o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
-                    image_size=_ACTOR["camera_size"], on_setup=getattr(actor, "on_setup", None))
+                    image_size=_ACTOR["camera_size"], on_setup=getattr(actor, "on_setup", None), instruction=told)
     o.split = spec["split"]
     return o
 
@@ -305,8 +337,13 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
              max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
              oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
-             workers: int = 1) -> dict:
+             workers: int = 1, instruction: str = "own") -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
+
+    instruction "swapped" tells each episode's actor the instruction of another variation of its
+    task (swapped_variation) and judges it by its own: a policy that follows the words goes to the
+    other target and fails, one that ignores them succeeds as often as told rightly. The drop
+    from the "own" evaluation of the same episodes is the grounding (docs/policy.md).
 
     workers > 1 runs episodes in that many processes (one thread each; the policy loaded in each):
     the episodes and results.json are the same for any number.
@@ -341,6 +378,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     info: dict = {}
     if oracle_size is not None and not expert:
         raise ValueError("oracle_size applies to the experts' actions (expert=True)")
+    if instruction not in INSTRUCTIONS:
+        raise ValueError(f"instruction {instruction!r}: choose from {', '.join(INSTRUCTIONS)}")
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
@@ -361,6 +400,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 "split": "train" if episodes_of is not None else split, "suite": SUITE_VERSION}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
+    if instruction != "own":  # absent when own: earlier evaluations keep their identity
+        identity["instruction"] = instruction
     if episodes_of is not None:
         identity["episodes_of"] = [list(k) for k in plan]
     inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
@@ -378,7 +419,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
             done[(o.task, o.variation, o.seed)] = o
     outcomes = []
     spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
-            "max_steps": max_steps, "perturb": perturb, "split": identity["split"],
+            "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction,
             "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
     with open(log, "a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
@@ -409,7 +450,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     (out / "results.json").write_text(json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
-    plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else ""))
+    plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else "")
+                 + (", told another variation's instruction" if instruction == "swapped" else ""))
     man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=seed,
                        source={"kind": "policy", "path": actor_name})
     man["identity"] = identity
