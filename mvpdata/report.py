@@ -76,20 +76,8 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
         lines.append(f"| {row.label} | {len(s.seeds)} of {len(row.seeds)} | {per} | {_pct(s.mean)} | "
                      f"{_interval(s.low, s.high)} | {100 * s.successes / s.episodes:.1f} "
                      f"({s.wilson_low:.1f} to {s.wilson_high:.1f}) | {s.episodes} |")
-    tasks = sorted({k[0] for per_row in res.values() for ep in per_row.values() for k in ep})
-    if tasks:
-        lines += ["", "Per task, the mean over seeds (%):", "",
-                  "| row | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
-        for row in study.rows:
-            got = res.get(row.label)
-            if not got:
-                continue
-            cells = []
-            for t in tasks:
-                rates = [100 * sum(v for k, v in ep.items() if k[0] == t) / n for ep in got.values()
-                         if (n := sum(1 for k in ep if k[0] == t))]
-                cells.append(f"{sum(rates) / len(rates):.1f}" if rates else "")
-            lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
+    lines += _per_task(study, res)
+    lines += _grounding(study, records, res)
     if study.contrasts:
         done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
         results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
@@ -123,6 +111,79 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
                   "judged under another version of the task suite; `mvpdata study --rebuild-changed` redoes what "
                   "changed): " + ", ".join(stale) + "."]
     return "\n".join(lines) + "\n"
+
+
+def _cell(outcomes: list[list[bool]]) -> str:
+    """A task's cell: the mean over seeds of its success, and the Wilson interval of its pooled episodes."""
+    rates = [100 * sum(o) / len(o) for o in outcomes if o]
+    k, n = sum(sum(o) for o in outcomes), sum(len(o) for o in outcomes)
+    lo, hi = stats.wilson(k, n)
+    return f"{sum(rates) / len(rates):.1f} ({100 * lo:.0f}-{100 * hi:.0f})"
+
+
+def _per_task(study: Study, res: dict[str, dict[int, dict]]) -> list[str]:
+    """Per task (one line each), every row's mean over seeds with the Wilson interval of its pooled
+    episodes, beside the study's references; the last line the mean over tasks."""
+    tasks = sorted({k[0] for per_row in res.values() for ep in per_row.values() for k in ep})
+    if not tasks:
+        return []
+    rows = [r for r in study.rows if res.get(r.label)]
+    refs = study.references
+    lines = ["", "Per task: the mean over seeds (%), in brackets the Wilson 95% interval of the pooled episodes"
+             + ("; beside them " + ", ".join(f"{r.label} ({r.source})" if r.source else r.label for r in refs)
+                if refs else "") + ":", "",
+             "| task | " + " | ".join([r.label for r in rows] + [r.label for r in refs]) + " |",
+             "|---|" + "---|" * (len(rows) + len(refs))]
+    for t in tasks:
+        cells = [_cell([[v for k, v in ep.items() if k[0] == t] for ep in res[r.label].values()]) for r in rows]
+        cells += [_pct(ref.values[t]) if t in ref.values else "" for ref in refs]
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    means = []
+    for r in rows:
+        per_seed = [sum(100 * sum(v for k, v in ep.items() if k[0] == t) / n for t in tasks
+                        if (n := sum(1 for k in ep if k[0] == t))) / len(tasks) for ep in res[r.label].values()]
+        means.append(f"{sum(per_seed) / len(per_seed):.1f}")
+    for ref in refs:
+        known = [ref.values[t] for t in tasks if t in ref.values]
+        means.append(_pct(ref.mean) if ref.mean is not None else (f"{sum(known) / len(known):.1f}" if known else ""))
+    lines.append("| mean over tasks | " + " | ".join(means) + " |")
+    return lines
+
+
+def _grounding(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
+    """For the `also` stages told another variation's instruction: per task and row, success on
+    those episodes told their own instruction (the measure) and told another's, pooled over seeds."""
+    swapped: dict[str, dict[int, dict]] = {}
+    for (row, seed), rec in records.items():
+        for part in (rec.get("also") or {}).values():
+            if part.get("instruction") == "swapped":
+                swapped.setdefault(row, {})[seed] = {(e["task"], e["variation"], e["seed"]): bool(e["success"])
+                                                     for e in part["episodes"]}
+    if not swapped:
+        return []
+    rows = [r for r in study.rows if r.label in swapped]
+    tasks = sorted({k[0] for per in swapped.values() for ep in per.values() for k in ep})
+    lines = ["", "Grounding: success (%) on the same episodes told their own instruction, then another variation's "
+             "(`eval --instruction swapped`), pooled over seeds; a policy that follows the words falls to 0 when told "
+             "another's, one that ignores them stays where it was:", "",
+             "| task | " + " | ".join(f"{r.label}: own, swapped" for r in rows) + " |", "|---|" + "---|" * len(rows)]
+    totals = {r.label: [0, 0, 0] for r in rows}
+    for t in tasks:
+        cells = []
+        for r in rows:
+            own = sw = n = 0
+            for seed, ep in swapped[r.label].items():
+                mine = res.get(r.label, {}).get(seed, {})
+                for k, v in ep.items():
+                    if k[0] == t and k in mine:
+                        own, sw, n = own + mine[k], sw + v, n + 1
+            tot = totals[r.label]
+            tot[0], tot[1], tot[2] = tot[0] + own, tot[1] + sw, tot[2] + n
+            cells.append(f"{100 * own / n:.0f}, {100 * sw / n:.0f} (n={n})" if n else "")
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    lines.append("| all | " + " | ".join(f"{100 * a / n:.1f}, {100 * b / n:.1f} (n={n})" if n else ""
+                                          for a, b, n in totals.values()) + " |")
+    return lines
 
 
 def report_markdown(study: Study, commands=None) -> str:

@@ -9,6 +9,7 @@ A study file (studies/*.toml):
     seeds = [0, 1]                     # every row's, unless a row gives its own
     reseed = ["demos", "mae", "policy"]  # the stages a seed reseeds (those a row's pipeline has)
     measure = "eval"                   # the stage whose episodes are the outcome
+    also = ["eval-swapped"]            # more stages whose episodes the records keep (secondary measures)
     primary = "seeds"                  # the declared test: "seeds" (sign flips over seeds) or "episodes"
 
     [[row]]
@@ -21,6 +22,12 @@ A study file (studies/*.toml):
     a = "3d-mvp-all-100"
     b = "scratch-100"
 
+    [[reference]]                      # published or measured numbers shown beside the rows
+    label = "RVT-1 (published)"
+    source = "3D-MVP's Table 1"
+    values = { close_jar = 52.0 }      # success (%) per task, as the measure's task names
+    mean = 62.9                        # optional: the source's own mean
+
 Seed s of a row is its pipeline with variants and sets applied and every stage of `reseed` run
 with seed s: the demonstration draw, the pretraining and the policy's initialisation and batch
 order, not only the policy. The evaluation's episodes never follow the seed, so every row and
@@ -29,8 +36,8 @@ file's own outputs.
 
 A run's record, results/<study>/<row>/seed-<s>.json: the resolved settings and their hash, the
 commit, the machine, each stage's wall time, the task suite's version the episodes were judged
-under (mvpdata.sim.tasks.SUITE_VERSION) and the measure stage's per-episode outcomes. A few
-kilobytes, committed: the report reads these alone.
+under (mvpdata.sim.tasks.SUITE_VERSION) and the measure stage's per-episode outcomes (and each
+`also` stage's, under "also"). A few kilobytes, committed: the report reads these alone.
 """
 
 from __future__ import annotations
@@ -84,6 +91,15 @@ class Contrast:
 
 
 @dataclass
+class Reference:
+    """Numbers from elsewhere (a paper's table, a ceiling) shown beside a study's rows, never tested."""
+    label: str
+    source: str
+    values: dict[str, float]
+    mean: float | None = None
+
+
+@dataclass
 class Study:
     path: Path
     name: str
@@ -94,6 +110,8 @@ class Study:
     rows: list[Row]
     contrasts: list[Contrast]
     results: Path
+    also: list[str] = field(default_factory=list)
+    references: list[Reference] = field(default_factory=list)
 
     def row(self, label: str) -> Row:
         for r in self.rows:
@@ -133,13 +151,14 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
         raise StudyError(f"{path}: no such study file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path}: not valid TOML: {exc}") from None
-    extra = sorted(set(doc) - {"study", "row", "contrast"})
+    extra = sorted(set(doc) - {"study", "row", "contrast", "reference"})
     if extra:
-        raise StudyError(f"{path}: unknown top-level key(s) {', '.join(extra)} (a study holds [study], [[row]], [[contrast]])")
+        raise StudyError(f"{path}: unknown top-level key(s) {', '.join(extra)} "
+                         "(a study holds [study], [[row]], [[contrast]], [[reference]])")
     head = doc.get("study")
     if not isinstance(head, dict):
         raise StudyError(f"{path}: needs a [study] table with its name")
-    unknown = sorted(set(head) - {"name", "about", "seeds", "reseed", "measure", "primary"})
+    unknown = sorted(set(head) - {"name", "about", "seeds", "reseed", "measure", "also", "primary"})
     if unknown:
         raise StudyError(f"{path}: [study]: unknown key(s) {', '.join(unknown)}")
     name = head.get("name")
@@ -181,18 +200,38 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
         if a == b:
             raise StudyError(f"{path}: contrast {i + 1}: a row against itself")
         contrasts.append(Contrast(a, b, str(t.get("about", ""))))
+    references = []
+    for i, t in enumerate(doc.get("reference", [])):
+        where = f"{path}: reference {i + 1}"
+        bad = sorted(set(t) - {"label", "source", "values", "mean"})
+        if bad:
+            raise StudyError(f"{where}: unknown key(s) {', '.join(bad)}")
+        values = t.get("values")
+        if not isinstance(t.get("label"), str) or not isinstance(values, dict) or not values:
+            raise StudyError(f"{where}: needs label = \"...\" and values = {{ task = percent, ... }}")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 100 for v in values.values()):
+            raise StudyError(f"{where} ({t['label']}): values must be percentages from 0 to 100")
+        mean = t.get("mean")
+        if mean is not None and (not isinstance(mean, (int, float)) or isinstance(mean, bool)):
+            raise StudyError(f"{where} ({t['label']}): mean must be a number")
+        references.append(Reference(t["label"], str(t.get("source", "")), {k: float(v) for k, v in values.items()},
+                                    None if mean is None else float(mean)))
+    measure = str(head.get("measure", "eval"))
+    also = _list(f"{path}: [study] also", head.get("also", []), str)
+    if measure in also or len(set(also)) != len(also):
+        raise StudyError(f"{path}: [study] also names a stage twice or the measure itself")
     return Study(path, name, str(head.get("about", "")), _list(f"{path}: [study] reseed", head.get("reseed", []), str),
-                 str(head.get("measure", "eval")), primary, rows, contrasts, Path(results) / name)
+                 measure, primary, rows, contrasts, Path(results) / name, also, references)
 
 
 def run_changes(study: Study, row: Row, seed: int, stage_names: list[str]) -> dict:
     """The variants, --set changes and reseeds of one run: {"variants", "sets", "reseeds"}."""
     from mvpdata.pipeline import parse_override
 
-    missing = [s for s in [study.measure] if s not in stage_names]
+    missing = [s for s in [study.measure, *study.also] if s not in stage_names]
     if missing:
-        raise StudyError(f"{study.path}: row {row.label}: its pipeline {row.pipeline} has no stage {study.measure!r} "
-                         f"to measure (its stages: {', '.join(stage_names)})")
+        raise StudyError(f"{study.path}: row {row.label}: its pipeline {row.pipeline} has no stage "
+                         f"{', '.join(map(repr, missing))} to measure (its stages: {', '.join(stage_names)})")
     return {"variants": list(row.variants), "sets": [parse_override(t) for t in row.sets],
             "reseeds": [(s, seed) for s in study.reseed if s in stage_names]}
 
@@ -223,6 +262,10 @@ def command_line(study: Study, row: Row, seed: int, commands, program: str = "mv
     if ch["reseeds"]:
         argv += ["--reseed", ",".join(f"{s}={n}" for s, n in ch["reseeds"])]
     argv += ["--record", str(study.record_path(row, seed))]
+    if study.measure != "eval":
+        argv += ["--measure", study.measure]
+    if study.also:
+        argv += ["--also", ",".join(study.also)]
     return shlex.join(argv)
 
 
@@ -250,31 +293,42 @@ def _seconds(manifest: dict) -> float | None:
     return (b - a).total_seconds()
 
 
-def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,
-                seed: int | None = None) -> dict:
-    """The record of a finished run of `resolved` (mvpdata.pipeline.Resolved): its measure
-    stage's per-episode outcomes (from its results.json) and what made them."""
-    from mvpdata.manifest import git_commit, read_manifest
+def _outcomes(resolved, stage: str) -> dict:
+    """A finished eval stage's per-episode outcomes, as a record keeps them."""
+    from mvpdata.manifest import read_manifest
 
     by_name = {s.name: s for s in resolved.stages}
-    if measure not in by_name or by_name[measure].out is None:
-        raise StudyError(f"{resolved.path}: no stage {measure!r} with an out to take the outcomes from")
-    out = Path(by_name[measure].out)
+    if stage not in by_name or by_name[stage].out is None:
+        raise StudyError(f"{resolved.path}: no stage {stage!r} with an out to take the outcomes from")
+    out = Path(by_name[stage].out)
     try:
         results = json.loads((out / "results.json").read_text())
     except (OSError, ValueError) as exc:
-        raise StudyError(f"{out}/results.json: cannot be read ({exc}); did the {measure} stage finish?") from None
+        raise StudyError(f"{out}/results.json: cannot be read ({exc}); did the {stage} stage finish?") from None
+    params = read_manifest(out).get("params", {})
+    split = params.get("split", "test")
+    episodes = [{k: e.get(k, split if k == "split" else None) for k in EPISODE_FIELDS} for e in results["episodes"]]
+    return {"stage": stage, "out": str(out), "suite": params.get("suite", 1),
+            "instruction": params.get("instruction", "own"), "episodes": episodes}
+
+
+def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,
+                seed: int | None = None, also: list[str] | tuple = ()) -> dict:
+    """The record of a finished run of `resolved` (mvpdata.pipeline.Resolved): its measure
+    stage's per-episode outcomes (from its results.json), each `also` stage's, and what made them."""
+    from mvpdata.manifest import git_commit, read_manifest
+
+    main = _outcomes(resolved, measure)
     seconds = {}
     for st in resolved.stages:
         if st.out and (Path(st.out) / "manifest.json").is_file():
             seconds[st.name] = _seconds(read_manifest(st.out))
-    params = read_manifest(out).get("params", {})
-    split = params.get("split", "test")
-    episodes = [{k: e.get(k, split if k == "split" else None) for k in EPISODE_FIELDS} for e in results["episodes"]]
-    return {"record_version": RECORD_VERSION, "study": study, "row": row, "seed": seed,
-            "pipeline": resolved.describe(), "settings": resolved.settings(),
-            "commit": git_commit(), "machine": machine(), "stage_seconds": seconds,
-            "measure": {"stage": measure, "out": str(out), "suite": params.get("suite", 1), "episodes": episodes}}
+    rec = {"record_version": RECORD_VERSION, "study": study, "row": row, "seed": seed,
+           "pipeline": resolved.describe(), "settings": resolved.settings(),
+           "commit": git_commit(), "machine": machine(), "stage_seconds": seconds, "measure": main}
+    if also:
+        rec["also"] = {name: _outcomes(resolved, name) for name in also}
+    return rec
 
 
 def write_record(path: str | Path, record: dict) -> Path:

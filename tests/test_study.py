@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from mvpdata.cli import main
 from mvpdata.pipeline import PipelineError, load_pipeline, resolve, variant_names
 from mvpdata.report import embedded, report_markdown, study_tables
-from mvpdata.study import StudyError, load_records, load_study, resolve_run
+from mvpdata.study import StudyError, command_line, load_records, load_study, resolve_run
 
 ROOT = Path(__file__).parent.parent
 
@@ -265,9 +265,36 @@ def test_the_report_tables_from_made_up_records(tmp_path, monkeypatch):
     text = study_tables(st, recs)
     assert "| one | 2 of 2 | 25.0, 50.0 | 37.5 | -121.3 to 196.3 | 37.5 (13.7 to 69.4) | 8 |" in text
     assert "| two | 1 of 1 | 75.0 | 75.0 | n/a | 75.0 (30.1 to 95.4) | 4 |" in text
-    assert "| one | 75.0 | 0.0 |" in text  # per task: a 50% and 100% -> 75, b 0
+    # per task: a at 50% and 100% -> 75 (3 of 4 pooled), b 0 of 4; a line a task, a column a row
+    assert "| task | one | two |" in text and "| a | 75.0 (30-95) | 100.0 (34-100) |" in text
+    assert "| b | 0.0 (0-49) | 50.0 (9-91) |" in text and "| mean over tasks | 37.5 | 75.0 |" in text
     # two vs one on seed 0: episodes 1 and 2 gained, none lost; 50 points
     assert "| two vs one | 1 | +50.0 | n/a | 1.000 (1.000) | 2 / 0 | 0.500 (0.500) | s0: 2/0, 0.500 |" in text
+
+
+def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("p.toml").write_text("[[stage]]\nname='eval'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='e'\n"
+                              "[[stage]]\nname='eval-swapped'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\n"
+                              "instruction='swapped'\nout='s'\n")
+    Path("s.toml").write_text(STUDY.replace("tiny.toml", "p.toml")
+                              .replace('reseed = ["demos", "policy"]', 'reseed = []\nalso = ["eval-swapped"]')
+                              .replace('variants = ["two"]\n', "")
+                              + '[[reference]]\nlabel = "RVT-1"\nsource = "a paper"\nvalues = { a = 52.0 }\nmean = 62.9\n')
+    st = load_study("s.toml")
+    assert st.also == ["eval-swapped"] and st.references[0].values == {"a": 52.0}
+    rec = _record("tiny", "one", 0, [("a", True), ("a", True), ("b", True), ("b", False)])
+    told = _record("tiny", "one", 0, [("a", False), ("a", True), ("b", True), ("b", False)])["measure"]
+    rec["also"] = {"eval-swapped": {**told, "instruction": "swapped"}}
+    text = study_tables(st, {("one", 0): rec})
+    assert "| task | one | RVT-1 |" in text and "| a | 100.0 (34-100) | 52.0 |" in text and "| b | 50.0 (9-91) |  |" in text
+    assert "| mean over tasks | 75.0 | 62.9 |" in text
+    # told another variation's words: a falls from 2 of 2 to 1 of 2, b stays at 1 of 2
+    assert "| a | 100, 50 (n=2) |" in text and "| b | 50, 50 (n=2) |" in text and "| all | 75.0, 50.0 (n=4) |" in text
+    assert "--also eval-swapped" in command_line(st, st.rows[0], 0, main)
+    Path("bad.toml").write_text(Path("s.toml").read_text().replace("a = 52.0", "a = 152.0"))
+    with pytest.raises(StudyError, match="percentages"):
+        load_study("bad.toml")
 
 
 def test_a_study_file_is_checked_before_anything_runs(tmp_path, monkeypatch):

@@ -50,7 +50,8 @@ def _print_runs(label, runs) -> None:
               help="After a successful run, write its record here (results/<study>/<row>/seed-<n>.json: the "
                    "settings, the commit, the machine, the --measure stage's per-episode outcomes).")
 @click.option("--measure", default="eval", show_default=True, help="With --record: the stage whose episodes it keeps.")
-def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_run, record, measure):
+@click.option("--also", default=None, help="With --record: more stages (comma-separated) whose episodes it keeps.")
+def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_run, record, measure, also):
     """Run the stages of a pipeline file in order, skipping those whose output is up to date.
 
     Each stage is an mvpdata command with its options (see pipelines/default.toml); "${name}"
@@ -77,7 +78,8 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     if record is not None:
         with reported_errors(StudyError):
             study, row, seed = record_identity(record)
-            write_record(record, make_record(resolved, measure, study=study, row=row, seed=seed))
+            write_record(record, make_record(resolved, measure, study=study, row=row, seed=seed,
+                                             also=[a.strip() for a in also.split(",")] if also else ()))
         click.echo(f"wrote {record}")
 
 
@@ -142,7 +144,7 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
                 failed.append(f"{row.label} seed {seed}")
                 continue
             path = write_record(st.record_path(row, seed), make_record(resolved, st.measure, study=st.name,
-                                                                       row=row.label, seed=seed))
+                                                                       row=row.label, seed=seed, also=st.also))
             click.echo(f"wrote {path}")
         if failed:
             raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (the others' records are written)")
