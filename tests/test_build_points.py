@@ -184,6 +184,30 @@ def test_objaverse_layout_with_licences_and_missing_objects(tmp_path):
     assert items["f" * 32]["status"] == "failed" and "not found" in items["f" * 32]["reason"]
 
 
+def test_the_textured_builtin_source_dresses_each_object_the_same_way_everywhere(tmp_path):
+    """builtin:pybullet-textured: the same uids as builtin:pybullet, each under a texture of
+    pybullet_data chosen by its uid; a one-colour object gets patterns, and the texture image is
+    among the object's recorded inputs."""
+    from mvpdata.sources import builtin
+
+    assert builtin.dressing("mug") == builtin.dressing("mug") != builtin.dressing("duck")
+    assert all((builtin.data_path() / t).is_file() for t in builtin.TEXTURES)
+    uids = tmp_path / "uids.txt"
+    uids.write_text("mug\nrandom_urdfs/000\n")
+    for src, name in (("builtin:pybullet", "plain"), ("builtin:pybullet-textured", "dressed")):
+        res = CliRunner().invoke(main, ["build-objaverse", "--source", src, "--out", str(tmp_path / f"{name}.zarr"),
+                                        "--points", "2000", "--uids", str(uids), "--quiet"])
+        assert res.exit_code == 0, res.output
+    plain = {uid: c for uid, _, c in open_points(tmp_path / "plain.zarr")}
+    dressed = {uid: (x, c) for uid, x, c in open_points(tmp_path / "dressed.zarr")}
+    assert set(plain) == set(dressed) == {"mug", "random_urdfs/000"}
+    assert plain["mug"].std(0).max() < 5 and dressed["mug"][1].std(0).max() > 10  # one red, then a pattern
+    assert np.array_equal(dressed["mug"][0], next(x for u, x, _ in open_points(tmp_path / "plain.zarr") if u == "mug"))
+    tex = builtin.dressing("mug")["texture"]
+    inputs = read_manifest(tmp_path / "dressed.zarr")["inputs"]
+    assert any(r["uid"] == "mug" and r["path"] == tex for r in inputs), inputs
+
+
 def test_builtin_pybullet_slice(tmp_path):
     uids = tmp_path / "uids.txt"
     uids.write_text("duck\nmug\nrandom_urdfs/000\nrandom_urdfs/168\nno_such_thing\n")

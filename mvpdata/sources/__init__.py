@@ -12,15 +12,18 @@ __all__ = ["Item", "LoadError", "load_item", "resolve", "describe"]
 
 def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] | None = None,
             up: str = "auto", download: bool = False, selection=None, report: dict | None = None) -> list[Item]:
-    """Items of a source: `builtin:pybullet`, an Objaverse root, or a folder of meshes.
+    """Items of a source: `builtin:pybullet` (or `builtin:pybullet-textured`, the same meshes under
+    pybullet_data's textures), an Objaverse root, or a folder of meshes.
 
     uids restricts the items to those ids (for any source); licenses filters Objaverse objects by
     their annotated licence; selection (objaverse.Selection) picks by the annotations, its report
     going into `report`."""
     if source in ("builtin:pybullet", "builtin"):
         found = builtin.items()
+    elif source == "builtin:pybullet-textured":
+        found = builtin.textured_items()
     elif source.startswith("builtin:"):
-        raise LoadError(f"unknown builtin source {source!r} (known: builtin:pybullet)")
+        raise LoadError(f"unknown builtin source {source!r} (known: builtin:pybullet, builtin:pybullet-textured)")
     else:
         root = Path(source)
         if not root.is_dir():

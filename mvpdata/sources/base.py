@@ -164,8 +164,25 @@ def load_urdf_visuals(path: str | Path) -> tuple[list[SubMesh], list[dict]]:
     return subs, records
 
 
+def dress(subs: list[SubMesh], texture: np.ndarray, *, repeats: int = 1, tint=(1.0, 1.0, 1.0)) -> None:
+    """Replace the sub-meshes' colours by a texture (h, w, 3) uint8 sRGB wrapped around the whole
+    object by a cylindrical projection about its z axis (u: the angle, v: the height, each over
+    `repeats` copies) and multiplied by tint (linear RGB). In place."""
+    allv = np.concatenate([s.vertices for s in subs])
+    lo, hi = allv.min(0), allv.max(0)
+    centre, height = (lo + hi) / 2, max(float(hi[2] - lo[2]), 1e-9)
+    for s in subs:
+        d = s.vertices - centre
+        u = (np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi) + 0.5) * repeats
+        v = (s.vertices[:, 2] - lo[2]) / height * repeats
+        s.uv, s.texture = np.stack([u, v], 1), texture
+        s.factor = np.asarray(tint, np.float32)
+        s.vertex_colors = s.face_colors = None
+
+
 def load_item(item: Item) -> tuple[list[SubMesh], list[dict]]:
-    """Load an item into z-up SubMeshes and its input-file records."""
+    """Load an item into z-up SubMeshes and its input-file records (a dressed item: its texture
+    applied by `dress`, the image among the records)."""
     if item.kind == "urdf":
         subs, records = load_urdf_visuals(item.path)
     else:
@@ -173,6 +190,19 @@ def load_item(item: Item) -> tuple[list[SubMesh], list[dict]]:
     if item.up == "y":
         for s in subs:
             s.vertices = s.vertices @ Y_UP_TO_Z_UP.T
+    spec = item.extra.get("dress")
+    if spec and subs:
+        from PIL import Image
+
+        path = Path(spec["texture"])
+        try:
+            data = path.read_bytes()
+            with Image.open(io.BytesIO(data)) as im:
+                texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
+        except (OSError, ValueError) as exc:
+            raise LoadError(f"{path}: cannot read the texture image: {exc}") from None
+        dress(subs, texture, repeats=int(spec.get("repeats", 1)), tint=spec.get("tint", (1.0, 1.0, 1.0)))
+        records.append(file_record(path, data))
     if item.license is not None:
         for r in records[:1]:
             r["license"] = item.license
