@@ -116,6 +116,8 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
 def _cell(outcomes: list[list[bool]]) -> str:
     """A task's cell: the mean over seeds of its success, and the Wilson interval of its pooled episodes."""
     rates = [100 * sum(o) / len(o) for o in outcomes if o]
+    if not rates:
+        return ""
     k, n = sum(sum(o) for o in outcomes), sum(len(o) for o in outcomes)
     lo, hi = stats.wilson(k, n)
     return f"{sum(rates) / len(rates):.1f} ({100 * lo:.0f}-{100 * hi:.0f})"
@@ -124,11 +126,12 @@ def _cell(outcomes: list[list[bool]]) -> str:
 def _per_task(study: Study, res: dict[str, dict[int, dict]]) -> list[str]:
     """Per task (one line each), every row's mean over seeds with the Wilson interval of its pooled
     episodes, beside the study's references; the last line the mean over tasks."""
-    tasks = sorted({k[0] for per_row in res.values() for ep in per_row.values() for k in ep})
+    refs = study.references
+    measured = {k[0] for per_row in res.values() for ep in per_row.values() for k in ep}
+    tasks = sorted(measured | {t for ref in refs for t in ref.values})
     if not tasks:
         return []
     rows = [r for r in study.rows if res.get(r.label)]
-    refs = study.references
     lines = ["", "Per task: the mean over seeds (%), in brackets the Wilson 95% interval of the pooled episodes"
              + ("; beside them " + ", ".join(f"{r.label} ({r.source})" if r.source else r.label for r in refs)
                 if refs else "") + ":", "",
@@ -139,9 +142,12 @@ def _per_task(study: Study, res: dict[str, dict[int, dict]]) -> list[str]:
         cells += [_pct(ref.values[t]) if t in ref.values else "" for ref in refs]
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
     means = []
-    for r in rows:
-        per_seed = [sum(100 * sum(v for k, v in ep.items() if k[0] == t) / n for t in tasks
-                        if (n := sum(1 for k in ep if k[0] == t))) / len(tasks) for ep in res[r.label].values()]
+    for r in rows:  # a seed's mean over the tasks it was measured on
+        per_seed = []
+        for ep in res[r.label].values():
+            rates = [100 * sum(v for k, v in ep.items() if k[0] == t) / n for t in tasks
+                     if (n := sum(1 for k in ep if k[0] == t))]
+            per_seed.append(sum(rates) / len(rates))
         means.append(f"{sum(per_seed) / len(per_seed):.1f}")
     for ref in refs:
         known = [ref.values[t] for t in tasks if t in ref.values]
@@ -222,14 +228,21 @@ def write_into(page_path: str | Path, study_path: str | Path, text: str) -> bool
 
 
 def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | Path) -> Path:
-    """A PNG: a bar per row at the mean over seeds, its t-interval, each seed as a dot."""
+    """A PNG: a bar per row at the mean over seeds, its t-interval, each seed as a dot; with
+    references, beside it every task's bars (each row's mean over seeds, each reference's value)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     res = outcomes(records)
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(study.rows)), 3.4), dpi=120)
+    refs = study.references
+    tasks = sorted({k[0] for per in res.values() for ep in per.values() for k in ep} | {t for r in refs for t in r.values})
+    if refs:
+        fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, max(4.0, 0.32 * len(tasks) + 1.5)), dpi=110,
+                                     gridspec_kw={"width_ratios": [1, 2]})
+    else:
+        fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(study.rows)), 3.4), dpi=120)
     for i, row in enumerate(study.rows):
         got = res.get(row.label)
         if not got:
@@ -239,10 +252,31 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
         if not math.isnan(s.low):
             ax.errorbar(i, s.mean, yerr=[[s.mean - s.low], [s.high - s.mean]], color="k", capsize=4)
         ax.scatter([i] * len(s.per_seed), s.per_seed, color="k", s=12, zorder=3)
+    for ref in refs:
+        if ref.mean is not None:
+            ax.axhline(ref.mean, lw=0.8, ls="--", color="0.4")
+            ax.text(len(study.rows) - 0.5, ref.mean, f" {ref.label}", fontsize=6, va="bottom", ha="right", color="0.3")
     ax.set_xticks(range(len(study.rows)), [r.label for r in study.rows], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
+    ax.set_xlim(-0.5, len(study.rows) - 0.5)
     ax.set_title(f"{study.name}: mean over seeds, 95% t-interval, seeds as dots", fontsize=9)
+    if refs:
+        series = [(r.label, {t: 100 * sum(v for ep in res[r.label].values() for k, v in ep.items() if k[0] == t)
+                             / max(1, sum(1 for ep in res[r.label].values() for k in ep if k[0] == t))
+                             for t in tasks}) for r in study.rows if res.get(r.label)]
+        series += [(r.label, r.values) for r in refs]
+        h = 0.8 / max(1, len(series))
+        cmap = plt.get_cmap("tab10")
+        for j, (label, vals) in enumerate(series):
+            ys = [k + j * h for k in range(len(tasks))]
+            bx.barh(ys, [vals.get(t, 0.0) for t in tasks], height=h, color=cmap(j % 10), label=label)
+        bx.set_yticks([k + 0.4 - h / 2 for k in range(len(tasks))], tasks, fontsize=7)
+        bx.invert_yaxis()
+        bx.set_xlim(0, 100)
+        bx.set_xlabel("success (%), rows pooled over seeds")
+        bx.legend(fontsize=6, loc="lower right")
+        bx.set_title("per task", fontsize=9)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
