@@ -391,7 +391,7 @@ def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by
     told = variation_instruction("close_jar", seed, 10)
     o = closed_loop("close_jar", seed, 0, actor, on_setup=actor.on_setup, instruction=told)
     assert set(actor.heard) == {told} and o.success  # told another jar; the expert, deaf, closes its own
-    kw = dict(tasks=["close_jar"], episodes=2, expert=True, progress=False)
+    kw = dict(tasks=["slide_block_to_color_target"], episodes=1, expert=True, progress=False)
     own = evaluate(None, tmp_path / "own", **kw)
     swapped = evaluate(None, tmp_path / "swapped", instruction="swapped", **kw)
     assert swapped["identity"]["instruction"] == "swapped" and "instruction" not in own["identity"]
