@@ -272,13 +272,16 @@ def test_precision_auto_records_what_it_measured_faster(views, tmp_path, monkeyp
 
     _small_model(monkeypatch)
     assert resolve_precision("bf16") == "bf16" and resolve_precision("fp32") == "fp32"
+    before = peak_flops("bf16") / peak_flops("fp32")
     r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "run"), "--steps", "2",
                                   "--precision", "auto", "--workers", "0", "--quiet"])
     assert r.exit_code == 0, r.output
     chosen = read_manifest(tmp_path / "run")["params"]["train"]["precision"]
-    ratio = peak_flops("bf16") / peak_flops("fp32")
-    if ratio > 1.6 or ratio < 1.0:  # clear cases (between them the two measurements may disagree)
-        assert chosen == ("bf16" if ratio > 1.6 else "fp32"), (chosen, ratio)
+    after = peak_flops("bf16") / peak_flops("fp32")
+    # only where the machine is clear about it before and after the run: another process taking
+    # the cores during one measurement moved a reading by 7x once (an AVX512-BF16 EPYC under load)
+    if min(before, after) > 1.6 or max(before, after) < 1.0:
+        assert chosen == ("bf16" if before > 1.6 else "fp32"), (chosen, before, after)
     monkeypatch.setenv("WORLD_SIZE", "2")
     with pytest.raises(ValueError, match="torchrun"):
         resolve_precision("auto")
