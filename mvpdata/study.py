@@ -228,10 +228,6 @@ def run_changes(study: Study, row: Row, seed: int, stage_names: list[str]) -> di
     """The variants, --set changes and reseeds of one run: {"variants", "sets", "reseeds"}."""
     from mvpdata.pipeline import parse_override
 
-    missing = [s for s in [study.measure, *study.also] if s not in stage_names]
-    if missing:
-        raise StudyError(f"{study.path}: row {row.label}: its pipeline {row.pipeline} has no stage "
-                         f"{', '.join(map(repr, missing))} to measure (its stages: {', '.join(stage_names)})")
     return {"variants": list(row.variants), "sets": [parse_override(t) for t in row.sets],
             "reseeds": [(s, seed) for s in study.reseed if s in stage_names]}
 
@@ -246,7 +242,14 @@ def resolve_run(study: Study, row: Row, seed: int, commands):
     if unknown:
         raise StudyError(f"{study.path}: reseed names {', '.join(unknown)}, a stage of no row's pipeline")
     ch = run_changes(study, row, seed, names)
-    return resolve(row.pipeline, commands, variants=ch["variants"], sets=ch["sets"], reseeds=ch["reseeds"])
+    resolved = resolve(row.pipeline, commands, variants=ch["variants"], sets=ch["sets"], reseeds=ch["reseeds"])
+    # measured against the stages the row runs: a variant may enable one the file leaves out
+    have = [st.name for st in resolved.stages]
+    missing = [s for s in [study.measure, *study.also] if s not in have]
+    if missing:
+        raise StudyError(f"{study.path}: row {row.label}: its pipeline {row.pipeline} has no stage "
+                         f"{', '.join(map(repr, missing))} to measure (its stages: {', '.join(have)})")
+    return resolved
 
 
 def command_line(study: Study, row: Row, seed: int, commands, program: str = "mvpdata") -> str:
