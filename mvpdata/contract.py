@@ -96,6 +96,9 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 #: the splits eval draws its episodes from (train's episodes are evaluated with --episodes-of)
 EVAL_SPLITS: tuple[str, ...] = ("val", "test")
+#: What an evaluation's actor is told: each episode's own instruction, or another variation's
+#: (mvpdata.stages.eval.swapped_variation), to measure whether the chosen target follows the words.
+INSTRUCTIONS: tuple[str, ...] = ("own", "swapped")
 
 
 # --------------------------------------------------------------------------- demo cameras

@@ -593,7 +593,7 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
 @click.option("--clip-vocab", default=None, type=click.Path(exists=True, dir_okay=False))
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=1),
               help="Episodes run in this many processes (one thread each); the results do not depend on it.")
-@click.option("--instruction", default="own", show_default=True, type=click.Choice(["own", "swapped"]),
+@click.option("--instruction", default="own", show_default=True, type=click.Choice(list(contract.INSTRUCTIONS)),
               help="swapped: tell each episode another variation's instruction (half its task's variations on) "
                    "and judge it by its own, to measure grounding: the drop from own is how far the words are followed.")
 @quiet_option

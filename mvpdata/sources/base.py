@@ -6,6 +6,7 @@ Sources know nothing of sampling; loading runs inside the workers, so each item 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import os
@@ -180,6 +181,22 @@ def dress(subs: list[SubMesh], texture: np.ndarray, *, repeats: int = 1, tint=(1
         s.vertex_colors = s.face_colors = None
 
 
+@functools.lru_cache(maxsize=32)
+def _texture_image(path: str) -> tuple[np.ndarray, dict]:
+    """A texture image (h, w, 3) uint8 and its file record, read once a process: the textured
+    source's 19 images dress 1013 objects."""
+    from PIL import Image
+
+    try:
+        data = Path(path).read_bytes()
+        with Image.open(io.BytesIO(data)) as im:
+            texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except (OSError, ValueError) as exc:
+        raise LoadError(f"{path}: cannot read the texture image: {exc}") from None
+    texture.flags.writeable = False  # shared by every object that wears it
+    return texture, file_record(path, data)
+
+
 def load_item(item: Item) -> tuple[list[SubMesh], list[dict]]:
     """Load an item into z-up SubMeshes and its input-file records (a dressed item: its texture
     applied by `dress`, the image among the records)."""
@@ -192,17 +209,9 @@ def load_item(item: Item) -> tuple[list[SubMesh], list[dict]]:
             s.vertices = s.vertices @ Y_UP_TO_Z_UP.T
     spec = item.extra.get("dress")
     if spec and subs:
-        from PIL import Image
-
-        path = Path(spec["texture"])
-        try:
-            data = path.read_bytes()
-            with Image.open(io.BytesIO(data)) as im:
-                texture = np.asarray(im.convert("RGB"), dtype=np.uint8)
-        except (OSError, ValueError) as exc:
-            raise LoadError(f"{path}: cannot read the texture image: {exc}") from None
+        texture, record = _texture_image(spec["texture"])
         dress(subs, texture, repeats=int(spec.get("repeats", 1)), tint=spec.get("tint", (1.0, 1.0, 1.0)))
-        records.append(file_record(path, data))
+        records.append(dict(record))
     if item.license is not None:
         for r in records[:1]:
             r["license"] = item.license

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from mvpdata import actions
+from mvpdata.contract import INSTRUCTIONS
 
 MAX_STEPS = 25
 
@@ -162,11 +163,6 @@ class OracleActor(ExpertActor):
         feat = torch.cat([hot(tgt["rot"], actions.ROT_BINS).float().flatten(1), hot(tgt["grip"], 2).float(),
                           hot(tgt["collide"], 2).float()], dim=1)
         return decode_action({"trans": torch.log(tgt["trans"].clamp_min(1e-30)), "feat": feat})[0]
-
-
-#: What an evaluation's actor is told: the episode's own instruction, or another variation's
-#: (`swapped_variation`), for measuring whether the chosen target follows the words.
-INSTRUCTIONS = ("own", "swapped")
 
 
 def swapped_variation(variation: int, n_variations: int) -> int:
