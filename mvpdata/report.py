@@ -262,15 +262,17 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
     ax.set_xlim(-0.5, len(study.rows) - 0.5)
     ax.set_title(f"{study.name}: mean over seeds, 95% t-interval, seeds as dots", fontsize=9)
     if refs:
-        series = [(r.label, {t: 100 * sum(v for ep in res[r.label].values() for k, v in ep.items() if k[0] == t)
-                             / max(1, sum(1 for ep in res[r.label].values() for k in ep if k[0] == t))
-                             for t in tasks}) for r in study.rows if res.get(r.label)]
-        series += [(r.label, r.values) for r in refs]
+        # A series keeps its colour from the study's declaration (rows, then references), not its
+        # place among those with records, so a figure's colours do not shift as rows land.
+        series = [(i, r.label, {t: 100 * sum(v for ep in res[r.label].values() for k, v in ep.items() if k[0] == t)
+                                / max(1, sum(1 for ep in res[r.label].values() for k in ep if k[0] == t))
+                                for t in tasks}) for i, r in enumerate(study.rows) if res.get(r.label)]
+        series += [(len(study.rows) + i, r.label, r.values) for i, r in enumerate(refs)]
         h = 0.8 / max(1, len(series))
         cmap = plt.get_cmap("tab10")
-        for j, (label, vals) in enumerate(series):
+        for j, (colour, label, vals) in enumerate(series):
             ys = [k + j * h for k in range(len(tasks))]
-            bx.barh(ys, [vals.get(t, 0.0) for t in tasks], height=h, color=cmap(j % 10), label=label)
+            bx.barh(ys, [vals.get(t, 0.0) for t in tasks], height=h, color=cmap(colour % 10), label=label)
         bx.set_yticks([k + 0.4 - h / 2 for k in range(len(tasks))], tasks, fontsize=7)
         bx.invert_yaxis()
         bx.set_xlim(0, 100)
