@@ -277,8 +277,8 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
         bx.invert_yaxis()
         bx.set_xlim(0, 100)
         bx.set_xlabel("success (%), rows pooled over seeds")
-        bx.legend(fontsize=6, loc="lower right")
-        bx.set_title("per task", fontsize=9)
+        # Above the axes, not over them: inside, the legend hid the last tasks' bars.
+        bx.legend(fontsize=6, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
