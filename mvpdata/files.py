@@ -119,3 +119,46 @@ def mount_options(path: Path) -> tuple[str, str] | None:
         if (target == mnt or target.startswith(mnt.rstrip("/") + "/")) and (best is None or len(mnt) > len(best[0])):
             best = (mnt, r[0], f[5] + "," + r[2])
     return None if best is None else (best[1], best[2])
+
+
+def write_figure(fig, path: str | Path, **savefig) -> Path:
+    """Save a matplotlib figure as a PNG at exactly path through atomic_write (matplotlib's own
+    savefig opens the name and writes through a link planted there). A name that does not end in
+    .png is refused: savefig would add the suffix and write another file than the one named."""
+    import io
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"{path}: a picture's name ends in .png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **savefig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, buf.getvalue())
+    return path
+
+
+def write_image(img, path: str | Path, **save) -> Path:
+    """Save a PIL image at path through atomic_write, in the format its suffix names (.png, .gif)."""
+    import io
+
+    from PIL import Image
+
+    path = Path(path)
+    fmt = Image.registered_extensions().get(path.suffix.lower())
+    if fmt is None:
+        raise ValueError(f"{path}: a picture's name ends in .png, .gif, .jpg or another image suffix")
+    buf = io.BytesIO()
+    img.save(buf, format=fmt, **save)
+    atomic_write(path, buf.getvalue())
+    return path
+
+
+def open_append(path: str | Path):
+    """A text file opened to append lines (a resume ledger, a loss log) without following a link:
+    one planted at its name is refused (OSError), not written through."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0),
+                 0o666)
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise LinkRefused(f"{path}: is not a plain file; mvpdata appends only to files it made")
+    return os.fdopen(fd, "a")

@@ -136,6 +136,47 @@ def output_record(arr, digest: str, block_rows: int) -> dict:
     return {"shape": list(arr.shape), "dtype": str(arr.dtype), "block_rows": int(block_rows), "sha256": digest}
 
 
+def metadata_hashes(store: str | Path) -> dict[str, str]:
+    """{relative path: sha256} of every zarr.json of a local store (its groups' and arrays'
+    metadata, attributes included), the resume ledger left out: what a manifest's "metadata" keeps,
+    so that a replaced or edited zarr.json is found as damage, not only a changed chunk."""
+    import os
+
+    root = Path(store)
+    out = {}
+    for folder, dirs, files in os.walk(root):
+        rel = Path(folder).relative_to(root)
+        dirs[:] = sorted(d for d in dirs if not (rel == Path(".") and d == contract.LEDGER_DIR))
+        if "zarr.json" in files:
+            out[(rel / "zarr.json").as_posix()] = hashlib.sha256((Path(folder) / "zarr.json").read_bytes()).hexdigest()
+    return dict(sorted(out.items()))
+
+
+def _metadata_problems(store, man: dict) -> list[str]:
+    """What differs between a local store's zarr.json files and its manifest's "metadata" (a
+    manifest from before it was kept: each zarr.json must at least be zarr v3 metadata)."""
+    from mvpdata.store import location as loc
+
+    if loc.is_url(store) or not (Path(store) / "zarr.json").exists():
+        return []
+    have = metadata_hashes(store)
+    want = man.get("metadata")
+    if isinstance(want, dict):
+        return ([f"{k}: metadata differs from the manifest" for k in sorted(want) if k in have and have[k] != want[k]]
+                + [f"{k}: metadata missing from the store" for k in sorted(set(want) - set(have))]
+                + [f"{k}: metadata in the store but not in the manifest" for k in sorted(set(have) - set(want))])
+    problems = []
+    for k in have:
+        try:
+            meta = json.loads((Path(store) / k).read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            meta = None
+        if not (isinstance(meta, dict) and meta.get("zarr_format") == 3 and meta.get("node_type") in ("group", "array")
+                and (k != "zarr.json" or meta["node_type"] == "group")):
+            problems.append(f"{k}: not zarr v3 metadata")
+    return problems
+
+
 def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     """Recompute every output hash of a store against its manifest; return what differs."""
     import zarr
@@ -161,6 +202,7 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     outputs = {k: r for k, r in outputs.items() if k not in files}
     if files and not outputs:
         return problems
+    problems += _metadata_problems(store, man)
     try:
         root = zarr.open_group(str(store), mode="r")
     except Exception as exc:

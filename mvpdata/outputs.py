@@ -368,8 +368,11 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
 def finish_output(out: Path, manifest: dict) -> dict:
     """Write the manifest, then drop the resume ledger and the build file."""
     from mvpdata import contract
-    from mvpdata.manifest import write_manifest
+    from mvpdata.manifest import metadata_hashes, write_manifest
 
+    meta = metadata_hashes(out)
+    if meta:  # a zarr store: its own metadata is part of what verify checks
+        manifest["metadata"] = meta
     write_manifest(out, manifest)
     shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
     (out / BUILD_FILE).unlink(missing_ok=True)

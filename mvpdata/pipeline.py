@@ -89,6 +89,44 @@ class Stage:
         return argv
 
 
+def _stage_tables(path: Path, doc: dict) -> list[dict]:
+    """The [[stage]] tables of a parsed file, each a table whose name (if any) is a string."""
+    extra = sorted(set(doc) - {"stage", "variant"})
+    raw = doc.get("stage")
+    if not isinstance(raw, list) or not raw:
+        raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
+    if extra:
+        raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} "
+                            "(a pipeline holds [[stage]] and [variant.NAME] tables only)")
+    for i, t in enumerate(raw):
+        if not isinstance(t, dict):
+            raise PipelineError(f"{path}: stage {i + 1} is {t!r}, not a table (write [[stage]] tables with "
+                                "name = \"...\" and command = \"...\")")
+        if not isinstance(t.get("name", ""), str):
+            raise PipelineError(f"{path}: stage {i + 1}: name = {t['name']!r}: a stage's name is a string")
+    return raw
+
+
+def control_characters(value) -> bool:
+    """Whether a value (a string, or a list of them) holds a control character: a newline in a
+    setting would print one run as two lines of `study --print-commands`."""
+    if isinstance(value, list):
+        return any(control_characters(v) for v in value)
+    return isinstance(value, str) and any(ord(c) < 32 or ord(c) == 127 for c in value)
+
+
+def _check_value(key: str, value, p) -> None:
+    """A value of the TOML type the option takes: click's own conversion accepts too much
+    (int(2.5) is 2, int(True) is 1), and the stage would refuse it only after its upstream ran."""
+    kind = getattr(p.type, "name", "")
+    if isinstance(value, bool):
+        raise PipelineError(f"{key} = {str(value).lower()}: {key} takes a value ({kind or 'text'}), not true or false")
+    if kind.startswith("integer") and not isinstance(value, (int, str)):
+        raise PipelineError(f"{key} = {value!r}: {key} takes a whole number")
+    if control_characters(value):
+        raise PipelineError(f"{key} = {value!r}: control characters (a newline, a tab) are not allowed in a value")
+
+
 def _check_options(where: str, cmd, options: dict, args: list) -> None:
     """Every option a parameter of the click command, its value of the parameter's type."""
     import difflib
@@ -111,6 +149,10 @@ def _check_options(where: str, cmd, options: dict, args: list) -> None:
             if value is not True:
                 raise PipelineError(f"{where}: {key} is a flag: write {key} = true")
             continue
+        try:
+            _check_value(key, value, p)
+        except PipelineError as exc:
+            raise PipelineError(f"{where}: {exc}") from None
         kind = type(p.type).__name__
         if kind in ("Path", "File"):
             continue  # may be an earlier stage's output, not there yet
@@ -127,6 +169,11 @@ def _check_options(where: str, cmd, options: dict, args: list) -> None:
     need = sum(1 for p in positional if p.required and p.nargs == 1)
     if len(args) < need:
         raise PipelineError(f"{where}: needs {need} positional argument(s) in args (got {len(args)})")
+    if not any(p.nargs < 0 for p in positional) and len(args) > sum(p.nargs for p in positional):
+        raise PipelineError(f"{where}: takes {sum(p.nargs for p in positional)} positional argument(s), "
+                            f"args gives {len(args)}")
+    if control_characters([str(a) for a in args]):
+        raise PipelineError(f"{where}: args: control characters (a newline, a tab) are not allowed")
 
 
 def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
@@ -158,6 +205,8 @@ def parse_override(text: str) -> tuple[str, str, object]:
     """"STAGE.OPTION=VALUE" -> (stage, option, value). VALUE is read as a TOML value where it is
     one (4, 0.5, true, "a b") and as a plain string otherwise (runs/x-seed4, open_drawer,turn_tap);
     dashes in OPTION count as underscores, as on the command line."""
+    if control_characters(text):
+        raise PipelineError(f"--set {text!r}: control characters (a newline, a tab) are not allowed")
     target, eq, raw = text.partition("=")
     stage, dot, key = target.strip().partition(".")
     if not eq or not dot or not stage or not key:
@@ -182,15 +231,8 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
     main = commands
     overrides = overrides or {}
     path = Path(path)
-    doc = _read(path)
-    extra = sorted(set(doc) - {"stage", "variant"})
-    raw = doc.get("stage")
-    if not isinstance(raw, list) or not raw:
-        raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
-    if extra:
-        raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} "
-                            "(a pipeline holds [[stage]] and [variant.NAME] tables only)")
-    names = [t.get("name") for t in raw if isinstance(t, dict)]
+    raw = _stage_tables(path, _read(path))
+    names = [t.get("name") for t in raw]
     unknown = sorted(set(overrides) - set(names))
     if unknown:
         raise PipelineError(f"{path}: --set names no stage called {', '.join(unknown)} "
@@ -285,7 +327,7 @@ def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str,
     """The overrides that run stage `stage` of a pipeline file with `seed`, and the names of the
     stages they touch (that stage and every later one that reads its output, directly or not).
 
-    Their outputs are renamed "<out>-seed<seed>" ("x.zarr" -> "x-seed<seed>.zarr"), so each seed
+    Their outputs are renamed as resolve() names them ("x.zarr" -> "x-seed<seed>.<stage>.zarr"), so each seed
     keeps its own runs beside the file's; the stages before it (data, a pretrained encoder) are
     shared. A seed equal to the file's own gives no overrides: the file's outputs, as committed."""
     stages = load_pipeline(path, commands)
@@ -305,16 +347,50 @@ def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str,
     if int(by_name[stage].options.get("seed", param.default)) == seed:
         return {}, touched
     overrides: dict[str, dict] = {stage: {"seed": seed}}
-    for name in touched:
+    renamed = {st.name: st.out for st in resolve(path, commands, reseeds=[(stage, seed)]).stages}
+    for name in touched:  # the names `mvpdata run --reseed` gives them
         if by_name[name].out is not None:
-            overrides.setdefault(name, {})["out"] = _suffixed(by_name[name].out, f"-seed{seed}")
+            overrides.setdefault(name, {})["out"] = renamed[name]
     return overrides, touched
 
 
 
-#: options that say how a stage runs, not what it makes: changing them renames no output
+#: options that say how a stage runs, not what it makes: a change of one renames no output, and
+#: (but out and enabled) none enters the settings hash (settings_hash)
 RUNTIME_KEYS = frozenset({"out", "device", "workers", "quiet", "overwrite", "log_every", "ckpt_every", "enabled"})
-_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
+HOW_KEYS = RUNTIME_KEYS - {"out", "enabled"}
+#: the version of what settings_hash covers: 2 leaves out how a stage runs and where outputs go
+SETTINGS_HASH_VERSION = 2
+_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*\Z")
+_SEED_LABEL = re.compile(r"seed\d")
+
+
+def settings_hash(settings: dict) -> str:
+    """sha256 of what a run computes, from its settings ({stage: {"command", "args", "options"}},
+    as Resolved.settings() gives them and a study record keeps them): every stage's command,
+    arguments and options, less how it runs (HOW_KEYS) and where its output goes (`out`), with
+    each earlier stage's out written back as the "${name}" it was filled from. So a record stays
+    current when output names change or a run moves to a GPU, and goes stale when anything it
+    computes does."""
+    import hashlib
+    import json
+
+    outs = sorted(((s["options"]["out"], n) for n, s in settings.items() if isinstance(s["options"].get("out"), str)),
+                  key=lambda x: -len(x[0]))
+
+    def unfill(v):
+        if isinstance(v, list):
+            return [unfill(x) for x in v]
+        if not isinstance(v, str):
+            return v
+        for out, name in outs:  # longest first: runs/x-seed1 before runs/x
+            v = re.sub(re.escape(out) + r"(?=/|\Z)", "${" + name + "}", v)
+        return v
+
+    norm = {n: {"command": s["command"], "args": unfill(list(s["args"])),
+                "options": {k: unfill(v) for k, v in s["options"].items() if k not in HOW_KEYS and k != "out"}}
+            for n, s in settings.items()}
+    return hashlib.sha256(json.dumps(norm, sort_keys=True, default=str).encode()).hexdigest()
 
 
 @dataclass
@@ -344,10 +420,8 @@ class Resolved:
                 for s in self.stages}
 
     def settings_sha256(self) -> str:
-        import hashlib
-        import json
-
-        return hashlib.sha256(json.dumps(self.settings(), sort_keys=True, default=str).encode()).hexdigest()
+        """settings_hash of this run's settings."""
+        return settings_hash(self.settings())
 
     def describe(self) -> dict:
         """What a manifest records of the run that made it (the file, its variants, the changes)."""
@@ -358,7 +432,7 @@ class Resolved:
                 "changes": [{"stage": c.stage, "key": c.key, "value": c.value, "by": c.by} for c in self.changes
                             if c.stage not in self.dropped],
                 "dropped": list(self.dropped),
-                "settings_sha256": self.settings_sha256()}
+                "settings_sha256": self.settings_sha256(), "settings_hash_version": SETTINGS_HASH_VERSION}
 
 
 def _read(path: Path) -> dict:
@@ -390,10 +464,50 @@ def _command(commands, words: list[str]):
     return cmd
 
 
+def stage_commands(path: str | Path) -> dict[str, str]:
+    """{stage name: its command} of a pipeline file, every stage enabled or not, in file order."""
+    path = Path(path)
+    return {t.get("name"): str(t.get("command", "")) for t in _stage_tables(path, _read(path))}
+
+
 def variant_names(path: str | Path) -> dict[str, str]:
     """{variant name: its `about` line ("" if none)} of a pipeline file, in file order."""
     doc = _read(Path(path))
     return {k: str(v.get("about", "")) if isinstance(v, dict) else "" for k, v in doc.get("variant", {}).items()}
+
+
+def set_label(stage: str, key: str, value) -> str:
+    """The label a --set change gives the outputs it renames: "policy.steps2400". The stage is
+    named (policy.steps and mae.steps are other settings), and a value whose characters are not
+    all letters, digits and dots gets the first 8 hex digits of its sha256 too, so that values
+    which read alike (-3 and 3, runs/mae_1 and runs/mae-1) never share a name."""
+    import hashlib
+    import json
+
+    raw = "" if value is True else str(value)
+    text = re.sub(r"[^A-Za-z0-9.]+", "_", raw).strip("_")
+    if text != raw:
+        text += "_" + hashlib.sha256(json.dumps(value, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{stage}.{key.replace('_', '')}{text}"
+
+
+def _render_labels(tags: list, order: list[str], stages: list[str]) -> list[str]:
+    """A stage's labels in the order of its changes: variants by name, --set changes by set_label,
+    and reseeds grouped by seed with the stages they reseed ("seed3.demos+policy"), so that
+    reseeding the MAE and reseeding the policy never share a name."""
+    out: list[str] = []
+    seeds: dict[int, list[str]] = {}
+    for t in tags:
+        if isinstance(t, tuple):
+            seeds.setdefault(t[1], []).append(t[0])
+    for lab in order:
+        if lab.startswith("\0seed"):
+            n = int(lab[5:])
+            if n in seeds:
+                out.append(f"seed{n}." + "+".join(sorted(seeds[n], key=stages.index)))
+        elif lab in tags:
+            out.append(lab)
+    return out
 
 
 def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> Resolved:
@@ -403,37 +517,91 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
 
     Every stage whose settings change, and every stage that reads its output directly or not,
     writes to its out renamed after the changes, in the order given: "runs/policy" with variant
-    5demos and seed 3 becomes "runs/policy-5demos-seed3" ("x.zarr" -> "x-5demos-seed3.zarr"), so
-    runs of one file never collide and a rerun finds its own outputs; the stages upstream are
-    shared. A --set names its output "<option><value>" (steps2400); a change of how a stage runs
-    (RUNTIME_KEYS: device, workers, ...) renames nothing, and neither does a change that leaves a
-    setting as it was (seed 0 of a file whose seed is 0: the file's own outputs). An explicit out
-    change is taken as given. Unknown variants, stages and options are refused before anything
-    runs, with the nearest name."""
+    5demos and policy's seed 3 becomes "runs/policy-5demos-seed3.policy" ("x.zarr" ->
+    "x-5demos-seed3.policy.zarr"); a --set names itself by set_label ("policy.steps2400"). Two
+    runs with different settings never share an output name, a rerun finds its own outputs, and
+    the stages upstream are shared. A change of how a stage runs (RUNTIME_KEYS: device, workers,
+    ...) renames nothing, nor does a change that leaves a setting as it was (seed 0 of a file whose
+    seed is 0: the file's own outputs), nor a change of a stage that does not run. An explicit out
+    is taken as given. Unknown variants, stages and options, values of the wrong type and a
+    setting changed twice by --set or --reseed are refused before anything runs."""
     path = Path(path)
     doc = _read(path)
-    raw = doc.get("stage")
-    tables = {t.get("name"): t for t in raw if isinstance(t, dict)} if isinstance(raw, list) else {}
+    tables = {t.get("name"): t for t in _stage_tables(path, doc)}
     declared = doc.get("variant", {})
     if not isinstance(declared, dict) or not all(isinstance(v, dict) for v in declared.values()):
         raise PipelineError(f"{path}: variants are tables: [variant.NAME] with \"stage.option\" = value lines")
     for name in declared:
-        if not _LABEL.match(name):
-            raise PipelineError(f"{path}: variant name {name!r}: letters, digits, '_', '.', '-' only (it names outputs)")
+        if not _LABEL.match(name) or _SEED_LABEL.match(name):
+            raise PipelineError(f"{path}: variant name {name!r}: letters, digits, '_', '-' only, and not seed<N> "
+                                "(it names outputs beside --set and --reseed labels)")
+    changes = _changes(path, commands, tables, declared, variants, sets, reseeds)
+    overrides: dict[str, dict] = {}
+    final = {(c.stage, c.key): c for c in changes}  # the last change of a setting holds
+    for c in final.values():
+        param = _option(path, commands, tables, c.by, c.stage, c.key)
+        base = tables[c.stage].get(c.key, tables[c.stage].get(c.key.replace("_", "-"), getattr(param, "default", None)))
+        if c.key != "out" and _same(c.value, base):
+            continue
+        overrides.setdefault(c.stage, {})[c.key] = c.value
+    dropped = _dropped(tables, overrides)
+    # the labels: a kept stage's own changes, then those of every kept stage it reads
+    order: list[str] = []
+    for c in changes:
+        lab = f"\0seed{c.value}" if c.by == "--reseed" else c.label
+        if lab is not None and lab not in order:
+            order.append(lab)
+    tags: dict[str, list] = {}
+    for name, table in tables.items():
+        if name in dropped:
+            continue
+        got = []
+        for c in final.values():
+            if c.stage == name and c.key in overrides.get(name, {}) and c.key not in RUNTIME_KEYS \
+                    and c.label is not None and (c.by == "--reseed" or c.label not in got):
+                got.append((name, c.value) if c.by == "--reseed" else c.label)
+        for r in _reads(table, overrides.get(name, {})):
+            got += [t for t in tags.get(r, []) if t not in got]
+        tags[name] = got
+        labels = _render_labels(got, order, list(tables))
+        out = table.get("out")
+        if labels and out is not None and "out" not in overrides.get(name, {}):
+            overrides.setdefault(name, {})["out"] = _suffixed(str(out), "-" + "-".join(labels))
+    stages = load_pipeline(path, commands, overrides=overrides, drop=dropped)
+    return Resolved(path, stages, list(variants), changes,
+                    {n: _render_labels(t, order, list(tables)) for n, t in tags.items()}, sorted(dropped, key=list(tables).index))
 
-    def option_of(where: str, stage: str, key: str):
-        if stage not in tables:
-            raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
-                                f"(its stages: {', '.join(str(n) for n in tables)})")
-        cmd = _command(commands, str(tables[stage].get("command", "")).split())
-        if cmd is None or key in ("args", "enabled", "only_if_read"):
-            return None  # load_pipeline names a bad command and checks the positional arguments
-        flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
-        if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
-            raise PipelineError(f"{path}: {where}: {key!r} is not an option of stage {stage} "
-                                f"(mvpdata {tables[stage]['command']}){_suggest(key, flags)}")
-        return flags[key]
 
+def _same(value, base) -> bool:
+    """Whether a change leaves a setting as it was (2 and 2.0 alike; True and 1 not)."""
+    if value == base and type(value) is type(base):
+        return True
+    num = (int, float)
+    return (isinstance(base, num) and isinstance(value, num) and not isinstance(base, bool)
+            and not isinstance(value, bool) and float(value) == float(base))
+
+
+def _option(path: Path, commands, tables: dict, where: str, stage: str, key: str):
+    """The click parameter a change sets (None for args, enabled, only_if_read), or a PipelineError
+    naming the stage or option that does not exist."""
+    if stage not in tables:
+        raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
+                            f"(its stages: {', '.join(str(n) for n in tables)})")
+    command = tables[stage].get("command")
+    if not isinstance(command, str):
+        raise PipelineError(f"{path}: stage {stage} needs a command (e.g. command = \"render-views\")")
+    cmd = _command(commands, command.split())
+    if cmd is None or key in ("args", "enabled", "only_if_read"):
+        return None  # load_pipeline names a bad command and checks the positional arguments
+    flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
+    if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
+        raise PipelineError(f"{path}: {where}: {key!r} is not an option of stage {stage} "
+                            f"(mvpdata {command}){_suggest(key, flags)}")
+    return flags[key]
+
+
+def _changes(path: Path, commands, tables: dict, declared: dict, variants, sets, reseeds) -> list[Change]:
+    """The changes of one run, in order: the variants', then --set's, then --reseed's."""
     changes: list[Change] = []
     for v in variants:
         if v not in declared:
@@ -446,74 +614,59 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
             if not dot:
                 raise PipelineError(f"{path}: variant {v}: {target!r}: write \"stage.option\" = value")
             key = key.replace("-", "_")
-            option_of(f"variant {v}", stage, key)
+            if control_characters(value):
+                raise PipelineError(f"{path}: variant {v}: {target} = {value!r}: control characters are not allowed")
+            _option(path, commands, tables, f"variant {v}", stage, key)
             changes.append(Change(stage, key, value, f"variant {v}", v))
+    seen: set[tuple[str, str]] = set()
     for stage, key, value in sets:
-        option_of(f"--set {stage}.{key}", stage, key)
-        text = "" if value is True else re.sub(r"[^A-Za-z0-9.]+", "_", str(value)).strip("_")
-        changes.append(Change(stage, key, value, "--set", key.replace("_", "") + text))
+        if (stage, key) in seen:
+            raise PipelineError(f"{path}: --set {stage}.{key} is given twice; give each setting once")
+        seen.add((stage, key))
+        _option(path, commands, tables, f"--set {stage}.{key}", stage, key)
+        changes.append(Change(stage, key, value, "--set", set_label(stage, key, value)))
+    again: set[str] = set()
     for stage, seed in reseeds:
+        if stage in again:
+            raise PipelineError(f"{path}: --reseed {stage} is given twice; give each stage's seed once")
+        again.add(stage)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise PipelineError(f"{path}: --reseed {stage}={seed}: a seed is a whole number from 0")
         try:
-            option_of(f"--reseed {stage}={seed}", stage, "seed")
+            _option(path, commands, tables, f"--reseed {stage}={seed}", stage, "seed")
         except PipelineError as exc:
-            if stage not in tables:
+            if stage not in tables or not isinstance(tables[stage].get("command"), str):
                 raise
             raise PipelineError(f"{path}: --reseed: stage {stage} (mvpdata {tables[stage]['command']}) takes no --seed") from exc
-        changes.append(Change(stage, "seed", int(seed), "--reseed", f"seed{int(seed)}"))
+        changes.append(Change(stage, "seed", seed, "--reseed", f"seed{seed}"))
+    return changes
 
-    final: dict[tuple[str, str], Change] = {}
-    for c in changes:
-        final[(c.stage, c.key)] = c
-    overrides: dict[str, dict] = {}
-    own: dict[str, list[str]] = {}
-    order: list[str] = []
-    for (stage, key), c in final.items():
-        param = option_of(c.by, stage, key)
-        base = tables[stage].get(key, tables[stage].get(key.replace("_", "-"), getattr(param, "default", None)))
-        if c.value == base or (isinstance(base, (int, float)) and not isinstance(base, bool)
-                               and isinstance(c.value, (int, float)) and float(c.value) == float(base)):
-            continue
-        overrides.setdefault(stage, {})[key] = c.value
-        if c.label is not None and key not in RUNTIME_KEYS:
-            own.setdefault(stage, []).append(c.label)
-    for c in changes:
-        if c.label not in order:
-            order.append(c.label)
 
-    def refs(value) -> set[str]:
-        if isinstance(value, list):
-            return set().union(*(refs(v) for v in value)) if value else set()
-        return set(REF.findall(value)) if isinstance(value, str) else set()
+def _refs(value) -> set[str]:
+    if isinstance(value, list):
+        return set().union(*(_refs(v) for v in value)) if value else set()
+    return set(REF.findall(value)) if isinstance(value, str) else set()
 
-    # a stage that something reads in the file (or marked only_if_read) and that no kept stage
-    # reads under these changes is not run: a variant that drops the encoder drops its pretraining
-    def reads(name: str, table: dict) -> set[str]:
-        merged = {**table, **overrides.get(name, {})}
-        return set().union(*(refs(v) for k, v in merged.items() if k not in ("name", "command") and v is not False))
 
-    read_in_file = set().union(*(refs(v) for t in tables.values() for k, v in t.items() if k not in ("name", "command")))
+def _reads(table: dict, overrides: dict) -> set[str]:
+    """The stages a stage reads under these overrides."""
+    merged = {**table, **overrides}
+    return set().union(*(_refs(v) for k, v in merged.items() if k not in ("name", "command") and v is not False))
+
+
+def _dropped(tables: dict, overrides: dict[str, dict]) -> set[str]:
+    """The stages not run: disabled ones, and those something reads in the file (or marked
+    only_if_read) that no kept stage reads under these changes (a variant that drops the encoder
+    drops its pretraining)."""
+    read_in_file = set().union(*(_refs(v) for t in tables.values() for k, v in t.items() if k not in ("name", "command")))
     kept: set[str] = set()
     for name in reversed(list(tables)):
         if {**tables[name], **overrides.get(name, {})}.get("enabled", True) is False:
             continue
         if not (name in read_in_file or tables[name].get("only_if_read")) or any(
-                name in reads(n, tables[n]) for n in kept):
+                name in _reads(tables[n], overrides.get(n, {})) for n in kept):
             kept.add(name)
-    dropped = {n for n in tables if n not in kept}
-    labels: dict[str, list[str]] = {}
-    for name, table in tables.items():
-        got = set(own.get(name, []))
-        for k, v in table.items():
-            if k not in ("name", "command"):
-                for r in refs(v):
-                    got |= set(labels.get(r, []))
-        labels[name] = [lab for lab in order if lab in got]
-        out = table.get("out")
-        if labels[name] and out is not None and "out" not in overrides.get(name, {}):
-            overrides.setdefault(name, {})["out"] = _suffixed(str(out), "-" + "-".join(labels[name]))
-    stages = load_pipeline(path, commands, overrides=overrides, drop=dropped)
-    return Resolved(path, stages, list(variants), changes, {n: v for n, v in labels.items() if n in kept},
-                    sorted(dropped, key=list(tables).index))
+    return {n for n in tables if n not in kept}
 
 
 @dataclass

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mvpdata import contract
+from mvpdata.files import write_image
 
 if TYPE_CHECKING:
     from PIL import Image
@@ -46,7 +47,7 @@ def save_views_png(views, names, out: str | Path, *, title: str = "", scale: int
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     arr = views.numpy() if hasattr(views, "numpy") else np.asarray(views)
-    views_grid(arr, tuple(names), title=title, scale=scale).save(out)
+    write_image(views_grid(arr, tuple(names), title=title, scale=scale), out)
     return out
 
 
@@ -69,7 +70,7 @@ def save_rows_png(rows: list[tuple[str, np.ndarray]], names, out: str | Path, *,
             draw.text((x, y - 13), f"{names[i]}: {label}", fill=(0, 0, 0))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    img.save(out)
+    write_image(img, out)
     return out
 
 
@@ -128,7 +129,7 @@ def save_episode_png(store: str | Path, episode: int, out: str | Path) -> Path:
             draw.ellipse([p[0] - 2, p[1] - 2, p[0] + 2, p[1] + 2], fill=(255, 0, 255))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    img.save(out)
+    write_image(img, out)
     return out
 
 
@@ -157,5 +158,5 @@ def save_episode_gif(store: str | Path, episode: int, out: str | Path, *, fps: i
         frames.append(img.convert("P", palette=Image.ADAPTIVE))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(out, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    write_image(frames[0], out, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
     return out

@@ -15,7 +15,8 @@ import re
 from pathlib import Path
 
 from mvpdata import stats
-from mvpdata.study import Study, load_records
+from mvpdata.files import atomic_write, write_figure
+from mvpdata.study import Study, load_records, record_current
 
 BEGIN = "<!-- report {path} -->"
 END = "<!-- end report -->"
@@ -50,12 +51,9 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
     listed, and left out of every table and test."""
     stale: list[str] = []
     if current is not None:
-        from mvpdata.sim.tasks import SUITE_VERSION
-
         kept = {}
         for (row, s), rec in sorted(records.items()):
-            if current.get((row, s)) not in (None, rec["pipeline"]["settings_sha256"]) or \
-                    rec["measure"].get("suite", 1) != SUITE_VERSION:
+            if not record_current(rec, current.get((row, s))):
                 stale.append(f"{row} seed {s}")
             else:
                 kept[(row, s)] = rec
@@ -204,21 +202,31 @@ def report_markdown(study: Study, commands=None) -> str:
     return study_tables(study, records, current)
 
 
-def embedded(page: str, study_path: str | Path) -> str | None:
-    """The block of a page between a study's report markers (None if the page has none)."""
+def embedded(page: str, study_path: str | Path, where: str | Path = "the page") -> str | None:
+    """The block of a page between a study's report markers (None if the page has none). A page
+    with two blocks of one study is an error: one would be updated and the other left behind."""
     begin = BEGIN.format(path=Path(study_path).as_posix())
+    if page.count(begin) > 1:
+        raise ValueError(f"{where}: has {page.count(begin)} '{begin}' blocks; keep one")
     m = re.search(re.escape(begin) + r"\n(.*?)" + re.escape(END), page, flags=re.S)
     return None if m is None else m.group(1)
 
 
 def write_into(page_path: str | Path, study_path: str | Path, text: str) -> bool:
-    """Replace the block of a study's report in a page; True if it changed."""
-    from mvpdata.files import atomic_write
-
+    """Replace the block of a study's report in a page; True if it changed. A page that is a link
+    is refused (a rename would replace the link and leave the page it points to as it was), and
+    so are tables holding a report marker (from a study's about or labels): the page would grow
+    at every write."""
     page_path = Path(page_path)
+    if page_path.is_symlink():
+        raise ValueError(f"{page_path}: is a symbolic link; give --write-into the page itself "
+                         f"({page_path.resolve()})")
+    if END in text or "<!-- report " in text:
+        raise ValueError(f"{study_path}: its text holds a report marker ('{END}' or '<!-- report'); "
+                         "remove it from the study's about or labels")
     page = page_path.read_text()
     begin = BEGIN.format(path=Path(study_path).as_posix())
-    old = embedded(page, study_path)
+    old = embedded(page, study_path, page_path)
     if old is None:
         raise ValueError(f"{page_path}: has no '{begin}' ... '{END}' block for {study_path}")
     if old == text:
@@ -280,8 +288,7 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
         # Above the axes, not over them: inside, the legend hid the last tasks' bars.
         bx.legend(fontsize=6, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4, frameon=False)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    try:
+        return write_figure(fig, path)
+    finally:
+        plt.close(fig)

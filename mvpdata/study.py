@@ -121,7 +121,13 @@ class Study:
 
     def runs(self, rows: list[str] | None = None, seeds: list[int] | None = None) -> list[tuple[Row, int]]:
         """(row, seed) of every declared run, in file order; rows / seeds select a subset."""
+        if rows and len(set(rows)) != len(rows):
+            raise StudyError(f"--rows names {', '.join(sorted({r for r in rows if rows.count(r) > 1}))} more than once")
         chosen = [self.row(label) for label in rows] if rows else self.rows
+        undeclared = sorted(set(seeds or ()) - {s for r in chosen for s in r.seeds})
+        if undeclared:
+            raise StudyError(f"{self.path}: seed {', '.join(map(str, undeclared))} is declared for none of the rows "
+                             f"chosen (their seeds: {', '.join(map(str, sorted({s for r in chosen for s in r.seeds})))})")
         out = []
         for r in chosen:
             for s in r.seeds:
@@ -141,6 +147,22 @@ def _list(where: str, value, kind) -> list:
     return list(value)
 
 
+def _tables(path: Path, doc: dict, key: str) -> list[dict]:
+    """The [[key]] tables of a study file; anything else there is an error naming the key."""
+    value = doc.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+        raise StudyError(f"{path}: {key} = {value!r}: write [[{key}]] tables (each with its keys)")
+    return value
+
+
+def _text(where: str, value) -> str:
+    """A string of a study file that names outputs or prints on a command line: no control characters."""
+    text = str(value)
+    if any(ord(c) < 32 or ord(c) == 127 for c in text):
+        raise StudyError(f"{where}: {text!r}: control characters (a newline, a tab) are not allowed")
+    return text
+
+
 def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
     """Read and check a study file (module docstring). Row pipelines are paths from the current
     directory, as a pipeline's own outputs are. Raises StudyError naming the file and the reason."""
@@ -149,6 +171,8 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
         doc = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise StudyError(f"{path}: no such study file") from None
+    except IsADirectoryError:
+        raise StudyError(f"{path}: is a folder, not a study file (e.g. studies/table1.toml)") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path}: not valid TOML: {exc}") from None
     extra = sorted(set(doc) - {"study", "row", "contrast", "reference"})
@@ -168,71 +192,105 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
     primary = head.get("primary", "seeds")
     if primary not in ("seeds", "episodes"):
         raise StudyError(f"{path}: [study] primary = {primary!r}: 'seeds' or 'episodes'")
-    rows = []
-    for i, t in enumerate(doc.get("row", [])):
-        where = f"{path}: row {i + 1}"
-        bad = sorted(set(t) - {"label", "pipeline", "variants", "set", "seeds", "about"})
-        if bad:
-            raise StudyError(f"{where}: unknown key(s) {', '.join(bad)}")
-        label, pipe = t.get("label"), t.get("pipeline")
-        if not isinstance(label, str) or not _NAME.match(label):
-            raise StudyError(f"{where}: label: letters, digits, '_', '.', '-' (it names results/{name}/<label>/)")
-        if not isinstance(pipe, str):
-            raise StudyError(f"{where} ({label}): needs pipeline = \"pipelines/....toml\"")
-        if not Path(pipe).is_file():
-            raise StudyError(f"{where} ({label}): no pipeline file {pipe} (paths are from the current directory)")
-        row_seeds = _list(f"{where} seeds", t.get("seeds", seeds), int)
-        if len(set(row_seeds)) != len(row_seeds) or any(s < 0 for s in row_seeds):
-            raise StudyError(f"{where} ({label}): seeds must be distinct whole numbers")
-        rows.append(Row(label, Path(pipe), _list(f"{where} variants", t.get("variants"), str),
-                        _list(f"{where} set", t.get("set"), str), row_seeds, str(t.get("about", ""))))
+    rows = [_row(path, name, i, t, seeds) for i, t in enumerate(_tables(path, doc, "row"))]
     if not rows:
         raise StudyError(f"{path}: no [[row]] tables")
     labels = [r.label for r in rows]
     if len(set(labels)) != len(labels):
         raise StudyError(f"{path}: a row label is used twice ({', '.join(sorted({x for x in labels if labels.count(x) > 1}))})")
     contrasts = []
-    for i, t in enumerate(doc.get("contrast", [])):
+    for i, t in enumerate(_tables(path, doc, "contrast")):
         a, b = t.get("a"), t.get("b")
         for side in (a, b):
             if side not in labels:
                 raise StudyError(f"{path}: contrast {i + 1}: {side!r} is not a row (its rows: {', '.join(labels)})")
         if a == b:
             raise StudyError(f"{path}: contrast {i + 1}: a row against itself")
-        contrasts.append(Contrast(a, b, str(t.get("about", ""))))
-    references = []
-    for i, t in enumerate(doc.get("reference", [])):
-        where = f"{path}: reference {i + 1}"
-        bad = sorted(set(t) - {"label", "source", "values", "mean"})
-        if bad:
-            raise StudyError(f"{where}: unknown key(s) {', '.join(bad)}")
-        values = t.get("values")
-        if not isinstance(t.get("label"), str) or not isinstance(values, dict) or not values:
-            raise StudyError(f"{where}: needs label = \"...\" and values = {{ task = percent, ... }}")
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 100 for v in values.values()):
-            raise StudyError(f"{where} ({t['label']}): values must be percentages from 0 to 100")
-        mean = t.get("mean")
-        if mean is not None and (not isinstance(mean, (int, float)) or isinstance(mean, bool)):
-            raise StudyError(f"{where} ({t['label']}): mean must be a number")
-        references.append(Reference(t["label"], str(t.get("source", "")), {k: float(v) for k, v in values.items()},
-                                    None if mean is None else float(mean)))
-    measure = str(head.get("measure", "eval"))
+        if any({a, b} == {c.a, c.b} for c in contrasts):
+            raise StudyError(f"{path}: contrast {i + 1}: {a} vs {b} is declared twice (Holm would count it twice)")
+        contrasts.append(Contrast(a, b, _text(f"{path}: contrast {i + 1} about", t.get("about", ""))))
+    references = [_reference(path, i, t) for i, t in enumerate(_tables(path, doc, "reference"))]
+    measure = head.get("measure", "eval")
     also = _list(f"{path}: [study] also", head.get("also", []), str)
+    if not isinstance(measure, str):
+        raise StudyError(f"{path}: [study] measure = {measure!r}: the name of an eval stage")
     if measure in also or len(set(also)) != len(also):
         raise StudyError(f"{path}: [study] also names a stage twice or the measure itself")
-    return Study(path, name, str(head.get("about", "")), _list(f"{path}: [study] reseed", head.get("reseed", []), str),
+    for r in rows:  # the measures are eval stages of every row's pipeline (enabled there or by a variant)
+        from mvpdata.pipeline import PipelineError, stage_commands
+
+        try:
+            commands = stage_commands(r.pipeline)
+        except PipelineError as exc:
+            raise StudyError(f"{path}: row {r.label}: {exc}") from None
+        for m in [measure, *also]:
+            if commands.get(m) != "eval":
+                what = f"its stage {m!r} is mvpdata {commands[m]}" if m in commands else f"it has no stage {m!r}"
+                raise StudyError(f"{path}: row {r.label}: the measure {m!r} must be an eval stage of {r.pipeline}, "
+                                 f"and {what}")
+    return Study(path, name, _text(f"{path}: [study] about", head.get("about", "")),
+                 _list(f"{path}: [study] reseed", head.get("reseed", []), str),
                  measure, primary, rows, contrasts, Path(results) / name, also, references)
 
 
-def run_changes(study: Study, row: Row, seed: int, stage_names: list[str]) -> dict:
-    """The variants, --set changes and reseeds of one run: {"variants", "sets", "reseeds"}."""
+def _row(path: Path, study: str, i: int, t: dict, seeds: list[int]) -> Row:
+    where = f"{path}: row {i + 1}"
+    bad = sorted(set(t) - {"label", "pipeline", "variants", "set", "seeds", "about"})
+    if bad:
+        raise StudyError(f"{where}: unknown key(s) {', '.join(bad)}")
+    label, pipe = t.get("label"), t.get("pipeline")
+    if not isinstance(label, str) or not _NAME.match(label):
+        raise StudyError(f"{where}: label: letters, digits, '_', '.', '-' (it names results/{study}/<label>/)")
+    if not isinstance(pipe, str):
+        raise StudyError(f"{where} ({label}): needs pipeline = \"pipelines/....toml\"")
+    _text(f"{where} ({label}) pipeline", pipe)
+    if not Path(pipe).is_file():
+        raise StudyError(f"{where} ({label}): no pipeline file {pipe} (paths are from the current directory)")
+    row_seeds = _list(f"{where} seeds", t.get("seeds", seeds), int)
+    if not row_seeds:
+        raise StudyError(f"{where} ({label}): no seeds (seeds = [] declares no run)")
+    if len(set(row_seeds)) != len(row_seeds) or any(s < 0 for s in row_seeds):
+        raise StudyError(f"{where} ({label}): seeds must be distinct whole numbers")
+    sets = _list(f"{where} set", t.get("set"), str)
+    variants = _list(f"{where} variants", t.get("variants"), str)
+    for text in sets + variants:
+        _text(f"{where} ({label})", text)
+    return Row(label, Path(pipe), variants, sets, row_seeds, _text(f"{where} about", t.get("about", "")))
+
+
+def _reference(path: Path, i: int, t: dict) -> Reference:
+    import math
+
+    where = f"{path}: reference {i + 1}"
+    bad = sorted(set(t) - {"label", "source", "values", "mean"})
+    if bad:
+        raise StudyError(f"{where}: unknown key(s) {', '.join(bad)}")
+    values = t.get("values")
+    if not isinstance(t.get("label"), str) or not isinstance(values, dict) or not values:
+        raise StudyError(f"{where}: needs label = \"...\" and values = {{ task = percent, ... }}")
+
+    def percent(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v <= 100
+
+    if not all(percent(v) for v in values.values()):
+        raise StudyError(f"{where} ({t['label']}): values must be percentages from 0 to 100")
+    mean = t.get("mean")
+    if mean is not None and not percent(mean):
+        raise StudyError(f"{where} ({t['label']}): mean = {mean!r}: a percentage from 0 to 100")
+    return Reference(_text(f"{where} label", t["label"]), _text(f"{where} source", t.get("source", "")),
+                     {k: float(v) for k, v in values.items()}, None if mean is None else float(mean))
+
+
+def run_changes(study: Study, row: Row, seed: int, stage_names: list[str], how=()) -> dict:
+    """The variants, --set changes and reseeds of one run: {"variants", "sets", "reseeds"}; how:
+    (stage, option, value) changes of how its stages run, after the row's own."""
     from mvpdata.pipeline import parse_override
 
-    return {"variants": list(row.variants), "sets": [parse_override(t) for t in row.sets],
+    return {"variants": list(row.variants), "sets": [parse_override(t) for t in row.sets] + list(how),
             "reseeds": [(s, seed) for s in study.reseed if s in stage_names]}
 
 
-def resolve_run(study: Study, row: Row, seed: int, commands):
+def resolve_run(study: Study, row: Row, seed: int, commands, how=()):
     """The pipeline of one run as it runs (mvpdata.pipeline.Resolved)."""
     from mvpdata.pipeline import load_pipeline, resolve
 
@@ -241,26 +299,41 @@ def resolve_run(study: Study, row: Row, seed: int, commands):
                                                   for r in study.rows)]
     if unknown:
         raise StudyError(f"{study.path}: reseed names {', '.join(unknown)}, a stage of no row's pipeline")
-    ch = run_changes(study, row, seed, names)
+    ch = run_changes(study, row, seed, names, how)
     resolved = resolve(row.pipeline, commands, variants=ch["variants"], sets=ch["sets"], reseeds=ch["reseeds"])
-    # measured against the stages the row runs: a variant may enable one the file leaves out
-    have = [st.name for st in resolved.stages]
-    missing = [s for s in [study.measure, *study.also] if s not in have]
-    if missing:
-        raise StudyError(f"{study.path}: row {row.label}: its pipeline {row.pipeline} has no stage "
-                         f"{', '.join(map(repr, missing))} to measure (its stages: {', '.join(have)})")
+    try:
+        check_measures(resolved, study.measure, study.also)
+    except StudyError as exc:
+        raise StudyError(f"{study.path}: row {row.label}: {exc}") from None
     return resolved
 
 
-def command_line(study: Study, row: Row, seed: int, commands, program: str = "mvpdata") -> str:
-    """The one `mvpdata run` line that makes this run and its record."""
+def check_measures(resolved, measure: str, also=()) -> None:
+    """The measure and `also` stages are eval stages the run runs (a variant may enable one the
+    file leaves out), each named once."""
+    if len(set([measure, *also])) != len([measure, *also]):
+        raise StudyError(f"--measure {measure} and --also {','.join(also)} name a stage twice")
+    by_name = {st.name: st for st in resolved.stages}
+    for name in [measure, *also]:
+        st = by_name.get(name)
+        if st is None:
+            raise StudyError(f"its pipeline {resolved.path} has no stage {name!r} that runs, to measure "
+                             f"(its stages: {', '.join(by_name)})")
+        if st.command != ["eval"]:
+            raise StudyError(f"{resolved.path}: stage {name!r} is mvpdata {' '.join(st.command)}, not an eval stage "
+                             "whose episodes could be measured")
+
+
+def command_line(study: Study, row: Row, seed: int, commands, program: str = "mvpdata", how=()) -> str:
+    """The one `mvpdata run` line that makes this run and its record (how: more --set texts of
+    how its stages run)."""
     from mvpdata.pipeline import load_pipeline
 
     ch = run_changes(study, row, seed, [s.name for s in load_pipeline(row.pipeline, commands)])
     argv = [program, "run", str(row.pipeline)]
     if ch["variants"]:
         argv += ["--variant", ",".join(ch["variants"])]
-    for text in row.sets:
+    for text in [*row.sets, *how]:
         argv += ["--set", text]
     if ch["reseeds"]:
         argv += ["--reseed", ",".join(f"{s}={n}" for s, n in ch["reseeds"])]
@@ -334,14 +407,72 @@ def make_record(resolved, measure: str, *, study: str | None = None, row: str | 
     return rec
 
 
-def write_record(path: str | Path, record: dict) -> Path:
-    """Write a record atomically (a crash leaves the old one or none, never half of one)."""
+def record_current(rec: dict, settings_sha256: str | None) -> bool:
+    """Whether a record is of the run a study resolves to now (settings_sha256; None: taken as
+    such) and judged under the task suite's current version. The settings are hashed again from
+    those the record keeps (mvpdata.pipeline.settings_hash), so a record made before the hash
+    left out how a stage runs and where outputs go stays current."""
+    from mvpdata.pipeline import settings_hash
+    from mvpdata.sim.tasks import SUITE_VERSION
+
+    if rec["measure"].get("suite", 1) != SUITE_VERSION:
+        return False
+    return settings_sha256 is None or settings_hash(rec["settings"]) == settings_sha256
+
+
+def write_record(path: str | Path, record: dict, *, below: str | Path | None = None) -> Path:
+    """Write a record atomically (a crash leaves the old one or none, never half of one). below:
+    the results folder; no folder between it and the record, nor the record, may be a link
+    (a planted results/<study>/<row> link would carry the record out of results/)."""
     from mvpdata.files import atomic_write
 
     path = Path(path)
+    if below is not None:
+        parts = path.relative_to(below).parts
+        at = Path(below)
+        for part in parts:
+            at = at / part
+            if at.is_symlink():
+                raise StudyError(f"{at}: is a symbolic link inside {below}; mvpdata writes no record through one "
+                                 "(remove it, or give --results a folder of plain folders)")
+    check_record_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, json.dumps(record, indent=1, default=str) + "\n")
     return path
+
+
+def check_record_path(path: str | Path, resolved=None) -> None:
+    """Refuse a record path that would lose data: one not ending in .json, a link, a file there
+    that is not a record, one inside a store or an output folder, or one that is (or lies in) an
+    input or output of the run `resolved` (its pipeline file, its stages' outs and inputs)."""
+    from mvpdata.outputs import is_mvpdata_output
+
+    p = Path(path)
+    if p.suffix != ".json":
+        raise StudyError(f"{p}: a record is a .json file (results/<study>/<row>/seed-<n>.json)")
+    if p.is_symlink():
+        raise StudyError(f"{p}: is a symbolic link; mvpdata writes no record through one")
+    if p.exists():
+        try:
+            old = json.loads(p.read_text()) if p.is_file() else None
+        except (OSError, ValueError, UnicodeDecodeError):
+            old = None
+        if not (isinstance(old, dict) and "record_version" in old):
+            raise StudyError(f"{p}: exists and is not a study record; it is left as it is (choose another name)")
+    target = p.resolve()
+    for folder in target.parents:
+        if (folder / "zarr.json").is_file() or (folder / ".zgroup").is_file() or is_mvpdata_output(folder):
+            raise StudyError(f"{p}: lies inside the store or output {folder}; a record goes outside every store")
+    if resolved is None:
+        return
+    named = [resolved.path]
+    for st in resolved.stages:
+        named += [v for v in [*st.args, *st.options.values()] if isinstance(v, str) and v]
+    for q in named:
+        qr = Path(q).resolve()
+        if qr == target or qr in target.parents:
+            raise StudyError(f"{p}: is {'' if qr == target else 'inside '}{q}, an input or output of the run; "
+                             "a record is a new file outside them")
 
 
 def record_identity(path: str | Path) -> tuple[str | None, str | None, int | None]:
@@ -353,22 +484,72 @@ def record_identity(path: str | Path) -> tuple[str | None, str | None, int | Non
     return p.parent.parent.name or None, p.parent.name or None, int(m.group(1))
 
 
+def _check_episodes(where: str, part) -> None:
+    if not isinstance(part, dict) or not isinstance(part.get("episodes"), list):
+        raise StudyError(f"{where}: must be a table with a list of episodes")
+    if not part["episodes"]:
+        raise StudyError(f"{where}: has no episodes")
+    types = {"task": (str,), "variation": (int,), "seed": (int,), "success": (bool,)}
+    for i, e in enumerate(part["episodes"]):
+        if not isinstance(e, dict):
+            raise StudyError(f"{where}: episode {i + 1} is {e!r}, not a table")
+        for key, kind in types.items():
+            v = e.get(key)
+            if not isinstance(v, kind) or (kind == (int,) and isinstance(v, bool)):
+                raise StudyError(f"{where}: episode {i + 1}: {key} = {json.dumps(v)}: must be "
+                                 + {"task": "a task name", "success": "true or false"}.get(key, "a whole number"))
+    for key in ("suite",):
+        if key in part and (not isinstance(part[key], int) or isinstance(part[key], bool)):
+            raise StudyError(f"{where}: {key} = {json.dumps(part[key])}: must be a whole number")
+
+
+def read_record(path: str | Path) -> dict:
+    """A record read and checked against the one schema records have (RECORD_VERSION): a table
+    with the pipeline's description (settings_sha256), the settings, and the measure's (and each
+    `also` stage's) non-empty episodes, each with task, variation, seed and a true/false success.
+    Raises StudyError naming the file and the field."""
+    path = Path(path)
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise StudyError(f"{path}: not a record ({exc})") from None
+    if not isinstance(rec, dict):
+        raise StudyError(f"{path}: not a record (a JSON table is expected, not {type(rec).__name__})")
+    if rec.get("record_version") != RECORD_VERSION:
+        raise StudyError(f"{path}: not a version {RECORD_VERSION} record (record_version = {rec.get('record_version')!r})")
+    if not isinstance(rec.get("pipeline"), dict) or not isinstance(rec["pipeline"].get("settings_sha256"), str):
+        raise StudyError(f"{path}: pipeline: must be a table with the run's settings_sha256")
+    settings = rec.get("settings")
+    if not isinstance(settings, dict) or not all(
+            isinstance(s, dict) and isinstance(s.get("options"), dict) and isinstance(s.get("args", []), list)
+            for s in settings.values()):
+        raise StudyError(f"{path}: settings: must be a table of the stages' command, args and options")
+    _check_episodes(f"{path}: measure", rec.get("measure"))
+    also = rec.get("also", {})
+    if not isinstance(also, dict):
+        raise StudyError(f"{path}: also: must be a table of stages")
+    for name, part in also.items():
+        _check_episodes(f"{path}: also.{name}", part)
+    _, row, seed = record_identity(path)
+    for key, want in (("row", row), ("seed", seed)):
+        if rec.get(key) is not None and rec[key] != want:
+            raise StudyError(f"{path}: {key} = {json.dumps(rec[key])}, but the file is the record of {key} {want}")
+    return rec
+
+
 def load_records(study: Study) -> dict[tuple[str, int], dict]:
     """{(row label, seed): record} of the study's records found under its results folder (only
-    the declared runs; a record of another row or seed is an error naming it)."""
+    the declared runs; a record of another row or seed, a name other than seed-<n>.json, or a
+    record that does not fit the schema is an error naming the file)."""
     out = {}
     declared = {(r.label, s) for r, s in study.runs()}
     if not study.results.is_dir():
         return out
     for f in sorted(study.results.glob("*/seed-*.json")):
         _, row, seed = record_identity(f)
+        if seed is None or f.name != f"seed-{seed}.json":
+            raise StudyError(f"{f}: not a record's name (seed-<n>.json, n without leading zeros); rename or remove it")
         if (row, seed) not in declared:
             raise StudyError(f"{f}: a record of no declared run of {study.path} (row {row}, seed {seed})")
-        try:
-            rec = json.loads(f.read_text())
-        except ValueError as exc:
-            raise StudyError(f"{f}: not a record ({exc})") from None
-        if rec.get("record_version") != RECORD_VERSION or not isinstance(rec.get("measure", {}).get("episodes"), list):
-            raise StudyError(f"{f}: not a version {RECORD_VERSION} record")
-        out[(row, seed)] = rec
+        out[(row, seed)] = read_record(f)
     return out

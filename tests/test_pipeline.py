@@ -144,7 +144,8 @@ def test_reseed_renames_the_stage_and_what_reads_it_and_shares_what_comes_before
     p = _write(tmp_path)
     overrides, touched = reseed(p, main, "views", 3)
     assert touched == ["views", "look"]
-    assert overrides == {"views": {"seed": 3, "out": f"{tmp_path}/views-seed3.zarr"}, "look": {"out": f"{tmp_path}/v-seed3.png"}}
+    assert overrides == {"views": {"seed": 3, "out": f"{tmp_path}/views-seed3.views.zarr"},
+                         "look": {"out": f"{tmp_path}/v-seed3.views.png"}}
     assert reseed(p, main, "views", 0) == ({}, ["views", "look"])  # render-views' own seed: the file as committed
     with pytest.raises(PipelineError, match="no stage called policy"):
         reseed(p, main, "policy", 3)
@@ -152,8 +153,8 @@ def test_reseed_renames_the_stage_and_what_reads_it_and_shares_what_comes_before
         reseed(p, main, "look", 3)
     r = CliRunner().invoke(main, ["run", str(p), "--dry-run", "--reseed", "views=3"])
     assert r.exit_code == 0, r.output
-    assert f"--out {tmp_path}/points.zarr" in r.output and f"--out {tmp_path}/views-seed3.zarr" in r.output
-    assert "--seed 3" in r.output and f"preview {tmp_path}/views-seed3.zarr --out {tmp_path}/v-seed3.png" in r.output
+    assert f"--out {tmp_path}/points.zarr" in r.output and f"--out {tmp_path}/views-seed3.views.zarr" in r.output
+    assert "--seed 3" in r.output and f"preview {tmp_path}/views-seed3.views.zarr --out {tmp_path}/v-seed3.views.png" in r.output
 
 
 def test_the_slurm_seeds_job_runs_the_reseeded_stages_only(tmp_path):
@@ -164,7 +165,7 @@ def test_the_slurm_seeds_job_runs_the_reseeded_stages_only(tmp_path):
     assert r.returncode == 0, r.stderr
     lines = [line for line in r.stdout.splitlines() if line.startswith("[")]
     assert [line.split("]")[0] for line in lines] == ["[views", "[look"]  # points: the first job's
-    assert f"--out {tmp_path}/views-seed4.zarr" in lines[0] and "--seed 4" in lines[0]
+    assert f"--out {tmp_path}/views-seed4.views.zarr" in lines[0] and "--seed 4" in lines[0]
     env.pop("SLURM_ARRAY_TASK_ID")  # not an array task: the whole file as committed
     r = subprocess.run(["bash", str(job), str(p), "--dry-run"], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

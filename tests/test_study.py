@@ -69,12 +69,12 @@ def test_a_variant_renames_what_it_changes_and_what_reads_it_and_shares_what_com
     r = resolve(p, main, variants=["big", "r2"], reseeds=[("views", 3)], sets=[("views", "image_size", 48)])
     outs = {s.name: s.out for s in r.stages}
     assert outs["points"] == f"{tmp_path}/points-big.zarr"
-    assert outs["views"] == f"{tmp_path}/views-big-r2-image_size48-seed3.zarr".replace("image_size", "imagesize")
-    assert r.labels["look"] == ["big", "r2", "imagesize48", "seed3"]
+    assert outs["views"] == f"{tmp_path}/views-big-r2-views.imagesize48-seed3.views.zarr"
+    assert r.labels["look"] == ["big", "r2", "views.imagesize48", "seed3.views"]
     # a change that changes nothing names nothing: the file's own outputs
     r = resolve(p, main, sets=[("points", "points", 500), ("views", "workers", 2)], reseeds=[("views", 0)])
     assert [s.out for s in r.stages] == [f"{tmp_path}/points.zarr", f"{tmp_path}/views.zarr", f"{tmp_path}/v.png"]
-    assert r.settings_sha256() != resolve(p, main).settings_sha256()  # workers is recorded, not named
+    assert r.settings_sha256() == resolve(p, main).settings_sha256()  # how a stage runs enters no hash
     assert resolve(p, main).settings_sha256() == resolve(p, main, reseeds=[("views", 0)]).settings_sha256()
     assert variant_names(p) == {"big": "more points", "r2": "", "bare": ""}
 
@@ -203,7 +203,7 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     rec = json.loads(Path("results/tiny/one/seed-1.json").read_text())
     assert (rec["study"], rec["row"], rec["seed"]) == ("tiny", "one", 1)
     assert rec["settings"]["policy"]["options"]["seed"] == 1 and rec["settings"]["demos"]["options"]["seed"] == 1
-    assert rec["settings"]["policy"]["options"]["out"] == "runs/policy-seed1"
+    assert rec["settings"]["policy"]["options"]["out"] == "runs/policy-seed1.demos+policy"
     eps = rec["measure"]["episodes"]
     assert len(eps) == 2 and set(eps[0]) == {"task", "variation", "seed", "split", "success", "steps", "error"}
     assert {e["split"] for e in eps} == {"test"} and rec["machine"]["cores"] >= 1
@@ -241,7 +241,7 @@ def test_the_slurm_study_job_runs_line_i_of_the_studys_commands(tmp_path, monkey
     r = subprocess.run(["bash", str(job), "tiny-study.toml", "--dry-run"], env=env, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "--out data/demos-seed1.zarr --seed 1" in r.stdout and "runs/eval-seed1" in r.stdout
+    assert "--out data/demos-seed1.demos.zarr --seed 1" in r.stdout and "runs/eval-seed1.demos+policy" in r.stdout
     env["SLURM_ARRAY_TASK_ID"] = "3"  # the study has three runs: 0, 1, 2
     r = subprocess.run(["bash", str(job), "tiny-study.toml"], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "fewer runs (3)" in r.stderr
@@ -249,6 +249,7 @@ def test_the_slurm_study_job_runs_line_i_of_the_studys_commands(tmp_path, monkey
 
 def _record(study, row, seed, outcomes):
     return {"record_version": 1, "study": study, "row": row, "seed": seed, "pipeline": {"settings_sha256": "x"},
+            "settings": {},
             "measure": {"episodes": [{"task": t, "variation": 0, "seed": i, "split": "test", "success": s, "steps": 1,
                                       "error": None} for i, (t, s) in enumerate(outcomes)]}}
 

@@ -40,6 +40,8 @@ import re
 import textwrap
 from pathlib import Path
 
+from mvpdata.files import write_figure
+
 FACTORS = ("mo_color", "table_texture", "distractor", "camera_pose", "all_mixed")
 
 
@@ -58,7 +60,22 @@ def episodes(folder: Path) -> list[dict]:
     path = folder / "results.jsonl"
     if not path.is_file():
         raise ValueError(f"{folder}: no results.jsonl (has its eval run?)")
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    out = []
+    for i, line in enumerate(path.read_text().splitlines()):
+        if not line.strip():
+            continue
+        try:
+            e = json.loads(line)
+        except ValueError as exc:
+            raise ValueError(f"{path}: line {i + 1} is not JSON ({exc})") from None
+        if not (isinstance(e, dict) and isinstance(e.get("task"), str) and isinstance(e.get("success"), bool)
+                and isinstance(e.get("seed"), int)):
+            raise ValueError(f"{path}: line {i + 1} is not an episode (a table with task, seed and a true/false "
+                             "success)")
+        out.append(e)
+    if not out:
+        raise ValueError(f"{path}: holds no episodes")
+    return out
 
 
 def folders(spec: str) -> list[Path]:
@@ -171,7 +188,7 @@ def curves(rows: list[tuple[str, Path]], png: str) -> None:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(png)
+    write_figure(fig, png)
     print(f"wrote {png}")
 
 
@@ -214,7 +231,7 @@ def table(rows: list[tuple[str, list[Path]]], png: str | None) -> None:
     ax.set_title(", ".join(tasks), fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(png)
+    write_figure(fig, png)
     print(f"wrote {png}")
 
 
@@ -278,6 +295,17 @@ def variation_table(rows: list[tuple[str, list[Path]]], demos: dict | None = Non
 
 def run(a) -> None:
     """The `mvpdata analyze evals` command: a holds its options (cli/analyze.py)."""
+    names = []
+    for r in a.rows:
+        name, eq, spec = r.partition("=")
+        if not eq or not name or not spec:
+            raise ValueError(f"{r!r}: write each row as NAME=EVAL_DIR[,EVAL_DIR...]")
+        if name in names:
+            raise ValueError(f"{name}: names two rows; give each row a name of its own")
+        names.append(name)
+    for png in (a.png, a.curves):
+        if png is not None and Path(png).suffix.lower() != ".png":
+            raise ValueError(f"{png}: a picture's name ends in .png")
     if a.by_variation:
         variation_table([(r.split("=", 1)[0], folders(r.split("=", 1)[1])) for r in a.rows],
                         demo_variations(a.demos) if a.demos else None)
@@ -332,6 +360,6 @@ def run(a) -> None:
         ax.legend(fontsize=8)
         ax.set_title("COLOSSEUM factors, open_drawer / turn_tap / meat_off_grill", fontsize=9)
         fig.tight_layout()
-        fig.savefig(a.png)
+        write_figure(fig, a.png)
         print(f"wrote {a.png}")
 

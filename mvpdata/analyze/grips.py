@@ -48,6 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpdata.files import write_figure
+
 
 def read_results(folder: str | Path) -> dict[tuple[str, int], dict]:
     """(task, seed) -> the episode's record of an eval folder's results.jsonl."""
@@ -284,7 +286,7 @@ def tracking_png(expert: dict, evals: list[tuple[str, dict]], grasps: dict[str, 
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=min(3, len(labels)))
     fig.tight_layout(rect=(0, 0.05 * ((len(labels) + 2) // 3) + 0.02, 1, 1))
-    fig.savefig(path)
+    write_figure(fig, path)
     print(f"wrote {path}")
 
 

@@ -42,6 +42,16 @@ def parse_indices(text: str, option: str) -> tuple[int, ...]:
     return tuple(out)
 
 
+def perturb_value(ctx, param, value):
+    """--perturb of collect-demos and eval, read by the one parser both stages use."""
+    from mvpdata.sim import perturb
+
+    try:
+        return perturb.parse(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 def fail(exc: Exception) -> None:
     click.echo(f"mvpdata: error: {exc}", err=True)
     sys.exit(1)

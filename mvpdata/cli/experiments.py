@@ -3,12 +3,13 @@ their records), report (a study's tables from its records)."""
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
 import click
 
-from mvpdata.cli.common import fail, main, reported_errors
+from mvpdata.cli.common import main, reported_errors
 
 
 def _names(values: tuple[str, ...]) -> list[str]:
@@ -22,7 +23,7 @@ def parse_reseeds(values: tuple[str, ...]) -> list[tuple[str, int]]:
     out = []
     for item in _names(values):
         stage, eq, n = item.partition("=")
-        if not eq or not stage.strip() or not n.strip().isdigit():
+        if not eq or not stage.strip() or not re.fullmatch(r"[0-9]+", n.strip()):
             raise PipelineError(f"--reseed {item!r}: write STAGE=N (e.g. policy=4), several comma-separated")
         out.append((stage.strip(), int(n)))
     return out
@@ -60,15 +61,17 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
     a rerun finds its own outputs; the stages upstream are shared (docs/pipelines.md)."""
     from mvpdata.pipeline import PipelineError, parse_override, resolve, run_pipeline
-    from mvpdata.study import StudyError, make_record, record_identity, write_record
+    from mvpdata.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
 
-    try:
+    also_names = _names((also,)) if also else []
+    with reported_errors(PipelineError, StudyError):
         resolved = resolve(pipeline_file, main, variants=_names(variants), sets=[parse_override(t) for t in sets],
                            reseeds=parse_reseeds(reseeds))
+        if record is not None:  # before any stage runs: a record that could not be written loses the run
+            check_record_path(record, resolved)
+            check_measures(resolved, measure, also_names)
         runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
                             dry_run=dry_run, resolved=resolved, echo=click.echo)
-    except PipelineError as exc:
-        fail(exc)
     if dry_run:
         click.echo(f"settings sha256 {resolved.settings_sha256()}")
         return
@@ -78,8 +81,7 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     if record is not None:
         with reported_errors(StudyError):
             study, row, seed = record_identity(record)
-            write_record(record, make_record(resolved, measure, study=study, row=row, seed=seed,
-                                             also=[a.strip() for a in also.split(",")] if also else ()))
+            write_record(record, make_record(resolved, measure, study=study, row=row, seed=seed, also=also_names))
         click.echo(f"wrote {record}")
 
 
@@ -92,40 +94,50 @@ def _load(study_file, results):
 @main.command("study")
 @click.argument("study_file", type=click.Path(path_type=Path))
 @click.option("--rows", default=None, help="Comma-separated row labels: only these.")
-@click.option("--seeds", default=None, help="Seeds to run, e.g. 0,1 or 0-3: only these.")
+@click.option("--seeds", default=None, help="Seeds to run, e.g. 0,1 or 0-3: only these (declared ones).")
 @click.option("--print-commands", is_flag=True,
               help="Print one `mvpdata run ... --record ...` line per row and seed (what a Slurm array runs) and stop.")
 @click.option("--dry-run", is_flag=True, help="Resolve every run (its pipeline, variants, seeds) and say what is missing.")
 @click.option("--rebuild-changed", is_flag=True, help="Rebuild outputs made with other settings (as run --rebuild-changed).")
+@click.option("--set", "sets", multiple=True, metavar="STAGE.OPTION=VALUE",
+              help="How every run's stage runs (device, workers, quiet, log_every, ckpt_every; repeatable): "
+                   "what a run computes is the study's, so no other option may be set here.")
 @click.option("--results", default="results", show_default=True, type=click.Path(file_okay=False, path_type=Path),
               help="Where records go: RESULTS/<study>/<row>/seed-<n>.json.")
-def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed, results):
+def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed, sets, results):
     """Run a study's missing runs (rows x seeds of pipeline runs), each leaving its record.
 
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
     from mvpdata.cli.common import parse_indices
-    from mvpdata.pipeline import PipelineError, run_pipeline
-    from mvpdata.study import StudyError, load_records, make_record, resolve_run, write_record
+    from mvpdata.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
+    from mvpdata.study import (StudyError, check_record_path, command_line, load_records, make_record,
+                               record_current, resolve_run, write_record)
 
     with reported_errors(StudyError, PipelineError):
+        how = [parse_override(t) for t in sets]
+        for stage, key, _ in how:
+            if key not in HOW_KEYS:
+                raise StudyError(f"--set {stage}.{key}: study --set changes only how a stage runs "
+                                 f"({', '.join(sorted(HOW_KEYS))}); a setting of what it computes belongs in a row")
         st = _load(study_file, results)
         chosen = st.runs(_names((rows,)) if rows else None, list(parse_indices(seeds, "--seeds")) if seeds else None)
+        # every run resolved and its record's place checked before anything prints or runs:
+        # a Slurm array submits what --print-commands prints
+        resolved_runs = []
+        for row, seed in chosen:
+            resolved = resolve_run(st, row, seed, main, how=how)
+            check_record_path(st.record_path(row, seed), resolved)
+            resolved_runs.append((row, seed, resolved))
         if print_commands:
-            from mvpdata.study import command_line
-
-            for row, seed in chosen:
-                click.echo(command_line(st, row, seed, main))
+            for row, seed, _ in resolved_runs:
+                click.echo(command_line(st, row, seed, main, how=sets))
             return
         records = load_records(st)
         todo = []
-        for row, seed in chosen:
-            resolved = resolve_run(st, row, seed, main)
+        for row, seed, resolved in resolved_runs:
             rec = records.get((row.label, seed))
-            from mvpdata.sim.tasks import SUITE_VERSION
-
-            state = ("done" if rec is not None and rec["pipeline"]["settings_sha256"] == resolved.settings_sha256()
-                     and rec["measure"].get("suite", 1) == SUITE_VERSION
+            state = ("done" if rec is not None and record_current(rec, resolved.settings_sha256())
                      else "stale" if rec is not None else "missing")
             click.echo(f"  {row.label:<28} seed {seed:<3} {state:<8} {st.record_path(row, seed)}")
             if state != "done":
@@ -144,7 +156,8 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
                 failed.append(f"{row.label} seed {seed}")
                 continue
             path = write_record(st.record_path(row, seed), make_record(resolved, st.measure, study=st.name,
-                                                                       row=row.label, seed=seed, also=st.also))
+                                                                       row=row.label, seed=seed, also=st.also),
+                                below=results)
             click.echo(f"wrote {path}")
         if failed:
             raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (the others' records are written)")
@@ -177,7 +190,7 @@ def report_cmd(study_file, results, png_dir, page, check_page):
         if page is not None:
             click.echo(f"{page}: {'updated' if write_into(page, study_file, text) else 'already up to date'}")
         if check_page is not None:
-            have = embedded(check_page.read_text(), study_file)
+            have = embedded(check_page.read_text(), study_file, check_page)
             if have is None:
                 raise ValueError(f"{check_page}: has no report block for {study_file}")
             if have != text:

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from mvpdata import contract
-from mvpdata.cli.common import defaults, fail, main, overwrite_option, parse_indices, quiet_option, reported_errors
+from mvpdata.cli.common import defaults, fail, main, overwrite_option, parse_indices, perturb_value, quiet_option, reported_errors
 from mvpdata.config import (NO_VALIDATION, RVT_RECIPE, SMALL_DECODER, DemoParams, ExportParams, ImportParams, MaeConfig,
                             MaeParams, PointParams, PolicyParams, TrainConfig, ViewParams)
 
@@ -188,7 +188,7 @@ def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, sh
               help="train, val or test: each derives its own episode seeds (demonstrations train on train).")
 @click.option("--camera-every", default=_DP.camera_every, show_default=True, type=click.IntRange(min=1), help="Render the cameras every Nth frame (and at keyframes).")
 @click.option("--max-retries", default=_DP.max_retries, show_default=True, type=click.IntRange(min=0), help="Retries of a failed expert episode, with the next seed.")
-@click.option("--perturb", default=_DP.perturb,
+@click.option("--perturb", default=_DP.perturb, callback=perturb_value,
               help="A COLOSSEUM factor (mo_color, ro_color, mo_texture, ro_texture, mo_size, ro_size, light_color, "
                    "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
 @click.option("--robot-visuals", type=click.Choice(["lowpoly", "full"]), default=_DP.robot_visuals, show_default=True,
@@ -584,7 +584,7 @@ def export_rvt_cmd(source, out, pretrained_proprio, seed):
                    "policy reproduce what it was trained on? --tasks then selects among them.")
 @click.option("--out", required=True, type=click.Path(path_type=Path))
 @click.option("--max-steps", default=25, show_default=True, type=click.IntRange(min=1), help="Keyframe actions allowed per episode.")
-@click.option("--perturb", default=None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
+@click.option("--perturb", default=None, callback=perturb_value, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--device", default="cpu", show_default=True)
 @overwrite_option

@@ -24,6 +24,7 @@ import torch
 
 from mvpdata import actions
 from mvpdata.contract import INSTRUCTIONS
+from mvpdata.files import atomic_write, open_append, write_figure
 
 MAX_STEPS = 25
 
@@ -258,7 +259,7 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
     ax.set_title(title, fontsize=9)
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()
-    fig.savefig(path)
+    write_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -364,7 +365,12 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
 
     out = Path(out)
     check_device(device)
+    from mvpdata.sim import perturb as perturbations
+
+    perturb = perturbations.parse(perturb)  # collect-demos' parser: an unknown factor is refused
     for t in tasks:
+        if perturb is not None:
+            perturbations.factors_for(get_task(t), perturb)  # so is one that does not apply to a task
         get_task(t)  # unknown names fail before any work
     dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
     if dup:
@@ -418,7 +424,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
             "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction,
             "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
-    with open(log, "a") as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
+    with open_append(log) as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
                                    disable=not progress) as bar:
         fresh = {}
 
@@ -445,7 +451,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
                 record(key, _run_episode(key))
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
-    (out / "results.json").write_text(json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
+    atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
     plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else "")
                  + (", told another variation's instruction" if instruction == "swapped" else ""))
     man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=seed,

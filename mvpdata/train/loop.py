@@ -40,6 +40,7 @@ import torch
 from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
 from mvpdata.runtime import check_device, seed_for
 from mvpdata.config import TrainConfig, train_identity, with_epochs
+from mvpdata.files import open_append, write_figure
 from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
 from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, recent_peak, resolve_precision
 from mvpdata.train.optim import Lamb, lr_at, make_optimizer
@@ -144,7 +145,7 @@ def plot_curve(rows: list[dict], path: Path, title: str = "") -> Path:
     ax.legend()
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    write_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -236,7 +237,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                                          generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
                                          prefetch_factor=4 if workers else None)
     peak = recent_peak(cfg.precision, device) if flops_per_sample else None
-    log = open(out / LOG_NAME, "a") if main else open(os.devnull, "w")
+    log = open_append(out / LOG_NAME) if main else open(os.devnull, "w")
     bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or not main,
                dynamic_ncols=True)
     wait = busy = 0.0

@@ -10,8 +10,11 @@
 # Runs of one seed share their upstream stages (seed s's demonstrations, a pretraining two rows
 # use): two tasks that reach one of them at once meet at its writer lock, and the later one waits
 # for the first to finish it (it retries every RETRY_S seconds, up to TRIES times) and then finds
-# it up to date. Options after STUDY go to every `mvpdata run` (e.g. --set policy.device=cuda,
-# submitted with --gpus=1). A requeued task resumes its run; a finished one is up to date.
+# it up to date. Options after STUDY reach every run (`mvpdata study` or `run` takes them): --set
+# of how a stage runs only (device, workers, quiet, log_every, ckpt_every: e.g. --set
+# policy.device=cuda, submitted with --gpus=1; none enters a record's settings hash),
+# --rebuild-changed, --dry-run.
+# A requeued task resumes its run; a finished one is up to date.
 #SBATCH --job-name=mvp-study
 #SBATCH --cpus-per-task=4
 #SBATCH --mem=16G
@@ -24,9 +27,12 @@ MVP=${MVP:-.venv/bin/mvpdata}
 RETRY_S=${RETRY_S:-120}
 TRIES=${TRIES:-60}
 if [ -z "${SLURM_ARRAY_TASK_ID:-}" ]; then
-  exec $MVP study "$STUDY"
+  exec $MVP study "$STUDY" "$@"
 fi
 I=$SLURM_ARRAY_TASK_ID
+# the options are checked as `mvpdata study` checks them (a --set of anything but how a stage runs
+# is refused: the run would not be the study's), then given to the run
+$MVP study "$STUDY" --print-commands "$@" >/dev/null
 LINE=$($MVP study "$STUDY" --print-commands | sed -n "$((I + 1))p")
 if [ -z "$LINE" ]; then
   echo "study: array task $I: $STUDY has fewer runs ($($MVP study "$STUDY" --print-commands | wc -l))" >&2
