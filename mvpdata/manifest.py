@@ -206,7 +206,7 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     try:
         root = zarr.open_group(str(store), mode="r")
     except Exception as exc:
-        return [f"{store}: cannot open as a zarr store: {exc}"]
+        return problems + [f"{store}: cannot open as a zarr store: {exc}"]
     names = list(outputs)
     try:
         from tqdm import tqdm

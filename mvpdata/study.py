@@ -450,8 +450,13 @@ def check_record_path(path: str | Path, resolved=None) -> None:
     p = Path(path)
     if p.suffix != ".json":
         raise StudyError(f"{p}: a record is a .json file (results/<study>/<row>/seed-<n>.json)")
-    if p.is_symlink():
-        raise StudyError(f"{p}: is a symbolic link; mvpdata writes no record through one")
+    for link in (p, p.parent, p.parent.parent):  # the record, results/<study>/<row>, results/<study>
+        if link.is_symlink():
+            raise StudyError(f"{link}: is a symbolic link; mvpdata writes no record through one")
+    target = p.resolve()
+    for folder in target.parents:
+        if (folder / "zarr.json").is_file() or (folder / ".zgroup").is_file() or is_mvpdata_output(folder):
+            raise StudyError(f"{p}: lies inside the store or output {folder}; a record goes outside every store")
     if p.exists():
         try:
             old = json.loads(p.read_text()) if p.is_file() else None
@@ -459,10 +464,6 @@ def check_record_path(path: str | Path, resolved=None) -> None:
             old = None
         if not (isinstance(old, dict) and "record_version" in old):
             raise StudyError(f"{p}: exists and is not a study record; it is left as it is (choose another name)")
-    target = p.resolve()
-    for folder in target.parents:
-        if (folder / "zarr.json").is_file() or (folder / ".zgroup").is_file() or is_mvpdata_output(folder):
-            raise StudyError(f"{p}: lies inside the store or output {folder}; a record goes outside every store")
     if resolved is None:
         return
     named = [resolved.path]

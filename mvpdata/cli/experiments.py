@@ -122,8 +122,9 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
                                  f"({', '.join(sorted(HOW_KEYS))}); a setting of what it computes belongs in a row")
         st = _load(study_file, results)
         chosen = st.runs(_names((rows,)) if rows else None, list(parse_indices(seeds, "--seeds")) if seeds else None)
-        # every run resolved and its record's place checked before anything prints or runs:
-        # a Slurm array submits what --print-commands prints
+        # the records read, every run resolved and its record's place checked before anything
+        # prints or runs: a Slurm array submits what --print-commands prints
+        records = load_records(st)
         resolved_runs = []
         for row, seed in chosen:
             resolved = resolve_run(st, row, seed, main, how=how)
@@ -133,7 +134,6 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
             for row, seed, _ in resolved_runs:
                 click.echo(command_line(st, row, seed, main, how=sets))
             return
-        records = load_records(st)
         todo = []
         for row, seed, resolved in resolved_runs:
             rec = records.get((row.label, seed))
