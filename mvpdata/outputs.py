@@ -20,6 +20,8 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from mvpdata.files import atomic_write
+
 
 BUILD_FILE = "_build.json"
 
@@ -341,14 +343,14 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
                 print(f"{out}: damaged ({'; '.join(damage[:3])}); rebuilding it", file=sys.stderr)
                 remove_output(out, inputs)
                 create()
-                build_file.write_text(json.dumps(identity, indent=1))
+                atomic_write(build_file, json.dumps(identity, indent=1))
                 return None
             prev = man.get("identity")
         if prev is None:
             if not any(out.iterdir()):  # an empty folder (made by hand, or by a killed run): ours to fill
                 out.rmdir()
                 create()
-                build_file.write_text(json.dumps(identity, indent=1))
+                atomic_write(build_file, json.dumps(identity, indent=1))
                 return None
             what = "an mvpdata output of another stage" if is_mvpdata_output(out) else "not an mvpdata output"
             raise StageError(f"{out}: exists and is {what} (no unfinished run of this stage); choose another --out"
@@ -361,7 +363,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
     if out.exists():
         remove_output(out, inputs)
     create()
-    build_file.write_text(json.dumps(identity, indent=1))
+    atomic_write(build_file, json.dumps(identity, indent=1))
     return None
 
 

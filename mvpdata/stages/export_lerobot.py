@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata.config import CANONICAL, CODECS, ExportParams
+from mvpdata.files import atomic_write
 from mvpdata.manifest import file_record, new_manifest, read_manifest
 from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
 
@@ -317,8 +318,8 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
             "total_frames": total, "total_tasks": len(tasks), "chunks_size": CHUNKS_SIZE,
             "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": params.fps,
             "splits": {"train": f"0:{len(chosen)}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH, "features": feats}
-    (meta / "info.json").write_text(json.dumps(info, indent=4))
-    (meta / "stats.json").write_text(json.dumps(stats, indent=4))
+    atomic_write(meta / "info.json", json.dumps(info, indent=4))
+    atomic_write(meta / "stats.json", json.dumps(stats, indent=4))
 
     man = new_manifest("export-lerobot", {**asdict(params), "cameras": cameras}, seed=0,
                        source={"kind": "demos", "path": str(demos.resolve())})

@@ -40,7 +40,7 @@ import torch
 from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
 from mvpdata.runtime import check_device, seed_for
 from mvpdata.config import TrainConfig, train_identity, with_epochs
-from mvpdata.files import open_append, write_figure
+from mvpdata.files import atomic_write, open_append, write_figure
 from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
 from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, recent_peak, resolve_precision
 from mvpdata.train.optim import Lamb, lr_at, make_optimizer
@@ -222,7 +222,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     barrier()  # every rank has read the checkpoint before rank 0 may write the next one
     if main:
         rows = [r for r in read_log(out) if r["step"] <= step]  # what came after the checkpoint is redone
-        (out / LOG_NAME).write_text("".join(json.dumps(r) + "\n" for r in rows))
+        atomic_write(out / LOG_NAME, "".join(json.dumps(r) + "\n" for r in rows))
 
     def checkpoint(s: int) -> None:
         if main:
