@@ -5,7 +5,6 @@ own output changed (the tree's hash before and after)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import subprocess
@@ -13,11 +12,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.pipeline import PipelineError, resolve, settings_hash
 from mvpdata.study import load_study, resolve_run
+
+sys.path.insert(0, str(Path(__file__).parent))
+from cli_helpers import invoke, tree  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 
@@ -72,22 +73,6 @@ label = "b"
 pipeline = "p.toml"
 variants = ["more"]
 """
-
-
-def invoke(*args):
-    r = CliRunner().invoke(main, [str(a) for a in args])
-    return r.exit_code, r.output
-
-
-def tree(root: Path) -> dict:
-    """Every file below root (links as links) with its bytes' hash."""
-    out = {}
-    for p in sorted(root.rglob("*")):
-        if p.is_symlink():
-            out[str(p.relative_to(root))] = ("link", os.readlink(p))
-        elif p.is_file():
-            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 def one_line_error(code: int, output: str, *names: str) -> None:

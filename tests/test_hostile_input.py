@@ -16,33 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from click.testing import CliRunner
 
-from mvpdata.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
 import rlbench_fixture as F  # noqa: E402
+from cli_helpers import invoke, tree  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
-
-
-def invoke(*args):
-    r = CliRunner().invoke(main, [str(a) for a in args])
-    return r.exit_code, r.output
-
-
-def tree(root: Path) -> dict:
-    """Every file below root (links as links) with its size, mtime and bytes' hash."""
-    import hashlib
-
-    out = {}
-    for p in sorted(root.rglob("*")):
-        if p.is_symlink():
-            out[str(p.relative_to(root))] = ("link", os.readlink(p))
-        elif p.is_file():
-            out[str(p.relative_to(root))] = (p.stat().st_size, p.stat().st_mtime_ns,
-                                             hashlib.sha256(p.read_bytes()).hexdigest())
-    return out
 
 
 @pytest.fixture(scope="module")
