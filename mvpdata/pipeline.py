@@ -205,8 +205,6 @@ def parse_override(text: str) -> tuple[str, str, object]:
     """"STAGE.OPTION=VALUE" -> (stage, option, value). VALUE is read as a TOML value where it is
     one (4, 0.5, true, "a b") and as a plain string otherwise (runs/x-seed4, open_drawer,turn_tap);
     dashes in OPTION count as underscores, as on the command line."""
-    if control_characters(text):
-        raise PipelineError(f"--set {text!r}: control characters (a newline, a tab) are not allowed")
     target, eq, raw = text.partition("=")
     stage, dot, key = target.strip().partition(".")
     if not eq or not dot or not stage or not key:
@@ -491,22 +489,19 @@ def set_label(stage: str, key: str, value) -> str:
     return f"{stage}.{key.replace('_', '')}{text}"
 
 
-def _render_labels(tags: list, order: list[str], stages: list[str]) -> list[str]:
-    """A stage's labels in the order of its changes: variants by name, --set changes by set_label,
-    and reseeds grouped by seed with the stages they reseed ("seed3.demos+policy"), so that
-    reseeding the MAE and reseeding the policy never share a name."""
+def _render_labels(tags: list, order: list, stages: list[str]) -> list[str]:
+    """A stage's labels in the order of the run's changes (order: a change's label, or ("seed", N)
+    for the reseeds to seed N): variants by name, --set changes by set_label, and the reseeds of
+    each seed grouped with the stages they reseed ("seed3.demos+policy"; tags hold those as
+    (stage, N)), so that reseeding the MAE and reseeding the policy never share a name."""
     out: list[str] = []
-    seeds: dict[int, list[str]] = {}
-    for t in tags:
-        if isinstance(t, tuple):
-            seeds.setdefault(t[1], []).append(t[0])
-    for lab in order:
-        if lab.startswith("\0seed"):
-            n = int(lab[5:])
-            if n in seeds:
-                out.append(f"seed{n}." + "+".join(sorted(seeds[n], key=stages.index)))
-        elif lab in tags:
-            out.append(lab)
+    for key in order:
+        if isinstance(key, tuple):
+            reseeded = [t[0] for t in tags if isinstance(t, tuple) and t[1] == key[1]]
+            if reseeded:
+                out.append(f"seed{key[1]}." + "+".join(sorted(reseeded, key=stages.index)))
+        elif key in tags:
+            out.append(key)
     return out
 
 
@@ -546,11 +541,11 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
         overrides.setdefault(c.stage, {})[c.key] = c.value
     dropped = _dropped(tables, overrides)
     # the labels: a kept stage's own changes, then those of every kept stage it reads
-    order: list[str] = []
+    order: list = []
     for c in changes:
-        lab = f"\0seed{c.value}" if c.by == "--reseed" else c.label
-        if lab is not None and lab not in order:
-            order.append(lab)
+        key = ("seed", c.value) if c.by == "--reseed" else c.label
+        if key is not None and key not in order:
+            order.append(key)
     tags: dict[str, list] = {}
     for name, table in tables.items():
         if name in dropped:
@@ -614,8 +609,6 @@ def _changes(path: Path, commands, tables: dict, declared: dict, variants, sets,
             if not dot:
                 raise PipelineError(f"{path}: variant {v}: {target!r}: write \"stage.option\" = value")
             key = key.replace("-", "_")
-            if control_characters(value):
-                raise PipelineError(f"{path}: variant {v}: {target} = {value!r}: control characters are not allowed")
             _option(path, commands, tables, f"variant {v}", stage, key)
             changes.append(Change(stage, key, value, f"variant {v}", v))
     seen: set[tuple[str, str]] = set()

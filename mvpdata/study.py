@@ -157,8 +157,10 @@ def _tables(path: Path, doc: dict, key: str) -> list[dict]:
 
 def _text(where: str, value) -> str:
     """A string of a study file that names outputs or prints on a command line: no control characters."""
+    from mvpdata.pipeline import control_characters
+
     text = str(value)
-    if any(ord(c) < 32 or ord(c) == 127 for c in text):
+    if control_characters(text):
         raise StudyError(f"{where}: {text!r}: control characters (a newline, a tab) are not allowed")
     return text
 
@@ -499,9 +501,8 @@ def _check_episodes(where: str, part) -> None:
             if not isinstance(v, kind) or (kind == (int,) and isinstance(v, bool)):
                 raise StudyError(f"{where}: episode {i + 1}: {key} = {json.dumps(v)}: must be "
                                  + {"task": "a task name", "success": "true or false"}.get(key, "a whole number"))
-    for key in ("suite",):
-        if key in part and (not isinstance(part[key], int) or isinstance(part[key], bool)):
-            raise StudyError(f"{where}: {key} = {json.dumps(part[key])}: must be a whole number")
+    if "suite" in part and (not isinstance(part["suite"], int) or isinstance(part["suite"], bool)):
+        raise StudyError(f"{where}: suite = {json.dumps(part['suite'])}: must be a whole number")
 
 
 def read_record(path: str | Path) -> dict:
@@ -540,13 +541,17 @@ def read_record(path: str | Path) -> dict:
 
 def load_records(study: Study) -> dict[tuple[str, int], dict]:
     """{(row label, seed): record} of the study's records found under its results folder (only
-    the declared runs; a record of another row or seed, a name other than seed-<n>.json, or a
-    record that does not fit the schema is an error naming the file)."""
+    the declared runs; a record of another row or seed, a name other than seed-<n>.json, a link,
+    or a record that does not fit the schema is an error naming the file)."""
     out = {}
     declared = {(r.label, s) for r, s in study.runs()}
     if not study.results.is_dir():
         return out
     for f in sorted(study.results.glob("*/seed-*.json")):
+        for link in (f, f.parent):  # as write_record: no link below the results folder
+            if link.is_symlink():
+                raise StudyError(f"{link}: is a symbolic link inside {study.results}; records are read and written "
+                                 "only as plain files and folders")
         _, row, seed = record_identity(f)
         if seed is None or f.name != f"seed-{seed}.json":
             raise StudyError(f"{f}: not a record's name (seed-<n>.json, n without leading zeros); rename or remove it")

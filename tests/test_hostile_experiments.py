@@ -264,6 +264,16 @@ def test_a_study_writes_no_record_through_a_linked_row_folder(work):
     code, out = invoke("run", "p.toml", "--record", "results/s/a/seed-0.json")
     one_line_error(code, out, "results/s/a", "symbolic link")
     assert list(elsewhere.iterdir()) == []
+    # a link planted at the record's own name
+    Path("results/s/a").unlink()
+    Path("results/s/a").mkdir()
+    outside = work / "outside.json"
+    outside.write_text('{"record_version": 1}')
+    Path("results/s/a/seed-0.json").symlink_to(outside)
+    before = tree(work)
+    for argv in (["study", "s.toml", "--rows", "a"], ["run", "p.toml", "--record", "results/s/a/seed-0.json"]):
+        one_line_error(*invoke(*argv), "results/s/a/seed-0.json", "symbolic link")
+    assert tree(work) == before
 
 
 def test_an_eval_resumed_with_a_link_planted_in_its_ledger_is_refused(work):
@@ -452,8 +462,12 @@ def test_the_study_job_without_an_array_id_keeps_its_options(work):
     assert r.returncode == 1 and "only how a stage runs" in r.stderr and not Path("data").exists()
 
 
-def test_parse_override_refuses_control_characters():
-    from mvpdata.pipeline import parse_override
-
+def test_a_control_character_in_a_set_or_variant_value_is_refused_before_any_stage_runs(work):
+    Path("v.toml").write_text('[variant.nl]\n"points.uids" = "a\\nb"\n' + PIPE.replace("[variant.more]", "[variant.m]"))
+    before = tree(work)
+    for argv in (["p.toml", "--set", "points.uids=a\nb"], ["v.toml", "--variant", "nl"], ["p.toml", "--set", "eval.tasks=open_drawer\tturn_tap"]):
+        code, out = invoke("run", *argv)
+        one_line_error(code, out, "control characters")
+    assert tree(work) == before
     with pytest.raises(PipelineError, match="control characters"):
-        parse_override("points.uids=a\nb")
+        resolve("p.toml", main, sets=[("points", "uids", "a\nb")])
