@@ -1,12 +1,12 @@
 """What does refusing damaged inputs cost? A consumer checks its input store against the store's
-manifest before it reads anything (mvpdata.outputs.check_input: every output array's content
-hash recomputed, mvpdata.manifest.verify). Side by side in one process, on builtin objects:
+manifest before it reads anything (mvpdata.core.outputs.check_input: every output array's content
+hash recomputed, mvpdata.core.manifest.verify). Side by side in one process, on builtin objects:
 
   * the check of a point store against render-views of that store (the stage it guards), and
   * the check of the views store against one pass of the views reader over it (what a training
     epoch reads), with 2 DataLoader workers as train mae reads, and
   * the same check where a full one has already vouched for the store's files
-    (mvpdata.outputs.record_verified: their sizes and mtimes compared, nothing rehashed).
+    (mvpdata.core.outputs.record_verified: their sizes and mtimes compared, nothing rehashed).
 
 Prints seconds and the check's share. The reader itself does no per-sample check (a sample that
 cannot be decompressed is an error naming the store and the sample, at no cost).
@@ -24,10 +24,12 @@ from pathlib import Path
 
 import torch
 
-from mvpdata.manifest import verify
-from mvpdata.outputs import record_verified, unchanged_since_verified
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.core.manifest import verify
+from mvpdata.core.outputs import record_verified, unchanged_since_verified
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, open_views
 
 

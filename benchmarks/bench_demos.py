@@ -26,7 +26,9 @@ def main() -> None:
     args = ap.parse_args()
     from mvpdata.sim.episode import run_episode
     from mvpdata.sim.tasks import TASKS, get_task
-    from mvpdata.stages.collect_demos import DemoParams, collect_demos, episode_seed
+    from mvpdata.config import DemoParams
+    from mvpdata.sim.episode import episode_seed
+    from mvpdata.stages.collect_demos import collect_demos
 
     names = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")
     if args.perturb:

@@ -23,16 +23,16 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-import mvpdata.actions
+import mvpdata.ops.actions
 import mvpdata.sim.cameras
 import mvpdata.sim.controller
 import mvpdata.sim.episode
 import mvpdata.sim.scene
-import mvpdata.policy
+import mvpdata.policies.rvt.actor
 from mvpdata.stages import eval as ev
 from mvpdata.models.language import context_embeddings
 from mvpdata.models.rvt import arch_config
-from mvpdata.policy import build_policy
+from mvpdata.policies.rvt.files import build_policy
 
 TIMES: dict[str, float] = defaultdict(float)
 
@@ -72,8 +72,8 @@ def main() -> None:
     mvpdata.sim.episode.setup_episode = timed("scene set-up", mvpdata.sim.episode.setup_episode)
     mvpdata.sim.cameras.render_all = timed("cameras (4 x 128 px)", mvpdata.sim.cameras.render_all)
     mvpdata.sim.controller.execute = timed("simulation (execute a keyframe)", mvpdata.sim.controller.execute)
-    mvpdata.actions.observation_cloud = timed("fuse the cameras", mvpdata.actions.observation_cloud)
-    mvpdata.policy.render_batch = timed("virtual views (5)", mvpdata.policy.render_batch)
+    mvpdata.ops.actions.observation_cloud = timed("fuse the cameras", mvpdata.ops.actions.observation_cloud)
+    mvpdata.policies.rvt.actor.render_batch = timed("virtual views (5)", mvpdata.policies.rvt.actor.render_batch)
     ev.decode_action = timed("decode", ev.decode_action)
     model = build_policy(arch_config(a.arch, img_size=a.image_size))
     policy = ev.PolicyActor(model, a.image_size, embed=timed("instruction embedding", context_embeddings))

@@ -21,9 +21,12 @@ from collections import defaultdict
 
 import torch
 
-from mvpdata.models.mae import MaeConfig, MVTMAE
+from mvpdata.config import MaeConfig
+from mvpdata.models.mae import MVTMAE
 from mvpdata.models.rvt import arch_config
-from mvpdata.train.loop import TrainConfig, forward_flops, make_optimizer, peak_flops
+from mvpdata.config import TrainConfig
+from mvpdata.train.flops import forward_flops, peak_flops
+from mvpdata.train.optim import make_optimizer
 
 
 def family(name: str) -> str:

@@ -27,14 +27,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mvpdata import actions
+from mvpdata.ops import actions
 from mvpdata.models.language import hashed_embeddings
 from mvpdata.models.rvt import RVTMVT, arch_config, count_parameters, model_flops
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store.demos import open_demos
-from mvpdata.train.loop import make_optimizer, seed_for
-from mvpdata.policy import collate, policy_loss, render_batch, targets
-from mvpdata.train.policy import rvt_train_config
+from mvpdata.train.optim import make_optimizer
+from mvpdata.core.runtime import seed_for
+from mvpdata.policies.rvt.inputs import collate, render_batch
+from mvpdata.policies.rvt.heads import policy_loss, targets
+from mvpdata.config import rvt_train_config
 
 OLD_COMMIT = "358d138"
 
@@ -58,7 +61,7 @@ def old_policy(tmp: Path):
             src = subprocess.run(["git", "-C", str(root), "show", f"{OLD_COMMIT}:mvpdata/models/{name}.py"],
                                  capture_output=True, text=True, check=True).stdout
             (pkg / f"{name}.py").write_text(src.replace("from mvpdata.models.mvt import", "from oldpolicy.mvt import")
-                                            .replace("from mvpdata.actions import ROT_BINS", "ROT_BINS = 72"))
+                                            .replace("from mvpdata.ops.actions import ROT_BINS", "ROT_BINS = 72"))
     except (subprocess.CalledProcessError, FileNotFoundError):
         return None
     (pkg / "__init__.py").write_text("")

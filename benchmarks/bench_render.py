@@ -1,7 +1,7 @@
 """Render throughput, bytes on disk, and reader throughput for render-views.
 
 Side by side in one process, on 20K-point clouds of the builtin corpus, 5 views at 220 x 220:
-  * mvpdata.render.render_views (numba kernel on CPU: discs, K = 5 compositing, ten channels);
+  * mvpdata.ops.render.render_views (numba kernel on CPU: discs, K = 5 compositing, ten channels);
   * baseline (a): a plain per-view torch scatter, one point per pixel (z-buffered with
     scatter_reduce amin), no discs, no compositing, RGB + depth only;
   * baseline (b): Open3D's tensor PointCloud.project_to_rgbd_image (pinhole: Open3D has no
@@ -24,9 +24,11 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.render import render_views
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.ops.render import render_views
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store import open_points, open_views
 
 S = contract.IMAGE_SIZE

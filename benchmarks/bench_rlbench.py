@@ -35,7 +35,8 @@ def main() -> None:
     import rlbench_fixture as F
 
     from mvpdata.sources.rlbench import find_episodes
-    from mvpdata.stages.export_lerobot import ExportParams, export_lerobot
+    from mvpdata.config import ExportParams
+    from mvpdata.stages.export_lerobot import export_lerobot
     from mvpdata.stages.import_rlbench import import_rlbench
 
     F.SIZE, F.FRAMES = 128, a.frames

@@ -21,12 +21,15 @@ from pathlib import Path
 
 import torch
 
-from mvpdata.models.mae import MaeConfig
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.config import MaeConfig
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, decode_batch, open_views
-from mvpdata.train.loop import TrainConfig
-from mvpdata.train.mae import MaeParams, train_mae
+from mvpdata.config import TrainConfig
+from mvpdata.config import MaeParams
+from mvpdata.train.mae import train_mae
 
 
 def reader_rate(path: Path, batch: int, rounds: int = 3) -> float:

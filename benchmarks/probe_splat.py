@@ -30,10 +30,12 @@ os.environ.setdefault("NUMBA_SLP_VECTORIZE", "1")  # read when numba is first im
 import numba as nb  # noqa: E402
 import numpy as np
 
-from mvpdata import contract, kernels
-from mvpdata.kernels import splat
-from mvpdata.render import RenderJob, view_axes
-from mvpdata.stages.build_points import PointParams, build_points
+from mvpdata import contract
+from mvpdata.ops import kernels
+from mvpdata.ops.kernels import splat
+from mvpdata.ops.render import RenderJob, view_axes
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points
 
 CELLS = np.zeros((512, 9), np.int8)  # per 9-bit mask of cells inside the disc: those cells, ascending

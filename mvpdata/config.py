@@ -9,8 +9,7 @@ records of them. Each stage module imports its own from here.
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 from mvpdata import contract
 
@@ -85,30 +84,6 @@ class TrainConfig:
         return d
 
 
-def train_identity(cfg: TrainConfig) -> dict:
-    """cfg as a run's identity records it: its settings with batch_size the global batch
-    (per-process batch x processes), which decides the training; how it is split over processes
-    does not, so a run resumes exactly under any split of the same global batch."""
-    from mvpdata.train.dist import world
-
-    d = cfg.to_dict()
-    d["batch_size"] = cfg.batch_size * world()[1]
-    return d
-
-
-def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int, processes: int | None = None) -> TrainConfig:
-    """cfg with steps = ceil(epochs * n_samples / (batch_size * processes)) when epochs is given:
-    a step takes the global batch (processes: this run's, by default world()'s)."""
-    if epochs is None:
-        return cfg
-    if epochs <= 0:
-        raise ValueError(f"epochs must be positive (got {epochs})")
-    from mvpdata.train.dist import world
-
-    w = world()[1] if processes is None else processes
-    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / (cfg.batch_size * w))))
-
-
 def rvt_steps(batch_size: int, processes: int = 1) -> int:
     """RVT's number of optimiser steps at this batch size per process (rvt/train.py
     TRAINING_ITERATIONS x EPOCHS): 100,000 at RVT-1's 3 x 8 GPUs, 800,000 at batch 3 alone."""
@@ -137,12 +112,6 @@ class PolicyParams:
     clip_weights: str | None = None
     clip_vocab: str | None = None
     time_input: bool = True  # RVT's proprioception time; False holds it at 0 (an ablation, docs/policy.md)
-
-    def embed(self):
-        """The instruction embedder: list of B str -> (B, 77, 512)."""
-        from mvpdata.models.language import text_encoder
-
-        return text_encoder(self.text, self.clip_weights, self.clip_vocab)
 
 
 MASKINGS = ("rgb", "all")
@@ -249,13 +218,13 @@ class ViewParams:
     keep_pose: bool = False
 
     def __post_init__(self):
-        from mvpdata.render import view_axes
-
         _check_counts(self, at_least_one=("image_size", "renders", "objects_per_scene", "samples_per_shard"),
                       not_negative=("table_points",))
         if not self.views or len(set(self.views)) != len(self.views):
             raise ValueError(f"--views {','.join(self.views)}: give each view once")
-        view_axes(self.views)  # unknown names: an error now, before any work
+        unknown = [v for v in self.views if v not in contract.VIEW_AXES]
+        if unknown:  # an error now, before any work
+            raise ValueError(f"--views: unknown view(s) {unknown}; known: {contract.VIEWS}")
         if not 0 < self.scale_min <= self.scale_max:
             raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
         if self.xyz_mode not in ("depth", "composite"):

@@ -80,8 +80,8 @@ print("worst output difference", worst, "PASS" if worst < 1e-5 else "FAIL")
 import tempfile
 from mvpdata.models.rvt import RVTEncoder
 from mvpdata.stages.export_rvt import export_rvt
-from mvpdata.train.mae import save_encoder
-from mvpdata.train.policy import save_policy
+from mvpdata.policies.rvt.files import save_encoder
+from mvpdata.policies.rvt.files import save_policy
 
 
 class Wrapper(torch.nn.Module):  # RVT's mvt.MVT: its network as mvt1 (its renderer has no parameters)

@@ -29,9 +29,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mvpdata.models.mae import MaeConfig, MVTMAE  # noqa: E402
+from mvpdata.config import MaeConfig  # noqa: E402
+from mvpdata.models.mae import MVTMAE  # noqa: E402
 from mvpdata.models.rvt import RVTMVT, arch_config, model_flops  # noqa: E402
-from mvpdata.train.loop import Lamb, forward_flops, peak_flops  # noqa: E402
+from mvpdata.train.optim import Lamb  # noqa: E402
+from mvpdata.train.flops import forward_flops, peak_flops  # noqa: E402
 
 
 def sync(dev: torch.device) -> None:
@@ -50,7 +52,7 @@ def timed(fn, dev, reps: int) -> float:
 
 
 def render_check(dev: torch.device, n_clouds: int, points: int, size: int) -> dict:
-    from mvpdata.render import render_views
+    from mvpdata.ops.render import render_views
 
     g = torch.Generator().manual_seed(0)
     xyz = (torch.rand(n_clouds, points, 3, generator=g) * 0.6 + torch.tensor([-0.1, -0.3, 0.75])).float()
@@ -105,10 +107,13 @@ def step_check(kind: str, arch: str, dev: torch.device, size: int, batch: int, r
 
 
 def short_run(dev: torch.device, tmp: Path, quick: bool) -> dict:
-    from mvpdata.stages.build_points import PointParams, build_points
-    from mvpdata.stages.render_views import ViewParams, render_views_stage
-    from mvpdata.train.loop import TrainConfig
-    from mvpdata.train.mae import MaeParams, train_mae
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import render_views_stage
+    from mvpdata.config import TrainConfig
+    from mvpdata.config import MaeParams
+    from mvpdata.train.mae import train_mae
 
     uids = ["duck", "mug", "lego", "teddy", "bunny", "jenga", "cube", "sphere"]
     build_points("builtin:pybullet", tmp / "p.zarr", params=PointParams(points=2000 if quick else 20000), uids=uids,

@@ -20,7 +20,7 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mvpdata.geometry import sample_surface
+    from mvpdata.ops.geometry import sample_surface
     from mvpdata.sources import load_item, resolve
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

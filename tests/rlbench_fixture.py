@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from mvpdata.sources.rlbench import RLBENCH_CAMERAS, encode_depth
+from mvpdata.contract import RLBENCH_CAMERAS
+from mvpdata.sources.rlbench import encode_depth
 
 TABLE_Z = 0.752
 SIZE = 16

@@ -5,6 +5,7 @@ module's private name (`_name`). docs/architecture.md draws the rooms."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).parent.parent
@@ -108,15 +109,64 @@ def test_contract_is_the_floor_and_click_stays_in_the_cli():
 
 def test_the_simulator_knows_no_model_and_eval_no_trainer():
     g = _graph()
-
-    def reaches(name: str) -> set[str]:
-        return set(g[name])
-
     for name in g:
         if name.startswith("mvpdata.sim"):
-            bad = {d for d in reaches(name) if d.startswith(("mvpdata.models", "mvpdata.train", "mvpdata.stages"))
-                   or d == "mvpdata.policy"}
+            bad = {d for d in g[name] if d.startswith(("mvpdata.models", "mvpdata.train", "mvpdata.stages",
+                                                       "mvpdata.policies"))}
             assert not bad, (name, bad)
-        if name.startswith("mvpdata.models"):
-            assert not {d for d in reaches(name) if d.startswith("mvpdata.train")}, name
-    assert not {d for d in reaches("mvpdata.stages.eval") if d.startswith("mvpdata.train")}
+        if name.startswith(("mvpdata.models", "mvpdata.policies")):
+            assert not {d for d in g[name] if d.startswith(("mvpdata.train", "mvpdata.stages"))}, name
+        if name.startswith("mvpdata.analyze"):  # analyses read outputs, never a stage's internals
+            assert not {d for d in g[name] if d.startswith("mvpdata.stages")}, name
+    assert not {d for d in g["mvpdata.stages.eval"] if d.startswith("mvpdata.train")}
+
+
+def test_the_maths_holds_no_files_processes_or_command_line():
+    """ops/ is arrays in, arrays out: it imports no infrastructure room, store, zarr or process pool."""
+    g = _graph()
+    for name, p in _modules().items():
+        if name.startswith("mvpdata.ops"):
+            assert not {d for d in g[name] if d.startswith(("mvpdata.core", "mvpdata.store", "mvpdata.stages",
+                                                            "mvpdata.cli", "mvpdata.experiments"))}, name
+            tops = {(getattr(n, "module", None) or n.names[0].name).split(".")[0]
+                    for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, (ast.Import, ast.ImportFrom))}
+            assert not tops & {"zarr", "multiprocessing", "click", "concurrent.futures", "json"}, (name, tops)
+
+
+def test_the_settings_import_only_the_contract():
+    """config.py is read by the command line to build its options: nothing heavier than the
+    contract (no torch, no trainer, no model)."""
+    g = _graph()
+    assert g["mvpdata.config"] <= {"mvpdata.contract"}, g["mvpdata.config"]
+
+
+def test_the_package_root_shows_the_layers():
+    """At most 8 modules beside the subpackages at the package root: the rest live in their rooms."""
+    root = sorted(p.name for p in (ROOT / "mvpdata").glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert len(root) <= 8, root
+
+
+def test_every_name_is_imported_from_the_module_that_defines_it():
+    """No re-export shims: a name imported from a module (package __init__ aside) is defined
+    there, so each name has one home, and moving it breaks its users loudly."""
+    mods = _modules()
+    inits = {name for name, p in mods.items() if p.name == "__init__.py"}
+
+    @functools.cache
+    def defines(mod: str) -> set[str]:
+        out = set()
+        for node in ast.parse(mods[mod].read_text()).body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                out.add(node.name)
+            elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+                for tgt in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                    out |= {n.id for n in ast.walk(tgt) if isinstance(n, ast.Name)}
+        return out
+
+    files = list(mods.items())
+    files += [(f"tests.{p.stem}", p) for p in (ROOT / "tests").rglob("*.py")]
+    files += [(f"scripts.{p.stem}", p) for p in (ROOT / "scripts").rglob("*.py")]
+    files += [(f"benchmarks.{p.stem}", p) for p in (ROOT / "benchmarks").rglob("*.py")]
+    bad = [f"{name} imports {what} from {target}" for name, p in files for target, what in _imports(p, name, mods)
+           if what and target in mods and target not in inits and what not in defines(target)]
+    assert bad == []

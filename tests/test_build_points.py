@@ -17,8 +17,10 @@ from click.testing import CliRunner
 from meshes import quad, write_glb
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.manifest import read_manifest, verify
-from mvpdata.stages.build_points import PointParams, StageError, build_points
+from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.config import PointParams
+from mvpdata.core.outputs import StageError
+from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points
 
 SMALL = PointParams(points=500, objects_per_shard=4)

@@ -101,7 +101,8 @@ def test_a_policy_trains_and_acts_with_clip_embeddings(clip_files, tmp_path):
     from click.testing import CliRunner
 
     from mvpdata.cli import main
-    from mvpdata.stages.collect_demos import DemoParams, collect_demos
+    from mvpdata.config import DemoParams
+    from mvpdata.stages.collect_demos import collect_demos
 
     d, _, _ = clip_files
     collect_demos(["close_jar"], tmp_path / "d.zarr", params=DemoParams(episodes=1, image_size=64, camera_every=40),

@@ -8,10 +8,11 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.manifest import read_manifest, verify
+from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.sim.episode import run_episode
 from mvpdata.sim.tasks import get_task
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store import open_demos
 
 SMALL = DemoParams(episodes=3, camera_every=25)
@@ -114,11 +115,13 @@ def test_build_scenes_from_demos(demos, tmp_path):
 
 def test_robot_scenes_render_where_they_are(demos, tmp_path):
     out, _ = demos
-    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
     from mvpdata.sources import scenes
-    from mvpdata.stages.render_views import ViewParams, render_views_stage
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import render_views_stage
     from mvpdata.store import open_points, open_views
-    from mvpdata.render import render_views
+    from mvpdata.ops.render import render_views
 
     build_points("demos", tmp_path / "s.zarr", params=PointParams(points=3000), items=scenes.items(out)[:2],
                  source_info={"kind": "robot-scenes"}, progress=False, stage="build-scenes")
@@ -323,7 +326,7 @@ def test_turn_tap_keyframes_are_apart_at_66_px(seed, variation):
     earlier expert pushed the lever in 25-degree steps 1.5 px apart, and policies stalled.)"""
     from scipy.spatial.transform import Rotation
 
-    from mvpdata.actions import ROT_BINS
+    from mvpdata.ops.actions import ROT_BINS
     from mvpdata.contract import SCENE_SIZE
 
     res = run_episode(get_task("turn_tap"), seed, variation, render=False)

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +55,9 @@ def test_two_processes_train_as_one_with_the_doubled_batch(views, tmp_path):
 
 
 def test_the_run_logs_model_flops_utilisation(views, tmp_path):
-    from mvpdata.train.loop import TrainConfig
-    from mvpdata.train.mae import MaeParams, train_mae
+    from mvpdata.config import TrainConfig
+    from mvpdata.config import MaeParams
+    from mvpdata.train.mae import train_mae
 
     man = train_mae(views, tmp_path / "m", params=MaeParams(arch="small", val_fraction=0.0),
                     train=TrainConfig(steps=3, batch_size=2, warmup=1, log_every=1), workers=0, progress=False)

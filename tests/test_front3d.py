@@ -9,8 +9,8 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.geometry import Y_UP_TO_Z_UP
-from mvpdata.manifest import read_manifest, verify
+from mvpdata.ops.geometry import Y_UP_TO_Z_UP
+from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.sources import builtin, front3d
 from mvpdata.store import open_points
 
@@ -115,7 +115,8 @@ def test_room_and_random_crops(house, tmp_path):
     front, future = house
     items = front3d.items(front, future, crop="random", crops_per_room=3)
     assert [it.uid for it in items if it.uid.startswith("house-a")] == [f"house-a/LivingRoom-1/random-{k}" for k in range(3)]
-    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
 
     man = build_points("3dfront", tmp_path / "r.zarr", params=PointParams(points=2000), items=items,
                        source_info={"kind": "3d-front"}, progress=False, stage="build-3dfront")

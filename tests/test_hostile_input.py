@@ -28,10 +28,13 @@ ROOT = Path(__file__).parent.parent
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
     """A point store of 3 objects, its views in 2 shards and merged, and a 1-episode demos store."""
-    from mvpdata.stages.build_points import PointParams, build_points
-    from mvpdata.stages.collect_demos import DemoParams, collect_demos
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
+    from mvpdata.config import DemoParams
+    from mvpdata.stages.collect_demos import collect_demos
     from mvpdata.stages.merge import merge
-    from mvpdata.stages.render_views import ViewParams, render_views_stage
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("hostile")
     build_points("builtin:pybullet", d / "p.zarr", params=PointParams(points=300, objects_per_shard=2),
@@ -91,7 +94,7 @@ def test_merge_takes_file_urls_and_names_a_whole_store_among_shards(stores, tmp_
     code, out = invoke("merge", f"file://{stores}/views-0.zarr", f"file://{stores}/views-1.zarr", "--out",
                        tmp_path / "m.zarr", "--quiet")
     assert code == 0, out
-    from mvpdata.manifest import read_manifest
+    from mvpdata.core.manifest import read_manifest
 
     assert read_manifest(tmp_path / "m.zarr")["outputs"] == read_manifest(stores / "views-merged.zarr")["outputs"]
     code, out = invoke("merge", stores / "views-merged.zarr", stores / "views-0.zarr", stores / "views-1.zarr",
@@ -103,7 +106,7 @@ def test_merge_takes_file_urls_and_names_a_whole_store_among_shards(stores, tmp_
 
 def _policy_file(d: Path) -> Path:
     from mvpdata.models.rvt import RVTMVT, arch_config
-    from mvpdata.train.policy import save_policy
+    from mvpdata.policies.rvt.files import save_policy
 
     cfg = arch_config("small", img_size=22, num_img=5, attn_dim=32, attn_heads=2, attn_dim_head=16, im_channels=8,
                       final_dim=8)
@@ -168,8 +171,8 @@ def test_a_lock_file_planted_as_a_link_or_holding_other_text_is_refused_and_left
 def test_files_beside_an_output_are_never_written_through_a_planted_link(stores, tmp_path):
     """The verified stamp and checkpoints go through fresh temporary names: a link waiting at the
     old fixed temporary name is not followed."""
-    from mvpdata.files import atomic_write
-    from mvpdata.train.loop import save_checkpoint
+    from mvpdata.core.files import atomic_write
+    from mvpdata.core.checkpoint import save_checkpoint
 
     victim = tmp_path / "victim.txt"
     victim.write_text("keep\n")
@@ -187,8 +190,8 @@ def test_the_lock_is_an_error_where_the_file_system_takes_none_and_a_warning_whe
     import errno
     import fcntl
 
-    from mvpdata import files
-    from mvpdata import outputs as parallel
+    from mvpdata.core import files
+    from mvpdata.core import outputs as parallel
 
     real = fcntl.flock
 
@@ -445,9 +448,12 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
     """A run killed at 1 x batch 4 may resume as any W x B = 4 (the same samples, the same rates);
     another global batch is refused, naming both."""
     import mvpdata.models.rvt as rvt
-    from mvpdata.models.mae import MaeConfig
-    from mvpdata.train.loop import CKPT_NAME, TrainConfig, train_identity
-    from mvpdata.train.mae import MaeParams, train_mae
+    from mvpdata.config import MaeConfig
+    from mvpdata.train.loop import CKPT_NAME
+    from mvpdata.config import TrainConfig
+    from mvpdata.train.optim import train_identity
+    from mvpdata.config import MaeParams
+    from mvpdata.train.mae import train_mae
 
     small = rvt.arch_config("small", attn_dim=32, attn_heads=2, attn_dim_head=16, im_channels=8, final_dim=8)
     old = rvt.ARCHS["small"]
@@ -476,8 +482,9 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
 
 
 def test_epochs_count_global_batches():
-    from mvpdata.train.loop import TrainConfig, with_epochs
-    from mvpdata.train.policy import rvt_steps
+    from mvpdata.config import TrainConfig
+    from mvpdata.train.optim import with_epochs
+    from mvpdata.config import rvt_steps
 
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=1).steps == 1500
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=4).steps == 375

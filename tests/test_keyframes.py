@@ -1,6 +1,6 @@
 import numpy as np
 
-from mvpdata.keyframes import keyframes
+from mvpdata.ops.keyframes import keyframes
 
 
 def test_gripper_changes_stops_and_the_last_frame_are_keyframes():

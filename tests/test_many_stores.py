@@ -5,15 +5,19 @@ import json
 import pytest
 import torch
 
-from mvpdata.models.mae import MaeConfig
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.config import MaeConfig
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.common import expand_stores
 from mvpdata.store.demos import open_demos
 from mvpdata.store.views import open_views
-from mvpdata.train.loop import TrainConfig
-from mvpdata.train.mae import MaeParams, train_mae
+from mvpdata.config import TrainConfig
+from mvpdata.config import MaeParams
+from mvpdata.train.mae import train_mae
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import pytest
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.manifest import read_manifest
-from mvpdata.pipeline import PipelineError, load_pipeline, parse_override, reseed, resolve, run_pipeline
+from mvpdata.core.manifest import read_manifest
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, reseed, resolve, run_pipeline
 
 PIPE = """
 [[stage]]

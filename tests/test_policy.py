@@ -9,20 +9,28 @@ import torch
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mvpdata import actions, contract
+from mvpdata.ops import actions
+from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.stages.eval import evaluate, success_table, EpisodeOutcome
-from mvpdata.manifest import read_manifest
+from mvpdata.core.manifest import read_manifest
 from mvpdata.models.language import hashed_embeddings
-from mvpdata.models.mae import MaeConfig
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
-from mvpdata.stages.render_views import ViewParams, render_views_stage
-from mvpdata.train.loop import TrainConfig
-from mvpdata.train.mae import MaeParams, load_encoder, train_mae
+from mvpdata.config import MaeConfig
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
+from mvpdata.config import TrainConfig
+from mvpdata.config import MaeParams
+from mvpdata.policies.rvt.files import load_encoder
+from mvpdata.train.mae import train_mae
 from mvpdata.store.demos import open_demos
-from mvpdata.train.policy import (PolicyParams, collate, build_policy, load_policy, prepare_batch, rvt_train_config,
-                                  train_policy)
+from mvpdata.config import PolicyParams, rvt_train_config
+from mvpdata.policies.rvt.inputs import collate, prepare_batch
+from mvpdata.policies.rvt.files import build_policy, load_policy
+from mvpdata.train.policy import train_policy
 
 S = 44
 SMALL = PolicyParams(arch="small", image_size=S)
@@ -271,8 +279,8 @@ def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
 def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeypatch):
     """--no-time: the proprioception's time reaches the network as 0 in training, in the saved
     policy's eval and in its identity; the default feeds it (and the network reads it)."""
-    from mvpdata.stages.eval import PolicyActor
-    from mvpdata.train.policy import policy_params
+    from mvpdata.policies.rvt.actor import PolicyActor
+    from mvpdata.policies.rvt.files import policy_params
 
     ds = open_demos(demos)
     later = [i for i in range(len(ds)) if ds.sample_info(i)["step"] > 0]

@@ -4,9 +4,11 @@ import importlib
 import numpy as np
 import pytest
 
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store.demos import open_demos
-from mvpdata.train.policy import PolicyParams, rvt_train_config, train_policy
+from mvpdata.config import PolicyParams, rvt_train_config
+from mvpdata.train.policy import train_policy
 
 
 @pytest.fixture(scope="module")

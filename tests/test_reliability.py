@@ -38,8 +38,10 @@ def tree(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
-    from mvpdata.stages.build_points import PointParams, build_points
-    from mvpdata.stages.render_views import ViewParams, render_views_stage
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("stores")
     build_points("builtin:pybullet", d / "p.zarr", params=PointParams(points=500, objects_per_shard=2),
@@ -100,7 +102,7 @@ def test_overwrite_replaces_an_mvpdata_output(stores, tmp_path):
 
 
 def test_a_pipeline_refuses_two_stages_with_one_output_and_typos_before_running(stores, tmp_path):
-    from mvpdata.pipeline import PipelineError, load_pipeline
+    from mvpdata.experiments.pipeline import PipelineError, load_pipeline
 
     base = f'''[[stage]]
 name = "a"
@@ -197,8 +199,8 @@ def _age(store: Path, seconds: float = 60) -> None:
 
 
 def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_not(stores, tmp_path, monkeypatch):
-    import mvpdata.manifest as manifest
-    import mvpdata.outputs as parallel
+    import mvpdata.core.manifest as manifest
+    import mvpdata.core.outputs as parallel
 
     p = _copy(stores / "p.zarr", tmp_path / "p.zarr")
     build = ("build-objaverse", "--source", "builtin:pybullet", "--out", p, "--points", 500,
@@ -263,7 +265,7 @@ def test_a_damaged_sample_read_directly_names_the_store_and_the_sample(stores, t
 LOCKER = """
 import sys, time
 from pathlib import Path
-from mvpdata.outputs import lock_output
+from mvpdata.core.outputs import lock_output
 lock_output(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(120)
@@ -367,7 +369,7 @@ def test_a_linked_folder_of_a_mesh_source_is_read(tmp_path):
 def test_files_written_atomically_get_the_mode_a_plain_write_would(tmp_path):
     import os
 
-    from mvpdata.files import atomic_write
+    from mvpdata.core.files import atomic_write
 
     old = os.umask(0o022)
     try:

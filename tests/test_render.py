@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mvpdata import contract
-from mvpdata.render import render_views, render_views_and_means
+from mvpdata.ops.render import render_views, render_views_and_means
 
 S = 220
 
@@ -141,7 +141,7 @@ def test_the_filled_mask_covers_pixels_far_nearer_than_the_mean():
 def test_output_memory_is_recycled_only_when_no_view_is_left():
     import gc
 
-    from mvpdata.render import _OutputPool
+    from mvpdata.ops.render import _OutputPool
 
     pool = _OutputPool()
     t = pool.tensor((4, 5), torch.float32)
@@ -169,7 +169,8 @@ def test_repeated_renders_do_not_share_output_memory():
 
 def test_stage_workers_render_on_one_thread(monkeypatch):
     """Stage workers share the cores: after worker_init, render_views runs one thread per process."""
-    from mvpdata import parallel, render
+    from mvpdata.core import parallel
+    from mvpdata.ops import render
 
     monkeypatch.delenv("MVPDATA_THREADS", raising=False)
     monkeypatch.setenv("OMP_NUM_THREADS", os.environ.get("OMP_NUM_THREADS", ""))

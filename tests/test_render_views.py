@@ -7,11 +7,13 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.geometry import PointCloud
-from mvpdata.manifest import read_manifest, verify
-from mvpdata.render import render_views_and_means
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, augment_object, render_sample, render_views_stage
+from mvpdata.ops.geometry import PointCloud
+from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.ops.render import render_views_and_means
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import augment_object, render_sample, render_views_stage
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store import open_points, open_views
 from mvpdata.store.points import create_points_store, finalize_points_store, write_points_group
@@ -57,7 +59,7 @@ def test_reader_matches_the_renderer(points, views):
         assert torch.equal(got[:, 7:], ref[:, 7:])
         # xyz (xyz_mode "depth"): the pixel centre at the nearest depth, within float16 rounding
         ref_depth = render_views_and_means(placed, rgb, image_size=64)[0]
-        from mvpdata.render import render_views
+        from mvpdata.ops.render import render_views
 
         ref_xyz = render_views(placed, rgb, image_size=64, xyz_mode="depth")[:, :3]
         assert (got[:, :3] - ref_xyz).abs().max() < 2 ** -11
@@ -115,11 +117,11 @@ def test_bad_clouds_are_recorded_not_fatal(tmp_path):
     empty = PointCloud(xyz=np.zeros((0, 3), np.float32), rgb=np.zeros((0, 3), np.uint8), normals=np.zeros((0, 3), np.float32))
     offsets, _ = write_points_group(store, 0, [good, nan, empty])
     finalize_points_store(store, uids=["good", "nan", "empty"], offsets=np.array(offsets), status=np.ones(3))
-    from mvpdata.manifest import new_manifest, write_manifest
+    from mvpdata.core.manifest import new_manifest, write_manifest
 
     import zarr
 
-    from mvpdata.manifest import array_hash, output_record
+    from mvpdata.core.manifest import array_hash, output_record
 
     root = zarr.open_group(str(store), mode="r")  # a finished store's manifest: consumers check it
     outputs = {n: output_record(root[n], array_hash(root[n], 64), 64) for n in root.array_keys()}

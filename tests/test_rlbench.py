@@ -17,9 +17,10 @@ import zarr
 sys.path.insert(0, str(Path(__file__).parent))
 
 import rlbench_fixture as F  # noqa: E402
-from mvpdata.geometry import unproject  # noqa: E402
+from mvpdata.ops.geometry import unproject  # noqa: E402
 from mvpdata.sources.rlbench import RLBenchError, camera_to_mvpdata, decode_depth, encode_depth, find_episodes, load_pickle  # noqa: E402
-from mvpdata.stages.import_rlbench import ImportParams, import_rlbench  # noqa: E402
+from mvpdata.config import ImportParams  # noqa: E402
+from mvpdata.stages.import_rlbench import import_rlbench  # noqa: E402
 from mvpdata.store.demos import open_demos  # noqa: E402
 
 CAMS = ("front", "left_shoulder", "right_shoulder", "wrist")
@@ -179,7 +180,8 @@ def test_camera_every_and_camera_choice(tmp_path, dataset):
 
 
 def test_train_policy_reads_imported_demos(tmp_path, imported):
-    from mvpdata.train.policy import PolicyParams, rvt_train_config, train_policy
+    from mvpdata.config import PolicyParams, rvt_train_config
+    from mvpdata.train.policy import train_policy
 
     man = train_policy(imported, tmp_path / "pol", params=PolicyParams(arch="small", image_size=22),
                        train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=10, log_every=1),

@@ -11,15 +11,18 @@ import torch
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mvpdata import actions, contract
+from mvpdata.ops import actions
+from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.models.rvt import (ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, model_flops, split_feat,
                                 upsample_conv)
-from mvpdata.rvt_io import infer_config, read_rvt_checkpoint
+from mvpdata.policies.rvt.rvt_io import infer_config, read_rvt_checkpoint
 from mvpdata.stages.export_rvt import export_rvt
-from mvpdata.train.loop import Lamb, TrainConfig, lr_at, read_model_file
-from mvpdata.render import augment_views
-from mvpdata.train.policy import policy_loss, targets
+from mvpdata.train.optim import Lamb, lr_at
+from mvpdata.config import TrainConfig
+from mvpdata.core.checkpoint import read_model_file
+from mvpdata.ops.render import augment_views
+from mvpdata.policies.rvt.heads import policy_loss, targets
 
 TABLE = Path(__file__).parent / "data" / "rvt1_state_dict.txt"
 SMALL = arch_config("small", img_size=44)
@@ -279,8 +282,8 @@ def test_schedule_is_rvts_per_sample_warm_up_then_a_cosine_over_every_step():
 
 
 def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys(tmp_path):
-    from mvpdata.train.mae import save_encoder
-    from mvpdata.train.policy import load_policy, save_policy
+    from mvpdata.policies.rvt.files import save_encoder
+    from mvpdata.policies.rvt.files import load_policy, save_policy
 
     torch.manual_seed(3)
     model = RVTMVT(SMALL).eval()
@@ -309,8 +312,8 @@ def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys
 
 
 def test_an_exported_encoder_starts_rvt_where_train_policy_starts_with_fresh_proprio_columns(tmp_path):
-    from mvpdata.train.mae import save_encoder
-    from mvpdata.train.policy import build_policy
+    from mvpdata.policies.rvt.files import save_encoder
+    from mvpdata.policies.rvt.files import build_policy
 
     torch.manual_seed(5)
     enc = RVTEncoder(SMALL)
@@ -341,7 +344,7 @@ def test_an_exported_encoder_starts_rvt_where_train_policy_starts_with_fresh_pro
     state, _ = read_rvt_checkpoint(tmp_path / "p.pth")
     assert all(torch.equal(state[k], pre[k]) for k in pre)
 
-    from mvpdata.train.policy import save_policy
+    from mvpdata.policies.rvt.files import save_policy
     save_policy(tmp_path / "policy.pt", RVTMVT(SMALL), {"image_size": 44})
     r = CliRunner().invoke(main, ["export", "rvt", str(tmp_path / "policy.pt"), "--out", str(tmp_path / "q.pth"),
                                   "--pretrained-proprio"])
@@ -355,8 +358,9 @@ class _Payload:
 
 def test_a_crafted_model_file_runs_nothing_and_the_error_names_it(tmp_path):
     from mvpdata import contract as c
-    from mvpdata.train.mae import ENCODER_NAME, load_encoder
-    from mvpdata.train.policy import load_policy
+    from mvpdata.policies.rvt.files import ENCODER_NAME
+    from mvpdata.policies.rvt.files import load_encoder
+    from mvpdata.policies.rvt.files import load_policy
 
     _Payload.marker = str(tmp_path / "pwned")
     bad = tmp_path / "bad"

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from mvpdata import stats
+from mvpdata.experiments import stats
 
 
 def test_wilson_interval():

@@ -8,9 +8,9 @@ import pytest
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.pipeline import PipelineError, load_pipeline, resolve, variant_names
-from mvpdata.report import embedded, report_markdown, study_tables
-from mvpdata.study import StudyError, command_line, load_records, load_study, resolve_run
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline, resolve, variant_names
+from mvpdata.experiments.report import embedded, report_markdown, study_tables
+from mvpdata.experiments.study import StudyError, command_line, load_records, load_study, resolve_run
 
 ROOT = Path(__file__).parent.parent
 

@@ -9,14 +9,21 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.manifest import read_manifest, verify
-from mvpdata.models.mae import MaeConfig, MVTMAE, patchify, random_masking, unpatchify
+from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.config import MaeConfig
+from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder, arch_config
-from mvpdata.outputs import StageError
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.render_views import ViewParams, render_views_stage
-from mvpdata.train.loop import StepBatches, TrainConfig, lr_at
-from mvpdata.train.mae import MaeParams, load_encoder, split_by_uid, train_mae
+from mvpdata.core.outputs import StageError
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
+from mvpdata.train.loop import StepBatches
+from mvpdata.config import TrainConfig
+from mvpdata.train.optim import lr_at
+from mvpdata.config import MaeParams
+from mvpdata.policies.rvt.files import load_encoder
+from mvpdata.train.mae import split_by_uid, train_mae
 
 S = 44  # views at 44 px: a 4 x 4 grid of 11 px patches per view (RVT's patch)
 NARROW = dict(attn_dim=64, attn_heads=4, attn_dim_head=16, im_channels=16, final_dim=16)
@@ -127,7 +134,7 @@ def test_schedule_warms_up_then_decays_to_min_lr():
 
 @pytest.mark.parametrize("optimizer", ["adamw", "lamb"])
 def test_pretrained_parameters_get_their_own_rate(optimizer):
-    from mvpdata.train.loop import make_optimizer
+    from mvpdata.train.optim import make_optimizer
 
     model = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
     cfg = TrainConfig(optimizer=optimizer, lr=1e-3, pretrained_lr_scale=0.25)
@@ -259,7 +266,7 @@ def test_bf16_training_learns_too(views, tmp_path, monkeypatch):
 def test_the_peak_is_measured_in_about_a_second_even_where_bf16_is_emulated():
     import time
 
-    from mvpdata.train.loop import peak_flops
+    from mvpdata.train.flops import peak_flops
 
     for precision in ("fp32", "bf16"):
         t = time.perf_counter()
@@ -268,7 +275,7 @@ def test_the_peak_is_measured_in_about_a_second_even_where_bf16_is_emulated():
 
 
 def test_precision_auto_records_what_it_measured_faster(views, tmp_path, monkeypatch):
-    from mvpdata.train.loop import peak_flops, resolve_precision
+    from mvpdata.train.flops import peak_flops, resolve_precision
 
     _small_model(monkeypatch)
     assert resolve_precision("bf16") == "bf16" and resolve_precision("fp32") == "fp32"

@@ -11,17 +11,21 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.manifest import read_manifest, verify
-from mvpdata.models.mae import MaeConfig
-from mvpdata.outputs import StageError
-from mvpdata.stages.build_points import PointParams, build_points
-from mvpdata.stages.collect_demos import DemoParams, collect_demos
-from mvpdata.stages.render_views import ViewParams, render_views_stage
+from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.config import MaeConfig
+from mvpdata.core.outputs import StageError
+from mvpdata.config import PointParams
+from mvpdata.stages.build_points import build_points
+from mvpdata.config import DemoParams
+from mvpdata.stages.collect_demos import collect_demos
+from mvpdata.config import ViewParams
+from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.demos import open_demos
 from mvpdata.store.points import open_points
 from mvpdata.store.views import open_views
-from mvpdata.train.loop import TrainConfig
-from mvpdata.train.mae import MaeParams, train_mae
+from mvpdata.config import TrainConfig
+from mvpdata.config import MaeParams
+from mvpdata.train.mae import train_mae
 
 
 @pytest.fixture(scope="module")

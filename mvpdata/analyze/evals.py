@@ -40,14 +40,14 @@ import re
 import textwrap
 from pathlib import Path
 
-from mvpdata.files import write_figure
+from mvpdata.core.files import write_figure
 
 FACTORS = ("mo_color", "table_texture", "distractor", "camera_pose", "all_mixed")
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of k successes in n trials, as percentages (mvpdata.stats.wilson)."""
-    from mvpdata.stats import wilson as interval
+    """Wilson score interval of k successes in n trials, as percentages (mvpdata.experiments.stats.wilson)."""
+    from mvpdata.experiments.stats import wilson as interval
 
     if n == 0:
         return 0.0, 0.0
@@ -94,7 +94,7 @@ def folders(spec: str) -> list[Path]:
     return [d for d in out if not (str(d) in seen or seen.add(str(d)))]
 
 
-GRIP_OPEN = 7  # index of "gripper open" in an action (mvpdata/actions.py: position, quaternion, open, ignore collisions)
+GRIP_OPEN = 7  # index of "gripper open" in an action (mvpdata/ops/actions.py: position, quaternion, open, ignore collisions)
 
 
 def never_closed(eps: list[dict]) -> str:
@@ -134,8 +134,8 @@ def seed_permutation_p(a: list[float], b: list[float]) -> float:
 
 
 def mcnemar_p(lost: int, gained: int) -> float:
-    """Two-sided exact McNemar p of paired outcomes (mvpdata.stats.mcnemar_exact)."""
-    from mvpdata.stats import mcnemar_exact
+    """Two-sided exact McNemar p of paired outcomes (mvpdata.experiments.stats.mcnemar_exact)."""
+    from mvpdata.experiments.stats import mcnemar_exact
 
     return mcnemar_exact(lost, gained)
 
@@ -147,7 +147,7 @@ def versus(per: list[list[dict]], ref_per: list[list[dict]]) -> str:
     paired), stratified over the seeds by summing their discordant pairs; and with two or more
     seeds on each side, the exact permutation test over the seeds' means. No unpaired test over
     pooled episodes: it would ignore both the pairing and the spread between training seeds."""
-    from mvpdata.stats import mcnemar_exact
+    from mvpdata.experiments.stats import mcnemar_exact
 
     def mean(runs):
         return sum(sum(bool(e["success"]) for e in run) / len(run) for run in runs) / len(runs)

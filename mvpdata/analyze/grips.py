@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.files import write_figure
+from mvpdata.core.files import write_figure
 
 
 def read_results(folder: str | Path) -> dict[tuple[str, int], dict]:

@@ -37,10 +37,12 @@ import numpy as np
 import torch
 
 
-from mvpdata.stages.eval import decode_action
+from mvpdata.policies.rvt.heads import decode_action
 from mvpdata.models.rvt import split_feat
 from mvpdata.store.demos import proprio, time_input
-from mvpdata.policy import collate, load_policy, model_proprio, policy_params, prepare_batch, targets
+from mvpdata.policies.rvt.inputs import collate, instruction_embedder, model_proprio, prepare_batch
+from mvpdata.policies.rvt.files import load_policy, policy_params
+from mvpdata.policies.rvt.heads import targets
 
 
 def nanmean(a: np.ndarray) -> float:
@@ -64,7 +66,7 @@ def probe(policy: str, demos: str, batch: int = 16, every: int = 1, switches: bo
             by_task[e["task"]].append(e["instruction"])
     for v in by_task.values():
         v.sort()
-    embed = params.embed()
+    embed = instruction_embedder(params)
 
     def other(task: str, text: str) -> str:
         texts = by_task[task]

@@ -58,16 +58,16 @@ def relative_change(start: dict, end: dict, split: dict[str, int] | None = None)
 
 
 def _start_state(run: Path, how: str, model):
-    from mvpdata.manifest import read_manifest
-    from mvpdata.train.mae import load_encoder
-    from mvpdata.train.policy import build_policy
+    from mvpdata.core.manifest import read_manifest
+    from mvpdata.policies.rvt.files import load_encoder
+    from mvpdata.policies.rvt.files import build_policy
 
     if how == "fresh":
         seed = read_manifest(run)["identity"]["train"]["seed"]
         fresh = build_policy(model.cfg, seed=seed).state_dict()
         return {k: fresh[k] for k in model.encoder_keys()}
-    from mvpdata.manifest import file_record
-    from mvpdata.train.mae import ENCODER_NAME
+    from mvpdata.core.manifest import file_record
+    from mvpdata.policies.rvt.files import ENCODER_NAME
 
     path = Path(how) / ENCODER_NAME if Path(how).is_dir() else Path(how)
     want = (read_manifest(run)["identity"].get("start") or {}).get("encoder")
@@ -96,7 +96,7 @@ def run(args) -> None:
         print(f"{run}: last {args.last} steps: " + ", ".join(f"{k} {v:.3f}" for k, v in m.items()))
         print(f"  gripper term by step: {grip}")
         if args.start:
-            from mvpdata.train.policy import load_policy
+            from mvpdata.policies.rvt.files import load_policy
 
             model, _ = load_policy(run)
             end = model.state_dict()

@@ -18,7 +18,7 @@ def _names(values: tuple[str, ...]) -> list[str]:
 
 def parse_reseeds(values: tuple[str, ...]) -> list[tuple[str, int]]:
     """("policy=4", "demos=4,mae=4") -> [("policy", 4), ("demos", 4), ("mae", 4)]."""
-    from mvpdata.pipeline import PipelineError
+    from mvpdata.experiments.pipeline import PipelineError
 
     out = []
     for item in _names(values):
@@ -60,8 +60,8 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     settings for this run; every stage they change, and every stage downstream, writes to its out
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
     a rerun finds its own outputs; the stages upstream are shared (docs/pipelines.md)."""
-    from mvpdata.pipeline import PipelineError, parse_override, resolve, run_pipeline
-    from mvpdata.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
+    from mvpdata.experiments.pipeline import PipelineError, parse_override, resolve, run_pipeline
+    from mvpdata.experiments.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
 
     also_names = _names((also,)) if also else []
     with reported_errors(PipelineError, StudyError):
@@ -86,7 +86,7 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
 
 
 def _load(study_file, results):
-    from mvpdata.study import load_study
+    from mvpdata.experiments.study import load_study
 
     return load_study(study_file, results=results)
 
@@ -110,8 +110,8 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
     from mvpdata.cli.common import parse_indices
-    from mvpdata.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
-    from mvpdata.study import (StudyError, check_record_path, command_line, load_records, make_record,
+    from mvpdata.experiments.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
+    from mvpdata.experiments.study import (StudyError, check_record_path, command_line, load_records, make_record,
                                record_current, resolve_run, write_record)
 
     with reported_errors(StudyError, PipelineError):
@@ -177,9 +177,9 @@ def report_cmd(study_file, results, png_dir, page, check_page):
     mean over seeds with its t-interval, the pooled Wilson interval; per declared contrast the
     difference of means, a seed-level permutation test and a paired McNemar test on the same
     episodes, Holm-adjusted."""
-    from mvpdata.pipeline import PipelineError
-    from mvpdata.report import embedded, plot_study, report_markdown, write_into
-    from mvpdata.study import StudyError, load_records
+    from mvpdata.experiments.pipeline import PipelineError
+    from mvpdata.experiments.report import embedded, plot_study, report_markdown, write_into
+    from mvpdata.experiments.study import StudyError, load_records
 
     with reported_errors(StudyError, PipelineError):
         st = _load(study_file, results)

@@ -70,8 +70,9 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
     Each object is loaded with every node transform, coloured as glTF defines it, sampled
     area-weighted, filtered for quality, and normalised into the RVT workspace. Kill it at any
     time and rerun the same command: it resumes."""
-    from mvpdata.parallel import parse_shard
-    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.core.parallel import parse_shard
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
 
     with reported_errors():
         uids = [u.strip() for u in uids_file.read_text().splitlines() if u.strip()] if uids_file else None
@@ -121,9 +122,10 @@ def build_objaverse(source, out, points, seed, workers, shard, uids_file, licens
 def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, arch, seed, workers, shard, voxel_size,
                   objects_per_shard, max_failures, overwrite, quiet):
     """Cut 3D-FRONT rooms into crops and sample them into a point store (as build-objaverse)."""
-    from mvpdata.parallel import parse_shard
+    from mvpdata.core.parallel import parse_shard
     from mvpdata.sources import front3d
-    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
 
     with reported_errors():
         kinds = () if arch == "none" else tuple(a.strip() for a in arch.split(","))
@@ -159,17 +161,18 @@ def build_3dfront(front, future, out, points, crop, crop_size, crops_per_room, a
 def build_scenes(demos, out, points, every, seed, workers, objects_per_shard, shard, overwrite, quiet):
     """Fuse the camera point clouds of collected demonstrations into a point store (robot scenes)."""
     from mvpdata.sources import scenes
-    from mvpdata.stages.build_points import PointParams, build_points
+    from mvpdata.config import PointParams
+    from mvpdata.stages.build_points import build_points
 
     with reported_errors():
-        from mvpdata.outputs import check_input
+        from mvpdata.core.outputs import check_input
 
         if every != "keyframe" and (not every.isdigit() or int(every) < 1):
             raise ValueError("--every takes 'keyframe' or a whole number of at least 1")
         check_input(demos, "demos store")
         items = scenes.items(demos, every=every)
         params = PointParams(points=points, seed=seed, objects_per_shard=objects_per_shard)
-        from mvpdata.parallel import parse_shard
+        from mvpdata.core.parallel import parse_shard
 
         man = build_points(f"demos:{demos}", out, params=params, workers=workers, items=items, shard=parse_shard(shard),
                            source_info={"kind": "robot-scenes", "demos": str(demos.resolve()), "every": every},
@@ -206,13 +209,14 @@ def collect_demos_cmd(tasks, episodes, out, seed, split, camera_every, max_retri
 
     The same command regenerates the same bytes, for any worker count."""
     from mvpdata.sim.tasks import TASKS
-    from mvpdata.stages.collect_demos import DemoParams, collect_demos
+    from mvpdata.config import DemoParams
+    from mvpdata.stages.collect_demos import collect_demos
 
     with reported_errors():
         names = sorted(TASKS) if tasks == "all" else [t.strip() for t in tasks.split(",") if t.strip()]
         params = DemoParams(episodes=episodes, seed=seed, split=split, camera_every=camera_every, max_retries=max_retries,
                             perturb=perturb, robot_visuals=robot_visuals, detours=detours)
-        from mvpdata.parallel import parse_shard
+        from mvpdata.core.parallel import parse_shard
 
         man = collect_demos(names, out, params=params, workers=workers, overwrite=overwrite, progress=not quiet,
                             skip_inapplicable=tasks == "all", shard=parse_shard(shard))
@@ -242,7 +246,8 @@ def import_rlbench_cmd(root, out, tasks, cameras, camera_every, seed, workers, f
     """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
     ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
     into a demos store with collect-demos' schema. docs/rlbench.md."""
-    from mvpdata.stages.import_rlbench import ImportParams, import_rlbench
+    from mvpdata.config import ImportParams
+    from mvpdata.stages.import_rlbench import import_rlbench
 
     with reported_errors():
         names = [t.strip() for t in tasks.split(",") if t.strip()] if tasks else None
@@ -309,14 +314,15 @@ def render_views_cmd(points, out, image_size, views, renders, objects_per_scene,
     """Render a point store into RVT's ten-channel virtual views (a views store).
 
     Each object is rendered --renders times under augmentation drawn from (seed, uid, k)."""
-    from mvpdata.stages.render_views import ViewParams, render_views_stage
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import render_views_stage
 
     with reported_errors():
         params = ViewParams(image_size=image_size, views=tuple(v.strip() for v in views.split(",")), renders=renders,
                             seed=seed, objects_per_scene=objects_per_scene, yaw=not no_yaw, scale_min=scale_min,
                             scale_max=scale_max, table_points=table_points, xyz_mode=xyz_mode,
                             samples_per_shard=samples_per_shard, keep_pose=keep_pose)
-        from mvpdata.parallel import parse_shard
+        from mvpdata.core.parallel import parse_shard
 
         man = render_views_stage(points, out, params=params, workers=workers, scenes=scenes, limit=limit,
                                  overwrite=overwrite, progress=not quiet, max_failures=max_failures,
@@ -334,7 +340,7 @@ def train() -> None:
 
 def _precision(spec: str, device: str, quiet: bool) -> str:
     """--precision as the run trains in it: auto measured here (and said)."""
-    from mvpdata.train.loop import resolve_precision
+    from mvpdata.train.flops import resolve_precision
 
     chosen = resolve_precision(spec, device)
     if spec == "auto" and not quiet:
@@ -532,7 +538,8 @@ def export_lerobot_cmd(demos, out, episodes, cameras, fps, vcodec, crf, overwrit
     """A demos store as a LeRobot dataset (codebase_version v3.0, as LeRobot 0.4.4 writes it):
     joint state, gripper pose, the next keyframe's action, one video per camera, the instruction
     as the task. Open it with LeRobotDataset(repo_id, root=OUT). docs/lerobot.md."""
-    from mvpdata.stages.export_lerobot import ExportParams, export_lerobot
+    from mvpdata.config import ExportParams
+    from mvpdata.stages.export_lerobot import export_lerobot
 
     with reported_errors():
         eps = parse_indices(episodes, "--episodes") if episodes is not None else None
@@ -642,13 +649,13 @@ def preview(store, index, out, scale, episode, gif):
 
 
     with reported_errors(IndexError):
-        from mvpdata.outputs import check_output_path
+        from mvpdata.core.outputs import check_output_path
 
         for target in (out, gif):
             if target is not None:
                 check_output_path(target, [store])
         kind = zarr.open_group(str(store), mode="r").attrs.get("schema")
-        from mvpdata.preview import save_views_png
+        from mvpdata.analyze.preview import save_views_png
 
         if kind == contract.VIEWS_SCHEMA:
             from mvpdata.store import open_views
@@ -657,15 +664,15 @@ def preview(store, index, out, scale, episode, gif):
             item = ds[index]
             save_views_png(item["views"], ds.views, out, title=f"{item['uid']} (render {item['render']})", scale=scale)
         elif kind == contract.DEMOS_SCHEMA:
-            from mvpdata.preview import save_episode_png
+            from mvpdata.analyze.preview import save_episode_png
 
             save_episode_png(store, index if episode is None else episode, out)
             if gif is not None:
-                from mvpdata.preview import save_episode_gif
+                from mvpdata.analyze.preview import save_episode_gif
 
                 save_episode_gif(store, index if episode is None else episode, gif)
         elif kind == contract.POINTS_SCHEMA:
-            from mvpdata.render import render_views
+            from mvpdata.ops.render import render_views
             from mvpdata.store import open_points
 
             uid, xyz, rgb = open_points(store)[index]
@@ -687,7 +694,7 @@ def manifest_show(path, as_json):
     """Print a store's manifest readably."""
     import json
 
-    from mvpdata.manifest import format_manifest, read_manifest
+    from mvpdata.core.manifest import format_manifest, read_manifest
 
     with reported_errors():
         man = read_manifest(path)
@@ -703,7 +710,7 @@ def manifest_verify(paths, against):
     name what differs and exit 1 if anything does.
 
     With --against, the store must also reproduce a reference manifest's outputs byte for byte."""
-    from mvpdata.manifest import compare_outputs, read_manifest, verify
+    from mvpdata.core.manifest import compare_outputs, read_manifest, verify
     from mvpdata.store.common import expand_stores
 
     failed = False

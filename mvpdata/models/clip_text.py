@@ -279,7 +279,7 @@ def read_torchscript_tensors(path: str | Path) -> dict[str, torch.Tensor]:
 
 def load_clip_text(weights: str | Path) -> ClipText:
     """ClipText with the text weights of a CLIP file (TorchScript archive or plain state_dict)."""
-    from mvpdata.checkpoint import safe_load
+    from mvpdata.core.checkpoint import safe_load
 
     path = Path(weights)
     if not path.is_file():

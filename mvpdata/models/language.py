@@ -43,8 +43,6 @@ import torch
 
 from mvpdata.contract import COLOURS, LANG_DIM, LANG_LEN, TEXT_ENCODERS
 
-__all__ = ["LANG_LEN", "LANG_DIM", "TEXT_ENCODERS", "hashed_embeddings", "context_embeddings",
-           "lexicon_embeddings", "text_encoder"]
 
 #: the lexicon's colour kernel width in RGB units (module docstring)
 COLOUR_KERNEL_WIDTH = 0.5

@@ -26,10 +26,8 @@ import torch
 from torch import nn
 
 from mvpdata import contract
-from mvpdata.config import MASKINGS, MaeConfig
+from mvpdata.config import MaeConfig
 
-#: the MAE's settings live in mvpdata.config (torch-free, read by the CLI); importable from here too
-__all__ = ["MASKINGS", "MaeConfig", "TARGET_CHANNELS", "MVTMAE", "patchify", "unpatchify", "random_masking"]
 from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
 
 #: Channels each strategy reconstructs.

@@ -2,7 +2,7 @@
 `rvt/mvt/config.py`), module for module, written from reading that code.
 
 Every submodule has RVT's attribute name, so `RVTMVT.state_dict()` has exactly the keys and shapes
-of RVT's `MVTSingle` (RVT's checkpoints hold them under `mvt1.`; see mvpdata.rvt_io), and
+of RVT's `MVTSingle` (RVT's checkpoints hold them under `mvt1.`; see mvpdata.policies.rvt.rvt_io), and
 `forward` does RVT's operations in RVT's order:
 
     img (B, V, 10, S, S)  --input_preprocess (1x1 conv, LeakyReLU 0.02)-->  d0 (B V, 64, S, S)
@@ -429,4 +429,3 @@ def model_flops(cfg: RVTConfig, fused: bool = True) -> float:
     return 2.0 * macs
 
 
-__all__ = ["RVTConfig", "RVTEncoder", "RVTMVT", "ARCHS", "arch_config", "split_feat", "count_parameters", "model_flops"]

@@ -77,7 +77,7 @@ def baked_faces(path: Path) -> list[tuple[np.ndarray, np.ndarray, tuple[int, int
     face takes its palette colour (the texture at its centroid's UV, or the material colour)."""
     import trimesh
 
-    from mvpdata.geometry import bilinear, linear_to_srgb_u8, submeshes_from_trimesh
+    from mvpdata.ops.geometry import bilinear, linear_to_srgb_u8, submeshes_from_trimesh
 
     subs = submeshes_from_trimesh(trimesh.load(str(path), process=False))
     out: dict[tuple, list] = {}

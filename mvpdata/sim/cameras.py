@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.geometry import unproject
+from mvpdata.ops.geometry import unproject
 from mvpdata.sim.scene import HAND_LINK, Scene
 
 CAMERAS = contract.DEMO_CAMERAS

@@ -15,7 +15,7 @@ import numpy as np
 
 from mvpdata.sim import cameras
 from mvpdata.sim.controller import ActionError, Recorder, execute
-from mvpdata.keyframes import keyframes
+from mvpdata.ops.keyframes import keyframes
 from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, gripper_pose, make_scene
 from mvpdata.sim.tasks import Task
 

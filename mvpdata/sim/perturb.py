@@ -85,7 +85,7 @@ def _texture(rng: np.random.Generator) -> dict:
 
 def sample(factors: list[str], rng: np.random.Generator) -> dict:
     """Values for each factor (JSON-able); distractor placement is drawn later, in apply()."""
-    from mvpdata.sim.tasks.base import COLOUR_NAMES
+    from mvpdata.contract import COLOUR_NAMES
 
     values: dict = {}
     for f in factors:
@@ -192,7 +192,7 @@ def apply(scene, task, ep, values: dict, rng: np.random.Generator) -> None:
     """Change the scene after the task's set-up. Adds distractor placements to values."""
     import pybullet as p
 
-    from mvpdata.sim.tasks.base import COLOURS
+    from mvpdata.contract import COLOURS
 
     cid = scene.client
     for role in ("mo", "ro"):

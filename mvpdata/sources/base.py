@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.geometry import Y_UP_TO_Z_UP, GeometryError, SubMesh, submeshes_from_trimesh
+from mvpdata.ops.geometry import Y_UP_TO_Z_UP, GeometryError, SubMesh, submeshes_from_trimesh
 
 #: Mesh formats a mesh folder is searched for (lower-case extensions).
 MESH_EXTENSIONS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata import contract, geometry
-from mvpdata.geometry import Y_UP_TO_Z_UP, GeometryError, PointCloud, SubMesh
+from mvpdata import contract
+from mvpdata.ops import geometry
+from mvpdata.ops.geometry import Y_UP_TO_Z_UP, GeometryError, PointCloud, SubMesh
 from mvpdata.sources.base import Item, LoadError, file_record, load_mesh_file
 
 ARCH_KINDS = {"floor": ("Floor",), "wall": ("WallInner", "WallOuter", "Front", "Back", "WallTop", "WallBottom"),

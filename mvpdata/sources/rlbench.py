@@ -16,7 +16,7 @@ VisionSensor.pointcloud_from_depth_and_camera_params):
 - Cameras (each Observation's misc): `<camera>_camera_extrinsics` (4, 4) camera-to-world,
   `<camera>_camera_intrinsics` (3, 3) with CoppeliaSim's negative focal lengths, `_near`, `_far`.
   PyRep unprojects pixel (u, v) (integer column, row) at depth z as K^-1 [u z, v z, z] in the
-  camera frame; mvpdata's unprojection (mvpdata.geometry.unproject: pixel centres u + 0.5, x right,
+  camera frame; mvpdata's unprojection (mvpdata.ops.geometry.unproject: pixel centres u + 0.5, x right,
   y down, positive focal lengths) gives the same world points with the conversion in
   `camera_to_mvpdata`.
 
@@ -283,7 +283,7 @@ def encode_depth(metres: np.ndarray, near: float, far: float) -> np.ndarray:
 def camera_to_mvpdata(intrinsics: np.ndarray, extrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """RLBench's (3, 3) intrinsics and (4, 4) camera-to-world extrinsics -> mvpdata's (positive
     focal lengths, principal point at pixel-centre coordinates, x right / y down / z forward),
-    so that mvpdata.geometry.unproject gives PyRep's world points."""
+    so that mvpdata.ops.geometry.unproject gives PyRep's world points."""
     k = np.asarray(intrinsics, np.float64)
     e = np.asarray(extrinsics, np.float64)
     sx, sy = np.sign(k[0, 0]) or 1.0, np.sign(k[1, 1]) or 1.0
@@ -335,7 +335,7 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
     cannot bring a file from elsewhere into a store."""
     from PIL import Image
 
-    from mvpdata.keyframes import keyframes
+    from mvpdata.ops.keyframes import keyframes
 
     root = ref.path.parents[3]  # <root>/<task>/<variation folder>/episodes/episode<K>
     real_root = root.resolve()  # once: check() runs for every PNG of the episode

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.geometry import GeometryError, PointCloud
+from mvpdata.ops.geometry import GeometryError, PointCloud
 from mvpdata.sources.base import Item, LoadError
 
 
@@ -59,7 +59,7 @@ def scene_cloud(item: Item, params, rng) -> tuple[PointCloud, dict, list[dict], 
     """Fuse one camera frame's four point clouds into exactly params.points world points."""
     import open3d as o3d
 
-    from mvpdata.geometry import unproject
+    from mvpdata.ops.geometry import unproject
 
     FAR = contract.CAMERA_FAR
 

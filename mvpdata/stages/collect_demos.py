@@ -17,9 +17,9 @@ import numpy as np
 
 from mvpdata.config import DemoParams
 from mvpdata import contract
-from mvpdata.manifest import new_manifest
-from mvpdata.parallel import run_units, slice_of
-from mvpdata.outputs import finish_output, prepare_output
+from mvpdata.core.manifest import new_manifest
+from mvpdata.core.parallel import run_units, slice_of
+from mvpdata.core.outputs import finish_output, prepare_output
 from mvpdata.store.demos import keyframe_actions, write_demos
 
 STAGING = "_staging"
@@ -69,7 +69,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     """Collect demonstrations of tasks into a demos store (or resume, or find it up to date).
 
     shard (I, N): only the episodes "<task>/<index>" whose stable hash falls in slice I of N
-    (mvpdata.parallel.slice_of); `mvpdata merge` puts the N shards together into the store one
+    (mvpdata.core.parallel.slice_of); `mvpdata merge` puts the N shards together into the store one
     machine would have written.
 
     A perturbation that does not apply to a named task is an error before any work; with

@@ -22,9 +22,12 @@ from typing import Callable
 import numpy as np
 import torch
 
-from mvpdata import actions
+from mvpdata.ops import actions
 from mvpdata.contract import INSTRUCTIONS
-from mvpdata.files import atomic_write, open_append, write_figure
+from mvpdata.core.files import atomic_write, open_append, write_figure
+from mvpdata.policies.rvt.actor import PolicyActor
+from mvpdata.policies.rvt.files import policy_text_encoder
+from mvpdata.policies.rvt.heads import decode_action
 
 MAX_STEPS = 25
 
@@ -90,43 +93,6 @@ def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, 
         scene.close()
 
 
-class PolicyActor:
-    """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act)."""
-
-    def __init__(self, model, image_size: int, device="cpu", embed=None, time_input: bool = True):
-        from mvpdata.models.language import hashed_embeddings
-
-        self.model, self.s, self.device = model.to(device).eval(), image_size, device
-        self.embed = embed or hashed_embeddings
-        self.time_input = time_input  # False: the policy was trained with the time held at 0 (--no-time)
-
-    @torch.no_grad()
-    def __call__(self, obs: dict, step: int) -> np.ndarray:
-        from mvpdata.contract import CAMERA_FAR as FAR
-        from mvpdata.policy import model_proprio, render_batch
-
-        xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], FAR)
-        img = render_batch([xyz], [rgb], self.s, self.device)
-        prop = model_proprio(torch.from_numpy(obs["proprio"])[None], self.time_input)
-        out = self.model(img, prop.to(self.device),
-                         self.embed([obs["instruction"]]).to(self.device))
-        return decode_action(out)[0]
-
-
-def decode_action(out: dict) -> np.ndarray:
-    """The network's outputs (trans (B, V, S, S) heatmap logits, feat (B, 3 x 72 + 4) logits) ->
-    (B, 9) float32 actions as RVT's agent decodes them: the heatmaps' best cube point, the rotation
-    bins' angles, argmax of the two classes."""
-    from mvpdata.models.rvt import split_feat
-
-    f = split_feat(out["feat"].float(), actions.ROT_BINS)
-    pos = actions.heatmaps_to_point(out["trans"]).cpu().numpy()
-    quat = actions.bins_to_quat(f["rot"].argmax(-1).cpu().numpy())
-    grip = f["grip"].argmax(-1).cpu().numpy()[:, None]
-    collide = f["collide"].argmax(-1).cpu().numpy()[:, None]
-    return np.concatenate([pos, quat, grip, collide], axis=1).astype(np.float32)
-
-
 class ExpertActor:
     """act() replaying the task's scripted expert: checks the loop, the controller and the success
     tests end to end (an evaluation harness that fails its expert is broken). It reads the
@@ -156,7 +122,7 @@ class OracleActor(ExpertActor):
         self.s = image_size
 
     def __call__(self, obs: dict, step: int) -> np.ndarray:
-        from mvpdata.policy import targets
+        from mvpdata.policies.rvt.heads import targets
 
         a = torch.from_numpy(super().__call__(obs, step)[None])
         tgt = targets(a, self.s)
@@ -264,29 +230,6 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
     return path
 
 
-def policy_text_encoder(info: dict, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None):
-    """The instruction embedder a policy was trained with (policy.pt's info): "hashed", or CLIP from
-    the files it recorded (or the ones given, which must have the recorded sha256)."""
-    from mvpdata.manifest import file_record
-    from mvpdata.models.language import text_encoder
-
-    text = info.get("text", "hashed")
-    if text != "clip":
-        return text_encoder(text)
-    files = info.get("text_files", {})
-    chosen = {}
-    for key, given in (("clip_weights", clip_weights), ("clip_vocab", clip_vocab)):
-        rec = files.get(key, {})
-        path = Path(given) if given is not None else Path(rec.get("path", ""))
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: the policy was trained with CLIP's {key.split('_')[1]} file from "
-                                    f"{rec.get('path')}; give --{key.replace('_', '-')}")
-        if rec.get("sha256") and file_record(path)["sha256"] != rec["sha256"]:
-            raise ValueError(f"{path}: not the CLIP {key.split('_')[1]} file the policy was trained with (sha256 differs)")
-        chosen[key] = str(path)
-    return text_encoder("clip", chosen["clip_weights"], chosen["clip_vocab"])
-
-
 #: The actor of this process (a worker's, or the main process's): what _run_episode acts with.
 _ACTOR: dict = {}
 
@@ -298,7 +241,7 @@ def _make_actor(spec: dict, model=None, info=None, embed=None) -> dict:
         return {"spec": spec, "new": (lambda: ExpertActor()) if spec["oracle_size"] is None
                 else (lambda: OracleActor(spec["oracle_size"])), "camera_size": 128}
     if model is None:
-        from mvpdata.policy import load_policy
+        from mvpdata.policies.rvt.files import load_policy
 
         model, info = load_policy(Path(spec["policy"]))
         embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
@@ -308,7 +251,7 @@ def _make_actor(spec: dict, model=None, info=None, embed=None) -> dict:
 
 
 def _init_worker(spec: dict) -> None:
-    from mvpdata.parallel import worker_init
+    from mvpdata.core.parallel import worker_init
 
     worker_init()
     _ACTOR.clear()
@@ -357,11 +300,11 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     with another policy or settings is refused without overwrite."""
     from tqdm import tqdm
 
-    from mvpdata.manifest import file_record, new_manifest
-    from mvpdata.outputs import finish_output, prepare_output
+    from mvpdata.core.manifest import file_record, new_manifest
+    from mvpdata.core.outputs import finish_output, prepare_output
     from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
-    from mvpdata.runtime import check_device
+    from mvpdata.core.runtime import check_device
 
     out = Path(out)
     check_device(device)
@@ -385,7 +328,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
-        from mvpdata.policy import POLICY_NAME, load_policy
+        from mvpdata.policies.rvt.files import POLICY_NAME, load_policy
 
         path = Path(policy)
         model, info = load_policy(path)
@@ -438,7 +381,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
             # episodes are independent and seeded: any number of workers gives the same results.json
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            from mvpdata.parallel import process_context
+            from mvpdata.core.parallel import process_context
 
             with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn"), initializer=_init_worker,
                                      initargs=(spec,)) as pool:

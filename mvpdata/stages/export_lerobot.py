@@ -36,9 +36,9 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata.config import CANONICAL, CODECS, ExportParams
-from mvpdata.files import atomic_write
-from mvpdata.manifest import file_record, new_manifest, read_manifest
-from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.files import atomic_write
+from mvpdata.core.manifest import file_record, new_manifest, read_manifest
+from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 
 CODEBASE_VERSION = "v3.0"
 LEROBOT_VERSION = "0.4.4"

@@ -1,5 +1,5 @@
 """export rvt: a policy.pt or encoder.pt (or its run folder) -> an RVT checkpoint that RVT's own
-code loads (mvpdata.rvt_io holds the layout: keys under mvt1.*, {"epoch", "model_state"})."""
+code loads (mvpdata.policies.rvt.rvt_io holds the layout: keys under mvt1.*, {"epoch", "model_state"})."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from pathlib import Path
 
 from mvpdata import contract
 from mvpdata.models.rvt import RVTMVT
-from mvpdata.outputs import check_output_path
-from mvpdata.policy import POLICY_NAME, build_policy, load_policy
-from mvpdata.rvt_io import PREFIX, write_rvt_checkpoint
+from mvpdata.core.outputs import check_output_path
+from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, load_policy
+from mvpdata.policies.rvt.rvt_io import PREFIX, write_rvt_checkpoint
 
 
 def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool = False,
@@ -24,7 +24,8 @@ def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool 
 
     Returns (path, missing): missing lists the RVT keys the file lacks (for an encoder: the action
     decoder's and heads'; load it with strict=False)."""
-    from mvpdata.train.mae import ENCODER_NAME, load_encoder
+    from mvpdata.policies.rvt.files import ENCODER_NAME
+    from mvpdata.policies.rvt.files import load_encoder
 
     source = Path(source)
     name = source.name if source.is_file() else None

@@ -3,7 +3,7 @@ COLOSSEUM's) -> a demos store with collect-demos' schema + manifest.
 
 Episodes are found in both layouts (mvpdata.sources.rlbench), read by workers (pickles through a
 restricted unpickler, PNGs decoded, depth to metres, cameras to mvpdata's convention), keyframes
-found by PerAct's rule (mvpdata.keyframes), and staged as .npz files; the main process writes the
+found by PerAct's rule (mvpdata.ops.keyframes), and staged as .npz files; the main process writes the
 store in episode order, so the bytes do not depend on the worker count and a kill loses only the
 episodes in flight. An episode that cannot be read is left out of the store with its reason in
 the manifest; the others are imported.
@@ -20,9 +20,9 @@ import numpy as np
 
 from mvpdata.config import ImportParams
 from mvpdata import contract
-from mvpdata.manifest import new_manifest
-from mvpdata.parallel import run_units
-from mvpdata.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.manifest import new_manifest
+from mvpdata.core.parallel import run_units
+from mvpdata.core.outputs import StageError, finish_output, prepare_output
 from mvpdata.sources.rlbench import RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos
 

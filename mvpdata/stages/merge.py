@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest, verify
-from mvpdata.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest, verify
+from mvpdata.core.outputs import StageError, finish_output, prepare_output
 
 POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
 MERGEABLE = POINT_STAGES + ("render-views", "collect-demos")
@@ -115,7 +115,7 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
 
     import zarr
 
-    from mvpdata.geometry import PointCloud
+    from mvpdata.ops.geometry import PointCloud
     from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 
     recs = sorted(((rec["uid"], j, rec) for j, m in enumerate(mans) for rec in m["items"]), key=lambda r: r[0])
@@ -175,7 +175,8 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
 def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict:
     import zarr
 
-    from mvpdata.stages.render_views import ViewParams, plan_samples, sample_key
+    from mvpdata.config import ViewParams
+    from mvpdata.stages.render_views import plan_samples, sample_key
     from mvpdata.store.points import open_points
     from mvpdata.store.views import GROUP_ARRAYS, create_views_store, finalize_views_store, write_views_group
 

@@ -18,9 +18,9 @@ import numpy as np
 
 from mvpdata.config import ViewParams
 from mvpdata import contract
-from mvpdata.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.parallel import run_units, slice_of
-from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
+from mvpdata.core.parallel import run_units, slice_of
+from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
 
@@ -43,7 +43,7 @@ def augment_object(xyz: np.ndarray, rng: np.random.Generator, p: ViewParams) -> 
     xyz (N, 3) world metres -> (N, 3) float32, and [yaw, scale, tx, ty, tz]. The turn and scale
     run in a compiled kernel that does augment_numpy's arithmetic exactly (the tests hold it to
     the same bytes)."""
-    from mvpdata import kernels
+    from mvpdata.ops import kernels
 
     if p.keep_pose:  # already placed in the workspace (robot scenes): render as it is
         return np.asarray(xyz, np.float32), [0.0, 1.0, 0.0, 0.0, 0.0]
@@ -113,7 +113,7 @@ def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: V
     """The maths of one sample: augment (or compose a scene), render, encode.
 
     clouds: [(uid, xyz, rgb)] of its M objects. Returns (encoded arrays, augs (M, 5))."""
-    from mvpdata.render import render_views_and_means
+    from mvpdata.ops.render import render_views_and_means
 
     key = "+".join(u for u, _, _ in clouds)
     rng = item_rng(p.seed, key, k)

@@ -68,7 +68,7 @@ def write_demos(root, staged: list, metas: list[dict], *, cameras: list[str], im
     episode, action (K, 9); metas: per episode its JSON record. Each array is written in whole
     chunks/shards, its content hash taken from the rows in memory. Returns (the manifest's output
     records, totals {"frames", "camera_frames", "keyframes"})."""
-    from mvpdata.manifest import array_hash, block_digest, combine_digests, output_record
+    from mvpdata.core.manifest import array_hash, block_digest, combine_digests, output_record
     from mvpdata.store.common import create_array, write_strings
 
     if not staged:
@@ -203,7 +203,7 @@ class DemosDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> dict:
         import zarr
 
-        from mvpdata.geometry import unproject
+        from mvpdata.ops.geometry import unproject
 
         if self._root is None:
             self._root = zarr.open_group(str(self.path), mode="r")

@@ -10,7 +10,7 @@ Layout (zarr v3 group, see docs/views.md), for S samples of V views of H x W pix
 One chunk per sample, `samples_per_shard` samples per shard: each writer writes whole shards.
 What the reader recomputes: the pixel-location channels (constants), the depth channel (depth
 minus its mean over filled pixels, -1 where empty) and, in xyz_mode "depth", channels 0-2 as
-the pixel centres unprojected at the stored depth (`mvpdata.render.depth_to_xyz`).
+the pixel centres unprojected at the stored depth (`mvpdata.ops.render.depth_to_xyz`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.manifest import block_digest
+from mvpdata.core.manifest import block_digest
 from mvpdata.store.common import (ConcatStores, check_schema, create_array, expand_stores, open_group_read, read_error,
                                   read_strings, write_strings)
 from mvpdata.store.location import location
@@ -35,7 +35,7 @@ def encode_sample(views: np.ndarray, means: np.ndarray, filled: np.ndarray, xyz_
     render_views_and_means gives them) -> the stored arrays of one sample: rgb uint8
     rint(clip(rgb, 0, 1) * 255); depth uint16 rint(clip(absolute depth, 0, 2) * DEPTH_SCALE) + 1,
     0 where empty; in composite mode xyz float16. One compiled pass (kernels.encode_views)."""
-    from mvpdata import kernels
+    from mvpdata.ops import kernels
 
     v, _, h, w = views.shape
     out = {"rgb": np.empty((v, 3, h, w), np.uint8), "depth": np.empty((v, h, w), np.uint16)}
@@ -56,8 +56,8 @@ def encode_sample_numpy(views: np.ndarray, means: np.ndarray, filled: np.ndarray
 def decode_stored(rgb: np.ndarray, depth: np.ndarray, views: tuple[str, ...]) -> torch.Tensor:
     """One stored sample in depth mode, (V, 3, H, W) uint8 and (V, H, W) uint16 as read from the
     store -> (V, 10, H, W) float32, by a compiled one-pass kernel (what the reader uses)."""
-    from mvpdata import kernels
-    from mvpdata.render import location_values, view_axes
+    from mvpdata.ops import kernels
+    from mvpdata.ops.render import location_values, view_axes
 
     s = depth.shape[-1]
     out = torch.empty(len(views), contract.NUM_CHANNELS, s, s, dtype=torch.float32)
@@ -70,7 +70,7 @@ def decode_stored(rgb: np.ndarray, depth: np.ndarray, views: tuple[str, ...]) ->
 def decode_sample(rgb: torch.Tensor, depth: torch.Tensor, xyz: torch.Tensor | None, views: tuple[str, ...]) -> torch.Tensor:
     """Stored arrays of one or more samples (..., V, 3, H, W) uint8, (..., V, H, W) uint16 (as int32)
     -> (..., V, 10, H, W) float32 views, as render_views gives them (torch, any batch shape)."""
-    from mvpdata.render import depth_to_xyz, location_channels
+    from mvpdata.ops.render import depth_to_xyz, location_channels
 
     filled = depth > 0
     absolute = (depth.to(torch.float32) - 1.0) / DEPTH_SCALE

@@ -37,21 +37,14 @@ from typing import Callable, Collection, Iterator
 import numpy as np
 import torch
 
-from mvpdata.checkpoint import read_model_file, safe_load, save_checkpoint
-from mvpdata.runtime import check_device, seed_for
-from mvpdata.config import TrainConfig, train_identity, with_epochs
-from mvpdata.files import atomic_write, open_append, write_figure
-from mvpdata.train.dist import barrier, broadcast, init_distributed, is_main, on_main, world
-from mvpdata.train.flops import forward_flops, peak_flops, pick_precision, recent_peak, resolve_precision
-from mvpdata.train.optim import Lamb, lr_at, make_optimizer
+from mvpdata.core.checkpoint import safe_load, save_checkpoint
+from mvpdata.core.runtime import seed_for
+from mvpdata.config import TrainConfig
+from mvpdata.core.files import atomic_write, open_append, write_figure
+from mvpdata.train.dist import barrier, init_distributed, world
+from mvpdata.train.flops import recent_peak
+from mvpdata.train.optim import lr_at, make_optimizer
 
-#: what other modules read from here: the loop's own names, and those of the rooms beside it (the
-#: settings in mvpdata.config, processes in dist.py, FLOPs in flops.py, optimisers in optim.py; model
-#: files in mvpdata.checkpoint, seeds and devices in mvpdata.runtime)
-__all__ = ["TrainConfig", "train_identity", "with_epochs", "world", "init_distributed", "is_main", "barrier",
-           "broadcast", "on_main", "peak_flops", "recent_peak", "pick_precision", "resolve_precision", "forward_flops", "lr_at",
-           "Lamb", "make_optimizer", "StepBatches", "read_log", "plot_curve", "FitResult", "fit", "CKPT_NAME",
-           "LOG_NAME", "CURVE_NAME", "check_device", "seed_for", "read_model_file", "safe_load", "save_checkpoint"]
 
 CKPT_NAME = "ckpt.pt"
 LOG_NAME = "log.jsonl"

@@ -18,16 +18,19 @@ import torch
 
 from mvpdata import contract
 from mvpdata.config import MaeParams
-from mvpdata.manifest import file_record, new_manifest, read_manifest
+from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.mae import MVTMAE
-from mvpdata.models.rvt import RVTConfig, RVTEncoder, arch_config
-from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
+from mvpdata.models.rvt import arch_config
+from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.store import location as loc
-from mvpdata.train.loop import (TrainConfig, check_device, fit, train_identity, forward_flops, init_distributed, on_main, read_model_file,
-                                save_checkpoint, seed_for,
-                                with_epochs)
+from mvpdata.config import TrainConfig
+from mvpdata.train.optim import train_identity, with_epochs
+from mvpdata.core.runtime import check_device, seed_for
+from mvpdata.train.loop import fit
+from mvpdata.train.flops import forward_flops
+from mvpdata.train.dist import init_distributed, on_main
 
-ENCODER_NAME = "encoder.pt"
 RECON_NAME = "recon.png"
 
 
@@ -42,22 +45,6 @@ def split_by_uid(uids: list[str], fraction: float) -> tuple[np.ndarray, np.ndarr
     held = set(sorted(names, key=lambda u: hashlib.sha256(u.encode()).hexdigest())[:k])
     is_val = np.array([u in held for u in uids], bool)
     return np.nonzero(~is_val)[0], np.nonzero(is_val)[0]
-
-
-def save_encoder(path: Path, encoder: RVTEncoder, info: dict) -> None:
-    """The encoder alone, with its sizes, atomically: what a policy starts from (load_encoder).
-    Its state_dict keys are RVT's names for those parameters (mvpdata.models.rvt)."""
-    save_checkpoint(path, {"format": contract.ENCODER_FORMAT, "version": contract.ENCODER_FORMAT_VERSION,
-                           "config": encoder.cfg.to_dict(), "state_dict": encoder.state_dict(), "pretraining": info})
-
-
-def load_encoder(path: str | Path, map_location="cpu") -> RVTEncoder:
-    """An RVTEncoder with the weights of an encoder.pt written by train mae (or its run folder)."""
-    ck = read_model_file(path, ENCODER_NAME, contract.ENCODER_FORMAT, contract.ENCODER_FORMAT_VERSION, "train mae",
-                         map_location, min_version=2)
-    enc = RVTEncoder(RVTConfig(**ck["config"]))
-    enc.load_state_dict(ck["state_dict"])
-    return enc
 
 
 def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train: TrainConfig = TrainConfig(),
@@ -149,7 +136,7 @@ def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, u
                        seed=train.seed, source={"kind": "views", "path": identity["views"]})
     man["identity"] = identity
     man["inputs"] = [{"path": str(loc.join(p, contract.MANIFEST_NAME)), "outputs": m["outputs"]} for p, m in zip(paths, src_mans)]
-    from mvpdata.train.loop import world
+    from mvpdata.train.dist import world
 
     man["summary"] = {"steps": res.step, "samples_seen": res.step * train.batch_size * world()[1],
                       "processes": world()[1], "train_samples": len(train_idx),
@@ -167,7 +154,7 @@ def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, u
 def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cpu", seed: int = 0) -> Path:
     """PNG of one sample: per view, the masked input, the reconstruction and the original (RGB;
     depth rows too when every channel was masked)."""
-    from mvpdata.preview import save_rows_png
+    from mvpdata.analyze.preview import save_rows_png
     from mvpdata.store.views import collate_stored, decode_batch
 
     item = ds[index]

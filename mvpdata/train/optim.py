@@ -1,14 +1,17 @@
 """The optimisers and the schedule: AdamW (3D-MVP's pretraining) or LAMB as RVT builds it, linear
-warm-up then cosine, rates absolute or per sample."""
+warm-up then cosine, rates absolute or per sample; the steps of a run given in epochs and the
+settings its identity records."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Collection
+from dataclasses import replace
 
 import torch
 
 from mvpdata.config import TrainConfig
+from mvpdata.train.dist import world
 
 
 def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:
@@ -93,3 +96,23 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig, pretrained: Collect
     rest = [(n, p) for n, p in named if p.dim() < 2]
     return torch.optim.AdamW(groups(decay, weight_decay=cfg.weight_decay) + groups(rest, weight_decay=0.0),
                              lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
+
+
+def train_identity(cfg: TrainConfig) -> dict:
+    """cfg as a run's identity records it: its settings with batch_size the global batch
+    (per-process batch x processes), which decides the training; how it is split over processes
+    does not, so a run resumes exactly under any split of the same global batch."""
+    d = cfg.to_dict()
+    d["batch_size"] = cfg.batch_size * world()[1]
+    return d
+
+
+def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int, processes: int | None = None) -> TrainConfig:
+    """cfg with steps = ceil(epochs * n_samples / (batch_size * processes)) when epochs is given:
+    a step takes the global batch (processes: this run's, by default world()'s)."""
+    if epochs is None:
+        return cfg
+    if epochs <= 0:
+        raise ValueError(f"epochs must be positive (got {epochs})")
+    w = world()[1] if processes is None else processes
+    return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / (cfg.batch_size * w))))

@@ -10,7 +10,7 @@ xyz); during training RVT's image noise is added (uniform, up to img_aug times a
 channels 0-6, then clamped to [-1, 1]). The instruction becomes (77, 512) token embeddings
 (mvpdata.models.language). Loss: RVT's sum of the heatmaps' cross-entropy against its Gaussian
 targets (averaged over views and samples), the three rotation axes' cross-entropies, gripper open
-and ignore collisions (mvpdata.actions has the targets). Optimiser and schedule: RVT_RECIPE.
+and ignore collisions (mvpdata.ops.actions has the targets). Optimiser and schedule: RVT_RECIPE.
 
 Out, in the run folder: policy.pt (what eval loads), ckpt.pt, log.jsonl, curve.png,
 heatmaps.png (a training sample's predicted heatmaps with the target marked) and manifest.json.
@@ -25,22 +25,23 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mvpdata import actions, contract
-from mvpdata.config import RVT_EPOCHS, RVT_RECIPE, RVT_TRAIN_ITER, rvt_steps, rvt_train_config
-from mvpdata.manifest import file_record, new_manifest, read_manifest
+from mvpdata.ops import actions
+from mvpdata import contract
+from mvpdata.config import rvt_train_config
+from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.rvt import RVTMVT, arch_config
-from mvpdata.outputs import StageError, check_input, finish_output, prepare_output
-from mvpdata.config import IMG_AUG
-from mvpdata.policy import (POLICY_NAME, PolicyParams, build_policy, collate, load_policy, model_proprio,
-                            policy_loss, policy_params, prepare_batch, render_batch, save_policy, targets)
+from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
+from mvpdata.config import PolicyParams
+from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
+from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.store import location as loc
-from mvpdata.train.loop import TrainConfig, check_device, fit, init_distributed, on_main, train_identity, with_epochs
+from mvpdata.config import TrainConfig
+from mvpdata.train.optim import train_identity, with_epochs
+from mvpdata.core.runtime import check_device
+from mvpdata.train.loop import fit
+from mvpdata.train.dist import init_distributed, on_main
 
-#: the policy room's names, which this trainer's users have long imported from here
-__all__ = ["IMG_AUG", "POLICY_NAME", "PolicyParams", "build_policy", "collate", "load_policy", "model_proprio",
-           "policy_loss", "policy_params", "prepare_batch", "render_batch", "save_policy", "targets", "HEATMAPS_NAME",
-           "RVT_RECIPE", "RVT_EPOCHS", "RVT_TRAIN_ITER", "rvt_steps", "rvt_train_config", "train_policy",
-           "snapshot_name", "save_heatmaps"]
 
 HEATMAPS_NAME = "heatmaps.png"
 
@@ -58,9 +59,10 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     at which a policy file is also kept (`policy-<step>.pt`, loadable by eval like policy.pt), for
     learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
     pretrained_proprio (build_policy)."""
-    from mvpdata.rvt_io import read_rvt_checkpoint
+    from mvpdata.policies.rvt.rvt_io import read_rvt_checkpoint
     from mvpdata.store.demos import open_demos
-    from mvpdata.train.mae import ENCODER_NAME, load_encoder
+    from mvpdata.policies.rvt.files import ENCODER_NAME
+    from mvpdata.policies.rvt.files import load_encoder
 
     if encoder is not None and init_rvt is not None:
         raise StageError("give --encoder or --init-rvt, not both")
@@ -73,7 +75,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     check_device(device)
     device = init_distributed(device)  # under torchrun: this rank's device
     train = rvt_train_config() if train is None else train
-    params.embed()  # an unknown name or a missing CLIP file fails before any work
+    instruction_embedder(params)  # an unknown name or a missing CLIP file fails before any work
     for p in paths:
         check_input(p, "demos store")
     text_files = {}
@@ -110,7 +112,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
             raise StageError(str(exc)) from None
     if train.pretrained_lr_scale != 1.0 and start is None:
         raise StageError("--encoder-lr-scale applies to pretrained weights: give --encoder or --init-rvt")
-    width = params.embed()(["a"]).shape[-1]
+    width = instruction_embedder(params)(["a"]).shape[-1]
     if width != cfg.lang_dim:
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
     src_mans = [read_manifest(p) for p in paths]
@@ -176,7 +178,7 @@ def _finish(model, ds, out, params, info, identity, workers, device, demos_id, p
             snapshots) -> dict:
     """What rank 0 writes at the end of train policy: policy.pt, the heatmaps, the manifest."""
     from mvpdata.models.rvt import model_flops
-    from mvpdata.train.loop import world
+    from mvpdata.train.dist import world
 
     save_policy(out / POLICY_NAME, model, info)
     save_heatmaps(model, ds, out / HEATMAPS_NAME, params, device)
@@ -204,7 +206,7 @@ def snapshot_name(step: int) -> str:
 
 def save_heatmaps(model: RVTMVT, ds, path: Path, params: PolicyParams, device="cpu") -> Path:
     """PNG of sample 0: per view, the rendered RGB with the target pixel marked, and the predicted heatmap."""
-    from mvpdata.preview import save_rows_png
+    from mvpdata.analyze.preview import save_rows_png
 
     s = params.image_size
     batch = collate([ds[0]])

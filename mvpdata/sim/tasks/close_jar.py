@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import COLOUR_NAMES, COLOURS, Episode, Task, free_spots, pick_and_place, templates
+from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.tasks.base import Episode, Task, free_spots, pick_and_place, templates
 
 JAR_R, JAR_H = 0.035, 0.08
 LID_R, LID_H = 0.03, 0.02  # at most 7.5 cm across when scaled by 1.25: the open gripper spans 8

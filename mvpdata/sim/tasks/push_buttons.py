@@ -12,7 +12,8 @@ from __future__ import annotations
 import itertools
 
 from mvpdata.sim.scene import TABLE_TOP_Z, Scene
-from mvpdata.sim.tasks.base import COLOURS, DOWN, Episode, Task, free_spots
+from mvpdata.contract import COLOURS
+from mvpdata.sim.tasks.base import DOWN, Episode, Task, free_spots
 
 BUTTON_TRAVEL = 0.012
 #: PerAct's fork: JointCondition(target_button_joint, 0.001) (stepjam's RLBench: 0.003)

@@ -12,7 +12,7 @@ import torch
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """torch.save to a temporary file, then rename: a kill leaves the previous checkpoint whole."""
-    from mvpdata.files import replaced
+    from mvpdata.core.files import replaced
 
     with replaced(path) as tmp:  # a fresh folder: never a link planted where the temporary file goes
         torch.save(state, tmp)

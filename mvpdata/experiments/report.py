@@ -14,9 +14,9 @@ import math
 import re
 from pathlib import Path
 
-from mvpdata import stats
-from mvpdata.files import atomic_write, write_figure
-from mvpdata.study import Study, load_records, record_current
+from mvpdata.experiments import stats
+from mvpdata.core.files import atomic_write, write_figure
+from mvpdata.experiments.study import Study, load_records, record_current
 
 BEGIN = "<!-- report {path} -->"
 END = "<!-- end report -->"
@@ -196,7 +196,7 @@ def report_markdown(study: Study, commands=None) -> str:
     records = load_records(study)
     current = None
     if commands is not None:
-        from mvpdata.study import resolve_run
+        from mvpdata.experiments.study import resolve_run
 
         current = {(r.label, s): resolve_run(study, r, s, commands).settings_sha256() for r, s in study.runs()}
     return study_tables(study, records, current)

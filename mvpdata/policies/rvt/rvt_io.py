@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mvpdata.models.rvt import RVTConfig
-from mvpdata.checkpoint import safe_load, save_checkpoint
+from mvpdata.core.checkpoint import safe_load, save_checkpoint
 
 PREFIX = "mvt1."
 
@@ -84,4 +84,3 @@ def infer_config(state: dict, path: str | Path = "") -> RVTConfig:
                      img_patch_size=patch, final_dim=im)
 
 
-__all__ = ["to_rvt_state", "from_rvt_state", "write_rvt_checkpoint", "read_rvt_checkpoint", "infer_config"]

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.files import write_image
+from mvpdata.core.files import write_image
 
 if TYPE_CHECKING:
     from PIL import Image

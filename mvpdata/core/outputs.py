@@ -2,7 +2,7 @@
 (never an input, a folder around one, the current directory), the writer lock beside it, the
 decision to resume, rebuild or find it up to date (prepare_output), the inputs' check against
 their manifests (check_input, with verified stamps so an unchanged store is not rehashed), and
-the finish (finish_output). The work itself is mapped over units by mvpdata.parallel.
+the finish (finish_output). The work itself is mapped over units by mvpdata.core.parallel.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from mvpdata.files import atomic_write
+from mvpdata.core.files import atomic_write
 
 
 BUILD_FILE = "_build.json"
@@ -152,7 +152,7 @@ def record_verified(out: Path) -> None:
 
     if loc.is_url(out):
         return
-    from mvpdata.files import atomic_write
+    from mvpdata.core.files import atomic_write
 
     try:
         atomic_write(_stamp_path(out), json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(),
@@ -193,12 +193,12 @@ def forget_verified(out: Path) -> None:
 
 def check_input(path: Path | str, what: str = "input") -> None:
     """Refuse to read a damaged or unfinished store: its manifest must exist and every output hash
-    must match it (mvpdata.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
+    must match it (mvpdata.core.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
     data, and both change the content hash). Verified once per process unless its manifest changes,
     and not rehashed at all while its files keep the sizes and mtimes they had when a full check by
     its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
     manifest verify` always rehashes."""
-    from mvpdata.manifest import verify
+    from mvpdata.core.manifest import verify
 
     from mvpdata.store import location as loc
 
@@ -243,10 +243,10 @@ def lock_output(out: Path) -> bool:
     made here (a refused command removes it again: it leaves nothing behind).
 
     The lock file is opened without following links and only ever rewritten when it is a plain
-    file holding an mvpdata lock's text (mvpdata.files.open_lock_file). A file system whose locks
+    file holding an mvpdata lock's text (mvpdata.core.files.open_lock_file). A file system whose locks
     cannot be taken (Lustre mounted without `flock`) is an error, not a silent pass; one whose
     locks are node-local (Lustre's `localflock`) is warned about (docs/cluster.md)."""
-    from mvpdata.files import LinkRefused, mount_options, open_lock_file
+    from mvpdata.core.files import LinkRefused, mount_options, open_lock_file
 
     key = str(Path(out).resolve())
     if key in _LOCKS:
@@ -315,7 +315,7 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
 
 def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:
     from mvpdata import contract
-    from mvpdata.manifest import params_match
+    from mvpdata.core.manifest import params_match
 
     build_file = out / BUILD_FILE
     if out.exists() and not out.is_dir():
@@ -331,7 +331,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
         if prev is None and (out / contract.MANIFEST_NAME).is_file():
             man = json.loads((out / contract.MANIFEST_NAME).read_text())
             if man.get("identity") == identity:
-                from mvpdata.manifest import verify
+                from mvpdata.core.manifest import verify
 
                 damage = [] if unchanged_since_verified(out) else verify(out)
                 if not damage:
@@ -370,7 +370,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
 def finish_output(out: Path, manifest: dict) -> dict:
     """Write the manifest, then drop the resume ledger and the build file."""
     from mvpdata import contract
-    from mvpdata.manifest import metadata_hashes, write_manifest
+    from mvpdata.core.manifest import metadata_hashes, write_manifest
 
     meta = metadata_hashes(out)
     if meta:  # a zarr store: its own metadata is part of what verify checks

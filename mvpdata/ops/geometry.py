@@ -222,7 +222,7 @@ def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator)
     face_global = np.repeat(np.arange(len(all_areas)), counts)
     r = rng.random((n_points, 2), dtype=np.float32)
 
-    from mvpdata import kernels
+    from mvpdata.ops import kernels
 
     xyz = np.empty((n_points, 3), np.float32)
     normals = np.empty((n_points, 3), np.float32)

@@ -157,7 +157,7 @@ def _tables(path: Path, doc: dict, key: str) -> list[dict]:
 
 def _text(where: str, value) -> str:
     """A string of a study file that names outputs or prints on a command line: no control characters."""
-    from mvpdata.pipeline import control_characters
+    from mvpdata.experiments.pipeline import control_characters
 
     text = str(value)
     if control_characters(text):
@@ -219,7 +219,7 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
     if measure in also or len(set(also)) != len(also):
         raise StudyError(f"{path}: [study] also names a stage twice or the measure itself")
     for r in rows:  # the measures are eval stages of every row's pipeline (enabled there or by a variant)
-        from mvpdata.pipeline import PipelineError, stage_commands
+        from mvpdata.experiments.pipeline import PipelineError, stage_commands
 
         try:
             commands = stage_commands(r.pipeline)
@@ -286,15 +286,15 @@ def _reference(path: Path, i: int, t: dict) -> Reference:
 def run_changes(study: Study, row: Row, seed: int, stage_names: list[str], how=()) -> dict:
     """The variants, --set changes and reseeds of one run: {"variants", "sets", "reseeds"}; how:
     (stage, option, value) changes of how its stages run, after the row's own."""
-    from mvpdata.pipeline import parse_override
+    from mvpdata.experiments.pipeline import parse_override
 
     return {"variants": list(row.variants), "sets": [parse_override(t) for t in row.sets] + list(how),
             "reseeds": [(s, seed) for s in study.reseed if s in stage_names]}
 
 
 def resolve_run(study: Study, row: Row, seed: int, commands, how=()):
-    """The pipeline of one run as it runs (mvpdata.pipeline.Resolved)."""
-    from mvpdata.pipeline import load_pipeline, resolve
+    """The pipeline of one run as it runs (mvpdata.experiments.pipeline.Resolved)."""
+    from mvpdata.experiments.pipeline import load_pipeline, resolve
 
     names = [s.name for s in load_pipeline(row.pipeline, commands)]
     unknown = [s for s in study.reseed if not any(s in [x.name for x in load_pipeline(r.pipeline, commands)]
@@ -329,7 +329,7 @@ def check_measures(resolved, measure: str, also=()) -> None:
 def command_line(study: Study, row: Row, seed: int, commands, program: str = "mvpdata", how=()) -> str:
     """The one `mvpdata run` line that makes this run and its record (how: more --set texts of
     how its stages run)."""
-    from mvpdata.pipeline import load_pipeline
+    from mvpdata.experiments.pipeline import load_pipeline
 
     ch = run_changes(study, row, seed, [s.name for s in load_pipeline(row.pipeline, commands)])
     argv = [program, "run", str(row.pipeline)]
@@ -373,7 +373,7 @@ def _seconds(manifest: dict) -> float | None:
 
 def _outcomes(resolved, stage: str) -> dict:
     """A finished eval stage's per-episode outcomes, as a record keeps them."""
-    from mvpdata.manifest import read_manifest
+    from mvpdata.core.manifest import read_manifest
 
     by_name = {s.name: s for s in resolved.stages}
     if stage not in by_name or by_name[stage].out is None:
@@ -392,9 +392,9 @@ def _outcomes(resolved, stage: str) -> dict:
 
 def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,
                 seed: int | None = None, also: list[str] | tuple = ()) -> dict:
-    """The record of a finished run of `resolved` (mvpdata.pipeline.Resolved): its measure
+    """The record of a finished run of `resolved` (mvpdata.experiments.pipeline.Resolved): its measure
     stage's per-episode outcomes (from its results.json), each `also` stage's, and what made them."""
-    from mvpdata.manifest import git_commit, read_manifest
+    from mvpdata.core.manifest import git_commit, read_manifest
 
     main = _outcomes(resolved, measure)
     seconds = {}
@@ -412,9 +412,9 @@ def make_record(resolved, measure: str, *, study: str | None = None, row: str | 
 def record_current(rec: dict, settings_sha256: str | None) -> bool:
     """Whether a record is of the run a study resolves to now (settings_sha256; None: taken as
     such) and judged under the task suite's current version. The settings are hashed again from
-    those the record keeps (mvpdata.pipeline.settings_hash), so a record made before the hash
+    those the record keeps (mvpdata.experiments.pipeline.settings_hash), so a record made before the hash
     left out how a stage runs and where outputs go stays current."""
-    from mvpdata.pipeline import settings_hash
+    from mvpdata.experiments.pipeline import settings_hash
     from mvpdata.sim.tasks import SUITE_VERSION
 
     if rec["measure"].get("suite", 1) != SUITE_VERSION:
@@ -426,7 +426,7 @@ def write_record(path: str | Path, record: dict, *, below: str | Path | None = N
     """Write a record atomically (a crash leaves the old one or none, never half of one). below:
     the results folder; no folder between it and the record, nor the record, may be a link
     (a planted results/<study>/<row> link would carry the record out of results/)."""
-    from mvpdata.files import atomic_write
+    from mvpdata.core.files import atomic_write
 
     path = Path(path)
     if below is not None:
@@ -447,7 +447,7 @@ def check_record_path(path: str | Path, resolved=None) -> None:
     """Refuse a record path that would lose data: one not ending in .json, a link, a file there
     that is not a record, one inside a store or an output folder, or one that is (or lies in) an
     input or output of the run `resolved` (its pipeline file, its stages' outs and inputs)."""
-    from mvpdata.outputs import is_mvpdata_output
+    from mvpdata.core.outputs import is_mvpdata_output
 
     p = Path(path)
     if p.suffix != ".json":

@@ -33,7 +33,8 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from mvpdata import contract, kernels
+from mvpdata import contract
+from mvpdata.ops import kernels
 
 #: (V, 3, 2) int: per view, (axis, sign) of a, b and depth, as in contract.VIEW_AXES.
 _AXES = {name: np.array(contract.VIEW_AXES[name], dtype=np.int64) for name in contract.VIEWS}

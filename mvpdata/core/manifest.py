@@ -93,7 +93,7 @@ def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | N
 def write_manifest(store: str | Path, manifest: dict) -> Path:
     """Write manifest.json atomically into a store folder."""
     path = Path(store) / contract.MANIFEST_NAME
-    from mvpdata.files import atomic_write
+    from mvpdata.core.files import atomic_write
 
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())  # with "created": the stage's wall time
 

@@ -58,7 +58,7 @@ def read_ledger(ledger: Path) -> dict[int, dict]:
 
 
 def _write_entry(ledger: Path, unit: int, result: dict) -> None:
-    from mvpdata.files import atomic_write
+    from mvpdata.core.files import atomic_write
 
     atomic_write(ledger / f"{unit:08d}.json", json.dumps(result))
 
@@ -73,7 +73,7 @@ def process_context(start: str):
 
 def worker_init() -> None:
     """In a stage's worker process: the workers share the cores, so one compute thread each
-    (mvpdata.render reads MVPDATA_THREADS; torch and OpenMP read OMP_NUM_THREADS when imported,
+    (mvpdata.ops.render reads MVPDATA_THREADS; torch and OpenMP read OMP_NUM_THREADS when imported,
     and a torch already imported is told directly)."""
     os.environ["MVPDATA_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"

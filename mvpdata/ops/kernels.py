@@ -57,7 +57,7 @@ def interpolate(values, faces, fidx, bary, out):
                          + bary[i, 2] * values[faces[f, 2], c])
 
 
-# The rasteriser behind mvpdata.render.render_views on CPU, in three steps per cloud:
+# The rasteriser behind mvpdata.ops.render.render_views on CPU, in three steps per cloud:
 #   prepare_points: world points to cube coordinates and colours in [0, 1], out-of-bounds dropped;
 #   depth_order: per view, the points in order of depth (a stable radix sort on the float bits);
 #   raster_sorted: per view and block of image rows, the points' discs in that order.
@@ -228,7 +228,7 @@ def raster_sorted(feats, n, prow, pcol, pdep, pidx, s, radius, k, w, row_lo, row
     """Rows [row_lo, row_hi) of every view, from points in depth order (see depth_order).
 
     feats (N, 6) as from prepare_points; radius in NDC; k points per pixel (< 256); w the pixel
-    window's half-width (mvpdata.render.window). Writes out (V, 10, s, s) channels 0-5 and 7-9 and
+    window's half-width (mvpdata.ops.render.window). Writes out (V, 10, s, s) channels 0-5 and 7-9 and
     channel 6 as the absolute nearest depth (-1 where empty), filled (V, s, s) bool, and each view's
     depth sum and filled count over these rows into sums, counts (V,): the caller subtracts the
     image mean once all rows are done (subtract_mean_depth), so threads can share an image's rows.

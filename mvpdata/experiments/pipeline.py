@@ -689,8 +689,8 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
     with other settings or inputs instead of stopping at them. overrides: as load_pipeline's;
     resolved: the file as resolve() gave it (variants, --set, reseeds), whose description every
     output's manifest records under "pipeline". Returns one record per stage."""
-    from mvpdata.manifest import pipeline_context
-    from mvpdata.outputs import replace_changed
+    from mvpdata.core.manifest import pipeline_context
+    from mvpdata.core.outputs import replace_changed
 
     main = commands
     if resolved is None:

@@ -1,0 +1,1 @@
+"""The policies mvpdata trains and evaluates: what train, eval and export share about one."""
