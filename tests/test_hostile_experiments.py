@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from mvpdata.cli import main
-from mvpdata.experiments.pipeline import PipelineError, resolve, settings_hash
+from mvpdata.experiments.pipeline import PipelineError, settings_hash
+from mvpdata.experiments.variants import resolve
 from mvpdata.experiments.study import load_study, resolve_run
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -179,7 +180,7 @@ def test_over_the_committed_variants_and_studies_an_output_name_has_one_meaning(
     seeds, and the reseeds that name one stage alone (the collisions once seen: seed 1 of the MAE
     and seed 1 of the policy both named runs/compare-seed1): no output name stands for two
     different settings."""
-    from mvpdata.experiments.pipeline import variant_names
+    from mvpdata.experiments.variants import variant_names
 
     monkeypatch.chdir(ROOT)
     runs = []

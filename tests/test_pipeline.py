@@ -12,7 +12,8 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest
-from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, reseed, resolve, run_pipeline
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, run_pipeline
+from mvpdata.experiments.variants import reseed, resolve
 
 PIPE = """
 [[stage]]

@@ -8,7 +8,8 @@ import pytest
 from click.testing import CliRunner
 
 from mvpdata.cli import main
-from mvpdata.experiments.pipeline import PipelineError, load_pipeline, resolve, variant_names
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline
+from mvpdata.experiments.variants import resolve, variant_names
 from mvpdata.experiments.report import embedded, report_markdown, study_tables
 from mvpdata.experiments.study import StudyError, command_line, load_records, load_study, resolve_run
 

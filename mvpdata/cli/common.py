@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import click
@@ -86,3 +87,11 @@ def main() -> None:
     evaluated closed loop in the simulator (eval). `run` runs a pipeline file and its variants,
     `study` a study's rows x seeds, leaving records that `report` turns into tables; `analyze`
     holds the analyses behind docs/log/. Every output carries a manifest (manifest show/verify)."""
+
+
+def exit_if_none_ok(out: Path, summary: dict, what: str) -> None:
+    """A stage whose every unit failed exits non-zero (the manifest keeps the reasons)."""
+    if summary.get("ok", 1) == 0:
+        fail(RuntimeError(f"{out}: every {what} failed; the reasons are in its manifest "
+                          f"(mvpdata manifest show {out})"))
+

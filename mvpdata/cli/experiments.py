@@ -60,7 +60,8 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     settings for this run; every stage they change, and every stage downstream, writes to its out
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
     a rerun finds its own outputs; the stages upstream are shared (docs/pipelines.md)."""
-    from mvpdata.experiments.pipeline import PipelineError, parse_override, resolve, run_pipeline
+    from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
+    from mvpdata.experiments.variants import resolve
     from mvpdata.experiments.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
 
     also_names = _names((also,)) if also else []

@@ -219,7 +219,8 @@ def load_study(path: str | Path, *, results: str | Path = RESULTS) -> Study:
     if measure in also or len(set(also)) != len(also):
         raise StudyError(f"{path}: [study] also names a stage twice or the measure itself")
     for r in rows:  # the measures are eval stages of every row's pipeline (enabled there or by a variant)
-        from mvpdata.experiments.pipeline import PipelineError, stage_commands
+        from mvpdata.experiments.pipeline import PipelineError
+        from mvpdata.experiments.variants import stage_commands
 
         try:
             commands = stage_commands(r.pipeline)
@@ -294,7 +295,8 @@ def run_changes(study: Study, row: Row, seed: int, stage_names: list[str], how=(
 
 def resolve_run(study: Study, row: Row, seed: int, commands, how=()):
     """The pipeline of one run as it runs (mvpdata.experiments.pipeline.Resolved)."""
-    from mvpdata.experiments.pipeline import load_pipeline, resolve
+    from mvpdata.experiments.pipeline import load_pipeline
+    from mvpdata.experiments.variants import resolve
 
     names = [s.name for s in load_pipeline(row.pipeline, commands)]
     unknown = [s for s in study.reseed if not any(s in [x.name for x in load_pipeline(r.pipeline, commands)]

@@ -230,46 +230,46 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
     return path
 
 
-#: The actor of this process (a worker's, or the main process's): what _run_episode acts with.
-_ACTOR: dict = {}
+class EpisodeRunner:
+    """Runs episodes (task, variation, seed) -> EpisodeOutcome with the actor spec names: the
+    expert, the oracle, or the policy (loaded here unless model, info and embed are given)."""
+
+    def __init__(self, spec: dict, model=None, info=None, embed=None):
+        self.spec = spec
+        if spec["expert"]:
+            self.camera_size = 128
+            self.new = (lambda: ExpertActor()) if spec["oracle_size"] is None else (lambda: OracleActor(spec["oracle_size"]))
+            return
+        if model is None:
+            from mvpdata.policies.rvt.files import load_policy
+
+            model, info = load_policy(Path(spec["policy"]))
+            embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
+        self.camera_size = info.get("camera_size", 128)
+        self.new = lambda: PolicyActor(model, info["image_size"], spec["device"], embed,
+                                       time_input=info.get("time_input", True))
+
+    def __call__(self, key: tuple) -> EpisodeOutcome:
+        t, var, s = key
+        spec, actor = self.spec, self.new()
+        told = None
+        if spec.get("instruction", "own") == "swapped":
+            from mvpdata.sim.tasks import get_task
+
+            told = variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
+        o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
+                        image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=told)
+        o.split = spec["split"]
+        return o
 
 
-def _make_actor(spec: dict, model=None, info=None, embed=None) -> dict:
-    """How this process builds each episode's actor: the expert, the oracle, or the policy (loaded
-    here unless given)."""
-    if spec["expert"]:
-        return {"spec": spec, "new": (lambda: ExpertActor()) if spec["oracle_size"] is None
-                else (lambda: OracleActor(spec["oracle_size"])), "camera_size": 128}
-    if model is None:
-        from mvpdata.policies.rvt.files import load_policy
-
-        model, info = load_policy(Path(spec["policy"]))
-        embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
-    return {"spec": spec, "camera_size": info.get("camera_size", 128),
-            "new": lambda: PolicyActor(model, info["image_size"], spec["device"], embed,
-                                       time_input=info.get("time_input", True))}
-
-
-def _init_worker(spec: dict) -> None:
+def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutcome]]:
+    """A worker process's share of an evaluation: the actor built once for all of keys."""
     from mvpdata.core.parallel import worker_init
 
     worker_init()
-    _ACTOR.clear()
-    _ACTOR.update(_make_actor(spec))
-
-
-def _run_episode(key: tuple) -> "EpisodeOutcome":
-    t, var, s = key
-    spec, actor = _ACTOR["spec"], _ACTOR["new"]()
-    told = None
-    if spec.get("instruction", "own") == "swapped":
-        from mvpdata.sim.tasks import get_task
-
-        told = variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
-    o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
-                    image_size=_ACTOR["camera_size"], on_setup=getattr(actor, "on_setup", None), instruction=told)
-    o.split = spec["split"]
-    return o
+    runner = EpisodeRunner(spec)
+    return [(key, runner(key)) for key in keys]
 
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
@@ -383,15 +383,17 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
 
             from mvpdata.core.parallel import process_context
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn"), initializer=_init_worker,
-                                     initargs=(spec,)) as pool:
-                futures = {pool.submit(_run_episode, key): key for key in todo}
-                for fut in as_completed(futures):
-                    record(futures[fut], fut.result())
+            # workers take small chunks, so that a kill loses little and each loads the actor a few times
+            size = max(1, min(8, -(-len(todo) // (workers * 8))))
+            chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+            with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn")) as pool:
+                for fut in as_completed([pool.submit(run_episodes, spec, chunk) for chunk in chunks]):
+                    for key, o in fut.result():
+                        record(key, o)
         else:
-            _ACTOR.update(_make_actor(spec, model if not expert else None, info, embed if not expert else None))
+            runner = EpisodeRunner(spec, model if not expert else None, info, embed if not expert else None)
             for key in todo:
-                record(key, _run_episode(key))
+                record(key, runner(key))
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))

@@ -38,6 +38,6 @@ esac
 # only the reseeded stage and those after it: the shared ones are the first job's
 ONLY=$($MVP_PY -c 'import sys
 from mvpdata.cli import main
-from mvpdata.experiments.pipeline import reseed
+from mvpdata.experiments.variants import reseed
 print(",".join(reseed(sys.argv[1], main, sys.argv[2], int(sys.argv[3]))[1]))' "$PIPE" "$STAGE" "$I")
 exec $MVP run "$PIPE" --reseed "$STAGE=$I" --only "$ONLY" "$@"
