@@ -26,9 +26,9 @@ import torch
 
 from mvpdata.core.manifest import verify
 from mvpdata.core.outputs import record_verified, unchanged_since_verified
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, open_views
 

@@ -26,7 +26,7 @@ def main() -> None:
     args = ap.parse_args()
     from mvpdata.sim.episode import run_episode
     from mvpdata.sim.tasks import TASKS, get_task
-    from mvpdata.config import DemoParams
+    from mvpdata.configs.stages import DemoParams
     from mvpdata.sim.episode import episode_seed
     from mvpdata.stages.collect_demos import collect_demos
 

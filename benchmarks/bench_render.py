@@ -25,9 +25,9 @@ import torch
 
 from mvpdata import contract
 from mvpdata.ops.render import render_views
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store import open_points, open_views
 

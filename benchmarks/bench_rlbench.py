@@ -35,7 +35,7 @@ def main() -> None:
     import rlbench_fixture as F
 
     from mvpdata.sources.rlbench import find_episodes
-    from mvpdata.config import ExportParams
+    from mvpdata.configs.stages import ExportParams
     from mvpdata.stages.export_lerobot import export_lerobot
     from mvpdata.stages.import_rlbench import import_rlbench
 

@@ -34,7 +34,7 @@ from mvpdata import contract
 from mvpdata.ops import kernels
 from mvpdata.ops.kernels import splat
 from mvpdata.ops.render import RenderJob, view_axes
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points
 

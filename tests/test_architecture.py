@@ -134,10 +134,13 @@ def test_the_maths_holds_no_files_processes_or_command_line():
 
 
 def test_the_settings_import_only_the_contract():
-    """config.py is read by the command line to build its options: nothing heavier than the
+    """configs/ is read by the command line to build its options: nothing heavier than the
     contract (no torch, no trainer, no model)."""
     g = _graph()
-    assert g["mvpdata.config"] <= {"mvpdata.contract"}, g["mvpdata.config"]
+    for name in g:
+        if name.startswith("mvpdata.configs"):
+            allowed = {"mvpdata.contract"} | {n for n in g if n.startswith("mvpdata.configs")}
+            assert g[name] <= allowed, (name, g[name] - allowed)
 
 
 def test_the_package_root_shows_the_layers():

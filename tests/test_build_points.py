@@ -18,7 +18,7 @@ from meshes import quad, write_glb
 from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.core.outputs import StageError
 from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points
@@ -273,7 +273,8 @@ def _annotated_root(tmp_path, n=12):
 
 
 def test_selection_by_annotations(tmp_path):
-    from mvpdata.sources.objaverse import Selection, items
+    from mvpdata.configs.stages import Selection
+    from mvpdata.sources.objaverse import items
 
     root = _annotated_root(tmp_path)
     uid = lambda i: f"{i:032x}"  # noqa: E731

@@ -101,7 +101,7 @@ def test_a_policy_trains_and_acts_with_clip_embeddings(clip_files, tmp_path):
     from click.testing import CliRunner
 
     from mvpdata.cli import main
-    from mvpdata.config import DemoParams
+    from mvpdata.configs.stages import DemoParams
     from mvpdata.stages.collect_demos import collect_demos
 
     d, _, _ = clip_files

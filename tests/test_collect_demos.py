@@ -11,7 +11,7 @@ from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.sim.episode import run_episode
 from mvpdata.sim.tasks import get_task
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store import open_demos
 
@@ -115,10 +115,10 @@ def test_build_scenes_from_demos(demos, tmp_path):
 
 def test_robot_scenes_render_where_they_are(demos, tmp_path):
     out, _ = demos
-    from mvpdata.config import PointParams
+    from mvpdata.configs.stages import PointParams
     from mvpdata.stages.build_points import build_points
     from mvpdata.sources import scenes
-    from mvpdata.config import ViewParams
+    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
     from mvpdata.store import open_points, open_views
     from mvpdata.ops.render import render_views

@@ -115,7 +115,7 @@ def test_room_and_random_crops(house, tmp_path):
     front, future = house
     items = front3d.items(front, future, crop="random", crops_per_room=3)
     assert [it.uid for it in items if it.uid.startswith("house-a")] == [f"house-a/LivingRoom-1/random-{k}" for k in range(3)]
-    from mvpdata.config import PointParams
+    from mvpdata.configs.stages import PointParams
     from mvpdata.stages.build_points import build_points
 
     man = build_points("3dfront", tmp_path / "r.zarr", params=PointParams(points=2000), items=items,

@@ -122,7 +122,7 @@ def test_tracking_slopes_tell_a_grasp_that_follows_the_object_from_one_that_stay
 
 
 def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path, analyze):
-    from mvpdata.config import DemoParams
+    from mvpdata.configs.stages import DemoParams
     from mvpdata.stages.collect_demos import collect_demos
     from mvpdata.store.demos import open_demos
 

@@ -431,6 +431,7 @@ def test_report_counts_no_string_as_a_success_and_refuses_odd_names_and_pages(wo
 
 
 def test_eval_and_collect_demos_read_perturb_with_one_parser(work):
+    from mvpdata.configs.stages import EvalParams
     from mvpdata.stages.eval import evaluate
 
     for cmd in (["eval", "--expert", "--tasks", "open_drawer", "--out", "x"], ["collect-demos", "--tasks", "open_drawer",
@@ -438,7 +439,7 @@ def test_eval_and_collect_demos_read_perturb_with_one_parser(work):
         code, out = invoke(*cmd, "--perturb", "bogus")
         one_line_error(code, out, "--perturb", "unknown perturbation 'bogus'")
     with pytest.raises(ValueError, match="unknown perturbation 'bogus'"):
-        evaluate(None, "x", tasks=["open_drawer"], expert=True, perturb="bogus")
+        evaluate(None, "x", tasks=["open_drawer"], expert=True, params=EvalParams(perturb="bogus"))
     assert not Path("x").exists() and not Path("y.zarr").exists()
 
 

@@ -28,12 +28,12 @@ ROOT = Path(__file__).parent.parent
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
     """A point store of 3 objects, its views in 2 shards and merged, and a 1-episode demos store."""
-    from mvpdata.config import PointParams
+    from mvpdata.configs.stages import PointParams
     from mvpdata.stages.build_points import build_points
-    from mvpdata.config import DemoParams
+    from mvpdata.configs.stages import DemoParams
     from mvpdata.stages.collect_demos import collect_demos
     from mvpdata.stages.merge import merge
-    from mvpdata.config import ViewParams
+    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("hostile")
@@ -448,11 +448,11 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
     """A run killed at 1 x batch 4 may resume as any W x B = 4 (the same samples, the same rates);
     another global batch is refused, naming both."""
     import mvpdata.models.rvt as rvt
-    from mvpdata.config import MaeConfig
+    from mvpdata.configs.train import MaeConfig
     from mvpdata.train.loop import CKPT_NAME
-    from mvpdata.config import TrainConfig
+    from mvpdata.configs.train import TrainConfig
     from mvpdata.train.optim import train_identity
-    from mvpdata.config import MaeParams
+    from mvpdata.configs.train import MaeParams
     from mvpdata.train.mae import train_mae
 
     small = rvt.arch_config("small", attn_dim=32, attn_heads=2, attn_dim_head=16, im_channels=8, final_dim=8)
@@ -482,9 +482,9 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
 
 
 def test_epochs_count_global_batches():
-    from mvpdata.config import TrainConfig
+    from mvpdata.configs.train import TrainConfig
     from mvpdata.train.optim import with_epochs
-    from mvpdata.config import rvt_steps
+    from mvpdata.configs.train import rvt_steps
 
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=1).steps == 1500
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=4).steps == 375

@@ -12,22 +12,23 @@ from scipy.spatial.transform import Rotation
 from mvpdata.ops import actions
 from mvpdata import contract
 from mvpdata.cli import main
+from mvpdata.configs.stages import EvalParams
 from mvpdata.stages.eval import evaluate, success_table, EpisodeOutcome
 from mvpdata.core.manifest import read_manifest
 from mvpdata.models.language import hashed_embeddings
-from mvpdata.config import MaeConfig
-from mvpdata.config import PointParams
+from mvpdata.configs.train import MaeConfig
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
-from mvpdata.config import TrainConfig
-from mvpdata.config import MaeParams
+from mvpdata.configs.train import TrainConfig
+from mvpdata.configs.train import MaeParams
 from mvpdata.policies.rvt.files import load_encoder
 from mvpdata.train.mae import train_mae
 from mvpdata.store.demos import open_demos
-from mvpdata.config import PolicyParams, rvt_train_config
+from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.policies.rvt.inputs import collate, prepare_batch
 from mvpdata.policies.rvt.files import build_policy, load_policy
 from mvpdata.train.policy import train_policy
@@ -187,7 +188,7 @@ def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, mon
         return real(*a, **k)
 
     monkeypatch.setattr(ev, "closed_loop", killed_after_two)
-    kw = dict(tasks=["close_jar", "push_buttons"], episodes=2, expert=True, progress=False)
+    kw = dict(tasks=["close_jar", "push_buttons"], params=EvalParams(episodes=2), expert=True, progress=False)
     with pytest.raises(KeyboardInterrupt):
         evaluate(None, tmp_path / "ev", **kw)
     calls.clear()
@@ -203,7 +204,7 @@ def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, mon
     calls.clear()
     assert evaluate(None, tmp_path / "ev", **kw) == man and not calls
     with pytest.raises(Exception, match="other settings"):
-        evaluate(None, tmp_path / "ev", **{**kw, "episodes": 3})
+        evaluate(None, tmp_path / "ev", **{**kw, "params": EvalParams(episodes=3)})
 
 
 def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, tmp_path):
@@ -212,7 +213,7 @@ def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, t
     pol = tmp_path / "pol"
     train_policy(demos, pol, params=SMALL, train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2,
                                                                    log_every=1), workers=0, progress=False)
-    kw = dict(tasks=["close_jar", "push_buttons"], episodes=1, max_steps=2, progress=False)
+    kw = dict(tasks=["close_jar", "push_buttons"], params=EvalParams(episodes=1, max_steps=2), progress=False)
     evaluate(pol, tmp_path / "one", **kw)
     evaluate(pol, tmp_path / "two", workers=2, **kw)
     assert (tmp_path / "one" / "results.json").read_bytes() == (tmp_path / "two" / "results.json").read_bytes()
@@ -220,9 +221,9 @@ def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, t
 
 
 def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
-    kw = dict(tasks=["close_jar"], episodes=2, expert=True, progress=False)
-    raw = evaluate(None, tmp_path / "expert", **kw)
-    man = evaluate(None, tmp_path / "oracle", oracle_size=220, **kw)
+    kw = dict(tasks=["close_jar"], expert=True, progress=False)
+    raw = evaluate(None, tmp_path / "expert", params=EvalParams(episodes=2), **kw)
+    man = evaluate(None, tmp_path / "oracle", params=EvalParams(episodes=2, oracle_size=220), **kw)
     assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
     assert man["identity"]["oracle_size"] == 220 and "oracle_size" not in raw["identity"]
     eps = [json.loads((tmp_path / d / "results.json").read_text())["episodes"] for d in ("expert", "oracle")]
@@ -236,19 +237,19 @@ def test_the_experts_actions_survive_the_policys_action_representation(tmp_path)
         assert np.degrees(ang).max() < 5.0
         assert np.array_equal(a[:, 7:], b[:, 7:])
     with pytest.raises(ValueError, match="expert"):
-        evaluate(None, tmp_path / "x", tasks=["close_jar"], episodes=1, oracle_size=220, progress=False)
+        evaluate(None, tmp_path / "x", tasks=["close_jar"], params=EvalParams(episodes=1, oracle_size=220), progress=False)
 
 
 def test_eval_can_replay_the_episodes_of_a_demos_store(demos, tmp_path):
     stored = [(e["task"], e["variation"], e["seed"]) for e in open_demos(demos).episodes]
-    man = evaluate(None, tmp_path / "ev", tasks=[], episodes=5, expert=True, episodes_of=demos, progress=False)
+    man = evaluate(None, tmp_path / "ev", tasks=[], params=EvalParams(episodes=5), expert=True, episodes_of=demos, progress=False)
     ran = [(e["task"], e["variation"], e["seed"]) for e in json.loads((tmp_path / "ev" / "results.json").read_text())["episodes"]]
     assert ran == stored and man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
     assert man["identity"]["episodes_of"] == [list(k) for k in stored]
-    one = evaluate(None, tmp_path / "one", tasks=["close_jar"], episodes=1, expert=True, episodes_of=demos, progress=False)
+    one = evaluate(None, tmp_path / "one", tasks=["close_jar"], params=EvalParams(episodes=1), expert=True, episodes_of=demos, progress=False)
     assert one["summary"]["table"]["close_jar"]["episodes"] == 1
     with pytest.raises(ValueError, match="no episodes of push_buttons"):
-        evaluate(None, tmp_path / "x", tasks=["push_buttons"], episodes=1, expert=True, episodes_of=demos, progress=False)
+        evaluate(None, tmp_path / "x", tasks=["push_buttons"], params=EvalParams(episodes=1), expert=True, episodes_of=demos, progress=False)
 
 
 def test_a_trained_policy_acts_in_the_simulator(demos, tmp_path):
@@ -270,7 +271,7 @@ def test_success_table_averages_over_tasks():
 
 
 def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
-    man = evaluate(None, tmp_path / "ev", tasks=["close_jar"], episodes=1, expert=True, perturb="table_color",
+    man = evaluate(None, tmp_path / "ev", tasks=["close_jar"], params=EvalParams(episodes=1, perturb="table_color"), expert=True,
                    progress=False)
     assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
     assert man["identity"]["perturb"] == "table_color"
@@ -335,7 +336,7 @@ def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeyp
             made.append(self.time_input)
 
     monkeypatch.setattr(ev, "PolicyActor", Noted)
-    evaluate(tmp_path / "pol", tmp_path / "ev", tasks=["close_jar"], episodes=1, max_steps=1, progress=False)
+    evaluate(tmp_path / "pol", tmp_path / "ev", tasks=["close_jar"], params=EvalParams(episodes=1, max_steps=1), progress=False)
     assert made == [False]  # eval takes the policy's own setting
 
 
@@ -399,10 +400,10 @@ def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by
     told = variation_instruction("close_jar", seed, 10)
     o = closed_loop("close_jar", seed, 0, actor, on_setup=actor.on_setup, instruction=told)
     assert set(actor.heard) == {told} and o.success  # told another jar; the expert, deaf, closes its own
-    kw = dict(tasks=["slide_block_to_color_target"], episodes=1, expert=True, progress=False)
-    own = evaluate(None, tmp_path / "own", **kw)
-    swapped = evaluate(None, tmp_path / "swapped", instruction="swapped", **kw)
+    kw = dict(tasks=["slide_block_to_color_target"], expert=True, progress=False)
+    own = evaluate(None, tmp_path / "own", params=EvalParams(episodes=1), **kw)
+    swapped = evaluate(None, tmp_path / "swapped", params=EvalParams(episodes=1, instruction="swapped"), **kw)
     assert swapped["identity"]["instruction"] == "swapped" and "instruction" not in own["identity"]
     assert swapped["summary"]["table"] == own["summary"]["table"]  # the words do not move the expert
     with pytest.raises(ValueError, match="instruction"):
-        evaluate(None, tmp_path / "x", instruction="shuffled", **kw)
+        evaluate(None, tmp_path / "x", params=EvalParams(instruction="shuffled"), **kw)

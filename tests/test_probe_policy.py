@@ -4,10 +4,10 @@ import importlib
 import numpy as np
 import pytest
 
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store.demos import open_demos
-from mvpdata.config import PolicyParams, rvt_train_config
+from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.train.policy import train_policy
 
 

@@ -38,9 +38,9 @@ def tree(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
-    from mvpdata.config import PointParams
+    from mvpdata.configs.stages import PointParams
     from mvpdata.stages.build_points import build_points
-    from mvpdata.config import ViewParams
+    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("stores")

@@ -10,9 +10,9 @@ from mvpdata.cli import main
 from mvpdata.ops.geometry import PointCloud
 from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.ops.render import render_views_and_means
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import augment_object, render_sample, render_views_stage
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store import open_points, open_views

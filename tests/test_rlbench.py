@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 import rlbench_fixture as F  # noqa: E402
 from mvpdata.ops.geometry import unproject  # noqa: E402
 from mvpdata.sources.rlbench import RLBenchError, camera_to_mvpdata, decode_depth, encode_depth, find_episodes, load_pickle  # noqa: E402
-from mvpdata.config import ImportParams  # noqa: E402
+from mvpdata.configs.stages import ImportParams  # noqa: E402
 from mvpdata.stages.import_rlbench import import_rlbench  # noqa: E402
 from mvpdata.store.demos import open_demos  # noqa: E402
 
@@ -180,7 +180,7 @@ def test_camera_every_and_camera_choice(tmp_path, dataset):
 
 
 def test_train_policy_reads_imported_demos(tmp_path, imported):
-    from mvpdata.config import PolicyParams, rvt_train_config
+    from mvpdata.configs.train import PolicyParams, rvt_train_config
     from mvpdata.train.policy import train_policy
 
     man = train_policy(imported, tmp_path / "pol", params=PolicyParams(arch="small", image_size=22),

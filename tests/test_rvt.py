@@ -19,7 +19,7 @@ from mvpdata.models.rvt import (ARCHS, RVTEncoder, RVTMVT, arch_config, count_pa
 from mvpdata.policies.rvt.rvt_io import infer_config, read_rvt_checkpoint
 from mvpdata.stages.export_rvt import export_rvt
 from mvpdata.train.optim import Lamb, lr_at
-from mvpdata.config import TrainConfig
+from mvpdata.configs.train import TrainConfig
 from mvpdata.core.checkpoint import read_model_file
 from mvpdata.ops.render import augment_views
 from mvpdata.policies.rvt.heads import policy_loss, targets

@@ -6,7 +6,7 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata.sim.episode import episode_seed
 from mvpdata.sim.tasks import TASKS, get_task
 from mvpdata.stages.eval import episode_plan

@@ -79,9 +79,11 @@ def test_the_gripper_holds_what_both_fingers_touch(episode):
 
 
 def test_an_evaluation_records_the_suite_version_it_was_judged_under(tmp_path):
+    from mvpdata.configs.stages import EvalParams
     from mvpdata.stages.eval import evaluate
 
-    man = evaluate(None, tmp_path / "e", tasks=["turn_tap"], episodes=1, max_steps=1, expert=True, progress=False)
+    man = evaluate(None, tmp_path / "e", tasks=["turn_tap"], params=EvalParams(episodes=1, max_steps=1), expert=True,
+                   progress=False)
     assert man["identity"]["suite"] == SUITE_VERSION and man["params"]["suite"] == SUITE_VERSION
 
 

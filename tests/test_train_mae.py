@@ -10,18 +10,18 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.config import MaeConfig
+from mvpdata.configs.train import MaeConfig
 from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder, arch_config
 from mvpdata.core.outputs import StageError
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.train.loop import StepBatches
-from mvpdata.config import TrainConfig
+from mvpdata.configs.train import TrainConfig
 from mvpdata.train.optim import lr_at
-from mvpdata.config import MaeParams
+from mvpdata.configs.train import MaeParams
 from mvpdata.policies.rvt.files import load_encoder
 from mvpdata.train.mae import split_by_uid, train_mae
 

@@ -12,19 +12,19 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.config import MaeConfig
+from mvpdata.configs.train import MaeConfig
 from mvpdata.core.outputs import StageError
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.demos import open_demos
 from mvpdata.store.points import open_points
 from mvpdata.store.views import open_views
-from mvpdata.config import TrainConfig
-from mvpdata.config import MaeParams
+from mvpdata.configs.train import TrainConfig
+from mvpdata.configs.train import MaeParams
 from mvpdata.train.mae import train_mae
 
 

@@ -4,53 +4,22 @@ the index-list parser."""
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import click
 
 from mvpdata import __version__
 
 
-def defaults(cls) -> SimpleNamespace:
-    """A settings dataclass's field defaults, read without building one (no validation runs)."""
-    return SimpleNamespace(**{f.name: f.default for f in dataclasses.fields(cls)
-                              if f.default is not dataclasses.MISSING})
-
-
-def parse_indices(text: str, option: str) -> tuple[int, ...]:
-    """'0,3,5-9' -> (0, 3, 5, 6, 7, 8, 9): whole numbers from 0 and ranges A-B (A <= B, both
-    ends given), each index once, in the order written; anything else is a ValueError naming
-    the option and the item."""
-    out: list[int] = []
-    seen: set[int] = set()
-    for part in text.split(","):
-        item = part.strip()
-        a, dash, b = item.partition("-")
-        if not (a.isdigit() and (not dash or b.isdigit())):
-            raise ValueError(f"{option} {text!r}: {item!r} is not an index or a range A-B of indices from 0 "
-                             "(write e.g. 0,3,5-9)")
-        lo, hi = int(a), int(b) if dash else int(a)
-        if hi < lo:
-            raise ValueError(f"{option} {text!r}: the range {item!r} runs backwards (write {hi}-{lo})")
-        for i in range(lo, hi + 1):
-            if i in seen:
-                raise ValueError(f"{option} {text!r}: index {i} is named more than once")
-            seen.add(i)
-            out.append(i)
-    return tuple(out)
-
-
-def perturb_value(ctx, param, value):
+def perturbation(value: str | None) -> str | None:
     """--perturb of collect-demos and eval, read by the one parser both stages use."""
     from mvpdata.sim import perturb
 
     try:
         return perturb.parse(value)
     except ValueError as exc:
-        raise click.BadParameter(str(exc)) from None
+        raise ValueError(f"--perturb: {exc}") from None
 
 
 def fail(exc: Exception) -> None:
@@ -66,12 +35,6 @@ def reported_errors(*extra: type[BaseException]):
         yield
     except (ValueError, RuntimeError, OSError, *extra) as exc:
         fail(exc)
-
-
-#: the options every stage that writes an output shares
-overwrite_option = click.option("--overwrite", is_flag=True,
-                                help="Replace an output made with other settings or inputs (only one mvpdata wrote).")
-quiet_option = click.option("--quiet", is_flag=True, help="No progress bar.")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})

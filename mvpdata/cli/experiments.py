@@ -10,6 +10,8 @@ from pathlib import Path
 import click
 
 from mvpdata.cli.common import main, reported_errors
+from mvpdata.cli.options import settings_command
+from mvpdata.configs import commands as C
 
 
 def _names(values: tuple[str, ...]) -> list[str]:
@@ -35,24 +37,8 @@ def _print_runs(label, runs) -> None:
         click.echo(f"  {r.name:<20} {r.status:<11} {r.seconds:8.1f} s  {r.message}".rstrip())
 
 
-@main.command("run")
-@click.argument("pipeline_file", type=click.Path(path_type=Path))
-@click.option("--variant", "variants", multiple=True, metavar="NAME[,NAME]",
-              help="Apply the file's [variant.NAME] tables, in order (repeatable or comma-separated).")
-@click.option("--set", "sets", multiple=True, metavar="STAGE.OPTION=VALUE",
-              help="Change or add one stage's option for this run (repeatable), e.g. --set policy.steps=2400.")
-@click.option("--reseed", "reseeds", multiple=True, metavar="STAGE=N[,STAGE=N]",
-              help="Run stage STAGE with seed N (repeatable or comma-separated).")
-@click.option("--only", default=None, help="Comma-separated stage names: run just these.")
-@click.option("--rebuild-changed", is_flag=True,
-              help="Rebuild outputs made with other settings or inputs (otherwise the run stops at them).")
-@click.option("--dry-run", is_flag=True, help="Print each stage's resolved command and what changed it; run nothing.")
-@click.option("--record", default=None, type=click.Path(dir_okay=False, path_type=Path),
-              help="After a successful run, write its record here (results/<study>/<row>/seed-<n>.json: the "
-                   "settings, the commit, the machine, the --measure stage's per-episode outcomes).")
-@click.option("--measure", default="eval", show_default=True, help="With --record: the stage whose episodes it keeps.")
-@click.option("--also", default=None, help="With --record: more stages (comma-separated) whose episodes it keeps.")
-def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_run, record, measure, also):
+@settings_command(main, "run", C.Run)
+def run_cmd(a: C.Run) -> None:
     """Run the stages of a pipeline file in order, skipping those whose output is up to date.
 
     Each stage is an mvpdata command with its options (see pipelines/default.toml); "${name}"
@@ -64,14 +50,15 @@ def run_cmd(pipeline_file, variants, sets, reseeds, only, rebuild_changed, dry_r
     from mvpdata.experiments.variants import resolve
     from mvpdata.experiments.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
 
-    also_names = _names((also,)) if also else []
+    pipeline_file, record, measure, only, dry_run = a.pipeline_file, a.record, a.measure, a.only, a.dry_run
+    also_names = _names((a.also,)) if a.also else []
     with reported_errors(PipelineError, StudyError):
-        resolved = resolve(pipeline_file, main, variants=_names(variants), sets=[parse_override(t) for t in sets],
-                           reseeds=parse_reseeds(reseeds))
+        resolved = resolve(pipeline_file, main, variants=_names(a.variant), sets=[parse_override(t) for t in a.set],
+                           reseeds=parse_reseeds(a.reseed))
         if record is not None:  # before any stage runs: a record that could not be written loses the run
             check_record_path(record, resolved)
             check_measures(resolved, measure, also_names)
-        runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=rebuild_changed,
+        runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=a.rebuild_changed,
                             dry_run=dry_run, resolved=resolved, echo=click.echo)
     if dry_run:
         click.echo(f"settings sha256 {resolved.settings_sha256()}")
@@ -92,29 +79,18 @@ def _load(study_file, results):
     return load_study(study_file, results=results)
 
 
-@main.command("study")
-@click.argument("study_file", type=click.Path(path_type=Path))
-@click.option("--rows", default=None, help="Comma-separated row labels: only these.")
-@click.option("--seeds", default=None, help="Seeds to run, e.g. 0,1 or 0-3: only these (declared ones).")
-@click.option("--print-commands", is_flag=True,
-              help="Print one `mvpdata run ... --record ...` line per row and seed (what a Slurm array runs) and stop.")
-@click.option("--dry-run", is_flag=True, help="Resolve every run (its pipeline, variants, seeds) and say what is missing.")
-@click.option("--rebuild-changed", is_flag=True, help="Rebuild outputs made with other settings (as run --rebuild-changed).")
-@click.option("--set", "sets", multiple=True, metavar="STAGE.OPTION=VALUE",
-              help="How every run's stage runs (device, workers, quiet, log_every, ckpt_every; repeatable): "
-                   "what a run computes is the study's, so no other option may be set here.")
-@click.option("--results", default="results", show_default=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Where records go: RESULTS/<study>/<row>/seed-<n>.json.")
-def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed, sets, results):
+@settings_command(main, "study", C.Study)
+def study_cmd(a: C.Study) -> None:
     """Run a study's missing runs (rows x seeds of pipeline runs), each leaving its record.
 
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
-    from mvpdata.cli.common import parse_indices
+    from mvpdata.configs.indices import parse_indices
     from mvpdata.experiments.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
     from mvpdata.experiments.study import (StudyError, check_record_path, command_line, load_records, make_record,
                                record_current, resolve_run, write_record)
 
+    study_file, rows, seeds, results, sets = a.study_file, a.rows, a.seeds, a.results, a.set
     with reported_errors(StudyError, PipelineError):
         how = [parse_override(t) for t in sets]
         for stage, key, _ in how:
@@ -131,7 +107,7 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
             resolved = resolve_run(st, row, seed, main, how=how)
             check_record_path(st.record_path(row, seed), resolved)
             resolved_runs.append((row, seed, resolved))
-        if print_commands:
+        if a.print_commands:
             for row, seed, _ in resolved_runs:
                 click.echo(command_line(st, row, seed, main, how=sets))
             return
@@ -143,7 +119,7 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
             click.echo(f"  {row.label:<28} seed {seed:<3} {state:<8} {st.record_path(row, seed)}")
             if state != "done":
                 todo.append((row, seed, resolved))
-        if dry_run:
+        if a.dry_run:
             for row, seed, resolved in todo:
                 click.echo(f"[{row.label} seed {seed}]")
                 run_pipeline(row.pipeline, main, dry_run=True, resolved=resolved, echo=lambda s: click.echo("  " + s))
@@ -151,7 +127,7 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
         failed = []
         for row, seed, resolved in todo:
             click.echo(f"== {row.label} seed {seed}")
-            runs = run_pipeline(row.pipeline, main, rebuild_changed=rebuild_changed, resolved=resolved, echo=click.echo)
+            runs = run_pipeline(row.pipeline, main, rebuild_changed=a.rebuild_changed, resolved=resolved, echo=click.echo)
             _print_runs(f"{row.label} seed {seed}", runs)
             if any(r.status == "failed" for r in runs):
                 failed.append(f"{row.label} seed {seed}")
@@ -164,16 +140,8 @@ def study_cmd(study_file, rows, seeds, print_commands, dry_run, rebuild_changed,
             raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (the others' records are written)")
 
 
-@main.command("report")
-@click.argument("study_file", type=click.Path(path_type=Path))
-@click.option("--results", default="results", show_default=True, type=click.Path(file_okay=False, path_type=Path))
-@click.option("--png", "png_dir", default=None, type=click.Path(file_okay=False, path_type=Path),
-              help="Also draw the study's figure here (<study>.png).")
-@click.option("--write-into", "page", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Replace the study's block in this page (between its report markers) with the tables.")
-@click.option("--check", "check_page", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Exit 1 unless this page's block equals the tables the records give.")
-def report_cmd(study_file, results, png_dir, page, check_page):
+@settings_command(main, "report", C.Report)
+def report_cmd(a: C.Report) -> None:
     """Print a study's tables (markdown) from its records alone: per row every seed's success, the
     mean over seeds with its t-interval, the pooled Wilson interval; per declared contrast the
     difference of means, a seed-level permutation test and a paired McNemar test on the same
@@ -182,8 +150,9 @@ def report_cmd(study_file, results, png_dir, page, check_page):
     from mvpdata.experiments.report import embedded, plot_study, report_markdown, write_into
     from mvpdata.experiments.study import StudyError, load_records
 
+    study_file, png_dir, page, check_page = a.study_file, a.png, a.write_into, a.check
     with reported_errors(StudyError, PipelineError):
-        st = _load(study_file, results)
+        st = _load(study_file, a.results)
         text = report_markdown(st, main)
         click.echo(text, nl=False)
         if png_dir is not None:

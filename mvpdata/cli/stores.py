@@ -1,37 +1,26 @@
-"""The commands that look at outputs: preview (a PNG of a store) and manifest (show, verify)."""
+"""The commands that look at outputs: preview (a PNG of a store) and manifest (show, verify). Their
+options are generated from their settings (mvpdata.configs.commands)."""
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import click
 
 from mvpdata import contract
-from mvpdata.cli.common import defaults, main, reported_errors
-from mvpdata.config import (DemoParams, ExportParams, ImportParams, MaeConfig,
-                            MaeParams, PointParams, PolicyParams, TrainConfig, ViewParams)
-
-#: the defaults every option below shows and passes on: read from the settings, never restated
-_TC, _MAE, _MP, _PP = (defaults(c) for c in (TrainConfig, MaeConfig, MaeParams, PolicyParams))
-_PT, _VP, _DP, _IP, _EP = (defaults(c) for c in (PointParams, ViewParams, DemoParams, ImportParams, ExportParams))
+from mvpdata.cli.common import main, reported_errors
+from mvpdata.cli.options import settings_command
+from mvpdata.configs import commands as C
 
 
-
-@main.command("preview")
-@click.argument("store", type=click.Path(exists=True, path_type=Path))
-@click.option("--index", default=0, show_default=True, type=click.IntRange(min=0), help="Sample (views store) or object (point store) index.")
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="PNG file to write.")
-@click.option("--episode", default=None, type=int, help="Demos store: the episode to show (cameras at each keyframe).")
-@click.option("--scale", default=1, show_default=True, help="Enlarge each pixel this many times.")
-@click.option("--gif", "gif", default=None, type=click.Path(path_type=Path),
-              help="Demos store: also write an animated GIF of the episode's camera frames here.")
-def preview(store, index, out, scale, episode, gif):
+@settings_command(main, "preview", C.Preview)
+def preview(a: C.Preview) -> None:
     """Write a PNG grid of a sample's views (RGB and depth per view).
 
     A views store shows its stored sample; a point store renders object --index on the fly."""
     import zarr
 
+    store, index, out, scale, episode, gif = a.store, a.index, a.out, a.scale, a.episode, a.gif
 
     with reported_errors(IndexError):
         from mvpdata.core.outputs import check_output_path
@@ -72,25 +61,20 @@ def manifest_group() -> None:
     """Show or verify the manifest of a built store."""
 
 
-@manifest_group.command("show")
-@click.argument("path")
-@click.option("--json", "as_json", is_flag=True, help="Print the raw JSON.")
-def manifest_show(path, as_json):
+@settings_command(manifest_group, "show", C.ManifestShow)
+def manifest_show(a: C.ManifestShow) -> None:
     """Print a store's manifest readably."""
     import json
 
     from mvpdata.core.manifest import format_manifest, read_manifest
 
     with reported_errors():
-        man = read_manifest(path)
-    click.echo(json.dumps(man, indent=1) if as_json else format_manifest(man))
+        man = read_manifest(a.path)
+    click.echo(json.dumps(man, indent=1) if a.json else format_manifest(man))
 
 
-@manifest_group.command("verify")
-@click.argument("paths", nargs=-1, required=True)
-@click.option("--against", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Also require the outputs to equal those of this (committed) manifest, e.g. manifests/*.json.")
-def manifest_verify(paths, against):
+@settings_command(manifest_group, "verify", C.ManifestVerify)
+def manifest_verify(a: C.ManifestVerify) -> None:
     """Recompute every output hash of each store (paths or quoted globs, e.g. 'data/views-*.zarr');
     name what differs and exit 1 if anything does.
 
@@ -98,6 +82,7 @@ def manifest_verify(paths, against):
     from mvpdata.core.manifest import compare_outputs, read_manifest, verify
     from mvpdata.store.common import expand_stores
 
+    paths, against = a.paths, a.against
     failed = False
     with reported_errors():
         stores = expand_stores(list(paths), "store")

@@ -67,6 +67,8 @@ def git_commit() -> str | None:
 
 #: set by `mvpdata run` while a stage runs: the pipeline file, its variants and changes, the stage
 pipeline_context: contextvars.ContextVar[dict | None] = contextvars.ContextVar("pipeline_context", default=None)
+#: the command line a manifest records when its stage was not started from one (a pipeline's stage)
+command_line: contextvars.ContextVar[list[str] | None] = contextvars.ContextVar("command_line", default=None)
 
 
 def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | None = None) -> dict:
@@ -76,7 +78,7 @@ def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | N
         "stage": stage,
         "mvpdata_version": __version__,
         "git_commit": git_commit(),
-        "command": [Path(sys.argv[0]).name] + sys.argv[1:],
+        "command": command_line.get() or [Path(sys.argv[0]).name] + sys.argv[1:],
         "pipeline": pipeline_context.get(),
         "params": params,
         "seed": seed,

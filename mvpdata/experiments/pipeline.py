@@ -1,9 +1,9 @@
 """Pipeline files: several mvpdata commands run in order from one TOML file, each skipped when
 its output is up to date.
 
-A pipeline file lists stages; each names an mvpdata command and its options, as on the command
-line (`points = 20000` is `--points 20000`; `true` is a bare flag; a list is comma-joined;
-`args` holds positional arguments). A value "${name}" stands for the `out` of the earlier stage
+A pipeline file lists stages; each names an mvpdata command and its options, the fields of the
+command's settings dataclass (mvpdata.configs.commands: `points = 20000` is `--points 20000`; a
+flag is true or false; a list is a comma list; `args` holds positional arguments). A value "${name}" stands for the `out` of the earlier stage
 called name, which makes the order of the data explicit:
 
     [[stage]]
@@ -33,10 +33,12 @@ another or as a Slurm array (scripts/slurm/seeds.sbatch); each output's manifest
 command line it was made with.
 
 Before anything runs (and in a dry run) the whole file is checked: only [[stage]] tables at the
-top level; each stage's command exists and every option is one of that command's, with a value of
-its type (paths excepted: earlier stages make them); no two stages write one output; a train mae
-or train policy view size fits its network's patch. The commands are the click group handed in
-(mvpdata.cli passes its own): this module imports no command-line code.
+top level; each stage's command exists and its table builds the command's settings (every option
+one of that command's, of its type and range; paths need not exist yet: earlier stages make them);
+no two stages write one output; a train mae or train policy view size fits its network's patch.
+The commands are the click group handed in (mvpdata.cli passes its own); a stage runs by calling
+its command's body with the settings built from its table (`command.settings`, `command.run`),
+never through an argument vector: this module imports no command-line code.
 """
 
 from __future__ import annotations
@@ -67,6 +69,8 @@ class Stage:
     args: list[str] = field(default_factory=list)
     options: dict = field(default_factory=dict)
     needs: list[str] = field(default_factory=list)
+    #: options whose default is true: false is written --no-<flag> on the command line
+    negatable: frozenset = frozenset()
 
     @property
     def out(self) -> str | None:
@@ -80,6 +84,8 @@ class Stage:
             flag = "--" + key.replace("_", "-")
             if value is True:
                 argv.append(flag)
+            elif value is False and key in self.negatable:
+                argv.append("--no-" + flag[2:])
             elif value is False or value is None:
                 continue
             elif isinstance(value, list):
@@ -115,65 +121,64 @@ def control_characters(value) -> bool:
     return isinstance(value, str) and any(ord(c) < 32 or ord(c) == 127 for c in value)
 
 
-def _check_value(key: str, value, p) -> None:
-    """A value of the TOML type the option takes: click's own conversion accepts too much
-    (int(2.5) is 2, int(True) is 1), and the stage would refuse it only after its upstream ran."""
-    kind = getattr(p.type, "name", "")
-    if isinstance(value, bool):
-        raise PipelineError(f"{key} = {str(value).lower()}: {key} takes a value ({kind or 'text'}), not true or false")
-    if kind.startswith("integer") and not isinstance(value, (int, str)):
-        raise PipelineError(f"{key} = {value!r}: {key} takes a whole number")
+def _check_value(key: str, value) -> None:
     if control_characters(value):
         raise PipelineError(f"{key} = {value!r}: control characters (a newline, a tab) are not allowed in a value")
 
 
-def _check_options(where: str, cmd, options: dict, args: list) -> None:
-    """Every option a parameter of the click command, its value of the parameter's type."""
-    import difflib
+def settings_values(cmd, options: dict, args: list) -> dict:
+    """A stage's options and positional args as the option values its command's settings take (a
+    value option set to false is left at its default, as the command line leaves out its flag)."""
+    from mvpdata.configs.fields import kind, options as fields
 
-    params = {p.name: p for p in cmd.params}
-    flags = {}
-    for p in cmd.params:
-        for o in getattr(p, "opts", []):
-            if o.startswith("--"):
-                flags[o[2:].replace("-", "_")] = p
-    for key, value in options.items():
-        p = flags.get(key)
-        if p is None or getattr(p, "param_type_name", "") != "option":
-            close = difflib.get_close_matches(key, list(flags), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise PipelineError(f"{where}: {key!r} is not an option of this command{hint}")
-        if value is False or value is None:
-            continue
-        if getattr(p, "is_flag", False):
-            if value is not True:
-                raise PipelineError(f"{where}: {key} is a flag: write {key} = true")
-            continue
-        try:
-            _check_value(key, value, p)
-        except PipelineError as exc:
-            raise PipelineError(f"{where}: {exc}") from None
-        kind = type(p.type).__name__
-        if kind in ("Path", "File"):
-            continue  # may be an earlier stage's output, not there yet
-        try:
-            p.type.convert(",".join(map(str, value)) if isinstance(value, list) else value, p, None)
-        except Exception as exc:  # click.BadParameter and the like
-            raise PipelineError(f"{where}: {key} = {value!r}: {getattr(exc, 'message', exc)}") from None
-    missing = [n for n, p in params.items() if getattr(p, "required", False)
-               and getattr(p, "param_type_name", "") == "option" and n not in options
-               and not any(o[2:].replace("-", "_") in options for o in p.opts)]
-    if missing:
-        raise PipelineError(f"{where}: needs {', '.join(missing)}")
-    positional = [p for p in cmd.params if getattr(p, "param_type_name", "") == "argument"]
-    need = sum(1 for p in positional if p.required and p.nargs == 1)
-    if len(args) < need:
-        raise PipelineError(f"{where}: needs {need} positional argument(s) in args (got {len(args)})")
-    if not any(p.nargs < 0 for p in positional) and len(args) > sum(p.nargs for p in positional):
-        raise PipelineError(f"{where}: takes {sum(p.nargs for p in positional)} positional argument(s), "
-                            f"args gives {len(args)}")
+    opts = fields(cmd.settings)
+    positional = [o for o in opts if o.positional]
+    valued = {o.key for o in opts if kind(o.type) != "bool"}
+    # false leaves a value option unset (a variant's `"policy.encoder" = false`: from scratch)
+    values = {k: v for k, v in options.items() if not (v is False and k in valued)}
+    rest = list(args)
+    for o in positional:
+        if not rest:
+            break
+        if kind(o.type) == "list":
+            values[o.key], rest = rest, []
+        else:
+            values[o.key] = rest.pop(0)
+    if rest:
+        raise PipelineError(f"takes {len(positional)} positional argument(s), args gives {len(args)}")
+    return values
+
+
+def _negatable(cmd) -> frozenset:
+    from mvpdata.configs.fields import kind, options as fields
+
+    if getattr(cmd, "settings", None) is None:
+        return frozenset()
+    return frozenset(o.key for o in fields(cmd.settings) if kind(o.type) == "bool" and o.default is True)
+
+
+def stage_settings(where: str, cmd, options: dict, args: list):
+    """The command's settings dataclass built from a stage's options and args (the command line's
+    own parser and checks), or PipelineError naming the stage."""
+    from mvpdata.configs.fields import build, convert, options as fields
+
+    if getattr(cmd, "settings", None) is None:
+        raise PipelineError(f"{where}: {cmd.name!r} cannot run in a pipeline file")
     if control_characters([str(a) for a in args]):
         raise PipelineError(f"{where}: args: control characters (a newline, a tab) are not allowed")
+    known = {o.key: o for o in fields(cmd.settings)}
+    try:
+        values = settings_values(cmd, options, args)
+        for key, value in options.items():
+            _check_value(key, value)
+            if key in known and key in values:
+                try:
+                    convert(known[key], value)
+                except ValueError as exc:
+                    raise PipelineError(f"{key} = {value!r}: {exc}") from None
+        return build(cmd.settings, values)
+    except (PipelineError, ValueError, TypeError) as exc:
+        raise PipelineError(f"{where}: {exc}") from None
 
 
 def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
@@ -310,8 +315,9 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
             raise PipelineError(f"{where}: args must be a list")
         refs = _References(where, stages, [str(t.get("name")) for t in raw[i + 1:]], drop)
         st = Stage(name=name, command=words, args=[refs.fill(a) for a in args],
-                   options={k: refs.fill(v) for k, v in table.items()}, needs=refs.needs)
-        _check_options(where, cmd, st.options, st.args)
+                   options={k: refs.fill(v) for k, v in table.items()}, needs=refs.needs,
+                   negatable=_negatable(cmd))
+        stage_settings(where, cmd, st.options, st.args)
         stages[name] = st
     outs: dict[str, str] = {}
     for st in stages.values():
@@ -366,9 +372,6 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
     with other settings or inputs instead of stopping at them. overrides: as load_pipeline's;
     resolved: the file as resolve() gave it (variants, --set, reseeds), whose description every
     output's manifest records under "pipeline". Returns one record per stage."""
-    from mvpdata.core.manifest import pipeline_context
-    from mvpdata.core.outputs import replace_changed
-
     main = commands
     if resolved is None:
         resolved = Resolved(Path(path), load_pipeline(path, commands, overrides=overrides), [], [], {})
@@ -401,25 +404,8 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
             continue
         before = _manifest_state(st)
         t = time.perf_counter()
-        saved_argv = sys.argv
-        sys.argv = ["mvpdata", *argv]  # manifests record the stage's own command line
-        token = pipeline_context.set(dict(described, stage=st.name,
-                                          started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())))
-        try:
-            if rebuild_changed:
-                with replace_changed():
-                    main.main(args=argv, prog_name="mvpdata", standalone_mode=False)
-            else:
-                main.main(args=argv, prog_name="mvpdata", standalone_mode=False)
-            code = 0
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else 1
-        except Exception as exc:  # click usage errors and the like
-            echo(f"[{st.name}] error: {exc}")
-            code = 1
-        finally:
-            sys.argv = saved_argv
-            pipeline_context.reset(token)
+        code = _run_stage(main, st, rebuild_changed, dict(described, stage=st.name,
+                                                           started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())), echo)
         dt = time.perf_counter() - t
         if code:
             echo(f"[{st.name}] failed (exit status {code}); the stages after it were not run"
@@ -434,6 +420,33 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
             status = "up to date" if before is not None and before == after else "built"
         runs.append(StageRun(st.name, status, dt))
     return runs
+
+
+def _run_stage(main, st: Stage, rebuild_changed: bool, described: dict, echo) -> int:
+    """Run one stage: its command's body called with the settings built from the stage's table
+    (no argument vector); manifests record the stage's command line and the run's description.
+    Returns the exit status."""
+    from mvpdata.core.manifest import command_line, pipeline_context
+    from mvpdata.core.outputs import replace_changed
+
+    cmd = _find_command(st.name, main, " ".join(st.command))
+    tokens = (command_line.set(["mvpdata", *st.argv()]), pipeline_context.set(described))
+    try:
+        settings = stage_settings(st.name, cmd, st.options, st.args)
+        if rebuild_changed:
+            with replace_changed():
+                cmd.run(settings)
+        else:
+            cmd.run(settings)
+        return 0
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+    except PipelineError as exc:
+        echo(f"[{st.name}] error: {exc}")
+        return 1
+    finally:
+        command_line.reset(tokens[0])
+        pipeline_context.reset(tokens[1])
 
 
 @dataclass
@@ -489,8 +502,25 @@ HOW_KEYS = RUNTIME_KEYS - {"out", "enabled"}
 
 
 
-#: the version of what settings_hash covers: 2 leaves out how a stage runs and where outputs go
-SETTINGS_HASH_VERSION = 2
+#: the version of what settings_hash covers: 2 leaves out how a stage runs and where outputs go; 3
+#: reads the negative flags of older files and records as the positive options they became
+SETTINGS_HASH_VERSION = 3
+
+#: (command, old key) -> the option that replaced it, whose value is the old one's negation
+NEGATED_KEYS = {("train policy", "no_augment"): "augment", ("train policy", "no_time"): "time",
+                ("render-views", "no_yaw"): "yaw"}
+
+
+def _positive(command: str, options: dict) -> dict:
+    """options with the negative flags of older files written as the options that replaced them."""
+    out = {}
+    for k, v in options.items():
+        new = NEGATED_KEYS.get((command, k))
+        if new is None:
+            out[k] = v
+        elif v is not None:
+            out[new] = not v
+    return out
 
 
 
@@ -517,6 +547,7 @@ def settings_hash(settings: dict) -> str:
         return v
 
     norm = {n: {"command": s["command"], "args": unfill(list(s["args"])),
-                "options": {k: unfill(v) for k, v in s["options"].items() if k not in HOW_KEYS and k != "out"}}
+                "options": {k: unfill(v) for k, v in _positive(s["command"], s["options"]).items()
+                            if k not in HOW_KEYS and k != "out"}}
             for n, s in settings.items()}
     return hashlib.sha256(json.dumps(norm, sort_keys=True, default=str).encode()).hexdigest()

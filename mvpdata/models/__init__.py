@@ -2,7 +2,7 @@
 (its encoder E apart) and 3D-MVP's masked autoencoder around E."""
 
 from mvpdata.models.mae import MVTMAE
-from mvpdata.config import MaeConfig
+from mvpdata.configs.train import MaeConfig
 from mvpdata.models.rvt import ARCHS, RVTConfig, RVTEncoder, RVTMVT, arch_config
 
 __all__ = ["RVTMVT", "RVTEncoder", "RVTConfig", "ARCHS", "arch_config", "MVTMAE", "MaeConfig"]

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from mvpdata import contract
-from mvpdata.config import MaeConfig
+from mvpdata.configs.train import MaeConfig
 
 from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
 

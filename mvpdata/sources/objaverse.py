@@ -20,37 +20,12 @@ import gzip
 import json
 from pathlib import Path
 
-from dataclasses import asdict, dataclass
 
+from mvpdata.configs.stages import Selection
 from mvpdata.sources.base import Item, LoadError
 
 PATHS_FILE = "object-paths.json.gz"
 LVIS_FILE = "lvis-annotations.json.gz"
-
-
-@dataclass(frozen=True)
-class Selection:
-    """Which annotated objects to keep. None or False: no rule."""
-
-    licenses: tuple[str, ...] | None = None
-    min_faces: int | None = None  # annotated faceCount
-    max_faces: int | None = None
-    min_vertices: int | None = None  # annotated vertexCount
-    max_vertices: int | None = None
-    min_likes: int | None = None
-    min_views: int | None = None
-    staff_picks: bool = False
-    lvis: tuple[str, ...] | None = None  # () any LVIS category; names: those categories
-    quality: str | None = None  # CSV or parquet file: uid + score
-    min_quality: float | None = None
-    limit: int | None = None  # then a seeded sample of this many
-    seed: int = 0
-
-    def active(self) -> bool:
-        return any(v not in (None, False) for k, v in asdict(self).items() if k != "seed")
-
-    def to_dict(self) -> dict:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
 
 def load_lvis(base: Path) -> dict[str, list[str]]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.config import PointParams
+from mvpdata.configs.stages import PointParams
 from mvpdata import contract
 from mvpdata.ops import geometry
 from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.config import DemoParams
+from mvpdata.configs.stages import DemoParams
 from mvpdata import contract
 from mvpdata.core.manifest import new_manifest
 from mvpdata.core.parallel import run_units, slice_of

@@ -23,14 +23,11 @@ import numpy as np
 import torch
 
 from mvpdata.ops import actions
-from mvpdata.contract import INSTRUCTIONS
+from mvpdata.configs.stages import EvalParams
 from mvpdata.core.files import atomic_write, open_append, write_figure
 from mvpdata.policies.rvt.actor import PolicyActor
 from mvpdata.policies.rvt.files import policy_text_encoder
 from mvpdata.policies.rvt.heads import decode_action
-
-MAX_STEPS = 25
-
 
 @dataclass
 class EpisodeOutcome:
@@ -45,7 +42,7 @@ class EpisodeOutcome:
 
 
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
-                max_steps: int = MAX_STEPS, image_size: int = 128, robot_visuals: str = "lowpoly",
+                max_steps: int = EvalParams.max_steps, image_size: int = 128, robot_visuals: str = "lowpoly",
                 perturb: str | None = None, on_setup: Callable | None = None,
                 instruction: str | None = None) -> EpisodeOutcome:
     """One episode: act(observation, step) -> (9,) action, until success or max_steps.
@@ -272,12 +269,10 @@ def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutc
     return [(key, runner(key)) for key in keys]
 
 
-def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], episodes: int = 25, seed: int = 0,
-             split: str = "test",
-             max_steps: int = MAX_STEPS, device: str = "cpu", perturb: str | None = None, expert: bool = False,
-             oracle_size: int | None = None, episodes_of: str | Path | None = None, overwrite: bool = False,
+def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], params: EvalParams = EvalParams(),
+             expert: bool = False, episodes_of: str | Path | None = None, device: str = "cpu", overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
-             workers: int = 1, instruction: str = "own") -> dict:
+             workers: int = 1) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
 
     instruction "swapped" tells each episode's actor the instruction of another variation of its
@@ -306,6 +301,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
 
     from mvpdata.core.runtime import check_device
 
+    episodes, seed, split, max_steps = params.episodes, params.seed, params.split, params.max_steps
+    perturb, oracle_size, instruction = params.perturb, params.oracle_size, params.instruction
     out = Path(out)
     check_device(device)
     from mvpdata.sim import perturb as perturbations
@@ -318,13 +315,9 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], ep
     dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
     if dup:
         raise ValueError(f"--tasks names {', '.join(dup)} more than once")
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1 (got {episodes})")
     info: dict = {}
     if oracle_size is not None and not expert:
         raise ValueError("oracle_size applies to the experts' actions (expert=True)")
-    if instruction not in INSTRUCTIONS:
-        raise ValueError(f"instruction {instruction!r}: choose from {', '.join(INSTRUCTIONS)}")
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.config import CANONICAL, CODECS, ExportParams
+from mvpdata.configs.stages import CANONICAL, CODECS, ExportParams
 from mvpdata.core.files import atomic_write
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output

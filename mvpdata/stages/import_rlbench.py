@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.config import ImportParams
+from mvpdata.configs.stages import ImportParams
 from mvpdata import contract
 from mvpdata.core.manifest import new_manifest
 from mvpdata.core.parallel import run_units

@@ -175,7 +175,7 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
 def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict:
     import zarr
 
-    from mvpdata.config import ViewParams
+    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import plan_samples, sample_key
     from mvpdata.store.points import open_points
     from mvpdata.store.views import GROUP_ARRAYS, create_views_store, finalize_views_store, write_views_group

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.config import ViewParams
+from mvpdata.configs.stages import ViewParams
 from mvpdata import contract
 from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
 from mvpdata.core.parallel import run_units, slice_of

@@ -1,6 +1,6 @@
 """The training loop shared by every training: optimiser, schedule, data order, checkpoints, logs.
 Its parts live beside it, one job a file, as MAE's code splits them (TrainConfig in
-mvpdata.config): optim.py (AdamW, LAMB, the schedule), dist.py (torchrun's processes), flops.py (MFU, precision);
+mvpdata.configs.stages): optim.py (AdamW, LAMB, the schedule), dist.py (torchrun's processes), flops.py (MFU, precision);
 this file is the loop itself (fit), its data order and its logs.
 
 Short and explicit, in the manner of nanoGPT's train.py: no framework. What a training supplies
@@ -39,7 +39,7 @@ import torch
 
 from mvpdata.core.checkpoint import safe_load, save_checkpoint
 from mvpdata.core.runtime import seed_for
-from mvpdata.config import TrainConfig
+from mvpdata.configs.train import TrainConfig
 from mvpdata.core.files import atomic_write, open_append, write_figure
 from mvpdata.train.dist import barrier, init_distributed, world
 from mvpdata.train.flops import recent_peak

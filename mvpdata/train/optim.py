@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import torch
 
-from mvpdata.config import TrainConfig
+from mvpdata.configs.train import TrainConfig
 from mvpdata.train.dist import world
 
 

@@ -27,16 +27,16 @@ import torch
 
 from mvpdata.ops import actions
 from mvpdata import contract
-from mvpdata.config import rvt_train_config
+from mvpdata.configs.train import rvt_train_config
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.models.rvt import RVTMVT, arch_config
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
-from mvpdata.config import PolicyParams
+from mvpdata.configs.train import PolicyParams
 from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
 from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.store import location as loc
-from mvpdata.config import TrainConfig
+from mvpdata.configs.train import TrainConfig
 from mvpdata.train.optim import train_identity, with_epochs
 from mvpdata.core.runtime import check_device
 from mvpdata.train.loop import fit

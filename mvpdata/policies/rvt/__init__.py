@@ -1,6 +1,6 @@
 """RVT-1's policy in one room: what the trainer (mvpdata.train.policy), eval (mvpdata.stages.eval),
 the analyses and export share about it. The network itself is mvpdata.models.rvt; its settings
-PolicyParams live with the other settings (mvpdata.config).
+PolicyParams live with the other settings (mvpdata.configs.stages).
 
 - inputs: demos samples into batches, the fused clouds into the five virtual views, RVT's SE(3)
   augmentation and image noise, the proprioception as the network takes it;

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 
 from mvpdata import contract
-from mvpdata.config import PolicyParams
+from mvpdata.configs.train import PolicyParams
 from mvpdata.core.checkpoint import read_model_file, save_checkpoint
 from mvpdata.core.runtime import seed_for
 from mvpdata.models.rvt import RVTConfig, RVTEncoder, RVTMVT

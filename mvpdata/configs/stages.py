@@ -1,0 +1,241 @@
+"""The stages' settings, each "everything that decides an output's bytes" (written to the
+output's manifest): PointParams (build-objaverse, build-3dfront, build-scenes), ViewParams
+(render-views), DemoParams (collect-demos), ImportParams (import-rlbench), ExportParams (export
+lerobot)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+from mvpdata import contract
+from mvpdata.configs.fields import check_ranges, setting
+
+
+def _check_counts(obj, *, at_least_one: tuple[str, ...] = (), not_negative: tuple[str, ...] = ()) -> None:
+    """The options' range checks every stage's settings share, named as the command line names them."""
+    for name in at_least_one:
+        if getattr(obj, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(obj, name)})")
+    for name in not_negative:
+        if getattr(obj, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must not be negative (got {getattr(obj, name)})")
+
+@dataclass(frozen=True)
+class PointParams:
+    """Everything that decides a point store's bytes (written to the manifest)."""
+
+    points: int = setting(20000, min=1, help="Points sampled per object.")
+    seed: int = setting(0, help="Seeds every draw (sampling, yaw, scale, the selection's sample).")
+    fill: float = setting(0.8, min=0, min_open=True, max=1, help="Longest side of an object as a fraction of the 1 m workspace.")
+    random_yaw: bool = setting(False, help="Rotate each object by a random yaw drawn from (seed, uid).")
+    scale_jitter: float = setting(0.0, min=0, max=1, max_open=True, help="Scale each object by U(1-j, 1+j), drawn from (seed, uid).")
+    voxel_size: float | None = setting(None, min=0, min_open=True, help="Open3D voxel down-sampling, in metres (after normalising).")
+    min_faces: int = setting(2, min=1, help="Reject objects with fewer triangles.")
+    max_faces: int = setting(2_000_000, min=1, help="Reject objects with more triangles.")
+    require_texture: bool = setting(False, help="Reject objects without a texture.")
+    objects_per_shard: int = setting(32, min=1, help="Objects per zarr shard (one worker task).")
+
+    def __post_init__(self):
+        for name in ("points", "objects_per_shard", "min_faces", "max_faces"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
+        if not 0 < self.fill <= 1:
+            raise ValueError(f"--fill must lie in (0, 1] (got {self.fill})")
+        if not 0 <= self.scale_jitter < 1:
+            raise ValueError(f"--scale-jitter must lie in [0, 1) (got {self.scale_jitter})")
+        if self.voxel_size is not None and self.voxel_size <= 0:
+            raise ValueError(f"--voxel-size must be positive (got {self.voxel_size})")
+        if self.min_faces > self.max_faces:
+            raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
+
+
+@dataclass(frozen=True)
+class ViewParams:
+    """Everything that decides a views store's bytes."""
+
+    image_size: int = setting(contract.IMAGE_SIZE, min=1, help="Pixels per side (RVT-1: 220).")
+    views: tuple[str, ...] = setting(contract.VIEWS, help="Comma-separated views, in tensor order.")
+    renders: int = setting(1, min=1, help="Augmented renders per object (or scene).")
+    seed: int = setting(0, help="Seeds each render's augmentation, drawn from (seed, uid, k).")
+    objects_per_scene: int = setting(1, min=1, help="M > 1 places M objects on a table plane per sample (tabletop-like).")
+    yaw: bool = setting(True, help="A random yaw per render.")
+    scale_min: float = setting(0.75, min=0, min_open=True, help="Object scale augmentation, lower end.")
+    scale_max: float = setting(1.0, min=0, min_open=True, help="Object scale augmentation, upper end.")
+    table_points: int = setting(20000, min=0, help="Points on the table plane of a scene.")
+    xyz_mode: Literal["depth", "composite"] = setting(
+        "depth", flag="xyz", help="depth: xyz channels recomputed from stored depth (compact); composite: store "
+                                  "RVT's composited xyz as float16 (about 4x larger).")
+    samples_per_shard: int = setting(16, min=1, help="Samples per zarr shard (one worker task).")
+    keep_pose: bool = setting(False, help="No augmentation: render clouds where they are (robot scenes).")
+
+    def __post_init__(self):
+        _check_counts(self, at_least_one=("image_size", "renders", "objects_per_scene", "samples_per_shard"),
+                      not_negative=("table_points",))
+        if not self.views or len(set(self.views)) != len(self.views):
+            raise ValueError(f"--views {','.join(self.views)}: give each view once")
+        unknown = [v for v in self.views if v not in contract.VIEW_AXES]
+        if unknown:  # an error now, before any work
+            raise ValueError(f"--views: unknown view(s) {unknown}; known: {contract.VIEWS}")
+        if not 0 < self.scale_min <= self.scale_max:
+            raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
+        if self.xyz_mode not in ("depth", "composite"):
+            raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
+
+
+@dataclass(frozen=True)
+class DemoParams:
+    """Everything that decides a demos store's bytes."""
+
+    episodes: int = setting(20, min=1, help="Episodes per task.")
+    seed: int = setting(0, help="With the split, seeds every episode (sim.episode.episode_seed).")
+    split: Literal["train", "val", "test"] = setting(
+        "train", help="train, val or test: each derives its own episode seeds (demonstrations train on train).")
+    camera_every: int = setting(10, min=1, help="Render the cameras every Nth frame (and at keyframes).")
+    max_retries: int = setting(5, min=0, help="Retries of a failed expert episode, with the next seed.")
+    image_size: int = setting(128, min=1, option=False)  # the cameras' pixels (RLBench's 128)
+    robot_visuals: Literal["lowpoly", "full"] = setting(
+        "lowpoly", help="The Panda's visual meshes in camera images: decimated (faster frames) or pybullet_data's.")
+    perturb: str | None = setting(
+        None, help="A COLOSSEUM factor (mo_color, ro_color, mo_texture, ro_texture, mo_size, ro_size, light_color, "
+                   "table_color, table_texture, distractor, background_texture, camera_pose) or all_mixed.")
+    detours: int = setting(0, min=0, help="The expert first makes 0 to N extra waypoints (drawn per episode), so "
+                                          "that its grasp's keyframe index varies: the time input stops telling "
+                                          "when to grasp. The scenes are unchanged.")
+
+    def __post_init__(self):
+        _check_counts(self, at_least_one=("episodes", "camera_every", "image_size"),
+                      not_negative=("detours", "max_retries"))
+        if self.split not in contract.SPLITS:
+            raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.SPLITS)}")
+
+
+@dataclass(frozen=True)
+class ImportParams:
+    """Everything besides the files that decides the store's bytes."""
+
+    cameras: tuple[str, ...] = setting(contract.DEMO_CAMERAS, help="Comma-separated RLBench cameras to keep, in store "
+                                       "order (RLBench's: front, left_shoulder, right_shoulder, wrist, overhead).")
+    camera_every: int = setting(1, min=1, help="Keep the cameras of every Nth frame (and of every keyframe); RLBench records all.")
+    seed: int = setting(0, help="Picks each episode's instruction among its variation's.")
+
+    def __post_init__(self):
+        if self.camera_every < 1:
+            raise ValueError(f"--camera-every must be at least 1 (got {self.camera_every})")
+        if not self.cameras:
+            raise ValueError("--cameras: name at least one camera")
+        bad = [c for c in self.cameras if c not in contract.RLBENCH_CAMERAS]
+        if bad:
+            raise ValueError(f"--cameras {', '.join(bad)}: RLBench's cameras are {', '.join(contract.RLBENCH_CAMERAS)}")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError("--cameras names a camera more than once")
+
+
+#: LeRobot's codec names (video_utils VALID_VIDEO_CODECS) -> the encoder PyAV opens.
+CODECS = {"libsvtav1": "libsvtav1", "h264": "libx264"}
+#: the canonical names get_video_info records
+CANONICAL = {"libsvtav1": "av1", "h264": "h264"}
+
+
+@dataclass(frozen=True)
+class ExportParams:
+    """Everything that decides an export's bytes besides the store."""
+
+    fps: int = setting(10, min=1, help="Frames per second in the videos and timestamps.")
+    cameras: tuple[str, ...] | None = setting(None, help="Comma-separated cameras to export as videos [all of the store's].")
+    episodes: tuple[int, ...] | None = setting(
+        None, help="Store episode indices to export, e.g. 0,3,5-9 [every successful one].")
+    vcodec: Literal["libsvtav1", "h264"] = setting("libsvtav1", help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
+    crf: int = setting(30, min=0, max=63, help="Video quality (LeRobot's: 30).")
+    robot_type: str = setting("panda", option=False)
+
+    def __post_init__(self):
+        if self.fps < 1:
+            raise ValueError(f"--fps must be at least 1 (got {self.fps})")
+        if self.vcodec not in CODECS:
+            raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
+        for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):
+            if values is not None:
+                twice = sorted({v for v in values if list(values).count(v) > 1}, key=str)
+                if twice:
+                    raise ValueError(f"--{name} names {', '.join(map(str, twice))} more than once")
+                if not values:
+                    raise ValueError(f"--{name}: name at least one")
+        if self.episodes is not None and any(isinstance(e, bool) or not isinstance(e, int) or e < 0
+                                             for e in self.episodes):
+            raise ValueError(f"--episodes: store episode indices are whole numbers from 0 (got {list(self.episodes)})")
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which annotated Objaverse objects build-objaverse keeps. None or False: no rule."""
+
+    licenses: tuple[str, ...] | None = setting(None, option=False)  # set from build-objaverse's --license
+    min_faces: int | None = setting(None, min=0, flag="min-face-count",
+                                    help="Objaverse: keep objects annotated with at least this many faces.")
+    max_faces: int | None = setting(None, min=0, flag="max-face-count", help="Objaverse: ... at most this many faces.")
+    min_vertices: int | None = setting(None, min=0, flag="min-vertex-count",
+                                       help="Objaverse: ... at least this many vertices.")
+    max_vertices: int | None = setting(None, min=0, flag="max-vertex-count",
+                                       help="Objaverse: ... at most this many vertices.")
+    min_likes: int | None = setting(None, min=0, help="Objaverse: keep objects with at least this many likes.")
+    min_views: int | None = setting(None, min=0, help="Objaverse: ... at least this many views.")
+    staff_picks: bool = setting(False, help="Objaverse: keep only Sketchfab staff picks.")
+    lvis: tuple[str, ...] | None = setting(None, option=False)  # () any LVIS category; names: those (from --lvis)
+    quality: str | None = setting(None, option=False)  # CSV or parquet file: uid + score (from --quality)
+    min_quality: float | None = setting(None, help="Keep objects whose --quality score is at least this.")
+    limit: int | None = setting(None, min=1, help="Then keep this many, drawn with --seed from what the other rules "
+                                                  "kept (the paper: 200K, or 18K).")
+    seed: int = setting(0, option=False)  # build-objaverse's --seed
+
+    def active(self) -> bool:
+        return any(v not in (None, False) for k, v in asdict(self).items() if k != "seed")
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+
+
+@dataclass(frozen=True)
+class FrontCrops:
+    """How build-3dfront cuts rooms into crops."""
+
+    crop: Literal["furniture", "random", "room"] = setting(
+        "furniture", help="furniture: a cube around each furniture item; random: --crops-per-room random cubes; "
+                          "room: the whole room.")
+    crop_size: float = setting(1.0, min=0, min_open=True, help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
+    crops_per_room: int = setting(4, min=1, help="Random crops per room.")
+    arch: str = setting("floor,wall", help="Architecture kinds to keep: any of floor, wall, ceiling, other (or 'none').")
+
+    def __post_init__(self):
+        check_ranges(self)
+
+    def kinds(self) -> tuple[str, ...]:
+        return () if self.arch == "none" else tuple(a.strip() for a in self.arch.split(",") if a.strip())
+
+
+@dataclass(frozen=True)
+class EvalParams:
+    """What decides an evaluation's episodes and how they are judged, besides the actor (RLBench's
+    protocol: 25 episodes a task, at most 25 keyframe actions each)."""
+
+    episodes: int = setting(25, min=1, help="Episodes per task (seeds of --split).")
+    split: Literal["val", "test"] = setting(
+        "test", help="Whose episodes: val for every choice (recipe, steps, checkpoint), test for the final table of "
+                     "a finished one.")
+    seed: int = setting(0, help="With the split, seeds every episode.")
+    max_steps: int = setting(25, min=1, help="Keyframe actions allowed per episode.")
+    perturb: str | None = setting(None, help="A COLOSSEUM factor or all_mixed (see collect-demos).")
+    oracle_size: int | None = setting(None, min=1, help="With --expert: pass the experts' actions through the "
+                                      "policy's action representation at this view size (the success a perfect "
+                                      "policy would reach).")
+    instruction: Literal["own", "swapped"] = setting(
+        "own", help="swapped: tell each episode another variation's instruction (half its task's variations on) and "
+                    "judge it by its own, to measure grounding: the drop from own is how far the words are followed.")
+
+    def __post_init__(self):
+        check_ranges(self)
+        if self.split not in contract.EVAL_SPLITS:
+            raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.EVAL_SPLITS)}")
+        if self.instruction not in contract.INSTRUCTIONS:
+            raise ValueError(f"--instruction {self.instruction!r}: choose {', '.join(contract.INSTRUCTIONS)}")

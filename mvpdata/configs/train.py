@@ -1,0 +1,191 @@
+"""The trainings' settings: TrainConfig (the optimisation, 3D-MVP's pretraining by default),
+RVT_RECIPE (RVT-1's finetuning), MaeConfig and MaeParams (the masked autoencoder), PolicyParams
+(what train policy takes beyond the optimiser)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+from mvpdata import contract
+from mvpdata.configs.fields import check_ranges, setting
+
+
+#: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
+#: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
+#: steps down towards lr / 100, lambda_weight_l2 1e-6 on every parameter, no gradient clipping,
+#: betas (0.9, 0.999), batch 3 per GPU.
+RVT_RECIPE = dict(optimizer="lamb", lr=1e-4, min_lr=1e-6, lr_scale="per_sample", warmup=2000, cosine_span="total",
+                  weight_decay=1e-6, beta1=0.9, beta2=0.999, grad_clip=0.0, batch_size=3)
+
+
+
+#: RVT's schedule (rvt/configs/rvt.yaml epochs, rvt/config.py train_iter): 15 "epochs" of 160,000
+#: samples each, whatever the data set's size.
+RVT_EPOCHS, RVT_TRAIN_ITER = 15, 16 * 10000
+
+
+
+#: train policy runs no validation pass (RVT's training has none): its eval_every
+NO_VALIDATION = 10 ** 9
+
+
+
+#: RVT's rvt.img_aug: the largest image noise.
+IMG_AUG = 0.1
+
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings. Defaults: 3D-MVP's pretraining (AdamW, lr 1e-4, weight decay 0.01,
+    batch 3); warm-up and decay as RVT's (warm-up then cosine)."""
+
+    steps: int = 1000
+    batch_size: int = 3
+    lr: float = 1e-4
+    min_lr: float = 1e-6
+    warmup: int = 100
+    weight_decay: float = 0.01
+    beta1: float = 0.9
+    beta2: float = 0.95
+    grad_clip: float = 1.0
+    optimizer: str = "adamw"  # or "lamb" (RVT)
+    #: "absolute", or "per_sample": lr and min_lr are multiplied by the batch size (RVT's rule)
+    lr_scale: str = "absolute"
+    #: the cosine's period: "after_warmup" (ends at min_lr on the last step) or "total" (RVT:
+    #: CosineAnnealingLR with T_max = all steps, started after the warm-up)
+    cosine_span: str = "after_warmup"
+    seed: int = 0
+    eval_every: int = 100
+    eval_batches: int = 4
+    ckpt_every: int = 100
+    log_every: int = 10
+    precision: str = "fp32"  # or "bf16": the loss under torch.autocast (AMX on recent Xeons, tensor cores on GPUs)
+    #: multiplies lr and min_lr for the parameters fit() is told are pretrained (a finetuned encoder's),
+    #: so that they move more gently than the freshly drawn ones; 1: one rate for all
+    pretrained_lr_scale: float = 1.0
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.optimizer not in ("adamw", "lamb"):
+            raise ValueError(f"optimizer {self.optimizer!r}: choose adamw or lamb")
+        if self.lr_scale not in ("absolute", "per_sample"):
+            raise ValueError(f"lr_scale {self.lr_scale!r}: choose absolute or per_sample")
+        if self.cosine_span not in ("after_warmup", "total"):
+            raise ValueError(f"cosine_span {self.cosine_span!r}: choose after_warmup or total")
+        if self.warmup < 0 or self.grad_clip < 0 or self.weight_decay < 0:
+            raise ValueError("warmup, grad_clip and weight_decay must not be negative")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
+        if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
+            raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
+        if not self.pretrained_lr_scale > 0:
+            raise ValueError(f"pretrained_lr_scale must be positive (got {self.pretrained_lr_scale})")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        if d["pretrained_lr_scale"] == 1.0:  # runs made before the setting existed keep their identity
+            del d["pretrained_lr_scale"]
+        return d
+
+
+
+def rvt_steps(batch_size: int, processes: int = 1) -> int:
+    """RVT's number of optimiser steps at this batch size per process (rvt/train.py
+    TRAINING_ITERATIONS x EPOCHS): 100,000 at RVT-1's 3 x 8 GPUs, 800,000 at batch 3 alone."""
+    return RVT_EPOCHS * (RVT_TRAIN_ITER // (batch_size * processes))
+
+
+
+def rvt_train_config(**overrides) -> TrainConfig:
+    """TrainConfig with RVT's recipe (RVT_RECIPE), fields replaced by overrides."""
+    return TrainConfig(**{**RVT_RECIPE, **overrides})
+
+
+
+@dataclass(frozen=True)
+class PolicyParams:
+    """What train policy takes beyond the optimiser settings."""
+
+    arch: Literal["rvt", "small", "3dmvp"] = setting(
+        "rvt", help="Network when starting from scratch (mvpdata.models.rvt.ARCHS): rvt (RVT-1), small (RVT's at a "
+                    "CPU size), 3dmvp (the paper's).")
+    image_size: int = setting(contract.IMAGE_SIZE, min=1, help="Virtual view size in pixels.")
+    patch_size: int | None = setting(None, min=1, help="Patch size in pixels when starting from scratch [the arch's: "
+                                                       "11, RVT's at 220 px]; must divide --image-size.")
+    augment: bool = setting(True, help="RVT's SE(3) augmentation of cloud and action.")
+    aug_translation: float | tuple[float, float, float] = setting(
+        0.125, min=0, metavar="S|X,Y,Z", help="SE(3) augmentation: largest shift, as a share of the bounds' extent, "
+                                             "on every axis or per axis x,y,z (RVT's transform_augmentation_xyz: "
+                                             "0.125 on each).")
+    aug_yaw: float = setting(45.0, min=0, max=180, help="SE(3) augmentation: largest yaw in degrees "
+                                                        "(RVT's transform_augmentation_rpy: 45).")
+    img_aug: float = setting(IMG_AUG, help="RVT's image noise: its largest amplitude (0: none).")
+    text: Literal["hashed", "context", "lexicon", "clip"] = setting(
+        "hashed", help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), context "
+                       "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), "
+                       "lexicon (context whose colour words carry their RGB; offline), or clip (RVT's: CLIP RN50's "
+                       "text transformer on --clip-weights). docs/policy.md.")
+    clip_weights: str | None = setting(None, help="CLIP's weights file (OpenAI's RN50.pt, or a state_dict file); "
+                                                  "implies --text clip.")
+    clip_vocab: str | None = setting(None, help="CLIP's BPE vocabulary (bpe_simple_vocab_16e6.txt.gz) "
+                                                "[beside --clip-weights].")
+    time_input: bool = setting(True, flag="time", help="Feed RVT's proprioception time; --no-time holds it at 0 in "
+                                                       "training and eval, so that the policy cannot read the "
+                                                       "keyframe index (an ablation). docs/policy.md.")
+
+    def __post_init__(self):
+        check_ranges(self)
+        if self.text not in contract.TEXT_ENCODERS:
+            raise ValueError(f"--text {self.text!r}: choose {', '.join(contract.TEXT_ENCODERS)}")
+
+
+MASKINGS = ("rgb", "all")
+
+
+
+@dataclass(frozen=True)
+class MaeConfig:
+    masking: str = "rgb"
+    mask_ratio: float = 0.75
+    decoder_dim: int = 512
+    decoder_depth: int = 2
+    decoder_heads: int = 8
+    loss_on: str = "masked"
+
+    def __post_init__(self):
+        if self.masking not in MASKINGS:
+            raise ValueError(f"unknown masking {self.masking!r} (choose from {', '.join(MASKINGS)})")
+        if not 0.0 < self.mask_ratio < 1.0:
+            raise ValueError(f"mask ratio {self.mask_ratio} must lie strictly between 0 and 1")
+        if self.loss_on not in ("masked", "all"):
+            raise ValueError(f"loss_on {self.loss_on!r}: choose masked or all")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+
+#: the decoder of the small encoder (a CPU size); MaeConfig's own defaults are the paper's
+SMALL_DECODER = {"decoder_dim": 128, "decoder_heads": 4}
+
+
+
+def mae_config(arch: str, **settings) -> MaeConfig:
+    """MaeConfig for an encoder arch: settings given as None take the arch's decoder (the small
+    arch's SMALL_DECODER, else MaeConfig's defaults)."""
+    base = SMALL_DECODER if arch == "small" else {}
+    return MaeConfig(**{**base, **{k: v for k, v in settings.items() if v is not None}})
+
+
+
+@dataclass(frozen=True)
+class MaeParams:
+    """What train mae takes beyond the optimiser settings (TrainConfig)."""
+
+    arch: str = "small"  # mvpdata.models.rvt.ARCHS
+    mae: MaeConfig = MaeConfig()
+    val_fraction: float = 0.02

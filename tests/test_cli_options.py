@@ -1,0 +1,118 @@
+"""The command line is generated from the settings dataclasses (mvpdata.configs): every option of
+every command is one field, with the field's flag, type, default and range; no option, argument or
+default is written by hand in mvpdata/cli/; a pipeline file's stage is the same settings."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import re
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from mvpdata.cli import main
+from mvpdata.configs import commands as C
+from mvpdata.configs.fields import build, kind, options
+from mvpdata.configs.stages import PointParams, ViewParams
+from mvpdata.configs.train import PolicyParams
+
+ROOT = Path(__file__).parent.parent
+
+
+def _leaves(group: click.Group, prefix: str = ""):
+    for name, cmd in sorted(group.commands.items()):
+        if isinstance(cmd, click.Group):
+            yield from _leaves(cmd, f"{prefix}{name} ")
+        else:
+            yield f"{prefix}{name}", cmd
+
+
+def test_every_command_has_settings_and_each_option_is_one_field():
+    for name, cmd in _leaves(main):
+        assert getattr(cmd, "settings", None) is not None, f"{name}: its options are not generated from settings"
+        opts = {o.key: o for o in options(cmd.settings)}
+        params = {p.name: p for p in cmd.params}
+        assert set(params) == set(opts), (name, set(params) ^ set(opts))
+        for key, p in params.items():
+            o = opts[key]
+            assert p.required == o.required, (name, key)
+            if isinstance(p, click.Argument):
+                assert o.positional, (name, key)
+                continue
+            assert f"--{o.flag}" in p.opts, (name, key, p.opts)
+            if o.meta.get("repeat"):
+                assert p.multiple, (name, key)
+            elif kind(o.type) == "bool":
+                assert p.secondary_opts == [f"--no-{o.flag}"] and p.default is o.default, (name, key)
+            elif not o.required:
+                shown = ",".join(map(str, o.default)) if isinstance(o.default, tuple) else o.default
+                assert p.default == shown, (name, key, p.default, o.default)
+            lo = o.meta.get("min")
+            if lo is not None and kind(o.type) in ("int", "float"):
+                assert p.type.min == lo, (name, key)
+
+
+def test_the_pipeline_commands_are_the_command_lines_commands():
+    commands = dict(_leaves(main))
+    for name, settings in C.COMMANDS.items():
+        assert commands[name].settings is settings, name
+
+
+def test_no_option_argument_or_default_is_written_by_hand_in_the_cli():
+    for path in (ROOT / "mvpdata" / "cli").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and \
+                    isinstance(node.func.value, ast.Name) and node.func.value.id == "click":
+                if node.func.attr in ("option", "argument"):
+                    pytest.fail(f"{path.name}:{node.lineno}: click.{node.func.attr} written by hand")
+                assert not any(k.arg == "default" and isinstance(k.value, ast.Constant) and k.value.value is not None
+                               for k in node.keywords), f"{path.name}:{node.lineno}: a literal default"
+
+
+def test_a_default_has_one_home_the_command_reads_the_stage_settings_own():
+    flags = {o.key: o.default for o in options(C.RenderViews)}
+    assert flags["image_size"] == ViewParams().image_size and flags["yaw"] is True
+    assert {o.key: o.default for o in options(C.BuildObjaverse)}["points"] == PointParams().points
+    assert {o.key: o.default for o in options(C.TrainPolicy)}["aug_yaw"] == PolicyParams().aug_yaw
+
+
+def test_build_reads_a_pipeline_table_and_a_command_line_alike():
+    from_file = build(C.RenderViews, {"points": "p.zarr", "out": "v.zarr", "views": ["top", "front"], "yaw": False,
+                                      "renders": 2})
+    from_cli = build(C.RenderViews, {"points": "p.zarr", "out": "v.zarr", "views": "top,front", "yaw": False,
+                                     "renders": 2})
+    assert from_file == from_cli
+    assert from_file.params == dataclasses.replace(ViewParams(), views=("top", "front"), yaw=False, renders=2)
+    assert build(C.TrainPolicy, {"demos": "d", "out": "o", "aug_translation": "0.1,0.2,0"}).params.aug_translation \
+        == (0.1, 0.2, 0.0)
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"renders": 2.5}, "--renders takes a whole number"),
+    ({"renders": True}, "--renders takes a value, not true or false"),
+    ({"renders": 0}, "--renders must be at least 1"),
+    ({"yaw": "no"}, "--yaw is true or false"),
+    ({"xyz": "both"}, "--xyz 'both': choose depth, composite"),
+    ({"rendres": 2}, "'rendres' is not an option of this command (did you mean 'renders'?)"),
+    ({"views": "top,top"}, "give each view once"),
+])
+def test_build_refuses_what_the_command_line_refuses(values, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        build(C.RenderViews, {"points": "p.zarr", "out": "v.zarr", **values})
+    with pytest.raises(ValueError, match="needs --points"):
+        build(C.RenderViews, {"out": "v.zarr"})
+
+
+def test_a_positive_flag_reads_both_ways_on_the_command_line(tmp_path):
+    from mvpdata.cli.options import values_of
+
+    seen = {}
+    cmd = click.Command("x", params=[p for p in main.commands["render-views"].params],
+                        callback=lambda **v: seen.update(v))
+    CliRunner().invoke(cmd, ["--points", "p", "--out", "o", "--no-yaw", "--views", "top"], catch_exceptions=False)
+    s = build(C.RenderViews, seen)
+    assert s.params.yaw is False and s.params.views == ("top",)
+    assert build(C.RenderViews, values_of(s)) == s
