@@ -24,11 +24,10 @@ from pathlib import Path
 
 import torch
 
+from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.core.manifest import verify
 from mvpdata.core.outputs import record_verified, unchanged_since_verified
-from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, open_views
 

@@ -17,17 +17,15 @@ import time
 from pathlib import Path
 
 
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--tasks", default="all")
     ap.add_argument("--perturb", default=None)
     args = ap.parse_args()
-    from mvpdata.sim.episode import run_episode
-    from mvpdata.sim.tasks import TASKS, get_task
     from mvpdata.configs.stages import DemoParams
-    from mvpdata.sim.episode import episode_seed
+    from mvpdata.sim.episode import episode_seed, run_episode
+    from mvpdata.sim.tasks import TASKS, get_task
     from mvpdata.stages.collect_demos import collect_demos
 
     names = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")

@@ -24,15 +24,15 @@ import numpy as np
 import torch
 
 import mvpdata.ops.actions
+import mvpdata.policies.rvt.actor
 import mvpdata.sim.cameras
 import mvpdata.sim.controller
 import mvpdata.sim.episode
 import mvpdata.sim.scene
-import mvpdata.policies.rvt.actor
-from mvpdata.stages import eval as ev
 from mvpdata.models.language import context_embeddings
 from mvpdata.models.rvt import arch_config
 from mvpdata.policies.rvt.files import build_policy
+from mvpdata.stages import eval as ev
 
 TIMES: dict[str, float] = defaultdict(float)
 

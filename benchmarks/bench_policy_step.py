@@ -27,17 +27,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mvpdata.ops import actions
+from mvpdata.configs.stages import DemoParams
+from mvpdata.configs.train import rvt_train_config
+from mvpdata.core.runtime import seed_for
 from mvpdata.models.language import hashed_embeddings
 from mvpdata.models.rvt import RVTMVT, arch_config, count_parameters, model_flops
-from mvpdata.configs.stages import DemoParams
+from mvpdata.ops import actions
+from mvpdata.policies.rvt.heads import policy_loss, targets
+from mvpdata.policies.rvt.inputs import collate, render_batch
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store.demos import open_demos
 from mvpdata.train.optim import make_optimizer
-from mvpdata.core.runtime import seed_for
-from mvpdata.policies.rvt.inputs import collate, render_batch
-from mvpdata.policies.rvt.heads import policy_loss, targets
-from mvpdata.configs.train import rvt_train_config
 
 OLD_COMMIT = "358d138"
 

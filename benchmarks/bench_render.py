@@ -24,10 +24,9 @@ import numpy as np
 import torch
 
 from mvpdata import contract
+from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.ops.render import render_views
-from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store import open_points, open_views
 

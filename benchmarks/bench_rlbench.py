@@ -34,8 +34,8 @@ def main() -> None:
     a = ap.parse_args()
     import rlbench_fixture as F
 
-    from mvpdata.sources.rlbench import find_episodes
     from mvpdata.configs.stages import ExportParams
+    from mvpdata.sources.rlbench import find_episodes
     from mvpdata.stages.export_lerobot import export_lerobot
     from mvpdata.stages.import_rlbench import import_rlbench
 

@@ -21,14 +21,11 @@ from pathlib import Path
 
 import torch
 
-from mvpdata.configs.train import MaeConfig
-from mvpdata.configs.stages import PointParams
+from mvpdata.configs.stages import PointParams, ViewParams
+from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, decode_batch, open_views
-from mvpdata.configs.train import TrainConfig
-from mvpdata.configs.train import MaeParams
 from mvpdata.train.mae import train_mae
 
 

@@ -31,10 +31,10 @@ import numba as nb  # noqa: E402
 import numpy as np
 
 from mvpdata import contract
+from mvpdata.configs.stages import PointParams
 from mvpdata.ops import kernels
 from mvpdata.ops.kernels import splat
 from mvpdata.ops.render import RenderJob, view_axes
-from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points
 

@@ -8,17 +8,24 @@ Prints the largest output and gradient differences per configuration, then loads
 `mvpdata export rvt` writes into RVT's MVT wrapper as RVT's load_agent does (a policy strictly, an
 encoder with strict=False); exits 1 if an output differs by 1e-5 or more or a load fails.
 """
-import sys, types, time
+import sys
+import time
+import types
 from pathlib import Path
+
 root = Path(sys.argv[1]).resolve()
 sys.path[:0] = ([sys.argv[2]] if len(sys.argv) > 2 else []) + [str(root), str(root / "rvt")]
 import torch
+
 stub = types.ModuleType("mvt.renderer"); stub.select_feat_from_hm = None
 import mvt  # the rvt/mvt folder as top-level 'mvt' (RVT's code imports it so)  # noqa: F401  (RVT's package must import)
+
 sys.modules["mvt.renderer"] = stub
-from rvt.mvt.mvt_single import MVT
 from rvt.mvt.config import get_cfg_defaults
+from rvt.mvt.mvt_single import MVT
+
 from mvpdata.models.rvt import RVTMVT, arch_config
+
 
 class R:  # stub renderer: what mvt_single reads
     def __init__(self, n, s): self.num_img, self.img_size = n, (s, s)
@@ -78,10 +85,10 @@ print("worst output difference", worst, "PASS" if worst < 1e-5 else "FAIL")
 
 # files written by `mvpdata export rvt` load into RVT's MVT wrapper as RVT's load_agent loads them
 import tempfile
+
 from mvpdata.models.rvt import RVTEncoder
+from mvpdata.policies.rvt.files import save_encoder, save_policy
 from mvpdata.stages.export_rvt import export_rvt
-from mvpdata.policies.rvt.files import save_encoder
-from mvpdata.policies.rvt.files import save_policy
 
 
 class Wrapper(torch.nn.Module):  # RVT's mvt.MVT: its network as mvt1 (its renderer has no parameters)

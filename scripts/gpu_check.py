@@ -32,8 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mvpdata.configs.train import MaeConfig  # noqa: E402
 from mvpdata.models.mae import MVTMAE  # noqa: E402
 from mvpdata.models.rvt import RVTMVT, arch_config, model_flops  # noqa: E402
-from mvpdata.train.optim import Lamb  # noqa: E402
 from mvpdata.train.flops import forward_flops, peak_flops  # noqa: E402
+from mvpdata.train.optim import Lamb  # noqa: E402
 
 
 def sync(dev: torch.device) -> None:
@@ -107,12 +107,10 @@ def step_check(kind: str, arch: str, dev: torch.device, size: int, batch: int, r
 
 
 def short_run(dev: torch.device, tmp: Path, quick: bool) -> dict:
-    from mvpdata.configs.stages import PointParams
+    from mvpdata.configs.stages import PointParams, ViewParams
+    from mvpdata.configs.train import MaeParams, TrainConfig
     from mvpdata.stages.build_points import build_points
-    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
-    from mvpdata.configs.train import TrainConfig
-    from mvpdata.configs.train import MaeParams
     from mvpdata.train.mae import train_mae
 
     uids = ["duck", "mug", "lego", "teddy", "bunny", "jenga", "cube", "sphere"]

@@ -173,3 +173,12 @@ def test_every_name_is_imported_from_the_module_that_defines_it():
     bad = [f"{name} imports {what} from {target}" for name, p in files for target, what in _imports(p, name, mods)
            if what and target in mods and target not in inits and what not in defines(target)]
     assert bad == []
+
+
+def test_the_tests_mirror_the_package():
+    """tests/<room>/test_*.py, one folder per room of the package (the architecture test and the
+    shared helpers at the top)."""
+    rooms = {p.name for p in (ROOT / "mvpdata").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    for p in (ROOT / "tests").rglob("test_*.py"):
+        rel = p.relative_to(ROOT / "tests")
+        assert len(rel.parts) == 2 and rel.parts[0] in rooms or rel == Path("test_architecture.py"), rel

@@ -32,17 +32,14 @@ its own answers when the time moves.
 
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 
-
-from mvpdata.policies.rvt.heads import decode_action
 from mvpdata.models.rvt import split_feat
-from mvpdata.store.demos import proprio, time_input
-from mvpdata.policies.rvt.inputs import collate, instruction_embedder, model_proprio, prepare_batch
 from mvpdata.policies.rvt.files import load_policy, policy_params
-from mvpdata.policies.rvt.heads import targets
+from mvpdata.policies.rvt.heads import decode_action, targets
+from mvpdata.policies.rvt.inputs import collate, instruction_embedder, model_proprio, prepare_batch
+from mvpdata.store.demos import proprio, time_input
 
 
 def nanmean(a: np.ndarray) -> float:

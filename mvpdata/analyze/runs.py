@@ -59,8 +59,7 @@ def relative_change(start: dict, end: dict, split: dict[str, int] | None = None)
 
 def _start_state(run: Path, how: str, model):
     from mvpdata.core.manifest import read_manifest
-    from mvpdata.policies.rvt.files import load_encoder
-    from mvpdata.policies.rvt.files import build_policy
+    from mvpdata.policies.rvt.files import build_policy, load_encoder
 
     if how == "fresh":
         seed = read_manifest(run)["identity"]["train"]["seed"]

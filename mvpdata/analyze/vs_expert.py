@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 
-
 def expert_keyframes(demos: str) -> dict[tuple[str, int], np.ndarray]:
     """(task, seed) -> (K, 9) keyframe actions of every successful episode of a demos store."""
     import zarr

@@ -47,8 +47,15 @@ def run_cmd(a: C.Run) -> None:
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
     a rerun finds its own outputs; the stages upstream are shared (docs/pipelines.md)."""
     from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
+    from mvpdata.experiments.study import (
+        StudyError,
+        check_measures,
+        check_record_path,
+        make_record,
+        record_identity,
+        write_record,
+    )
     from mvpdata.experiments.variants import resolve
-    from mvpdata.experiments.study import StudyError, check_measures, check_record_path, make_record, record_identity, write_record
 
     pipeline_file, record, measure, only, dry_run = a.pipeline_file, a.record, a.measure, a.only, a.dry_run
     also_names = _names((a.also,)) if a.also else []
@@ -87,8 +94,16 @@ def study_cmd(a: C.Study) -> None:
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
     from mvpdata.configs.indices import parse_indices
     from mvpdata.experiments.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
-    from mvpdata.experiments.study import (StudyError, check_record_path, command_line, load_records, make_record,
-                               record_current, resolve_run, write_record)
+    from mvpdata.experiments.study import (
+        StudyError,
+        check_record_path,
+        command_line,
+        load_records,
+        make_record,
+        record_current,
+        resolve_run,
+        write_record,
+    )
 
     study_file, rows, seeds, results, sets = a.study_file, a.rows, a.seeds, a.results, a.set
     with reported_errors(StudyError, PipelineError):

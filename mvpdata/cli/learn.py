@@ -45,11 +45,11 @@ def train_mae_cmd(a: C.TrainMae) -> None:
         mae = mae_config(a.arch, masking=a.masking, mask_ratio=a.mask_ratio, loss_on=a.loss_on, decoder_dim=a.decoder_dim,
                          decoder_depth=a.decoder_depth, decoder_heads=a.decoder_heads)
         cfg = TrainConfig(steps=a.steps, batch_size=a.batch_size, lr=a.lr, min_lr=a.min_lr, warmup=a.warmup,
-                          weight_decay=a.weight_decay, seed=a.seed, eval_every=a.eval_every, ckpt_every=a.ckpt_every,
-                          log_every=a.log_every, precision=_precision(a.precision, a.device, a.quiet))
+                          weight_decay=a.weight_decay, seed=a.seed, eval_every=a.eval_every, ckpt_every=a.how.ckpt_every,
+                          log_every=a.how.log_every, precision=_precision(a.precision, a.how.device, a.how.quiet))
         man = train_mae(_stores(a.views), a.out, params=MaeParams(arch=a.arch, mae=mae, val_fraction=a.val_fraction),
-                        train=cfg, epochs=a.epochs, workers=a.workers, device=a.device, overwrite=a.overwrite,
-                        progress=not a.quiet)
+                        train=cfg, epochs=a.epochs, workers=a.how.workers, device=a.how.device, overwrite=a.how.overwrite,
+                        progress=not a.how.quiet)
     s = man["summary"]
     val = f", validation loss {s['final_val_loss']:.4f}" if s.get("final_val_loss") is not None else ""
     click.echo(f"{a.out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {a.out / 'encoder.pt'}")
@@ -71,11 +71,11 @@ def train_policy_cmd(a: C.TrainPolicy) -> None:
                                lr_scale="absolute" if a.lr_absolute else "per_sample", warmup=a.warmup,
                                cosine_span=a.cosine_span, pretrained_lr_scale=a.encoder_lr_scale,
                                weight_decay=a.weight_decay, grad_clip=a.grad_clip, seed=a.seed,
-                               ckpt_every=a.ckpt_every, log_every=a.log_every, eval_every=NO_VALIDATION,
-                               precision=_precision(a.precision, a.device, a.quiet))
+                               ckpt_every=a.how.ckpt_every, log_every=a.how.log_every, eval_every=NO_VALIDATION,
+                               precision=_precision(a.precision, a.how.device, a.how.quiet))
         man = train_policy(_stores(a.demos), a.out, params=params, encoder=a.encoder, init_rvt=a.init_rvt, train=cfg,
-                           epochs=a.epochs, workers=a.workers, device=a.device, overwrite=a.overwrite,
-                           progress=not a.quiet, snapshots=a.snapshots, pretrained_proprio=a.pretrained_proprio)
+                           epochs=a.epochs, workers=a.how.workers, device=a.how.device, overwrite=a.how.overwrite,
+                           progress=not a.how.quiet, snapshots=a.snapshots, pretrained_proprio=a.pretrained_proprio)
     s = man["summary"]
     click.echo(f"{a.out}: {s['steps']} steps on {s['samples']} samples of {', '.join(s['tasks'])}, loss "
                f"{s['final_loss']:.4f}; policy in {a.out / 'policy.pt'}")

@@ -7,6 +7,7 @@ an argument vector."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any, Callable, get_args
 
@@ -61,8 +62,9 @@ def settings_command(group: click.Group, name: str, settings: type) -> Callable:
             given = {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items()}
             try:
                 s = build(settings, given)
-            except OptionError as exc:  # a value the option cannot take: a usage error, as click's own
-                raise click.UsageError(str(exc)) from None
+            except OptionError as exc:  # a value the option cannot take: exit 2, as click's own usage errors
+                click.echo(f"mvpdata: error: {exc}", err=True)
+                sys.exit(2)
             except ValueError as exc:  # the settings' own checks (two options that disagree, ...)
                 fail(exc)
             body(s)

@@ -11,8 +11,16 @@ from pathlib import Path
 from typing import Literal
 
 from mvpdata.configs.fields import nested, setting
-from mvpdata.configs.stages import (DemoParams, EvalParams, ExportParams, FrontCrops, ImportParams, PointParams,
-                                    Selection, ViewParams)
+from mvpdata.configs.stages import (
+    DemoParams,
+    EvalParams,
+    ExportParams,
+    FrontCrops,
+    ImportParams,
+    PointParams,
+    Selection,
+    ViewParams,
+)
 from mvpdata.configs.train import RVT_RECIPE, MaeConfig, MaeParams, PolicyParams, TrainConfig
 
 OUT_STORE = "Output zarr store (a folder)."
@@ -150,6 +158,18 @@ class RenderViews:
     quiet: bool = _quiet()
 
 
+@dataclass(frozen=True)
+class HowItTrains:
+    """How a training runs, not what it computes: none of these enters a run's settings hash."""
+
+    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, help="A checkpoint every this many steps.")
+    log_every: int = setting(TrainConfig.log_every, min=1, help="A log line every this many steps.")
+    workers: int = _workers(2, "DataLoader workers")
+    device: str = setting("cpu", help="cpu, cuda, cuda:1, ...")
+    overwrite: bool = _overwrite()
+    quiet: bool = _quiet()
+
+
 PRECISION_HELP = ("bf16: the forward pass under autocast (fast only where the CPU or GPU has bf16 units; not "
                   "bit-equal to fp32). auto: whichever a matmul measures faster here (docs/benchmarks.md).")
 
@@ -185,13 +205,8 @@ class TrainMae:
     val_fraction: float = setting(MaeParams.val_fraction, min=0, max=1, max_open=True,
                                   help="Share of objects held out (by uid) for validation.")
     eval_every: int = setting(TrainConfig.eval_every, min=1, help="Validation every this many steps.")
-    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, help="A checkpoint every this many steps.")
-    log_every: int = setting(TrainConfig.log_every, min=1, help="A log line every this many steps.")
     seed: int = setting(TrainConfig.seed, help="Seeds the initialisation, the masks and the batch order.")
-    workers: int = _workers(2, "DataLoader workers")
-    device: str = setting("cpu", help="cpu, cuda, cuda:1, ...")
-    overwrite: bool = _overwrite()
-    quiet: bool = _quiet()
+    how: HowItTrains = nested(HowItTrains)
 
 
 @dataclass(frozen=True)
@@ -228,13 +243,8 @@ class TrainPolicy:
     weight_decay: float = setting(RVT_RECIPE["weight_decay"], help="RVT's lambda_weight_l2 (every parameter with LAMB).")
     grad_clip: float = setting(RVT_RECIPE["grad_clip"], help="Clip the gradient norm (0: never, as RVT).")
     precision: Literal["fp32", "bf16", "auto"] = setting(TrainConfig.precision, help=PRECISION_HELP)
-    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, help="A checkpoint every this many steps.")
-    log_every: int = setting(TrainConfig.log_every, min=1, help="A log line every this many steps.")
     seed: int = setting(TrainConfig.seed, help="Seeds the initialisation, the augmentation and the batch order.")
-    workers: int = _workers(2, "DataLoader workers")
-    device: str = setting("cpu", help="cpu, cuda, cuda:1, ...")
-    overwrite: bool = _overwrite()
-    quiet: bool = _quiet()
+    how: HowItTrains = nested(HowItTrains)
 
 
 @dataclass(frozen=True)

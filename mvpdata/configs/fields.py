@@ -267,6 +267,9 @@ def _make(cls: type, tree: dict) -> Any:
 def check_ranges(obj: Any) -> None:
     """The range of every field of settings dataclass obj that declares one (its __post_init__
     calls this), as the command line would check it."""
-    for o in options(type(obj)):
-        if len(o.path) == 1:
-            _check_range(o, getattr(obj, o.path[0]))
+    for f in dataclasses.fields(obj):
+        if f.metadata and not f.metadata.get("nested") and (f.metadata.get("min") is not None
+                                                            or f.metadata.get("max") is not None):
+            flag = f.metadata.get("flag") or f.name.replace("_", "-")
+            _check_range(Option(flag.replace("-", "_"), flag, (f.name,), None, None, dict(f.metadata)),
+                         getattr(obj, f.name))

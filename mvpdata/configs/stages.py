@@ -12,15 +12,6 @@ from mvpdata import contract
 from mvpdata.configs.fields import check_ranges, setting
 
 
-def _check_counts(obj, *, at_least_one: tuple[str, ...] = (), not_negative: tuple[str, ...] = ()) -> None:
-    """The options' range checks every stage's settings share, named as the command line names them."""
-    for name in at_least_one:
-        if getattr(obj, name) < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(obj, name)})")
-    for name in not_negative:
-        if getattr(obj, name) < 0:
-            raise ValueError(f"--{name.replace('_', '-')} must not be negative (got {getattr(obj, name)})")
-
 @dataclass(frozen=True)
 class PointParams:
     """Everything that decides a point store's bytes (written to the manifest)."""
@@ -37,15 +28,7 @@ class PointParams:
     objects_per_shard: int = setting(32, min=1, help="Objects per zarr shard (one worker task).")
 
     def __post_init__(self):
-        for name in ("points", "objects_per_shard", "min_faces", "max_faces"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be at least 1 (got {getattr(self, name)})")
-        if not 0 < self.fill <= 1:
-            raise ValueError(f"--fill must lie in (0, 1] (got {self.fill})")
-        if not 0 <= self.scale_jitter < 1:
-            raise ValueError(f"--scale-jitter must lie in [0, 1) (got {self.scale_jitter})")
-        if self.voxel_size is not None and self.voxel_size <= 0:
-            raise ValueError(f"--voxel-size must be positive (got {self.voxel_size})")
+        check_ranges(self)  # each field's range, as the command line checks it
         if self.min_faces > self.max_faces:
             raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
 
@@ -70,8 +53,7 @@ class ViewParams:
     keep_pose: bool = setting(False, help="No augmentation: render clouds where they are (robot scenes).")
 
     def __post_init__(self):
-        _check_counts(self, at_least_one=("image_size", "renders", "objects_per_scene", "samples_per_shard"),
-                      not_negative=("table_points",))
+        check_ranges(self)
         if not self.views or len(set(self.views)) != len(self.views):
             raise ValueError(f"--views {','.join(self.views)}: give each view once")
         unknown = [v for v in self.views if v not in contract.VIEW_AXES]
@@ -104,8 +86,7 @@ class DemoParams:
                                           "when to grasp. The scenes are unchanged.")
 
     def __post_init__(self):
-        _check_counts(self, at_least_one=("episodes", "camera_every", "image_size"),
-                      not_negative=("detours", "max_retries"))
+        check_ranges(self)
         if self.split not in contract.SPLITS:
             raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.SPLITS)}")
 
@@ -120,8 +101,7 @@ class ImportParams:
     seed: int = setting(0, help="Picks each episode's instruction among its variation's.")
 
     def __post_init__(self):
-        if self.camera_every < 1:
-            raise ValueError(f"--camera-every must be at least 1 (got {self.camera_every})")
+        check_ranges(self)
         if not self.cameras:
             raise ValueError("--cameras: name at least one camera")
         bad = [c for c in self.cameras if c not in contract.RLBENCH_CAMERAS]
@@ -150,8 +130,7 @@ class ExportParams:
     robot_type: str = setting("panda", option=False)
 
     def __post_init__(self):
-        if self.fps < 1:
-            raise ValueError(f"--fps must be at least 1 (got {self.fps})")
+        check_ranges(self)
         if self.vcodec not in CODECS:
             raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
         for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):

@@ -10,7 +10,6 @@ from typing import Literal
 from mvpdata import contract
 from mvpdata.configs.fields import check_ranges, setting
 
-
 #: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
 #: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
 #: steps down towards lr / 100, lambda_weight_l2 1e-6 on every parameter, no gradient clipping,

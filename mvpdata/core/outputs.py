@@ -22,7 +22,6 @@ from pathlib import Path
 
 from mvpdata.core.files import atomic_write
 
-
 BUILD_FILE = "_build.json"
 
 
@@ -199,7 +198,6 @@ def check_input(path: Path | str, what: str = "input") -> None:
     its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
     manifest verify` always rehashes."""
     from mvpdata.core.manifest import verify
-
     from mvpdata.store import location as loc
 
     path = loc.location(path)

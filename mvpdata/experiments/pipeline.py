@@ -129,7 +129,8 @@ def _check_value(key: str, value) -> None:
 def settings_values(cmd, options: dict, args: list) -> dict:
     """A stage's options and positional args as the option values its command's settings take (a
     value option set to false is left at its default, as the command line leaves out its flag)."""
-    from mvpdata.configs.fields import kind, options as fields
+    from mvpdata.configs.fields import kind
+    from mvpdata.configs.fields import options as fields
 
     opts = fields(cmd.settings)
     positional = [o for o in opts if o.positional]
@@ -150,7 +151,8 @@ def settings_values(cmd, options: dict, args: list) -> dict:
 
 
 def _negatable(cmd) -> frozenset:
-    from mvpdata.configs.fields import kind, options as fields
+    from mvpdata.configs.fields import kind
+    from mvpdata.configs.fields import options as fields
 
     if getattr(cmd, "settings", None) is None:
         return frozenset()
@@ -160,7 +162,8 @@ def _negatable(cmd) -> frozenset:
 def stage_settings(where: str, cmd, options: dict, args: list):
     """The command's settings dataclass built from a stage's options and args (the command line's
     own parser and checks), or PipelineError naming the stage."""
-    from mvpdata.configs.fields import build, convert, options as fields
+    from mvpdata.configs.fields import build, convert
+    from mvpdata.configs.fields import options as fields
 
     if getattr(cmd, "settings", None) is None:
         raise PipelineError(f"{where}: {cmd.name!r} cannot run in a pipeline file")

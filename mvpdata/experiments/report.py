@@ -14,8 +14,8 @@ import math
 import re
 from pathlib import Path
 
-from mvpdata.experiments import stats
 from mvpdata.core.files import atomic_write, write_figure
+from mvpdata.experiments import stats
 from mvpdata.experiments.study import Study, load_records, record_current
 
 BEGIN = "<!-- report {path} -->"

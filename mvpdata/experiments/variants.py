@@ -9,9 +9,16 @@ import json
 import re
 from pathlib import Path
 
-from mvpdata.experiments.pipeline import (REF, RUNTIME_KEYS, Change, PipelineError, Resolved, load_pipeline,
-                                          read_pipeline_file, stage_tables)
-
+from mvpdata.experiments.pipeline import (
+    REF,
+    RUNTIME_KEYS,
+    Change,
+    PipelineError,
+    Resolved,
+    load_pipeline,
+    read_pipeline_file,
+    stage_tables,
+)
 
 _SUFFIXED = (".zarr", ".png", ".json", ".jsonl", ".pt", ".npz")
 

@@ -43,7 +43,6 @@ import torch
 
 from mvpdata.contract import COLOURS, LANG_DIM, LANG_LEN, TEXT_ENCODERS
 
-
 #: the lexicon's colour kernel width in RGB units (module docstring)
 COLOUR_KERNEL_WIDTH = 0.5
 

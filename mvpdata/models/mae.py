@@ -27,7 +27,6 @@ from torch import nn
 
 from mvpdata import contract
 from mvpdata.configs.train import MaeConfig
-
 from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
 
 #: Channels each strategy reconstructs.

@@ -27,8 +27,8 @@ import math
 import os
 import threading
 import weakref
-from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch

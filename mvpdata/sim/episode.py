@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mvpdata.ops.keyframes import keyframes
 from mvpdata.sim import cameras
 from mvpdata.sim.controller import ActionError, Recorder, execute
-from mvpdata.ops.keyframes import keyframes
 from mvpdata.sim.scene import ARM_JOINTS, FINGER_JOINTS, Scene, gripper_pose, make_scene
 from mvpdata.sim.tasks import Task
 

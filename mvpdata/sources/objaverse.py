@@ -20,7 +20,6 @@ import gzip
 import json
 from pathlib import Path
 
-
 from mvpdata.configs.stages import Selection
 from mvpdata.sources.base import Item, LoadError
 

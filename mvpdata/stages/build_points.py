@@ -13,15 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.configs.stages import PointParams
 from mvpdata import contract
-from mvpdata.ops import geometry
+from mvpdata.configs.stages import PointParams
 from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record
-from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.core.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.parallel import run_units, slice_of
+from mvpdata.ops import geometry
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
-
 
 
 def item_rng(seed: int, *keys: str | int) -> np.random.Generator:

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.configs.stages import DemoParams
 from mvpdata import contract
+from mvpdata.configs.stages import DemoParams
 from mvpdata.core.manifest import new_manifest
-from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.core.outputs import finish_output, prepare_output
+from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.store.demos import keyframe_actions, write_demos
 
 STAGING = "_staging"

@@ -22,12 +22,13 @@ from typing import Callable
 import numpy as np
 import torch
 
-from mvpdata.ops import actions
 from mvpdata.configs.stages import EvalParams
 from mvpdata.core.files import atomic_write, open_append, write_figure
+from mvpdata.ops import actions
 from mvpdata.policies.rvt.actor import PolicyActor
 from mvpdata.policies.rvt.files import policy_text_encoder
 from mvpdata.policies.rvt.heads import decode_action
+
 
 @dataclass
 class EpisodeOutcome:
@@ -158,8 +159,8 @@ def episode_plan(tasks: list[str], episodes: int, seed: int, split: str = "test"
     if split not in contract.EVAL_SPLITS:
         raise ValueError(f"split {split!r}: eval draws from {' or '.join(contract.EVAL_SPLITS)} "
                          "(a demos store's own episodes: --episodes-of)")
-    from mvpdata.sim.tasks import get_task
     from mvpdata.sim.episode import episode_seed
+    from mvpdata.sim.tasks import get_task
 
     plan = []
     for t in tasks:
@@ -297,9 +298,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
 
     from mvpdata.core.manifest import file_record, new_manifest
     from mvpdata.core.outputs import finish_output, prepare_output
-    from mvpdata.sim.tasks import SUITE_VERSION, get_task
-
     from mvpdata.core.runtime import check_device
+    from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
     episodes, seed, split, max_steps = params.episodes, params.seed, params.split, params.max_steps
     perturb, oracle_size, instruction = params.perturb, params.oracle_size, params.instruction

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from mvpdata import contract
-from mvpdata.models.rvt import RVTMVT
 from mvpdata.core.outputs import check_output_path
+from mvpdata.models.rvt import RVTMVT
 from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, load_policy
 from mvpdata.policies.rvt.rvt_io import PREFIX, write_rvt_checkpoint
 
@@ -24,8 +24,7 @@ def export_rvt(source: str | Path, out: str | Path, *, pretrained_proprio: bool 
 
     Returns (path, missing): missing lists the RVT keys the file lacks (for an encoder: the action
     decoder's and heads'; load it with strict=False)."""
-    from mvpdata.policies.rvt.files import ENCODER_NAME
-    from mvpdata.policies.rvt.files import load_encoder
+    from mvpdata.policies.rvt.files import ENCODER_NAME, load_encoder
 
     source = Path(source)
     name = source.name if source.is_file() else None

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.configs.stages import ImportParams
 from mvpdata import contract
+from mvpdata.configs.stages import ImportParams
 from mvpdata.core.manifest import new_manifest
-from mvpdata.core.parallel import run_units
 from mvpdata.core.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.parallel import run_units
 from mvpdata.sources.rlbench import RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos
 

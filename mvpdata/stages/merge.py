@@ -84,9 +84,8 @@ def check_shards(shards: list[Path]) -> tuple[str, list[dict]]:
 
 def merge(shards, out: str | Path, *, overwrite: bool = False, progress: bool = True) -> dict:
     """Merge shards (paths, or a glob) into out; returns out's manifest."""
-    from mvpdata.store.common import expand_stores
-
     from mvpdata.store import location as loc
+    from mvpdata.store.common import expand_stores
 
     paths = []
     for p in expand_stores(shards, "shard"):

@@ -16,13 +16,20 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpdata.configs.stages import ViewParams
 from mvpdata import contract
+from mvpdata.configs.stages import ViewParams
 from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.stages.build_points import item_rng
-from mvpdata.store.views import GROUP_ARRAYS, XYZ_MODES, create_views_store, encode_sample, finalize_views_store, write_views_group
+from mvpdata.store.views import (
+    GROUP_ARRAYS,
+    XYZ_MODES,
+    create_views_store,
+    encode_sample,
+    finalize_views_store,
+    write_views_group,
+)
 
 #: Height of the table top in world metres (RLBench's table is at about 0.75 m).
 TABLE_Z = 0.76

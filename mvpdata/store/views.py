@@ -22,8 +22,16 @@ import torch
 
 from mvpdata import contract
 from mvpdata.core.manifest import block_digest
-from mvpdata.store.common import (ConcatStores, check_schema, create_array, expand_stores, open_group_read, read_error,
-                                  read_strings, write_strings)
+from mvpdata.store.common import (
+    ConcatStores,
+    check_schema,
+    create_array,
+    expand_stores,
+    open_group_read,
+    read_error,
+    read_strings,
+    write_strings,
+)
 from mvpdata.store.location import location
 
 DEPTH_SCALE = 32767.0

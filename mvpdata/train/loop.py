@@ -37,14 +37,13 @@ from typing import Callable, Collection, Iterator
 import numpy as np
 import torch
 
-from mvpdata.core.checkpoint import safe_load, save_checkpoint
-from mvpdata.core.runtime import seed_for
 from mvpdata.configs.train import TrainConfig
+from mvpdata.core.checkpoint import safe_load, save_checkpoint
 from mvpdata.core.files import atomic_write, open_append, write_figure
+from mvpdata.core.runtime import seed_for
 from mvpdata.train.dist import barrier, init_distributed, world
 from mvpdata.train.flops import recent_peak
 from mvpdata.train.optim import lr_at, make_optimizer
-
 
 CKPT_NAME = "ckpt.pt"
 LOG_NAME = "log.jsonl"

@@ -17,19 +17,18 @@ import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.configs.train import MaeParams
+from mvpdata.configs.train import MaeParams, TrainConfig
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
-from mvpdata.models.mae import MVTMAE
-from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
-from mvpdata.models.rvt import arch_config
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
-from mvpdata.store import location as loc
-from mvpdata.configs.train import TrainConfig
-from mvpdata.train.optim import train_identity, with_epochs
 from mvpdata.core.runtime import check_device, seed_for
-from mvpdata.train.loop import fit
-from mvpdata.train.flops import forward_flops
+from mvpdata.models.mae import MVTMAE
+from mvpdata.models.rvt import arch_config
+from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
+from mvpdata.store import location as loc
 from mvpdata.train.dist import init_distributed, on_main
+from mvpdata.train.flops import forward_flops
+from mvpdata.train.loop import fit
+from mvpdata.train.optim import train_identity, with_epochs
 
 RECON_NAME = "recon.png"
 

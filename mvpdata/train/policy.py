@@ -25,23 +25,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mvpdata.ops import actions
 from mvpdata import contract
-from mvpdata.configs.train import rvt_train_config
+from mvpdata.configs.train import PolicyParams, TrainConfig, rvt_train_config
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
-from mvpdata.models.rvt import RVTMVT, arch_config
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
-from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
-from mvpdata.configs.train import PolicyParams
-from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
-from mvpdata.policies.rvt.heads import policy_loss, targets
-from mvpdata.store import location as loc
-from mvpdata.configs.train import TrainConfig
-from mvpdata.train.optim import train_identity, with_epochs
 from mvpdata.core.runtime import check_device
-from mvpdata.train.loop import fit
+from mvpdata.models.rvt import RVTMVT, arch_config
+from mvpdata.ops import actions
+from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
+from mvpdata.policies.rvt.heads import policy_loss, targets
+from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
+from mvpdata.store import location as loc
 from mvpdata.train.dist import init_distributed, on_main
-
+from mvpdata.train.loop import fit
+from mvpdata.train.optim import train_identity, with_epochs
 
 HEATMAPS_NAME = "heatmaps.png"
 
@@ -59,10 +56,9 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     at which a policy file is also kept (`policy-<step>.pt`, loadable by eval like policy.pt), for
     learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
     pretrained_proprio (build_policy)."""
+    from mvpdata.policies.rvt.files import ENCODER_NAME, load_encoder
     from mvpdata.policies.rvt.rvt_io import read_rvt_checkpoint
     from mvpdata.store.demos import open_demos
-    from mvpdata.policies.rvt.files import ENCODER_NAME
-    from mvpdata.policies.rvt.files import load_encoder
 
     if encoder is not None and init_rvt is not None:
         raise StageError("give --encoder or --init-rvt, not both")

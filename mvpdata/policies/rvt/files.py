@@ -13,8 +13,7 @@ from mvpdata import contract
 from mvpdata.configs.train import PolicyParams
 from mvpdata.core.checkpoint import read_model_file, save_checkpoint
 from mvpdata.core.runtime import seed_for
-from mvpdata.models.rvt import RVTConfig, RVTEncoder, RVTMVT
-
+from mvpdata.models.rvt import RVTMVT, RVTConfig, RVTEncoder
 
 POLICY_NAME = "policy.pt"
 

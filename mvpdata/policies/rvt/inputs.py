@@ -4,7 +4,6 @@ proprioception as the network takes it (model_proprio)."""
 
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 

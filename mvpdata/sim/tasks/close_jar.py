@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, free_spots, pick_and_place, templates
 
 JAR_R, JAR_H = 0.035, 0.08

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, pick_and_place, rot2, templates
 
 RING_INNER, RING_WALL, RING_H = 0.035, 0.012, 0.016  # inner half width, wall thickness, half height

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, add_compound, body_pose, free_spots, pick_and_place, templates
 
 BULB_R = 0.021  # the glass, a sphere

@@ -17,8 +17,17 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import (Episode, Task, add_compound, body_pose, free_spots, pick_and_place, rot2,
-                                    symmetric_yaw, templates)
+from mvpdata.sim.tasks.base import (
+    Episode,
+    Task,
+    add_compound,
+    body_pose,
+    free_spots,
+    pick_and_place,
+    rot2,
+    symmetric_yaw,
+    templates,
+)
 
 SHAPE_NAMES = ("cube", "cylinder", "triangular prism", "star", "moon")
 SHAPE_H = 0.015  # half height of every shape

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import itertools
 
-from mvpdata.sim.scene import TABLE_TOP_Z, Scene
 from mvpdata.contract import COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z, Scene
 from mvpdata.sim.tasks.base import DOWN, Episode, Task, free_spots
 
 BUTTON_TRAVEL = 0.012

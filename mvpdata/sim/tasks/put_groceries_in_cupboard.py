@@ -5,9 +5,18 @@ above."""
 
 from __future__ import annotations
 
-
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, free_spots, pick_and_place, rot2, templates
+from mvpdata.sim.tasks.base import (
+    Episode,
+    Task,
+    add_box,
+    add_compound,
+    body_pose,
+    free_spots,
+    pick_and_place,
+    rot2,
+    templates,
+)
 
 #: RLBench's nine groceries: half extents (m) and colour. Boxes, all graspable across their width.
 GROCERIES = {

@@ -16,8 +16,17 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import (Episode, Task, add_box, add_compound, body_pose, down_quat, rot2, symmetric_yaw,
-                                    templates)
+from mvpdata.sim.tasks.base import (
+    Episode,
+    Task,
+    add_box,
+    add_compound,
+    body_pose,
+    down_quat,
+    rot2,
+    symmetric_yaw,
+    templates,
+)
 
 MONEY_HALF = (0.08, 0.033, 0.01)  # a bundle of notes 16 by 6.6 cm
 GRIP = 0.02  # the grasp point from the stack's end

@@ -15,9 +15,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_marker, body_pose, down_quat, rot2, templates, tool_actions
+from mvpdata.sim.scene import TABLE_TOP_Z
+from mvpdata.sim.tasks.base import (
+    Episode,
+    Task,
+    add_box,
+    add_marker,
+    body_pose,
+    down_quat,
+    rot2,
+    templates,
+    tool_actions,
+)
 
 STICK_HALF = (0.15, 0.008, 0.012)  # along its length, across, up
 GRIP = 0.03  # the grasp point from the stick's end

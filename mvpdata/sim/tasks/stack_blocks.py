@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, add_box, free_spots, pick_and_place, templates
 
 HALF = 0.02  # blocks are 4 cm cubes

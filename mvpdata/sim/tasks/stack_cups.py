@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.contract import COLOUR_NAMES, COLOURS
+from mvpdata.sim.scene import TABLE_TOP_Z
 from mvpdata.sim.tasks.base import Episode, Task, body_pose, pick_and_place, templates
 
 BOTTOM, TOP, HEIGHT, WALL = 0.018, 0.026, 0.06, 0.004  # half widths at the floor and the rim (inside), m

@@ -16,7 +16,17 @@ from __future__ import annotations
 import numpy as np
 
 from mvpdata.sim.scene import TABLE_TOP_Z
-from mvpdata.sim.tasks.base import Episode, Task, add_box, add_compound, body_pose, down_quat, rot2, templates, tool_actions
+from mvpdata.sim.tasks.base import (
+    Episode,
+    Task,
+    add_box,
+    add_compound,
+    body_pose,
+    down_quat,
+    rot2,
+    templates,
+    tool_actions,
+)
 
 HANDLE_HALF = (0.09, 0.008, 0.01)
 HEAD_HALF = (0.012, 0.05, 0.015)

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import zarr
 from click.testing import CliRunner
-
 from meshes import quad, write_glb
+
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.configs.stages import PointParams
+from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.core.outputs import StageError
 from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points

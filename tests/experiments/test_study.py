@@ -1,21 +1,22 @@
 """Variants of a pipeline file, studies of rows x seeds, their records and `mvpdata report`."""
 
 import json
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
+from cli_helpers import write_pipeline
 from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
-from mvpdata.experiments.variants import resolve, variant_names
 from mvpdata.experiments.report import embedded, report_markdown, study_tables
 from mvpdata.experiments.study import StudyError, command_line, load_records, load_study, resolve_run
+from mvpdata.experiments.variants import resolve, variant_names
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 
-PIPE = """
+VARIANTS = """
 [variant.big]
 about = "more points"
 "points.points" = 800
@@ -24,40 +25,12 @@ about = "more points"
 "views.renders" = 2
 
 [variant.bare]
-"look.args" = ["${{points}}"]
-
-[[stage]]
-name = "points"
-command = "build-objaverse"
-source = "builtin:pybullet"
-uids = "{uids}"
-out = "{tmp}/points.zarr"
-points = 500
-quiet = true
-
-[[stage]]
-name = "views"
-command = "render-views"
-points = "${{points}}"
-out = "{tmp}/views.zarr"
-image_size = 32
-renders = 1
-quiet = true
-
-[[stage]]
-name = "look"
-command = "preview"
-args = ["${{views}}"]
-out = "{tmp}/v.png"
+"look.args" = ["${points}"]
 """
 
 
 def _write(tmp_path):
-    uids = tmp_path / "uids.txt"
-    uids.write_text("duck\nmug\n")
-    p = tmp_path / "p.toml"
-    p.write_text(PIPE.format(uids=uids, tmp=tmp_path))
-    return p
+    return write_pipeline(tmp_path, points=500, head=VARIANTS)
 
 
 def test_a_variant_renames_what_it_changes_and_what_reads_it_and_shares_what_comes_before(tmp_path):

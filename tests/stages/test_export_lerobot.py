@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 import zarr
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))
 
 import rlbench_fixture as F  # noqa: E402
+
 from mvpdata.configs.stages import ExportParams  # noqa: E402
 from mvpdata.stages.export_lerobot import export_lerobot  # noqa: E402
 from mvpdata.stages.import_rlbench import import_rlbench  # noqa: E402

@@ -17,23 +17,20 @@ import numpy as np
 import pytest
 import torch
 
-
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))
 import rlbench_fixture as F  # noqa: E402
 from cli_helpers import invoke, tree  # noqa: E402
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
     """A point store of 3 objects, its views in 2 shards and merged, and a 1-episode demos store."""
-    from mvpdata.configs.stages import PointParams
+    from mvpdata.configs.stages import DemoParams, PointParams, ViewParams
     from mvpdata.stages.build_points import build_points
-    from mvpdata.configs.stages import DemoParams
     from mvpdata.stages.collect_demos import collect_demos
     from mvpdata.stages.merge import merge
-    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("hostile")
@@ -171,8 +168,8 @@ def test_a_lock_file_planted_as_a_link_or_holding_other_text_is_refused_and_left
 def test_files_beside_an_output_are_never_written_through_a_planted_link(stores, tmp_path):
     """The verified stamp and checkpoints go through fresh temporary names: a link waiting at the
     old fixed temporary name is not followed."""
-    from mvpdata.core.files import atomic_write
     from mvpdata.core.checkpoint import save_checkpoint
+    from mvpdata.core.files import atomic_write
 
     victim = tmp_path / "victim.txt"
     victim.write_text("keep\n")
@@ -349,7 +346,9 @@ def test_export_lerobot_refuses_repeated_cameras_and_reads_index_lists_strictly(
         (["--episodes", "1.0"], "'1.0' is not an index"),
     ]:
         code, out = invoke("export", "lerobot", d, "--out", tmp_path / "le", *args)
-        assert code == 1 and message in out and "--" + args[0][2:] in out and "invalid literal" not in out, (args, out)
+        # a value the option cannot take is a usage error (2, as click's own), one the settings refuse 1
+        assert code == (2 if args[0] == "--episodes" else 1), (args, out)
+        assert message in out and "--" + args[0][2:] in out and "invalid literal" not in out, (args, out)
         assert len(out.strip().splitlines()) == 1
     assert not (tmp_path / "le").exists()
     from mvpdata.cli import parse_indices
@@ -448,12 +447,10 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
     """A run killed at 1 x batch 4 may resume as any W x B = 4 (the same samples, the same rates);
     another global batch is refused, naming both."""
     import mvpdata.models.rvt as rvt
-    from mvpdata.configs.train import MaeConfig
+    from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
     from mvpdata.train.loop import CKPT_NAME
-    from mvpdata.configs.train import TrainConfig
-    from mvpdata.train.optim import train_identity
-    from mvpdata.configs.train import MaeParams
     from mvpdata.train.mae import train_mae
+    from mvpdata.train.optim import train_identity
 
     small = rvt.arch_config("small", attn_dim=32, attn_heads=2, attn_dim_head=16, im_channels=8, final_dim=8)
     old = rvt.ARCHS["small"]
@@ -482,9 +479,8 @@ def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(
 
 
 def test_epochs_count_global_batches():
-    from mvpdata.configs.train import TrainConfig
+    from mvpdata.configs.train import TrainConfig, rvt_steps
     from mvpdata.train.optim import with_epochs
-    from mvpdata.configs.train import rvt_steps
 
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=1).steps == 1500
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=4).steps == 375

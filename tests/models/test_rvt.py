@@ -11,20 +11,28 @@ import torch
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mvpdata.ops import actions
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.models.rvt import (ARCHS, RVTEncoder, RVTMVT, arch_config, count_parameters, model_flops, split_feat,
-                                upsample_conv)
+from mvpdata.configs.train import TrainConfig
+from mvpdata.core.checkpoint import read_model_file
+from mvpdata.models.rvt import (
+    ARCHS,
+    RVTMVT,
+    RVTEncoder,
+    arch_config,
+    count_parameters,
+    model_flops,
+    split_feat,
+    upsample_conv,
+)
+from mvpdata.ops import actions
+from mvpdata.ops.render import augment_views
+from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.policies.rvt.rvt_io import infer_config, read_rvt_checkpoint
 from mvpdata.stages.export_rvt import export_rvt
 from mvpdata.train.optim import Lamb, lr_at
-from mvpdata.configs.train import TrainConfig
-from mvpdata.core.checkpoint import read_model_file
-from mvpdata.ops.render import augment_views
-from mvpdata.policies.rvt.heads import policy_loss, targets
 
-TABLE = Path(__file__).parent / "data" / "rvt1_state_dict.txt"
+TABLE = Path(__file__).parents[1] / "data" / "rvt1_state_dict.txt"
 SMALL = arch_config("small", img_size=44)
 
 
@@ -282,8 +290,7 @@ def test_schedule_is_rvts_per_sample_warm_up_then_a_cosine_over_every_step():
 
 
 def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys(tmp_path):
-    from mvpdata.policies.rvt.files import save_encoder
-    from mvpdata.policies.rvt.files import load_policy, save_policy
+    from mvpdata.policies.rvt.files import load_policy, save_encoder, save_policy
 
     torch.manual_seed(3)
     model = RVTMVT(SMALL).eval()
@@ -312,8 +319,7 @@ def test_rvt_checkpoints_round_trip_and_an_encoder_exports_with_its_missing_keys
 
 
 def test_an_exported_encoder_starts_rvt_where_train_policy_starts_with_fresh_proprio_columns(tmp_path):
-    from mvpdata.policies.rvt.files import save_encoder
-    from mvpdata.policies.rvt.files import build_policy
+    from mvpdata.policies.rvt.files import build_policy, save_encoder
 
     torch.manual_seed(5)
     enc = RVTEncoder(SMALL)
@@ -358,9 +364,7 @@ class _Payload:
 
 def test_a_crafted_model_file_runs_nothing_and_the_error_names_it(tmp_path):
     from mvpdata import contract as c
-    from mvpdata.policies.rvt.files import ENCODER_NAME
-    from mvpdata.policies.rvt.files import load_encoder
-    from mvpdata.policies.rvt.files import load_policy
+    from mvpdata.policies.rvt.files import ENCODER_NAME, load_encoder, load_policy
 
     _Payload.marker = str(tmp_path / "pwned")
     bad = tmp_path / "bad"

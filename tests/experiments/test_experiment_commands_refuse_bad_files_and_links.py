@@ -15,13 +15,13 @@ import pytest
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, settings_hash
-from mvpdata.experiments.variants import resolve
 from mvpdata.experiments.study import load_study, resolve_run
+from mvpdata.experiments.variants import resolve
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))
 from cli_helpers import invoke, tree  # noqa: E402
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 
 PIPE = """
 [variant.more]

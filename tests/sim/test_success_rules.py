@@ -118,7 +118,8 @@ def test_push_buttons_counts_targets_in_order_past_1_mm_and_ignores_other_presse
 def test_the_wine_bottle_must_be_let_go(episode, monkeypatch):
     scene, task, ep = episode("place_wine_at_rack_location", variation=1)
     slot = task._slot(scene, ep)
-    from mvpdata.sim.tasks import base, place_wine_at_rack_location as wine
+    from mvpdata.sim.tasks import base
+    from mvpdata.sim.tasks import place_wine_at_rack_location as wine
 
     z = TABLE_TOP_Z + 2 * wine.BASE_HALF[2] + 0.001
     p.resetBasePositionAndOrientation(ep.bodies["bottle"], (slot[0], slot[1], z), (0, 0, 0, 1),

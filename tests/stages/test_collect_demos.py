@@ -8,10 +8,10 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
+from mvpdata.configs.stages import DemoParams
 from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.sim.episode import run_episode
 from mvpdata.sim.tasks import get_task
-from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store import open_demos
 
@@ -115,13 +115,12 @@ def test_build_scenes_from_demos(demos, tmp_path):
 
 def test_robot_scenes_render_where_they_are(demos, tmp_path):
     out, _ = demos
-    from mvpdata.configs.stages import PointParams
-    from mvpdata.stages.build_points import build_points
+    from mvpdata.configs.stages import PointParams, ViewParams
+    from mvpdata.ops.render import render_views
     from mvpdata.sources import scenes
-    from mvpdata.configs.stages import ViewParams
+    from mvpdata.stages.build_points import build_points
     from mvpdata.stages.render_views import render_views_stage
     from mvpdata.store import open_points, open_views
-    from mvpdata.ops.render import render_views
 
     build_points("demos", tmp_path / "s.zarr", params=PointParams(points=3000), items=scenes.items(out)[:2],
                  source_info={"kind": "robot-scenes"}, progress=False, stage="build-scenes")
@@ -240,7 +239,7 @@ def test_detours_move_the_grasp_to_other_keyframes_in_the_same_scene(tmp_path):
     plain = collect_demos(["meat_off_grill"], tmp_path / "p.zarr", params=DemoParams(episodes=1, camera_every=1000),
                           progress=False)
     assert "detours" not in plain["identity"] and "detours" not in plain["items"][0]
-    with pytest.raises(ValueError, match="--detours must not be negative"):
+    with pytest.raises(ValueError, match="--detours must be at least 0"):
         DemoParams(detours=-1)
 
 
@@ -326,8 +325,8 @@ def test_turn_tap_keyframes_are_apart_at_66_px(seed, variation):
     earlier expert pushed the lever in 25-degree steps 1.5 px apart, and policies stalled.)"""
     from scipy.spatial.transform import Rotation
 
-    from mvpdata.ops.actions import ROT_BINS
     from mvpdata.contract import SCENE_SIZE
+    from mvpdata.ops.actions import ROT_BINS
 
     res = run_episode(get_task("turn_tap"), seed, variation, render=False)
     assert res.success, res.error

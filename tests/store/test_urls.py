@@ -9,31 +9,25 @@ import fsspec
 import pytest
 import torch
 from click.testing import CliRunner
+from store_helpers import two_view_stores
 
 from mvpdata.cli import main
+from mvpdata.configs.stages import DemoParams, ViewParams
+from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.configs.train import MaeConfig
 from mvpdata.core.outputs import StageError
-from mvpdata.configs.stages import PointParams
-from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.demos import open_demos
 from mvpdata.store.points import open_points
 from mvpdata.store.views import open_views
-from mvpdata.configs.train import TrainConfig
-from mvpdata.configs.train import MaeParams
 from mvpdata.train.mae import train_mae
 
 
 @pytest.fixture(scope="module")
 def local(tmp_path_factory):
     d = tmp_path_factory.mktemp("url-stores")
-    for name, uids in (("a", ["duck", "mug"]), ("b", ["lego", "teddy"])):
-        build_points("builtin:pybullet", d / f"p-{name}.zarr", params=PointParams(points=500), uids=uids, progress=False)
-        render_views_stage(d / f"p-{name}.zarr", d / f"views-{name}.zarr", params=ViewParams(image_size=22), progress=False)
+    two_view_stores(d)
     return d
 
 

@@ -14,12 +14,20 @@ import numpy as np
 import pytest
 import zarr
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1]))
 
 import rlbench_fixture as F  # noqa: E402
-from mvpdata.ops.geometry import unproject  # noqa: E402
-from mvpdata.sources.rlbench import RLBenchError, camera_to_mvpdata, decode_depth, encode_depth, find_episodes, load_pickle  # noqa: E402
+
 from mvpdata.configs.stages import ImportParams  # noqa: E402
+from mvpdata.ops.geometry import unproject  # noqa: E402
+from mvpdata.sources.rlbench import (  # noqa: E402
+    RLBenchError,
+    camera_to_mvpdata,
+    decode_depth,
+    encode_depth,
+    find_episodes,
+    load_pickle,
+)
 from mvpdata.stages.import_rlbench import import_rlbench  # noqa: E402
 from mvpdata.store.demos import open_demos  # noqa: E402
 

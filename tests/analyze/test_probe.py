@@ -1,13 +1,14 @@
 """mvpdata analyze probe (mvpdata/analyze/probe.py): the offline figures docs/results.md reports, the gripper's switches above all."""
 
 import importlib
+
 import numpy as np
 import pytest
 
 from mvpdata.configs.stages import DemoParams
+from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.store.demos import open_demos
-from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.train.policy import train_policy
 
 

@@ -9,28 +9,21 @@ import torch
 from click.testing import CliRunner
 from scipy.spatial.transform import Rotation
 
-from mvpdata.ops import actions
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.configs.stages import EvalParams
-from mvpdata.stages.eval import evaluate, success_table, EpisodeOutcome
+from mvpdata.configs.stages import DemoParams, EvalParams, PointParams, ViewParams
+from mvpdata.configs.train import MaeConfig, MaeParams, PolicyParams, TrainConfig, rvt_train_config
 from mvpdata.core.manifest import read_manifest
 from mvpdata.models.language import hashed_embeddings
-from mvpdata.configs.train import MaeConfig
-from mvpdata.configs.stages import PointParams
-from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import DemoParams
-from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.configs.stages import ViewParams
-from mvpdata.stages.render_views import render_views_stage
-from mvpdata.configs.train import TrainConfig
-from mvpdata.configs.train import MaeParams
-from mvpdata.policies.rvt.files import load_encoder
-from mvpdata.train.mae import train_mae
-from mvpdata.store.demos import open_demos
-from mvpdata.configs.train import PolicyParams, rvt_train_config
+from mvpdata.ops import actions
+from mvpdata.policies.rvt.files import build_policy, load_encoder, load_policy
 from mvpdata.policies.rvt.inputs import collate, prepare_batch
-from mvpdata.policies.rvt.files import build_policy, load_policy
+from mvpdata.stages.build_points import build_points
+from mvpdata.stages.collect_demos import collect_demos
+from mvpdata.stages.eval import EpisodeOutcome, evaluate, success_table
+from mvpdata.stages.render_views import render_views_stage
+from mvpdata.store.demos import open_demos
+from mvpdata.train.mae import train_mae
 from mvpdata.train.policy import train_policy
 
 S = 44

@@ -38,9 +38,8 @@ def tree(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
-    from mvpdata.configs.stages import PointParams
+    from mvpdata.configs.stages import PointParams, ViewParams
     from mvpdata.stages.build_points import build_points
-    from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import render_views_stage
 
     d = tmp_path_factory.mktemp("stores")
@@ -189,7 +188,6 @@ def test_a_consumer_never_reads_damage_as_data_and_a_rebuild_repairs_it(stores, 
 def _age(store: Path, seconds: float = 60) -> None:
     """Date every file of a store as if it had been written that many seconds ago."""
     import os
-
     import time
 
     ns = time.time_ns() - int(seconds * 1e9)

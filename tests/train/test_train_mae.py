@@ -9,21 +9,18 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
+from mvpdata.configs.stages import PointParams, ViewParams
+from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.configs.train import MaeConfig
+from mvpdata.core.outputs import StageError
 from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder, arch_config
-from mvpdata.core.outputs import StageError
-from mvpdata.configs.stages import PointParams
+from mvpdata.policies.rvt.files import load_encoder
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.train.loop import StepBatches
-from mvpdata.configs.train import TrainConfig
-from mvpdata.train.optim import lr_at
-from mvpdata.configs.train import MaeParams
-from mvpdata.policies.rvt.files import load_encoder
 from mvpdata.train.mae import split_by_uid, train_mae
+from mvpdata.train.optim import lr_at
 
 S = 44  # views at 44 px: a 4 x 4 grid of 11 px patches per view (RVT's patch)
 NARROW = dict(attn_dim=64, attn_heads=4, attn_dim_head=16, im_channels=16, final_dim=16)

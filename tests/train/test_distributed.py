@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from mvpdata.configs.stages import PointParams
+from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 
 
@@ -55,8 +54,7 @@ def test_two_processes_train_as_one_with_the_doubled_batch(views, tmp_path):
 
 
 def test_the_run_logs_model_flops_utilisation(views, tmp_path):
-    from mvpdata.configs.train import TrainConfig
-    from mvpdata.configs.train import MaeParams
+    from mvpdata.configs.train import MaeParams, TrainConfig
     from mvpdata.train.mae import train_mae
 
     man = train_mae(views, tmp_path / "m", params=MaeParams(arch="small", val_fraction=0.0),

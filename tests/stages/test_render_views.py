@@ -7,14 +7,12 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.ops.geometry import PointCloud
+from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.ops.geometry import PointCloud
 from mvpdata.ops.render import render_views_and_means
-from mvpdata.configs.stages import PointParams
-from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import ViewParams
+from mvpdata.stages.build_points import build_points, item_rng
 from mvpdata.stages.render_views import augment_object, render_sample, render_views_stage
-from mvpdata.stages.build_points import item_rng
 from mvpdata.store import open_points, open_views
 from mvpdata.store.points import create_points_store, finalize_points_store, write_points_group
 
@@ -117,11 +115,9 @@ def test_bad_clouds_are_recorded_not_fatal(tmp_path):
     empty = PointCloud(xyz=np.zeros((0, 3), np.float32), rgb=np.zeros((0, 3), np.uint8), normals=np.zeros((0, 3), np.float32))
     offsets, _ = write_points_group(store, 0, [good, nan, empty])
     finalize_points_store(store, uids=["good", "nan", "empty"], offsets=np.array(offsets), status=np.ones(3))
-    from mvpdata.core.manifest import new_manifest, write_manifest
-
     import zarr
 
-    from mvpdata.core.manifest import array_hash, output_record
+    from mvpdata.core.manifest import array_hash, new_manifest, output_record, write_manifest
 
     root = zarr.open_group(str(store), mode="r")  # a finished store's manifest: consumers check it
     outputs = {n: output_record(root[n], array_hash(root[n], 64), 64) for n in root.array_keys()}

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import trimesh
-
 from meshes import quad, write_glb, write_textured_obj
+
 from mvpdata import contract
 from mvpdata.ops import geometry
 from mvpdata.sources.base import load_mesh_file

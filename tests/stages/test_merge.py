@@ -10,14 +10,12 @@ import sys
 
 import pytest
 
+from mvpdata.configs.stages import DemoParams, PointParams, ViewParams
 from mvpdata.core.manifest import verify
 from mvpdata.core.outputs import StageError
-from mvpdata.configs.stages import PointParams
 from mvpdata.stages.build_points import build_points
-from mvpdata.configs.stages import DemoParams
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.stages.merge import merge
-from mvpdata.configs.stages import ViewParams
 from mvpdata.stages.render_views import render_views_stage
 
 UIDS = [f"random_urdfs/{i:03d}" for i in range(9)]  # 2, 3 and 4 in the three slices

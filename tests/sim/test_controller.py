@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mvpdata.sim.controller import ActionError, Recorder, execute
 from mvpdata.ops.keyframes import keyframes
+from mvpdata.sim.controller import ActionError, Recorder, execute
 from mvpdata.sim.scene import TABLE_TOP_Z, gripper_pose, make_scene
 
 DOWN = (1.0, 0.0, 0.0, 0.0)  # gripper pointing down (180 degrees about x)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import write_pipeline
 from click.testing import CliRunner
 
 from mvpdata.cli import main
@@ -15,39 +16,9 @@ from mvpdata.core.manifest import read_manifest
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, run_pipeline
 from mvpdata.experiments.variants import reseed, resolve
 
-PIPE = """
-[[stage]]
-name = "points"
-command = "build-objaverse"
-source = "builtin:pybullet"
-uids = "{uids}"
-out = "{tmp}/points.zarr"
-points = {points}
-quiet = true
-
-[[stage]]
-name = "views"
-command = "render-views"
-points = "${{points}}"
-out = "{tmp}/views.zarr"
-image_size = 32
-renders = {renders}
-quiet = true
-
-[[stage]]
-name = "look"
-command = "preview"
-args = ["${{views}}"]
-out = "{tmp}/v.png"
-"""
-
 
 def _write(tmp_path, points=2000, renders=1):
-    uids = tmp_path / "uids.txt"
-    uids.write_text("duck\nmug\n")
-    p = tmp_path / "p.toml"
-    p.write_text(PIPE.format(uids=uids, tmp=tmp_path, points=points, renders=renders))
-    return p
+    return write_pipeline(tmp_path, points=points, renders=renders)
 
 
 def test_the_file_becomes_command_lines_in_order(tmp_path):
@@ -160,7 +131,7 @@ def test_reseed_renames_the_stage_and_what_reads_it_and_shares_what_comes_before
 
 def test_the_slurm_seeds_job_runs_the_reseeded_stages_only(tmp_path):
     p = _write(tmp_path)
-    job = Path(__file__).parent.parent / "scripts" / "slurm" / "seeds.sbatch"
+    job = Path(__file__).parents[2] / "scripts" / "slurm" / "seeds.sbatch"
     env = dict(os.environ, MVP=f"{sys.executable} -m mvpdata", MVP_PY=sys.executable, STAGE="views", SLURM_ARRAY_TASK_ID="4")
     r = subprocess.run(["bash", str(job), str(p), "--dry-run"], env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -174,12 +145,12 @@ def test_the_slurm_seeds_job_runs_the_reseeded_stages_only(tmp_path):
     assert "seed4" not in r.stdout
 
 
-PIPELINES = sorted(p.name for p in (Path(__file__).parent.parent / "pipelines").glob("*.toml"))
+PIPELINES = sorted(p.name for p in (Path(__file__).parents[2] / "pipelines").glob("*.toml"))
 
 
 @pytest.mark.parametrize("name", PIPELINES)
 def test_the_committed_pipelines_are_valid(name):
-    stages = load_pipeline(Path(__file__).parent.parent / "pipelines" / name, main)
+    stages = load_pipeline(Path(__file__).parents[2] / "pipelines" / name, main)
     assert stages and all(s.argv() for s in stages)
 
 
@@ -188,6 +159,7 @@ def shrink(text: str, tmp_path: Path) -> str:
     references, with few objects, episodes and steps (and no comparison with committed manifests,
     which describe the full size)."""
     import re
+
     import tomllib
 
     uids = tmp_path / "uids.txt"
@@ -245,7 +217,7 @@ def shared_folder(tmp_path_factory):
 
 @pytest.mark.parametrize("name", PIPELINES)
 def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, shared_folder, monkeypatch):
-    src = Path(__file__).parent.parent / "pipelines" / name
+    src = Path(__file__).parents[2] / "pipelines" / name
     tiny = shared_folder / name
     tiny.write_text(shrink(src.read_text(), shared_folder))
     monkeypatch.chdir(shared_folder)

@@ -19,7 +19,7 @@ from mvpdata.configs.fields import build, kind, options
 from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.configs.train import PolicyParams
 
-ROOT = Path(__file__).parent.parent
+ROOT = Path(__file__).parents[2]
 
 
 def _leaves(group: click.Group, prefix: str = ""):
