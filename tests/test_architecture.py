@@ -182,3 +182,17 @@ def test_the_tests_mirror_the_package():
     for p in (ROOT / "tests").rglob("test_*.py"):
         rel = p.relative_to(ROOT / "tests")
         assert len(rel.parts) == 2 and rel.parts[0] in rooms or rel == Path("test_architecture.py"), rel
+
+
+def test_the_stages_keep_no_state_between_calls():
+    """No stage module holds mutable state at module level (a dict, list or set bound to a name
+    that is not a CONSTANT), nor rebinds a global: what a call computes comes from its arguments."""
+    for p in (ROOT / "mvpdata" / "stages").glob("*.py"):
+        tree = ast.parse(p.read_text())
+        assert not any(isinstance(n, ast.Global) for n in ast.walk(tree)), p.name
+        for node in tree.body:
+            if isinstance(node, (ast.Assign, ast.AnnAssign)) and isinstance(node.value, (ast.Dict, ast.List, ast.Set,
+                                                                                          ast.Call)):
+                names = [t.id for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+                         if isinstance(t, ast.Name)]
+                assert all(n.isupper() and not n.startswith("_") for n in names), (p.name, names)
