@@ -29,8 +29,8 @@ import mvpdata.sim.cameras
 import mvpdata.sim.controller
 import mvpdata.sim.episode
 import mvpdata.sim.scene
+from mvpdata.configs.models import arch_config
 from mvpdata.models.language import context_embeddings
-from mvpdata.models.rvt import arch_config
 from mvpdata.policies.rvt.files import build_policy
 from mvpdata.stages import eval as ev
 

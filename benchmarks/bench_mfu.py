@@ -21,9 +21,9 @@ from collections import defaultdict
 
 import torch
 
+from mvpdata.configs.models import arch_config
 from mvpdata.configs.train import MaeConfig, TrainConfig
 from mvpdata.models.mae import MVTMAE
-from mvpdata.models.rvt import arch_config
 from mvpdata.train.flops import forward_flops, peak_flops
 from mvpdata.train.optim import make_optimizer
 

@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mvpdata.configs.models import arch_config
 from mvpdata.configs.stages import DemoParams
 from mvpdata.configs.train import rvt_train_config
 from mvpdata.core.runtime import seed_for
 from mvpdata.models.language import hashed_embeddings
-from mvpdata.models.rvt import RVTMVT, arch_config, count_parameters, model_flops
+from mvpdata.models.rvt import RVTMVT, count_parameters, model_flops
 from mvpdata.ops import actions
 from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.policies.rvt.inputs import collate, render_batch

@@ -16,7 +16,8 @@ import time
 
 import torch
 
-from mvpdata.models.rvt import RVTMVT, arch_config, model_flops
+from mvpdata.configs.models import arch_config
+from mvpdata.models.rvt import RVTMVT, model_flops
 
 
 def step(model: RVTMVT, img, prop, lang) -> float:

@@ -24,7 +24,8 @@ sys.modules["mvt.renderer"] = stub
 from rvt.mvt.config import get_cfg_defaults
 from rvt.mvt.mvt_single import MVT
 
-from mvpdata.models.rvt import RVTMVT, arch_config
+from mvpdata.configs.models import arch_config
+from mvpdata.models.rvt import RVTMVT
 
 
 class R:  # stub renderer: what mvt_single reads

@@ -29,9 +29,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from mvpdata.configs.models import arch_config  # noqa: E402
 from mvpdata.configs.train import MaeConfig  # noqa: E402
 from mvpdata.models.mae import MVTMAE  # noqa: E402
-from mvpdata.models.rvt import RVTMVT, arch_config, model_flops  # noqa: E402
+from mvpdata.models.rvt import RVTMVT, model_flops  # noqa: E402
 from mvpdata.train.flops import forward_flops, peak_flops  # noqa: E402
 from mvpdata.train.optim import Lamb  # noqa: E402
 

@@ -11,6 +11,12 @@ from typing import Literal
 from mvpdata import contract
 from mvpdata.configs.fields import check_ranges, setting
 
+#: the version of what the stages' settings put in an output's identity (`identity()` below): an
+#: output whose manifest holds another identity is one made with other settings, so a change here
+#: that is not a change of what a stage computes (a renamed field) must keep the dicts as they are
+#: (tests/configs/test_identities.py pins them to the committed manifests) or bump this
+IDENTITY_VERSION = 1
+
 
 @dataclass(frozen=True)
 class PointParams:
@@ -26,6 +32,10 @@ class PointParams:
     max_faces: int = setting(2_000_000, min=1, help="Reject objects with more triangles.")
     require_texture: bool = setting(False, help="Reject objects without a texture.")
     objects_per_shard: int = setting(32, min=1, help="Objects per zarr shard (one worker task).")
+
+    def identity(self) -> dict:
+        """What these settings put in a point store's identity (IDENTITY_VERSION)."""
+        return asdict(self)
 
     def __post_init__(self):
         check_ranges(self)  # each field's range, as the command line checks it
@@ -51,6 +61,10 @@ class ViewParams:
                                   "RVT's composited xyz as float16 (about 4x larger).")
     samples_per_shard: int = setting(16, min=1, help="Samples per zarr shard (one worker task).")
     keep_pose: bool = setting(False, help="No augmentation: render clouds where they are (robot scenes).")
+
+    def identity(self) -> dict:
+        """What these settings put in a views store's identity (IDENTITY_VERSION)."""
+        return {**asdict(self), "views": list(self.views)}
 
     def __post_init__(self):
         check_ranges(self)
@@ -85,6 +99,14 @@ class DemoParams:
                                           "that its grasp's keyframe index varies: the time input stops telling "
                                           "when to grasp. The scenes are unchanged.")
 
+    def identity(self) -> dict:
+        """What these settings put in a demos store's identity (IDENTITY_VERSION); detours only when
+        used, so that stores made before it existed keep theirs."""
+        d = asdict(self)
+        if not self.detours:
+            del d["detours"]
+        return d
+
     def __post_init__(self):
         check_ranges(self)
         if self.split not in contract.SPLITS:
@@ -99,6 +121,10 @@ class ImportParams:
                                        "order (RLBench's: front, left_shoulder, right_shoulder, wrist, overhead).")
     camera_every: int = setting(1, min=1, help="Keep the cameras of every Nth frame (and of every keyframe); RLBench records all.")
     seed: int = setting(0, help="Picks each episode's instruction among its variation's.")
+
+    def identity(self) -> dict:
+        """What these settings put in an imported store's identity (IDENTITY_VERSION)."""
+        return {**asdict(self), "cameras": list(self.cameras)}
 
     def __post_init__(self):
         check_ranges(self)
@@ -128,6 +154,10 @@ class ExportParams:
     vcodec: Literal["libsvtav1", "h264"] = setting("libsvtav1", help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
     crf: int = setting(30, min=0, max=63, help="Video quality (LeRobot's: 30).")
     robot_type: str = setting("panda", option=False)
+
+    def identity(self) -> dict:
+        """What these settings put in an export's identity (IDENTITY_VERSION)."""
+        return asdict(self)
 
     def __post_init__(self):
         check_ranges(self)

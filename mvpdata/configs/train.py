@@ -9,6 +9,7 @@ from typing import Literal
 
 from mvpdata import contract
 from mvpdata.configs.fields import check_ranges, setting
+from mvpdata.configs.models import RVTConfig, arch_config
 
 #: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
 #: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
@@ -110,7 +111,7 @@ class PolicyParams:
     """What train policy takes beyond the optimiser settings."""
 
     arch: Literal["rvt", "small", "3dmvp"] = setting(
-        "rvt", help="Network when starting from scratch (mvpdata.models.rvt.ARCHS): rvt (RVT-1), small (RVT's at a "
+        "rvt", help="Network when starting from scratch (mvpdata.configs.models.ARCHS): rvt (RVT-1), small (RVT's at a "
                     "CPU size), 3dmvp (the paper's).")
     image_size: int = setting(contract.IMAGE_SIZE, min=1, help="Virtual view size in pixels.")
     patch_size: int | None = setting(None, min=1, help="Patch size in pixels when starting from scratch [the arch's: "
@@ -135,6 +136,12 @@ class PolicyParams:
     time_input: bool = setting(True, flag="time", help="Feed RVT's proprioception time; --no-time holds it at 0 in "
                                                        "training and eval, so that the policy cannot read the "
                                                        "keyframe index (an ablation). docs/policy.md.")
+
+    def network(self) -> RVTConfig:
+        """The network these settings build from scratch: RVT's named size `arch` (ARCHS) at
+        image_size, with patch_size if given. The other sizes are the arch's, never restated here."""
+        return arch_config(self.arch, img_size=self.image_size,
+                           **({} if self.patch_size is None else {"img_patch_size": self.patch_size}))
 
     def __post_init__(self):
         check_ranges(self)
@@ -185,6 +192,6 @@ def mae_config(arch: str, **settings) -> MaeConfig:
 class MaeParams:
     """What train mae takes beyond the optimiser settings (TrainConfig)."""
 
-    arch: str = "small"  # mvpdata.models.rvt.ARCHS
+    arch: str = "small"  # mvpdata.configs.models.ARCHS
     mae: MaeConfig = MaeConfig()
     val_fraction: float = 0.02

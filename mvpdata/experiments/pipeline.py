@@ -187,7 +187,7 @@ def stage_settings(where: str, cmd, options: dict, args: list):
 def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
     """A train stage whose views or policy size cannot be cut into its network's patches fails
     before the stages that would make its input."""
-    from mvpdata.models.rvt import ARCHS
+    from mvpdata.configs.models import ARCHS
 
     by_out = {s.out: s for s in stages if s.out}
     for st in stages:

@@ -26,8 +26,9 @@ import torch
 from torch import nn
 
 from mvpdata import contract
+from mvpdata.configs.models import RVTConfig
 from mvpdata.configs.train import MaeConfig
-from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTConfig, RVTEncoder
+from mvpdata.models.rvt import Attention, FeedForward, PreNorm, RVTEncoder
 
 #: Channels each strategy reconstructs.
 TARGET_CHANNELS = {"rgb": (3, 4, 5), "all": (0, 1, 2, 3, 4, 5, 6)}

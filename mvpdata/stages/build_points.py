@@ -125,7 +125,7 @@ def build_points(
     if len(set(uid_list)) != len(uid_list):
         raise StageError(f"{source}: duplicate uids in the source")
     pdict = asdict(params)
-    identity = {**pdict, "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
+    identity = {**params.identity(), "source": source, "source_info": source_info, "shard": list(shard), "stage": stage,
                 "items_sha256": hashlib.sha256("\n".join(uid_list).encode()).hexdigest()}
     if chosen:
         identity["selection"] = chosen["settings"]

@@ -10,7 +10,6 @@ store in episode order, so a kill loses at most the episodes in flight.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -107,9 +106,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     if not pairs:
         raise ValueError(f"--shard {shard[0]}/{shard[1]}: no episodes fall in this slice")
     units = [(u, t, i) for u, (t, i) in enumerate(pairs)]
-    pdict = asdict(params)
-    if not params.detours:  # stores made before --detours existed keep their identity
-        del pdict["detours"]
+    pdict = params.identity()
     from mvpdata.sim.tasks import SUITE_VERSION
 
     # the experts' version: demonstrations of another version are other data (a rerun collects again)

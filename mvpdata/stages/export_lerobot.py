@@ -234,7 +234,7 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
     if not chosen:
         raise StageError(f"{demos}: no successful episode with camera frames to export")
     src = read_manifest(demos)
-    identity = {**asdict(params), "cameras": cameras, "episodes": chosen, "stage": "export-lerobot",
+    identity = {**params.identity(), "cameras": cameras, "episodes": chosen, "stage": "export-lerobot",
                 "demos": str(demos.resolve()), "demos_outputs": {k: v["sha256"] for k, v in src["outputs"].items()},
                 "lerobot": LEROBOT_VERSION}
     done = prepare_output(out, identity, overwrite=overwrite, inputs=[demos], create=lambda: out.mkdir(parents=True))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import shutil
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +67,7 @@ def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None
     twice = sorted(u for u, n in Counter(r.uid for r in refs).items() if n > 1)
     if twice:  # scan_episodes keeps one folder a number; anything else is a bug to stop at
         raise StageError(f"{root}: episodes with one uid: {', '.join(twice[:3])}")
-    pdict = {**asdict(params), "cameras": list(params.cameras)}
+    pdict = params.identity()
     identity = {**pdict, "stage": "import-rlbench", "root": str(root.resolve()), "tasks": sorted(tasks or []),
                 "episodes": [r.uid for r in refs]}
     if follow_symlinks:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -214,8 +213,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     samples = [s for s in plan_samples(n_obj, params, scenes) if slice_of(sample_key(*s), shard)]
     if not samples:
         raise StageError(f"--shard {shard[0]}/{shard[1]}: no samples fall in this slice")
-    pdict = asdict(params)
-    pdict["views"] = list(params.views)
+    pdict = params.identity()
     identity = {**pdict, "points": loc.identity(points), "scenes": scenes, "limit": limit,
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     if shard != (0, 1):

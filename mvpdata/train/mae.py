@@ -17,12 +17,12 @@ import numpy as np
 import torch
 
 from mvpdata import contract
+from mvpdata.configs.models import arch_config
 from mvpdata.configs.train import MaeParams, TrainConfig
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.core.runtime import check_device, seed_for
 from mvpdata.models.mae import MVTMAE
-from mvpdata.models.rvt import arch_config
 from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
 from mvpdata.store import location as loc
 from mvpdata.train.dist import init_distributed, on_main

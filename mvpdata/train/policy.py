@@ -30,7 +30,7 @@ from mvpdata.configs.train import PolicyParams, TrainConfig, rvt_train_config
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.core.runtime import check_device
-from mvpdata.models.rvt import RVTMVT, arch_config
+from mvpdata.models.rvt import RVTMVT
 from mvpdata.ops import actions
 from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
 from mvpdata.policies.rvt.heads import policy_loss, targets
@@ -102,8 +102,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
         start = {"init_rvt": file_record(Path(init_rvt))["sha256"]}
     else:
         try:
-            cfg = arch_config(params.arch, img_size=params.image_size,
-                              **({} if params.patch_size is None else {"img_patch_size": params.patch_size}))
+            cfg = params.network()
         except ValueError as exc:
             raise StageError(str(exc)) from None
     if train.pretrained_lr_scale != 1.0 and start is None:

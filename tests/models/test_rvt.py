@@ -13,18 +13,10 @@ from scipy.spatial.transform import Rotation
 
 from mvpdata import contract
 from mvpdata.cli import main
+from mvpdata.configs.models import ARCHS, arch_config
 from mvpdata.configs.train import TrainConfig
 from mvpdata.core.checkpoint import read_model_file
-from mvpdata.models.rvt import (
-    ARCHS,
-    RVTMVT,
-    RVTEncoder,
-    arch_config,
-    count_parameters,
-    model_flops,
-    split_feat,
-    upsample_conv,
-)
+from mvpdata.models.rvt import RVTMVT, RVTEncoder, count_parameters, model_flops, split_feat, upsample_conv
 from mvpdata.ops import actions
 from mvpdata.ops.render import augment_views
 from mvpdata.policies.rvt.heads import policy_loss, targets

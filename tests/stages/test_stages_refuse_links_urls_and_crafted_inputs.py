@@ -102,7 +102,8 @@ def test_merge_takes_file_urls_and_names_a_whole_store_among_shards(stores, tmp_
 
 
 def _policy_file(d: Path) -> Path:
-    from mvpdata.models.rvt import RVTMVT, arch_config
+    from mvpdata.configs.models import arch_config
+    from mvpdata.models.rvt import RVTMVT
     from mvpdata.policies.rvt.files import save_policy
 
     cfg = arch_config("small", img_size=22, num_img=5, attn_dim=32, attn_heads=2, attn_dim_head=16, im_channels=8,
@@ -446,7 +447,7 @@ def test_the_seeds_job_refuses_a_cuda_run_without_a_gpu(tmp_path):
 def test_a_resume_under_another_global_batch_is_refused_and_the_same_one_is_not(stores, tmp_path):
     """A run killed at 1 x batch 4 may resume as any W x B = 4 (the same samples, the same rates);
     another global batch is refused, naming both."""
-    import mvpdata.models.rvt as rvt
+    import mvpdata.configs.models as rvt
     from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
     from mvpdata.train.loop import CKPT_NAME
     from mvpdata.train.mae import train_mae

@@ -39,7 +39,7 @@ def test_a_glob_or_a_list_opens_shards_as_one_views_dataset(shards):
 
 
 def test_train_mae_on_shards_lists_every_store_in_its_manifest(shards, tmp_path, monkeypatch):
-    import mvpdata.models.rvt as rvt
+    import mvpdata.configs.models as rvt
 
     monkeypatch.setitem(rvt.ARCHS, "small", rvt.arch_config("small", attn_dim=32, attn_heads=2, attn_dim_head=16,
                                                             im_channels=8, final_dim=8))

@@ -69,7 +69,7 @@ def test_an_object_store_url_is_read_verified_and_damage_found(local, bucket):
 
 
 def test_train_mae_reads_shards_at_a_url_and_names_them(local, bucket, tmp_path, monkeypatch):
-    import mvpdata.models.rvt as rvt
+    import mvpdata.configs.models as rvt
 
     monkeypatch.setitem(rvt.ARCHS, "small", rvt.arch_config("small", attn_dim=32, attn_heads=2, attn_dim_head=16,
                                                             im_channels=8, final_dim=8))

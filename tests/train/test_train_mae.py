@@ -9,12 +9,13 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
+from mvpdata.configs.models import arch_config
 from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
 from mvpdata.core.manifest import read_manifest, verify
 from mvpdata.core.outputs import StageError
 from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
-from mvpdata.models.rvt import RVTEncoder, arch_config
+from mvpdata.models.rvt import RVTEncoder
 from mvpdata.policies.rvt.files import load_encoder
 from mvpdata.stages.build_points import build_points
 from mvpdata.stages.render_views import render_views_stage
@@ -160,7 +161,7 @@ def _cfg(**kw):
 
 def _small_model(monkeypatch):
     # the run's encoder: the "small" size narrowed further, so that the tests take seconds
-    import mvpdata.models.rvt as rvt
+    import mvpdata.configs.models as rvt
     monkeypatch.setitem(rvt.ARCHS, "small", arch_config("small", **NARROW))
 
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mvpdata.configs.models import RVTConfig
 from mvpdata.core.checkpoint import safe_load, save_checkpoint
-from mvpdata.models.rvt import RVTConfig
 
 PREFIX = "mvt1."
 
