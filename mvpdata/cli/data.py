@@ -29,9 +29,9 @@ def build_objaverse(a: C.BuildObjaverse) -> None:
                                           tuple(c.strip() for c in a.lvis.split(",") if c.strip()))
         selection = replace(a.selection, lvis=lv, quality=str(a.quality.resolve()) if a.quality else None,
                             seed=a.params.seed)
-        man = build_points(a.source, a.out, params=a.params, workers=a.workers, shard=parse_shard(a.shard), uids=uids,
+        man = build_points(a.source, a.out, params=a.params, workers=a.how.workers, shard=parse_shard(a.shard), uids=uids,
                            licenses=a.license.split(",") if a.license else None, up=a.up, download=a.download,
-                           max_failures=a.max_failures, overwrite=a.overwrite, progress=not a.quiet,
+                           max_failures=a.how.max_failures, overwrite=a.how.overwrite, progress=not a.how.quiet,
                            selection=selection)
     s = man["summary"]
     if man.get("selection"):
@@ -59,13 +59,13 @@ def build_3dfront(a: C.Build3DFront) -> None:
         items = front3d.items(a.front, a.future, crop=c.crop, crops_per_room=c.crops_per_room, arch=kinds,
                               crop_size=c.crop_size)
         params = PointParams(points=a.points, seed=a.seed, voxel_size=a.voxel_size, objects_per_shard=a.objects_per_shard)
-        man = build_points(f"3dfront:{a.front}", a.out, params=params, workers=a.workers, shard=parse_shard(a.shard),
+        man = build_points(f"3dfront:{a.front}", a.out, params=params, workers=a.how.workers, shard=parse_shard(a.shard),
                            items=items,
                            source_info={"kind": "3d-front", "front": str(a.front.resolve()), "future": str(a.future.resolve()),
                                         "crop": c.crop, "crop_size": c.crop_size, "crops_per_room": c.crops_per_room,
                                         "arch": list(kinds)},
-                           inputs=[a.front, a.future], max_failures=a.max_failures, overwrite=a.overwrite,
-                           progress=not a.quiet, stage="build-3dfront")
+                           inputs=[a.front, a.future], max_failures=a.how.max_failures, overwrite=a.how.overwrite,
+                           progress=not a.how.quiet, stage="build-3dfront")
     s = man["summary"]
     click.echo(f"{a.out}: {s['ok']} crops ok, {s['failed']} failed, {s['points']} points")
     exit_if_none_ok(a.out, s, "crop")
@@ -160,8 +160,8 @@ def render_views_cmd(a: C.RenderViews) -> None:
     from mvpdata.stages.render_views import render_views_stage
 
     with reported_errors():
-        man = render_views_stage(a.points, a.out, params=a.params, workers=a.workers, scenes=a.scenes, limit=a.limit,
-                                 overwrite=a.overwrite, progress=not a.quiet, max_failures=a.max_failures,
+        man = render_views_stage(a.points, a.out, params=a.params, workers=a.how.workers, scenes=a.scenes, limit=a.limit,
+                                 overwrite=a.how.overwrite, progress=not a.how.quiet, max_failures=a.how.max_failures,
                                  shard=parse_shard(a.shard))
     s = man["summary"]
     click.echo(f"{a.out}: {s['ok']} samples ok, {s['failed']} failed")

@@ -44,6 +44,17 @@ def _quiet() -> object:
 
 
 @dataclass(frozen=True)
+class HowItBuilds:
+    """How a store's build runs, not what it holds: none of these enters its identity."""
+
+    workers: int = _workers()
+    max_failures: int | None = setting(None, min=0, help="Stop once more items than this have failed (what "
+                                                         "finished is kept; rerun to resume).")
+    overwrite: bool = _overwrite()
+    quiet: bool = _quiet()
+
+
+@dataclass(frozen=True)
 class BuildObjaverse:
     """build-objaverse."""
 
@@ -54,16 +65,13 @@ class BuildObjaverse:
     lvis: str | None = setting(None, help="Objaverse: keep objects in these LVIS categories (comma-separated), or 'any'.")
     quality: Path | None = setting(None, exists=True, dir_okay=False,
                                    help="A CSV or parquet file of uid and score (e.g. Objaverse++'s quality scores).")
-    workers: int = _workers()
     shard: str | None = _shard("objects")
     uids: Path | None = setting(None, exists=True, dir_okay=False, help="A file with one uid per line: build only these.")
     license: str | None = setting(None, help="Comma-separated Objaverse licences to keep (e.g. by,by-sa,cc0).")
     up: Literal["auto", "y", "z"] = setting("auto", help="Up axis of mesh files (auto: y for glTF/GLB, z otherwise). "
                                                          "Objaverse is y-up.")
     download: bool = setting(False, help="Fetch --uids missing from an Objaverse root through the objaverse package.")
-    max_failures: int | None = setting(None, min=0, help="Stop once more objects than this have failed.")
-    overwrite: bool = _overwrite()
-    quiet: bool = _quiet()
+    how: HowItBuilds = nested(HowItBuilds)
 
 
 @dataclass(frozen=True)
@@ -80,11 +88,8 @@ class Build3DFront:
     voxel_size: float | None = setting(PointParams.voxel_size, min=0, min_open=True,
                                        help="Open3D voxel down-sampling, in metres (after normalising).")
     objects_per_shard: int = setting(PointParams.objects_per_shard, min=1, help="Crops per zarr shard (one worker task).")
-    workers: int = _workers()
     shard: str | None = _shard("crops")
-    max_failures: int | None = setting(None, min=0, help="Stop once more crops than this have failed.")
-    overwrite: bool = _overwrite()
-    quiet: bool = _quiet()
+    how: HowItBuilds = nested(HowItBuilds)
 
 
 @dataclass(frozen=True)
@@ -151,11 +156,8 @@ class RenderViews:
     params: ViewParams = nested(ViewParams)
     scenes: int | None = setting(None, min=1, help="Number of scenes (default: objects / M).")
     limit: int | None = setting(None, min=1, help="Render only the first N objects of the store.")
-    workers: int = _workers()
-    max_failures: int | None = setting(None, min=0, help="Stop once more samples than this have failed.")
     shard: str | None = _shard("samples")
-    overwrite: bool = _overwrite()
-    quiet: bool = _quiet()
+    how: HowItBuilds = nested(HowItBuilds)
 
 
 @dataclass(frozen=True)
