@@ -77,14 +77,3 @@ def settings_command(group: click.Group, name: str, settings: type) -> Callable:
 
     return deco
 
-
-def values_of(settings: Any) -> dict[str, Any]:
-    """{option key: value} of a settings instance (what `build` takes back)."""
-    out = {}
-    for o in options(type(settings)):
-        v = settings
-        for part in o.path:
-            v = getattr(v, part)
-        out[o.key] = v
-    return out
-

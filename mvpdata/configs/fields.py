@@ -128,7 +128,12 @@ def kind(tp: Any) -> str:
 
 
 class OptionError(ValueError):
-    """A value an option cannot take (its type or range): the command line's usage error."""
+    """A value an option cannot take (its type or range): the command line's usage error. key and
+    value: the option (Option.key) and what it was given."""
+
+    def __init__(self, message: str, key: str | None = None, value: Any = None):
+        super().__init__(message)
+        self.key, self.value = key, value
 
 
 def _number(value: Any, want: type, name: str) -> int | float:
@@ -241,10 +246,8 @@ def build(cls: type, values: dict[str, Any]) -> Any:
             at = at.setdefault(part, {})
         try:
             at[o.path[-1]] = convert(o, value)
-        except OptionError:
-            raise
         except ValueError as exc:
-            raise OptionError(str(exc)) from None
+            raise OptionError(str(exc), key, value) from None
     return _make(cls, tree)
 
 

@@ -71,6 +71,8 @@ class Stage:
     needs: list[str] = field(default_factory=list)
     #: options whose default is true: false is written --no-<flag> on the command line
     negatable: frozenset = frozenset()
+    #: the command's settings dataclass built from options and args (what the stage runs with)
+    settings: object = None
 
     @property
     def out(self) -> str | None:
@@ -162,48 +164,42 @@ def _negatable(cmd) -> frozenset:
 def stage_settings(where: str, cmd, options: dict, args: list):
     """The command's settings dataclass built from a stage's options and args (the command line's
     own parser and checks), or PipelineError naming the stage."""
-    from mvpdata.configs.fields import build, convert
-    from mvpdata.configs.fields import options as fields
+    from mvpdata.configs.fields import OptionError, build
 
     if getattr(cmd, "settings", None) is None:
         raise PipelineError(f"{where}: {cmd.name!r} cannot run in a pipeline file")
     if control_characters([str(a) for a in args]):
         raise PipelineError(f"{where}: args: control characters (a newline, a tab) are not allowed")
-    known = {o.key: o for o in fields(cmd.settings)}
     try:
-        values = settings_values(cmd, options, args)
         for key, value in options.items():
             _check_value(key, value)
-            if key in known and key in values:
-                try:
-                    convert(known[key], value)
-                except ValueError as exc:
-                    raise PipelineError(f"{key} = {value!r}: {exc}") from None
-        return build(cmd.settings, values)
+        return build(cmd.settings, settings_values(cmd, options, args))
+    except OptionError as exc:  # named as the file writes it
+        raise PipelineError(f"{where}: {exc.key} = {exc.value!r}: {exc}") from None
     except (PipelineError, ValueError, TypeError) as exc:
         raise PipelineError(f"{where}: {exc}") from None
 
 
 def _check_patch_sizes(path: Path, stages: list["Stage"]) -> None:
     """A train stage whose views or policy size cannot be cut into its network's patches fails
-    before the stages that would make its input."""
+    before the stages that would make its input (sizes read off the stages' settings)."""
     from mvpdata.configs.models import ARCHS
 
     by_out = {s.out: s for s in stages if s.out}
     for st in stages:
-        if st.command[:1] != ["train"]:
-            continue
-        arch = st.options.get("arch", "small" if st.command[1:] == ["mae"] else "rvt")
-        if arch not in ARCHS or st.options.get("encoder") or st.options.get("init_rvt"):
-            continue
-        patch = int(st.options.get("patch_size") or ARCHS[arch].img_patch_size)
-        if st.command[1:] == ["policy"]:
-            size = int(st.options.get("image_size", 220))
-        else:
-            src = by_out.get(str(st.options.get("views")))
+        s = st.settings
+        if st.command == ["train", "policy"]:
+            if s.encoder or s.init_rvt:
+                continue
+            arch, size, patch = s.params.arch, s.params.image_size, s.params.patch_size
+        elif st.command == ["train", "mae"]:
+            src = by_out.get(str(s.views))
             if src is None or src.command != ["render-views"]:
                 continue
-            size = int(src.options.get("image_size", 220))
+            arch, size, patch = s.arch, src.settings.params.image_size, None
+        else:
+            continue
+        patch = patch or ARCHS[arch].img_patch_size
         if size % patch:
             raise PipelineError(f"{path}: stage {st.name}: {size} px views do not divide into --arch {arch}'s "
                                 f"{patch} px patches")
@@ -320,7 +316,7 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
         st = Stage(name=name, command=words, args=[refs.fill(a) for a in args],
                    options={k: refs.fill(v) for k, v in table.items()}, needs=refs.needs,
                    negatable=_negatable(cmd))
-        stage_settings(where, cmd, st.options, st.args)
+        st.settings = stage_settings(where, cmd, st.options, st.args)
         stages[name] = st
     outs: dict[str, str] = {}
     for st in stages.values():
@@ -435,18 +431,14 @@ def _run_stage(main, st: Stage, rebuild_changed: bool, described: dict, echo) ->
     cmd = _find_command(st.name, main, " ".join(st.command))
     tokens = (command_line.set(["mvpdata", *st.argv()]), pipeline_context.set(described))
     try:
-        settings = stage_settings(st.name, cmd, st.options, st.args)
         if rebuild_changed:
             with replace_changed():
-                cmd.run(settings)
+                cmd.run(st.settings)
         else:
-            cmd.run(settings)
+            cmd.run(st.settings)
         return 0
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 1
-    except PipelineError as exc:
-        echo(f"[{st.name}] error: {exc}")
-        return 1
     finally:
         command_line.reset(tokens[0])
         pipeline_context.reset(tokens[1])

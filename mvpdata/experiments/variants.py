@@ -43,10 +43,9 @@ def reseed(path: str | Path, commands, stage: str, seed: int) -> tuple[dict[str,
     by_name = {s.name: s for s in stages}
     if stage not in by_name:
         raise PipelineError(f"{path}: --reseed names no stage called {stage} (its stages: {', '.join(by_name)})")
-    cmd = commands
-    for w in by_name[stage].command:
-        cmd = cmd.commands[w]
-    param = next((p for p in cmd.params if p.name == "seed"), None)
+    from mvpdata.configs.fields import options
+
+    param = next((o for o in options(type(by_name[stage].settings)) if o.key == "seed"), None)
     if param is None:
         raise PipelineError(f"{path}: stage {stage} (mvpdata {' '.join(by_name[stage].command)}) takes no --seed")
     touched = [stage]
@@ -165,7 +164,9 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
     final = {(c.stage, c.key): c for c in changes}  # the last change of a setting holds
     for c in final.values():
         param = _option(path, commands, tables, c.by, c.stage, c.key)
-        base = tables[c.stage].get(c.key, tables[c.stage].get(c.key.replace("_", "-"), getattr(param, "default", None)))
+        default = getattr(param, "default", None)
+        default = ",".join(map(str, default)) if isinstance(default, tuple) else default  # as the command line shows it
+        base = tables[c.stage].get(c.key, tables[c.stage].get(c.key.replace("_", "-"), default))
         if c.key != "out" and _same(c.value, base):
             continue
         overrides.setdefault(c.stage, {})[c.key] = c.value
@@ -209,8 +210,8 @@ def _same(value, base) -> bool:
 
 
 def _option(path: Path, commands, tables: dict, where: str, stage: str, key: str):
-    """The click parameter a change sets (None for args, enabled, only_if_read), or a PipelineError
-    naming the stage or option that does not exist."""
+    """The option of the stage's command settings a change sets (None for args, enabled,
+    only_if_read), or a PipelineError naming the stage or option that does not exist."""
     if stage not in tables:
         raise PipelineError(f"{path}: {where} names no stage called {stage!r}{_suggest(stage, tables)} "
                             f"(its stages: {', '.join(str(n) for n in tables)})")
@@ -220,8 +221,10 @@ def _option(path: Path, commands, tables: dict, where: str, stage: str, key: str
     cmd = _command(commands, command.split())
     if cmd is None or key in ("args", "enabled", "only_if_read"):
         return None  # load_pipeline names a bad command and checks the positional arguments
-    flags = {o[2:].replace("-", "_"): p for p in cmd.params for o in getattr(p, "opts", []) if o.startswith("--")}
-    if key not in flags or getattr(flags[key], "param_type_name", "") != "option":
+    from mvpdata.configs.fields import options
+
+    flags = {o.key: o for o in options(cmd.settings) if not o.positional} if getattr(cmd, "settings", None) else {}
+    if key not in flags:
         raise PipelineError(f"{path}: {where}: {key!r} is not an option of stage {stage} "
                             f"(mvpdata {command}){_suggest(key, flags)}")
     return flags[key]

@@ -106,9 +106,18 @@ def test_build_refuses_what_the_command_line_refuses(values, message):
         build(C.RenderViews, {"out": "v.zarr"})
 
 
-def test_a_positive_flag_reads_both_ways_on_the_command_line(tmp_path):
-    from mvpdata.cli.options import values_of
+def values_of(settings) -> dict:
+    """{option key: value} of a settings instance (what build takes back)."""
+    out = {}
+    for o in options(type(settings)):
+        v = settings
+        for part in o.path:
+            v = getattr(v, part)
+        out[o.key] = v
+    return out
 
+
+def test_a_positive_flag_reads_both_ways_on_the_command_line(tmp_path):
     seen = {}
     cmd = click.Command("x", params=[p for p in main.commands["render-views"].params],
                         callback=lambda **v: seen.update(v))
