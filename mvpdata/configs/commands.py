@@ -291,6 +291,10 @@ class Eval:
     clip_vocab: Path | None = setting(None, exists=True, dir_okay=False, help="... and its BPE vocabulary.")
     workers: int = setting(1, min=1, help="Episodes run in this many processes (one thread each); the results do "
                                           "not depend on it.")
+    batch: int = setting(1, min=1, max=64, help="A policy's episodes run this many at a time in lockstep, one forward "
+                                                "for all (composes with --workers). A forward of B rows differs from "
+                                                "one of 1 in the last bits, so B is part of the evaluation's identity; "
+                                                "for a given B the results do not depend on --workers.")
     overwrite: bool = _overwrite()
     quiet: bool = _quiet()
 

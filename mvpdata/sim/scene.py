@@ -94,3 +94,16 @@ def joint_state(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 
     states = p.getJointStates(scene.robot, ARM_JOINTS + FINGER_JOINTS, physicsClientId=scene.client)
     return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+
+def hide_floor(scene: Scene) -> None:
+    """Hide the floor plane from the cameras (alpha 0: TinyRenderer skips it); its collisions stay.
+
+    Why: the floor lies at z = 0, below the scene bounds (contract.SCENE_BOUNDS: z from 0.6 m),
+    so none of its pixels reaches a cloud cropped to them, and its textured plane filling the
+    background was half the time of every 128 px frame (docs/benchmarks.md, "eval"). Only for
+    an actor that reads the cropped cloud alone (a policy in eval): the stored demonstrations'
+    frames keep their floor."""
+    import pybullet as p
+
+    p.changeVisualShape(scene.plane, -1, rgbaColor=(1.0, 1.0, 1.0, 0.0), physicsClientId=scene.client)

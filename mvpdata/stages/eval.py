@@ -42,53 +42,134 @@ class EpisodeOutcome:
     split: str = "test"  # whose seeds: "test" (episode_plan) or "train" (a demos store's episodes)
 
 
+class LiveEpisode:
+    """One evaluation episode stepped from outside: observation(), then act(action), until outcome
+    is set. closed_loop drives one; run_lockstep drives several at once, so that one batched
+    forward of the policy serves them all. Call close() when done (its pybullet client).
+
+    observes False (an actor that reads the simulator's state): the cameras are not rendered.
+    cloud_only True (an actor that reads only the fused cloud inside the scene bounds, as the
+    policy does): the floor is hidden from the cameras (sim.scene.hide_floor): it lies below the
+    bounds, so no pixel of it reaches the cloud, and it was half of every frame's render time."""
+
+    def __init__(self, task_name: str, seed: int, variation: int, *, max_steps: int = EvalParams.max_steps,
+                 image_size: int = 128, robot_visuals: str = "lowpoly", perturb: str | None = None,
+                 on_setup: Callable | None = None, instruction: str | None = None, observes: bool = True,
+                 cloud_only: bool = False):
+        from mvpdata.sim.episode import setup_episode
+        from mvpdata.sim.scene import hide_floor, make_scene
+        from mvpdata.sim.tasks import get_task
+
+        self.task_name, self.seed, self.variation = task_name, seed, variation
+        self.max_steps, self.image_size, self.observes = max_steps, image_size, observes
+        self.task = get_task(task_name)
+        self.scene = make_scene(robot_visuals=robot_visuals)
+        self.step, self.taken, self.outcome = 0, [], None
+        try:
+            self.ep, _ = setup_episode(self.scene, self.task, seed, variation, perturb)
+            if on_setup is not None:
+                on_setup(self.scene, self.task, self.ep)
+            if observes and cloud_only:
+                hide_floor(self.scene)
+        except BaseException:
+            self.close()
+            raise
+        self.instruction = self.ep.instruction if instruction is None else instruction
+
+    def observation(self) -> dict:
+        """rgb (4, H, W, 3) uint8, points (4, H, W, 3) world metres, depth (4, H, W) metres,
+        proprio (4,), instruction (str); rgb, points and depth only if observes."""
+        from mvpdata.sim import cameras
+        from mvpdata.sim.scene import joint_state
+        from mvpdata.store.demos import proprio
+
+        scene = self.scene
+        obs = {"proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], self.step),
+               "instruction": self.instruction}
+        if self.observes:
+            frames = cameras.render_all(scene, size=self.image_size)
+            obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
+                       depth=np.stack([f.depth for f in frames.values()]))
+        return obs
+
+    def act(self, action: np.ndarray) -> EpisodeOutcome | None:
+        """Execute a (9,) action; the outcome if the episode ended with it (success, an action the
+        robot cannot execute, or the step limit), else None."""
+        from mvpdata.sim.controller import ActionError, execute
+
+        a = np.asarray(action, np.float32)
+        self.taken.append(a.round(4).tolist())
+        self.step += 1
+        quat = a[3:7] / max(np.linalg.norm(a[3:7]), 1e-8)
+        scene, ep, task = self.scene, self.ep, self.task
+        done = None
+        try:
+            execute(scene, (a[:3], quat, bool(a[7] > 0.5), bool(a[8] > 0.5)), on_frame=lambda: task.on_frame(scene, ep))
+        except ActionError as exc:
+            done = (False, str(exc))
+        if done is None and task.success(scene, ep):
+            done = (True, None)
+        if done is None and self.step >= self.max_steps:
+            done = (False, "no success within the step limit")
+        if done is not None:
+            self.outcome = EpisodeOutcome(self.task_name, self.variation, self.seed, done[0], self.step, done[1], self.taken)
+        return self.outcome
+
+    def close(self) -> None:
+        self.scene.close()
+
+
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
                 max_steps: int = EvalParams.max_steps, image_size: int = 128, robot_visuals: str = "lowpoly",
                 perturb: str | None = None, on_setup: Callable | None = None,
                 instruction: str | None = None) -> EpisodeOutcome:
     """One episode: act(observation, step) -> (9,) action, until success or max_steps.
 
-    observation: rgb (4, H, W, 3) uint8, points (4, H, W, 3) world metres, depth (4, H, W) metres,
-    proprio (4,), instruction (str). on_setup(scene, task, episode) is called once after set-up
-    (a scripted actor reads the expert's plan there). An act with observes = False gets only
-    proprio and instruction: the cameras are not rendered. instruction, if given, is what the
-    actor is told instead of the episode's own (a grounding test); success is still the episode's."""
-    from mvpdata.sim import cameras
-    from mvpdata.sim.controller import ActionError, execute
-    from mvpdata.sim.episode import setup_episode
-    from mvpdata.sim.scene import joint_state, make_scene
-    from mvpdata.sim.tasks import get_task
-    from mvpdata.store.demos import proprio
-
-    task = get_task(task_name)
-    scene = make_scene(robot_visuals=robot_visuals)
-    taken: list = []
+    observation: see LiveEpisode.observation. on_setup(scene, task, episode) is called once after
+    set-up (a scripted actor reads the expert's plan there). An act with observes = False gets
+    only proprio and instruction: the cameras are not rendered; one with cloud_only = True sees no
+    floor (LiveEpisode). instruction, if given, is what the actor is told instead of the
+    episode's own (a grounding test); success is still the episode's."""
+    live = LiveEpisode(task_name, seed, variation, max_steps=max_steps, image_size=image_size,
+                       robot_visuals=robot_visuals, perturb=perturb, on_setup=on_setup, instruction=instruction,
+                       observes=getattr(act, "observes", True), cloud_only=getattr(act, "cloud_only", False))
     try:
-        ep, _ = setup_episode(scene, task, seed, variation, perturb)
-        if on_setup is not None:
-            on_setup(scene, task, ep)
-        # an actor that does not look (the scripted expert, the oracle) is spared the cameras:
-        # four 128 px frames a step were most of an expert episode's time (docs/benchmarks.md)
-        observes = getattr(act, "observes", True)
-        for step in range(max_steps):
-            obs = {"proprio": proprio(float(scene.gripper_open), joint_state(scene)[0][7:9], step),
-                   "instruction": ep.instruction if instruction is None else instruction}
-            if observes:
-                frames = cameras.render_all(scene, size=image_size)
-                obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
-                           depth=np.stack([f.depth for f in frames.values()]))
-            a = np.asarray(act(obs, step), np.float32)
-            taken.append(a.round(4).tolist())
-            quat = a[3:7] / max(np.linalg.norm(a[3:7]), 1e-8)
-            try:
-                execute(scene, (a[:3], quat, bool(a[7] > 0.5), bool(a[8] > 0.5)), on_frame=lambda: task.on_frame(scene, ep))
-            except ActionError as exc:
-                return EpisodeOutcome(task_name, variation, seed, False, step + 1, str(exc), taken)
-            if task.success(scene, ep):
-                return EpisodeOutcome(task_name, variation, seed, True, step + 1, None, taken)
-        return EpisodeOutcome(task_name, variation, seed, False, max_steps, "no success within the step limit", taken)
+        while live.outcome is None:
+            live.act(act(live.observation(), live.step))
+        return live.outcome
     finally:
-        scene.close()
+        live.close()
+
+
+def run_lockstep(starts: list[Callable[[], LiveEpisode]], act_batch: Callable[[list[dict], list[int]], np.ndarray],
+                 batch: int, on_done: Callable[[int, EpisodeOutcome], None]) -> None:
+    """Run episodes `batch` at a time in lockstep: every live episode is observed, one call of
+    act_batch(observations, steps) -> (n, 9) acts for all of them, each executes its action; an
+    episode that ends hands its place to the next of starts (callables that set one up).
+    on_done(index into starts, outcome) is called as each ends, in the order they end.
+
+    What an episode does depends on no other: act_batch must make each row's action from its own
+    observation alone (PolicyActor.act_batch pads every forward to the same number of rows)."""
+    queue = list(enumerate(starts))[::-1]
+    live: list[tuple[int, LiveEpisode]] = []
+    try:
+        while live or queue:
+            while queue and len(live) < batch:
+                i, start = queue.pop()
+                live.append((i, start()))
+            acts = act_batch([e.observation() for _, e in live], [e.step for _, e in live])
+            still = []
+            for (i, e), a in zip(live, acts):
+                if e.act(a) is None:
+                    still.append((i, e))
+                else:
+                    e.close()
+                    on_done(i, e.outcome)
+            live = still
+    finally:
+        for _, e in live:
+            if e.outcome is None:  # those that ended were closed as they ended
+                e.close()
 
 
 class ExpertActor:
@@ -230,10 +311,14 @@ def plot_success(table: dict, path: Path, title: str = "") -> Path:
 
 class EpisodeRunner:
     """Runs episodes (task, variation, seed) -> EpisodeOutcome with the actor spec names: the
-    expert, the oracle, or the policy (loaded here unless model, info and embed are given)."""
+    expert, the oracle, or the policy (loaded here unless model, info and embed are given).
+
+    spec["batch"] B > 1 (a policy only): B episodes in lockstep, one forward of B rows a step
+    (run_lockstep; PolicyActor's rows); the experts act one episode at a time whatever B."""
 
     def __init__(self, spec: dict, model=None, info=None, embed=None):
         self.spec = spec
+        self.batch = 1
         if spec["expert"]:
             self.camera_size = 128
             self.new = (lambda: ExpertActor()) if spec["oracle_size"] is None else (lambda: OracleActor(spec["oracle_size"]))
@@ -244,21 +329,45 @@ class EpisodeRunner:
             model, info = load_policy(Path(spec["policy"]))
             embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
         self.camera_size = info.get("camera_size", 128)
+        self.batch = spec.get("batch", 1)
         self.new = lambda: PolicyActor(model, info["image_size"], spec["device"], embed,
-                                       time_input=info.get("time_input", True))
+                                       time_input=info.get("time_input", True), rows=self.batch)
+
+    def told(self, key: tuple) -> str | None:
+        """The instruction the actor of episode key is told instead of its own (None: its own)."""
+        t, var, s = key
+        if self.spec.get("instruction", "own") != "swapped":
+            return None
+        from mvpdata.sim.tasks import get_task
+
+        return variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
 
     def __call__(self, key: tuple) -> EpisodeOutcome:
         t, var, s = key
         spec, actor = self.spec, self.new()
-        told = None
-        if spec.get("instruction", "own") == "swapped":
-            from mvpdata.sim.tasks import get_task
-
-            told = variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
         o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
-                        image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=told)
+                        image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=self.told(key))
         o.split = spec["split"]
         return o
+
+    def run(self, keys: list[tuple], on_done: Callable[[tuple, EpisodeOutcome], None]) -> None:
+        """Run every episode of keys, calling on_done(key, outcome) as each ends."""
+        if self.batch == 1:
+            for key in keys:
+                on_done(key, self(key))
+            return
+        spec, actor = self.spec, self.new()
+
+        def start(key):
+            t, var, s = key
+            return lambda: LiveEpisode(t, s, var, max_steps=spec["max_steps"], image_size=self.camera_size,
+                                       perturb=spec["perturb"], instruction=self.told(key), cloud_only=True)
+
+        def done(i: int, o: EpisodeOutcome) -> None:
+            o.split = spec["split"]
+            on_done(keys[i], o)
+
+        run_lockstep([start(k) for k in keys], actor.act_batch, self.batch, done)
 
 
 def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutcome]]:
@@ -266,14 +375,15 @@ def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutc
     from mvpdata.core.parallel import worker_init
 
     worker_init()
-    runner = EpisodeRunner(spec)
-    return [(key, runner(key)) for key in keys]
+    out: list = []
+    EpisodeRunner(spec).run(keys, lambda key, o: out.append((key, o)))
+    return out
 
 
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], params: EvalParams = EvalParams(),
              expert: bool = False, episodes_of: str | Path | None = None, device: str = "cpu", overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
-             workers: int = 1) -> dict:
+             workers: int = 1, batch: int = 1) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
 
     instruction "swapped" tells each episode's actor the instruction of another variation of its
@@ -283,6 +393,12 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
 
     workers > 1 runs episodes in that many processes (one thread each; the policy loaded in each):
     the episodes and results.json are the same for any number.
+
+    batch B > 1 runs a policy's episodes B at a time in lockstep, each step one forward of B rows
+    (EpisodeRunner.run); it composes with workers. A forward's rows differ from a one-row
+    forward's in the last bits, so an action can differ by a pixel or a bin: B enters the
+    evaluation's identity (when not 1), and for a given B results.json is the same for any number
+    of workers and any resumption (PolicyActor).
 
     With expert=True and oracle_size S, the experts' actions go through the policy's action
     representation at S x S views first (OracleActor): the success a perfect policy would reach.
@@ -338,6 +454,12 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
                 "split": "train" if episodes_of is not None else split, "suite": SUITE_VERSION}
     if oracle_size is not None:
         identity["oracle_size"] = oracle_size
+    if batch < 1:
+        raise ValueError(f"batch must be at least 1, got {batch}")
+    if expert:
+        batch = 1  # the experts read no cameras and have no forward to share
+    if batch != 1:  # absent when 1: earlier evaluations keep their identity
+        identity["batch"] = batch
     if instruction != "own":  # absent when own: earlier evaluations keep their identity
         identity["instruction"] = instruction
     if episodes_of is not None:
@@ -358,7 +480,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     outcomes = []
     spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
             "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction,
-            "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
+            "batch": batch, "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
     with open_append(log) as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
                                    disable=not progress) as bar:
@@ -376,8 +498,10 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
 
             from mvpdata.core.parallel import process_context
 
-            # workers take small chunks, so that a kill loses little and each loads the actor a few times
-            size = max(1, min(8, -(-len(todo) // (workers * 8))))
+            # workers take small chunks, so that a kill loses little and each loads the actor a few
+            # times; in lockstep, a few batches' worth, so that the batches stay full
+            per = max(1, -(-len(todo) // (workers * 8)))
+            size = min(8, per) if batch == 1 else min(4 * batch, max(batch, per))
             chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
             with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn")) as pool:
                 for fut in as_completed([pool.submit(run_episodes, spec, chunk) for chunk in chunks]):
@@ -385,8 +509,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
                         record(key, o)
         else:
             runner = EpisodeRunner(spec, model if not expert else None, info, embed if not expert else None)
-            for key in todo:
-                record(key, runner(key))
+            runner.run(todo, record)
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))

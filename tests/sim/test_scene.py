@@ -48,3 +48,39 @@ def test_a_known_object_lands_at_its_world_position(scene):
         centre = f.points[blue].mean(0)
         assert np.linalg.norm(centre[:2] - [0.3, 0.15]) < 0.04, (name, centre)
         assert abs(centre[2] - (TABLE_TOP_Z + 0.03)) < 0.04
+
+
+@pytest.mark.parametrize("task_name", ["put_groceries_in_cupboard", "sweep_to_dustpan_of_size", "stack_cups"])
+def test_hiding_the_floor_leaves_every_cloud_a_policy_reads_as_it_was(task_name):
+    """The floor lies below the scene bounds: without it the frames change (the background) but
+    the fused cloud inside the bounds, all a policy reads, is the same to the byte, at the start
+    and after the arm has moved (the wrist camera then looks at the table)."""
+    from mvpdata.ops.actions import observation_cloud
+    from mvpdata.sim.controller import execute
+    from mvpdata.sim.episode import setup_episode
+    from mvpdata.sim.scene import hide_floor
+    from mvpdata.sim.tasks import get_task
+
+    task = get_task(task_name)
+    for moved in (False, True):
+        clouds, raw = [], []
+        for hidden in (False, True):
+            s = make_scene()
+            try:
+                ep, _ = setup_episode(s, task, 7, 0)
+                if moved:
+                    pos, quat, _, _ = task.expert(s, ep)[0]
+                    execute(s, (pos, quat, True, False))
+                if hidden:
+                    hide_floor(s)
+                frames = cameras.render_all(s)
+            finally:
+                s.close()
+            rgb = np.stack([f.rgb for f in frames.values()])
+            pts = np.stack([f.points for f in frames.values()])
+            depth = np.stack([f.depth for f in frames.values()])
+            raw.append(rgb)
+            clouds.append(observation_cloud(rgb, pts, depth, contract.CAMERA_FAR))
+        assert (raw[0] != raw[1]).any()  # the floor was in view, and is gone
+        (x0, c0), (x1, c1) = clouds
+        assert len(x0) > 1000 and x0.tobytes() == x1.tobytes() and c0.tobytes() == c1.tobytes()

@@ -13,18 +13,41 @@ from mvpdata.policies.rvt.inputs import model_proprio, render_batch
 
 
 class PolicyActor:
-    """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act)."""
+    """act(observation, step) for a trained policy: fuse, render, predict, decode (RVT's act).
 
-    def __init__(self, model, image_size: int, device="cpu", embed=None, time_input: bool = True):
+    rows: the number of rows of every forward (act_batch pads its observations to it). On a CPU a
+    row's output depends, in its last bits, on how many rows the forward has and on nothing else
+    (not on the other rows, nor on its place among them), so padding to a fixed count makes each
+    episode's actions a function of its own observations and `rows` alone: the same for any
+    number of workers, any order of episodes and any resumption. rows 1 is the one-episode loop."""
+
+    observes = True
+    cloud_only = True  # it reads the fused cloud inside the scene bounds, nothing else of the frames
+
+    def __init__(self, model, image_size: int, device="cpu", embed=None, time_input: bool = True, rows: int = 1):
         self.model, self.s, self.device = model.to(device).eval(), image_size, device
         self.embed = embed or hashed_embeddings
         self.time_input = time_input  # False: the policy was trained with the time held at 0 (--no-time)
+        if rows < 1:
+            raise ValueError(f"rows must be at least 1, got {rows}")
+        self.rows = rows
+
+    def __call__(self, obs: dict, step: int) -> np.ndarray:
+        return self.act_batch([obs], [step])[0]
 
     @torch.no_grad()
-    def __call__(self, obs: dict, step: int) -> np.ndarray:
-        xyz, rgb = actions.observation_cloud(obs["rgb"], obs["points"], obs["depth"], contract.CAMERA_FAR)
-        img = render_batch([xyz], [rgb], self.s, self.device)
-        prop = model_proprio(torch.from_numpy(obs["proprio"])[None], self.time_input)
-        out = self.model(img, prop.to(self.device),
-                         self.embed([obs["instruction"]]).to(self.device))
-        return decode_action(out)[0]
+    def act_batch(self, observations: list[dict], steps: list[int]) -> np.ndarray:
+        """(n, 9) actions of n <= rows observations, one forward of `rows` rows (the first
+        observation repeated in the rows left over)."""
+        n = len(observations)
+        if not 1 <= n <= self.rows:
+            raise ValueError(f"{n} observations for a forward of {self.rows} rows")
+        clouds = [actions.observation_cloud(o["rgb"], o["points"], o["depth"], contract.CAMERA_FAR) for o in observations]
+        pad = [0] * (self.rows - n)
+        img = render_batch([clouds[i][0] for i in range(n)], [clouds[i][1] for i in range(n)], self.s, self.device)
+        prop = torch.from_numpy(np.stack([o["proprio"] for o in observations]))
+        lang = self.embed([o["instruction"] for o in observations])
+        if pad:  # repeat the first row: a row's output does not depend on the others
+            img, prop, lang = img[[*range(n), *pad]], prop[[*range(n), *pad]], lang[[*range(n), *pad]]
+        out = self.model(img, model_proprio(prop, self.time_input).to(self.device), lang.to(self.device))
+        return decode_action({k: v[:n] for k, v in out.items()})
