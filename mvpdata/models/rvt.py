@@ -78,20 +78,27 @@ def upsample_taps(size_in: int, size_out: int, kernel: int, *, dtype=torch.float
     return up[rows].to(dtype=dtype, device=device)
 
 
-def upsample_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, size_out: int) -> torch.Tensor:
+def upsample_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, size_out: int,
+                  folded: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
     """conv2d(weight, bias, replicate padding k // 2) of the bilinear upsampling (align_corners=False)
     of x (N, Cin, h, w) to (size_out, size_out), without making the upsampled image: both steps are
     linear and separable, so the k x k taps fold into per-tap (size_out, h) and (size_out, w)
     interpolation matrices. -> (N, Cout, size_out, size_out), equal to the two steps up to float
-    rounding at a fraction of the work (RVT's up0 at 66 px and patch 11: about 20x fewer FLOPs)."""
-    k = weight.shape[-1]
-    rows = upsample_taps(x.shape[-2], size_out, k, dtype=x.dtype, device=x.device)  # (k, S, h)
-    cols = rows if x.shape[-1] == x.shape[-2] else upsample_taps(x.shape[-1], size_out, k, dtype=x.dtype,
-                                                                 device=x.device)
-    w_cols = torch.einsum("oiab,bcq->oiacq", weight, cols)  # the column taps folded into the weight
+    rounding at a fraction of the work (RVT's up0 at 66 px and patch 11: about 20x fewer FLOPs).
+    folded: fold_upsample_conv(weight, h, w, size_out), if already made (the same bits)."""
+    rows, w_cols = folded if folded is not None else fold_upsample_conv(weight, x.shape[-2], x.shape[-1], size_out)
     z = torch.einsum("nipq,oiacq->noapc", x, w_cols)  # (N, Cout, k, h, S)
     y = torch.einsum("arp,noapc->norc", rows, z)
     return y if bias is None else y + bias[None, :, None, None]
+
+
+def fold_upsample_conv(weight: torch.Tensor, h: int, w: int, size_out: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """upsample_conv's two products that depend on the weight (Cout, Cin, k, k) and the sizes
+    alone: the row taps (k, S, h) and the weight with the column taps folded in (Cout, Cin, k, S, w)."""
+    k = weight.shape[-1]
+    rows = upsample_taps(h, size_out, k, dtype=weight.dtype, device=weight.device)  # (k, S, h)
+    cols = rows if w == h else upsample_taps(w, size_out, k, dtype=weight.dtype, device=weight.device)
+    return rows, torch.einsum("oiab,bcq->oiacq", weight, cols)
 
 
 class Conv2DUpsampleBlock(nn.Module):
@@ -103,6 +110,7 @@ class Conv2DUpsampleBlock(nn.Module):
     def __init__(self, cin: int, cout: int, kernel: int, out_size: int, fused: bool = True):
         super().__init__()
         self.fused, self.out_size = fused, out_size
+        self._fold: tuple | None = None  # (key, folded): the weight's fold, kept while no gradient is wanted
         self.conv_up = nn.Sequential(
             Conv2DBlock(cin, cout, kernel, 1),
             nn.Upsample(size=out_size, mode="bilinear", align_corners=False),
@@ -113,10 +121,24 @@ class Conv2DUpsampleBlock(nn.Module):
         if not self.fused:
             return self.conv_up(x)
         last = self.conv_up[2]
-        y = upsample_conv(self.conv_up[0](x), last.conv2d.weight, last.conv2d.bias, self.out_size)
+        x = self.conv_up[0](x)
+        y = upsample_conv(x, last.conv2d.weight, last.conv2d.bias, self.out_size, self._folded(last.conv2d.weight, x))
         if last.norm is not None:
             y = last.norm(y)
         return last.activation(y) if last.activation is not None else y
+
+    def _folded(self, weight: torch.Tensor, x: torch.Tensor) -> tuple | None:
+        """The weight's fold (fold_upsample_conv) kept between forwards in eval mode without a
+        gradient (an evaluation's every step, where it was a fifth of up0's work); remade when
+        the weight changes (its version counter, storage, dtype or device) or the sizes do. None
+        in training: the fold is part of the graph."""
+        if self.training or (torch.is_grad_enabled() and weight.requires_grad):
+            self._fold = None
+            return None
+        key = (weight._version, weight.data_ptr(), weight.dtype, weight.device, tuple(x.shape[-2:]))
+        if self._fold is None or self._fold[0] != key:
+            self._fold = (key, fold_upsample_conv(weight, x.shape[-2], x.shape[-1], self.out_size))
+        return self._fold[1]
 
 
 class DenseBlock(nn.Module):

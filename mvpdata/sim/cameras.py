@@ -33,7 +33,7 @@ class CameraFrame:
     depth: np.ndarray  # (H, W) float32 metres along the optical axis
     intrinsics: np.ndarray  # (3, 3)
     extrinsics: np.ndarray  # (4, 4) camera-to-world, OpenCV axes
-    points: np.ndarray  # (H, W, 3) float32 world metres
+    points: np.ndarray | None  # (H, W, 3) float32 world metres (None: not asked for)
 
 
 def intrinsics(fov_deg: float, size: int = IMAGE_SIZE) -> np.ndarray:
@@ -75,10 +75,12 @@ def camera_pose(scene: Scene, name: str, offset: np.ndarray | None = None) -> tu
     return pose, fov
 
 
-def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_SIZE, light_color=None) -> CameraFrame:
+def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_SIZE, light_color=None,
+                  points: bool = True) -> CameraFrame:
     """Render one camera (pose camera-to-world, OpenCV axes) with pybullet's TinyRenderer.
 
-    light_color: the light's RGB in [0, 1] (pybullet's default: white)."""
+    light_color: the light's RGB in [0, 1] (pybullet's default: white). points False: the world
+    points are not computed (a demonstration stores depth and the camera, not the points)."""
     import pybullet as p
 
     eye = pose[:3, 3]
@@ -92,19 +94,20 @@ def render_camera(scene: Scene, pose: np.ndarray, fov: float, size: int = IMAGE_
     zbuf = np.asarray(zbuf, np.float64).reshape(size, size)
     depth = (FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)).astype(np.float32)
     k = intrinsics(fov, size)
-    return CameraFrame(rgb=rgb, depth=depth, intrinsics=k, extrinsics=pose, points=unproject(depth, k, pose))
+    return CameraFrame(rgb=rgb, depth=depth, intrinsics=k, extrinsics=pose,
+                       points=unproject(depth, k, pose) if points else None)
 
 
 def render_all(scene: Scene, names=CAMERAS, size: int = IMAGE_SIZE, offsets: dict | None = None,
-               light_color=None) -> dict[str, CameraFrame]:
+               light_color=None, points: bool = True) -> dict[str, CameraFrame]:
     """Every named camera now. offsets: {name: (4, 4)} perturbations of fixed cameras (in the
-    camera's frame); light_color: see render_camera. Both default to the scene's render_options
-    (set by a perturbation), if any."""
+    camera's frame); light_color, points: see render_camera. offsets and light_color default to
+    the scene's render_options (set by a perturbation), if any."""
     opts = getattr(scene, "render_options", None) or {}
     offsets = offsets if offsets is not None else opts.get("offsets")
     light_color = light_color if light_color is not None else opts.get("light_color")
     out = {}
     for name in names:
         pose, fov = camera_pose(scene, name, (offsets or {}).get(name))
-        out[name] = render_camera(scene, pose, fov, size, light_color=light_color)
+        out[name] = render_camera(scene, pose, fov, size, light_color=light_color, points=points)
     return out

@@ -123,14 +123,16 @@ def setup_episode(scene: Scene, task: Task, seed: int, variation: int, perturb: 
 
 def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10,
                 image_size: int = cameras.IMAGE_SIZE, render: bool = True, robot_visuals: str = "lowpoly",
-                perturb: str | None = None, detours: int = 0) -> EpisodeResult:
+                perturb: str | None = None, detours: int = 0, render_failed: bool = True) -> EpisodeResult:
     """One seeded episode of task at variation, the expert acting; cameras rendered afterwards.
 
     perturb: a COLOSSEUM factor or all_mixed (mvpdata.sim.perturb), drawn from its own generator
     seeded by `seed`, so the scene is otherwise the unperturbed episode's.
     detours: the expert first makes between 0 and this many extra waypoints (detour_actions; the
     number and the points drawn from their own generator seeded by `seed`), so that its grasp
-    falls at a keyframe index that varies; the scene is the one without detours."""
+    falls at a keyframe index that varies; the scene is the one without detours.
+    render_failed False: an episode the expert failed gets no camera frames rendered (their
+    arrays are zeros): collect-demos keeps no frames of a failed attempt."""
     scene = make_scene(robot_visuals=robot_visuals)
     try:
         ep, values = setup_episode(scene, task, seed, variation, perturb)
@@ -177,10 +179,10 @@ def run_episode(task: Task, seed: int, variation: int, *, camera_every: int = 10
                 "depth": np.zeros((len(chosen), n_cam, image_size, image_size), np.float32),
                 "intrinsics": np.zeros((len(chosen), n_cam, 3, 3), np.float32),
                 "extrinsics": np.zeros((len(chosen), n_cam, 4, 4), np.float32)}
-        if render:
+        if render and (success or render_failed):
             for c, f in enumerate(chosen):
                 _restore(scene, bodies, poses[f], frames["joints"][f])
-                for k, (name, fr) in enumerate(cameras.render_all(scene, size=image_size).items()):
+                for k, (name, fr) in enumerate(cameras.render_all(scene, size=image_size, points=False).items()):
                     cams["rgb"][c, k], cams["depth"][c, k] = fr.rgb, fr.depth
                     cams["intrinsics"][c, k], cams["extrinsics"][c, k] = fr.intrinsics, fr.extrinsics
         return EpisodeResult(frames=frames, camera_frames=chosen, cams=cams, keyframes=kf, instruction=ep.instruction,

@@ -37,7 +37,8 @@ def _collect(unit: tuple) -> dict:
     for attempt in range(p.max_retries + 1):
         seed = episode_seed(p.seed, p.split, task_name, variation, index, attempt)
         res = run_episode(task, seed, variation, camera_every=p.camera_every, image_size=p.image_size,
-                          robot_visuals=p.robot_visuals, perturb=p.perturb, detours=p.detours)
+                          robot_visuals=p.robot_visuals, perturb=p.perturb, detours=p.detours,
+                          render_failed=False)  # a failed attempt's frames are not kept
         if res.success:
             break
         errors.append(res.error or "the expert did not succeed")

@@ -76,6 +76,28 @@ def test_the_network_runs_up0_fused_with_rvts_weights_and_outputs():
     assert model_flops(SMALL) < 0.5 * model_flops(SMALL, fused=False)
 
 
+def test_up0_keeps_its_weights_fold_in_eval_only_while_the_weights_stay():
+    """In eval mode without a gradient up0 keeps the weight's fold between forwards: the same bits
+    as folding anew; a changed weight (an optimiser's step, a loaded state) is folded again, and
+    training folds inside the graph, so the weight still gets its gradient."""
+    torch.manual_seed(0)
+    model = RVTMVT(SMALL).eval()
+    img, prop, lang = torch.rand(2, 5, 10, 44, 44) * 2 - 1, torch.rand(2, 4), torch.randn(2, 77, 512)
+    with torch.no_grad():
+        first = model(img, prop, lang)["trans"]
+        assert model.up0._fold is not None
+        again = model(img, prop, lang)["trans"]
+        w = model.up0.conv_up[2].conv2d.weight
+        w.mul_(0.5)  # in place: the version counter moves
+        halved = model(img, prop, lang)["trans"]
+        model.up0._fold = None
+        fresh = model(img, prop, lang)["trans"]
+    assert torch.equal(first, again) and torch.equal(halved, fresh) and not torch.equal(first, halved)
+    model.train()
+    model(img, prop, lang)["trans"].sum().backward()
+    assert model.up0._fold is None and w.grad is not None and w.grad.abs().sum() > 0
+
+
 def test_the_encoder_is_the_network_before_language_and_loads_into_it():
     model = RVTMVT(SMALL)
     enc = RVTEncoder(SMALL)
