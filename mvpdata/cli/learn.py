@@ -139,7 +139,8 @@ def eval_cmd(a: C.Eval) -> None:
         params = replace(a.params, perturb=perturbation(a.params.perturb))
         man = evaluate(a.policy, a.out, tasks=names, params=params, expert=a.expert, episodes_of=a.episodes_of,
                        device=a.device, overwrite=a.overwrite, progress=not a.quiet, clip_weights=a.clip_weights,
-                       clip_vocab=a.clip_vocab, workers=a.workers, batch=a.batch)
+                       clip_vocab=a.clip_vocab, workers=a.workers, batch=a.batch,
+                       save_frames=a.save_frames)
     for name, row in man["summary"]["table"].items():
         click.echo(f"  {name:<32} {row['successes']:>3}/{row['episodes']:<3} {row['success_rate']:5.1f}%")
     click.echo(f"{a.out}: results.json, success.png")

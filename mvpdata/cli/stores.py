@@ -56,6 +56,21 @@ def preview(a: C.Preview) -> None:
     click.echo(f"wrote {out}")
 
 
+@settings_command(main, "browse", C.Browse)
+def browse_cmd(a: C.Browse) -> None:
+    """Write a static site of stores, runs, evaluations and studies: SITE/index.html and a page
+    each, opened from disk in any browser, offline (docs/browse.md). An input that cannot be
+    shown is named on the index and in the manifest; the others are still built."""
+    from mvpdata.site.browse import browse, failed_lines
+
+    with reported_errors():
+        man = browse(list(a.paths), a.out, sample=a.sample, overwrite=a.overwrite, progress=not a.quiet)
+    for line in failed_lines(man):
+        click.echo(f"mvpdata: not shown: {line}", err=True)
+    s = man["summary"]
+    click.echo(f"{a.out}/index.html: {s['pages']} pages, {s['bytes'] / 1e6:.1f} MB")
+
+
 @main.group("manifest")
 def manifest_group() -> None:
     """Show or verify the manifest of a built store."""

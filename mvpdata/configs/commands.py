@@ -295,6 +295,9 @@ class Eval:
                                                 "for all (composes with --workers). A forward of B rows differs from "
                                                 "one of 1 in the last bits, so B is part of the evaluation's identity; "
                                                 "for a given B the results do not depend on --workers.")
+    save_frames: int = setting(0, min=0, metavar="N", help="The first N episodes of each task keep the front camera "
+                                                           "at each step: frames/<task>-<seed>.png (mvpdata browse "
+                                                           "shows them).")
     overwrite: bool = _overwrite()
     quiet: bool = _quiet()
 
@@ -449,9 +452,23 @@ class AnalyzeVsExpert:
     choice_cm: float = setting(8.0, help="How far (cm) a keyframe may lie from the expert's and still count as its choice.")
 
 
+@dataclass(frozen=True)
+class Browse:
+    """browse."""
+
+    paths: tuple[str, ...] = setting(None, required=True, positional=True, help="Stores, run folders, eval folders "
+                                     "and study files to show.")
+    out: Path = setting(None, required=True, help="The site's folder (index.html and its pages).")
+    sample: int = setting(6, min=0, help="Items of each input shown with pictures and 3D views (the first ones; a "
+                                         "demos store's first episode of each task; an evaluation's saved rollouts, "
+                                         "failures first).")
+    overwrite: bool = _overwrite()
+    quiet: bool = _quiet()
+
+
 #: what a pipeline file's stage may name: the command's words -> its settings
 COMMANDS = {"build-objaverse": BuildObjaverse, "build-3dfront": Build3DFront, "build-scenes": BuildScenes,
             "collect-demos": CollectDemos, "import-rlbench": ImportRLBench, "merge": Merge,
             "render-views": RenderViews, "train mae": TrainMae, "train policy": TrainPolicy,
             "export lerobot": ExportLeRobot, "export rvt": ExportRVT, "eval": Eval, "preview": Preview,
-            "manifest show": ManifestShow, "manifest verify": ManifestVerify}
+            "manifest show": ManifestShow, "manifest verify": ManifestVerify, "browse": Browse}

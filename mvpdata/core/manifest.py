@@ -129,9 +129,10 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def file_record(path: Path) -> dict:
-    """The output record of a plain file (e.g. a trained encoder): its name, size and sha256."""
-    return {"file": path.name, "bytes": path.stat().st_size, "sha256": file_sha256(path)}
+def file_record(path: Path, name: str | None = None) -> dict:
+    """The output record of a plain file (e.g. a trained encoder): its name (name: its path
+    relative to the output, for a file in a subfolder), size and sha256."""
+    return {"file": name or path.name, "bytes": path.stat().st_size, "sha256": file_sha256(path)}
 
 
 def output_record(arr, digest: str, block_rows: int) -> dict:

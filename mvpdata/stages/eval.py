@@ -55,7 +55,7 @@ class LiveEpisode:
     def __init__(self, task_name: str, seed: int, variation: int, *, max_steps: int = EvalParams.max_steps,
                  image_size: int = 128, robot_visuals: str = "lowpoly", perturb: str | None = None,
                  on_setup: Callable | None = None, instruction: str | None = None, observes: bool = True,
-                 cloud_only: bool = False):
+                 cloud_only: bool = False, keep_frames: bool = False):
         from mvpdata.sim.episode import setup_episode
         from mvpdata.sim.scene import hide_floor, make_scene
         from mvpdata.sim.tasks import get_task
@@ -65,6 +65,7 @@ class LiveEpisode:
         self.task = get_task(task_name)
         self.scene = make_scene(robot_visuals=robot_visuals)
         self.step, self.taken, self.outcome = 0, [], None
+        self.keep_frames, self.frames = keep_frames, []  # the front camera at each step and at the end
         try:
             self.ep, _ = setup_episode(self.scene, self.task, seed, variation, perturb)
             if on_setup is not None:
@@ -90,7 +91,16 @@ class LiveEpisode:
             frames = cameras.render_all(scene, size=self.image_size)
             obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
                        depth=np.stack([f.depth for f in frames.values()]))
+            if self.keep_frames:
+                self.frames.append(obs["rgb"][0])
+        elif self.keep_frames:
+            self.frames.append(self._front())
         return obs
+
+    def _front(self) -> np.ndarray:
+        from mvpdata.sim import cameras
+
+        return cameras.render_all(self.scene, names=("front",), size=self.image_size, points=False)["front"].rgb
 
     def act(self, action: np.ndarray) -> EpisodeOutcome | None:
         """Execute a (9,) action; the outcome if the episode ended with it (success, an action the
@@ -112,6 +122,8 @@ class LiveEpisode:
         if done is None and self.step >= self.max_steps:
             done = (False, "no success within the step limit")
         if done is not None:
+            if self.keep_frames:
+                self.frames.append(self._front())
             self.outcome = EpisodeOutcome(self.task_name, self.variation, self.seed, done[0], self.step, done[1], self.taken)
         return self.outcome
 
@@ -122,31 +134,36 @@ class LiveEpisode:
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
                 max_steps: int = EvalParams.max_steps, image_size: int = 128, robot_visuals: str = "lowpoly",
                 perturb: str | None = None, on_setup: Callable | None = None,
-                instruction: str | None = None) -> EpisodeOutcome:
+                instruction: str | None = None, frames: list | None = None) -> EpisodeOutcome:
     """One episode: act(observation, step) -> (9,) action, until success or max_steps.
 
     observation: see LiveEpisode.observation. on_setup(scene, task, episode) is called once after
     set-up (a scripted actor reads the expert's plan there). An act with observes = False gets
     only proprio and instruction: the cameras are not rendered; one with cloud_only = True sees no
     floor (LiveEpisode). instruction, if given, is what the actor is told instead of the
-    episode's own (a grounding test); success is still the episode's."""
+    episode's own (a grounding test); success is still the episode's. frames, if a list, gets the
+    front camera's (H, W, 3) uint8 frame at each step and at the end."""
     live = LiveEpisode(task_name, seed, variation, max_steps=max_steps, image_size=image_size,
                        robot_visuals=robot_visuals, perturb=perturb, on_setup=on_setup, instruction=instruction,
-                       observes=getattr(act, "observes", True), cloud_only=getattr(act, "cloud_only", False))
+                       observes=getattr(act, "observes", True), cloud_only=getattr(act, "cloud_only", False),
+                       keep_frames=frames is not None)
     try:
         while live.outcome is None:
             live.act(act(live.observation(), live.step))
+        if frames is not None:
+            frames.extend(live.frames)
         return live.outcome
     finally:
         live.close()
 
 
 def run_lockstep(starts: list[Callable[[], LiveEpisode]], act_batch: Callable[[list[dict], list[int]], np.ndarray],
-                 batch: int, on_done: Callable[[int, EpisodeOutcome], None]) -> None:
+                 batch: int, on_done: Callable[[int, LiveEpisode], None]) -> None:
     """Run episodes `batch` at a time in lockstep: every live episode is observed, one call of
     act_batch(observations, steps) -> (n, 9) acts for all of them, each executes its action; an
     episode that ends hands its place to the next of starts (callables that set one up).
-    on_done(index into starts, outcome) is called as each ends, in the order they end.
+    on_done(index into starts, the episode, closed, its outcome set) is called as each ends, in
+    the order they end.
 
     What an episode does depends on no other: act_batch must make each row's action from its own
     observation alone (PolicyActor.act_batch pads every forward to the same number of rows)."""
@@ -164,7 +181,7 @@ def run_lockstep(starts: list[Callable[[], LiveEpisode]], act_batch: Callable[[l
                     still.append((i, e))
                 else:
                     e.close()
-                    on_done(i, e.outcome)
+                    on_done(i, e)
             live = still
     finally:
         for _, e in live:
@@ -342,11 +359,23 @@ class EpisodeRunner:
 
         return variation_instruction(t, s, swapped_variation(var, get_task(t).n_variations))
 
+    def keeps_frames(self, key: tuple) -> bool:
+        return list(key) in self.spec.get("frame_keys", [])
+
+    def save_frames(self, key: tuple, frames: list[np.ndarray]) -> None:
+        """The front camera's frames of episode key as one PNG, out/frames/<task>-<seed>.png."""
+        if frames:
+            save_rollout(frames, Path(self.spec["frames_dir"]) / f"{key[0]}-{key[2]}.png")
+
     def __call__(self, key: tuple) -> EpisodeOutcome:
         t, var, s = key
         spec, actor = self.spec, self.new()
+        frames = [] if self.keeps_frames(key) else None
         o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
-                        image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=self.told(key))
+                        image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=self.told(key),
+                        frames=frames)
+        if frames is not None:
+            self.save_frames(key, frames)
         o.split = spec["split"]
         return o
 
@@ -361,13 +390,33 @@ class EpisodeRunner:
         def start(key):
             t, var, s = key
             return lambda: LiveEpisode(t, s, var, max_steps=spec["max_steps"], image_size=self.camera_size,
-                                       perturb=spec["perturb"], instruction=self.told(key), cloud_only=True)
+                                       perturb=spec["perturb"], instruction=self.told(key), cloud_only=True,
+                                       keep_frames=self.keeps_frames(key))
 
-        def done(i: int, o: EpisodeOutcome) -> None:
-            o.split = spec["split"]
-            on_done(keys[i], o)
+        def done(i: int, e: LiveEpisode) -> None:
+            if e.keep_frames:
+                self.save_frames(keys[i], e.frames)
+            e.outcome.split = spec["split"]
+            on_done(keys[i], e.outcome)
 
         run_lockstep([start(k) for k in keys], actor.act_batch, self.batch, done)
+
+
+def save_rollout(frames: list[np.ndarray], path: Path, columns: int = 6) -> Path:
+    """(H, W, 3) uint8 frames as one PNG grid, `columns` a row, each labelled with its step."""
+    from PIL import Image, ImageDraw
+
+    from mvpdata.core.files import write_image
+
+    h, w = frames[0].shape[:2]
+    rows = -(-len(frames) // columns)
+    im = Image.new("RGB", (columns * (w + 2), rows * (h + 2)), (255, 255, 255))
+    draw = ImageDraw.Draw(im)
+    for i, f in enumerate(frames):
+        x, y = (i % columns) * (w + 2), (i // columns) * (h + 2)
+        im.paste(Image.fromarray(f), (x, y))
+        draw.text((x + 3, y + 2), "end" if i == len(frames) - 1 else f"step {i}", fill=(255, 0, 255))
+    return write_image(im, path)
 
 
 def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutcome]]:
@@ -383,7 +432,7 @@ def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutc
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], params: EvalParams = EvalParams(),
              expert: bool = False, episodes_of: str | Path | None = None, device: str = "cpu", overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
-             workers: int = 1, batch: int = 1) -> dict:
+             workers: int = 1, batch: int = 1, save_frames: int = 0) -> dict:
     """Evaluate a policy (or, expert=True, the scripted experts) closed loop; returns the manifest.
 
     instruction "swapped" tells each episode's actor the instruction of another variation of its
@@ -406,6 +455,10 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     seeds, of the train split) instead of the test split's: whether a policy can reproduce the
     episodes it was trained on; `tasks` then selects among them (empty: all) and `episodes` is
     the most taken per task.
+
+    save_frames N: the first N episodes of each task also keep their front camera at each step and
+    at the end, one PNG each in out/frames/<task>-<seed>.png (`mvpdata browse` shows them,
+    failures first); N enters the identity when not 0.
 
     Like every stage: a finished evaluation of the same policy file and settings is left as it is;
     an interrupted one resumes (episodes already in out/results.jsonl are not run again); one made
@@ -460,6 +513,16 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         batch = 1  # the experts read no cameras and have no forward to share
     if batch != 1:  # absent when 1: earlier evaluations keep their identity
         identity["batch"] = batch
+    if save_frames < 0:
+        raise ValueError(f"save_frames must be at least 0, got {save_frames}")
+    frame_keys: list = []
+    if save_frames:
+        identity["save_frames"] = save_frames
+        per_task: dict = {}
+        for key in plan:
+            if per_task.get(key[0], 0) < save_frames:
+                per_task[key[0]] = per_task.get(key[0], 0) + 1
+                frame_keys.append(list(key))
     if instruction != "own":  # absent when own: earlier evaluations keep their identity
         identity["instruction"] = instruction
     if episodes_of is not None:
@@ -469,6 +532,11 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     if done_man is not None:
         return done_man
     log = out / "results.jsonl"
+    if frame_keys:
+        frames_dir = out / "frames"
+        if frames_dir.is_symlink() or (frames_dir.exists() and not frames_dir.is_dir()):
+            raise ValueError(f"{frames_dir}: is a link or a file, where eval keeps its frames; remove it")
+        frames_dir.mkdir(exist_ok=True)
     done = {}
     if log.is_file():
         for line in log.read_text().splitlines():
@@ -480,7 +548,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     outcomes = []
     spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
             "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction,
-            "batch": batch, "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
+            "batch": batch, "frame_keys": frame_keys, "frames_dir": str(out / "frames"), "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
     with open_append(log) as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
                                    disable=not progress) as bar:
@@ -522,4 +590,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         man["inputs"] = [{"path": actor_name, **policy_rec}]
     man["summary"] = {"table": table}
     man["outputs"] = {"results.json": file_record(out / "results.json")}
+    for key in frame_keys:
+        name = f"frames/{key[0]}-{key[2]}.png"
+        if (out / name).is_file():
+            man["outputs"][name] = file_record(out / name, name)
     return finish_output(out, man)

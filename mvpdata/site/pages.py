@@ -1,0 +1,371 @@
+"""One page builder per kind of thing mvpdata makes: point, views and demos stores, training run
+folders, evaluation folders and studies. Each reads its input (never writes it), writes its
+pictures through the SiteWriter and returns the page's body; `sample` bounds how many items get
+pictures, so that a page stays light whatever the size of the store (docs/browse.md)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mvpdata import contract
+from mvpdata.site.html import SiteWriter, esc, img, link, markdown, pairs, relative, scatter3d, slug, table
+
+
+@dataclass
+class Page:
+    """A page of the site: where it is (relative to the site), its title, kind, a line for the
+    index and its body (HTML)."""
+
+    rel: str
+    title: str
+    kind: str
+    summary: str
+    body: str
+    plotly: bool = False
+
+
+def _manifest(path: Path) -> dict | None:
+    f = Path(path) / contract.MANIFEST_NAME
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def _manifest_section(man: dict | None) -> str:
+    if man is None:
+        return "<p class=muted>no manifest.json</p>"
+    keep = {k: man.get(k) for k in ("stage", "mvpdata_version", "git_commit", "command", "seed", "source")
+            if man.get(k) is not None}
+    out = "<h2>Manifest</h2>" + pairs(keep)
+    if man.get("params"):
+        out += "<h2>Settings</h2>" + pairs(man["params"])
+    if man.get("summary"):
+        summ = {k: v for k, v in man["summary"].items() if k != "table"}
+        if summ:
+            out += "<h2>Summary</h2>" + pairs(summ)
+    return out
+
+
+def _failures(items: list[dict]) -> str:
+    bad = [it for it in items if it.get("status") not in (None, "ok")]
+    if not bad:
+        return "<p>No failures.</p>"
+    return f"<h2>Failures ({len(bad)})</h2>" + table(
+        ["uid", "status", "reason"], [[it.get("uid"), it.get("status"), it.get("reason") or it.get("error")] for it in bad],
+        classes=["failed"] * len(bad))
+
+
+def _rgb_image(chw: np.ndarray) -> np.ndarray:
+    """(3, H, W) in [0, 1] -> (H, W, 3) uint8."""
+    return np.clip(np.asarray(chw).transpose(1, 2, 0) * 255, 0, 255).round().astype(np.uint8)
+
+
+def _colour_map(chw: np.ndarray, filled: np.ndarray) -> np.ndarray:
+    """(3, H, W) values -> (H, W, 3) uint8, each channel stretched over its filled pixels."""
+    out = np.zeros(chw.shape[1:] + (3,), np.uint8)
+    for c in range(3):
+        v = chw[c][filled]
+        if v.size:
+            lo, hi = float(v.min()), float(v.max())
+            out[..., c][filled] = np.clip(255 * (v - lo) / max(hi - lo, 1e-6), 0, 255).round().astype(np.uint8)
+    return out
+
+
+def channel_grid(views: np.ndarray, names, *, scale: int = 1):
+    """(V, 10, H, W) views -> a PIL image: one column per view, rows rgb, depth (near bright), the
+    composited cube xyz (channels 0-2 as colours) and the pixel-location channels (7-9)."""
+    from PIL import Image, ImageDraw
+
+    v, _, h, w = views.shape
+    pad, top = 4, 14
+    labels = ("rgb", "depth", "xyz", "location")
+    cw, ch = w * scale, h * scale
+    im = Image.new("RGB", (v * (cw + pad) + pad, len(labels) * (ch + top) + pad), (255, 255, 255))
+    draw = ImageDraw.Draw(im)
+    for i in range(v):
+        d = views[i, contract.CH_DEPTH]
+        filled = d > contract.EMPTY_DEPTH
+        dep = np.zeros((h, w), np.uint8)
+        if filled.any():
+            lo, hi = d[filled].min(), d[filled].max()
+            dep[filled] = (255 - 200 * (d[filled] - lo) / max(hi - lo, 1e-6)).astype(np.uint8)
+        tiles = [_rgb_image(views[i, contract.CH_RGB]), np.repeat(dep[:, :, None], 3, axis=2),
+                 _colour_map(views[i, contract.CH_XYZ], filled), _colour_map(views[i, contract.CH_LOC], np.ones_like(filled))]
+        x = pad + i * (cw + pad)
+        for r, (label, tile) in enumerate(zip(labels, tiles)):
+            y = r * (ch + top) + top
+            im.paste(Image.fromarray(tile).resize((cw, ch), Image.NEAREST), (x, y))
+            draw.text((x, y - 12), f"{names[i]} {label}", fill=(0, 0, 0))
+    return im
+
+
+def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
+    """A point store: the manifest's summary, every item in a sortable table (uid, status,
+    points, licence, source), the failures with their reasons, and for the first `sample`
+    objects five rendered views and an interactive 3D view of the coloured points."""
+    from mvpdata.ops.render import render_views
+    from mvpdata.store.points import open_points
+
+    man = _manifest(path)
+    items = (man or {}).get("items", [])
+    store = open_points(path)
+    rows, classes = [], []
+    for it in items:
+        rows.append([it.get("uid"), it.get("status"), it.get("n_points", it.get("points")), it.get("license"),
+                     it.get("source") or it.get("path")])
+        classes.append("failed" if it.get("status") not in (None, "ok") else "")
+    licences: dict[str, int] = {}
+    for it in items:
+        licences[str(it.get("license"))] = licences.get(str(it.get("license")), 0) + 1
+    body = [f"<p>{len(store)} objects stored, {len(items)} in the manifest. Licences: "
+            + ", ".join(f"{esc(k)} ({v})" for k, v in sorted(licences.items())) + ".</p>"]
+    shown = []
+    stem = Path(rel).stem
+    for i in range(min(sample, len(store))):
+        uid, xyz, rgb = store[i]
+        views = render_views(xyz, rgb, image_size=96)
+        views = views.numpy() if hasattr(views, "numpy") else views
+        pic = site.image(f"img/{stem}/object-{i}.png", channel_grid(views[0] if views.ndim == 5 else views, contract.VIEWS))
+        shown.append(f"<h3>{esc(uid)}</h3>" + img(relative(pic, rel), f"{uid}: the five views", caption=f"{uid}: the five "
+                     "views (rgb, depth, xyz, location)") + scatter3d(f"points-{i}", np.asarray(xyz), np.asarray(rgb),
+                                                                        seed=i))
+    body.append(f"<h2>The first {len(shown)} objects</h2>" + "".join(shown))
+    body.append(_failures(items))
+    body.append("<h2>Items</h2>" + table(["uid", "status", "points", "licence", "source"], rows, classes=classes))
+    body.append(_manifest_section(man))
+    ok = sum(it.get("status") == "ok" for it in items)
+    return Page(rel, f"point store {path.name}", "point store", f"{len(store)} objects ({ok} ok of {len(items)})",
+                "".join(body), plotly=bool(shown))
+
+
+def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
+    """A views store: per sample of the first `sample`, the five views' ten channels as a grid and
+    the augmentation each object was rendered with (yaw, scale, translation)."""
+    import zarr
+
+    from mvpdata.store.views import open_views
+
+    man = _manifest(path)
+    ds = open_views(path)
+    root = zarr.open_group(str(path), mode="r")
+    stem = Path(rel).stem
+    parts = [f"<p>{len(ds)} samples of {len(ds.views)} views ({', '.join(ds.views)}).</p>"]
+    for i in range(min(sample, len(ds))):
+        item = ds[i]
+        views = item["views"].numpy()
+        pic = site.image(f"img/{stem}/sample-{i}.png", channel_grid(views, ds.views, scale=1 if views.shape[-1] >= 96 else 2))
+        j = int(item["index"])
+        aug = np.asarray(root["aug"][j]) if "aug" in root else None
+        members = np.asarray(root["members"][j]) if "members" in root else None
+        rows = []
+        if aug is not None:
+            for m, a in enumerate(aug):
+                if members is not None and members[m] < 0:
+                    continue
+                rows.append([int(members[m]) if members is not None else m, float(np.degrees(a[0])), float(a[1]),
+                             float(a[2]), float(a[3]), float(a[4])])
+        parts.append(f"<h3>sample {i}: {esc(item['uid'])} (render {item['render']})</h3>"
+                     + img(relative(pic, rel), f"sample {i}", caption=f"{item['uid']}: rgb, depth, xyz and location "
+                           "channels of each view")
+                     + table(["point-store index", "yaw (deg)", "scale", "x (m)", "y (m)", "z (m)"], rows, sortable=False))
+    parts.append(_manifest_section(man))
+    return Page(rel, f"views store {path.name}", "views store", f"{len(ds)} samples", "".join(parts))
+
+
+def _episode_plot(root, meta: dict, episode: int):
+    """Gripper opening, arm joints and the keyframe actions' position over an episode's frames."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f0 = int(root["episode_ends"][episode - 1]) if episode else 0
+    f1 = int(root["episode_ends"][episode])
+    k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
+    k1 = int(root["keyframe_ends"][episode])
+    joints = np.asarray(root["joints"][f0:f1])
+    grip = np.asarray(root["gripper_open"][f0:f1])
+    kf = np.asarray(root["keyframe"][k0:k1]) - f0
+    act = np.asarray(root["action"][k0:k1])
+    fig, ax = plt.subplots(1, 3, figsize=(11, 2.6), dpi=80)
+    ax[0].plot(grip, color="k")
+    ax[0].set_title("gripper open", fontsize=9)
+    for j in range(7):
+        ax[1].plot(joints[:, j], lw=1)
+    ax[1].set_title("arm joints (rad)", fontsize=9)
+    for k, c in zip(range(3), "rgb"):
+        ax[2].plot(kf, act[:, k], marker="o", color=c, label="xyz"[k])
+    ax[2].set_title("keyframe actions' position (m)", fontsize=9)
+    ax[2].legend(fontsize=7)
+    for a in ax:
+        for k in kf:
+            a.axvline(k, color="#ccc", lw=0.7, zorder=0)
+        a.set_xlabel("frame", fontsize=8)
+        a.tick_params(labelsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
+    """A demos store: every episode in a sortable table (task, variation, instruction, success,
+    retries, frames, keyframes); for the first episode of each task, up to `sample` in all, the
+    instruction and its variations, the four cameras at each keyframe, an animation of the
+    episode, and its gripper, joint and action plots."""
+    import zarr
+
+    from mvpdata.analyze.preview import save_episode_gif, save_episode_png
+    from mvpdata.store.common import read_strings
+
+    man = _manifest(path)
+    root = zarr.open_group(str(path), mode="r")
+    metas = [json.loads(m) for m in read_strings(root["episodes"])]
+    stem = Path(rel).stem
+    rows = [[m["task"], m.get("index"), m["variation"], m["instruction"], "yes" if m["success"] else "no",
+             m.get("retries", 0), m.get("n_frames"), m.get("n_keyframes"), m.get("reason", "")] for m in metas]
+    chosen, seen = [], set()
+    for e, m in enumerate(metas):
+        if m["task"] not in seen and len(chosen) < sample:
+            seen.add(m["task"])
+            chosen.append(e)
+    parts = [f"<p>{len(metas)} episodes of {len({m['task'] for m in metas})} tasks, "
+             f"{sum(m['success'] for m in metas)} successful.</p>"]
+    for e in chosen:
+        m = metas[e]
+        png = f"img/{stem}/episode-{e}.png"
+        save_episode_png(path, e, site.place(png))
+        site.added(png)
+        gif_rel = None
+        if m.get("n_camera_frames", 1):
+            gif_rel = f"img/{stem}/episode-{e}.gif"
+            save_episode_gif(path, e, site.place(gif_rel), fps=8)
+            site.added(gif_rel)
+        plot = site.figure(f"img/{stem}/episode-{e}-plots.png", _episode_plot(root, m, e))
+        desc = "".join(f"<li>{esc(d)}</li>" for d in m.get("descriptions", []))
+        parts.append(f"<h2 id=ep{e}>{esc(m['task'])} #{m.get('index')}: {esc(m['instruction'])}</h2>"
+                     f"<p>variation {m['variation']}, seed {m['seed']}, "
+                     f"{'<b>success</b>' if m['success'] else '<b>failed</b>: ' + esc(m.get('reason', ''))}, "
+                     f"{m.get('retries', 0)} retries. Its variation's instructions:</p><ul>{desc}</ul>"
+                     + img(relative(png, rel), "cameras at each keyframe", caption="the four cameras at each keyframe; "
+                           "the keyframe path over the first front view")
+                     + (img(relative(gif_rel, rel), "the episode", caption="the episode (keyframes framed in magenta)")
+                        if gif_rel else "")
+                     + img(relative(plot, rel), "plots", caption="gripper, joints and keyframe actions over the frames"))
+    parts.append("<h2>Episodes</h2>" + table(["task", "index", "variation", "instruction", "success", "retries", "frames",
+                                              "keyframes", "reason"], rows,
+                                             classes=["" if m["success"] else "failed" for m in metas]))
+    parts.append(_manifest_section(man))
+    return Page(rel, f"demos store {path.name}", "demos store",
+                f"{len(metas)} episodes, {sum(m['success'] for m in metas)} successful", "".join(parts))
+
+
+def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
+    """A train mae / train policy run folder: its pictures (curve, reconstructions, heatmaps), the
+    last logged values, the resolved settings and the manifest."""
+    man = _manifest(path)
+    stem = Path(rel).stem
+    parts = []
+    pics = sorted(p for p in path.iterdir() if p.suffix == ".png" and p.is_file() and not p.is_symlink())
+    for p in pics:
+        copied = site.data(f"img/{stem}/{slug(p.name)}", p.read_bytes())
+        parts.append(img(relative(copied, rel), p.stem, caption=p.name))
+    log = path / "log.jsonl"
+    if log.is_file():
+        last, val = None, None
+        for line in log.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except ValueError:
+                continue
+            if "val_loss" in row:
+                val = row
+            elif "loss" in row:
+                last = row
+        if last is not None:
+            parts.append("<h2>Last logged step</h2>" + pairs({k: v for k, v in last.items() if k != "terms"}))
+            if last.get("terms"):
+                parts.append(pairs(last["terms"]))
+        if val is not None:
+            parts.append(f"<p>validation loss {val['val_loss']:.4g} at step {val['step']}.</p>")
+    parts.append(_manifest_section(man))
+    stage = (man or {}).get("stage", "run")
+    steps = ((man or {}).get("summary") or {}).get("steps")
+    return Page(rel, f"{stage} {path.name}", "run", f"{stage}" + (f", {steps} steps" if steps else ""), "".join(parts))
+
+
+def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
+    """An eval folder: the success table per task, every episode (outcome, steps, error), and the
+    camera frames of the episodes eval saved (`eval --save-frames N`), failures first."""
+    man = _manifest(path)
+    res = json.loads((path / "results.json").read_text())
+    table_ = res["table"]
+    eps = res["episodes"]
+    stem = Path(rel).stem
+    parts = ["<h2>Success per task</h2>" + table(
+        ["task", "episodes", "successes", "success rate (%)"],
+        [[k, r["episodes"], r["successes"], r["success_rate"]] for k, r in table_.items()])]
+    if (path / "success.png").is_file() and not (path / "success.png").is_symlink():
+        pic = site.data(f"img/{stem}/success.png", (path / "success.png").read_bytes())
+        parts.append(img(relative(pic, rel), "success per task"))
+    frames = path / "frames"
+    if frames.is_dir() and not frames.is_symlink():
+        saved = sorted(p for p in frames.iterdir() if p.suffix == ".png" and p.is_file() and not p.is_symlink())
+        outcome = {f"{e['task']}-{e['seed']}": e for e in eps}
+        saved.sort(key=lambda p: (bool(outcome.get(p.stem, {}).get("success")), p.name))  # failures first
+        shown = []
+        for p in saved[:max(sample, 0)]:
+            copied = site.data(f"img/{stem}/frames-{slug(p.name)}", p.read_bytes())
+            e = outcome.get(p.stem, {})
+            shown.append(img(relative(copied, rel), p.stem, caption=f"{e.get('task', p.stem)} seed {e.get('seed', '?')}: "
+                             f"{'success' if e.get('success') else 'failed'} in {e.get('steps', '?')} steps"
+                             + (f" ({e['error']})" if e.get("error") else "")))
+        parts.append(f"<h2>Rollouts ({len(shown)} of {len(saved)} saved; failures first)</h2>" + "".join(shown))
+    parts.append("<h2>Episodes</h2>" + table(
+        ["task", "variation", "seed", "split", "success", "steps", "error"],
+        [[e["task"], e["variation"], str(e["seed"]), e.get("split"), "yes" if e["success"] else "no", e["steps"],
+          e.get("error") or ""] for e in eps], classes=["ok" if e["success"] else "failed" for e in eps]))
+    parts.append(_manifest_section(man))
+    mean = table_.get("mean", {})
+    return Page(rel, f"evaluation {path.name}", "eval", f"{mean.get('successes', 0)}/{mean.get('episodes', 0)} episodes "
+                f"succeeded ({mean.get('success_rate', 0):.1f}% mean over tasks)", "".join(parts))
+
+
+def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[str, str]) -> Page:
+    """A study: the report's tables from its records, its figure, and each row and seed linked to a
+    copy of its record and, where the run's outputs are also in the site, to their pages.
+    pages: resolved input path -> its page (relative to the site)."""
+    from mvpdata.experiments.report import plot_study, report_markdown
+    from mvpdata.experiments.study import load_records, load_study
+
+    st = load_study(path)
+    records = load_records(st)
+    stem = Path(rel).stem
+    parts = [f"<p>{esc(st.about)}</p>", markdown(report_markdown(st))]
+    if records:
+        fig_rel = f"img/{stem}/{slug(st.name)}.png"
+        plot_study(st, records, site.place(fig_rel))
+        site.added(fig_rel)
+        parts.append(img(relative(fig_rel, rel), f"{st.name}: per row and task"))
+    rows = []
+    for row, seed in st.runs():
+        rec = records.get((row.label, seed))
+        if rec is None:
+            rows.append([row.label, seed, "not run", "", ""])
+            continue
+        copy = site.text(f"records/{slug(st.name)}/{slug(row.label)}/seed-{seed}.json", json.dumps(rec, indent=1))
+        m = rec.get("measure", {})
+        runs = []
+        for name, s in (rec.get("settings") or {}).items():
+            out = (s.get("options") or {}).get("out")
+            if isinstance(out, str):
+                target = pages.get(str(Path(out).resolve()))
+                runs.append(link(relative(target, rel), name) if target else f"{esc(name)}: <span class=muted>"
+                            f"{esc(out)}</span>")
+        eps = m.get("episodes") or []
+        ok = sum(bool(e.get("success")) for e in eps)
+        rows.append([row.label, seed, f"{ok}/{len(eps)}", ("html", link(relative(copy, rel), "record")),
+                     ("html", ", ".join(runs))])
+    parts.append("<h2>Runs</h2>" + table(["row", "seed", "successes", "record", "stages (a link where in this site)"], rows))
+    done = sum(1 for r in rows if r[2] != "not run")
+    return Page(rel, f"study {st.name}", "study", f"{done} of {len(rows)} declared runs recorded", "".join(parts))

@@ -1,0 +1,163 @@
+"""mvpdata browse: a static site of real stores, runs, an evaluation and a study, every link and
+asset inside the site, no outside URL, the same bytes from the same inputs; opened in a real
+browser where one is installed."""
+
+import json
+import os
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import pytest
+
+from mvpdata.configs.stages import DemoParams, EvalParams, PointParams, ViewParams
+from mvpdata.configs.train import PolicyParams, rvt_train_config
+from mvpdata.core.files import LinkRefused
+from mvpdata.site.browse import browse
+from mvpdata.site.html import SiteWriter
+from mvpdata.stages.build_points import build_points
+from mvpdata.stages.collect_demos import collect_demos
+from mvpdata.stages.eval import evaluate
+from mvpdata.stages.render_views import render_views_stage
+from mvpdata.train.policy import train_policy
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    d = tmp_path_factory.mktemp("made")
+    build_points("builtin:pybullet", d / "points.zarr", params=PointParams(points=500), uids=["duck", "mug"], progress=False)
+    render_views_stage(d / "points.zarr", d / "views.zarr", params=ViewParams(image_size=22), progress=False)
+    collect_demos(["close_jar"], d / "demos.zarr", params=DemoParams(episodes=1, image_size=64, camera_every=20),
+                  progress=False)
+    train_policy(d / "demos.zarr", d / "policy", params=PolicyParams(arch="small", image_size=44),
+                 train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2, log_every=1), workers=0,
+                 progress=False)
+    evaluate(d / "policy", d / "eval", tasks=["close_jar"], params=EvalParams(episodes=2, max_steps=2), save_frames=1,
+             progress=False)
+    (d / "notes.txt").write_text("not an output")
+    paths = [d / "points.zarr", d / "views.zarr", d / "demos.zarr", d / "policy", d / "eval",
+             ROOT / "studies" / "table1.toml", d / "notes.txt"]
+    man = browse(paths, d / "site", sample=2, progress=False)
+    return d, paths, man
+
+
+class Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.refs: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        for k, v in attrs:
+            if k in ("href", "src") and v is not None:
+                self.refs.append(v)
+
+
+def _pages(site: Path) -> list[Path]:
+    return sorted(site.rglob("*.html"))
+
+
+def test_the_site_has_a_page_of_each_kind_and_names_what_it_could_not_show(made):
+    d, paths, man = made
+    site = d / "site"
+    kinds = {it["kind"] for it in man["items"] if it["status"] == "ok"}
+    assert kinds == {"point store", "views store", "demos store", "run", "eval", "study"}
+    failed = [it for it in man["items"] if it["status"] == "failed"]
+    assert len(failed) == 1 and "notes.txt" in failed[0]["reason"] and "\n" not in failed[0]["reason"]
+    index = (site / "index.html").read_text()
+    assert "notes.txt" in index and index.count('href="pages/') == 6
+    eval_page = next(site.glob("pages/eval-*.html")).read_text()
+    assert "frames-close_jar-" in eval_page  # the rollout eval saved
+    assert "close_jar" in next(site.glob("pages/demos-store-*.html")).read_text()
+    study = next(site.glob("pages/study-*.html")).read_text()
+    assert "rvt-scratch" in study and study.count('">record</a>') == 8
+    # the study's records are copies inside the site, the same records
+    rec = json.loads((site / "records/table1/rvt-scratch/seed-0.json").read_text())
+    assert rec == json.loads((ROOT / "results/table1/rvt-scratch/seed-0.json").read_text())
+    assert man["summary"]["bytes"] == sum(os.path.getsize(site / k) for k in man["outputs"])
+
+
+def test_every_link_and_asset_resolves_inside_the_site_and_no_page_names_an_outside_url(made):
+    d, _, _ = made
+    site = (d / "site").resolve()
+    pages = _pages(site)
+    assert len(pages) == 7
+    for page in pages:
+        text = page.read_text()
+        assert "http://" not in text and "https://" not in text and "//cdn" not in text, page
+        parser = Links()
+        parser.feed(text)
+        assert parser.refs, page
+        for ref in parser.refs:
+            url = urlparse(ref)
+            assert not url.scheme and not url.netloc, (page, ref)
+            target = (page.parent / unquote(url.path)).resolve()
+            assert target.is_relative_to(site) and target.is_file(), (page, ref)
+
+
+def test_the_same_inputs_give_the_same_site_and_a_rerun_finds_it_up_to_date(made, tmp_path):
+    d, paths, man = made
+    again = browse(paths, tmp_path / "site", sample=2, progress=False)
+    files = {p.relative_to(d / "site") for p in (d / "site").rglob("*") if p.is_file()}
+    assert files == {p.relative_to(tmp_path / "site") for p in (tmp_path / "site").rglob("*") if p.is_file()}
+    for rel in files:
+        if rel.name != "manifest.json":
+            assert (d / "site" / rel).read_bytes() == (tmp_path / "site" / rel).read_bytes(), rel
+    assert again["outputs"] == man["outputs"]
+    before = (tmp_path / "site" / "index.html").stat().st_mtime_ns
+    assert browse(paths, tmp_path / "site", sample=2, progress=False)["outputs"] == man["outputs"]
+    assert (tmp_path / "site" / "index.html").stat().st_mtime_ns == before
+
+
+def test_the_site_writes_through_no_planted_link(tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    root = tmp_path / "site"
+    root.mkdir()
+    (root / "img").symlink_to(outside)
+    w = SiteWriter(root)
+    with pytest.raises(LinkRefused, match="is a link"):
+        w.text("img/a.html", "x")
+    (root / "index.html").symlink_to(outside / "victim.html")
+    w.text("index.html", "<p>site</p>")  # the link is replaced, not written through
+    assert not (outside / "victim.html").exists() and not list(outside.iterdir())
+    with pytest.raises(ValueError, match="inside the site"):
+        w.text("../x.html", "x")
+
+
+def _browser() -> str | None:
+    for name in ("chromium-headless-shell", "chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    for p in ("/usr/lib/chromium/chromium-headless-shell", "/usr/lib/chromium/headless_shell"):
+        if os.access(p, os.X_OK):
+            return p
+    return None
+
+
+def test_a_real_browser_opens_every_kind_of_page_without_a_script_error(made, tmp_path):
+    """Debian's chromium-headless-shell (.ci/run installs it) loads the index and one page of each
+    kind from disk: every script ran (the page marks itself ready), none raised (the pages' error
+    hook writes any onto the root element), plotly drew the 3D views; and saves a screenshot."""
+    exe = _browser()
+    if exe is None:
+        pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
+    d, _, _ = made
+    site = (d / "site").resolve()
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+             "--allow-file-access-from-files", "--virtual-time-budget=8000", "--run-all-compositor-stages-before-draw",
+             f"--user-data-dir={tmp_path / 'profile'}"]
+    for page in [site / "index.html"] + sorted(site.glob("pages/*.html")):
+        r = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
+        dom = r.stdout
+        assert 'data-ready="1"' in dom, (page.name, r.stderr[-2000:])
+        assert 'data-js-errors="' not in dom, (page.name, dom[dom.find('data-js-errors="'):][:300])
+        if "points-0" in page.read_text():
+            assert "plot-container" in dom, page.name  # plotly drew into the page
+        shot = tmp_path / f"{page.stem}.png"
+        subprocess.run(flags + ["--window-size=1200,900", f"--screenshot={shot}", page.as_uri()], capture_output=True,
+                       timeout=120)
+        assert shot.is_file() and shot.stat().st_size > 10_000, page.name
