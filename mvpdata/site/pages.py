@@ -48,13 +48,28 @@ def _manifest_section(man: dict | None) -> str:
     return out
 
 
+#: The most rows a page's table lists (an item, an episode, a failure each): a table of Objaverse's
+#: 800K objects would be some 80 MB of HTML, so past this a page lists the first rows and says
+#: where the rest are (the input's manifest.json, which holds them all).
+TABLE_ROWS = 2000
+
+
+def capped_table(headers: list[str], rows: list[list], classes: list[str] | None = None, *, what: str) -> str:
+    """table() of at most TABLE_ROWS rows, followed by a line naming how many were left out."""
+    if len(rows) <= TABLE_ROWS:
+        return table(headers, rows, classes=classes)
+    out = table(headers, rows[:TABLE_ROWS], classes=classes[:TABLE_ROWS] if classes else None)
+    return out + (f"<p class=muted>the first {TABLE_ROWS} of {len(rows)} {esc(what)}; every one is in the input's "
+                  "manifest.json</p>")
+
+
 def _failures(items: list[dict]) -> str:
     bad = [it for it in items if it.get("status") not in (None, "ok")]
     if not bad:
         return "<p>No failures.</p>"
-    return f"<h2>Failures ({len(bad)})</h2>" + table(
+    return f"<h2>Failures ({len(bad)})</h2>" + capped_table(
         ["uid", "status", "reason"], [[it.get("uid"), it.get("status"), it.get("reason") or it.get("error")] for it in bad],
-        classes=["failed"] * len(bad))
+        ["failed"] * len(bad), what="failures")
 
 
 def _rgb_image(chw: np.ndarray) -> np.ndarray:
@@ -133,7 +148,8 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                                                                         seed=i))
     body.append(f"<h2>The first {len(shown)} objects</h2>" + "".join(shown))
     body.append(_failures(items))
-    body.append("<h2>Items</h2>" + table(["uid", "status", "points", "licence", "source"], rows, classes=classes))
+    body.append("<h2>Items</h2>" + capped_table(["uid", "status", "points", "licence", "source"], rows, classes,
+                                                 what="items"))
     body.append(_manifest_section(man))
     ok = sum(it.get("status") == "ok" for it in items)
     return Page(rel, f"point store {path.name}", "point store", f"{len(store)} objects ({ok} ok of {len(items)})",
@@ -252,9 +268,9 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                      + (img(relative(gif_rel, rel), "the episode", caption="the episode (keyframes framed in magenta)")
                         if gif_rel else "")
                      + img(relative(plot, rel), "plots", caption="gripper, joints and keyframe actions over the frames"))
-    parts.append("<h2>Episodes</h2>" + table(["task", "index", "variation", "instruction", "success", "retries", "frames",
-                                              "keyframes", "reason"], rows,
-                                             classes=["" if m["success"] else "failed" for m in metas]))
+    parts.append("<h2>Episodes</h2>" + capped_table(["task", "index", "variation", "instruction", "success", "retries",
+                                                     "frames", "keyframes", "reason"], rows,
+                                                    ["" if m["success"] else "failed" for m in metas], what="episodes"))
     parts.append(_manifest_section(man))
     return Page(rel, f"demos store {path.name}", "demos store",
                 f"{len(metas)} episodes, {sum(m['success'] for m in metas)} successful", "".join(parts))
@@ -321,10 +337,10 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                              f"{'success' if e.get('success') else 'failed'} in {e.get('steps', '?')} steps"
                              + (f" ({e['error']})" if e.get("error") else "")))
         parts.append(f"<h2>Rollouts ({len(shown)} of {len(saved)} saved; failures first)</h2>" + "".join(shown))
-    parts.append("<h2>Episodes</h2>" + table(
+    parts.append("<h2>Episodes</h2>" + capped_table(
         ["task", "variation", "seed", "split", "success", "steps", "error"],
         [[e["task"], e["variation"], str(e["seed"]), e.get("split"), "yes" if e["success"] else "no", e["steps"],
-          e.get("error") or ""] for e in eps], classes=["ok" if e["success"] else "failed" for e in eps]))
+          e.get("error") or ""] for e in eps], ["ok" if e["success"] else "failed" for e in eps], what="episodes"))
     parts.append(_manifest_section(man))
     mean = table_.get("mean", {})
     return Page(rel, f"evaluation {path.name}", "eval", f"{mean.get('successes', 0)}/{mean.get('episodes', 0)} episodes "

@@ -161,3 +161,17 @@ def test_a_real_browser_opens_every_kind_of_page_without_a_script_error(made, tm
         subprocess.run(flags + ["--window-size=1200,900", f"--screenshot={shot}", page.as_uri()], capture_output=True,
                        timeout=120)
         assert shot.is_file() and shot.stat().st_size > 10_000, page.name
+
+
+def test_a_page_lists_at_most_table_rows_items_and_says_where_the_rest_are(made, tmp_path, monkeypatch):
+    """An 800K-object store must not make an 80 MB page: past TABLE_ROWS a table stops, and says so."""
+    import mvpdata.site.pages as pages
+
+    d, _, _ = made
+    monkeypatch.setattr(pages, "TABLE_ROWS", 1)
+    browse([d / "points.zarr"], tmp_path / "site", sample=0, progress=False)
+    html = next((tmp_path / "site" / "pages").glob("*.html")).read_text()
+    items = html[html.index("<h2>Items</h2>"):]
+    items = items[:items.index("<h2>", 5)]
+    assert items.count("<tr>") + items.count("<tr ") == 2  # the header and one item
+    assert "the first 1 of 2 items" in items
