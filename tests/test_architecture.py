@@ -121,6 +121,16 @@ def test_the_simulator_knows_no_model_and_eval_no_trainer():
     assert not {d for d in g["mvpdata.stages.eval"] if d.startswith("mvpdata.train")}
 
 
+def test_the_site_reads_outputs_and_runs_nothing():
+    """browse shows what the stages wrote; it never runs a stage, a trainer or the simulator."""
+    g = _graph()
+    site = [name for name in g if name.startswith("mvpdata.site")]
+    assert site
+    for name in site:
+        bad = {d for d in g[name] if d.startswith(("mvpdata.stages", "mvpdata.train", "mvpdata.sim", "mvpdata.cli"))}
+        assert not bad, (name, bad)
+
+
 def test_the_maths_holds_no_files_processes_or_command_line():
     """ops/ is arrays in, arrays out: it imports no infrastructure room, store, zarr or process pool."""
     g = _graph()
