@@ -241,6 +241,9 @@ class EvalParams:
     instruction: Literal["own", "swapped"] = setting(
         "own", help="swapped: tell each episode another variation's instruction (half its task's variations on) and "
                     "judge it by its own, to measure grounding: the drop from own is how far the words are followed.")
+    time: Literal["own", "zero"] = setting(
+        "own", help="zero: hold the policy's time input (the keyframe index RVT feeds with the proprioception) at 0 "
+                    "though it was trained with it, to measure how much of its success it reads off the time step.")
 
     def __post_init__(self):
         check_ranges(self)
@@ -248,3 +251,5 @@ class EvalParams:
             raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.EVAL_SPLITS)}")
         if self.instruction not in contract.INSTRUCTIONS:
             raise ValueError(f"--instruction {self.instruction!r}: choose {', '.join(contract.INSTRUCTIONS)}")
+        if self.time not in ("own", "zero"):
+            raise ValueError(f"--time {self.time!r}: choose own, zero")

@@ -75,7 +75,8 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
                      f"{_interval(s.low, s.high)} | {100 * s.successes / s.episodes:.1f} "
                      f"({s.wilson_low:.1f} to {s.wilson_high:.1f}) | {s.episodes} |")
     lines += _per_task(study, res)
-    lines += _grounding(study, records, res)
+    for mark, heading, columns in ABLATIONS:
+        lines += _ablation(study, records, res, mark, heading, columns)
     if study.contrasts:
         done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
         results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
@@ -154,23 +155,36 @@ def _per_task(study: Study, res: dict[str, dict[int, dict]]) -> list[str]:
     return lines
 
 
-def _grounding(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
-    """For the `also` stages told another variation's instruction: per task and row, success on
-    those episodes told their own instruction (the measure) and told another's, pooled over seeds."""
+#: The `also` ablations the report sets beside the measure on the same episodes: what marks an
+#: also stage's outcomes as one (a key of its record part and the value), the table's heading and
+#: its columns' names.
+ABLATIONS = (
+    (("instruction", "swapped"), "Grounding: success (%) on the same episodes told their own instruction, then another "
+     "variation's (`eval --instruction swapped`), pooled over seeds; a policy that follows the words falls to 0 when "
+     "told another's, one that ignores them stays where it was:", "own, swapped"),
+    (("time", "zero"), "The time input: success (%) on the same episodes with the time input as trained, then held at 0 "
+     "(`eval --time zero`), pooled over seeds; a policy that reads when to grasp off the keyframe index falls when it "
+     "cannot:", "own, time 0"),
+)
+
+
+def _ablation(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]], mark: tuple,
+              heading: str, columns: str) -> list[str]:
+    """For the `also` stages marked `mark` (ABLATIONS): per task and row, success on those
+    episodes as measured (the measure's outcome) and under the ablation, pooled over seeds."""
+    key, value = mark
     swapped: dict[str, dict[int, dict]] = {}
     for (row, seed), rec in records.items():
         for part in (rec.get("also") or {}).values():
-            if part.get("instruction") == "swapped":
+            if part.get(key) == value:
                 swapped.setdefault(row, {})[seed] = {(e["task"], e["variation"], e["seed"]): bool(e["success"])
                                                      for e in part["episodes"]}
     if not swapped:
         return []
     rows = [r for r in study.rows if r.label in swapped]
     tasks = sorted({k[0] for per in swapped.values() for ep in per.values() for k in ep})
-    lines = ["", "Grounding: success (%) on the same episodes told their own instruction, then another variation's "
-             "(`eval --instruction swapped`), pooled over seeds; a policy that follows the words falls to 0 when told "
-             "another's, one that ignores them stays where it was:", "",
-             "| task | " + " | ".join(f"{r.label}: own, swapped" for r in rows) + " |", "|---|" + "---|" * len(rows)]
+    lines = ["", heading, "",
+             "| task | " + " | ".join(f"{r.label}: {columns}" for r in rows) + " |", "|---|" + "---|" * len(rows)]
     totals = {r.label: [0, 0, 0] for r in rows}
     for t in tasks:
         cells = []

@@ -4,7 +4,7 @@ finished runs leave for `mvpdata report`.
 A study file (studies/*.toml):
 
     [study]
-    name = "paper-comparison"          # its records go to results/paper-comparison/
+    name = "three-task"                # its records go to results/three-task/
     about = "what it asks"
     seeds = [0, 1]                     # every row's, unless a row gives its own
     reseed = ["demos", "mae", "policy"]  # the stages a seed reseeds (those a row's pipeline has)
@@ -389,7 +389,7 @@ def _outcomes(resolved, stage: str) -> dict:
     split = params.get("split", "test")
     episodes = [{k: e.get(k, split if k == "split" else None) for k in EPISODE_FIELDS} for e in results["episodes"]]
     return {"stage": stage, "out": str(out), "suite": params.get("suite", 1),
-            "instruction": params.get("instruction", "own"), "episodes": episodes}
+            "instruction": params.get("instruction", "own"), "time": params.get("time", "own"), "episodes": episodes}
 
 
 def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,

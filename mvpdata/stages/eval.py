@@ -347,8 +347,11 @@ class EpisodeRunner:
             embed = policy_text_encoder(info, spec["clip_weights"], spec["clip_vocab"])
         self.camera_size = info.get("camera_size", 128)
         self.batch = spec.get("batch", 1)
-        self.new = lambda: PolicyActor(model, info["image_size"], spec["device"], embed,
-                                       time_input=info.get("time_input", True), rows=self.batch)
+        # time "zero": the time input held at 0, as a --no-time policy is fed (an ablation, not the
+        # policy's own input)
+        time_input = info.get("time_input", True) and spec.get("time", "own") == "own"
+        self.new = lambda: PolicyActor(model, info["image_size"], spec["device"], embed, time_input=time_input,
+                                       rows=self.batch)
 
     def told(self, key: tuple) -> str | None:
         """The instruction the actor of episode key is told instead of its own (None: its own)."""
@@ -472,6 +475,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
 
     episodes, seed, split, max_steps = params.episodes, params.seed, params.split, params.max_steps
     perturb, oracle_size, instruction = params.perturb, params.oracle_size, params.instruction
+    time = params.time
     out = Path(out)
     check_device(device)
     from mvpdata.sim import perturb as perturbations
@@ -487,6 +491,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     info: dict = {}
     if oracle_size is not None and not expert:
         raise ValueError("oracle_size applies to the experts' actions (expert=True)")
+    if time != "own" and expert:
+        raise ValueError("time zero applies to a policy's time input; the experts read none")
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
@@ -525,6 +531,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
                 frame_keys.append(list(key))
     if instruction != "own":  # absent when own: earlier evaluations keep their identity
         identity["instruction"] = instruction
+    if time != "own":  # absent when own, likewise
+        identity["time"] = time
     if episodes_of is not None:
         identity["episodes_of"] = [list(k) for k in plan]
     inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
@@ -547,7 +555,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
             done[(o.task, o.variation, o.seed)] = o
     outcomes = []
     spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
-            "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction,
+            "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction, "time": time,
             "batch": batch, "frame_keys": frame_keys, "frames_dir": str(out / "frames"), "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
     with open_append(log) as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
@@ -582,7 +590,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     table = success_table(outcomes)
     atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
     plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else "")
-                 + (", told another variation's instruction" if instruction == "swapped" else ""))
+                 + (", told another variation's instruction" if instruction == "swapped" else "")
+                 + (", the time input held at 0" if time == "zero" else ""))
     man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=seed,
                        source={"kind": "policy", "path": actor_name})
     man["identity"] = identity

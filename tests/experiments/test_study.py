@@ -247,7 +247,7 @@ def test_the_report_tables_from_made_up_records(tmp_path, monkeypatch):
     assert "| two vs one | 1 | +50.0 | n/a | 1.000 (1.000) | 2 / 0 | 0.500 (0.500) | s0: 2/0, 0.500 |" in text
 
 
-def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding(tmp_path, monkeypatch):
+def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding_and_the_time_input(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("p.toml").write_text("[[stage]]\nname='eval'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='e'\n"
                               "[[stage]]\nname='eval-swapped'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\n"
@@ -267,6 +267,12 @@ def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding(tmp
     # told another variation's words: a falls from 2 of 2 to 1 of 2, b stays at 1 of 2
     assert "| a | 100, 50 (n=2) |" in text and "| b | 50, 50 (n=2) |" in text and "| all | 75.0, 50.0 (n=4) |" in text
     assert "--also eval-swapped" in command_line(st, st.rows[0], 0, main)
+    # the time input held at 0 on the same episodes: its own table, beside the grounding's
+    zeroed = _record("tiny", "one", 0, [("a", True), ("a", False), ("b", False), ("b", False)])["measure"]
+    rec["also"]["eval-notime"] = {**zeroed, "time": "zero"}
+    text = study_tables(st, {("one", 0): rec})
+    timed = text[text.index("The time input"):]
+    assert "| task | one: own, time 0 |" in timed and "| a | 100, 50 (n=2) |" in timed and "| all | 75.0, 25.0 (n=4) |" in timed
     Path("bad.toml").write_text(Path("s.toml").read_text().replace("a = 52.0", "a = 152.0"))
     with pytest.raises(StudyError, match="percentages"):
         load_study("bad.toml")

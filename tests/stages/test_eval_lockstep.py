@@ -96,3 +96,32 @@ def test_the_experts_ignore_batch(tmp_path):
     man = evaluate(None, tmp_path / "ev", tasks=["close_jar"], params=EvalParams(episodes=1), expert=True, batch=4,
                    progress=False)
     assert "batch" not in man["identity"] and man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
+
+
+def test_time_zero_feeds_the_policy_no_time_step_and_is_its_own_evaluation(policy, tmp_path, monkeypatch):
+    """eval --time zero (the time-input ablation of the studies) holds the time column at 0 in
+    every forward of a policy trained with it; own feeds it; the two are different evaluations."""
+    import mvpdata.policies.rvt.actor as actor_mod
+    from mvpdata import contract
+    from mvpdata.policies.rvt.inputs import model_proprio
+
+    seen: list[float] = []
+
+    def spy(prop, time_input=True):
+        out = model_proprio(prop, time_input)
+        seen.extend(out[..., contract.PROPRIO_TIME].flatten().tolist())
+        return out
+
+    monkeypatch.setattr(actor_mod, "model_proprio", spy)
+    params = EvalParams(episodes=1, max_steps=2)
+    own = evaluate(policy, tmp_path / "own", tasks=["close_jar"], params=params, progress=False)
+    own_times, seen[:] = list(seen), []
+    zero = evaluate(policy, tmp_path / "zero", tasks=["close_jar"], params=EvalParams(episodes=1, max_steps=2,
+                                                                                       time="zero"), progress=False)
+    assert own_times and any(t != 0 for t in own_times)
+    assert seen and all(t == 0 for t in seen)
+    assert zero["identity"]["time"] == "zero" and "time" not in own["identity"]
+    with pytest.raises(ValueError, match="time zero"):
+        evaluate(None, tmp_path / "x", tasks=["close_jar"], params=EvalParams(time="zero"), expert=True, progress=False)
+    with pytest.raises(ValueError, match="--time"):
+        EvalParams(time="half")
