@@ -14,6 +14,17 @@ if TYPE_CHECKING:
     from PIL import Image
 
 
+
+def depth_grey(d: np.ndarray) -> np.ndarray:
+    """A view's depth channel (H, W), EMPTY_DEPTH where nothing was hit, as grey (H, W) uint8: the
+    nearest hit 255, the farthest 55, nothing 0 (stretched over the hits' own range)."""
+    filled = d > contract.EMPTY_DEPTH
+    dep = np.zeros(d.shape, np.uint8)
+    if filled.any():
+        lo, hi = d[filled].min(), d[filled].max()
+        dep[filled] = (255 - 200 * (d[filled] - lo) / max(hi - lo, 1e-6)).astype(np.uint8)
+    return dep
+
 def views_grid(views: np.ndarray, names: tuple[str, ...], *, title: str = "", scale: int = 1) -> Image.Image:
     """(V, 10, H, W) views -> a PIL image: row 1 the RGB of each view, row 2 its depth (near is bright)."""
     from PIL import Image, ImageDraw
@@ -27,12 +38,7 @@ def views_grid(views: np.ndarray, names: tuple[str, ...], *, title: str = "", sc
         draw.text((pad, 2), title, fill=(0, 0, 0))
     for i in range(v):
         rgb = np.clip(views[i, contract.CH_RGB].transpose(1, 2, 0) * 255, 0, 255).astype(np.uint8)
-        d = views[i, contract.CH_DEPTH]
-        filled = d > contract.EMPTY_DEPTH
-        dep = np.zeros((h, w), np.uint8)
-        if filled.any():
-            lo, hi = d[filled].min(), d[filled].max()
-            dep[filled] = (255 - 200 * (d[filled] - lo) / max(hi - lo, 1e-6)).astype(np.uint8)
+        dep = depth_grey(views[i, contract.CH_DEPTH])
         x = pad + i * (cell_w + pad)
         for row, arr in enumerate([rgb, np.repeat(dep[:, :, None], 3, axis=2)]):
             tile = Image.fromarray(arr).resize((cell_w, cell_h), Image.NEAREST)

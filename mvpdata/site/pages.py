@@ -93,6 +93,8 @@ def channel_grid(views: np.ndarray, names, *, scale: int = 1):
     composited cube xyz (channels 0-2 as colours) and the pixel-location channels (7-9)."""
     from PIL import Image, ImageDraw
 
+    from mvpdata.analyze.preview import depth_grey
+
     v, _, h, w = views.shape
     pad, top = 4, 14
     labels = ("rgb", "depth", "xyz", "location")
@@ -100,12 +102,8 @@ def channel_grid(views: np.ndarray, names, *, scale: int = 1):
     im = Image.new("RGB", (v * (cw + pad) + pad, len(labels) * (ch + top) + pad), (255, 255, 255))
     draw = ImageDraw.Draw(im)
     for i in range(v):
-        d = views[i, contract.CH_DEPTH]
-        filled = d > contract.EMPTY_DEPTH
-        dep = np.zeros((h, w), np.uint8)
-        if filled.any():
-            lo, hi = d[filled].min(), d[filled].max()
-            dep[filled] = (255 - 200 * (d[filled] - lo) / max(hi - lo, 1e-6)).astype(np.uint8)
+        filled = views[i, contract.CH_DEPTH] > contract.EMPTY_DEPTH
+        dep = depth_grey(views[i, contract.CH_DEPTH])
         tiles = [_rgb_image(views[i, contract.CH_RGB]), np.repeat(dep[:, :, None], 3, axis=2),
                  _colour_map(views[i, contract.CH_XYZ], filled), _colour_map(views[i, contract.CH_LOC], np.ones_like(filled))]
         x = pad + i * (cw + pad)
