@@ -486,3 +486,27 @@ def test_epochs_count_global_batches():
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=1).steps == 1500
     assert with_epochs(TrainConfig(batch_size=3), 15, 300, processes=4).steps == 375
     assert rvt_steps(3, 4) * 4 == rvt_steps(3, 1) or abs(rvt_steps(3, 4) * 4 - rvt_steps(3, 1)) < 4 * 100
+
+
+def test_eval_saves_no_rollout_frames_through_a_link_planted_at_its_frames_folder(tmp_path):
+    """eval --save-frames writes out/frames/*.png: a link planted at frames is refused in one line
+    naming it, before any episode runs, and the folder it points to is left as it was."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "keep.png").write_bytes(b"keep")
+    before = tree(outside)
+    from mvpdata.core.outputs import BUILD_FILE
+
+    out = tmp_path / "eval"
+    args = ("eval", "--expert", "--tasks", "open_drawer", "--episodes", "1", "--save-frames", "1", "--out", out, "--quiet")
+    assert invoke(*args)[0] == 0 and any((out / "frames").iterdir())
+    # as a run killed before its manifest leaves it, with a link planted where its frames go
+    man = json.loads((out / "manifest.json").read_text())
+    (out / BUILD_FILE).write_text(json.dumps(man["identity"]))
+    (out / "manifest.json").unlink()
+    shutil.rmtree(out / "frames")
+    (out / "frames").symlink_to(outside, target_is_directory=True)
+    code, text = invoke(*args)
+    assert code == 1 and len(text.strip().splitlines()) == 1, text
+    assert "frames" in text and "link" in text and "Traceback" not in text
+    assert tree(outside) == before
