@@ -1,3 +1,4 @@
+import os
 import sys
 from pathlib import Path
 
@@ -5,7 +6,23 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+# Under pytest-xdist (pyproject's `-n auto`) each test process gets its share of the cores: one
+# compute thread each where there are as many processes as cores, so two torch tests side by side
+# do not each spin 2 threads on 2 cores. Set before anything imports torch (which reads it then);
+# the commands a test starts inherit it. Results do not depend on it: every stage's bytes are the
+# same for any threads and workers (tests/stages, tests/core).
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
+    _share = max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    os.environ.setdefault("OMP_NUM_THREADS", str(_share))
+    os.environ.setdefault("MVPDATA_THREADS", str(_share))
+
 from meshes import write_corpus  # noqa: E402
+
+
+def pytest_collection_modifyitems(config, items):
+    """The heavy tests first (stable otherwise): with the rest queued behind them, the suite's wall
+    time is about its total over the processes rather than that plus the longest test."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)
 
 
 @pytest.fixture(scope="session")

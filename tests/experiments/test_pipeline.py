@@ -215,6 +215,7 @@ def shared_folder(tmp_path_factory):
     return tmp_path_factory.mktemp("pipelines")
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("name", PIPELINES)
 def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, shared_folder, monkeypatch):
     src = Path(__file__).parents[2] / "pipelines" / name

@@ -162,6 +162,7 @@ b = "one"
 """
 
 
+@pytest.mark.heavy
 def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("tiny.toml").write_text(TINY)

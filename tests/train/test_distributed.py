@@ -37,6 +37,7 @@ def _mae(views, out, batch, procs):
     return [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.heavy
 def test_two_processes_train_as_one_with_the_doubled_batch(views, tmp_path):
     one = _mae(views, tmp_path / "one", batch=4, procs=1)
     two = _mae(views, tmp_path / "two", batch=2, procs=2)

@@ -66,6 +66,7 @@ def test_context_embeddings_put_the_sentence_at_every_token_and_keep_the_order()
                                                                          context_embeddings(["A, b!"]))
 
 
+@pytest.mark.heavy
 def test_a_policy_trains_and_its_heatmap_finds_the_target(demos, tmp_path):
     out = tmp_path / "pol"
     # 150 steps at 1e-3 (was 300 at 5e-4, half the suite's slowest test): loss at 0.24 of its start,
