@@ -77,6 +77,7 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
     lines += _per_task(study, res)
     for mark, heading, columns in ABLATIONS:
         lines += _ablation(study, records, res, mark, heading, columns)
+    lines += _other_evaluations(study, records, res)
     if study.contrasts:
         done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
         results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
@@ -201,6 +202,34 @@ def _ablation(study: Study, records: dict[tuple[str, int], dict], res: dict[str,
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
     lines.append("| all | " + " | ".join(f"{100 * a / n:.1f}, {100 * b / n:.1f} (n={n})" if n else ""
                                           for a, b, n in totals.values()) + " |")
+    return lines
+
+
+def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
+    """The `also` stages no ablation marks (a policy kept at another step, a perturbed scene, another
+    split): a line each under the measure's own, a column a row, success pooled over the seeds that
+    have it, so a learning curve or a robustness table reads down one column."""
+    marks = [mark for mark, _, _ in ABLATIONS]
+    found: dict[str, dict[str, list[bool]]] = {}
+    for (row, _seed), rec in sorted(records.items()):
+        for name, part in (rec.get("also") or {}).items():
+            if any(part.get(k) == v for k, v in marks):
+                continue
+            found.setdefault(name, {}).setdefault(row, []).extend(bool(e["success"]) for e in part["episodes"])
+    if not found:
+        return []
+    rows = [r for r in study.rows if any(r.label in per for per in found.values())]
+    lines = ["", "Other evaluations (the study's `also` stages), success pooled over seeds (%, successes of "
+             "episodes), the measure's own first:", "",
+             "| stage | " + " | ".join(r.label for r in rows) + " |", "|---|" + "---|" * len(rows)]
+
+    def cell(outcomes: list[bool]) -> str:
+        return f"{100 * sum(outcomes) / len(outcomes):.1f} ({sum(outcomes)} of {len(outcomes)})" if outcomes else ""
+
+    lines.append(f"| {study.measure} (the measure) | "
+                 + " | ".join(cell([v for ep in res.get(r.label, {}).values() for v in ep.values()]) for r in rows) + " |")
+    for name in [a for a in study.also if a in found] + sorted(set(found) - set(study.also)):
+        lines.append(f"| {name} | " + " | ".join(cell(found[name].get(r.label, [])) for r in rows) + " |")
     return lines
 
 

@@ -274,6 +274,14 @@ def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding_and
     text = study_tables(st, {("one", 0): rec})
     timed = text[text.index("The time input"):]
     assert "| task | one: own, time 0 |" in timed and "| a | 100, 50 (n=2) |" in timed and "| all | 75.0, 25.0 (n=4) |" in timed
+    assert "Other evaluations" not in text  # the grounding and the time input have their own tables
+    # an also stage no ablation marks (a policy kept at an earlier step): a line under the measure's
+    early = _record("tiny", "one", 0, [("a", True), ("a", False), ("b", False), ("b", False)])["measure"]
+    rec["also"]["eval-1800"] = early
+    text = study_tables(st, {("one", 0): rec})
+    other = text[text.index("Other evaluations"):]
+    assert "| stage | one |" in other and "| eval (the measure) | 75.0 (3 of 4) |" in other
+    assert "| eval-1800 | 25.0 (1 of 4) |" in other and "eval-notime |" not in other
     Path("bad.toml").write_text(Path("s.toml").read_text().replace("a = 52.0", "a = 152.0"))
     with pytest.raises(StudyError, match="percentages"):
         load_study("bad.toml")
