@@ -4,6 +4,9 @@ in one process (docs/benchmarks.md, "train policy step").
     python benchmarks/bench_policy_profile.py [--steps 8] [--batch 8] [--image-size 66] [--arch small]
                                               [--levers channels_last,compile,bf16] [--png out.png]
 
+--levers: each comma-separated entry runs alone; "a+b" runs levers a and b together (e.g.
+channels_last+bf16), and "fp32" runs the baseline again (the order's own effect on the timing).
+
 The step is train policy's own, piece by piece, on the same batches of a small real demos store
 (collected here: close_jar and open_drawer, 2 episodes each): fusing the four cameras (collate),
 augmenting, rendering the five views and embedding the instruction (prepare_batch), the forward
@@ -62,7 +65,7 @@ def run(model, opt, batches, params, lever: str, times: dict | None = None) -> l
         img, prop, lang, act = prepare_batch(batch, step, 0, params, "cpu")
         t1 = time.perf_counter()
         tgt = targets(act, params.image_size)
-        if lever == "bf16":
+        if "bf16" in lever.split("+"):
             with torch.autocast("cpu", dtype=torch.bfloat16):
                 loss, _ = policy_loss(model(img, prop, lang), tgt)
         else:
@@ -149,10 +152,11 @@ def main() -> None:
         opt = make_optimizer(model, train)
         net = model
         try:
-            if lever == "channels_last":
+            parts = lever.split("+")
+            if "channels_last" in parts:
                 model = model.to(memory_format=torch.channels_last)
                 net = model
-            elif lever == "compile":
+            if "compile" in parts:
                 net = torch.compile(model)
             lt: dict[str, float] = defaultdict(float)
             t = time.perf_counter()
@@ -163,7 +167,7 @@ def main() -> None:
             continue
         ms = 1000 * sum(lt.values()) / n
         diff = max(abs(x - y) / max(abs(y), 1e-12) for x, y in zip(losses, base_losses))
-        extra = f" (first step {first:.0f} s: compiling)" if lever == "compile" else ""
+        extra = f" (first step {first:.0f} s: compiling)" if "compile" in lever.split("+") else ""
         print(f"| {lever} | {ms:.0f}{extra} | {step_ms / ms:.2f}x | {diff:.1e} |")
         curves[lever] = losses
     if a.png:
