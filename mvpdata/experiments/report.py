@@ -205,10 +205,10 @@ def _ablation(study: Study, records: dict[tuple[str, int], dict], res: dict[str,
     return lines
 
 
-def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
-    """The `also` stages no ablation marks (a policy kept at another step, a perturbed scene, another
-    split): a line each under the measure's own, a column a row, success pooled over the seeds that
-    have it, so a learning curve or a robustness table reads down one column."""
+def other_evaluations(study: Study, records: dict[tuple[str, int], dict]) -> dict[str, dict[str, list[bool]]]:
+    """{stage: {row: outcomes pooled over the seeds that have it}} for the `also` stages no ablation
+    marks (a policy kept at another step, a perturbed scene, another split), the study's declared
+    `also` order first, then any other a record holds, by name."""
     marks = [mark for mark, _, _ in ABLATIONS]
     found: dict[str, dict[str, list[bool]]] = {}
     for (row, _seed), rec in sorted(records.items()):
@@ -216,6 +216,14 @@ def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: 
             if any(part.get(k) == v for k, v in marks):
                 continue
             found.setdefault(name, {}).setdefault(row, []).extend(bool(e["success"]) for e in part["episodes"])
+    return {name: found[name] for name in [a for a in study.also if a in found] + sorted(set(found) - set(study.also))}
+
+
+def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
+    """The other evaluations (other_evaluations): a line each under the measure's own, a column a
+    row, success pooled over the seeds that have it, so a learning curve or a robustness table
+    reads down one column."""
+    found = other_evaluations(study, records)
     if not found:
         return []
     rows = [r for r in study.rows if any(r.label in per for per in found.values())]
@@ -228,8 +236,8 @@ def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: 
 
     lines.append(f"| {study.measure} (the measure) | "
                  + " | ".join(cell([v for ep in res.get(r.label, {}).values() for v in ep.values()]) for r in rows) + " |")
-    for name in [a for a in study.also if a in found] + sorted(set(found) - set(study.also)):
-        lines.append(f"| {name} | " + " | ".join(cell(found[name].get(r.label, [])) for r in rows) + " |")
+    for name, per in found.items():
+        lines.append(f"| {name} | " + " | ".join(cell(per.get(r.label, [])) for r in rows) + " |")
     return lines
 
 
@@ -289,11 +297,31 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
     res = outcomes(records)
     refs = study.references
     tasks = sorted({k[0] for per in res.values() for ep in per.values() for k in ep} | {t for r in refs for t in r.values})
+    others = other_evaluations(study, records)
     if refs:
         fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, max(4.0, 0.32 * len(tasks) + 1.5)), dpi=110,
                                      gridspec_kw={"width_ratios": [1, 2]})
+    elif others:
+        fig, (ax, cx) = plt.subplots(1, 2, figsize=(max(4.0, 1.2 * len(study.rows)) + 5.0, 3.4), dpi=120,
+                                     gridspec_kw={"width_ratios": [1, 1.4]})
     else:
         fig, ax = plt.subplots(figsize=(max(4.0, 1.2 * len(study.rows)), 3.4), dpi=120)
+    if others and not refs:
+        # The other evaluations as a line a row, the declared `also` order then the measure, so a
+        # pilot's checkpoints (eval-1800, ..., the measure at the last step) read as its curve.
+        names = list(others) + [f"{study.measure} (the measure)"]
+        for i, row in enumerate(study.rows):
+            per = [others[n].get(row.label, []) for n in others]
+            per.append([v for ep in res.get(row.label, {}).values() for v in ep.values()])
+            xs = [k for k, o in enumerate(per) if o]
+            if xs:
+                cx.plot(xs, [100 * sum(per[k]) / len(per[k]) for k in xs], marker="o", label=row.label,
+                        color=plt.get_cmap("tab10")(i % 10))
+        cx.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=7)
+        cx.set_ylim(0, 100)
+        cx.set_ylabel("success (%), pooled over seeds")
+        cx.set_title("the other evaluations, then the measure", fontsize=9)
+        cx.legend(fontsize=7)
     for i, row in enumerate(study.rows):
         got = res.get(row.label)
         if not got:

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
-from mvpdata.experiments.report import embedded, report_markdown, study_tables
+from mvpdata.experiments.report import embedded, other_evaluations, plot_study, report_markdown, study_tables
 from mvpdata.experiments.study import StudyError, command_line, load_records, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
@@ -285,6 +285,24 @@ def test_the_report_sets_references_beside_the_rows_and_tables_the_grounding_and
     Path("bad.toml").write_text(Path("s.toml").read_text().replace("a = 52.0", "a = 152.0"))
     with pytest.raises(StudyError, match="percentages"):
         load_study("bad.toml")
+
+
+def test_a_pilots_checkpoints_read_in_their_declared_order_and_the_figure_draws_them(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("p.toml").write_text("".join(f"[[stage]]\nname='{n}'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='{n}'\n"
+                                      for n in ("eval", "eval-900", "eval-1800")))
+    # declared out of alphabetical order: the curve must follow the declaration, not the names
+    Path("s.toml").write_text(STUDY.replace("tiny.toml", "p.toml").replace('variants = ["two"]\n', "")
+                              .replace('reseed = ["demos", "policy"]', 'reseed = []\nalso = ["eval-900", "eval-1800"]'))
+    st = load_study("s.toml")
+    rec = _record("tiny", "one", 0, [("a", True), ("a", True), ("b", True), ("b", False)])
+    rec["also"] = {"eval-1800": _record("tiny", "one", 0, [("a", True), ("a", False), ("b", True), ("b", False)])["measure"],
+                   "eval-900": _record("tiny", "one", 0, [("a", False), ("a", False), ("b", True), ("b", False)])["measure"]}
+    found = other_evaluations(st, {("one", 0): rec})
+    assert list(found) == ["eval-900", "eval-1800"] and found["eval-900"] == {"one": [False, False, True, False]}
+    out = plot_study(st, {("one", 0): rec}, tmp_path / "img" / "pilot.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plot_study(st, {("one", 0): rec}, tmp_path / "again.png").read_bytes() == out.read_bytes()
 
 
 def test_a_study_file_is_checked_before_anything_runs(tmp_path, monkeypatch):
