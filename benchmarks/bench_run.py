@@ -57,6 +57,8 @@ def main() -> None:
     ratio = [f"{t / 60:.1f} min" + (f" ({t / totals[0]:.2f}x)" if i and totals[0] else "") for i, t in enumerate(totals)]
     print("| total | " + " | ".join(ratio) + " |")
     print("| machine | " + " | ".join(f"{r.get('machine', {}).get('cpu')}, {r.get('machine', {}).get('cores')} cores"
+                                       + (f", {' '.join(r['machine']['isa'])}" if r.get("machine", {}).get("isa") else
+                                          ("" if "isa" in r.get("machine", {}) else ", units not recorded"))
                                        for r in recs) + " |")
 
 

@@ -349,17 +349,25 @@ def command_line(study: Study, row: Row, seed: int, commands, program: str = "mv
     return shlex.join(argv)
 
 
+#: The CPU's vector units that decide a run's speed here (hosts of one model name differ 3-5x by
+#: them: an AVX2-only AMD EPYC against one with AVX512-BF16), as /proc/cpuinfo's flags name them.
+ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")
+
+
 def machine() -> dict:
-    """The machine a run ran on, as a record names it."""
+    """The machine a run ran on, as a record names it: the CPU's model name, its cores, the vector
+    units of ISA_FLAGS it has (empty where /proc/cpuinfo cannot be read), the system and Python."""
     model = platform.processor() or platform.machine()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
-    return {"cpu": model, "cores": os.cpu_count(), "system": platform.system(), "python": platform.python_version()}
+        lines = []
+    # the first core's lines name them all: a host of this kind has one model
+    names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+    model = names[0] if names else model
+    flags = next((set(line.split(":", 1)[1].split()) for line in lines if line.startswith("flags")), set())
+    return {"cpu": model, "cores": os.cpu_count(), "isa": [f for f in ISA_FLAGS if f in flags],
+            "system": platform.system(), "python": platform.python_version()}
 
 
 def _seconds(manifest: dict) -> float | None:

@@ -182,6 +182,10 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     eps = rec["measure"]["episodes"]
     assert len(eps) == 2 and set(eps[0]) == {"task", "variation", "seed", "split", "success", "steps", "error"}
     assert {e["split"] for e in eps} == {"test"} and rec["machine"]["cores"] >= 1
+    # the vector units that set a run's speed are named (hosts of one model name differ 3-5x by them)
+    flags = next((set(line.split(":", 1)[1].split()) for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("flags")), set()) if Path("/proc/cpuinfo").is_file() else set()
+    assert rec["machine"]["isa"] == [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile") if f in flags]
     assert rec["stage_seconds"]["policy"] >= 1 and len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
     # the same line as `mvpdata run` gives the same record's settings; a finished run is skipped
     res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1", "--dry-run"])
