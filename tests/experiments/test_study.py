@@ -186,7 +186,11 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     flags = next((set(line.split(":", 1)[1].split()) for line in Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("flags")), set()) if Path("/proc/cpuinfo").is_file() else set()
     assert rec["machine"]["isa"] == [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile") if f in flags]
-    assert rec["stage_seconds"]["policy"] >= 1 and len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
+    # each stage's wall time, from its manifest's second-resolution times: a tiny stage on a fast
+    # host takes under a second and records 0, so the test asks for the number, not its size
+    assert {"demos", "policy", "eval"} <= set(rec["stage_seconds"])
+    assert all(isinstance(v, (int, float)) and v >= 0 for v in rec["stage_seconds"].values())
+    assert len(Path("results/tiny/one/seed-1.json").read_bytes()) < 20_000
     # the same line as `mvpdata run` gives the same record's settings; a finished run is skipped
     res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1", "--dry-run"])
     assert res.exit_code == 0 and "done" in res.output, res.output
