@@ -27,6 +27,12 @@ def _policy(rec: dict) -> tuple[int | None, int | None]:
     return opts.get("steps"), opts.get("batch_size")
 
 
+def _machine(m: dict) -> str:
+    """A record's machine: model, cores and vector units (records before machine.isa say so)."""
+    units = " ".join(m["isa"]) if "isa" in m else "units not recorded"
+    return f"{m.get('cpu')}, {m.get('cores')} cores" + (f", {units}" if units else "")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("records", nargs="+", type=Path)
@@ -56,10 +62,7 @@ def main() -> None:
     totals = [sum(r.get("stage_seconds", {}).values()) for r in recs]
     ratio = [f"{t / 60:.1f} min" + (f" ({t / totals[0]:.2f}x)" if i and totals[0] else "") for i, t in enumerate(totals)]
     print("| total | " + " | ".join(ratio) + " |")
-    print("| machine | " + " | ".join(f"{r.get('machine', {}).get('cpu')}, {r.get('machine', {}).get('cores')} cores"
-                                       + (f", {' '.join(r['machine']['isa'])}" if r.get("machine", {}).get("isa") else
-                                          ("" if "isa" in r.get("machine", {}) else ", units not recorded"))
-                                       for r in recs) + " |")
+    print("| machine | " + " | ".join(_machine(r.get("machine", {})) for r in recs) + " |")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
 from mvpdata.experiments.report import embedded, other_evaluations, plot_study, report_markdown, study_tables
-from mvpdata.experiments.study import StudyError, command_line, load_records, load_study, resolve_run
+from mvpdata.experiments.study import ISA_FLAGS, StudyError, command_line, load_records, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
 ROOT = Path(__file__).parents[2]
@@ -185,7 +185,7 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     # the vector units that set a run's speed are named (hosts of one model name differ 3-5x by them)
     flags = next((set(line.split(":", 1)[1].split()) for line in Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("flags")), set()) if Path("/proc/cpuinfo").is_file() else set()
-    assert rec["machine"]["isa"] == [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile") if f in flags]
+    assert rec["machine"]["isa"] == [f for f in ISA_FLAGS if f in flags] and "avx2" in ISA_FLAGS
     # each stage's wall time, from its manifest's second-resolution times: a tiny stage on a fast
     # host takes under a second and records 0, so the test asks for the number, not its size
     assert {"demos", "policy", "eval"} <= set(rec["stage_seconds"])
