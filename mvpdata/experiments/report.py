@@ -286,9 +286,23 @@ def write_into(page_path: str | Path, study_path: str | Path, text: str) -> bool
     return True
 
 
+def seed_paths(study: Study, records: dict[tuple[str, int], dict]) -> dict[int, list[tuple[int, float]]]:
+    """{seed: [(row's index in the declaration, success over the seed's episodes, %)]}, the rows
+    in declared order, only those with a record for the seed: the points the figure joins, so a
+    seed's runs read as one paired line (the rows share the seed's demonstrations)."""
+    res = outcomes(records)
+    paths: dict[int, list[tuple[int, float]]] = {}
+    for i, row in enumerate(study.rows):
+        for seed, eps in sorted(res.get(row.label, {}).items()):
+            if eps:
+                paths.setdefault(seed, []).append((i, 100.0 * sum(eps.values()) / len(eps)))
+    return dict(sorted(paths.items()))
+
+
 def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | Path) -> Path:
-    """A PNG: a bar per row at the mean over seeds, its t-interval, each seed as a dot; with
-    references, beside it every task's bars (each row's mean over seeds, each reference's value)."""
+    """A PNG: a bar per row at the mean over seeds, its t-interval, each seed as a dot and a grey
+    line joining one seed's runs across the rows (`seed_paths`); with references, beside it every
+    task's bars (each row's mean over seeds, each reference's value)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -331,6 +345,11 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
         if not math.isnan(s.low):
             ax.errorbar(i, s.mean, yerr=[[s.mean - s.low], [s.high - s.mean]], color="k", capsize=4)
         ax.scatter([i] * len(s.per_seed), s.per_seed, color="k", s=12, zorder=3)
+    # Paired seeds: a seed's runs share its demonstrations, so the line between them is what a
+    # paired test reads (a seed that lifts both rows moves the whole line, not the difference).
+    for seed, pts in seed_paths(study, records).items():
+        if len(pts) > 1:
+            ax.plot([x for x, _ in pts], [y for _, y in pts], color="0.6", lw=0.7, zorder=2)
     for ref in refs:
         if ref.mean is not None:
             ax.axhline(ref.mean, lw=0.8, ls="--", color="0.4")
@@ -339,7 +358,8 @@ def plot_study(study: Study, records: dict[tuple[str, int], dict], path: str | P
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
     ax.set_xlim(-0.5, len(study.rows) - 0.5)
-    ax.set_title(f"{study.name}: mean over seeds, 95% t-interval, seeds as dots", fontsize=9)
+    # Two lines: on one the title ran past a narrow figure's edge.
+    ax.set_title(f"{study.name}: mean over seeds, 95% t-interval,\nseeds as dots, a line joins a seed's runs", fontsize=9)
     if refs:
         # A series keeps its colour from the study's declaration (rows, then references), not its
         # place among those with records, so a figure's colours do not shift as rows land.

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
-from mvpdata.experiments.report import embedded, other_evaluations, plot_study, report_markdown, study_tables
+from mvpdata.experiments.report import embedded, other_evaluations, plot_study, report_markdown, seed_paths, study_tables
 from mvpdata.experiments.study import ISA_FLAGS, StudyError, command_line, load_records, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
@@ -248,6 +248,9 @@ def test_the_report_tables_from_made_up_records(tmp_path, monkeypatch):
             ("two", 0): _record("tiny", "two", 0, [("a", True), ("a", True), ("b", True), ("b", False)])}
     text = study_tables(st, recs)
     assert "| one | 2 of 2 | 25.0, 50.0 | 37.5 | -121.3 to 196.3 | 37.5 (13.7 to 69.4) | 8 |" in text
+    # the figure joins a seed's runs across the rows in declared order; seed 1 has one run, a dot
+    assert seed_paths(st, recs) == {0: [(0, 25.0), (1, 75.0)], 1: [(0, 50.0)]}
+    assert plot_study(st, recs, tmp_path / "tiny.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| two | 1 of 1 | 75.0 | 75.0 | n/a | 75.0 (30.1 to 95.4) | 4 |" in text
     # per task: a at 50% and 100% -> 75 (3 of 4 pooled), b 0 of 4; a line a task, a column a row
     assert "| task | one | two |" in text and "| a | 75.0 (30-95) | 100.0 (34-100) |" in text
