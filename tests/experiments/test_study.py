@@ -10,7 +10,14 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
-from mvpdata.experiments.report import embedded, other_evaluations, plot_study, report_markdown, seed_paths, study_tables
+from mvpdata.experiments.report import (
+    embedded,
+    other_evaluations,
+    plot_study,
+    report_markdown,
+    seed_paths,
+    study_tables,
+)
 from mvpdata.experiments.study import ISA_FLAGS, StudyError, command_line, load_records, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
