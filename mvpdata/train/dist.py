@@ -3,6 +3,7 @@ alone does. One process is the plain case: every helper here is then a no-op."""
 
 from __future__ import annotations
 
+import atexit
 import os
 from collections.abc import Callable
 
@@ -32,7 +33,18 @@ def init_distributed(device: str | torch.device) -> torch.device:
         torch.cuda.set_device(device)
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        # Left to interpreter exit, gloo's threads can be torn down while joinable and the
+        # process aborts ("terminate called without an active exception", SIGABRT) after its
+        # work is done: leave the group before exit.
+        atexit.register(_leave)
     return device
+
+
+def _leave() -> None:
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def is_main() -> bool:
