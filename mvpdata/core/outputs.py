@@ -23,6 +23,9 @@ from pathlib import Path
 from mvpdata.core.files import atomic_write
 
 BUILD_FILE = "_build.json"
+#: an unfinished output's clock: {"kept_s": the wall seconds its stage's processes have spent on it
+#: up to the last work they kept}; a run that resumes after a kill reads it (mark_kept, finish_output)
+CLOCK_FILE = "_clock.json"
 
 
 class StageError(RuntimeError):
@@ -302,7 +305,10 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
     check_output_path(out, inputs)
     created = lock_output(out)
     try:
-        return _prepare(out, identity, overwrite, create, inputs)
+        done = _prepare(out, identity, overwrite, create, inputs)
+        if done is None:
+            _start_clock(out)
+        return done
     except BaseException:
         if not out.exists():
             unlock_output(out, remove=created)
@@ -365,16 +371,55 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
     return None
 
 
+#: resolved output path -> (time.monotonic() when this process took it up, the seconds its
+#: earlier processes had spent on it up to their last kept work)
+_CLOCKS: dict[str, tuple[float, float]] = {}
+
+
+def _start_clock(out: Path) -> None:
+    """This process starts (or resumes) the work on out: note when, and what the clock file says
+    the killed processes before it spent (0 for a fresh output, which has no clock file)."""
+    import math
+
+    prior = 0.0
+    try:
+        kept = json.loads((out / CLOCK_FILE).read_text())["kept_s"]
+        if isinstance(kept, (int, float)) and not isinstance(kept, bool) and math.isfinite(kept) and kept >= 0:
+            prior = float(kept)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # no clock (a fresh output) or one cut short: nothing earlier is counted
+    _CLOCKS[str(Path(out).resolve())] = (time.monotonic(), prior)
+
+
+def mark_kept(out: Path) -> None:
+    """The stage working on out has just kept work that a resume will not redo (a ledger entry, a
+    checkpoint, an evaluated episode's line): the clock file now holds the wall seconds spent on
+    out so far, so a run resumed after a kill can count its killed processes' time (the
+    manifest's earlier_seconds). Work a kill loses after this point is not counted: it is redone.
+    Nothing is written for an out this process did not prepare (prepare_output)."""
+    clock = _CLOCKS.get(str(Path(out).resolve()))
+    if clock is not None:
+        start, prior = clock
+        atomic_write(Path(out) / CLOCK_FILE, json.dumps({"kept_s": round(prior + time.monotonic() - start, 3)}))
+
+
 def finish_output(out: Path, manifest: dict) -> dict:
-    """Write the manifest, then drop the resume ledger and the build file."""
+    """Write the manifest, then drop the resume ledger, the clock and the build file.
+
+    The manifest's earlier_seconds: the wall seconds that killed runs before this one spent on the
+    output, up to their last kept work (0 when one process did it all); with created/finished
+    (this process's span), the stage's whole time."""
     from mvpdata import contract
     from mvpdata.core.manifest import metadata_hashes, write_manifest
 
     meta = metadata_hashes(out)
     if meta:  # a zarr store: its own metadata is part of what verify checks
         manifest["metadata"] = meta
+    clock = _CLOCKS.pop(str(Path(out).resolve()), None)
+    manifest["earlier_seconds"] = round(clock[1], 3) if clock else 0.0
     write_manifest(out, manifest)
     shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
+    (out / CLOCK_FILE).unlink(missing_ok=True)
     (out / BUILD_FILE).unlink(missing_ok=True)
     unlock_output(out, remove=True)
     return manifest

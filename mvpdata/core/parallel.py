@@ -123,8 +123,11 @@ def run_units(
                     fut.cancel()
 
     try:
+        from mvpdata.core.outputs import mark_kept
+
         for res in results():
             _write_entry(ledger, res["unit"], res)
+            mark_kept(ledger.parent)  # the ledger lives in the output folder
             done[res["unit"]] = res
             failures += res.get("n_failed", 0)
             bar.update(res.get("n_items", 1))

@@ -372,13 +372,17 @@ def machine() -> dict:
 
 def _seconds(manifest: dict) -> float | None:
     """A stage's wall time from its manifest: from when `mvpdata run` started it (the manifest's
-    pipeline.started; a resumed stage counts its last run only) to when its manifest was written."""
+    pipeline.started) to when its manifest was written, plus what killed runs before that one
+    spent up to their last kept work (earlier_seconds; absent in manifests written before it was)."""
     try:
         a = datetime.strptime((manifest.get("pipeline") or {}).get("started") or manifest["created"], "%Y-%m-%dT%H:%M:%SZ")
         b = datetime.strptime(manifest["finished"], "%Y-%m-%dT%H:%M:%SZ")
     except (KeyError, ValueError, TypeError):
         return None
-    return (b - a).total_seconds()
+    earlier = manifest.get("earlier_seconds", 0.0)
+    if not isinstance(earlier, (int, float)) or isinstance(earlier, bool) or not 0 <= earlier < float("inf"):
+        earlier = 0.0  # a hand-edited manifest: its own span alone
+    return (b - a).total_seconds() + earlier
 
 
 def _outcomes(resolved, stage: str) -> dict:

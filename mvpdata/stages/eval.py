@@ -469,7 +469,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     from tqdm import tqdm
 
     from mvpdata.core.manifest import file_record, new_manifest
-    from mvpdata.core.outputs import finish_output, prepare_output
+    from mvpdata.core.outputs import finish_output, mark_kept, prepare_output
     from mvpdata.core.runtime import check_device
     from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
@@ -565,6 +565,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         def record(key, o: EpisodeOutcome) -> None:
             f.write(json.dumps(asdict(o)) + "\n")
             f.flush()
+            mark_kept(out)
             fresh[key] = o
             bar.update(1)
 

@@ -40,6 +40,7 @@ import torch
 from mvpdata.configs.train import TrainConfig
 from mvpdata.core.checkpoint import safe_load, save_checkpoint
 from mvpdata.core.files import atomic_write, open_append, write_figure
+from mvpdata.core.outputs import mark_kept
 from mvpdata.core.runtime import seed_for
 from mvpdata.train.dist import barrier, init_distributed, world
 from mvpdata.train.flops import recent_peak
@@ -220,6 +221,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         if main:
             save_checkpoint(ckpt_path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "step": s,
                                         "rng": _rng_state(), "train_config": cfg.to_dict(), "processes": nproc})
+            mark_kept(out)  # a resume after a kill counts the time up to here (the manifest's earlier_seconds)
 
     stop = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
     sampler = StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop, part=(rank, nproc))

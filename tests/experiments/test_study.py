@@ -169,6 +169,20 @@ b = "one"
 """
 
 
+def test_a_records_stage_time_counts_the_killed_runs_before_a_resume():
+    """stage_seconds: the last process's span (from `mvpdata run`'s start) plus the manifest's
+    earlier_seconds (what killed runs before it spent up to their last kept work)."""
+    from mvpdata.experiments.study import _seconds
+
+    man = {"created": "2026-12-24T10:00:30Z", "finished": "2026-12-24T10:10:00Z",
+           "pipeline": {"started": "2026-12-24T10:00:00Z"}}
+    assert _seconds(man) == 600.0  # written before earlier_seconds existed: its own span
+    assert _seconds({**man, "earlier_seconds": 1234.5}) == 1834.5
+    for bad in (-1, float("nan"), float("inf"), "60", True, None):
+        assert _seconds({**man, "earlier_seconds": bad}) == 600.0  # a hand-edited value is not added
+    assert _seconds({"created": "2026-12-24T10:00:30Z"}) is None  # unfinished
+
+
 @pytest.mark.heavy
 def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -150,10 +150,18 @@ def test_kill_minus_nine_then_resume_gives_the_same_hashes(tmp_path):
     assert not (out / contract.MANIFEST_NAME).exists(), "build finished before the kill; make it longer"
     with pytest.raises(ValueError, match="not finished"):
         open_points(out)
+    # the killed process's time up to its last kept shard waits in the clock file
+    from mvpdata.core.outputs import CLOCK_FILE
+
+    kept = json.loads((out / CLOCK_FILE).read_text())["kept_s"]
+    assert kept > 0
     res = CliRunner().invoke(main, args + ["--out", str(out)])
     assert res.exit_code == 0, res.output
     assert _hashes(out) == _hashes(ref)
     assert verify(out) == []
+    # and the resumed manifest counts it (a run in one process counts nothing earlier)
+    assert read_manifest(out)["earlier_seconds"] == kept and read_manifest(ref)["earlier_seconds"] == 0
+    assert not (out / CLOCK_FILE).exists()
 
 
 def test_objaverse_layout_with_licences_and_missing_objects(tmp_path):

@@ -13,7 +13,7 @@ from mvpdata.configs.models import arch_config
 from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
 from mvpdata.core.manifest import read_manifest, verify
-from mvpdata.core.outputs import StageError
+from mvpdata.core.outputs import CLOCK_FILE, StageError
 from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder
 from mvpdata.policies.rvt.files import load_encoder
@@ -206,7 +206,11 @@ def test_a_stopped_run_resumes_to_the_weights_of_an_uninterrupted_one_for_any_wo
     part = tmp_path / "part"
     assert train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False, stop_after=3) is None
     assert torch.load(part / "ckpt.pt", weights_only=False)["step"] == 2  # the third step was lost with the "kill"
+    kept = json.loads((part / CLOCK_FILE).read_text())["kept_s"]  # the time up to that checkpoint
     train_mae(views, part, params=_params("all"), train=_cfg(), workers=2, progress=False)
+    # the resumed run's manifest counts the stopped one's time; one run counts nothing earlier
+    assert kept > 0 and read_manifest(part)["earlier_seconds"] == kept and read_manifest(whole)["earlier_seconds"] == 0
+    assert not (part / CLOCK_FILE).exists()
     # the same encoder, byte for byte (the manifests' output hashes agree), and each verifies
     assert read_manifest(whole)["outputs"] == read_manifest(part)["outputs"]
     assert verify(whole) == [] and verify(part) == []
