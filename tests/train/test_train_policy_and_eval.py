@@ -185,10 +185,14 @@ def test_the_harness_succeeds_with_the_experts_actions_and_resumes(tmp_path, mon
     kw = dict(tasks=["close_jar", "push_buttons"], params=EvalParams(episodes=2), expert=True, progress=False)
     with pytest.raises(KeyboardInterrupt):
         evaluate(None, tmp_path / "ev", **kw)
+    from mvpdata.core.outputs import CLOCK_FILE
+
+    kept = json.loads((tmp_path / "ev" / CLOCK_FILE).read_text())["kept_s"]  # up to the second kept episode
     calls.clear()
     monkeypatch.setattr(ev, "closed_loop", lambda *a, **k: (calls.append(a), real(*a, **k))[1])
     man = evaluate(None, tmp_path / "ev", **kw)
     assert len(calls) == 2  # the two episodes finished before the "kill" were not run again
+    assert kept > 0 and man["earlier_seconds"] == kept  # and the time they took is counted
     table = man["summary"]["table"]
     assert table["close_jar"]["success_rate"] == 100.0 and table["push_buttons"]["success_rate"] == 100.0
     assert (tmp_path / "ev" / "success.png").stat().st_size > 0
