@@ -259,7 +259,9 @@ def format_manifest(man: dict, *, max_failures: int = 20) -> str:
     lines = [
         f"stage        {man.get('stage')}",
         f"mvpdata      {man.get('mvpdata_version')}  (git {man.get('git_commit') or 'unknown'})",
-        f"created      {man.get('created')}",
+        f"created      {man.get('created')}" + (f"  finished {man['finished']}" if man.get("finished") else "")
+        + (f"  (and {man['earlier_seconds']:.0f} s in killed runs before)"
+           if isinstance(man.get("earlier_seconds"), (int, float)) and man["earlier_seconds"] > 0 else ""),
         f"command      {' '.join(man.get('command', []))}",
         f"seed         {man.get('seed')}",
     ]

@@ -211,6 +211,8 @@ def test_a_stopped_run_resumes_to_the_weights_of_an_uninterrupted_one_for_any_wo
     # the resumed run's manifest counts the stopped one's time; one run counts nothing earlier
     assert kept > 0 and read_manifest(part)["earlier_seconds"] == kept and read_manifest(whole)["earlier_seconds"] == 0
     assert not (part / CLOCK_FILE).exists()
+    res = CliRunner().invoke(main, ["manifest", "show", str(part)])
+    assert res.exit_code == 0 and "s in killed runs before" in res.output, res.output
     # the same encoder, byte for byte (the manifests' output hashes agree), and each verifies
     assert read_manifest(whole)["outputs"] == read_manifest(part)["outputs"]
     assert verify(whole) == [] and verify(part) == []
