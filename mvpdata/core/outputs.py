@@ -380,14 +380,21 @@ def _start_clock(out: Path) -> None:
     """This process starts (or resumes) the work on out: note when, and what the clock file says
     the killed processes before it spent (0 for a fresh output, which has no clock file)."""
     import math
+    import stat
 
     prior = 0.0
     try:
-        kept = json.loads((out / CLOCK_FILE).read_text())["kept_s"]
+        # a link, a fifo or a device planted in its place is not read (nor waited on): nothing counted
+        fd = os.open(out / CLOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        try:
+            raw = os.read(fd, 4096) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
+        finally:
+            os.close(fd)
+        kept = json.loads(raw)["kept_s"]
         if isinstance(kept, (int, float)) and not isinstance(kept, bool) and math.isfinite(kept) and kept >= 0:
             prior = float(kept)
     except (OSError, ValueError, KeyError, TypeError):
-        pass  # no clock (a fresh output) or one cut short: nothing earlier is counted
+        pass  # no clock (a fresh output), one cut short or not ours: nothing earlier is counted
     _CLOCKS[str(Path(out).resolve())] = (time.monotonic(), prior)
 
 

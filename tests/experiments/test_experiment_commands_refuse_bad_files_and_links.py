@@ -295,6 +295,29 @@ def test_an_eval_resumed_with_a_link_planted_in_its_ledger_is_refused(work):
     assert outside.read_text() == "keep me\n"
 
 
+def test_a_clock_planted_in_an_unfinished_output_is_neither_read_through_a_link_nor_written_through(work):
+    """A resumed stage's earlier_seconds comes from its own _clock.json: a link planted there (to a
+    file claiming hours, or to /dev/zero) is not read, and is replaced, never written through."""
+    from mvpdata.core.outputs import CLOCK_FILE
+
+    outside = work / "outside.json"
+    outside.write_text('{"kept_s": 99999}')
+    args = ["eval", "--expert", "--tasks", "open_drawer", "--episodes", "2", "--max-steps", "2", "--out", "ev3", "--quiet"]
+    code, out = invoke(*args)
+    assert code == 0, out
+    identity = json.loads(Path("ev3/manifest.json").read_text())["identity"]
+    for target in (outside, Path("/dev/zero")):
+        Path("ev3/manifest.json").unlink(missing_ok=True)  # unfinished, as a killed run leaves it
+        Path("ev3/_build.json").write_text(json.dumps(identity, indent=1))
+        Path("ev3/results.jsonl").unlink(missing_ok=True)
+        Path("ev3", CLOCK_FILE).symlink_to(target)
+        code, out = invoke(*args)
+        assert code == 0, out
+        assert json.loads(Path("ev3/manifest.json").read_text())["earlier_seconds"] == 0
+        assert not Path("ev3", CLOCK_FILE).exists() and not Path("ev3", CLOCK_FILE).is_symlink()
+    assert outside.read_text() == '{"kept_s": 99999}'
+
+
 # --------------------------------------------------------------------------- tracebacks -> one line
 @pytest.mark.parametrize("change", [
     ('[[contrast]]\na = "a"\nb = "b"', '[contrast]\na = "a"\nb = "b"'),
