@@ -50,7 +50,8 @@ def main() -> None:
     print("| stage | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(recs))
     for s in stages:
-        cells = [f"{r['stage_seconds'][s]:.0f} s" if s in r.get("stage_seconds", {}) else "-" for r in recs]
+        cells = [f"{r['stage_seconds'][s]:.0f} s" if isinstance(r.get("stage_seconds", {}).get(s), (int, float)) else "-"
+                 for r in recs]  # None: a manifest without a finish time
         print(f"| {s} | " + " | ".join(cells) + " |")
     steps = [_policy(r) for r in recs]
     print("| policy steps x batch | " + " | ".join(f"{n} x {b}" for n, b in steps) + " |")
@@ -59,7 +60,7 @@ def main() -> None:
         t = r.get("stage_seconds", {}).get("policy")
         per.append(f"{t / n:.2f} s" if t and n else "-")
     print("| a policy step | " + " | ".join(per) + " |")
-    totals = [sum(r.get("stage_seconds", {}).values()) for r in recs]
+    totals = [sum(v for v in r.get("stage_seconds", {}).values() if isinstance(v, (int, float))) for r in recs]
     ratio = [f"{t / 60:.1f} min" + (f" ({t / totals[0]:.2f}x)" if i and totals[0] else "") for i, t in enumerate(totals)]
     print("| total | " + " | ".join(ratio) + " |")
     print("| machine | " + " | ".join(_machine(r.get("machine", {})) for r in recs) + " |")
