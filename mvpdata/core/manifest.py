@@ -254,14 +254,24 @@ def compare_outputs(store_manifest: dict, reference: dict) -> list[str]:
     return problems
 
 
+def seconds_value(value: Any) -> float:
+    """value as seconds when it is a finite, non-negative number, else 0.0: a hand-edited or
+    cut-short time (a manifest's earlier_seconds, an output's clock) counts nothing."""
+    import math
+
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0:
+        return float(value)
+    return 0.0
+
+
 def format_manifest(man: dict, *, max_failures: int = 20) -> str:
     """A readable summary of a manifest."""
     lines = [
         f"stage        {man.get('stage')}",
         f"mvpdata      {man.get('mvpdata_version')}  (git {man.get('git_commit') or 'unknown'})",
         f"created      {man.get('created')}" + (f"  finished {man['finished']}" if man.get("finished") else "")
-        + (f"  (and {man['earlier_seconds']:.0f} s in killed runs before)"
-           if isinstance(man.get("earlier_seconds"), (int, float)) and man["earlier_seconds"] > 0 else ""),
+        + (f"  (and {seconds_value(man.get('earlier_seconds')):.0f} s in killed runs before)"
+           if seconds_value(man.get("earlier_seconds")) else ""),
         f"command      {' '.join(man.get('command', []))}",
         f"seed         {man.get('seed')}",
     ]

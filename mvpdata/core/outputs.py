@@ -379,8 +379,9 @@ _CLOCKS: dict[str, tuple[float, float]] = {}
 def _start_clock(out: Path) -> None:
     """This process starts (or resumes) the work on out: note when, and what the clock file says
     the killed processes before it spent (0 for a fresh output, which has no clock file)."""
-    import math
     import stat
+
+    from mvpdata.core.manifest import seconds_value
 
     prior = 0.0
     try:
@@ -390,9 +391,7 @@ def _start_clock(out: Path) -> None:
             raw = os.read(fd, 4096) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
         finally:
             os.close(fd)
-        kept = json.loads(raw)["kept_s"]
-        if isinstance(kept, (int, float)) and not isinstance(kept, bool) and math.isfinite(kept) and kept >= 0:
-            prior = float(kept)
+        prior = seconds_value(json.loads(raw)["kept_s"])
     except (OSError, ValueError, KeyError, TypeError):
         pass  # no clock (a fresh output), one cut short or not ours: nothing earlier is counted
     _CLOCKS[str(Path(out).resolve())] = (time.monotonic(), prior)

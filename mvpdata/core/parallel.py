@@ -18,6 +18,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from mvpdata.core.outputs import mark_kept
+
 
 class TooManyFailures(RuntimeError):
     """Raised when a stage passes its --max-failures; finished units stay in the ledger."""
@@ -123,8 +125,6 @@ def run_units(
                     fut.cancel()
 
     try:
-        from mvpdata.core.outputs import mark_kept
-
         for res in results():
             _write_entry(ledger, res["unit"], res)
             mark_kept(ledger.parent)  # the ledger lives in the output folder

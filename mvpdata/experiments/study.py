@@ -379,10 +379,9 @@ def _seconds(manifest: dict) -> float | None:
         b = datetime.strptime(manifest["finished"], "%Y-%m-%dT%H:%M:%SZ")
     except (KeyError, ValueError, TypeError):
         return None
-    earlier = manifest.get("earlier_seconds", 0.0)
-    if not isinstance(earlier, (int, float)) or isinstance(earlier, bool) or not 0 <= earlier < float("inf"):
-        earlier = 0.0  # a hand-edited manifest: its own span alone
-    return (b - a).total_seconds() + earlier
+    from mvpdata.core.manifest import seconds_value
+
+    return (b - a).total_seconds() + seconds_value(manifest.get("earlier_seconds"))
 
 
 def _outcomes(resolved, stage: str) -> dict:
