@@ -66,7 +66,7 @@ def run_cmd(a: C.Run) -> None:
             check_record_path(record, resolved)
             check_measures(resolved, measure, also_names)
         runs = run_pipeline(pipeline_file, main, only=only.split(",") if only else None, rebuild_changed=a.rebuild_changed,
-                            dry_run=dry_run, resolved=resolved, echo=click.echo)
+                            dry_run=dry_run, resolved=resolved, reuse=a.reuse, echo=click.echo)
     if dry_run:
         click.echo(f"settings sha256 {resolved.settings_sha256()}")
         return
@@ -142,7 +142,8 @@ def study_cmd(a: C.Study) -> None:
         failed = []
         for row, seed, resolved in todo:
             click.echo(f"== {row.label} seed {seed}")
-            runs = run_pipeline(row.pipeline, main, rebuild_changed=a.rebuild_changed, resolved=resolved, echo=click.echo)
+            runs = run_pipeline(row.pipeline, main, rebuild_changed=a.rebuild_changed, resolved=resolved, reuse=a.reuse,
+                                echo=click.echo)
             _print_runs(f"{row.label} seed {seed}", runs)
             if any(r.status == "failed" for r in runs):
                 failed.append(f"{row.label} seed {seed}")

@@ -346,6 +346,9 @@ class Run:
     rebuild_changed: bool = setting(False, help="Rebuild outputs made with other settings or inputs (otherwise the "
                                                 "run stops at them).")
     dry_run: bool = setting(False, help="Print each stage's resolved command and what changed it; run nothing.")
+    reuse: bool = setting(True, help="A stage whose out does not exist yet takes up a finished output beside it "
+                                     "that an earlier run made with the same settings from the same inputs under "
+                                     "another name (--no-reuse: compute it again under its own).")
     record: Path | None = setting(None, dir_okay=False, help="After a successful run, write its record here "
                                   "(results/<study>/<row>/seed-<n>.json: the settings, the commit, the machine, the "
                                   "--measure stage's per-episode outcomes).")
@@ -364,6 +367,9 @@ class Study:
                                                "a Slurm array runs) and stop.")
     dry_run: bool = setting(False, help="Resolve every run (its pipeline, variants, seeds) and say what is missing.")
     rebuild_changed: bool = setting(False, help="Rebuild outputs made with other settings (as run --rebuild-changed).")
+    reuse: bool = setting(True, help="A stage whose out does not exist yet takes up a finished output beside it "
+                                     "that an earlier run made with the same settings from the same inputs under "
+                                     "another name (--no-reuse: compute it again under its own).")
     set: tuple[str, ...] = setting((), repeat=True, metavar="STAGE.OPTION=VALUE", help="How every run's stage runs "
                                    "(device, workers, quiet, log_every, ckpt_every; repeatable): what a run computes "
                                    "is the study's, so no other option may be set here.")

@@ -33,6 +33,13 @@ class StageError(RuntimeError):
 
 
 _REPLACE_CHANGED = contextvars.ContextVar("replace_changed", default=False)
+_ONLY_IF_FINISHED = contextvars.ContextVar("only_if_finished", default=False)
+
+
+class NotFinishedHere(Exception):
+    """Raised by prepare_output inside only_if_finished() when out is not a finished, intact output
+    of this exact build. Not a StageError: it passes a command's error path (cli.common) unprinted,
+    to the caller that asked."""
 
 
 @contextlib.contextmanager
@@ -44,6 +51,19 @@ def replace_changed():
         yield
     finally:
         _REPLACE_CHANGED.reset(token)
+
+
+@contextlib.contextmanager
+def only_if_finished():
+    """Within this block, prepare_output only looks: it returns out's manifest when out already
+    holds a finished, intact output of this exact build (the same identity: settings and input
+    hashes), and otherwise raises NotFinishedHere, having created, resumed or removed nothing. What
+    a pipeline run uses to take up an equal output made under another name (run_pipeline)."""
+    token = _ONLY_IF_FINISHED.set(True)
+    try:
+        yield
+    finally:
+        _ONLY_IF_FINISHED.reset(token)
 
 
 def is_mvpdata_output(out: Path) -> bool:
@@ -303,6 +323,8 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
     settings, unless inside replace_changed(); refuses an out that is one of `inputs` or the
     current directory; deletes only folders mvpdata wrote (remove_output)."""
     check_output_path(out, inputs)
+    if _ONLY_IF_FINISHED.get():
+        return _finished(out, identity)
     created = lock_output(out)
     try:
         done = _prepare(out, identity, overwrite, create, inputs)
@@ -315,6 +337,37 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
         elif created and not (out / BUILD_FILE).exists():
             unlock_output(out, remove=True)  # refused before writing anything
         raise
+
+
+def _finished(out: Path, identity: dict) -> dict:
+    """out's manifest if out is a finished, intact output of this identity; else NotFinishedHere.
+    The writer lock is held while it looks, so an output another process is writing is not taken."""
+    from mvpdata import contract
+    from mvpdata.core.manifest import verify
+
+    if not out.is_dir() or out.is_symlink():
+        raise NotFinishedHere(f"{out}: not an output folder")
+    try:
+        created = lock_output(out)
+    except StageError as exc:  # another process is writing it
+        raise NotFinishedHere(str(exc)) from None
+    try:
+        m = out / contract.MANIFEST_NAME
+        if (out / BUILD_FILE).exists() or m.is_symlink() or not m.is_file():
+            raise NotFinishedHere(f"{out}: not finished")
+        man = json.loads(m.read_text())
+        if man.get("identity") != identity:
+            raise NotFinishedHere(f"{out}: made with other settings or inputs")
+        damage = [] if unchanged_since_verified(out) else verify(out)
+        if damage:
+            raise NotFinishedHere(f"{out}: damaged ({'; '.join(damage[:3])})")
+        record_verified(out)
+        _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
+        return man
+    except (OSError, ValueError) as exc:
+        raise NotFinishedHere(f"{out}: cannot be read ({exc})") from None
+    finally:
+        unlock_output(out, remove=created)
 
 
 def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:

@@ -363,14 +363,17 @@ def _manifest_state(stage: Stage) -> str | None:
 
 def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, rebuild_changed: bool = False,
                  dry_run: bool = False, overrides: dict[str, dict] | None = None, resolved: Resolved | None = None,
-                 echo=print) -> list[StageRun]:
+                 reuse: bool = True, echo=print) -> list[StageRun]:
     """Run the stages of a pipeline file in order with the click group `commands`; stop at the
     first that fails.
 
     only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
     with other settings or inputs instead of stopping at them. overrides: as load_pipeline's;
     resolved: the file as resolve() gave it (variants, --set, reseeds), whose description every
-    output's manifest records under "pipeline". Returns one record per stage."""
+    output's manifest records under "pipeline". reuse: a stage whose out does not exist yet takes
+    up a finished output beside it (same folder) that an earlier run made with the same settings
+    from the same inputs under another name (status "reused"; its path replaces the stage's out in
+    `resolved` and in every later stage that reads it). Returns one record per stage."""
     main = commands
     if resolved is None:
         resolved = Resolved(Path(path), load_pipeline(path, commands, overrides=overrides), [], [], {})
@@ -401,10 +404,17 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
                 echo("    changed: " + "; ".join(notes))
             runs.append(StageRun(st.name, "skipped", 0.0, "dry run"))
             continue
-        before = _manifest_state(st)
+        context = dict(described, stage=st.name, stage_sha256=resolved.stage_sha256(st.name),
+                       started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         t = time.perf_counter()
-        code = _run_stage(main, st, rebuild_changed, dict(described, stage=st.name,
-                                                           started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())), echo)
+        if reuse:
+            found = _take_up_equal(main, resolved, st, context)
+            if found is not None:
+                echo(f"[{st.name}] reusing {found}: made with these settings from these inputs")
+                runs.append(StageRun(st.name, "reused", time.perf_counter() - t, found))
+                continue
+        before = _manifest_state(st)
+        code = _run_stage(main, st, rebuild_changed, context, echo)
         dt = time.perf_counter() - t
         if code:
             echo(f"[{st.name}] failed (exit status {code}); the stages after it were not run"
@@ -444,6 +454,61 @@ def _run_stage(main, st: Stage, rebuild_changed: bool, described: dict, echo) ->
         pipeline_context.reset(tokens[1])
 
 
+def _equal_outputs(st: Stage, key: str) -> list[str]:
+    """The finished outputs beside st's out (its folder, in name order) whose manifests say a
+    pipeline stage with this stage_sha256 made them: folders and manifests that are links are
+    passed over (a planted link is never taken up as an output)."""
+    import json
+    import os
+
+    from mvpdata import contract
+
+    parent = Path(st.out).parent
+    found = []
+    try:
+        entries = sorted(os.scandir(parent), key=lambda e: e.name)
+    except OSError:
+        return []
+    for e in entries:
+        if e.name.startswith(".") or not e.is_dir(follow_symlinks=False):
+            continue
+        m = Path(e.path) / contract.MANIFEST_NAME
+        try:
+            if m.is_symlink() or not m.is_file():
+                continue
+            made_by = json.loads(m.read_text()).get("pipeline") or {}
+        except (OSError, ValueError):
+            continue
+        if (isinstance(made_by, dict) and made_by.get("stage_sha256") == key
+                and made_by.get("settings_hash_version") == SETTINGS_HASH_VERSION):
+            found.append(str(parent / e.name))
+    return found
+
+
+def _take_up_equal(main, resolved: Resolved, st: Stage, context: dict) -> str | None:
+    """Where st's out does not exist yet, the first equal output beside it (_equal_outputs) that
+    st's own command finds up to date (the same identity: settings and input hashes; intact): st
+    and every later stage then read that path (Resolved.move_out). None (and nothing changed)
+    when there is none."""
+    import os
+
+    from mvpdata.core.outputs import NotFinishedHere, only_if_finished
+
+    if st.out is None or os.path.lexists(st.out):
+        return None
+    for candidate in _equal_outputs(st, context["stage_sha256"]):
+        trial = resolved.with_out(main, st, candidate)
+        try:
+            with only_if_finished():
+                if _run_stage(main, trial, False, context, lambda _: None):
+                    continue  # it failed before looking (the run itself will say why)
+        except NotFinishedHere:
+            continue
+        resolved.move_out(main, st.name, candidate)
+        return candidate
+    return None
+
+
 @dataclass
 class Change:
     """One setting a run changes: stage.key = value, given by `by` ("variant NAME", "--set",
@@ -474,6 +539,41 @@ class Resolved:
     def settings_sha256(self) -> str:
         """settings_hash of this run's settings."""
         return settings_hash(self.settings())
+
+    def stage_sha256(self, name: str) -> str:
+        """settings_hash of what one stage's output depends on: its settings and those of every
+        stage it reads, directly or not (not the rest of the run): equal for an output two runs
+        compute alike under two names."""
+        by_name = {s.name: s for s in self.stages}
+        keep, todo = set(), [name]
+        while todo:
+            n = todo.pop()
+            if n not in keep:
+                keep.add(n)
+                todo += by_name[n].needs
+        return settings_hash({n: v for n, v in self.settings().items() if n in keep})
+
+    def with_out(self, main, st: Stage, out: str) -> Stage:
+        """A copy of stage st writing to out (its settings rebuilt with the click group main)."""
+        copy = Stage(name=st.name, command=list(st.command), args=list(st.args), options=dict(st.options, out=out),
+                     needs=list(st.needs), negatable=st.negatable)
+        copy.settings = _rebuilt_settings(main, f"{self.path}: stage {st.name}", copy)
+        return copy
+
+    def move_out(self, main, name: str, out: str) -> None:
+        """Stage `name` now has its output at out: it and every stage that reads its old out (as
+        "${name}" filled it) read out instead."""
+        by_name = {s.name: s for s in self.stages}
+        old = by_name[name].out
+        for st in self.stages:
+            if st.name == name:
+                st.options["out"] = out
+            elif name in st.needs:
+                st.args = [_sub_out(a, old, out) for a in st.args]
+                st.options = {k: (v if k == "out" else _sub_out(v, old, out)) for k, v in st.options.items()}
+            else:
+                continue
+            st.settings = _rebuilt_settings(main, f"{self.path}: stage {st.name}", st)
 
     def describe(self) -> dict:
         """What a manifest records of the run that made it (the file, its variants, the changes)."""
@@ -533,12 +633,8 @@ def settings_hash(settings: dict) -> str:
                   key=lambda x: -len(x[0]))
 
     def unfill(v):
-        if isinstance(v, list):
-            return [unfill(x) for x in v]
-        if not isinstance(v, str):
-            return v
         for out, name in outs:  # longest first: runs/x-seed1 before runs/x
-            v = re.sub(re.escape(out) + r"(?=/|\Z)", "${" + name + "}", v)
+            v = _sub_out(v, out, "${" + name + "}")
         return v
 
     norm = {n: {"command": s["command"], "args": unfill(list(s["args"])),
@@ -546,3 +642,18 @@ def settings_hash(settings: dict) -> str:
                             if k not in HOW_KEYS and k != "out"}}
             for n, s in settings.items()}
     return hashlib.sha256(json.dumps(norm, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _sub_out(value, old: str, new: str):
+    """value (a string, or a list of them) with the output path old, where it stands whole or as
+    the start of a path inside it (old/policy.pt), written new."""
+    if isinstance(value, list):
+        return [_sub_out(v, old, new) for v in value]
+    if not isinstance(value, str):
+        return value
+    return re.sub(re.escape(old) + r"(?=/|\Z)", lambda _: new, value)
+
+
+def _rebuilt_settings(main, where: str, st: Stage):
+    """st's command's settings dataclass built again from its changed options (with_out, move_out)."""
+    return stage_settings(where, _find_command(where, main, " ".join(st.command)), st.options, st.args)

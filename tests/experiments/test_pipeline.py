@@ -3,6 +3,7 @@ rebuilding what changed."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -226,4 +227,69 @@ def test_a_tiny_version_of_each_committed_pipeline_runs_end_to_end(name, shared_
     assert r.exit_code == 0, r.output[-3000:]
     for st in resolve(tiny, main).stages:  # the stages a plain run runs (not those nothing reads)
         if st.out and st.command[0] != "preview":
-            assert (shared_folder / st.out / "manifest.json").is_file() or (shared_folder / st.out).is_file(), st.name
+            # made under its own name, or an equal output another file made was taken up
+            assert ((shared_folder / st.out / "manifest.json").is_file() or (shared_folder / st.out).is_file()
+                    or f"[{st.name}] reusing " in r.output), st.name
+
+
+def _files(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_path):
+    # two variants that set the same thing name their outputs apart (points-a, points-b): the
+    # second run takes up the first's outputs instead of computing them again under its own names
+    p = write_pipeline(tmp_path, points=300, head='[variant.a]\n"points.points" = 500\n'
+                                                  '[variant.b]\n"points.points" = 500\n')
+
+    def run(variant, **kw):
+        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
+        runs = run_pipeline(p, main, resolved=resolved, echo=lambda *_: None, **kw)
+        return [(r.name, r.status) for r in runs], resolved
+
+    assert run("a")[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
+    a_points, a_views = _files(tmp_path / "points-a.zarr"), _files(tmp_path / "views-a.zarr")
+    statuses, resolved = run("b")
+    assert statuses == [("points", "reused"), ("views", "reused"), ("look", "ran")]
+    assert not (tmp_path / "points-b.zarr").exists() and not (tmp_path / "views-b.zarr").exists()
+    # what reads them reads the outputs taken up; a record of the run names them
+    assert [s.out for s in resolved.stages[:2]] == [f"{tmp_path}/points-a.zarr", f"{tmp_path}/views-a.zarr"]
+    assert str(resolved.stages[1].settings.points) == f"{tmp_path}/points-a.zarr"
+    assert resolved.stages[2].args == [f"{tmp_path}/views-a.zarr"] and (tmp_path / "v-b.png").is_file()
+    assert _files(tmp_path / "points-a.zarr") == a_points and _files(tmp_path / "views-a.zarr") == a_views
+    assert read_manifest(tmp_path / "points-a.zarr")["pipeline"]["stage_sha256"] == resolved.stage_sha256("points")
+    # --no-reuse: computed again under its own name, to the same bytes
+    assert run("b", reuse=False)[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
+    assert _files(tmp_path / "points-b.zarr") == a_points | {"manifest.json": (tmp_path / "points-b.zarr/manifest.json").read_bytes()}
+
+
+def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_up(tmp_path):
+    p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "abcd"))
+
+    def statuses(variant):
+        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
+        return [r.status for r in run_pipeline(p, main, resolved=resolved, echo=lambda *_: None)]
+
+    assert statuses("a") == ["built", "built", "ran"]
+    # the same settings, but an input file changed since: the stage's own identity check refuses it
+    uids = tmp_path / "uids.txt"
+    uids.write_text("duck\n")
+    assert statuses("d") == ["built", "built", "ran"]
+    assert read_manifest(tmp_path / "points-d.zarr")["summary"]["ok"] == 1
+    uids.write_text("duck\nmug\n")
+    # damaged since it was made: its own stage would rebuild it, so it is nobody's to take up
+    chunk = next(f for f in sorted((tmp_path / "points-a.zarr").rglob("c/*")) if f.is_file())
+    chunk.write_bytes(b"\0" * chunk.stat().st_size)
+    damaged = _files(tmp_path / "points-a.zarr")
+    assert statuses("b") == ["built", "built", "ran"]
+    assert _files(tmp_path / "points-a.zarr") == damaged  # not repaired, not removed: not this run's
+    # an equal output that is a link planted beside the out (to one made elsewhere) is passed over
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "points-b.zarr").rename(elsewhere / "points-b.zarr")
+    (tmp_path / "views-b.zarr").rename(elsewhere / "views-b.zarr")
+    (tmp_path / "points-b.zarr").symlink_to(elsewhere / "points-b.zarr")
+    (tmp_path / "views-b.zarr").symlink_to(elsewhere / "views-b.zarr")
+    shutil.rmtree(tmp_path / "points-a.zarr")
+    assert statuses("c") == ["built", "built", "ran"]
+    assert (tmp_path / "points-c.zarr").is_dir() and not (tmp_path / "points-c.zarr").is_symlink()
