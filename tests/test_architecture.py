@@ -206,3 +206,19 @@ def test_the_stages_keep_no_state_between_calls():
                 names = [t.id for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
                          if isinstance(t, ast.Name)]
                 assert all(n.isupper() and not n.startswith("_") for n in names), (p.name, names)
+
+
+def test_every_writer_of_a_manifest_decides_through_prepare_output():
+    """Every module that starts a stage's manifest (new_manifest) also calls prepare_output (or
+    hands it to on_main): it is what finds an output up to date, and what a pipeline's look at an
+    equal output under another name (core.outputs.only_if_finished) relies on to write nothing
+    into it."""
+    writers = []
+    for p in (ROOT / "mvpdata").rglob("*.py"):
+        tree = ast.parse(p.read_text())
+        called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+        used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        if "new_manifest" in called and p.name != "manifest.py":
+            writers.append(p.name)
+            assert "prepare_output" in used, p
+    assert len(writers) >= 10, writers  # the builds, views, demos, import, merge, eval, exports, training, browse

@@ -501,7 +501,7 @@ def _take_up_equal(main, resolved: Resolved, st: Stage, context: dict) -> str | 
         try:
             with only_if_finished():
                 if _run_stage(main, trial, False, context, lambda _: None):
-                    continue  # it failed before looking (the run itself will say why)
+                    return None  # it failed before looking at an output: the run itself says why, once
         except NotFinishedHere:
             continue
         resolved.move_out(main, st.name, candidate)
