@@ -137,7 +137,8 @@ def study_cmd(a: C.Study) -> None:
         if a.dry_run:
             for row, seed, resolved in todo:
                 click.echo(f"[{row.label} seed {seed}]")
-                run_pipeline(row.pipeline, main, dry_run=True, resolved=resolved, echo=lambda s: click.echo("  " + s))
+                run_pipeline(row.pipeline, main, dry_run=True, resolved=resolved, reuse=a.reuse,
+                             echo=lambda s: click.echo("  " + s))
             return
         failed = []
         for row, seed, resolved in todo:

@@ -43,6 +43,7 @@ never through an argument vector: this module imports no command-line code.
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import sys
@@ -400,6 +401,10 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
             notes = [f"{k} ({by})" for k, by in changed.get(st.name, {}).items()]
             if resolved.labels.get(st.name) and st.out:
                 notes.append(f"out {st.out} ({', '.join(resolved.labels[st.name])})")
+            if reuse and st.out and not os.path.lexists(st.out):
+                equal = _equal_outputs(st, resolved.stage_sha256(st.name))
+                if equal:  # what a run would check first; it takes it up only if it is up to date
+                    notes.append(f"an equal output: {equal[0]}, taken up if up to date")
             if notes:
                 echo("    changed: " + "; ".join(notes))
             runs.append(StageRun(st.name, "skipped", 0.0, "dry run"))
@@ -459,7 +464,6 @@ def _equal_outputs(st: Stage, key: str) -> list[str]:
     pipeline stage with this stage_sha256 made them: folders and manifests that are links are
     passed over (a planted link is never taken up as an output)."""
     import json
-    import os
 
     from mvpdata import contract
 
@@ -490,8 +494,6 @@ def _take_up_equal(main, resolved: Resolved, st: Stage, context: dict) -> str | 
     st's own command finds up to date (the same identity: settings and input hashes; intact): st
     and every later stage then read that path (Resolved.move_out). None (and nothing changed)
     when there is none."""
-    import os
-
     from mvpdata.core.outputs import NotFinishedHere, only_if_finished
 
     if st.out is None or os.path.lexists(st.out):

@@ -249,6 +249,10 @@ def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_p
 
     assert run("a")[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
     a_points, a_views = _files(tmp_path / "points-a.zarr"), _files(tmp_path / "views-a.zarr")
+    r = CliRunner().invoke(main, ["run", str(p), "--variant", "b", "--dry-run"])
+    assert r.exit_code == 0 and f"an equal output: {tmp_path}/views-a.zarr, taken up if up to date" in r.output
+    r = CliRunner().invoke(main, ["run", str(p), "--variant", "b", "--dry-run", "--no-reuse"])
+    assert r.exit_code == 0 and "an equal output" not in r.output
     statuses, resolved = run("b")
     assert statuses == [("points", "reused"), ("views", "reused"), ("look", "ran")]
     assert not (tmp_path / "points-b.zarr").exists() and not (tmp_path / "views-b.zarr").exists()
