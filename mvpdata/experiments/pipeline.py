@@ -21,7 +21,10 @@ called name, which makes the order of the data explicit:
 Every stage already knows when its output is up to date (its manifest records the settings and
 the content hashes of its inputs), resumes an unfinished output, and by default refuses an
 output made with other settings; run_pipeline(rebuild_changed=True) rebuilds those instead, so
-a change upstream flows down. Paths are taken relative to the current directory.
+a change upstream flows down. A stage whose out does not exist yet takes up an equal output that
+another run made under another name beside it (run_pipeline(reuse=True), the default: the same
+stage_sha256, and the stage's own command finds it up to date). Paths are taken relative to the
+current directory.
 
 Options can be changed for one run without editing the file: overrides {"policy": {"seed": 4,
 "out": "runs/x-seed4"}} (`mvpdata run FILE --set policy.seed=4 --set policy.out=runs/x-seed4`)
