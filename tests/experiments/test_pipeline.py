@@ -297,3 +297,27 @@ def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_u
     shutil.rmtree(tmp_path / "points-a.zarr")
     assert statuses("c") == ["built", "built", "ran"]
     assert (tmp_path / "points-c.zarr").is_dir() and not (tmp_path / "points-c.zarr").is_symlink()
+
+
+def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
+    p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "ab"))
+
+    def statuses(variant):
+        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
+        return [r.status for r in run_pipeline(p, main, resolved=resolved, echo=lambda *_: None)]
+
+    assert statuses("a") == ["built", "built", "ran"]
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
+                               "from mvpdata.core.outputs import lock_output; lock_output(Path(sys.argv[1])); "
+                               "print('locked', flush=True); time.sleep(120)", str(tmp_path / "points-a.zarr")],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        # points-a is being written (its lock is held): b computes its own, and its views from
+        # it (a stage's identity names the store it read)
+        assert statuses("b") == ["built", "built", "ran"]
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (tmp_path / "points-b.zarr" / "manifest.json").is_file()
+    assert (tmp_path / ".points-a.zarr.lock").is_file()  # the holder's lock file, left as it was
