@@ -45,7 +45,8 @@ def run_cmd(a: C.Run) -> None:
     stands for the output of the earlier stage called name. Variants, --set and --reseed change
     settings for this run; every stage they change, and every stage downstream, writes to its out
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
-    a rerun finds its own outputs; the stages upstream are shared (docs/pipelines.md)."""
+    a rerun finds its own outputs; the stages upstream are shared, and a stage whose output another
+    run made alike under another name takes that one up (docs/pipelines.md)."""
     from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
     from mvpdata.experiments.study import (
         StudyError,
