@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from mvpdata.cli import main
-from mvpdata.experiments.pipeline import PipelineError, settings_hash
+from mvpdata.experiments.pipeline import PipelineError
 from mvpdata.experiments.study import load_study, resolve_run
 from mvpdata.experiments.variants import resolve
 
@@ -160,19 +160,7 @@ def test_different_settings_never_share_an_output_name(work):
         assert ra.settings_sha256() != rb.settings_sha256()
         shared = {n for n in _outs(ra) if n in _outs(rb) and _outs(ra)[n] == _outs(rb)[n]}
         for n in shared:  # a shared output is one whose own settings, and its inputs', are the same
-            assert _lineage(ra, n) == _lineage(rb, n), (a, b, n, _outs(ra)[n])
-
-
-def _lineage(r, name: str) -> str:
-    """The hash of what one stage's output depends on: its settings and those of every stage it reads."""
-    by = {s.name: s for s in r.stages}
-    keep, todo = set(), [name]
-    while todo:
-        n = todo.pop()
-        if n not in keep:
-            keep.add(n)
-            todo += by[n].needs
-    return settings_hash({k: v for k, v in r.settings().items() if k in keep})
+            assert ra.stage_sha256(n) == rb.stage_sha256(n), (a, b, n, _outs(ra)[n])
 
 
 def test_over_the_committed_variants_and_studies_an_output_name_has_one_meaning(monkeypatch):
@@ -200,7 +188,7 @@ def test_over_the_committed_variants_and_studies_an_output_name_has_one_meaning(
             if st.out is None:
                 continue
             key = str(Path(st.out))
-            lin = _lineage(r, st.name)
+            lin = r.stage_sha256(st.name)
             assert meaning.setdefault(key, lin) == lin, f"{key}: two settings ({r.path}, {r.variants}, {r.changes})"
     assert len(meaning) > 50
 

@@ -236,24 +236,30 @@ def _files(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def _run_variant(p: Path, variant: str, **kw):
+    """[(stage, status)] of `mvpdata run p --variant VARIANT`, and the run as it ran (its outs)."""
+    resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
+    runs = run_pipeline(p, main, resolved=resolved, echo=lambda *_: None, **kw)
+    return [(r.name, r.status) for r in runs], resolved
+
+
+def _statuses(p: Path, variant: str) -> list[str]:
+    return [status for _, status in _run_variant(p, variant)[0]]
+
+
 def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_path):
     # two variants that set the same thing name their outputs apart (points-a, points-b): the
     # second run takes up the first's outputs instead of computing them again under its own names
     p = write_pipeline(tmp_path, points=300, head='[variant.a]\n"points.points" = 500\n'
                                                   '[variant.b]\n"points.points" = 500\n')
 
-    def run(variant, **kw):
-        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
-        runs = run_pipeline(p, main, resolved=resolved, echo=lambda *_: None, **kw)
-        return [(r.name, r.status) for r in runs], resolved
-
-    assert run("a")[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
+    assert _run_variant(p, "a")[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
     a_points, a_views = _files(tmp_path / "points-a.zarr"), _files(tmp_path / "views-a.zarr")
     r = CliRunner().invoke(main, ["run", str(p), "--variant", "b", "--dry-run"])
     assert r.exit_code == 0 and f"an equal output: {tmp_path}/views-a.zarr, taken up if up to date" in r.output
     r = CliRunner().invoke(main, ["run", str(p), "--variant", "b", "--dry-run", "--no-reuse"])
     assert r.exit_code == 0 and "an equal output" not in r.output
-    statuses, resolved = run("b")
+    statuses, resolved = _run_variant(p, "b")
     assert statuses == [("points", "reused"), ("views", "reused"), ("look", "ran")]
     assert not (tmp_path / "points-b.zarr").exists() and not (tmp_path / "views-b.zarr").exists()
     # what reads them reads the outputs taken up; a record of the run names them
@@ -263,29 +269,25 @@ def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_p
     assert _files(tmp_path / "points-a.zarr") == a_points and _files(tmp_path / "views-a.zarr") == a_views
     assert read_manifest(tmp_path / "points-a.zarr")["pipeline"]["stage_sha256"] == resolved.stage_sha256("points")
     # --no-reuse: computed again under its own name, to the same bytes
-    assert run("b", reuse=False)[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
+    assert _run_variant(p, "b", reuse=False)[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
     assert _files(tmp_path / "points-b.zarr") == a_points | {"manifest.json": (tmp_path / "points-b.zarr/manifest.json").read_bytes()}
 
 
 def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_up(tmp_path):
     p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "abcd"))
 
-    def statuses(variant):
-        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
-        return [r.status for r in run_pipeline(p, main, resolved=resolved, echo=lambda *_: None)]
-
-    assert statuses("a") == ["built", "built", "ran"]
+    assert _statuses(p, "a") == ["built", "built", "ran"]
     # the same settings, but an input file changed since: the stage's own identity check refuses it
     uids = tmp_path / "uids.txt"
     uids.write_text("duck\n")
-    assert statuses("d") == ["built", "built", "ran"]
+    assert _statuses(p, "d") == ["built", "built", "ran"]
     assert read_manifest(tmp_path / "points-d.zarr")["summary"]["ok"] == 1
     uids.write_text("duck\nmug\n")
     # damaged since it was made: its own stage would rebuild it, so it is nobody's to take up
     chunk = next(f for f in sorted((tmp_path / "points-a.zarr").rglob("c/*")) if f.is_file())
     chunk.write_bytes(b"\0" * chunk.stat().st_size)
     damaged = _files(tmp_path / "points-a.zarr")
-    assert statuses("b") == ["built", "built", "ran"]
+    assert _statuses(p, "b") == ["built", "built", "ran"]
     assert _files(tmp_path / "points-a.zarr") == damaged  # not repaired, not removed: not this run's
     # an equal output that is a link planted beside the out (to one made elsewhere) is passed over
     elsewhere = tmp_path / "elsewhere"
@@ -295,18 +297,14 @@ def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_u
     (tmp_path / "points-b.zarr").symlink_to(elsewhere / "points-b.zarr")
     (tmp_path / "views-b.zarr").symlink_to(elsewhere / "views-b.zarr")
     shutil.rmtree(tmp_path / "points-a.zarr")
-    assert statuses("c") == ["built", "built", "ran"]
+    assert _statuses(p, "c") == ["built", "built", "ran"]
     assert (tmp_path / "points-c.zarr").is_dir() and not (tmp_path / "points-c.zarr").is_symlink()
 
 
 def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
     p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "ab"))
 
-    def statuses(variant):
-        resolved = resolve(p, main, variants=[variant], sets=[], reseeds=[])
-        return [r.status for r in run_pipeline(p, main, resolved=resolved, echo=lambda *_: None)]
-
-    assert statuses("a") == ["built", "built", "ran"]
+    assert _statuses(p, "a") == ["built", "built", "ran"]
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
                                "from mvpdata.core.outputs import lock_output; lock_output(Path(sys.argv[1])); "
                                "print('locked', flush=True); time.sleep(120)", str(tmp_path / "points-a.zarr")],
@@ -315,7 +313,7 @@ def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
         assert holder.stdout.readline().strip() == "locked"
         # points-a is being written (its lock is held): b computes its own, and its views from
         # it (a stage's identity names the store it read)
-        assert statuses("b") == ["built", "built", "ran"]
+        assert _statuses(p, "b") == ["built", "built", "ran"]
     finally:
         holder.kill()
         holder.wait()
