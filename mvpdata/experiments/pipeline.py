@@ -650,13 +650,14 @@ def settings_hash(settings: dict) -> str:
 
 
 def _sub_out(value, old: str, new: str):
-    """value (a string, or a list of them) with the output path old, where it stands whole or as
-    the start of a path inside it (old/policy.pt), written new."""
+    """value (a string, or a list of them) with the output path old, where it stands whole, as the
+    start of a path inside it (old/policy.pt) or as one item of a comma list, written new; not
+    where it ends a longer path (/elsewhere/old)."""
     if isinstance(value, list):
         return [_sub_out(v, old, new) for v in value]
     if not isinstance(value, str):
         return value
-    return re.sub(re.escape(old) + r"(?=/|\Z)", lambda _: new, value)
+    return re.sub(r"(?<![^,\s])" + re.escape(old) + r"(?=/|,|\s|\Z)", lambda _: new, value)
 
 
 def _rebuilt_settings(main, where: str, st: Stage):

@@ -14,7 +14,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest
-from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, run_pipeline
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, run_pipeline, settings_hash
 from mvpdata.experiments.variants import reseed, resolve
 
 
@@ -319,3 +319,17 @@ def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
         holder.wait()
     assert (tmp_path / "points-b.zarr" / "manifest.json").is_file()
     assert (tmp_path / ".points-a.zarr.lock").is_file()  # the holder's lock file, left as it was
+
+
+def test_the_settings_hash_writes_back_an_out_only_where_a_value_names_it():
+    def settings(out_a: str, reads: str) -> dict:
+        return {"a": {"command": "build-objaverse", "args": [], "options": {"out": out_a}},
+                "b": {"command": "render-views", "args": [], "options": {"points": reads, "out": "data/v.zarr"}}}
+
+    # b reads a folder elsewhere whose path merely ends like a's out: a plain path, whatever a's out
+    assert settings_hash(settings("runs/x", "/data/runs/x")) == settings_hash(settings("runs/y", "/data/runs/x"))
+    # b reads a's out, whole, inside it, or in a comma list: "${a}" whatever a's out is called
+    for reads in ("{}", "{}/encoder.pt", "data/p.zarr,{}"):
+        assert (settings_hash(settings("runs/x", reads.format("runs/x")))
+                == settings_hash(settings("runs/y", reads.format("runs/y")))), reads
+    assert settings_hash(settings("runs/x", "runs/x-seed1")) != settings_hash(settings("runs/y", "runs/y-seed1"))
