@@ -118,6 +118,42 @@ def read_manifest(path) -> dict:
         raise ValueError(f"{path}: manifest is not valid JSON: {exc}") from None
 
 
+def manifest_pipeline(path: Path, *, limit: int = 1 << 20) -> dict | None:
+    """The `pipeline` field of a local manifest.json, read from the file's head alone: a store of
+    800K objects has a manifest of hundreds of MB, whose per-item records come after this field
+    (new_manifest's key order, which write_manifest keeps). None when the file has no such field
+    in its first `limit` bytes, is not a plain file (a link, a fifo), or cannot be read."""
+    import os
+    import stat
+
+    key = '\n "pipeline": '
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        head, size = b"", 1 << 16
+        while True:
+            head += os.read(fd, size - len(head))
+            text = head.decode("utf-8", errors="ignore")
+            at = text.find(key)
+            if at >= 0:
+                try:
+                    value, _ = json.JSONDecoder().raw_decode(text, at + len(key))
+                    return value if isinstance(value, dict) else None
+                except ValueError:
+                    pass  # cut short by the head read: read more
+            if len(head) < size or size >= limit:
+                return None  # the whole file, or as far as it is read, holds no complete field
+            size = min(2 * size, limit)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
 def file_sha256(path) -> str:
     """The sha256 of a file's bytes (a local path or a URL)."""
     from mvpdata.store import location as loc

@@ -466,9 +466,8 @@ def _equal_outputs(st: Stage, key: str) -> list[str]:
     """The finished outputs beside st's out (its folder, in name order) whose manifests say a
     pipeline stage with this stage_sha256 made them: folders and manifests that are links are
     passed over (a planted link is never taken up as an output)."""
-    import json
-
     from mvpdata import contract
+    from mvpdata.core.manifest import manifest_pipeline
 
     parent = Path(st.out).parent
     found = []
@@ -479,15 +478,8 @@ def _equal_outputs(st: Stage, key: str) -> list[str]:
     for e in entries:
         if e.name.startswith(".") or not e.is_dir(follow_symlinks=False):
             continue
-        m = Path(e.path) / contract.MANIFEST_NAME
-        try:
-            if m.is_symlink() or not m.is_file():
-                continue
-            made_by = json.loads(m.read_text()).get("pipeline") or {}
-        except (OSError, ValueError):
-            continue
-        if (isinstance(made_by, dict) and made_by.get("stage_sha256") == key
-                and made_by.get("settings_hash_version") == SETTINGS_HASH_VERSION):
+        made_by = manifest_pipeline(Path(e.path) / contract.MANIFEST_NAME) or {}
+        if made_by.get("stage_sha256") == key and made_by.get("settings_hash_version") == SETTINGS_HASH_VERSION:
             found.append(str(parent / e.name))
     return found
 
