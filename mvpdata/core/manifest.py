@@ -311,6 +311,12 @@ def format_manifest(man: dict, *, max_failures: int = 20) -> str:
         f"command      {' '.join(man.get('command', []))}",
         f"seed         {man.get('seed')}",
     ]
+    made_by = man.get("pipeline")
+    if isinstance(made_by, dict):  # a stage of `mvpdata run` or `study`: which file, stage and changes
+        variants = made_by.get("variants") or []
+        lines.append(f"pipeline     {made_by.get('file')}, stage {made_by.get('stage')}"
+                     + (f", variants {','.join(map(str, variants))}" if variants else "")
+                     + (f"; stage sha256 {str(made_by['stage_sha256'])[:16]}" if made_by.get("stage_sha256") else ""))
     if man.get("source"):
         lines.append("source       " + ", ".join(f"{k}={v}" for k, v in man["source"].items()))
     lines.append("params       " + ", ".join(f"{k}={v}" for k, v in man.get("params", {}).items()))

@@ -268,6 +268,8 @@ def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_p
     assert resolved.stages[2].args == [f"{tmp_path}/views-a.zarr"] and (tmp_path / "v-b.png").is_file()
     assert _files(tmp_path / "points-a.zarr") == a_points and _files(tmp_path / "views-a.zarr") == a_views
     assert read_manifest(tmp_path / "points-a.zarr")["pipeline"]["stage_sha256"] == resolved.stage_sha256("points")
+    shown = CliRunner().invoke(main, ["manifest", "show", str(tmp_path / "points-a.zarr")]).output
+    assert f"pipeline     {p}, stage points, variants a; stage sha256 {resolved.stage_sha256('points')[:16]}" in shown
     # --no-reuse: computed again under its own name, to the same bytes
     assert _run_variant(p, "b", reuse=False)[0] == [("points", "built"), ("views", "built"), ("look", "ran")]
     assert _files(tmp_path / "points-b.zarr") == a_points | {"manifest.json": (tmp_path / "points-b.zarr/manifest.json").read_bytes()}
