@@ -109,6 +109,10 @@ TINY = """
 about = "two episodes a task"
 "demos.episodes" = 2
 
+[variant.again]
+about = "the same as two, under another name"
+"demos.episodes" = 2
+
 [[stage]]
 name = "demos"
 command = "collect-demos"
@@ -163,6 +167,12 @@ pipeline = "tiny.toml"
 variants = ["two"]
 seeds = [0]
 
+[[row]]
+label = "again"
+pipeline = "tiny.toml"
+variants = ["again"]
+seeds = [0]
+
 [[contrast]]
 a = "two"
 b = "one"
@@ -193,7 +203,8 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     assert res.output.splitlines() == [
         "mvpdata run tiny.toml --reseed demos=0,policy=0 --record results/tiny/one/seed-0.json",
         "mvpdata run tiny.toml --reseed demos=1,policy=1 --record results/tiny/one/seed-1.json",
-        "mvpdata run tiny.toml --variant two --reseed demos=0,policy=0 --record results/tiny/two/seed-0.json"]
+        "mvpdata run tiny.toml --variant two --reseed demos=0,policy=0 --record results/tiny/two/seed-0.json",
+        "mvpdata run tiny.toml --variant again --reseed demos=0,policy=0 --record results/tiny/again/seed-0.json"]
     res = CliRunner().invoke(main, ["study", "tiny-study.toml", "--rows", "one", "--seeds", "1"])
     assert res.exit_code == 0, res.output
     rec = json.loads(Path("results/tiny/one/seed-1.json").read_text())
@@ -219,7 +230,14 @@ def test_a_study_runs_what_is_missing_leaves_records_and_the_report_reads_them(t
     assert res.exit_code == 0, res.output
     st = load_study("tiny-study.toml")
     recs = load_records(st)
-    assert sorted(recs) == [("one", 0), ("one", 1), ("two", 0)]
+    assert sorted(recs) == [("again", 0), ("one", 0), ("one", 1), ("two", 0)]
+    # row `again` computes what row `two` computed, under other names: it takes up two's outputs,
+    # and its record names them and keeps their episodes
+    assert "[demos] reusing data/demos-two.zarr" in res.output and "[eval] reusing runs/eval-two" in res.output
+    again, two = recs[("again", 0)], recs[("two", 0)]
+    assert [again["settings"][s]["options"]["out"] for s in ("demos", "policy", "eval")] == \
+        [two["settings"][s]["options"]["out"] for s in ("demos", "policy", "eval")]
+    assert again["measure"] == two["measure"] and not Path("runs/eval-again").exists()
     assert all(r["pipeline"]["settings_sha256"] == resolve_run(st, st.row(k[0]), k[1], main).settings_sha256()
                for k, r in recs.items())
     res = CliRunner().invoke(main, ["report", "tiny-study.toml", "--png", "img"])
