@@ -264,9 +264,9 @@ def test_the_slurm_study_job_runs_line_i_of_the_studys_commands(tmp_path, monkey
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert "--out data/demos-seed1.demos.zarr --seed 1" in r.stdout and "runs/eval-seed1.demos+policy" in r.stdout
-    env["SLURM_ARRAY_TASK_ID"] = "3"  # the study has three runs: 0, 1, 2
+    env["SLURM_ARRAY_TASK_ID"] = "4"  # the study has four runs: 0 to 3
     r = subprocess.run(["bash", str(job), "tiny-study.toml"], env=env, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "fewer runs (3)" in r.stderr
+    assert r.returncode == 2 and "fewer runs (4)" in r.stderr
 
 
 def _record(study, row, seed, outcomes):
