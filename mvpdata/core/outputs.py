@@ -339,11 +339,22 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
         raise
 
 
+def _damage(out: Path) -> list[str]:
+    """What differs between a finished output and its manifest (verify), or [] when a recorded
+    verification still vouches for its files; an intact output is stamped verified for later."""
+    from mvpdata.core.manifest import verify
+
+    damage = [] if unchanged_since_verified(out) else verify(out)
+    if not damage:
+        record_verified(out)
+        _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
+    return damage
+
+
 def _finished(out: Path, identity: dict) -> dict:
     """out's manifest if out is a finished, intact output of this identity; else NotFinishedHere.
     The writer lock is held while it looks, so an output another process is writing is not taken."""
     from mvpdata import contract
-    from mvpdata.core.manifest import verify
 
     if not out.is_dir() or out.is_symlink():
         raise NotFinishedHere(f"{out}: not an output folder")
@@ -358,11 +369,9 @@ def _finished(out: Path, identity: dict) -> dict:
         man = json.loads(m.read_text())
         if man.get("identity") != identity:
             raise NotFinishedHere(f"{out}: made with other settings or inputs")
-        damage = [] if unchanged_since_verified(out) else verify(out)
+        damage = _damage(out)
         if damage:
             raise NotFinishedHere(f"{out}: damaged ({'; '.join(damage[:3])})")
-        record_verified(out)
-        _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
         return man
     except (OSError, ValueError) as exc:
         raise NotFinishedHere(f"{out}: cannot be read ({exc})") from None
@@ -388,12 +397,8 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
         if prev is None and (out / contract.MANIFEST_NAME).is_file():
             man = json.loads((out / contract.MANIFEST_NAME).read_text())
             if man.get("identity") == identity:
-                from mvpdata.core.manifest import verify
-
-                damage = [] if unchanged_since_verified(out) else verify(out)
+                damage = _damage(out)
                 if not damage:
-                    record_verified(out)
-                    _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
                     unlock_output(out, remove=True)
                     return man  # up to date
                 # damaged since it was built: rebuilt from scratch (its inputs decide its bytes)

@@ -51,7 +51,7 @@ import re
 import shlex
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 if sys.version_info >= (3, 11):
@@ -552,8 +552,7 @@ class Resolved:
 
     def with_out(self, main, st: Stage, out: str) -> Stage:
         """A copy of stage st writing to out (its settings rebuilt with the click group main)."""
-        copy = Stage(name=st.name, command=list(st.command), args=list(st.args), options=dict(st.options, out=out),
-                     needs=list(st.needs), negatable=st.negatable)
+        copy = replace(st, options=dict(st.options, out=out))
         copy.settings = _rebuilt_settings(main, f"{self.path}: stage {st.name}", copy)
         return copy
 
