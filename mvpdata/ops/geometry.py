@@ -50,7 +50,10 @@ class SubMesh:
 
     vertices: (n, 3) float64; faces: (f, 3) int64; uv: (n, 2) float or None (origin lower-left);
     texture: (h, w, 3) uint8 sRGB or None; factor: (3,) float linear RGB multiplier;
-    vertex_colors: (n, 3) float32 linear RGB or None; face_colors: (f, 3) float32 linear or None.
+    vertex_colors: (n, 3) float32 linear RGB or None; face_colors: (f, 3) float32 linear or None;
+    wrap: the texture's wrap mode along u and v ("repeat", "clamp" or "mirror", glTF's samplers);
+    alpha_cutoff: None for an opaque surface, else no point is kept where the alpha (alpha x
+    alpha_texture (h, w) uint8 x vertex_alpha (n,) float32) is below it (glTF's MASK and BLEND).
     """
 
     vertices: np.ndarray
@@ -60,6 +63,11 @@ class SubMesh:
     factor: np.ndarray = field(default_factory=lambda: np.ones(3, dtype=np.float32))
     vertex_colors: np.ndarray | None = None
     face_colors: np.ndarray | None = None
+    wrap: tuple[str, str] = ("repeat", "repeat")
+    alpha: float = 1.0
+    alpha_cutoff: float | None = None
+    alpha_texture: np.ndarray | None = None
+    vertex_alpha: np.ndarray | None = None
 
     @property
     def textured(self) -> bool:
@@ -187,39 +195,98 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- sampling
-def bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear lookup (repeat wrapping) of texture (h, w, 3) uint8 at uv (n, 2), origin lower-left.
+def _wrap_index(i: np.ndarray, n: int, mode: str) -> np.ndarray:
+    """Texel indices i (any integers) wrapped into [0, n) by a glTF sampler's mode."""
+    if mode == "clamp":
+        return np.clip(i, 0, n - 1)
+    if mode == "mirror":
+        i = i % (2 * n)
+        return np.where(i >= n, 2 * n - 1 - i, i)
+    return i % n
 
-    Returns (n, 3) float32 linear colours (texels decoded from sRGB before filtering)."""
-    h, w = texture.shape[:2]
-    x = (uv[:, 0] % 1.0) * w - 0.5
-    y = (1.0 - (uv[:, 1] % 1.0)) * h - 0.5
+
+def _texel_grid(shape, uv: np.ndarray, wrap: tuple[str, str]):
+    """The four texel indices and the weights of a bilinear lookup at uv (origin lower-left)."""
+    h, w = shape[:2]
+    if wrap == ("repeat", "repeat"):  # the arithmetic every earlier build used: its bytes stay
+        x = (uv[:, 0] % 1.0) * w - 0.5
+        y = (1.0 - (uv[:, 1] % 1.0)) * h - 0.5
+    else:
+        x = uv[:, 0] * w - 0.5
+        y = (1.0 - uv[:, 1]) * h - 0.5
     x0 = np.floor(x)
     y0 = np.floor(y)
     fx = (x - x0).astype(np.float32)[:, None]
     fy = (y - y0).astype(np.float32)[:, None]
-    x0 = x0.astype(np.int64) % w
-    y0 = y0.astype(np.int64) % h
-    x1 = (x0 + 1) % w
-    y1 = (y0 + 1) % h
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    x1 = _wrap_index(x0 + 1, w, wrap[0])
+    y1 = _wrap_index(y0 + 1, h, wrap[1])
+    return _wrap_index(x0, w, wrap[0]), _wrap_index(y0, h, wrap[1]), x1, y1, fx, fy
+
+
+def bilinear(texture: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
+    """Bilinear lookup of texture (h, w, 3) uint8 at uv (n, 2), origin lower-left, each axis
+    wrapped by its mode ("repeat", "clamp" to edge or "mirror"ed repeat, as glTF's samplers).
+
+    Returns (n, 3) float32 linear colours (texels decoded from sRGB before filtering)."""
+    x0, y0, x1, y1, fx, fy = _texel_grid(texture.shape, uv, wrap)
     lin = srgb_to_linear_u8
     c00, c01 = lin(texture[y0, x0]), lin(texture[y0, x1])
     c10, c11 = lin(texture[y1, x0]), lin(texture[y1, x1])
     return (c00 * (1 - fx) + c01 * fx) * (1 - fy) + (c10 * (1 - fx) + c11 * fx) * fy
 
 
+def bilinear_alpha(alpha: np.ndarray, uv: np.ndarray, wrap: tuple[str, str] = ("repeat", "repeat")) -> np.ndarray:
+    """Bilinear lookup (n,) float32 in [0, 1] of an alpha channel (h, w) uint8 (linear, not sRGB)."""
+    x0, y0, x1, y1, fx, fy = _texel_grid(alpha.shape, uv, wrap)
+    fx, fy = fx[:, 0], fy[:, 0]
+
+    def at(yy, xx):
+        return alpha[yy, xx].astype(np.float32) / 255.0
+
+    return (at(y0, x0) * (1 - fx) + at(y0, x1) * fx) * (1 - fy) + (at(y1, x0) * (1 - fx) + at(y1, x1) * fx) * fy
+
+
+#: A masked surface is sampled in rounds until n points are kept; past this many draws per point
+#: asked for, the visible surface is taken as none (a cut-out of under 1/64 of its area).
+MASK_DRAWS = 64
+
+
 def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator) -> PointCloud:
     """Area-weighted sampling of exactly n_points surface points over all sub-meshes.
 
-    Returns positions in the object's frame, sRGB colours and the sampled faces' unit normals."""
+    Where a sub-mesh has an alpha cutoff (glTF's MASK, BLEND), a point whose alpha is below it is
+    drawn again: the points are area-weighted over the visible surface only. Returns positions in
+    the object's frame, sRGB colours and the sampled faces' unit normals."""
     areas = [face_areas(s.vertices, s.faces) for s in subs]
     all_areas = np.concatenate(areas)
     total = float(all_areas.sum())
     if not np.isfinite(total) or total <= 0.0:
         raise GeometryError("zero surface area")
+    probs = all_areas / total
+    if all(s.alpha_cutoff is None for s in subs):  # opaque: one round, the draws every earlier build made
+        xyz, rgb_lin, normals, _ = _sample_round(subs, n_points, probs, rng)
+        return PointCloud(xyz=xyz, rgb=linear_to_srgb_u8(rgb_lin), normals=normals)
+    parts, kept, drawn = [], 0, 0
+    while kept < n_points:
+        if drawn >= MASK_DRAWS * n_points:
+            raise GeometryError(f"alpha cut-out: under 1 in {MASK_DRAWS} surface points is visible "
+                                "(alphaMode MASK/BLEND removes the rest)")
+        m = max(n_points - kept, 1024) * 2
+        xyz, rgb_lin, normals, keep = _sample_round(subs, m, probs, rng)
+        drawn += m
+        parts.append((xyz[keep], rgb_lin[keep], normals[keep]))
+        kept += int(keep.sum())
+    xyz, rgb_lin, normals = (np.concatenate([p[i] for p in parts])[:n_points] for i in range(3))
+    return PointCloud(xyz=xyz, rgb=linear_to_srgb_u8(rgb_lin), normals=normals)
+
+
+def _sample_round(subs: list[SubMesh], n_points: int, probs: np.ndarray, rng: np.random.Generator):
+    """One round of area-weighted draws: xyz, linear colours, normals and the visible mask."""
     # How many points each face gets (multinomial in the face areas): O(F + N), faces in order.
-    counts = rng.multinomial(n_points, all_areas / total)
-    face_global = np.repeat(np.arange(len(all_areas)), counts)
+    counts = rng.multinomial(n_points, probs)
+    face_global = np.repeat(np.arange(len(probs)), counts)
     r = rng.random((n_points, 2), dtype=np.float32)
 
     from mvpdata.ops import kernels
@@ -228,6 +295,7 @@ def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator)
     normals = np.empty((n_points, 3), np.float32)
     bary = np.empty((n_points, 3), np.float32)
     rgb_lin = np.empty((n_points, 3), np.float32)
+    keep = np.ones(n_points, bool)
     bounds = np.concatenate([[0], np.cumsum(counts.reshape(-1))])
     face_starts = np.concatenate([[0], np.cumsum([len(s.faces) for s in subs])])
     for k, s in enumerate(subs):
@@ -241,18 +309,27 @@ def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator)
         kernels.sample_triangles(verts, faces, fidx, r[lo:hi], xyz[lo:hi], normals[lo:hi], b)
         col = np.empty((hi - lo, 3), np.float32)
         col[:] = s.factor.astype(np.float32)
+        alpha = None if s.alpha_cutoff is None else np.full(hi - lo, s.alpha, np.float32)
         if s.textured:
             uv = np.empty((hi - lo, 2), np.float64)
             kernels.interpolate(np.ascontiguousarray(s.uv, dtype=np.float64), faces, fidx, b, uv)
-            col *= bilinear(s.texture, uv)
+            col *= bilinear(s.texture, uv, s.wrap)
+            if alpha is not None and s.alpha_texture is not None:
+                alpha *= bilinear_alpha(s.alpha_texture, uv, s.wrap)
         if s.vertex_colors is not None:
             vc = np.empty((hi - lo, 3), np.float32)
             kernels.interpolate(np.ascontiguousarray(s.vertex_colors, dtype=np.float32), faces, fidx, b, vc)
             col *= vc
+        if alpha is not None and s.vertex_alpha is not None:
+            va = np.empty((hi - lo, 1), np.float32)
+            kernels.interpolate(np.ascontiguousarray(s.vertex_alpha.reshape(-1, 1), dtype=np.float32), faces, fidx, b, va)
+            alpha *= va[:, 0]
         if s.face_colors is not None:
             col *= s.face_colors[fidx]
         rgb_lin[lo:hi] = col
-    return PointCloud(xyz=xyz, rgb=linear_to_srgb_u8(rgb_lin), normals=normals)
+        if alpha is not None:
+            keep[lo:hi] = alpha >= s.alpha_cutoff
+    return xyz, rgb_lin, normals, keep
 
 
 def voxel_downsample(pc: PointCloud, voxel_size: float) -> PointCloud:

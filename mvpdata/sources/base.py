@@ -72,21 +72,6 @@ def _obj_sidecars(path: Path, data: bytes) -> list[Path]:
     return out
 
 
-def _gltf_sidecars(path: Path, data: bytes) -> list[Path]:
-    import json
-
-    try:
-        doc = json.loads(data)
-    except ValueError:
-        return []
-    out = []
-    for entry in doc.get("buffers", []) + doc.get("images", []):
-        uri = entry.get("uri", "")
-        if uri and not uri.startswith("data:") and (path.parent / uri).is_file():
-            out.append(path.parent / uri)
-    return out
-
-
 def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh], list[dict]]:
     """Read one mesh file (and the files it names) into SubMeshes in the file's own frame.
 
@@ -95,6 +80,8 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
     import trimesh
 
     path = Path(path)
+    if path.exists() and not path.is_file():  # a FIFO would block the read, a folder fail oddly
+        raise LoadError(f"{path}: not a regular file")
     try:
         data = path.read_bytes()
     except OSError as exc:
@@ -104,7 +91,17 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
         raise LoadError(f"{path}: unsupported format '.{ext}'")
     if len(data) == 0:
         raise LoadError(f"{path}: empty file")
-    sidecars = _obj_sidecars(path, data) if ext == "obj" else _gltf_sidecars(path, data) if ext == "gltf" else []
+    if ext in GLTF_TYPES:  # this project's glTF reader (sources/gltf.py), not trimesh's
+        from mvpdata.sources.gltf import load_gltf
+
+        try:
+            subs, files, extensions = load_gltf(path, data, ext, default_rgb=default_rgb)
+        except GeometryError as exc:
+            raise LoadError(f"{path}: {exc}") from None
+        records = [dict(file_record(path, data), gltf_extensions=extensions)]
+        records += [file_record(p) for p in files]
+        return subs, records
+    sidecars = _obj_sidecars(path, data) if ext == "obj" else []
     records = [file_record(path, data)] + [file_record(p) for p in sidecars]
     if ext == "obj":
         for lib in re.findall(r"^\s*mtllib\s+(.+?)\s*$", data.decode("utf-8", "replace"), flags=re.M):
@@ -121,7 +118,7 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
     except Exception as exc:  # trimesh raises many types for bad files
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise LoadError(f"{path}: cannot parse {ext}: {msg[:200]}") from None
-    subs = submeshes_from_trimesh(scene, gltf=ext in GLTF_TYPES, **({"default_rgb": default_rgb} if default_rgb else {}))
+    subs = submeshes_from_trimesh(scene, **({"default_rgb": default_rgb} if default_rgb else {}))
     return subs, records
 
 

@@ -68,6 +68,8 @@ def _process_group(unit: tuple) -> dict:
                     pc = geometry.voxel_downsample(pc, p.voxel_size)
             else:
                 subs, inputs = load_item(item)
+                if inputs and "gltf_extensions" in inputs[0]:  # the item's fact, not the file record's
+                    rec["gltf_extensions"] = inputs[0].pop("gltf_extensions")
                 rec["inputs"] = inputs
                 try:
                     pc, tf = object_to_cloud(subs, item.uid, p)
