@@ -634,7 +634,9 @@ def primitive_submesh(d: Document, mesh_index: int, pi: int, prim, world: np.nda
         for t, w in zip(targets, weights):
             if not w:
                 continue
-            tget = (lambda name, t=t: None if _get(t, name) is None else read_accessor(d, _get(t, name)))
+            def tget(name: str, t=t):
+                return None if _get(t, name) is None else read_accessor(d, _get(t, name))
+
             delta = tget("POSITION")
             if delta is not None and delta.shape == pos.shape:
                 pos = pos + float(w) * delta
