@@ -278,7 +278,9 @@ def sample_surface(subs: list[SubMesh], n_points: int, rng: np.random.Generator)
         drawn += m
         parts.append((xyz[keep], rgb_lin[keep], normals[keep]))
         kept += int(keep.sum())
-    xyz, rgb_lin, normals = (np.concatenate([p[i] for p in parts])[:n_points] for i in range(3))
+    # The draws come out grouped by face: a uniform subset of the kept ones, not the first n
+    pick = np.sort(rng.choice(kept, n_points, replace=False))
+    xyz, rgb_lin, normals = (np.concatenate([p[i] for p in parts])[pick] for i in range(3))
     return PointCloud(xyz=xyz, rgb=linear_to_srgb_u8(rgb_lin), normals=normals)
 
 

@@ -1,7 +1,9 @@
 """glTF 2.0 files (.gltf, .glb) read as the specification says, for a coloured point cloud.
 
-pygltflib parses the document and the GLB container; this module owns the reading of what a
-point cloud depends on, following the glTF 2.0 specification (Khronos, 2021, sections 3.5-3.9,
+This module owns the reading of what a point cloud depends on (trimesh's glTF path and
+pygltflib's document model were tried and not taken: trimesh reads Draco and meshopt files as
+zeros or not at all and ignores texture transforms, texCoord and wrap modes; pygltflib's
+dataclasses drop fields the specification defines, such as a node's morph `weights`). It follows the glTF 2.0 specification (Khronos, 2021, sections 3.5-3.9,
 3.11 and 5) and the ratified extensions named below:
 
 - the default scene's node graph (TRS or matrix), every triangle primitive (lists, strips, fans);
@@ -27,9 +29,11 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import os
+import stat
+import struct
 import urllib.parse
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,8 +79,8 @@ class GltfError(GeometryError):
 
 
 def _get(obj, name, default=None):
-    """An attribute of a pygltflib object (or a key of a dict), default when absent or null."""
-    value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
+    """A field of a glTF object, default when absent, null, or when the object is not an object."""
+    value = obj.get(name) if isinstance(obj, dict) else None
     return default if value is None else value
 
 
@@ -96,8 +100,6 @@ def read_plain_file(path: Path) -> bytes:
     """The bytes of a regular file; a FIFO, device or folder is refused without opening it
     (opening a FIFO would block)."""
     st = os.stat(path)
-    import stat
-
     if not stat.S_ISREG(st.st_mode):
         raise GltfError(f"{path} is not a regular file")
     return path.read_bytes()
@@ -131,7 +133,7 @@ def resolve_uri(base: Path, uri: str) -> Path | bytes:
 class Document:
     """A parsed glTF file with its buffers and decoded buffer views (bytes each)."""
 
-    doc: object
+    doc: dict
     path: Path
     buffers: list[bytes | None]
     views: list[bytes | None]
@@ -139,35 +141,52 @@ class Document:
     images: dict = field(default_factory=dict)
 
     def list(self, name: str) -> list:
-        value = getattr(self.doc, name, None)
+        value = self.doc.get(name)
         return value if isinstance(value, list) else []
 
 
-def _load_document(path: Path, data: bytes, ext: str):
-    import pygltflib
+GLB_MAGIC, GLB_JSON, GLB_BIN = b"glTF", 0x4E4F534A, 0x004E4942
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pygltflib warns on unknown chunks: the check below says what matters
-        try:
-            if ext == "glb" or data[:4] == b"glTF":
-                if len(data) < 20 or data[:4] != b"glTF":
-                    raise GltfError("not a GLB file (bad header)")
-                doc = pygltflib.GLTF2.load_from_bytes(data)
-                if doc is None:
-                    raise GltfError("GLB file with no JSON chunk")
-            else:
-                doc = pygltflib.GLTF2.from_json(data.decode("utf-8-sig"), infer_missing=True)
-        except GltfError:
-            raise
-        except Exception as exc:  # malformed JSON or chunks: pygltflib raises many types
-            msg = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
-            raise GltfError(f"cannot parse glTF: {msg}") from None
-    return doc
+
+def parse_glb(data: bytes) -> tuple[bytes, bytes | None]:
+    """The JSON chunk and the BIN chunk (None if absent) of a GLB file (glTF 2.0, 4.4)."""
+    if len(data) < 20 or data[:4] != GLB_MAGIC:
+        raise GltfError("not a GLB file (bad header)")
+    version, length = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise GltfError(f"GLB container version {version} (only 2 is read)")
+    if length > len(data):
+        raise GltfError(f"GLB header says {length} bytes, the file has {len(data)} (truncated)")
+    chunks, pos = [], 12
+    while pos + 8 <= length:
+        size, kind = struct.unpack_from("<II", data, pos)
+        if pos + 8 + size > length:
+            raise GltfError(f"GLB chunk at byte {pos} runs past the end of the file")
+        chunks.append((kind, data[pos + 8:pos + 8 + size]))
+        pos += 8 + size
+    if not chunks or chunks[0][0] != GLB_JSON:
+        raise GltfError("GLB file whose first chunk is not JSON")
+    bin_ = chunks[1][1] if len(chunks) > 1 and chunks[1][0] == GLB_BIN else None
+    return chunks[0][1], bin_
+
+
+def _load_document(data: bytes, glb: bool) -> tuple[dict, bytes | None]:
+    """The document as plain JSON (dicts and lists: every field the file has, none dropped) and
+    the GLB's BIN chunk."""
+    js, blob = parse_glb(data) if glb else (data, None)
+    try:
+        doc = json.loads(js.decode("utf-8-sig"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise GltfError(f"cannot parse glTF: the JSON is malformed ({str(exc)[:120]})") from None
+    if not isinstance(doc, dict):
+        raise GltfError(f"cannot parse glTF: the JSON is a {type(doc).__name__}, not an object")
+    return doc, blob
 
 
 def open_document(path: Path, data: bytes, ext: str) -> Document:
     """Parse the file, check its required extensions, load its buffers and decode its views."""
-    doc = _load_document(path, data, ext)
+    glb = ext == "glb" or data[:4] == GLB_MAGIC
+    doc, blob = _load_document(data, glb)
     version = str(_get(_get(doc, "asset", {}), "version", "2.0"))
     if not version.startswith("2."):
         raise GltfError(f"glTF version {version} (only 2.x is read)")
@@ -176,7 +195,6 @@ def open_document(path: Path, data: bytes, ext: str) -> Document:
     if unsupported:
         raise GltfError(f"requires the unsupported extension{'s' * (len(unsupported) > 1)} {', '.join(unsupported)}")
     d = Document(doc=doc, path=path, buffers=[], views=[])
-    blob = doc.binary_blob() if (ext == "glb" or data[:4] == b"glTF") else None
     for i, buf in enumerate(d.list("buffers")):
         uri = _get(buf, "uri")
         if uri is None:
