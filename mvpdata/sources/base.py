@@ -21,6 +21,11 @@ from mvpdata.ops.geometry import Y_UP_TO_Z_UP, GeometryError, SubMesh, submeshes
 
 #: Mesh formats a mesh folder is searched for (lower-case extensions).
 MESH_EXTENSIONS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
+#: 3D formats a mesh folder is searched for too, so that each is listed and refused with its
+#: reason instead of vanishing from the build: neither trimesh nor this project reads them
+#: (FBX and .blend are Objaverse's and Sketchfab's commonest sources; convert them to glb first).
+UNREAD_EXTENSIONS = (".fbx", ".blend", ".dae", ".3ds", ".max", ".c4d", ".ma", ".mb", ".usd", ".usda", ".usdc",
+                     ".usdz", ".abc", ".x3d", ".wrl", ".3mf")
 GLTF_TYPES = ("glb", "gltf")
 
 
@@ -88,7 +93,8 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
         raise LoadError(f"{path}: cannot read: {exc.strerror or exc}") from None
     ext = path.suffix.lower().lstrip(".")
     if "." + ext not in MESH_EXTENSIONS:
-        raise LoadError(f"{path}: unsupported format '.{ext}'")
+        readable = ", ".join(e.lstrip(".") for e in MESH_EXTENSIONS)
+        raise LoadError(f"{path}: unsupported format '.{ext}' (read: {readable}; convert it to glb first)")
     if len(data) == 0:
         raise LoadError(f"{path}: empty file")
     if ext in GLTF_TYPES:  # this project's glTF reader (sources/gltf.py), not trimesh's
@@ -221,7 +227,8 @@ def relpath_uid(path: Path, root: Path) -> str:
 
 def walk_meshes(root: Path) -> list[Path]:
     """Every mesh file below root (recursively, into linked folders too, each real folder once),
-    sorted by relative path."""
+    and every file of a 3D format that is not read (UNREAD_EXTENSIONS: refused by name when
+    loaded), sorted by relative path."""
     out = []
     seen: set[str] = set()
     for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
@@ -232,6 +239,6 @@ def walk_meshes(root: Path) -> list[Path]:
         seen.add(real)
         dirnames.sort()
         for name in filenames:
-            if Path(name).suffix.lower() in MESH_EXTENSIONS:
+            if Path(name).suffix.lower() in MESH_EXTENSIONS + UNREAD_EXTENSIONS:
                 out.append(Path(dirpath) / name)
     return sorted(out, key=lambda p: p.relative_to(root).as_posix())

@@ -151,21 +151,21 @@ GLB_MAGIC, GLB_JSON, GLB_BIN = b"glTF", 0x4E4F534A, 0x004E4942
 def parse_glb(data: bytes) -> tuple[bytes, bytes | None]:
     """The JSON chunk and the BIN chunk (None if absent) of a GLB file (glTF 2.0, 4.4)."""
     if len(data) < 20 or data[:4] != GLB_MAGIC:
-        raise GltfError("not a GLB file (bad header)")
+        raise GltfError("cannot parse GLB: not a GLB file (bad header)")
     version, length = struct.unpack_from("<II", data, 4)
     if version != 2:
-        raise GltfError(f"GLB container version {version} (only 2 is read)")
+        raise GltfError(f"cannot parse GLB: container version {version} (only 2 is read)")
     if length > len(data):
-        raise GltfError(f"GLB header says {length} bytes, the file has {len(data)} (truncated)")
+        raise GltfError(f"cannot parse GLB: its header says {length} bytes, the file has {len(data)} (truncated)")
     chunks, pos = [], 12
     while pos + 8 <= length:
         size, kind = struct.unpack_from("<II", data, pos)
         if pos + 8 + size > length:
-            raise GltfError(f"GLB chunk at byte {pos} runs past the end of the file")
+            raise GltfError(f"cannot parse GLB: the chunk at byte {pos} runs past the end of the file")
         chunks.append((kind, data[pos + 8:pos + 8 + size]))
         pos += 8 + size
     if not chunks or chunks[0][0] != GLB_JSON:
-        raise GltfError("GLB file whose first chunk is not JSON")
+        raise GltfError("cannot parse GLB: its first chunk is not JSON")
     bin_ = chunks[1][1] if len(chunks) > 1 and chunks[1][0] == GLB_BIN else None
     return chunks[0][1], bin_
 

@@ -472,3 +472,48 @@ def test_khronos_box_textured():
     want = srgb_encode(srgb_decode(tex.reshape(-1, 3)).mean(0))
     assert np.abs(mean - want).max() <= 3
     assert len(np.unique(pc.rgb, axis=0)) > 20  # a texture, not one colour
+
+
+# --------------------------------------------------------------------------- through the command
+def test_build_objaverse_on_a_folder_of_real_and_refused_files(tmp_path):
+    """The real CLI on a folder of Khronos files, a file of each refused kind and formats nothing
+    reads: every object either built or failed with a one-line reason naming file and feature,
+    the extensions each file uses in its manifest item, the inputs unchanged."""
+    from cli_helpers import invoke, tree
+
+    from mvpdata.core.manifest import read_manifest
+    from mvpdata.store import open_points
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for f in DATA.glob("*.gltf"):
+        (src / f.name).write_bytes(f.read_bytes())
+    g = Gltf()
+    quad(g, [], None)
+    g.use("EXT_mesh_gpu_instancing", required=True)
+    g.write(src / "instanced.glb")
+    g = _textured(tmp_path, source=0)
+    g.doc["images"] = [{"uri": "gone.png"}]
+    g.use("KHR_texture_transform")
+    g.write(src / "notex.gltf")
+    (src / "chair.fbx").write_bytes(b"Kaydara FBX Binary  \x00")
+    (src / "room.blend").write_bytes(b"BLENDER-v300")
+    before = tree(src)
+    out = tmp_path / "points.zarr"
+    code, text = invoke("build-objaverse", "--source", src, "--out", out, "--points", 800, "--quiet")
+    assert code == 0, text
+    assert tree(src) == before
+    items = {it["uid"]: it for it in read_manifest(out)["items"]}
+    # SimpleMorph is one triangle: under the quality filter's 2 faces
+    assert {u for u, it in items.items() if it["status"] == "ok"} == {f.name for f in DATA.glob("*.gltf")} - {"SimpleMorph.gltf"}
+    reasons = {u: it["reason"] for u, it in items.items() if it["status"] != "ok"}
+    assert "too few faces" in reasons["SimpleMorph.gltf"]
+    assert "requires the unsupported extension EXT_mesh_gpu_instancing" in reasons["instanced.glb"]
+    assert "notex.gltf: missing file" in reasons["notex.gltf"] and "gone.png" in reasons["notex.gltf"]
+    assert "unsupported format '.fbx'" in reasons["chair.fbx"] and "unsupported format '.blend'" in reasons["room.blend"]
+    assert all("\n" not in r and str(src) in r for r in reasons.values())
+    assert items["BoxTextured.gltf"]["gltf_extensions"] == []
+    pts = open_points(out)
+    rgb = {uid: c for uid, _, c in pts}
+    assert (rgb["SimpleSkin.gltf"] == 255).all()  # no material: glTF's default, white
+    assert len(np.unique(rgb["BoxTextured.gltf"], axis=0)) > 20
