@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextvars
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -163,6 +164,35 @@ def file_sha256(path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def inputs_changed(manifest: dict, *, most: int = 3) -> list[str]:
+    """The input files a build read (manifest["inputs"] records with path, size and sha256: the
+    meshes, textures and materials) whose bytes are no longer what it read, as "path: why" (at
+    most `most`). Cheap first: a stat a file; a file is hashed only where its size still matches
+    and its mtime differs from the one recorded (or none was). A missing file, or one that is no
+    longer a regular file, has changed; nothing is opened that could block."""
+    import stat
+
+    out, seen = [], set()
+    for r in manifest.get("inputs") or []:
+        if not isinstance(r, dict) or not {"path", "size", "sha256"} <= set(r) or r["path"] in seen:
+            continue
+        seen.add(r["path"])
+        try:
+            st = os.stat(r["path"])
+        except OSError:
+            out.append(f"{r['path']}: missing")
+        else:
+            if not stat.S_ISREG(st.st_mode):
+                out.append(f"{r['path']}: no longer a regular file")
+            elif st.st_size != r["size"]:
+                out.append(f"{r['path']}: {st.st_size} bytes, {r['size']} when built")
+            elif r.get("mtime_ns") != st.st_mtime_ns and file_sha256(r["path"]) != r["sha256"]:
+                out.append(f"{r['path']}: rewritten since it was built")
+        if len(out) >= most:
+            break
+    return out
 
 
 def file_record(path: Path, name: str | None = None) -> dict:

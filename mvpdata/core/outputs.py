@@ -355,6 +355,7 @@ def _finished(out: Path, identity: dict) -> dict:
     """out's manifest if out is a finished, intact output of this identity; else NotFinishedHere.
     The writer lock is held while it looks, so an output another process is writing is not taken."""
     from mvpdata import contract
+    from mvpdata.core.manifest import inputs_changed
 
     if not out.is_dir() or out.is_symlink():
         raise NotFinishedHere(f"{out}: not an output folder")
@@ -369,6 +370,9 @@ def _finished(out: Path, identity: dict) -> dict:
         man = json.loads(m.read_text())
         if man.get("identity") != identity:
             raise NotFinishedHere(f"{out}: made with other settings or inputs")
+        changed = inputs_changed(man)
+        if changed:
+            raise NotFinishedHere(f"{out}: an input changed since it was built ({changed[0]})")
         damage = _damage(out)
         if damage:
             raise NotFinishedHere(f"{out}: damaged ({'; '.join(damage[:3])})")
@@ -381,21 +385,30 @@ def _finished(out: Path, identity: dict) -> dict:
 
 def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:
     from mvpdata import contract
-    from mvpdata.core.manifest import params_match
+    from mvpdata.core.manifest import inputs_changed, params_match
 
     build_file = out / BUILD_FILE
     if out.exists() and not out.is_dir():
         raise StageError(f"{out}: is a file, not an output folder; choose another --out")
+    finished = None  # a finished output's manifest, if out holds one
+    if out.exists() and not build_file.is_file() and (out / contract.MANIFEST_NAME).is_file():
+        finished = json.loads((out / contract.MANIFEST_NAME).read_text())
+        finished = finished if isinstance(finished, dict) else None
+    # a finished build of these settings whose input files were rewritten since: made from other inputs
+    changed = inputs_changed(finished) if finished is not None and finished.get("identity") == identity else []
     if out.exists() and not overwrite and _REPLACE_CHANGED.get():
         prev = json.loads(build_file.read_text()) if build_file.is_file() else None
-        if prev is None and (out / contract.MANIFEST_NAME).is_file():
-            prev = json.loads((out / contract.MANIFEST_NAME).read_text()).get("identity")
-        if prev is not None and prev != identity:
+        if prev is None and finished is not None:
+            prev = finished.get("identity")
+        if (prev is not None and prev != identity) or changed:
             overwrite = True  # made with other settings or inputs: rebuilt
     if out.exists() and not overwrite:
         prev = json.loads(build_file.read_text()) if build_file.is_file() else None
-        if prev is None and (out / contract.MANIFEST_NAME).is_file():
-            man = json.loads((out / contract.MANIFEST_NAME).read_text())
+        if prev is None and finished is not None:
+            man = finished
+            if changed:
+                raise StageError(f"{out}: an input changed since it was built ({'; '.join(changed)}); "
+                                 "pass --overwrite to rebuild it, or choose another --out")
             if man.get("identity") == identity:
                 damage = _damage(out)
                 if not damage:

@@ -55,10 +55,13 @@ def sha256_bytes(data: bytes) -> str:
 
 
 def file_record(path: str | Path, data: bytes | None = None) -> dict:
-    """{"path", "size", "sha256"} of one input file (data: its bytes, if already read)."""
+    """{"path", "size", "sha256", "mtime_ns"} of one input file (data: its bytes, if already read).
+
+    The mtime lets a later up-to-date check skip hashing a file nobody touched
+    (core.manifest.inputs_changed); the sha256 decides."""
     if data is None:
         data = Path(path).read_bytes()
-    return {"path": str(path), "size": len(data), "sha256": sha256_bytes(data)}
+    return {"path": str(path), "size": len(data), "sha256": sha256_bytes(data), "mtime_ns": os.stat(path).st_mtime_ns}
 
 
 def _obj_sidecars(path: Path, data: bytes) -> list[Path]:

@@ -334,3 +334,57 @@ def test_two_forked_workers_give_the_bytes_of_one_process(tmp_path):
     res = CliRunner().invoke(main, ["build-objaverse", "--out", str(tmp_path / "one.zarr"), "--workers", "1", *args])
     assert res.exit_code == 0, res.output
     assert read_manifest(tmp_path / "two.zarr")["outputs"] == read_manifest(tmp_path / "one.zarr")["outputs"]
+
+
+def test_a_rewritten_mesh_makes_its_build_stale(tmp_path):
+    """The identity covers the bytes of every file a build read: a mesh rewritten under the same
+    name (same size or not) is found, a file only touched is not, through the real CLI."""
+    import os
+
+    from cli_helpers import invoke
+
+    src = tmp_path / "meshes"
+    src.mkdir()
+    v, f, _ = quad()
+    write_glb(src / "a.glb", vertices=v, faces=f, factor=(1, 0, 0, 1))
+    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 1, 0, 1))
+    out = tmp_path / "p.zarr"
+    args = ["build-objaverse", "--source", src, "--out", out, "--points", 300, "--quiet"]
+    assert invoke(*args)[0] == 0
+    before = _hashes(out)
+    st = os.stat(src / "b.glb")
+    os.utime(src / "b.glb", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # touched, bytes the same
+    code, text = invoke(*args)
+    assert code == 0 and _hashes(out) == before, text
+    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 0, 1, 1))  # same size, other colour
+    assert (src / "b.glb").stat().st_size == st.st_size
+    code, text = invoke(*args)
+    assert code == 1 and "b.glb: rewritten since it was built" in text and "--overwrite" in text
+    assert len(text.strip().splitlines()) == 1 and _hashes(out) == before
+    code, text = invoke(*args, "--overwrite")
+    assert code == 0, text
+    rgb = {uid: c for uid, _, c in open_points(out)}
+    assert (rgb["b.glb"] == [0, 0, 255]).all()
+    assert invoke(*args)[0] == 0  # the rebuilt store is up to date
+
+
+def test_a_pipeline_rebuilds_a_build_whose_mesh_was_rewritten_when_asked(tmp_path):
+    from cli_helpers import invoke
+
+    src = tmp_path / "meshes"
+    src.mkdir()
+    v, f, _ = quad()
+    write_glb(src / "a.glb", vertices=v, faces=f, factor=(1, 0, 0, 1))
+    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 1, 0, 1))
+    pipe = tmp_path / "p.toml"
+    pipe.write_text(f'[[stage]]\nname = "points"\ncommand = "build-objaverse"\nsource = "{src}"\n'
+                    f'out = "{tmp_path}/p.zarr"\npoints = 300\n')
+    assert invoke("run", pipe)[0] == 0
+    code, text = invoke("run", pipe)
+    assert code == 0 and "up to date" in text
+    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 0, 1, 1))
+    code, text = invoke("run", pipe)  # refused, as an output of other settings is
+    assert code == 1 and "b.glb: rewritten since it was built" in text
+    code, text = invoke("run", pipe, "--rebuild-changed")
+    assert code == 0 and "built" in text, text
+    assert (dict((u, c) for u, _, c in open_points(tmp_path / "p.zarr"))["b.glb"] == [0, 0, 255]).all()
