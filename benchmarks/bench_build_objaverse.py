@@ -68,13 +68,16 @@ def main() -> None:
             archive = subprocess.run(["git", "archive", args.against], check=True, capture_output=True).stdout
             subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
             rows.update({f"{args.against} 1 worker": [], f"{args.against} 2 workers": []})
-        for _ in range(args.repeats):  # interleaved, so drifts in machine load hit all alike
+        for r in range(args.repeats):  # interleaved, so drifts in machine load hit all alike
             rows["baseline"].append(baseline(files, args.points))
-            rows["mvpdata 1 worker"].append(project(1, args.points, Path(tmp)))
-            rows["mvpdata 2 workers"].append(project(2, args.points, Path(tmp)))
-            if tree:
-                rows[f"{args.against} 1 worker"].append(project(1, args.points, Path(tmp), tree))
-                rows[f"{args.against} 2 workers"].append(project(2, args.points, Path(tmp), tree))
+            # the two trees take turns at going first: a warm page cache favours the second
+            for t in ([None, tree] if r % 2 == 0 else [tree, None]):
+                if t is None:
+                    rows["mvpdata 1 worker"].append(project(1, args.points, Path(tmp)))
+                    rows["mvpdata 2 workers"].append(project(2, args.points, Path(tmp)))
+                elif tree:
+                    rows[f"{args.against} 1 worker"].append(project(1, args.points, Path(tmp), tree))
+                    rows[f"{args.against} 2 workers"].append(project(2, args.points, Path(tmp), tree))
     base = n / np.median(rows["baseline"])
     print(f"{n} objects, {args.points} points each, median of {args.repeats}")
     for name, times in rows.items():

@@ -29,11 +29,12 @@ def fail(exc: Exception) -> None:
 
 @contextlib.contextmanager
 def reported_errors(*extra: type[BaseException]):
-    """Every command's one error path: a ValueError, RuntimeError or OSError (and the extra kinds
-    given) raised inside becomes one line, `mvpdata: error: ...`, and exit status 1."""
+    """Every command's one error path: a ValueError, RuntimeError or OSError, a diverging run's
+    FloatingPointError or an OverflowError (and the extra kinds given) raised inside becomes one
+    line, `mvpdata: error: ...`, and exit status 1."""
     try:
         yield
-    except (ValueError, RuntimeError, OSError, *extra) as exc:
+    except (ValueError, RuntimeError, OSError, FloatingPointError, OverflowError, *extra) as exc:
         fail(exc)
 
 

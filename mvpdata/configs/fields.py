@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
+import math
 import types
 import typing
 from pathlib import Path
@@ -212,10 +213,15 @@ def convert(o: Option, value: Any) -> Any:
 
 
 def _check_range(o: Option, value: Any) -> None:
+    """The field's range, and for every float that it is a number: NaN passes every comparison
+    (NaN < lo and NaN > hi are both false), so it is refused first, with infinity (no setting
+    here means "unbounded" by inf)."""
     lo, hi = o.meta.get("min"), o.meta.get("max")
     for v in (value if isinstance(value, tuple) else (value,)):
         if not isinstance(v, (int, float)) or isinstance(v, bool):
             continue
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"--{o.flag} must be a finite number (got {v})")
         if lo is not None and (v < lo or (o.meta.get("min_open") and v == lo)):
             word = "above" if o.meta.get("min_open") else "at least"
             raise ValueError(f"--{o.flag} must be {word} {lo} (got {v})")
@@ -271,8 +277,10 @@ def check_ranges(obj: Any) -> None:
     """The range of every field of settings dataclass obj that declares one (its __post_init__
     calls this), as the command line would check it."""
     for f in dataclasses.fields(obj):
-        if f.metadata and not f.metadata.get("nested") and (f.metadata.get("min") is not None
-                                                            or f.metadata.get("max") is not None):
+        value = getattr(obj, f.name)
+        floats = isinstance(value, float) or (isinstance(value, tuple) and any(isinstance(v, float) for v in value))
+        if not f.metadata.get("nested") and (floats or f.metadata.get("min") is not None
+                                             or f.metadata.get("max") is not None):
             flag = f.metadata.get("flag") or f.name.replace("_", "-")
             _check_range(Option(flag.replace("-", "_"), flag, (f.name,), None, None, dict(f.metadata)),
                          getattr(obj, f.name))

@@ -28,6 +28,7 @@ is a model, a dataset and a loss function; fit() does the rest:
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -295,6 +296,8 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
                 if main:
                     last_val = evaluate(model)
                     model.train()
+                    if not math.isfinite(last_val):  # the weights diverged in the last steps
+                        raise FloatingPointError(f"validation loss is {last_val} at step {step}; lower --lr or check the data")
                     log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
                     log.flush()
                 barrier()

@@ -296,3 +296,14 @@ def test_precision_auto_records_what_it_measured_faster(views, tmp_path, monkeyp
     monkeypatch.setenv("WORLD_SIZE", "2")
     with pytest.raises(ValueError, match="torchrun"):
         resolve_precision("auto")
+
+
+def test_a_diverging_run_ends_with_one_line_and_exit_1(views, tmp_path):
+    """--lr 1e6 makes the weights inf after one step: the validation loss is NaN. The run stops
+    with its one-line reason and a non-zero exit, not 'done' with a NaN in its log."""
+    r = CliRunner().invoke(main, ["train", "mae", "--views", str(views), "--out", str(tmp_path / "r"), "--steps", "2",
+                                  "--batch-size", "2", "--decoder-dim", "64", "--decoder-depth", "1", "--workers", "0",
+                                  "--lr", "1e6", "--warmup", "0", "--eval-every", "1", "--quiet"])
+    assert r.exit_code == 1, r.output
+    assert r.output.strip().splitlines()[-1].startswith("mvpdata: error:") and "lower --lr" in r.output
+    assert "Traceback" not in r.output
