@@ -120,14 +120,20 @@ def read_manifest(path) -> dict:
 
 
 def manifest_pipeline(path: Path, *, limit: int = 1 << 20) -> dict | None:
-    """The `pipeline` field of a local manifest.json, read from the file's head alone: a store of
-    800K objects has a manifest of hundreds of MB, whose per-item records come after this field
-    (new_manifest's key order, which write_manifest keeps). None when the file has no such field
-    in its first `limit` bytes, is not a plain file (a link, a fifo), or cannot be read."""
-    import os
+    """The `pipeline` field of a local manifest.json (manifest_head), None unless it is an object."""
+    value = manifest_head(path, "pipeline", limit=limit)
+    return value if isinstance(value, dict) else None
+
+
+def manifest_head(path: Path, field: str, *, limit: int = 1 << 20):
+    """A top-level field of a local manifest.json ("stage", "pipeline", ...), read from the file's
+    head alone: a store of 800K objects has a manifest of hundreds of MB, whose per-item records
+    come after the header fields (new_manifest's key order, which write_manifest keeps). None
+    when the file has no such field in its first `limit` bytes, is not a plain file (a link, a
+    fifo), or cannot be read."""
     import stat
 
-    key = '\n "pipeline": '
+    key = f'\n "{field}": '
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError:
@@ -143,7 +149,7 @@ def manifest_pipeline(path: Path, *, limit: int = 1 << 20) -> dict | None:
             if at >= 0:
                 try:
                     value, _ = json.JSONDecoder().raw_decode(text, at + len(key))
-                    return value if isinstance(value, dict) else None
+                    return value
                 except ValueError:
                     pass  # cut short by the head read: read more
             if len(head) < size or size >= limit:

@@ -314,17 +314,20 @@ def unlock_output(out: Path, *, remove: bool = False) -> None:
 
 
 def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callable[[], None],
-                   inputs: Sequence[Path | str] = ()) -> dict | None:
+                   inputs: Sequence[Path | str] = (), stage: str) -> dict | None:
     """Decide what a stage does with its output folder, holding its writer lock from here on.
 
     Returns the finished manifest when out already holds this exact build (nothing to do; the lock
     is released); otherwise resumes an unfinished build with the same identity, or (for a new
     out, or with overwrite) calls create() to make a fresh store. Refuses an out built with other
     settings, unless inside replace_changed(); refuses an out that is one of `inputs` or the
-    current directory; deletes only folders mvpdata wrote (remove_output)."""
+    current directory; deletes only folders mvpdata wrote (remove_output). An output belongs to
+    the stage that made it: an out holding another stage's output (its manifest's `stage` other
+    than `stage`) is refused, with or without overwrite."""
     check_output_path(out, inputs)
     if _ONLY_IF_FINISHED.get():
         return _finished(out, identity)
+    refuse_other_stage(out, stage)
     created = lock_output(out)
     try:
         done = _prepare(out, identity, overwrite, create, inputs)
@@ -337,6 +340,26 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
         elif created and not (out / BUILD_FILE).exists():
             unlock_output(out, remove=True)  # refused before writing anything
         raise
+
+
+def held_stage(out: Path) -> str | None:
+    """The stage whose output `out` holds (its manifest's `stage`, read from the head), or None."""
+    from mvpdata import contract
+    from mvpdata.core.manifest import manifest_head
+
+    if not out.is_dir() or out.is_symlink():
+        return None
+    value = manifest_head(out / contract.MANIFEST_NAME, "stage")
+    return value if isinstance(value, str) else None
+
+
+def refuse_other_stage(out: Path, stage: str | None) -> None:
+    """StageError if out holds the output of a stage other than `stage`: no command replaces an
+    output another command made (a site written over an eval folder, a views store)."""
+    held = held_stage(out) if stage else None
+    if held is not None and held != stage:
+        raise StageError(f"{out}: holds the output of {held}, and an output belongs to the stage that made it "
+                         f"(not replaced, with or without --overwrite); choose another --out for {stage}")
 
 
 def _damage(out: Path) -> list[str]:

@@ -378,6 +378,8 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
     up a finished output beside it (same folder) that an earlier run made with the same settings
     from the same inputs under another name (status "reused"; its path replaces the stage's out in
     `resolved` and in every later stage that reads it). Returns one record per stage."""
+    from mvpdata.core.outputs import held_stage
+
     main = commands
     if resolved is None:
         resolved = Resolved(Path(path), load_pipeline(path, commands, overrides=overrides), [], [], {})
@@ -404,6 +406,9 @@ def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, r
             notes = [f"{k} ({by})" for k, by in changed.get(st.name, {}).items()]
             if resolved.labels.get(st.name) and st.out:
                 notes.append(f"out {st.out} ({', '.join(resolved.labels[st.name])})")
+            held = held_stage(Path(st.out)) if st.out and st.command != ["merge"] else None
+            if held is not None and held != "-".join(st.command):  # what the stage would refuse
+                notes.append(f"refused: {st.out} holds the output of {held} (an output belongs to the stage that made it)")
             if reuse and st.out and not os.path.lexists(st.out):
                 equal = _equal_outputs(st, resolved.stage_sha256(st.name))
                 if equal:  # what a run would check first; it takes it up only if it is up to date

@@ -115,7 +115,7 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
                 "inputs": [{"path": str(p), "kind": k, "error": e, "made_from": _fingerprint(p) if k else None}
                            for p, k, e in found]}
     with replace_changed():  # a site shows its inputs as they are now: other inputs make it anew
-        done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
+        done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage="browse", create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
     site = SiteWriter(out)

@@ -134,7 +134,7 @@ def build_points(
 
     if inputs is None:  # a folder source is an input: never written into, never deleted
         inputs = [Path(source)] if not source.startswith("builtin:") and Path(source).exists() else []
-    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: create_points_store(
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage=stage, create=lambda: create_points_store(
         out, n_objects=len(items), points_per_object=params.points, objects_per_shard=params.objects_per_shard,
         attrs={"stage": stage}))
     if done_man is not None:

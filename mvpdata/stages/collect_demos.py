@@ -114,7 +114,7 @@ def collect_demos(tasks: list[str], out: str | Path, *, params: DemoParams = Dem
     identity = {**pdict, "tasks": list(tasks), "stage": "collect-demos", "suite": SUITE_VERSION}
     if shard != (0, 1):
         identity["shard"] = list(shard)
-    done_man = prepare_output(out, identity, overwrite=overwrite,
+    done_man = prepare_output(out, identity, overwrite=overwrite, stage="collect-demos",
                               create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
     if done_man is not None:
         return done_man

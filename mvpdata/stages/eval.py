@@ -536,7 +536,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     if episodes_of is not None:
         identity["episodes_of"] = [list(k) for k in plan]
     inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
-    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage="eval", create=lambda: out.mkdir(parents=True))
     if done_man is not None:
         return done_man
     log = out / "results.jsonl"

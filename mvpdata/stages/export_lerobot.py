@@ -237,7 +237,7 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
     identity = {**params.identity(), "cameras": cameras, "episodes": chosen, "stage": "export-lerobot",
                 "demos": str(demos.resolve()), "demos_outputs": {k: v["sha256"] for k, v in src["outputs"].items()},
                 "lerobot": LEROBOT_VERSION}
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=[demos], create=lambda: out.mkdir(parents=True))
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=[demos], stage="export-lerobot", create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
     for sub in ("meta", "data", "videos"):  # a rerun after a kill writes everything again

@@ -74,7 +74,7 @@ def import_rlbench(root: str | Path, out: str | Path, *, tasks: list[str] | None
         identity["follow_symlinks"] = True
     if skipped:
         identity["skipped"] = [printable(p) for p, _ in skipped]
-    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[root],
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[root], stage="import-rlbench",
                               create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
     if done_man is not None:
         return done_man

@@ -124,7 +124,7 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
     identity.update(shard=[0, 1], items_sha256=hashlib.sha256("\n".join(uids).encode()).hexdigest())
     n, b = int(identity["points"]), int(identity["objects_per_shard"])
     inputs = [p for p in paths]
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, create=lambda: create_points_store(
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage=stage, create=lambda: create_points_store(
         out, n_objects=len(recs), points_per_object=n, objects_per_shard=b, attrs={"stage": stage}))
     if done is not None:
         return done
@@ -200,7 +200,7 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     roots = [zarr.open_group(str(p), mode="r") for p in paths]
     attrs = {"points": roots[0].attrs.get("points")}
     b = params.samples_per_shard
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths), create=lambda: create_views_store(
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths), stage=stage, create=lambda: create_views_store(
         out, n_samples=len(plan), views=params.views, image_size=params.image_size, members=params.objects_per_scene,
         samples_per_shard=b, xyz_mode=params.xyz_mode, attrs=attrs))
     if done is not None:
@@ -258,7 +258,7 @@ def _merge_demos(stage, paths, mans, identity, out, overwrite, progress) -> dict
     lost = [f"{t}/{i}" for t, i in order if (t, i) not in found]
     if lost:
         raise StageError(f"merge: episodes {', '.join(lost[:5])} are in no shard")
-    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths),
+    done = prepare_output(out, identity, overwrite=overwrite, inputs=list(paths), stage=stage,
                           create=lambda: zarr.open_group(str(out), mode="w", zarr_format=3))
     if done is not None:
         return done

@@ -218,7 +218,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
                 "points_hashes": hashlib.sha256(json.dumps(src_man["outputs"], sort_keys=True).encode()).hexdigest()}
     if shard != (0, 1):
         identity["shard"] = list(shard)
-    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[points], create=lambda: create_views_store(
+    done_man = prepare_output(out, identity, overwrite=overwrite, inputs=[points], stage="render-views", create=lambda: create_views_store(
         out, n_samples=len(samples), views=params.views, image_size=params.image_size,
         members=params.objects_per_scene, samples_per_shard=params.samples_per_shard, xyz_mode=params.xyz_mode,
         attrs={"points": str(points)}))

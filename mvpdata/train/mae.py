@@ -81,7 +81,8 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
                 "val_fraction": params.val_fraction,
                 "views": loc.identity(views) if len(paths) == 1 else [loc.identity(p) for p in paths],
                 "views_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
-    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=paths, create=lambda: out.mkdir(parents=True))
+    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=paths, stage="train-mae",
+                   create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
 

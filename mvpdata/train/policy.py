@@ -129,7 +129,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
                 "snapshots": sorted(snapshots),
                 "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
     inputs = list(paths) + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
-    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=inputs, create=lambda: out.mkdir(parents=True))
+    done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=inputs, stage="train-policy",
+                   create=lambda: out.mkdir(parents=True))
     if done is not None:
         return done
     model = build_policy(cfg, enc_state, init_state=init_state, seed=train.seed,
