@@ -65,6 +65,40 @@ class LinkRefused(OSError):
     """A file mvpdata writes is a symbolic link, a hard link or not a plain file."""
 
 
+def read_plain(path: str | Path, *, below: str | Path | None = None) -> bytes:
+    """The bytes of a file read as carefully as mvpdata writes: refused (LinkRefused, one line
+    naming the path) where the file, or any folder between `below` and it, is a symbolic link,
+    or where it is not a regular file (a FIFO, a device, a folder). Opened with O_NOFOLLOW and
+    O_NONBLOCK, so that nothing planted there can block the read."""
+    path = Path(path)
+    if below is not None:
+        base = Path(below)
+        try:
+            parts = path.relative_to(base).parts
+        except ValueError:
+            raise LinkRefused(f"{path}: does not lie inside {base}") from None
+        for folder in [base] + [base.joinpath(*parts[:i]) for i in range(1, len(parts))]:
+            if folder.is_symlink():
+                raise LinkRefused(f"{folder}: is a symbolic link; {path} is read only through plain folders")
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise LinkRefused(f"{path}: is a symbolic link; it is read only as a plain file") from None
+        raise
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise LinkRefused(f"{path}: is not a regular file (a FIFO, device or folder); it is not read")
+        chunks = []
+        while True:
+            block = os.read(fd, 1 << 20)
+            if not block:
+                return b"".join(chunks)
+            chunks.append(block)
+    finally:
+        os.close(fd)
+
+
 def open_lock_file(path: Path) -> tuple[int, bool]:
     """(fd, created) for a lock file opened read-write without following a link. Refuses
     (LinkRefused) a symbolic link, a file with other hard links, anything but a plain file, and a

@@ -22,6 +22,12 @@ BEGIN = "<!-- report {path} -->"
 END = "<!-- end report -->"
 
 
+def md(text) -> str:
+    """A table cell of data (a row label, a task or stage name): its '|' escaped and its lines
+    joined, so that the value cannot end the cell or the row it stands in."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\r", " ").replace("\n", " ")
+
+
 def _pct(x: float) -> str:
     return "n/a" if math.isnan(x) else f"{x:.1f}"
 
@@ -66,12 +72,12 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
     for row in study.rows:
         got = res.get(row.label, {})
         if not got:
-            lines.append(f"| {row.label} | 0 of {len(row.seeds)} | not run | | | | |")
+            lines.append(f"| {md(row.label)} | 0 of {len(row.seeds)} | not run | | | | |")
             continue
         s = stats.summarise({seed: list(ep.values()) for seed, ep in got.items()})
         summaries[row.label] = s
         per = ", ".join(f"{v:.1f}" for v in s.per_seed)
-        lines.append(f"| {row.label} | {len(s.seeds)} of {len(row.seeds)} | {per} | {_pct(s.mean)} | "
+        lines.append(f"| {md(row.label)} | {len(s.seeds)} of {len(row.seeds)} | {per} | {_pct(s.mean)} | "
                      f"{_interval(s.low, s.high)} | {100 * s.successes / s.episodes:.1f} "
                      f"({s.wilson_low:.1f} to {s.wilson_high:.1f}) | {s.episodes} |")
     lines += _per_task(study, res)
@@ -91,11 +97,11 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
                   "|---|---|---|---|---|---|---|---|"]
         for i, c in enumerate(study.contrasts):
             if c not in done:
-                lines.append(f"| {c.label} | 0 | not run | | | | | |")
+                lines.append(f"| {md(c.label)} | 0 | not run | | | | | |")
                 continue
             r = results[c.label]
             per = "; ".join(f"s{s}: {g}/{ls}, {_p(p)}" for s, (g, ls, p) in zip(r.seeds, r.per_seed))
-            lines.append(f"| {c.label} | {len(r.seeds)} | {r.mean:+.1f} | {_interval(r.low, r.high)} | "
+            lines.append(f"| {md(c.label)} | {len(r.seeds)} | {r.mean:+.1f} | {_interval(r.low, r.high)} | "
                          f"{_p(r.permutation_p)} ({_p(perm[i])}) | {r.gained} / {r.lost} | "
                          f"{_p(r.mcnemar_p)} ({_p(mcn[i])}) | {per} |")
     missing: dict[str, list[str]] = {}
@@ -135,12 +141,12 @@ def _per_task(study: Study, res: dict[str, dict[int, dict]]) -> list[str]:
     lines = ["", "Per task: the mean over seeds (%), in brackets the Wilson 95% interval of the pooled episodes"
              + ("; beside them " + ", ".join(f"{r.label} ({r.source})" if r.source else r.label for r in refs)
                 if refs else "") + ":", "",
-             "| task | " + " | ".join([r.label for r in rows] + [r.label for r in refs]) + " |",
+             "| task | " + " | ".join([md(r.label) for r in rows] + [md(r.label) for r in refs]) + " |",
              "|---|" + "---|" * (len(rows) + len(refs))]
     for t in tasks:
         cells = [_cell([[v for k, v in ep.items() if k[0] == t] for ep in res[r.label].values()]) for r in rows]
         cells += [_pct(ref.values[t]) if t in ref.values else "" for ref in refs]
-        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+        lines.append(f"| {md(t)} | " + " | ".join(cells) + " |")
     means = []
     for r in rows:  # a seed's mean over the tasks it was measured on
         per_seed = []
@@ -185,7 +191,7 @@ def _ablation(study: Study, records: dict[tuple[str, int], dict], res: dict[str,
     rows = [r for r in study.rows if r.label in swapped]
     tasks = sorted({k[0] for per in swapped.values() for ep in per.values() for k in ep})
     lines = ["", heading, "",
-             "| task | " + " | ".join(f"{r.label}: {columns}" for r in rows) + " |", "|---|" + "---|" * len(rows)]
+             "| task | " + " | ".join(f"{md(r.label)}: {columns}" for r in rows) + " |", "|---|" + "---|" * len(rows)]
     totals = {r.label: [0, 0, 0] for r in rows}
     for t in tasks:
         cells = []
@@ -199,7 +205,7 @@ def _ablation(study: Study, records: dict[tuple[str, int], dict], res: dict[str,
             tot = totals[r.label]
             tot[0], tot[1], tot[2] = tot[0] + own, tot[1] + sw, tot[2] + n
             cells.append(f"{100 * own / n:.0f}, {100 * sw / n:.0f} (n={n})" if n else "")
-        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+        lines.append(f"| {md(t)} | " + " | ".join(cells) + " |")
     lines.append("| all | " + " | ".join(f"{100 * a / n:.1f}, {100 * b / n:.1f} (n={n})" if n else ""
                                           for a, b, n in totals.values()) + " |")
     return lines
@@ -229,15 +235,15 @@ def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: 
     rows = [r for r in study.rows if any(r.label in per for per in found.values())]
     lines = ["", "Other evaluations (the study's `also` stages), success pooled over seeds (%, successes of "
              "episodes), the measure's own first:", "",
-             "| stage | " + " | ".join(r.label for r in rows) + " |", "|---|" + "---|" * len(rows)]
+             "| stage | " + " | ".join(md(r.label) for r in rows) + " |", "|---|" + "---|" * len(rows)]
 
     def cell(outcomes: list[bool]) -> str:
         return f"{100 * sum(outcomes) / len(outcomes):.1f} ({sum(outcomes)} of {len(outcomes)})" if outcomes else ""
 
-    lines.append(f"| {study.measure} (the measure) | "
+    lines.append(f"| {md(study.measure)} (the measure) | "
                  + " | ".join(cell([v for ep in res.get(r.label, {}).values() for v in ep.values()]) for r in rows) + " |")
     for name, per in found.items():
-        lines.append(f"| {name} | " + " | ".join(cell(per.get(r.label, [])) for r in rows) + " |")
+        lines.append(f"| {md(name)} | " + " | ".join(cell(per.get(r.label, [])) for r in rows) + " |")
     return lines
 
 

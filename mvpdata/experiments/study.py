@@ -523,9 +523,13 @@ def read_record(path: str | Path) -> dict:
     with the pipeline's description (settings_sha256), the settings, and the measure's (and each
     `also` stage's) non-empty episodes, each with task, variation, seed and a true/false success.
     Raises StudyError naming the file and the field."""
+    from mvpdata.core.files import LinkRefused, read_plain
+
     path = Path(path)
     try:
-        rec = json.loads(path.read_text())
+        rec = json.loads(read_plain(path).decode("utf-8"))
+    except LinkRefused as exc:
+        raise StudyError(str(exc)) from None
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path}: not a record ({exc})") from None
     if not isinstance(rec, dict):
@@ -558,6 +562,9 @@ def load_records(study: Study) -> dict[tuple[str, int], dict]:
     or a record that does not fit the schema is an error naming the file)."""
     out = {}
     declared = {(r.label, s) for r, s in study.runs()}
+    if study.results.is_symlink():  # results/<study>, as write_record refuses it
+        raise StudyError(f"{study.results}: is a symbolic link; records are read and written only as plain files "
+                         "and folders")
     if not study.results.is_dir():
         return out
     for f in sorted(study.results.glob("*/seed-*.json")):

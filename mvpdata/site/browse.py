@@ -40,9 +40,11 @@ def kind_of(path: Path) -> str:
     zarr_json = path / "zarr.json"
     if zarr_json.is_file():
         try:
-            schema = json.loads(zarr_json.read_text()).get("attributes", {}).get("schema")
+            meta = json.loads(zarr_json.read_text())
         except ValueError as exc:
             raise ValueError(f"{path}: its zarr.json is not JSON ({exc})") from None
+        attrs = meta.get("attributes") if isinstance(meta, dict) else None
+        schema = attrs.get("schema") if isinstance(attrs, dict) else None
         kinds = {contract.POINTS_SCHEMA: "point store", contract.VIEWS_SCHEMA: "views store",
                  contract.DEMOS_SCHEMA: "demos store"}
         if schema in kinds:
@@ -51,9 +53,12 @@ def kind_of(path: Path) -> str:
     man = path / contract.MANIFEST_NAME
     if man.is_file():
         try:
-            stage = json.loads(man.read_text()).get("stage")
+            doc = json.loads(man.read_text())
         except ValueError as exc:
             raise ValueError(f"{path}: its manifest.json is not JSON ({exc})") from None
+        if not isinstance(doc, dict):
+            raise ValueError(f"{path}: its manifest.json must be a JSON object, not {type(doc).__name__}")
+        stage = doc.get("stage")
         if stage in ("train-mae", "train-policy"):
             return "run"
         if stage == "eval" and (path / "results.json").is_file():
@@ -63,8 +68,11 @@ def kind_of(path: Path) -> str:
 
 
 def _fingerprint(path: Path) -> str:
-    """What a page is made from: the study file and its records, or the input's manifest (which
-    holds the hashes of everything the output holds); a change of it makes the site anew."""
+    """What a page is made from: the study file and its records, or the input's manifest, its
+    results and log, and every file of its folder by name, size and mtime (cheap: a stat a file),
+    so that a store changed in place, or repaired after its page failed, makes the site anew."""
+    import os
+
     h = hashlib.sha256()
     if path.is_file():
         h.update(path.read_bytes())
@@ -74,15 +82,21 @@ def _fingerprint(path: Path) -> str:
             st = load_study(path)
             for row, seed in st.runs():
                 rec = st.record_path(row, seed)
-                if rec.is_file():
+                if rec.is_file() and not rec.is_symlink():
                     h.update(rec.read_bytes())
         except ValueError:
             pass
     else:
         for name in (contract.MANIFEST_NAME, "results.json", "log.jsonl"):
             f = path / name
-            if f.is_file():
+            if f.is_file() and not f.is_symlink():
                 h.update(name.encode() + f.read_bytes())
+        for folder, dirs, files in os.walk(path):  # links are not followed
+            dirs.sort()
+            for name in sorted(files):
+                st_ = os.lstat(os.path.join(folder, name))
+                rel = os.path.relpath(os.path.join(folder, name), path)
+                h.update(f"{rel}\0{st_.st_size}\0{st_.st_mtime_ns}\n".encode())
     return h.hexdigest()
 
 
@@ -141,8 +155,10 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
                 build = {"point store": P.points_page, "views store": P.views_page, "demos store": P.demos_page,
                          "run": P.run_page, "eval": P.eval_page}[k]
                 page = build(p, site, rel, sample)
-        except (OSError, ValueError, KeyError, IndexError) as exc:
-            failures.append({"path": str(p), "reason": f"{p}: cannot be shown ({type(exc).__name__}: {exc})"})
+        except (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError) as exc:
+            # a malformed input of a shape no check above names: its page is not shown, the others are
+            msg = str(exc).splitlines()[0][:200] if str(exc) else ""
+            failures.append({"path": str(p), "reason": f"{p}: cannot be shown ({type(exc).__name__}: {msg})"})
             continue
         site.page(page.rel, page.title, page.kind, page.body, plotly=page.plotly)
         built.append(page)

@@ -193,17 +193,30 @@ def scatter3d(div_id: str, xyz: np.ndarray, rgb: np.ndarray, *, most: int = 1500
 
 
 def markdown(text: str) -> str:
-    """Markdown (a study report's tables and notes) as HTML, by markdown-it (CommonMark and tables);
-    raw HTML in the text is escaped, not passed through."""
+    """Markdown (a study report's tables and notes) as HTML, by markdown-it (CommonMark and tables).
+    Its text comes from data (a study's `about`, labels, task names), so nothing in it becomes
+    markup that acts: raw HTML is escaped, and links, images, autolinks and link references are
+    left as the text they are written as (a page names no outside URL and loads nothing)."""
     from markdown_it import MarkdownIt
 
-    return MarkdownIt("commonmark", {"html": False}).enable("table").render(text)
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    md.disable(["link", "image", "autolink", "reference", "html_inline", "html_block"])
+    return md.render(text)
 
 
 def slug(text: str) -> str:
-    """A file-name-safe form of text (letters, digits, '-', '_', '.')."""
-    out = "".join(c if c.isalnum() or c in "-_." else "-" for c in text).strip("-.")
-    return out or "item"
+    """A file-name-safe form of text, one to one: ASCII letters, digits, '-', '_' and '.' kept,
+    every other character (and a leading '.') written as ~hex~, so that two names ('a' and 'a.',
+    'a b' and 'a-b') never share a file. A long name keeps its first 80 characters and a hash of
+    the whole."""
+    import hashlib
+
+    out = "".join(c if c.isascii() and (c.isalnum() or c in "-_.") else f"~{ord(c):x}~" for c in str(text))
+    if out.startswith("."):
+        out = "~2e~" + out[1:]
+    if len(out) > 120:
+        out = out[:80] + "~" + hashlib.sha256(str(text).encode()).hexdigest()[:24]
+    return out or "~"
 
 
 def relative(target: str, page: str) -> str:

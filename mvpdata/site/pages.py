@@ -28,9 +28,33 @@ class Page:
     plotly: bool = False
 
 
+def read_json(path: Path, want: type, what: str):
+    """A JSON file read through no link and no FIFO (core.files.read_plain), checked to be a
+    `want` (dict or list): ValueError naming the file and what it expected otherwise."""
+    from mvpdata.core.files import read_plain
+
+    try:
+        value = json.loads(read_plain(path).decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not JSON ({str(exc)[:120]})") from None
+    if not isinstance(value, want):
+        raise ValueError(f"{path}: {what} must be a JSON {'object' if want is dict else 'list'}, "
+                         f"not {type(value).__name__}")
+    return value
+
+
+def objects(values, where: str) -> list[dict]:
+    """values, which must be a JSON list of objects (a manifest's items, eval's episodes)."""
+    if not isinstance(values, list) or not all(isinstance(v, dict) for v in values):
+        bad = type(values).__name__ if not isinstance(values, list) else \
+            type(next(v for v in values if not isinstance(v, dict))).__name__
+        raise ValueError(f"{where} must be a list of JSON objects (found a {bad})")
+    return values
+
+
 def _manifest(path: Path) -> dict | None:
     f = Path(path) / contract.MANIFEST_NAME
-    return json.loads(f.read_text()) if f.is_file() else None
+    return read_json(f, dict, "a manifest") if f.is_file() else None
 
 
 def _manifest_section(man: dict | None) -> str:
@@ -39,9 +63,9 @@ def _manifest_section(man: dict | None) -> str:
     keep = {k: man.get(k) for k in ("stage", "mvpdata_version", "git_commit", "command", "seed", "source")
             if man.get(k) is not None}
     out = "<h2>Manifest</h2>" + pairs(keep)
-    if man.get("params"):
+    if isinstance(man.get("params"), dict) and man["params"]:
         out += "<h2>Settings</h2>" + pairs(man["params"])
-    if man.get("summary"):
+    if isinstance(man.get("summary"), dict) and man["summary"]:
         summ = {k: v for k, v in man["summary"].items() if k != "table"}
         if summ:
             out += "<h2>Summary</h2>" + pairs(summ)
@@ -122,7 +146,7 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.store.points import open_points
 
     man = _manifest(path)
-    items = (man or {}).get("items", [])
+    items = objects((man or {}).get("items", []), f"{path}/manifest.json: items")
     store = open_points(path)
     rows, classes = [], []
     for it in items:
@@ -165,7 +189,7 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     ds = open_views(path)
     root = zarr.open_group(str(path), mode="r")
     stem = Path(rel).stem
-    parts = [f"<p>{len(ds)} samples of {len(ds.views)} views ({', '.join(ds.views)}).</p>"]
+    parts = [f"<p>{len(ds)} samples of {len(ds.views)} views ({esc(', '.join(map(str, ds.views)))}).</p>"]
     for i in range(min(sample, len(ds))):
         item = ds[i]
         views = item["views"].numpy()
@@ -180,7 +204,7 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                     continue
                 rows.append([int(members[m]) if members is not None else m, float(np.degrees(a[0])), float(a[1]),
                              float(a[2]), float(a[3]), float(a[4])])
-        parts.append(f"<h3>sample {i}: {esc(item['uid'])} (render {item['render']})</h3>"
+        parts.append(f"<h3>sample {i}: {esc(item['uid'])} (render {esc(item['render'])})</h3>"
                      + img(relative(pic, rel), f"sample {i}", caption=f"{item['uid']}: rgb, depth, xyz and location "
                            "channels of each view")
                      + table(["point-store index", "yaw (deg)", "scale", "x (m)", "y (m)", "z (m)"], rows, sortable=False))
@@ -234,7 +258,7 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
 
     man = _manifest(path)
     root = zarr.open_group(str(path), mode="r")
-    metas = [json.loads(m) for m in read_strings(root["episodes"])]
+    metas = objects([json.loads(m) for m in read_strings(root["episodes"])], f"{path}: episodes")
     stem = Path(rel).stem
     rows = [[m["task"], m.get("index"), m["variation"], m["instruction"], "yes" if m["success"] else "no",
              m.get("retries", 0), m.get("n_frames"), m.get("n_keyframes"), m.get("reason", "")] for m in metas]
@@ -257,10 +281,10 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
             site.added(gif_rel)
         plot = site.figure(f"img/{stem}/episode-{e}-plots.png", _episode_plot(root, m, e))
         desc = "".join(f"<li>{esc(d)}</li>" for d in m.get("descriptions", []))
-        parts.append(f"<h2 id=ep{e}>{esc(m['task'])} #{m.get('index')}: {esc(m['instruction'])}</h2>"
-                     f"<p>variation {m['variation']}, seed {m['seed']}, "
+        parts.append(f"<h2 id=ep{e}>{esc(m['task'])} #{esc(m.get('index'))}: {esc(m['instruction'])}</h2>"
+                     f"<p>variation {esc(m['variation'])}, seed {esc(m['seed'])}, "
                      f"{'<b>success</b>' if m['success'] else '<b>failed</b>: ' + esc(m.get('reason', ''))}, "
-                     f"{m.get('retries', 0)} retries. Its variation's instructions:</p><ul>{desc}</ul>"
+                     f"{esc(m.get('retries', 0))} retries. Its variation's instructions:</p><ul>{desc}</ul>"
                      + img(relative(png, rel), "cameras at each keyframe", caption="the four cameras at each keyframe; "
                            "the keyframe path over the first front view")
                      + (img(relative(gif_rel, rel), "the episode", caption="the episode (keyframes framed in magenta)")
@@ -292,16 +316,20 @@ def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                 row = json.loads(line)
             except ValueError:
                 continue
+            if not isinstance(row, dict):  # not a line train wrote: skipped, as a line that is not JSON
+                continue
             if "val_loss" in row:
                 val = row
             elif "loss" in row:
                 last = row
         if last is not None:
             parts.append("<h2>Last logged step</h2>" + pairs({k: v for k, v in last.items() if k != "terms"}))
-            if last.get("terms"):
+            if isinstance(last.get("terms"), dict) and last["terms"]:
                 parts.append(pairs(last["terms"]))
         if val is not None:
-            parts.append(f"<p>validation loss {val['val_loss']:.4g} at step {val['step']}.</p>")
+            v = val["val_loss"]
+            shown = f"{v:.4g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+            parts.append(f"<p>validation loss {esc(shown)} at step {esc(val.get('step'))}.</p>")
     parts.append(_manifest_section(man))
     stage = (man or {}).get("stage", "run")
     steps = ((man or {}).get("summary") or {}).get("steps")
@@ -312,9 +340,11 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     """An eval folder: the success table per task, every episode (outcome, steps, error), and the
     camera frames of the episodes eval saved (`eval --save-frames N`), failures first."""
     man = _manifest(path)
-    res = json.loads((path / "results.json").read_text())
-    table_ = res["table"]
-    eps = res["episodes"]
+    res = read_json(path / "results.json", dict, "eval's results")
+    table_ = res.get("table")
+    if not isinstance(table_, dict) or not all(isinstance(r, dict) for r in table_.values()):
+        raise ValueError(f"{path}/results.json: table must be a JSON object of per-task objects")
+    eps = objects(res.get("episodes"), f"{path}/results.json: episodes")
     stem = Path(rel).stem
     parts = ["<h2>Success per task</h2>" + table(
         ["task", "episodes", "successes", "success rate (%)"],
@@ -341,8 +371,10 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
           e.get("error") or ""] for e in eps], ["ok" if e["success"] else "failed" for e in eps], what="episodes"))
     parts.append(_manifest_section(man))
     mean = table_.get("mean", {})
+    rate = mean.get("success_rate", 0)
+    rate = f"{rate:.1f}" if isinstance(rate, (int, float)) and not isinstance(rate, bool) else str(rate)
     return Page(rel, f"evaluation {path.name}", "eval", f"{mean.get('successes', 0)}/{mean.get('episodes', 0)} episodes "
-                f"succeeded ({mean.get('success_rate', 0):.1f}% mean over tasks)", "".join(parts))
+                f"succeeded ({rate}% mean over tasks)", "".join(parts))
 
 
 def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[str, str]) -> Page:
