@@ -92,6 +92,12 @@ def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
         loc.refuse_url_output(out)
     except ValueError as exc:
         raise StageError(str(exc)) from None
+    if Path(out).is_symlink():  # resolving it would write (and make folders) wherever it points
+        raise StageError(f"{out}: is a symbolic link{'' if Path(out).exists() else ' to nothing'}; an output is written "
+                         "only into a folder of its own, never through a link (remove it, or give the folder it names)")
+    for up in Path(out).absolute().parents:  # a dangling link above out: folders would be made at its target
+        if up.is_symlink() and not up.exists():
+            raise StageError(f"{out}: {up} on its way is a symbolic link to nothing; no folder is made through it")
     o = Path(out).resolve()
     cwd = Path.cwd().resolve()
     if o == cwd or o in cwd.parents:
@@ -258,10 +264,11 @@ def _lock_path(out: Path) -> Path:
     return o.parent / f".{o.name}.lock"
 
 
-def lock_output(out: Path) -> bool:
+def lock_output(out: Path, *, note: bool = True) -> bool:
     """Take the output's writer lock, or raise StageError naming who holds it. Re-entrant within
     a process (a stage resumed in the same process keeps it). Returns whether the lock file was
-    made here (a refused command removes it again: it leaves nothing behind).
+    made here (a refused command removes it again: it leaves nothing behind). note: write this
+    process into the lock file (False for a look that writes nothing: the take-up's).
 
     The lock file is opened without following links and only ever rewritten when it is a plain
     file holding an mvpdata lock's text (mvpdata.core.files.open_lock_file). A file system whose locks
@@ -297,6 +304,9 @@ def lock_output(out: Path) -> bool:
         print(f"mvpdata: warning: {path.parent} is on Lustre mounted with localflock: the writer lock of {out} "
               "keeps out writers on this node only; never run two jobs on one output (docs/cluster.md)",
               file=sys.stderr)
+    if not note:
+        _LOCKS[key] = fd
+        return created
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}".encode(), 0)
     _LOCKS[key] = fd
@@ -383,7 +393,7 @@ def _finished(out: Path, identity: dict) -> dict:
     if not out.is_dir() or out.is_symlink():
         raise NotFinishedHere(f"{out}: not an output folder")
     try:
-        created = lock_output(out)
+        created = lock_output(out, note=False)  # held while it looks; the lock file is not rewritten
     except StageError as exc:  # another process is writing it
         raise NotFinishedHere(str(exc)) from None
     try:

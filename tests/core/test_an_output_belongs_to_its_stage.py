@@ -49,3 +49,27 @@ def test_dry_run_says_a_stage_would_be_refused(made, tmp_path):
     code, text = invoke("run", p, "--dry-run")
     assert code == 0 and f"refused: {made}/v.zarr holds the output of render-views" in text, text
     assert tree(made) == before
+
+
+@pytest.mark.parametrize("how", ["dangling out", "dangling parent", "linked out"])
+def test_an_out_through_a_link_is_refused_and_nothing_is_made_at_its_target(tmp_path, how):
+    target = tmp_path / "elsewhere" / "deep"
+    work = tmp_path / "work"
+    work.mkdir()
+    if how == "dangling out":
+        (work / "out").symlink_to(target)
+        out = work / "out"
+    elif how == "dangling parent":
+        (work / "d").symlink_to(target)
+        out = work / "d" / "sub" / "out"
+    else:
+        target.mkdir(parents=True)
+        (work / "out").symlink_to(target)
+        out = work / "out"
+    before = tree(tmp_path)
+    code, text = invoke("build-objaverse", "--source", "builtin:pybullet", "--points", 100, "--out", out, "--quiet")
+    assert code == 1 and "symbolic link" in text and len(text.strip().splitlines()) == 1, text
+    assert tree(tmp_path) == before
+    assert not (tmp_path / "elsewhere").exists() or how == "linked out"
+    if how == "linked out":
+        assert not any(target.iterdir())

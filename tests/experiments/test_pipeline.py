@@ -259,8 +259,12 @@ def test_an_equal_output_under_another_name_is_taken_up_not_computed_again(tmp_p
     assert r.exit_code == 0 and f"an equal output: {tmp_path}/views-a.zarr, taken up if up to date" in r.output
     r = CliRunner().invoke(main, ["run", str(p), "--variant", "b", "--dry-run", "--no-reuse"])
     assert r.exit_code == 0 and "an equal output" not in r.output
+    stale = tmp_path / ".points-a.zarr.lock"  # left by an earlier writer killed after it finished
+    stale.write_text("pid 999999 on elsewhere since 2026-01-01 00:00:00")
     statuses, resolved = _run_variant(p, "b")
     assert statuses == [("points", "reused"), ("views", "reused"), ("look", "ran")]
+    # the look at an output to take up writes nothing beside it: the lock file is as it was
+    assert stale.read_text() == "pid 999999 on elsewhere since 2026-01-01 00:00:00"
     assert not (tmp_path / "points-b.zarr").exists() and not (tmp_path / "views-b.zarr").exists()
     # what reads them reads the outputs taken up; a record of the run names them
     assert [s.out for s in resolved.stages[:2]] == [f"{tmp_path}/points-a.zarr", f"{tmp_path}/views-a.zarr"]
