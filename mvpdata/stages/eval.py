@@ -469,7 +469,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     from tqdm import tqdm
 
     from mvpdata.core.manifest import file_record, new_manifest
-    from mvpdata.core.outputs import finish_output, mark_kept, prepare_output
+    from mvpdata.core.outputs import check_input, finish_output, mark_kept, prepare_output
     from mvpdata.core.runtime import check_device
     from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
@@ -493,6 +493,8 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         raise ValueError("oracle_size applies to the experts' actions (expert=True)")
     if time != "own" and expert:
         raise ValueError("time zero applies to a policy's time input; the experts read none")
+    if instruction != "own" and expert:
+        raise ValueError(f"instruction {instruction} applies to a policy's instruction input; the experts read none")
     if expert:
         actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
     else:
@@ -504,6 +506,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         actor_name = str(path)
         policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
     if episodes_of is not None:
+        check_input(episodes_of, "demos store")  # its episodes are replayed: a damaged store is refused
         plan = demo_episodes(episodes_of, tasks, episodes)
         tasks = sorted({t for t, _, _ in plan})
     else:

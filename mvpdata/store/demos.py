@@ -155,6 +155,10 @@ class DemosDataset(torch.utils.data.Dataset):
             raise ValueError(f"{self.path}: the collection is not finished (rerun the same command to resume it)")
         self.attrs = dict(root.attrs)
         self.episodes = [json.loads(s) for s in read_strings(root["episodes"])]
+        bad = next((e for e, m in enumerate(self.episodes) if not isinstance(m, dict)), None)
+        if bad is not None:
+            raise ValueError(f"{self.path}: episode {bad}'s record must be a JSON object, not "
+                             f"{type(self.episodes[bad]).__name__}; the store is damaged")
         ep_ends = root["episode_ends"][:]
         cam_ends = root["cam_ends"][:]
         kf_ends = root["keyframe_ends"][:]

@@ -405,3 +405,40 @@ def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by
     assert swapped["summary"]["table"] == own["summary"]["table"]  # the words do not move the expert
     with pytest.raises(ValueError, match="instruction"):
         evaluate(None, tmp_path / "x", params=EvalParams(instruction="shuffled"), **kw)
+
+
+def test_eval_refuses_a_damaged_store_to_replay_and_settings_the_experts_ignore(demos, tmp_path):
+    """--episodes-of replays the store's episodes: a store changed since its manifest (a chunk
+    deleted) is refused before any episode runs; --instruction swapped is refused with --expert
+    as --time zero is (the experts read neither); through the real CLI, one line, exit 1."""
+    import shutil
+
+    from cli_helpers import tree
+
+    bad = tmp_path / "bad.zarr"
+    shutil.copytree(demos, bad)
+    chunk = next(p for p in sorted((bad / "action").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    chunk.unlink()
+    before = tree(tmp_path)
+    r = CliRunner().invoke(main, ["eval", "--expert", "--episodes-of", str(bad), "--out", str(tmp_path / "ev"), "--quiet"])
+    assert r.exit_code == 1 and "bad.zarr" in r.output and "Traceback" not in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1 and tree(tmp_path) == before
+    r = CliRunner().invoke(main, ["eval", "--expert", "--tasks", "close_jar", "--instruction", "swapped",
+                                  "--out", str(tmp_path / "ev"), "--quiet"])
+    assert r.exit_code == 1 and "the experts read none" in r.output, r.output
+
+
+def test_a_demos_store_whose_episode_record_is_not_an_object_is_refused_by_name(demos, tmp_path):
+    import shutil
+
+    import zarr
+
+    from mvpdata.store.common import read_strings, write_strings
+
+    bad = tmp_path / "list.zarr"
+    shutil.copytree(demos, bad)
+    root = zarr.open_group(str(bad), mode="r+")
+    metas = read_strings(root["episodes"])
+    write_strings(root, "episodes", ["[1, 2]"] + metas[1:])
+    with pytest.raises(ValueError, match=r"list.zarr: episode 0's record must be a JSON object, not list"):
+        open_demos(bad)
