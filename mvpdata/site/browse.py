@@ -155,7 +155,7 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
                 build = {"point store": P.points_page, "views store": P.views_page, "demos store": P.demos_page,
                          "run": P.run_page, "eval": P.eval_page}[k]
                 page = build(p, site, rel, sample)
-        except (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError) as exc:
+        except (OSError, ValueError, RuntimeError, KeyError, IndexError, TypeError, AttributeError) as exc:
             # a malformed input of a shape no check above names: its page is not shown, the others are
             msg = str(exc).splitlines()[0][:200] if str(exc) else ""
             failures.append({"path": str(p), "reason": f"{p}: cannot be shown ({type(exc).__name__}: {msg})"})

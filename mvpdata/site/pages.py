@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
+from mvpdata.core.outputs import check_input
 from mvpdata.site.html import SiteWriter, esc, img, link, markdown, pairs, relative, scatter3d, slug, table
 
 
@@ -146,6 +147,7 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.store.points import open_points
 
     man = _manifest(path)
+    check_input(path, "point store")  # a deleted chunk would show as an all-zero cloud
     items = objects((man or {}).get("items", []), f"{path}/manifest.json: items")
     store = open_points(path)
     rows, classes = [], []
@@ -186,6 +188,7 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.store.views import open_views
 
     man = _manifest(path)
+    check_input(path, "views store")
     ds = open_views(path)
     root = zarr.open_group(str(path), mode="r")
     stem = Path(rel).stem
@@ -257,6 +260,7 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.store.common import read_strings
 
     man = _manifest(path)
+    check_input(path, "demos store")
     root = zarr.open_group(str(path), mode="r")
     metas = objects([json.loads(m) for m in read_strings(root["episodes"])], f"{path}: episodes")
     stem = Path(rel).stem

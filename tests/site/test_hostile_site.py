@@ -30,6 +30,20 @@ XSS = [f"<script>{PWN}</script>", f'<img src=x onerror="{PWN}">', f'"><svg onloa
        "</script><script>" + PWN + "</script>"]
 
 
+def _forge_manifest(store: Path) -> None:
+    """Rewrite a store's manifest to its current bytes, as anyone can (the manifest is not signed)."""
+    from mvpdata.core.manifest import array_hash, metadata_hashes
+
+    man = json.loads((store / "manifest.json").read_text())
+    root = zarr.open_group(str(store), mode="r")
+    for name, rec in man["outputs"].items():
+        if "block_rows" in rec:
+            rec["sha256"] = array_hash(root[name], rec["block_rows"])
+            rec["shape"] = list(root[name].shape)
+    man["metadata"] = metadata_hashes(store)
+    (store / "manifest.json").write_text(json.dumps(man, indent=1))
+
+
 @pytest.fixture(scope="module")
 def hostile(tmp_path_factory):
     d = tmp_path_factory.mktemp("hostile-site")
@@ -47,6 +61,7 @@ def hostile(tmp_path_factory):
         m.update(variation=XSS[0], seed=XSS[1], index=XSS[2], retries=XSS[3], instruction=XSS[1], reason=XSS[0],
                  descriptions=XSS)
     write_strings(root, "episodes", [json.dumps(m) for m in metas])
+    _forge_manifest(d / "evil-demos.zarr")  # manifests are unsigned: the hostile store vouches for itself
     inputs.append(d / "evil-demos.zarr")
     # a views store whose view names are markup
     shutil.copytree(d / "views.zarr", d / "evil-views.zarr")
@@ -109,6 +124,10 @@ values = {{ {json.dumps("t|" + XSS[0])} = 50.0 }}
     man["items"] = ["duck", "mug"]
     (d / "string-items.zarr" / "manifest.json").write_text(json.dumps(man))
     inputs.append(d / "string-items.zarr")
+    shutil.copytree(d / "points.zarr", d / "holed.zarr")
+    chunk = next(p for p in sorted((d / "holed.zarr" / "xyz").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    chunk.unlink()
+    inputs.append(d / "holed.zarr")
     lz = d / "list-zarr"
     lz.mkdir()
     (lz / "zarr.json").write_text("[]")
@@ -155,6 +174,7 @@ def test_bad_inputs_fail_with_their_reasons_and_the_others_are_shown(hostile):
     assert "null-task" in reasons["null-task"] or "null-task" in items.get("null-task", {}).get("uid", "")
     assert "manifest.json: items must be a list of JSON objects (found a str)" in reasons["string-items.zarr"]
     assert "list-zarr" in reasons["list-zarr"]
+    assert "holed.zarr" in reasons["holed.zarr"] and "xyz" in reasons["holed.zarr"]  # not an all-zero cloud
     assert "evil-views.zarr" in reasons["evil-views.zarr"]  # view names that are not RVT's: the reader refuses
     assert all("\n" not in r for r in reasons.values())
 
