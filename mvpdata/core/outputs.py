@@ -409,11 +409,45 @@ def _finished(out: Path, identity: dict) -> dict:
         damage = _damage(out)
         if damage:
             raise NotFinishedHere(f"{out}: damaged ({'; '.join(damage[:3])})")
+        odd = inconsistent(out, man)
+        if odd:
+            raise NotFinishedHere(f"{out}: its manifest does not describe what it holds ({odd[0]})")
         return man
     except (OSError, ValueError) as exc:
         raise NotFinishedHere(f"{out}: cannot be read ({exc})") from None
     finally:
         unlock_output(out, remove=created)
+
+
+def inconsistent(out: Path, man: dict) -> list[str]:
+    """What a take-up can cheaply check beyond the manifest's own hashes, since a manifest is not
+    signed (its identity and stage_sha256 could have been copied from another output's): the
+    stored uids against the identity's items hash, and the stored shapes against its settings
+    (points per object, image size, views). [] when all agree (or nothing applies)."""
+    import hashlib
+
+    import zarr
+
+    ident, outs = man.get("identity") or {}, man.get("outputs") or {}
+    odd = []
+    if isinstance(ident.get("items_sha256"), str) and "uids" in outs:
+        try:
+            uids = [str(u) for u in zarr.open_group(str(out), mode="r")["uids"][:]]
+        except Exception as exc:  # zarr raises many types for a store that is not what it says
+            return [f"its uids cannot be read ({type(exc).__name__})"]
+        if hashlib.sha256("\n".join(uids).encode()).hexdigest() != ident["items_sha256"]:
+            odd.append("the stored uids are not the objects its identity names")
+    n, b = ident.get("points"), ident.get("objects_per_shard")
+    if isinstance(n, int) and isinstance(b, int) and n > 0 and b > 0 and "xyz" in outs and "offsets" in outs:
+        m = outs["offsets"]["shape"][0]
+        if outs["xyz"]["shape"][0] != -(-m // b) * b * n:
+            odd.append(f"xyz holds {outs['xyz']['shape'][0]} rows, not {m} objects of {n} points")
+    size = ident.get("image_size")
+    if isinstance(size, int) and "rgb" in outs and len(outs["rgb"]["shape"]) == 5:
+        shape = outs["rgb"]["shape"]
+        if shape[-2:] != [size, size] or (isinstance(ident.get("views"), list) and shape[1] != len(ident["views"])):
+            odd.append(f"rgb is {shape}, not views of {size} px")
+    return odd
 
 
 def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:

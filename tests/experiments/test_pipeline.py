@@ -307,6 +307,27 @@ def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_u
     assert (tmp_path / "points-c.zarr").is_dir() and not (tmp_path / "points-c.zarr").is_symlink()
 
 
+def test_a_manifest_copied_onto_another_store_is_not_taken_up(tmp_path):
+    """Manifests are unsigned: a store of other objects whose manifest carries the identity and
+    stage_sha256 of an equal output verifies against its own hashes, but its stored uids are not
+    the objects the identity names, so it is not taken up."""
+    from mvpdata.configs.stages import PointParams
+    from mvpdata.stages.build_points import build_points
+
+    p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "ab"))
+    assert _statuses(p, "a") == ["built", "built", "ran"]
+    real = read_manifest(tmp_path / "points-a.zarr")
+    forged = tmp_path / "points-x.zarr"
+    build_points("builtin:pybullet", forged, params=PointParams(points=500), uids=["lego", "teddy"], progress=False)
+    man = read_manifest(forged)
+    man["identity"], man["pipeline"] = real["identity"], real["pipeline"]
+    (forged / "manifest.json").write_text(json.dumps(man, indent=1) + "\n")
+    shutil.rmtree(tmp_path / "points-a.zarr")
+    shutil.rmtree(tmp_path / "views-a.zarr")
+    assert _statuses(p, "b") == ["built", "built", "ran"]
+    assert read_manifest(tmp_path / "points-b.zarr")["summary"]["ok"] == 2
+
+
 def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
     p = write_pipeline(tmp_path, points=300, head="".join(f'[variant.{v}]\n"points.points" = 500\n' for v in "ab"))
 
