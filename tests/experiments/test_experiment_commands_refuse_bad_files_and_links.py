@@ -484,3 +484,31 @@ def test_a_control_character_in_a_set_or_variant_value_is_refused_before_any_sta
     assert tree(work) == before
     with pytest.raises(PipelineError, match="control characters"):
         resolve("p.toml", main, sets=[("points", "uids", "a\nb")])
+
+
+def test_records_are_read_through_no_planted_results_link_and_no_fifo(work):
+    """report, browse and study --dry-run read records as carefully as study writes them: a
+    results/<study> that is a link, or a FIFO at a record's name, is one line naming it, and
+    nothing hangs or changes."""
+    import os
+    import subprocess
+    import sys
+
+    elsewhere = work / "elsewhere"
+    (elsewhere / "a").mkdir(parents=True)
+    (elsewhere / "a" / "seed-0.json").write_text(json.dumps(_made_record()))
+    Path("results").mkdir()
+    Path("results/s").symlink_to(elsewhere)
+    before = tree(work)
+    for argv in (["report", "s.toml"], ["study", "s.toml", "--dry-run"]):
+        one_line_error(*invoke(*argv), "results/s", "symbolic link")
+    code, out = invoke("browse", "s.toml", "--out", "site")
+    assert "results/s" in out and "symbolic link" in out and "Traceback" not in out, out
+    assert {k: v for k, v in tree(work).items() if not k.startswith(("site", ".site"))} == before
+    Path("results/s").unlink()
+    Path("results/s/a").mkdir(parents=True)
+    os.mkfifo("results/s/a/seed-0.json")
+    for argv in (["report", "s.toml"], ["study", "s.toml", "--dry-run"]):
+        # in a child process with a deadline: a read that blocked on the FIFO would hang here
+        r = subprocess.run([sys.executable, "-m", "mvpdata.cli", *argv], capture_output=True, text=True, timeout=60)
+        one_line_error(r.returncode, r.stderr + r.stdout, "results/s/a/seed-0.json", "not a regular file")

@@ -175,3 +175,29 @@ def test_a_page_lists_at_most_table_rows_items_and_says_where_the_rest_are(made,
     items = items[:items.index("<h2>", 5)]
     assert items.count("<tr>") + items.count("<tr ") == 2  # the header and one item
     assert "the first 1 of 2 items" in items
+
+
+def test_a_store_changed_in_place_makes_the_site_anew_and_a_repaired_one_is_shown_again(made, tmp_path):
+    """The site's identity covers its inputs' files, not only their manifests: a chunk deleted
+    from a store (its manifest unchanged) rebuilds the site, whose page of it now fails with the
+    reason; the chunk put back, the page is shown again."""
+    import sys
+
+    d, _, _ = made
+    store = tmp_path / "points.zarr"
+    shutil.copytree(d / "points.zarr", store)
+
+    def run() -> dict:  # each browse its own process, as a user runs it again
+        subprocess.run([sys.executable, "-m", "mvpdata.cli", "browse", str(store), "--out", str(tmp_path / "site"),
+                        "--sample", "0", "--quiet"], capture_output=True, text=True, timeout=300)
+        return json.loads((tmp_path / "site" / "manifest.json").read_text())
+
+    assert run()["summary"]["failed"] == 0
+    chunk = next(p for p in sorted((store / "xyz").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    saved = chunk.read_bytes()
+    chunk.unlink()
+    man = run()
+    assert man["summary"]["failed"] == 1 and "xyz" in man["items"][0]["reason"]
+    chunk.write_bytes(saved)
+    man = run()
+    assert man["summary"]["failed"] == 0 and man["summary"]["pages"] == 1
