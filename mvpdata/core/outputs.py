@@ -92,12 +92,6 @@ def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
         loc.refuse_url_output(out)
     except ValueError as exc:
         raise StageError(str(exc)) from None
-    if Path(out).is_symlink():  # resolving it would write (and make folders) wherever it points
-        raise StageError(f"{out}: is a symbolic link{'' if Path(out).exists() else ' to nothing'}; an output is written "
-                         "only into a folder of its own, never through a link (remove it, or give the folder it names)")
-    for up in Path(out).absolute().parents:  # a dangling link above out: folders would be made at its target
-        if up.is_symlink() and not up.exists():
-            raise StageError(f"{out}: {up} on its way is a symbolic link to nothing; no folder is made through it")
     o = Path(out).resolve()
     cwd = Path.cwd().resolve()
     if o == cwd or o in cwd.parents:
@@ -337,6 +331,7 @@ def prepare_output(out: Path, identity: dict, *, overwrite: bool, create: Callab
     check_output_path(out, inputs)
     if _ONLY_IF_FINISHED.get():
         return _finished(out, identity)
+    refuse_linked_folder(out)
     refuse_other_stage(out, stage)
     created = lock_output(out)
     try:
@@ -361,6 +356,19 @@ def held_stage(out: Path) -> str | None:
         return None
     value = manifest_head(out / contract.MANIFEST_NAME, "stage")
     return value if isinstance(value, str) else None
+
+
+def refuse_linked_folder(out: Path) -> None:
+    """StageError for an output folder that is a symbolic link (to a folder or to nothing), or
+    that lies under a link to nothing: its lock file, its folders and its files would be made
+    wherever the link points. (A plain file an output writes, a PNG say, replaces a link at its
+    name instead: core.files.atomic_write.)"""
+    if Path(out).is_symlink():
+        raise StageError(f"{out}: is a symbolic link{'' if Path(out).exists() else ' to nothing'}; an output is written "
+                         "only into a folder of its own, never through a link (remove it, or give the folder it names)")
+    for up in Path(out).absolute().parents:  # folders would be made at a dangling link's target
+        if up.is_symlink() and not up.exists():
+            raise StageError(f"{out}: {up} on its way is a symbolic link to nothing; no folder is made through it")
 
 
 def refuse_other_stage(out: Path, stage: str | None) -> None:
@@ -442,11 +450,11 @@ def inconsistent(out: Path, man: dict) -> list[str]:
         m = outs["offsets"]["shape"][0]
         if outs["xyz"]["shape"][0] != -(-m // b) * b * n:
             odd.append(f"xyz holds {outs['xyz']['shape'][0]} rows, not {m} objects of {n} points")
-    size = ident.get("image_size")
-    if isinstance(size, int) and "rgb" in outs and len(outs["rgb"]["shape"]) == 5:
-        shape = outs["rgb"]["shape"]
-        if shape[-2:] != [size, size] or (isinstance(ident.get("views"), list) and shape[1] != len(ident["views"])):
-            odd.append(f"rgb is {shape}, not views of {size} px")
+    size, views = ident.get("image_size"), ident.get("views")
+    if isinstance(size, int) and isinstance(views, list) and "rgb" in outs and len(outs["rgb"]["shape"]) == 5:
+        shape = outs["rgb"]["shape"]  # a views store's: (samples, views, 3, size, size)
+        if shape[-2:] != [size, size] or shape[1] != len(views):
+            odd.append(f"rgb is {shape}, not {len(views)} views of {size} px")
     return odd
 
 

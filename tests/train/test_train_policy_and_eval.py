@@ -399,10 +399,10 @@ def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by
     o = closed_loop("close_jar", seed, 0, actor, on_setup=actor.on_setup, instruction=told)
     assert set(actor.heard) == {told} and o.success  # told another jar; the expert, deaf, closes its own
     kw = dict(tasks=["slide_block_to_color_target"], expert=True, progress=False)
-    own = evaluate(None, tmp_path / "own", params=EvalParams(episodes=1), **kw)
-    swapped = evaluate(None, tmp_path / "swapped", params=EvalParams(episodes=1, instruction="swapped"), **kw)
-    assert swapped["identity"]["instruction"] == "swapped" and "instruction" not in own["identity"]
-    assert swapped["summary"]["table"] == own["summary"]["table"]  # the words do not move the expert
+    # the words do not move the expert (above), so an expert evaluation told another instruction
+    # measures nothing new: refused, as --time zero is
+    with pytest.raises(ValueError, match="the experts read none"):
+        evaluate(None, tmp_path / "swapped", params=EvalParams(episodes=1, instruction="swapped"), **kw)
     with pytest.raises(ValueError, match="instruction"):
         evaluate(None, tmp_path / "x", params=EvalParams(instruction="shuffled"), **kw)
 
