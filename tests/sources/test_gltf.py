@@ -517,3 +517,29 @@ def test_build_objaverse_on_a_folder_of_real_and_refused_files(tmp_path):
     rgb = {uid: c for uid, _, c in pts}
     assert (rgb["SimpleSkin.gltf"] == 255).all()  # no material: glTF's default, white
     assert len(np.unique(rgb["BoxTextured.gltf"], axis=0)) > 20
+
+
+def test_meshopt_exponential_filter(tmp_path):
+    """gltfpack writes positions through the EXPONENTIAL filter: each 32-bit word holds a signed
+    24-bit mantissa m and an 8-bit exponent e, the value m * 2^e (EXT_meshopt_compression)."""
+    import meshoptimizer
+
+    g = Gltf()
+    want = np.array([[0, 0, 0], [1.5, 0, 0], [1.5, 0.75, 0], [0, 0.75, -0.25]], np.float64)
+    e = -10
+    m = np.rint(want * 2.0 ** -e).astype(np.int64)
+    words = ((e & 0xFF) << 24 | (m & 0xFFFFFF)).astype(np.uint32)
+    words = np.concatenate([words, np.zeros((4, 1), np.uint32)], axis=1)  # 16-byte vertices
+    data = meshoptimizer.encode_vertex_buffer(words, 4, 16)
+    g.doc["buffers"] = [{"byteLength": 64, "extensions": {"EXT_meshopt_compression": {"fallback": True}}}]
+    off = len(g.blob)
+    g.blob += bytes(data) + b"\0" * (-len(data) % 4)
+    g.doc["bufferViews"].append({"buffer": 1, "byteOffset": 0, "byteLength": 64, "byteStride": 16, "extensions": {
+        "EXT_meshopt_compression": {"buffer": 0, "byteOffset": off, "byteLength": len(data), "byteStride": 16,
+                                    "count": 4, "mode": "ATTRIBUTES", "filter": "EXPONENTIAL"}}})
+    g.doc["accessors"].append({"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"})
+    idx = g.accessor(np.array([0, 1, 2, 0, 2, 3], np.uint16))
+    g.node(mesh=g.mesh([{"attributes": {"POSITION": 0}, "indices": idx}]))
+    g.use("EXT_meshopt_compression", required=True)
+    subs, _ = load_mesh_file(g.write(tmp_path / "exp.glb"))
+    assert np.allclose(subs[0].vertices, want)
