@@ -138,6 +138,12 @@ def _browser() -> str | None:
     return None
 
 
+def browser_flags(exe: str, profile: Path, *, budget_ms: int) -> list[str]:
+    """A headless browser that opens pages from disk (software GL for plotly), its own profile."""
+    return [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+            "--allow-file-access-from-files", f"--virtual-time-budget={budget_ms}", f"--user-data-dir={profile}"]
+
+
 def test_a_real_browser_opens_every_kind_of_page_without_a_script_error(made, tmp_path):
     """Debian's chromium-headless-shell (.ci/run installs it) loads the index and one page of each
     kind from disk: every script ran (the page marks itself ready), none raised (the pages' error
@@ -147,9 +153,7 @@ def test_a_real_browser_opens_every_kind_of_page_without_a_script_error(made, tm
         pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
     d, _, _ = made
     site = (d / "site").resolve()
-    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-             "--allow-file-access-from-files", "--virtual-time-budget=8000", "--run-all-compositor-stages-before-draw",
-             f"--user-data-dir={tmp_path / 'profile'}"]
+    flags = browser_flags(exe, tmp_path / "profile", budget_ms=8000) + ["--run-all-compositor-stages-before-draw"]
     for page in [site / "index.html"] + sorted(site.glob("pages/*.html")):
         r = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
         dom = r.stdout

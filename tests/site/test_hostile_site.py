@@ -223,15 +223,14 @@ def test_a_table_cell_cannot_break_the_reports_table(hostile):
 
 
 def test_a_real_browser_runs_no_script_of_the_data(hostile, tmp_path):
-    from test_browse import _browser
+    from test_browse import _browser, browser_flags
 
     exe = _browser()
     if exe is None:
         pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
     d, _, _ = hostile
     site = (d / "site").resolve()
-    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-             "--allow-file-access-from-files", "--virtual-time-budget=4000", f"--user-data-dir={tmp_path / 'profile'}"]
+    flags = browser_flags(exe, tmp_path / "profile", budget_ms=4000)
     for page in [site / "index.html"] + sorted(site.glob("pages/*.html")):
         dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120).stdout
         assert 'data-ready="1"' in dom, page.name  # the site's own scripts ran

@@ -336,6 +336,16 @@ def test_two_forked_workers_give_the_bytes_of_one_process(tmp_path):
     assert read_manifest(tmp_path / "two.zarr")["outputs"] == read_manifest(tmp_path / "one.zarr")["outputs"]
 
 
+def _red_and_green(tmp_path):
+    """A folder of two quads, a.glb red and b.glb green; with the quad's vertices and faces."""
+    src = tmp_path / "meshes"
+    src.mkdir()
+    v, f, _ = quad()
+    write_glb(src / "a.glb", vertices=v, faces=f, factor=(1, 0, 0, 1))
+    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 1, 0, 1))
+    return src, v, f
+
+
 def test_a_rewritten_mesh_makes_its_build_stale(tmp_path):
     """The identity covers the bytes of every file a build read: a mesh rewritten under the same
     name (same size or not) is found, a file only touched is not, through the real CLI."""
@@ -343,11 +353,7 @@ def test_a_rewritten_mesh_makes_its_build_stale(tmp_path):
 
     from cli_helpers import invoke
 
-    src = tmp_path / "meshes"
-    src.mkdir()
-    v, f, _ = quad()
-    write_glb(src / "a.glb", vertices=v, faces=f, factor=(1, 0, 0, 1))
-    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 1, 0, 1))
+    src, v, f = _red_and_green(tmp_path)
     out = tmp_path / "p.zarr"
     args = ["build-objaverse", "--source", src, "--out", out, "--points", 300, "--quiet"]
     assert invoke(*args)[0] == 0
@@ -371,11 +377,7 @@ def test_a_rewritten_mesh_makes_its_build_stale(tmp_path):
 def test_a_pipeline_rebuilds_a_build_whose_mesh_was_rewritten_when_asked(tmp_path):
     from cli_helpers import invoke
 
-    src = tmp_path / "meshes"
-    src.mkdir()
-    v, f, _ = quad()
-    write_glb(src / "a.glb", vertices=v, faces=f, factor=(1, 0, 0, 1))
-    write_glb(src / "b.glb", vertices=v, faces=f, factor=(0, 1, 0, 1))
+    src, v, f = _red_and_green(tmp_path)
     pipe = tmp_path / "p.toml"
     pipe.write_text(f'[[stage]]\nname = "points"\ncommand = "build-objaverse"\nsource = "{src}"\n'
                     f'out = "{tmp_path}/p.zarr"\npoints = 300\n')
