@@ -165,7 +165,7 @@ def report_cmd(a: C.Report) -> None:
     difference of means, a seed-level permutation test and a paired McNemar test on the same
     episodes, Holm-adjusted."""
     from mvpdata.experiments.pipeline import PipelineError
-    from mvpdata.experiments.report import embedded, plot_study, report_markdown, write_into
+    from mvpdata.experiments.report import embedded, plot_colosseum, plot_study, report_markdown, write_into
     from mvpdata.experiments.study import StudyError, load_records
 
     study_file, png_dir, page, check_page = a.study_file, a.png, a.write_into, a.check
@@ -175,6 +175,9 @@ def report_cmd(a: C.Report) -> None:
         click.echo(text, nl=False)
         if png_dir is not None:
             click.echo(f"wrote {plot_study(st, load_records(st), Path(png_dir) / f'{st.name}.png')}")
+            robust = plot_colosseum(st, load_records(st), Path(png_dir) / f"{st.name}-colosseum.png")
+            if robust is not None:
+                click.echo(f"wrote {robust}")
         if page is not None:
             click.echo(f"{page}: {'updated' if write_into(page, study_file, text) else 'already up to date'}")
         if check_page is not None:

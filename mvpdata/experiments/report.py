@@ -84,6 +84,7 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
     for mark, heading, columns in ABLATIONS:
         lines += _ablation(study, records, res, mark, heading, columns)
     lines += _other_evaluations(study, records, res)
+    lines += _colosseum(study, records, res)
     if study.contrasts:
         done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
         results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
@@ -245,6 +246,114 @@ def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: 
     for name, per in found.items():
         lines.append(f"| {md(name)} | " + " | ".join(cell(per.get(r.label, [])) for r in rows) + " |")
     return lines
+
+
+def colosseum_rates(study: Study, records: dict[tuple[str, int], dict],
+                    res: dict[str, dict[int, dict]]) -> dict[str, dict[int, dict[str, float]]]:
+    """{row: {seed: {column: success %}}} of the study's COLOSSEUM stages (`also` stages whose
+    record names a `perturb` factor), in the declared order: "none" (the measure's own outcomes on
+    the episodes those stages ran: the same task, variation and simulator seed unperturbed), each
+    factor stage, and "mean" (the mean over the factor stages of a seed)."""
+    out: dict[str, dict[int, dict[str, float]]] = {}
+    for (row, seed), rec in sorted(records.items()):
+        parts = {name: part for name, part in (rec.get("also") or {}).items() if part.get("perturb")}
+        if not parts:
+            continue
+        order = [a for a in study.also if a in parts] + sorted(set(parts) - set(study.also))
+        own = res.get(row, {}).get(seed, {})
+        keys = {(e["task"], e["variation"], e["seed"]) for p in parts.values() for e in p["episodes"]}
+        base = [own[k] for k in keys if k in own]
+        rates = {"none": 100.0 * sum(base) / len(base) if base else math.nan}
+        for name in order:
+            eps = [bool(e["success"]) for e in parts[name]["episodes"]]
+            rates[name] = 100.0 * sum(eps) / len(eps) if eps else math.nan
+        factors = [rates[n] for n in order if not math.isnan(rates[n])]
+        rates["mean"] = sum(factors) / len(factors) if factors else math.nan
+        out.setdefault(row, {})[seed] = rates
+    return out
+
+
+def _colosseum(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
+    """COLOSSEUM's robustness table in the paper's shape: a line a row, a column a factor (mean
+    over seeds of each seed's success on that stage's episodes), the no-perturbation column
+    beside; then the declared fixed-sequence test of the first contrast on each seed's mean over
+    the factors, tested only where that contrast's own test is rejected at 0.05."""
+    rates = colosseum_rates(study, records, res)
+    if not rates:
+        return []
+    cols = list(next(iter(next(iter(rates.values())).values())))
+    for per in rates.values():
+        for r in per.values():
+            cols += [c for c in r if c not in cols]
+    cols = ["none"] + [c for c in cols if c not in ("none", "mean")] + ["mean"]
+    rows = [r for r in study.rows if r.label in rates]
+    head = ["no perturbation" if c == "none" else "mean over factors" if c == "mean" else c.removeprefix("eval-c-")
+            .removeprefix("eval-") for c in cols]
+    lines = ["", "COLOSSEUM (the paper's robustness figure): success (%) on the same episodes unperturbed and under "
+             "each factor, mean over seeds (the number of seeds in brackets):", "",
+             "| row | " + " | ".join(md(h) for h in head) + " |", "|---|" + "---|" * len(cols)]
+    for r in rows:
+        cells = []
+        for c in cols:
+            vals = [v[c] for v in rates[r.label].values() if c in v and not math.isnan(v[c])]
+            cells.append(f"{sum(vals) / len(vals):.1f} ({len(vals)})" if vals else "")
+        lines.append(f"| {md(r.label)} | " + " | ".join(cells) + " |")
+    if study.contrasts:
+        c = study.contrasts[0]
+        a, b = rates.get(c.a, {}), rates.get(c.b, {})
+        seeds = sorted(s for s in set(a) & set(b) if not math.isnan(a[s]["mean"]) and not math.isnan(b[s]["mean"]))
+        if seeds:
+            first = stats.contrast(res[c.a], res[c.b]) if set(res.get(c.a, {})) & set(res.get(c.b, {})) else None
+            p_first = first.permutation_p if first is not None else math.nan
+            if len(study.contrasts) > 1:
+                p_first = stats.holm([p_first] + [math.nan] * (len(study.contrasts) - 1))[0]
+            diffs = [a[s]["mean"] - b[s]["mean"] for s in seeds]
+            mean = sum(diffs) / len(diffs)
+            if not math.isnan(p_first) and p_first <= 0.05:
+                verdict = f"sign-flip p = {_p(stats.sign_flip_p(diffs))} (tested: the first contrast was rejected, p = {_p(p_first)})"
+            else:
+                verdict = (f"not tested: the fixed sequence stops at the first contrast (p = {_p(p_first)}); "
+                           "the difference is description")
+            lines += ["", f"Fixed sequence, second: {md(c.label)} on each seed's mean over the factors, "
+                      f"{len(seeds)} paired seeds, difference of means {mean:+.1f} points; {verdict}."]
+    return lines
+
+
+def plot_colosseum(study: Study, records: dict[tuple[str, int], dict], path: str | Path) -> Path | None:
+    """A PNG of the COLOSSEUM table: per column (no perturbation, each factor, the mean over
+    factors), a bar a row at its mean over seeds, each seed a dot. None when the study has none."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = colosseum_rates(study, records, outcomes(records))
+    if not rates:
+        return None
+    cols = ["none"] + [c for c in study.also if any(c in v for per in rates.values() for v in per.values())] + ["mean"]
+    rows = [r for r in study.rows if r.label in rates]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(cols) * max(1, len(rows)) / 1.5), 3.6), dpi=110)
+    width = 0.8 / max(1, len(rows))
+    for i, r in enumerate(rows):
+        for j, c in enumerate(cols):
+            vals = [v[c] for v in rates[r.label].values() if c in v and not math.isnan(v[c])]
+            if not vals:
+                continue
+            x = j + (i - (len(rows) - 1) / 2) * width
+            ax.bar(x, sum(vals) / len(vals), width * 0.9, color=f"C{i}", label=r.label if j == 0 else None)
+            ax.plot([x] * len(vals), vals, ".", color="k", ms=3)
+    ax.set_xticks(range(len(cols)))
+    ax.set_xticklabels(["none" if c == "none" else "mean" if c == "mean" else c.removeprefix("eval-c-") for c in cols],
+                       rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{study.name}: COLOSSEUM factors (bars: mean over seeds; dots: seeds)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    try:
+        return write_figure(fig, Path(path))
+    finally:
+        plt.close(fig)
 
 
 def report_markdown(study: Study, commands=None) -> str:

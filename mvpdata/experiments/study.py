@@ -399,8 +399,11 @@ def _outcomes(resolved, stage: str) -> dict:
     params = read_manifest(out).get("params", {})
     split = params.get("split", "test")
     episodes = [{k: e.get(k, split if k == "split" else None) for k in EPISODE_FIELDS} for e in results["episodes"]]
-    return {"stage": stage, "out": str(out), "suite": params.get("suite", 1),
+    part = {"stage": stage, "out": str(out), "suite": params.get("suite", 1),
             "instruction": params.get("instruction", "own"), "time": params.get("time", "own"), "episodes": episodes}
+    if params.get("perturb"):  # a COLOSSEUM factor (eval --perturb): the report's robustness table reads it
+        part["perturb"] = params["perturb"]
+    return part
 
 
 def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,

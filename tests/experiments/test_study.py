@@ -416,3 +416,37 @@ def test_the_results_page_holds_exactly_what_the_report_prints_from_the_committe
 def test_study_toml_is_valid_toml_for_every_committed_study():
     for path in STUDIES:
         assert "study" in tomllib.loads(path.read_text())
+
+
+def test_the_report_tables_colosseum_factors_beside_the_unperturbed_episodes(tmp_path, monkeypatch):
+    """also stages whose record names a COLOSSEUM factor: a line a row, a column a factor (mean
+    over seeds), the measure's own outcomes on the same episodes as 'no perturbation', the mean
+    over factors, and the fixed-sequence test, not tested while the first contrast is not rejected."""
+    from mvpdata.experiments.report import plot_colosseum
+
+    monkeypatch.chdir(tmp_path)
+    Path("p.toml").write_text("[[stage]]\nname='eval'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='e'\n")
+    Path("s.toml").write_text(STUDY.replace("tiny.toml", "p.toml").replace('reseed = ["demos", "policy"]', "reseed = []")
+                              .replace('variants = ["two"]\n', ""))
+    st = load_study("s.toml")
+
+    def perturbed(factor, outcomes):  # episodes 0 and 2 of the measure, under a factor
+        return {"stage": factor, "perturb": factor, "suite": 3, "instruction": "own", "time": "own", "episodes": [
+            {"task": t, "variation": 0, "seed": i, "split": "test", "success": s, "steps": 1, "error": None}
+            for i, t, s in outcomes]}
+
+    one = _record("tiny", "one", 0, [("a", True), ("a", False), ("b", False), ("b", False)])
+    one["also"] = {"eval-c-mo_color": perturbed("mo_color", [(0, "a", False), (2, "b", False)]),
+                   "eval-c-distractor": perturbed("distractor", [(0, "a", True), (2, "b", False)])}
+    two = _record("tiny", "two", 0, [("a", True), ("a", True), ("b", True), ("b", False)])
+    two["also"] = {"eval-c-mo_color": perturbed("mo_color", [(0, "a", True), (2, "b", True)]),
+                   "eval-c-distractor": perturbed("distractor", [(0, "a", True), (2, "b", False)])}
+    recs = {("one", 0): one, ("two", 0): two}
+    text = study_tables(st, recs)
+    table = text[text.index("COLOSSEUM"):]
+    assert "| row | no perturbation | distractor | mo_color | mean over factors |" in table
+    assert "| one | 50.0 (1) | 50.0 (1) | 0.0 (1) | 25.0 (1) |" in table
+    assert "| two | 100.0 (1) | 50.0 (1) | 100.0 (1) | 75.0 (1) |" in table
+    assert "difference of means +50.0 points; not tested: the fixed sequence stops at the first contrast (p = 1.000)" in table
+    assert plot_colosseum(st, recs, tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plot_colosseum(st, {k: {**v, "also": {}} for k, v in recs.items()}, tmp_path / "n.png") is None
