@@ -451,15 +451,13 @@ def _image(d: Document, tex_index) -> tuple[np.ndarray, np.ndarray, tuple[str, s
     textures = d.list("textures")
     t = textures[_index(tex_index, len(textures), "texture")]
     ext = _ext(t)
-    source = None
-    for name in ("EXT_texture_webp", "EXT_texture_avif"):  # PIL decodes these where it is built to
-        e = ext.get(name)
-        if isinstance(e, dict) and e.get("source") is not None:
-            source = e["source"]
-            break
-    if source is None:
-        source = _get(t, "source")
-    if source is None:
+    # the extensions' sources first (Pillow decodes WebP and, where built with it, AVIF), then the
+    # core `source`: the fallback a file gives for viewers without the extension
+    sources = [e["source"] for name in ("EXT_texture_webp", "EXT_texture_avif")
+               if isinstance(e := ext.get(name), dict) and e.get("source") is not None]
+    if _get(t, "source") is not None:
+        sources.append(_get(t, "source"))
+    if not sources:
         if isinstance(ext.get("KHR_texture_basisu"), dict):
             raise GltfError(f"texture {tex_index} is KTX2 / Basis Universal only (KHR_texture_basisu, no PNG/JPEG "
                             "fallback), and no KTX2 decoder is installed")
@@ -469,8 +467,14 @@ def _image(d: Document, tex_index) -> tuple[np.ndarray, np.ndarray, tuple[str, s
     if _get(t, "sampler") is not None:
         smp = samplers[_index(_get(t, "sampler"), len(samplers), f"texture {tex_index}: sampler")]
         wrap = (WRAP_MODES.get(_get(smp, "wrapS", 10497), "repeat"), WRAP_MODES.get(_get(smp, "wrapT", 10497), "repeat"))
-    rgb, alpha = _decode_image(d, source)
-    return rgb, alpha, wrap
+    for n, source in enumerate(sources):
+        try:
+            rgb, alpha = _decode_image(d, source)
+            return rgb, alpha, wrap
+        except GltfError:
+            if n == len(sources) - 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def _decode_image(d: Document, source) -> tuple[np.ndarray, np.ndarray]:

@@ -543,3 +543,21 @@ def test_meshopt_exponential_filter(tmp_path):
     g.use("EXT_meshopt_compression", required=True)
     subs, _ = load_mesh_file(g.write(tmp_path / "exp.glb"))
     assert np.allclose(subs[0].vertices, want)
+
+
+def test_ext_texture_webp_is_read_and_its_fallback_taken_when_it_cannot_be(tmp_path):
+    from PIL import features
+
+    def data_uri(fmt: str, rgb) -> str:
+        buf = io.BytesIO()
+        Image.fromarray(np.full((4, 4, 3), rgb, np.uint8)).save(buf, format=fmt, **({"lossless": True} if fmt == "WEBP" else {}))
+        return f"data:image/{fmt.lower()};base64," + base64.b64encode(buf.getvalue()).decode()
+
+    for webp_ok in ([True] if features.check("webp") else []) + [False]:
+        g = _textured(tmp_path, source=1, extensions={"EXT_texture_webp": {"source": 0}})
+        webp = data_uri("WEBP", (10, 20, 200)) if webp_ok else "data:image/webp;base64," + base64.b64encode(b"RIFF junk").decode()
+        g.doc["images"] = [{"uri": webp}, {"uri": data_uri("PNG", (200, 20, 10))}]
+        g.use("EXT_texture_webp")
+        pc, _, _ = cloud(g.write(tmp_path / f"w{webp_ok}.gltf"))
+        want = [10, 20, 200] if webp_ok else [200, 20, 10]
+        assert (np.abs(pc.rgb.astype(int) - want) <= 1).all(), webp_ok
