@@ -138,9 +138,33 @@ def test_the_maths_holds_no_files_processes_or_command_line():
         if name.startswith("mvpdata.ops"):
             assert not {d for d in g[name] if d.startswith(("mvpdata.core", "mvpdata.store", "mvpdata.stages",
                                                             "mvpdata.cli", "mvpdata.experiments"))}, name
-            tops = {(getattr(n, "module", None) or n.names[0].name).split(".")[0]
-                    for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, (ast.Import, ast.ImportFrom))}
-            assert not tops & {"zarr", "multiprocessing", "click", "concurrent.futures", "json"}, (name, tops)
+            assert _forbidden_in_maths(p.read_text()) == [], name
+
+
+def _forbidden_in_maths(source: str) -> list[str]:
+    """The imports of a module that ops/ may not make: zarr, click, json, multiprocessing, or a
+    process pool (concurrent.futures' ProcessPoolExecutor; its thread pool is allowed: the
+    renderer's threads share the arrays they draw into)."""
+    bad = []
+    for n in ast.walk(ast.parse(source)):
+        if isinstance(n, ast.Import):
+            pairs = [(a.name, None) for a in n.names]
+        elif isinstance(n, ast.ImportFrom):
+            pairs = [(n.module or "", a.name) for a in n.names]
+        else:
+            continue
+        for module, what in pairs:
+            if module.split(".")[0] in {"zarr", "multiprocessing", "click", "json"} \
+                    or module.startswith("concurrent.futures.process") or what == "ProcessPoolExecutor":
+                bad.append(f"{module}.{what}" if what else module)
+    return bad
+
+
+def test_the_maths_rule_finds_a_process_pool():
+    assert _forbidden_in_maths("from concurrent.futures import ThreadPoolExecutor\nimport numpy") == []
+    assert _forbidden_in_maths("from concurrent.futures import ProcessPoolExecutor") == [
+        "concurrent.futures.ProcessPoolExecutor"]
+    assert _forbidden_in_maths("import multiprocessing.pool\nimport json") == ["multiprocessing.pool", "json"]
 
 
 def test_the_settings_import_only_the_contract():
