@@ -375,12 +375,13 @@ def local_matrix(node) -> np.ndarray:
     return out
 
 
-def world_matrices(d: Document) -> dict[int, np.ndarray]:
-    """The world matrix of every node reachable from the default scene (or, with no scenes, from
-    every root node). A node graph with a cycle or a node reached twice is refused."""
+def world_matrices(d: Document, *, every: bool = False) -> dict[int, np.ndarray]:
+    """The world matrix of every node reachable from the default scene (or, with no scenes or
+    with every=True, from every root node: a skin's joints may lie outside the scene drawn). A node
+    graph with a cycle or a node reached twice is refused."""
     nodes = d.list("nodes")
     scenes = d.list("scenes")
-    if scenes:
+    if scenes and not every:
         s = _get(d.doc, "scene", 0)
         roots = _get(scenes[_index(s, len(scenes), "scene")], "nodes", []) or []
     else:
@@ -712,6 +713,10 @@ def load_gltf(path: Path, data: bytes, ext: str, *, default_rgb=None) -> tuple[l
     extensions it uses. Raises GltfError (the reason, without the path)."""
     d = open_document(path, data, ext)
     worlds = world_matrices(d)
+    try:  # joints are posed by their own world matrices, in the scene or not
+        joints = {**world_matrices(d, every=True), **worlds}
+    except GltfError:
+        joints = worlds
     nodes, meshes = d.list("nodes"), d.list("meshes")
     subs: list[SubMesh] = []
     for i in sorted(worlds):
@@ -722,7 +727,7 @@ def load_gltf(path: Path, data: bytes, ext: str, *, default_rgb=None) -> tuple[l
         mesh = meshes[mi]
         weights = _get(node, "weights") or _get(mesh, "weights")
         for pi, prim in enumerate(_get(mesh, "primitives", []) or []):
-            sub = primitive_submesh(d, mi, pi, prim, worlds[i], weights, worlds, _get(node, "skin"), default_rgb)
+            sub = primitive_submesh(d, mi, pi, prim, worlds[i], weights, joints, _get(node, "skin"), default_rgb)
             if sub is not None and len(sub.faces):
                 subs.append(sub)
     seen, files = set(), []

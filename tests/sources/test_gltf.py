@@ -355,6 +355,10 @@ def test_skin_in_its_rest_pose(tmp_path):
     g.node(mesh=g.mesh([prim]), skin=skin, translation=[100, 100, 100])
     subs, _ = load_mesh_file(g.write(tmp_path / "skin.gltf"))
     assert np.allclose(subs[0].vertices, [[0, 0, 0], [1, 0, 0], [0, 3, 0], [1, 2, 0]])
+    # the joints need not be in the scene drawn: they are posed by their own world matrices
+    g.doc["scenes"][0]["nodes"].remove(j0)
+    subs, _ = load_mesh_file(g.write(tmp_path / "skin-apart.gltf"))
+    assert np.allclose(subs[0].vertices, [[0, 0, 0], [1, 0, 0], [0, 3, 0], [1, 2, 0]])
 
 
 def test_a_mirrored_node_keeps_outward_normals(tmp_path):
