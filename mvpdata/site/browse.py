@@ -125,6 +125,8 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
             found.append((p, kind_of(p), None))
         except (OSError, ValueError) as exc:
             found.append((p, None, str(exc)))
+    if all(k is None for _, k, _ in found):  # an empty "0 pages" site helps no one: nothing is written
+        raise ValueError("nothing to show: " + "; ".join(e for _, _, e in found))
     identity = {"stage": "browse", "sample": sample, "site_version": 1,
                 "inputs": [{"path": str(p), "kind": k, "error": e, "made_from": _fingerprint(p) if k else None}
                            for p, k, e in found]}

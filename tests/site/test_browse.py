@@ -205,3 +205,13 @@ def test_a_store_changed_in_place_makes_the_site_anew_and_a_repaired_one_is_show
     chunk.write_bytes(saved)
     man = run()
     assert man["summary"]["failed"] == 0 and man["summary"]["pages"] == 1
+
+
+def test_browse_of_nothing_it_can_show_is_one_line_and_writes_no_site(tmp_path):
+    from cli_helpers import invoke
+
+    (tmp_path / "data").mkdir()
+    for args in ([tmp_path / "missing.zarr"], [tmp_path / "data"], [tmp_path / "missing.zarr", tmp_path / "data"]):
+        code, text = invoke("browse", *args, "--out", tmp_path / "site", "--quiet")
+        assert code == 1 and "nothing to show" in text and "Traceback" not in text, text
+        assert str(args[0]) in text.strip().splitlines()[-1] and not (tmp_path / "site").exists()
