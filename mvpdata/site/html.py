@@ -153,10 +153,22 @@ def _num(v) -> str:
     return f"{float(v):.4g}"
 
 
+def _rounded(v):
+    """v with every float in it to 6 significant digits (a pose stored as float32 reads 0.45, not
+    0.44999998807907104)."""
+    if isinstance(v, float):
+        return float(f"{v:.6g}")
+    if isinstance(v, dict):
+        return {k: _rounded(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_rounded(x) for x in v]
+    return v
+
+
 def pairs(d: dict) -> str:
-    """A two-column table of a flat dict (nested values as compact JSON)."""
-    rows = [[k, v if isinstance(v, (str, int, float)) and not isinstance(v, bool) else json.dumps(v, sort_keys=True)]
-            for k, v in d.items()]
+    """A two-column table of a flat dict (nested values as compact JSON, floats rounded)."""
+    rows = [[k, v if isinstance(v, (str, int, float)) and not isinstance(v, bool)
+             else json.dumps(_rounded(v), sort_keys=True)] for k, v in d.items()]
     return table(["key", "value"], rows, sortable=False)
 
 

@@ -391,7 +391,7 @@ def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[
     st = load_study(path)
     records = load_records(st)
     stem = Path(rel).stem
-    parts = [f"<p>{esc(st.about)}</p>", markdown(report_markdown(st))]
+    parts = [markdown(report_markdown(st))]  # the report's first line is the study's name and about
     if records:
         fig_rel = f"img/{stem}/{slug(st.name)}.png"
         plot_study(st, records, site.place(fig_rel))

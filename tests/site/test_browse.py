@@ -215,3 +215,15 @@ def test_browse_of_nothing_it_can_show_is_one_line_and_writes_no_site(tmp_path):
         code, text = invoke("browse", *args, "--out", tmp_path / "site", "--quiet")
         assert code == 1 and "nothing to show" in text and "Traceback" not in text, text
         assert str(args[0]) in text.strip().splitlines()[-1] and not (tmp_path / "site").exists()
+
+
+def test_a_study_says_what_it_is_once_and_settings_read_as_numbers_are_written(made):
+    from mvpdata.experiments.study import load_study
+    from mvpdata.site.html import pairs
+
+    d, _, _ = made
+    about = load_study(ROOT / "studies" / "table1.toml").about
+    study = next((d / "site" / "pages").glob("study-*.html")).read_text()
+    words = about.split(": ", 1)[1]  # past the apostrophe, which each renderer escapes its own way
+    assert study.count(words) == 1
+    assert "[0.45, 1e-09]" in pairs({"pose": [0.44999998807907104, 1e-9]})  # float32 noise is not shown
