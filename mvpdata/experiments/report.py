@@ -251,12 +251,18 @@ def _other_evaluations(study: Study, records: dict[tuple[str, int], dict], res: 
 def colosseum_rates(study: Study, records: dict[tuple[str, int], dict],
                     res: dict[str, dict[int, dict]]) -> dict[str, dict[int, dict[str, float]]]:
     """{row: {seed: {column: success %}}} of the study's COLOSSEUM stages (`also` stages whose
-    record names a `perturb` factor), in the declared order: "none" (the measure's own outcomes on
+    record part, or whose settings in the record, name a `perturb` factor), in the declared order: "none" (the measure's own outcomes on
     the episodes those stages ran: the same task, variation and simulator seed unperturbed), each
     factor stage, and "mean" (the mean over the factor stages of a seed)."""
     out: dict[str, dict[int, dict[str, float]]] = {}
     for (row, seed), rec in sorted(records.items()):
-        parts = {name: part for name, part in (rec.get("also") or {}).items() if part.get("perturb")}
+        settings = rec.get("settings") or {}
+
+        def factor(name: str, part: dict):  # the record part's, else the stage's own setting
+            opts = (settings.get(name) or {}).get("options") or {}
+            return part.get("perturb") or (opts.get("perturb") if isinstance(opts, dict) else None)
+
+        parts = {name: part for name, part in (rec.get("also") or {}).items() if factor(name, part)}
         if not parts:
             continue
         order = [a for a in study.also if a in parts] + sorted(set(parts) - set(study.also))

@@ -448,5 +448,10 @@ def test_the_report_tables_colosseum_factors_beside_the_unperturbed_episodes(tmp
     assert "| one | 50.0 (1) | 50.0 (1) | 0.0 (1) | 25.0 (1) |" in table
     assert "| two | 100.0 (1) | 50.0 (1) | 100.0 (1) | 75.0 (1) |" in table
     assert "difference of means +50.0 points; not tested: the fixed sequence stops at the first contrast (p = 1.000)" in table
+    # a record written before parts named their factor: the stage's own setting in the record says it
+    for rec in recs.values():
+        for name, part in rec["also"].items():
+            rec["settings"][name] = {"command": ["eval"], "args": [], "options": {"perturb": part.pop("perturb")}}
+    assert study_tables(st, recs) == text
     assert plot_colosseum(st, recs, tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plot_colosseum(st, {k: {**v, "also": {}} for k, v in recs.items()}, tmp_path / "n.png") is None
