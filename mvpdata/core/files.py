@@ -65,11 +65,13 @@ class LinkRefused(OSError):
     """A file mvpdata writes is a symbolic link, a hard link or not a plain file."""
 
 
-def read_plain(path: str | Path, *, below: str | Path | None = None) -> bytes:
+def read_plain(path: str | Path, *, below: str | Path | None = None, links: bool = False) -> bytes:
     """The bytes of a file read as carefully as mvpdata writes: refused (LinkRefused, one line
     naming the path) where the file, or any folder between `below` and it, is a symbolic link,
     or where it is not a regular file (a FIFO, a device, a folder). Opened with O_NOFOLLOW and
-    O_NONBLOCK, so that nothing planted there can block the read."""
+    O_NONBLOCK, so that nothing planted there can block the read. links=True follows a link at
+    the file itself (an input the user's own folder links in, a mesh's shared texture) and still
+    refuses anything but a regular file at its end."""
     path = Path(path)
     if below is not None:
         base = Path(below)
@@ -81,7 +83,8 @@ def read_plain(path: str | Path, *, below: str | Path | None = None) -> bytes:
             if folder.is_symlink():
                 raise LinkRefused(f"{folder}: is a symbolic link; {path} is read only through plain folders")
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        nofollow = 0 if links else os.O_NOFOLLOW
+        fd = os.open(path, os.O_RDONLY | nofollow | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             raise LinkRefused(f"{path}: is a symbolic link; it is read only as a plain file") from None

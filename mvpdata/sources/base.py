@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpdata.core.files import LinkRefused, read_plain
 from mvpdata.ops.geometry import Y_UP_TO_Z_UP, GeometryError, SubMesh, submeshes_from_trimesh
 
 #: Mesh formats a mesh folder is searched for (lower-case extensions).
@@ -88,10 +89,10 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
     import trimesh
 
     path = Path(path)
-    if path.exists() and not path.is_file():  # a FIFO would block the read, a folder fail oddly
-        raise LoadError(f"{path}: not a regular file")
-    try:
-        data = path.read_bytes()
+    try:  # a FIFO would block a plain read, a folder fail oddly: refused by name
+        data = read_plain(path, links=True)
+    except LinkRefused as exc:  # its message names the path
+        raise LoadError(str(exc)) from None
     except OSError as exc:
         raise LoadError(f"{path}: cannot read: {exc.strerror or exc}") from None
     ext = path.suffix.lower().lstrip(".")
@@ -108,7 +109,7 @@ def load_mesh_file(path: str | Path, *, default_rgb=None) -> tuple[list[SubMesh]
         except GeometryError as exc:
             raise LoadError(f"{path}: {exc}") from None
         records = [dict(file_record(path, data), gltf_extensions=extensions)]
-        records += [file_record(p) for p in files]
+        records += [file_record(p, b) for p, b in files]
         return subs, records
     sidecars = _obj_sidecars(path, data) if ext == "obj" else []
     records = [file_record(path, data)] + [file_record(p) for p in sidecars]

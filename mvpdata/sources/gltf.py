@@ -31,7 +31,6 @@ import base64
 import io
 import json
 import os
-import stat
 import struct
 import urllib.parse
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mvpdata.core.files import LinkRefused, read_plain
 from mvpdata.ops.geometry import GeometryError, SubMesh, srgb_to_linear_u8
 
 #: accessor componentType -> numpy dtype (glTF 2.0, 3.6.2.2)
@@ -96,15 +96,6 @@ def _index(value, n: int, what: str) -> int:
 
 
 # --------------------------------------------------------------------------- file and URIs
-def read_plain_file(path: Path) -> bytes:
-    """The bytes of a regular file; a FIFO, device or folder is refused without opening it
-    (opening a FIFO would block)."""
-    st = os.stat(path)
-    if not stat.S_ISREG(st.st_mode):
-        raise GltfError(f"{path} is not a regular file")
-    return path.read_bytes()
-
-
 def resolve_uri(base: Path, uri: str) -> Path | bytes:
     """A glTF URI: the bytes of a data URI, or the path of a relative file (percent-decoded, glTF
     2.0 3.3: URIs are RFC 3986 references). URLs with a scheme and absolute paths are refused:
@@ -137,7 +128,7 @@ class Document:
     path: Path
     buffers: list[bytes | None]
     views: list[bytes | None]
-    files: list[Path] = field(default_factory=list)  # every external file read (buffers, images)
+    files: list[tuple[Path, bytes]] = field(default_factory=list)  # every external file read, with its bytes
     images: dict = field(default_factory=dict)
 
     def list(self, name: str) -> list:
@@ -212,12 +203,14 @@ def _read_uri(d: Document, uri: str, what: str) -> bytes:
     if isinstance(target, bytes):
         return target
     try:
-        data = read_plain_file(target)
+        data = read_plain(target, links=True)
     except FileNotFoundError:
         raise GltfError(f"missing file {target} (named by {what})") from None
+    except LinkRefused as exc:
+        raise GltfError(f"{exc} (named by {what})") from None
     except OSError as exc:
         raise GltfError(f"cannot read {target} (named by {what}): {exc.strerror or exc}") from None
-    d.files.append(target)
+    d.files.append((target, data))
     return data
 
 
@@ -575,7 +568,7 @@ def _draco(d: Document, prim, ext: dict, pi: str) -> dict:
         return arr.astype(np.float64) if arr.dtype.kind == "f" else arr.astype(np.int64)
 
     faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1)
-    return {"ids": ids, "attr": attr, "indices": faces, "count": len(np.asarray(mesh.points).reshape(-1, 3))}
+    return {"ids": ids, "attr": attr, "indices": faces}
 
 
 def _skin_positions(d: Document, skin_index, pos: np.ndarray, attrs, draco, worlds, node_world) -> np.ndarray:
@@ -706,11 +699,12 @@ def extensions_used(d: Document) -> list[str]:
     return sorted(names)
 
 
-def load_gltf(path: Path, data: bytes, ext: str, *, default_rgb=None) -> tuple[list[SubMesh], list[Path], list[str]]:
+def load_gltf(path: Path, data: bytes, ext: str, *, default_rgb=None) -> tuple[list[SubMesh], list[tuple[Path, bytes]],
+                                                                              list[str]]:
     """Read a .gltf / .glb file's default scene into SubMeshes in the file's own frame (y-up).
 
-    Returns the sub-meshes, the other files it read (buffers and images, in order) and the
-    extensions it uses. Raises GltfError (the reason, without the path)."""
+    Returns the sub-meshes, the other files it read with their bytes (buffers and images, in
+    order; the caller hashes them without reading them again) and the extensions it uses. Raises GltfError (the reason, without the path)."""
     d = open_document(path, data, ext)
     worlds = world_matrices(d)
     try:  # joints are posed by their own world matrices, in the scene or not
@@ -730,9 +724,5 @@ def load_gltf(path: Path, data: bytes, ext: str, *, default_rgb=None) -> tuple[l
             sub = primitive_submesh(d, mi, pi, prim, worlds[i], weights, joints, _get(node, "skin"), default_rgb)
             if sub is not None and len(sub.faces):
                 subs.append(sub)
-    seen, files = set(), []
-    for f in d.files:
-        if f not in seen:
-            seen.add(f)
-            files.append(f)
+    files = list({path: data for path, data in d.files}.items())  # each file once, in the order first read
     return subs, files, extensions_used(d)

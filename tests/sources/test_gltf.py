@@ -565,3 +565,16 @@ def test_ext_texture_webp_is_read_and_its_fallback_taken_when_it_cannot_be(tmp_p
         pc, _, _ = cloud(g.write(tmp_path / f"w{webp_ok}.gltf"))
         want = [10, 20, 200] if webp_ok else [200, 20, 10]
         assert (np.abs(pc.rgb.astype(int) - want) <= 1).all(), webp_ok
+
+
+def test_a_fifo_as_a_mesh_or_a_texture_is_refused_not_waited_on(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.glb")
+    with pytest.raises(LoadError, match=r"pipe\.glb: is not a regular file"):
+        load_mesh_file(tmp_path / "pipe.glb")
+    os.mkfifo(tmp_path / "tex.png")
+    g = _textured(tmp_path, source=0)
+    g.doc["images"] = [{"uri": "tex.png"}]
+    with pytest.raises(LoadError, match=r"tex\.png: is not a regular file .*\(named by image 0\)"):
+        load_mesh_file(g.write(tmp_path / "f.gltf"))
