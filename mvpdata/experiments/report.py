@@ -84,11 +84,11 @@ def study_tables(study: Study, records: dict[tuple[str, int], dict], current: di
     for mark, heading, columns in ABLATIONS:
         lines += _ablation(study, records, res, mark, heading, columns)
     lines += _other_evaluations(study, records, res)
-    lines += _colosseum(study, records, res)
+    done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
+    results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
+    perm = stats.holm([results[c.label].permutation_p if c in done else math.nan for c in study.contrasts])
+    lines += _colosseum(study, records, res, perm[0] if perm else math.nan)
     if study.contrasts:
-        done = [c for c in study.contrasts if set(res.get(c.a, {})) & set(res.get(c.b, {}))]
-        results = {c.label: stats.contrast(res[c.a], res[c.b]) for c in done}
-        perm = stats.holm([results[c.label].permutation_p if c in done else math.nan for c in study.contrasts])
         mcn = stats.holm([results[c.label].mcnemar_p if c in done else math.nan for c in study.contrasts])
         primary = "seed-level sign-flip permutation" if study.primary == "seeds" else "stratified exact McNemar"
         lines += ["", f"Contrasts (declared before the runs; primary test: {primary}; p Holm-adjusted over the "
@@ -279,25 +279,32 @@ def colosseum_rates(study: Study, records: dict[tuple[str, int], dict],
     return out
 
 
-def _colosseum(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]]) -> list[str]:
+def colosseum_columns(study: Study, rates: dict[str, dict[int, dict[str, float]]]) -> list[str]:
+    """The COLOSSEUM table's columns: "none", the factor stages in the study's `also` order (then
+    any other a record holds, by name), "mean"."""
+    found = {c for per in rates.values() for r in per.values() for c in r} - {"none", "mean"}
+    return ["none"] + [a for a in study.also if a in found] + sorted(found - set(study.also)) + ["mean"]
+
+
+def _colosseum_label(column: str) -> str:
+    return {"none": "no perturbation", "mean": "mean over factors"}.get(column, column.removeprefix("eval-c-"))
+
+
+def _colosseum(study: Study, records: dict[tuple[str, int], dict], res: dict[str, dict[int, dict]],
+               primary_p: float) -> list[str]:
     """COLOSSEUM's robustness table in the paper's shape: a line a row, a column a factor (mean
     over seeds of each seed's success on that stage's episodes), the no-perturbation column
     beside; then the declared fixed-sequence test of the first contrast on each seed's mean over
-    the factors, tested only where that contrast's own test is rejected at 0.05."""
+    the factors, tested only where that contrast's own test (primary_p, as the contrasts table
+    gives it) is rejected at 0.05."""
     rates = colosseum_rates(study, records, res)
     if not rates:
         return []
-    cols = list(next(iter(next(iter(rates.values())).values())))
-    for per in rates.values():
-        for r in per.values():
-            cols += [c for c in r if c not in cols]
-    cols = ["none"] + [c for c in cols if c not in ("none", "mean")] + ["mean"]
+    cols = colosseum_columns(study, rates)
     rows = [r for r in study.rows if r.label in rates]
-    head = ["no perturbation" if c == "none" else "mean over factors" if c == "mean" else c.removeprefix("eval-c-")
-            .removeprefix("eval-") for c in cols]
     lines = ["", "COLOSSEUM (the paper's robustness figure): success (%) on the same episodes unperturbed and under "
              "each factor, mean over seeds (the number of seeds in brackets):", "",
-             "| row | " + " | ".join(md(h) for h in head) + " |", "|---|" + "---|" * len(cols)]
+             "| row | " + " | ".join(md(_colosseum_label(c)) for c in cols) + " |", "|---|" + "---|" * len(cols)]
     for r in rows:
         cells = []
         for c in cols:
@@ -309,19 +316,15 @@ def _colosseum(study: Study, records: dict[tuple[str, int], dict], res: dict[str
         a, b = rates.get(c.a, {}), rates.get(c.b, {})
         seeds = sorted(s for s in set(a) & set(b) if not math.isnan(a[s]["mean"]) and not math.isnan(b[s]["mean"]))
         if seeds:
-            first = stats.contrast(res[c.a], res[c.b]) if set(res.get(c.a, {})) & set(res.get(c.b, {})) else None
-            p_first = first.permutation_p if first is not None else math.nan
-            if len(study.contrasts) > 1:
-                p_first = stats.holm([p_first] + [math.nan] * (len(study.contrasts) - 1))[0]
             diffs = [a[s]["mean"] - b[s]["mean"] for s in seeds]
-            mean = sum(diffs) / len(diffs)
-            if not math.isnan(p_first) and p_first <= 0.05:
-                verdict = f"sign-flip p = {_p(stats.sign_flip_p(diffs))} (tested: the first contrast was rejected, p = {_p(p_first)})"
+            if not math.isnan(primary_p) and primary_p <= 0.05:
+                verdict = (f"sign-flip p = {_p(stats.sign_flip_p(diffs))} (tested: the first contrast was rejected, "
+                           f"p = {_p(primary_p)})")
             else:
-                verdict = (f"not tested: the fixed sequence stops at the first contrast (p = {_p(p_first)}); "
+                verdict = (f"not tested: the fixed sequence stops at the first contrast (p = {_p(primary_p)}); "
                            "the difference is description")
             lines += ["", f"Fixed sequence, second: {md(c.label)} on each seed's mean over the factors, "
-                      f"{len(seeds)} paired seeds, difference of means {mean:+.1f} points; {verdict}."]
+                      f"{len(seeds)} paired seeds, difference of means {sum(diffs) / len(diffs):+.1f} points; {verdict}."]
     return lines
 
 
@@ -336,7 +339,7 @@ def plot_colosseum(study: Study, records: dict[tuple[str, int], dict], path: str
     rates = colosseum_rates(study, records, outcomes(records))
     if not rates:
         return None
-    cols = ["none"] + [c for c in study.also if any(c in v for per in rates.values() for v in per.values())] + ["mean"]
+    cols = colosseum_columns(study, rates)
     rows = [r for r in study.rows if r.label in rates]
     fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(cols) * max(1, len(rows)) / 1.5), 3.6), dpi=110)
     width = 0.8 / max(1, len(rows))
@@ -349,8 +352,7 @@ def plot_colosseum(study: Study, records: dict[tuple[str, int], dict], path: str
             ax.bar(x, sum(vals) / len(vals), width * 0.9, color=f"C{i}", label=r.label if j == 0 else None)
             ax.plot([x] * len(vals), vals, ".", color="k", ms=3)
     ax.set_xticks(range(len(cols)))
-    ax.set_xticklabels(["none" if c == "none" else "mean" if c == "mean" else c.removeprefix("eval-c-") for c in cols],
-                       rotation=35, ha="right", fontsize=8)
+    ax.set_xticklabels([_colosseum_label(c) for c in cols], rotation=35, ha="right", fontsize=8)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
     ax.set_title(f"{study.name}: COLOSSEUM factors (bars: mean over seeds; dots: seeds)", fontsize=9)
