@@ -297,9 +297,9 @@ def read_accessor(d: Document, index) -> np.ndarray:
             raise GltfError(f"accessor {index}: sparse indices componentType {ict!r}")
         idx = _strided(d, _index(_get(ind, "bufferView"), len(d.views), f"accessor {index}: sparse indices"),
                        _get(ind, "byteOffset", 0), n, 1, np.dtype(COMPONENT_TYPES[ict]).newbyteorder("<"),
-                       f"accessor {index} sparse indices", stride=None)[:, 0].astype(np.int64)
+                       f"accessor {index} sparse indices", packed=True)[:, 0].astype(np.int64)
         vals = _strided(d, _index(_get(val, "bufferView"), len(d.views), f"accessor {index}: sparse values"),
-                        _get(val, "byteOffset", 0), n, ncomp, dt, f"accessor {index} sparse values", stride=None)
+                        _get(val, "byteOffset", 0), n, ncomp, dt, f"accessor {index} sparse values", packed=True)
         if len(idx) and (idx.min() < 0 or idx.max() >= count):
             raise GltfError(f"accessor {index}: a sparse index lies outside its {count} elements")
         arr = arr.copy()
@@ -313,13 +313,17 @@ def read_accessor(d: Document, index) -> np.ndarray:
     return arr.astype(np.int64)
 
 
-def _strided(d: Document, view: int, offset, count: int, ncomp: int, dt: np.dtype, what: str,
-             stride: int | None | bool = True) -> np.ndarray:
+def _strided(d: Document, view: int, offset, count: int, ncomp: int, dt: np.dtype, what: str, *,
+             packed: bool = False) -> np.ndarray:
+    """count elements of ncomp dt values from a buffer view at offset, as (count, ncomp): at the
+    view's byteStride (a meshopt view's own where it sets none), or packed (sparse indices and
+    values, which the specification packs tightly)."""
     buf = d.views[view]
     if buf is None:
         raise GltfError(f"{what}: its buffer view has no data (a buffer with no URI)")
     elem = ncomp * dt.itemsize
-    if stride is True:
+    stride = None
+    if not packed:
         stride = _get(d.list("bufferViews")[view], "byteStride")
         ext = _ext(d.list("bufferViews")[view])
         mo = ext.get("EXT_meshopt_compression") or ext.get("KHR_meshopt_compression")
