@@ -138,11 +138,10 @@ def render_sample(clouds: list[tuple[str, np.ndarray, np.ndarray]], k: int, p: V
 
 
 def _process_group(unit: tuple) -> dict:
-    gid, samples, points_path, out, pdict = unit
-    from mvpdata.store.points import open_points
+    gid, samples, spans, out, pdict = unit
+    from mvpdata.store.points import read_spans
 
     p = ViewParams(**{**pdict, "views": tuple(pdict["views"])})
-    pts = open_points(points_path)
     b, v, s, m = p.samples_per_shard, len(p.views), p.image_size, p.objects_per_scene
     arrays = {"rgb": np.zeros((b, v, 3, s, s), np.uint8), "depth": np.zeros((b, v, s, s), np.uint16),
               "members": np.full((b, m), -1, np.int64), "aug": np.zeros((b, m, 5), np.float32),
@@ -150,8 +149,7 @@ def _process_group(unit: tuple) -> dict:
     if p.xyz_mode == "composite":
         arrays["xyz"] = np.zeros((b, v, 3, s, s), np.float16)
     records = []
-    needed = sorted({i for members, _ in samples for i in members})
-    loaded = dict(zip(needed, pts.get_many(needed)))
+    loaded = dict(zip(_needed(samples), read_spans(spans)))
     for row, (members, k) in enumerate(samples):
         clouds = [loaded[i] for i in members]
         uid = "+".join(c[0] for c in clouds)
@@ -170,6 +168,11 @@ def _process_group(unit: tuple) -> dict:
     digests = write_views_group(out, gid, arrays)
     return {"unit": gid, "records": records, "digests": {k: d.hex() for k, d in digests.items()},
             "n_items": len(samples), "n_failed": sum(r["status"] != "ok" for r in records)}
+
+
+def _needed(samples: list[tuple[list[int], int]]) -> list[int]:
+    """The point-store indices a unit's samples read, sorted."""
+    return sorted({i for members, _ in samples for i in members})
 
 
 def plan_samples(n_objects: int, p: ViewParams, scenes: int | None = None) -> list[tuple[list[int], int]]:
@@ -227,7 +230,12 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
 
     b = params.samples_per_shard
     n_groups = -(-len(samples) // b)
-    units = [(g, samples[g * b:(g + 1) * b], str(points), str(out), pdict) for g in range(n_groups)]
+    # each unit carries its objects' rows (PointsStore.spans), so a worker reads only those and
+    # never the store's index: a unit costs the same whatever the store's size
+    units = []
+    for g in range(n_groups):
+        part = samples[g * b:(g + 1) * b]
+        units.append((g, part, pts.spans(_needed(part)), str(out), pdict))
 
     def report(res):
         from tqdm import tqdm

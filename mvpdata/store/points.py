@@ -158,34 +158,18 @@ class PointsStore(Sequence):
         except Exception as exc:
             raise read_error(self.path, f"object {i} ({uid})", exc) from None
 
+    def spans(self, indices) -> list[tuple[str, str, int, int]]:
+        """(store, uid, start row, stop row) of each object i: all a reader needs to read it
+        with read_spans, without this store's index (what render-views hands each work unit, so a
+        unit's cost does not grow with the store)."""
+        store = str(self.path)
+        return [(store, self._uids[self._index[int(i)]], *self._rows(int(i))) for i in indices]
+
     def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """self[i] for each i, reading each run of neighbouring objects in one slice per array
         (an object is a slice of a chunk of several: reading them one by one decompresses each
         chunk several times)."""
-        order = sorted(set(int(i) for i in indices))
-        got: dict[int, tuple] = {}
-        run: list[int] = []
-
-        def flush() -> None:
-            if not run:
-                return
-            spans = [self._rows(i) for i in run]
-            lo, hi = spans[0][0], spans[-1][1]
-            try:
-                xyz, rgb = self._arrays["xyz"][lo:hi], self._arrays["rgb"][lo:hi]
-            except Exception as exc:
-                raise read_error(self.path, f"objects {run[0]}..{run[-1]}", exc) from None
-            for i, (a, b) in zip(run, spans):
-                got[i] = (self._uids[self._index[i]], xyz[a - lo:b - lo], rgb[a - lo:b - lo])
-            run.clear()
-
-        for i in order:
-            # objects are stored in index order; a run continues while the next starts where it ended
-            if run and self._rows(i)[0] != self._rows(run[-1])[1]:
-                flush()
-            run.append(i)
-        flush()
-        return [got[int(i)] for i in indices]
+        return read_spans(self.spans(indices), arrays=self._arrays)
 
     def normals(self, i: int) -> np.ndarray:
         a, b = self._rows(i)
@@ -203,20 +187,64 @@ class ManyPoints(ConcatStores):
     def uids(self) -> list[str]:
         return [u for p in self.parts for u in p.uids]
 
-    def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    def spans(self, indices) -> list[tuple[str, str, int, int]]:
+        out: list = [None] * len(indices)
         by_part: dict[int, list[tuple[int, int]]] = {}
         for pos, i in enumerate(indices):
             k, j = self._locate(int(i))
             by_part.setdefault(k, []).append((pos, j))
-        out: list = [None] * len(indices)
         for k, rows in by_part.items():
-            for (pos, _), item in zip(rows, self.parts[k].get_many([j for _, j in rows])):
-                out[pos] = item
+            for (pos, _), span in zip(rows, self.parts[k].spans([j for _, j in rows])):
+                out[pos] = span
         return out
+
+    def get_many(self, indices) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        return read_spans(self.spans(indices))
 
     def normals(self, i: int) -> np.ndarray:
         k, j = self._locate(int(i))
         return self.parts[k].normals(j)
+
+
+def read_spans(spans: list[tuple[str, str, int, int]], *, arrays: dict | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(uid, xyz (n, 3) float32, rgb (n, 3) uint8) of each (store, uid, start, stop) span, as
+    PointsStore.spans gives them. Reads each run of neighbouring objects of a store in one slice
+    per array, and opens only the xyz and rgb arrays' metadata: O(1) files whatever the store's
+    size (its uid and offset index is not read). arrays: the store's opened arrays, when there
+    is one store and its caller has them."""
+    by_store: dict[str, set[tuple[int, int]]] = {}
+    for store, _, a, b in spans:
+        by_store.setdefault(store, set()).add((int(a), int(b)))
+    read: dict[tuple[str, int, int], tuple[np.ndarray, np.ndarray]] = {}
+    for store, rows in by_store.items():
+        arrs = arrays if arrays is not None and len(by_store) == 1 else _open_arrays(store, ("xyz", "rgb"))
+        runs: list[list[tuple[int, int]]] = []
+        for a, b in sorted(rows):
+            # objects are packed in index order; a run goes on while the next starts where it ended
+            if runs and runs[-1][-1][1] == a:
+                runs[-1].append((a, b))
+            else:
+                runs.append([(a, b)])
+        for run in runs:
+            lo, hi = run[0][0], run[-1][1]
+            try:
+                xyz, rgb = arrs["xyz"][lo:hi], arrs["rgb"][lo:hi]
+            except Exception as exc:
+                raise read_error(store, f"rows {lo}..{hi}", exc) from None
+            for a, b in run:
+                read[(store, a, b)] = (xyz[a - lo:b - lo], rgb[a - lo:b - lo])
+    return [(uid, *read[(store, int(a), int(b))]) for store, uid, a, b in spans]
+
+
+def _open_arrays(store: str, names: tuple[str, ...]) -> dict:
+    import zarr
+
+    from mvpdata.store import location as loc
+
+    try:
+        return {name: zarr.open_array(str(loc.join(loc.location(store), name)), mode="r") for name in names}
+    except Exception as exc:
+        raise read_error(store, f"arrays {', '.join(names)}", exc) from None
 
 
 def open_points(path, *, include_failed: bool = False) -> PointsStore | ManyPoints:

@@ -236,3 +236,25 @@ def test_reading_many_objects_at_once_gives_what_reading_them_one_by_one_does(po
     for (u1, x1, c1), i in zip(pts.get_many(want), want):
         u2, x2, c2 = pts[i]
         assert u1 == u2 and np.array_equal(x1, x2) and np.array_equal(c1, c2)
+
+
+def test_a_render_unit_reads_its_objects_without_the_store_index(points, tmp_path):
+    """render-views hands each unit its objects' rows: a worker reads only those, so a unit of 16
+    samples costs the same from a store of 1M objects as from one of 10 (the index, uids and
+    offsets of every object, is never decoded in a worker)."""
+    import shutil
+
+    from mvpdata.store.points import read_spans
+
+    copy = tmp_path / "points.zarr"
+    shutil.copytree(points, copy)
+    pts = open_points(copy)
+    want = [4, 1, 2, 2]
+    spans = pts.spans(want)
+    expected = pts.get_many(want)
+    for name in ("uids", "offsets", "status"):  # a worker that opened the index would fail now
+        shutil.rmtree(copy / name)
+    got = read_spans(spans)
+    assert [u for u, _, _ in got] == [pts.uids[i] for i in want]
+    for (u1, x1, c1), (u2, x2, c2) in zip(got, expected):
+        assert u1 == u2 and np.array_equal(x1, x2) and np.array_equal(c1, c2)
