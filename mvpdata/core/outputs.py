@@ -380,9 +380,10 @@ def refuse_other_stage(out: Path, stage: str | None) -> None:
                          f"(not replaced, with or without --overwrite); choose another --out for {stage}")
 
 
-def _damage(out: Path) -> list[str]:
-    """What differs between a finished output and its manifest (verify), or [] when a recorded
-    verification still vouches for its files; an intact output is stamped verified for later."""
+def output_damage(out: Path) -> list[str]:
+    """What differs between a finished local output and its manifest (verify), or [] when a
+    recorded verification still vouches for its files; an intact output is stamped verified for
+    later (record_verified: a file beside it, never in it), so a rerun does not rehash it."""
     from mvpdata.core.manifest import verify
 
     damage = [] if unchanged_since_verified(out) else verify(out)
@@ -414,7 +415,7 @@ def _finished(out: Path, identity: dict) -> dict:
         changed = inputs_changed(man)
         if changed:
             raise NotFinishedHere(f"{out}: an input changed since it was built ({changed[0]})")
-        damage = _damage(out)
+        damage = output_damage(out)
         if damage:
             raise NotFinishedHere(f"{out}: damaged ({'; '.join(damage[:3])})")
         odd = inconsistent(out, man)
@@ -485,7 +486,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
                 raise StageError(f"{out}: an input changed since it was built ({'; '.join(changed)}); "
                                  "pass --overwrite to rebuild it, or choose another --out")
             if man.get("identity") == identity:
-                damage = _damage(out)
+                damage = output_damage(out)
                 if not damage:
                     unlock_output(out, remove=True)
                     return man  # up to date

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest, verify
-from mvpdata.core.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
+from mvpdata.core.outputs import StageError, finish_output, output_damage, prepare_output
 
 POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
 MERGEABLE = POINT_STAGES + ("render-views", "collect-demos")
@@ -47,7 +47,7 @@ def check_shards(shards: list[Path]) -> tuple[str, list[dict]]:
         man = read_manifest(p)
         if man.get("stage") not in MERGEABLE:
             raise StageError(f"{p}: a {man.get('stage')} output; merge takes shards of {', '.join(MERGEABLE)}")
-        damage = verify(p)
+        damage = output_damage(p)  # trusts a stamp of an earlier full check while its files are unchanged
         if damage:
             raise StageError(f"{p}: damaged shard ({'; '.join(damage[:3])}); rebuild it with its command")
         mans.append(man)
@@ -107,6 +107,32 @@ def _bar(total: int, desc: str, progress: bool):
     return tqdm(total=total, desc=desc, unit="item", disable=not progress, file=sys.stderr, dynamic_ncols=True)
 
 
+class BlockReader:
+    """Rows of one shard's arrays, read a whole block (one zarr shard: a group of objects or
+    samples) at a time and kept until a row of another block is asked for. A merge takes each
+    shard's items in that shard's own order, so every block is decoded once and every array's
+    metadata read once, instead of once an item (~1 ms to open, ~2 ms to decode a chunk of 4
+    objects to take one)."""
+
+    def __init__(self, path: Path, names, block_rows: int):
+        import zarr
+
+        root = zarr.open_group(str(path), mode="r")
+        self.arrays = {a: root[a] for a in names}
+        self.block_rows = int(block_rows)
+        self._block, self._data = None, {}
+
+    def rows(self, lo: int, hi: int) -> dict[str, np.ndarray]:
+        """{array: rows lo..hi}; the rows lie in one block."""
+        g = lo // self.block_rows
+        if g != self._block:
+            a0 = g * self.block_rows
+            self._data = {a: arr[a0:a0 + self.block_rows] for a, arr in self.arrays.items()}
+            self._block = g
+        base = g * self.block_rows
+        return {a: d[lo - base:hi - base] for a, d in self._data.items()}
+
+
 # --- point stores -------------------------------------------------------------------------------
 
 def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dict:
@@ -128,15 +154,15 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
         out, n_objects=len(recs), points_per_object=n, objects_per_shard=b, attrs={"stage": stage}))
     if done is not None:
         return done
-    roots = [zarr.open_group(str(p), mode="r") for p in paths]
+    readers = [BlockReader(p, POINT_ARRAYS, n * b) for p in paths]  # a shard's group region: n * b rows
     records, digests = [], {name: [] for name in POINT_ARRAYS}
     bar = _bar(len(recs), "merge", progress)
     for g in range(-(-len(recs) // b)):
         clouds = []
         for uid, j, rec in recs[g * b:(g + 1) * b]:
             if rec["status"] == "ok":
-                lo, hi = rec["offsets"]
-                clouds.append(PointCloud(*(roots[j][a][lo:hi] for a in ("xyz", "rgb", "normals"))))
+                rows = readers[j].rows(*rec["offsets"])
+                clouds.append(PointCloud(rows["xyz"], rows["rgb"], rows["normals"]))
             else:
                 clouds.append(None)
         offsets, dg = write_points_group(out, g, clouds)
@@ -206,17 +232,17 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     if done is not None:
         return done
     names = [a for a in GROUP_ARRAYS if a in roots[0]]
+    readers = [BlockReader(p, names, b) for p in paths]
+    protos = {a: roots[0][a] for a in names}
     digests = {a: [] for a in names}
     bar = _bar(len(plan), "merge", progress)
     for g in range(-(-len(plan) // b)):
         group = where[g * b:(g + 1) * b]
-        arrays = {}
-        for a in names:
-            proto = roots[0][a]
-            buf = np.full((b, *proto.shape[1:]), -1 if a == "members" else 0, dtype=proto.dtype)
-            for r, (j, row, _) in enumerate(group):
-                buf[r] = roots[j][a][row]
-            arrays[a] = buf
+        arrays = {a: np.full((b, *protos[a].shape[1:]), -1 if a == "members" else 0, dtype=protos[a].dtype)
+                  for a in names}
+        for r, (j, row, _) in enumerate(group):
+            for a, val in readers[j].rows(row, row + 1).items():
+                arrays[a][r] = val[0]
         for a, d in write_views_group(out, g, arrays).items():
             digests[a].append(d)
         bar.update(len(group))
@@ -263,6 +289,9 @@ def _merge_demos(stage, paths, mans, identity, out, overwrite, progress) -> dict
     if done is not None:
         return done
     ends = [{k: r[k][:] for k in ("episode_ends", "cam_ends", "keyframe_ends")} for r in roots]
+    # each array's metadata read once a shard, not once an episode
+    roots = [{k: r[k] for k in (*FRAME_FIELDS, *CAMERA_FIELDS, "cam_frame", "keyframe", "action")} for r in roots]
+    first_attrs = zarr.open_group(str(paths[0]), mode="r").attrs
     staged, metas = [], []
     bar = _bar(len(order), "merge", progress)
     for key in order:
@@ -280,8 +309,8 @@ def _merge_demos(stage, paths, mans, identity, out, overwrite, progress) -> dict
         bar.update(1)
     bar.close()
     root = zarr.open_group(str(out), mode="r+")
-    outputs, totals = write_demos(root, staged, metas, cameras=list(roots[0].attrs["cameras"]),
-                                  image_size=int(roots[0].attrs["image_size"]))
+    outputs, totals = write_demos(root, staged, metas, cameras=list(first_attrs["cameras"]),
+                                  image_size=int(first_attrs["image_size"]))
     man = new_manifest(stage, {k: v for k, v in mans[0]["params"].items() if k != "shard"}, seed=mans[0].get("seed"),
                        source=mans[0].get("source"))
     man["params"]["merged_from"] = [str(p) for p in paths]
