@@ -175,5 +175,7 @@ POINTS_ARRAYS = {
     "status": "uint8 (M,): 1 ok, 0 failed (the manifest holds the reason)",
 }
 MANIFEST_NAME = "manifest.json"
+#: a manifest's per-item records and input files, by column, beside it (mvpdata.core.records)
+RECORD_FILES = {"items": "items.parquet", "inputs": "inputs.parquet"}
 #: Folder inside a store where finished work units are recorded (the resume ledger).
 LEDGER_DIR = "_ledger"

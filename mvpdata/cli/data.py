@@ -121,6 +121,7 @@ def import_rlbench_cmd(a: C.ImportRLBench) -> None:
     """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
     ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
     into a demos store with collect-demos' schema. docs/rlbench.md."""
+    from mvpdata.core.manifest import manifest_records
     from mvpdata.stages.import_rlbench import import_rlbench
 
     with reported_errors():
@@ -128,7 +129,7 @@ def import_rlbench_cmd(a: C.ImportRLBench) -> None:
         man = import_rlbench(a.root, a.out, tasks=names, params=a.params, workers=a.workers, overwrite=a.overwrite,
                              progress=not a.quiet, follow_symlinks=a.follow_symlinks)
     s = man["summary"]
-    for item in man["items"]:
+    for item in manifest_records(man, a.out, "items", columns=["uid", "status", "reason"]):
         if item["status"] != "ok":
             click.echo(f"left out {item['uid']}: {item['reason']}", err=True)
     if s.get("skipped_folders"):

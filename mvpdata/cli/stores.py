@@ -65,7 +65,7 @@ def browse_cmd(a: C.Browse) -> None:
 
     with reported_errors():
         man = browse(list(a.paths), a.out, sample=a.sample, overwrite=a.overwrite, progress=not a.quiet)
-    for line in failed_lines(man):
+    for line in failed_lines(man, a.out):
         click.echo(f"mvpdata: not shown: {line}", err=True)
     s = man["summary"]
     click.echo(f"{a.out}/index.html: {s['pages']} pages, {s['bytes'] / 1e6:.1f} MB")
@@ -81,11 +81,12 @@ def manifest_show(a: C.ManifestShow) -> None:
     """Print a store's manifest readably."""
     import json
 
-    from mvpdata.core.manifest import format_manifest, read_manifest
+    from mvpdata.core.manifest import format_manifest, manifest_folder, read_manifest
 
     with reported_errors():
-        man = read_manifest(a.path)
-    click.echo(json.dumps(man, indent=1) if a.json else format_manifest(man))
+        man = read_manifest(a.path, items=a.json)  # the summary reads only the columns it shows
+        text = json.dumps(man, indent=1) if a.json else format_manifest(man, store=manifest_folder(a.path))
+    click.echo(text)
 
 
 @settings_command(manifest_group, "verify", C.ManifestVerify)

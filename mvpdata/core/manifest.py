@@ -24,7 +24,9 @@ import numpy as np
 
 from mvpdata import __version__, contract
 
-MANIFEST_VERSION = 1
+#: 2: the per-item records ("items", "inputs") are parquet files beside the manifest, which names
+#: them with their row count and sha256; 1: they are lists inside it (still read)
+MANIFEST_VERSION = 2
 
 
 def block_digest(block: np.ndarray) -> bytes:
@@ -94,18 +96,36 @@ def new_manifest(stage: str, params: dict, *, seed: int | None, source: dict | N
 
 
 def write_manifest(store: str | Path, manifest: dict) -> Path:
-    """Write manifest.json atomically into a store folder."""
-    path = Path(store) / contract.MANIFEST_NAME
+    """Write manifest.json atomically into a store folder, its per-item records ("items",
+    "inputs") first, each as a parquet file beside it (contract.RECORD_FILES) that the manifest
+    names with its row count and sha256: the manifest, written last, is what marks the output
+    finished. `manifest` itself keeps its lists."""
+    from mvpdata.core import records
     from mvpdata.core.files import atomic_write
 
+    store = Path(store)
+    path = store / contract.MANIFEST_NAME
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())  # with "created": the stage's wall time
-
-    atomic_write(path, json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    doc = dict(manifest)
+    for field, name in contract.RECORD_FILES.items():
+        recs = doc.get(field)
+        if isinstance(recs, list) and recs:
+            data = records.to_parquet(recs)
+            atomic_write(store / name, data)
+            doc[field] = {"file": name, "rows": len(recs), "bytes": len(data), "sha256": records.sha256_of(data)}
+        elif not isinstance(recs, dict):
+            (store / name).unlink(missing_ok=True)  # left by an earlier build of this output
+    # small now that the records are beside it: indented, so manifest_head can read a field
+    atomic_write(path, json.dumps(doc, indent=1, sort_keys=False) + "\n")
     return path
 
 
-def read_manifest(path) -> dict:
-    """Read the manifest of a store folder (or a manifest.json path itself), local or at a URL."""
+def read_manifest(path, *, items: bool = True) -> dict:
+    """Read the manifest of a store folder (or a manifest.json path itself), local or at a URL.
+
+    items: load the per-item records ("items", "inputs") from their parquet files into lists,
+    as version 1 manifests hold them; items=False leaves each as its reference ({file, rows,
+    sha256}: what the header-only readers want, e.g. a stage reading its input's "outputs")."""
     from mvpdata.store import location as loc
 
     path = loc.location(path) if loc.is_url(path) else Path(path)
@@ -114,9 +134,56 @@ def read_manifest(path) -> dict:
     if not loc.is_file(path):
         raise FileNotFoundError(f"{path}: no manifest (was the stage finished?)")
     try:
-        return json.loads(loc.read_bytes(path).decode())
+        man = json.loads(loc.read_bytes(path).decode())
     except ValueError as exc:
         raise ValueError(f"{path}: manifest is not valid JSON: {exc}") from None
+    if items and isinstance(man, dict):
+        store = manifest_folder(path)
+        for field in contract.RECORD_FILES:
+            if isinstance(man.get(field), dict):
+                man[field] = manifest_records(man, store, field)
+    return man
+
+
+def manifest_folder(path):
+    """The store folder of a store path or of its manifest.json path (local or a URL)."""
+    from mvpdata.store import location as loc
+
+    path = loc.location(path) if loc.is_url(path) else Path(path)
+    if loc.name(path) == contract.MANIFEST_NAME and not loc.is_dir(path):
+        return str(path).rsplit("/", 1)[0] if loc.is_url(path) else Path(path).parent
+    return path
+
+
+def manifest_records(man: dict, store, field: str = "items", *, columns: list[str] | None = None) -> list[dict]:
+    """A manifest's per-item records (field "items" or "inputs") as a list of dicts, whether it
+    holds them (version 1, or a manifest in memory) or names their parquet file in `store`
+    (version 2); columns: only these keys. A file whose bytes differ from the manifest's sha256
+    (damaged, replaced) is refused: ValueError naming it."""
+    from mvpdata.core import records
+    from mvpdata.store import location as loc
+
+    ref = man.get(field)
+    if ref is None:
+        return []
+    if isinstance(ref, list):
+        return ref if columns is None else [{k: r[k] for k in columns if k in r} for r in ref if isinstance(r, dict)]
+    if not (isinstance(ref, dict) and ref.get("file") == contract.RECORD_FILES.get(field)):
+        raise ValueError(f"{store}: the manifest's {field} is neither a list nor {contract.RECORD_FILES.get(field)}")
+    where = loc.join(loc.location(store) if loc.is_url(store) else Path(store), ref["file"])
+    try:
+        data = loc.read_bytes(where) if loc.is_url(where) else _read_plain(where)
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot be read ({exc.strerror or exc})") from None
+    if records.sha256_of(data) != ref.get("sha256"):
+        raise ValueError(f"{where}: sha256 differs from the manifest (damaged or replaced)")
+    return records.read_records(data, columns=columns)
+
+
+def _read_plain(path: Path) -> bytes:
+    from mvpdata.core.files import read_plain
+
+    return read_plain(path)
 
 
 def manifest_pipeline(path: Path, *, limit: int = 1 << 20) -> dict | None:
@@ -172,7 +239,7 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def inputs_changed(manifest: dict, *, most: int = 3) -> list[str]:
+def inputs_changed(manifest: dict, *, most: int = 3, store=None) -> list[str]:
     """The input files a build read (manifest["inputs"] records with path, size and sha256: the
     meshes, textures and materials) whose bytes are no longer what it read, as "path: why" (at
     most `most`). Cheap first: a stat a file; a file is hashed only where its size still matches
@@ -181,7 +248,11 @@ def inputs_changed(manifest: dict, *, most: int = 3) -> list[str]:
     import stat
 
     out, seen = [], set()
-    for r in manifest.get("inputs") or []:
+    if isinstance(manifest.get("inputs"), dict):  # in a parquet file beside the manifest (version 2)
+        rows = manifest_records(manifest, store, "inputs", columns=["path", "size", "sha256", "mtime_ns"])
+    else:
+        rows = manifest.get("inputs") or []
+    for r in rows:
         if not isinstance(r, dict) or not {"path", "size", "sha256"} <= set(r) or r["path"] in seen:
             continue
         seen.add(r["path"])
@@ -259,8 +330,8 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     from mvpdata.store import location as loc
 
     store = loc.location(store)
-    man = read_manifest(store)
-    problems = []
+    man = read_manifest(store, items=False)
+    problems = record_file_problems(store, man)
     import warnings
 
     warnings.filterwarnings("ignore", message=".*not recognized as a component.*")
@@ -312,6 +383,28 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
     return problems
 
 
+def record_file_problems(store, man: dict) -> list[str]:
+    """What differs between the parquet files of a manifest's per-item records and the manifest
+    (missing, another size or sha256)."""
+    from mvpdata.core import records
+    from mvpdata.store import location as loc
+
+    problems = []
+    for field, name in contract.RECORD_FILES.items():
+        ref = man.get(field)
+        if not isinstance(ref, dict):
+            continue
+        where = loc.join(store, name)
+        try:
+            data = loc.read_bytes(where) if loc.is_url(where) else _read_plain(Path(where))
+        except OSError:
+            problems.append(f"{name}: missing from the store (the manifest's {field})")
+            continue
+        if records.sha256_of(data) != ref.get("sha256"):
+            problems.append(f"{name}: sha256 differs from the manifest")
+    return problems
+
+
 def compare_outputs(store_manifest: dict, reference: dict) -> list[str]:
     """What differs between the outputs of a store's manifest and a reference (committed) one."""
     ours, theirs = store_manifest.get("outputs", {}), reference.get("outputs", {})
@@ -336,8 +429,9 @@ def seconds_value(value: Any) -> float:
     return 0.0
 
 
-def format_manifest(man: dict, *, max_failures: int = 20) -> str:
-    """A readable summary of a manifest."""
+def format_manifest(man: dict, *, max_failures: int = 20, store=None) -> str:
+    """A readable summary of a manifest (store: where its record files are, for a manifest read
+    with items=False: only the columns shown are read)."""
     lines = [
         f"stage        {man.get('stage')}",
         f"mvpdata      {man.get('mvpdata_version')}  (git {man.get('git_commit') or 'unknown'})",
@@ -356,10 +450,10 @@ def format_manifest(man: dict, *, max_failures: int = 20) -> str:
     if man.get("source"):
         lines.append("source       " + ", ".join(f"{k}={v}" for k, v in man["source"].items()))
     lines.append("params       " + ", ".join(f"{k}={v}" for k, v in man.get("params", {}).items()))
-    items = man.get("items", [])
+    items = manifest_records(man, store, "items", columns=["uid", "status", "reason"])
     failed = [it for it in items if it.get("status") != "ok"]
     lines.append(f"items        {len(items)} ({len(items) - len(failed)} ok, {len(failed)} failed)")
-    inputs = man.get("inputs", [])
+    inputs = manifest_records(man, store, "inputs", columns=["size"])
     lines.append(f"inputs       {len(inputs)} files, {sum(r.get('size', 0) for r in inputs) / 1e6:.1f} MB")
     for k, v in man.get("summary", {}).items():
         lines.append(f"{k:<12} {v}")

@@ -397,7 +397,7 @@ def _finished(out: Path, identity: dict) -> dict:
     """out's manifest if out is a finished, intact output of this identity; else NotFinishedHere.
     The writer lock is held while it looks, so an output another process is writing is not taken."""
     from mvpdata import contract
-    from mvpdata.core.manifest import inputs_changed
+    from mvpdata.core.manifest import inputs_changed, read_manifest
 
     if not out.is_dir() or out.is_symlink():
         raise NotFinishedHere(f"{out}: not an output folder")
@@ -412,7 +412,7 @@ def _finished(out: Path, identity: dict) -> dict:
         man = json.loads(m.read_text())
         if man.get("identity") != identity:
             raise NotFinishedHere(f"{out}: made with other settings or inputs")
-        changed = inputs_changed(man)
+        changed = inputs_changed(man, store=out)
         if changed:
             raise NotFinishedHere(f"{out}: an input changed since it was built ({changed[0]})")
         damage = output_damage(out)
@@ -421,7 +421,7 @@ def _finished(out: Path, identity: dict) -> dict:
         odd = inconsistent(out, man)
         if odd:
             raise NotFinishedHere(f"{out}: its manifest does not describe what it holds ({odd[0]})")
-        return man
+        return read_manifest(out)  # with its records, as the stage that made it returned it
     except (OSError, ValueError) as exc:
         raise NotFinishedHere(f"{out}: cannot be read ({exc})") from None
     finally:
@@ -461,7 +461,7 @@ def inconsistent(out: Path, man: dict) -> list[str]:
 
 def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], None], inputs) -> dict | None:
     from mvpdata import contract
-    from mvpdata.core.manifest import inputs_changed, params_match
+    from mvpdata.core.manifest import inputs_changed, params_match, read_manifest
 
     build_file = out / BUILD_FILE
     if out.exists() and not out.is_dir():
@@ -471,7 +471,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
         finished = json.loads((out / contract.MANIFEST_NAME).read_text())
         finished = finished if isinstance(finished, dict) else None
     # a finished build of these settings whose input files were rewritten since: made from other inputs
-    changed = inputs_changed(finished) if finished is not None and finished.get("identity") == identity else []
+    changed = inputs_changed(finished, store=out) if finished is not None and finished.get("identity") == identity else []
     if out.exists() and not overwrite and _REPLACE_CHANGED.get():
         prev = json.loads(build_file.read_text()) if build_file.is_file() else None
         if prev is None and finished is not None:
@@ -489,7 +489,7 @@ def _prepare(out: Path, identity: dict, overwrite: bool, create: Callable[[], No
                 damage = output_damage(out)
                 if not damage:
                     unlock_output(out, remove=True)
-                    return man  # up to date
+                    return read_manifest(out)  # up to date: with its records, as a fresh build returns it
                 # damaged since it was built: rebuilt from scratch (its inputs decide its bytes)
                 print(f"{out}: damaged ({'; '.join(damage[:3])}); rebuilding it", file=sys.stderr)
                 remove_output(out, inputs)

@@ -189,8 +189,11 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
     return finish_output(out, man)
 
 
-def failed_lines(man: dict) -> list[str]:
-    """The one-line reasons of the inputs a site could not show."""
-    return [it["reason"] for it in man.get("items", []) if it.get("status") == "failed"]
+def failed_lines(man: dict, site) -> list[str]:
+    """The one-line reasons of the inputs a site (the folder `site`) could not show."""
+    from mvpdata.core.manifest import manifest_records
+
+    return [it["reason"] for it in manifest_records(man, site, "items", columns=["status", "reason"])
+            if it.get("status") == "failed"]
 
 

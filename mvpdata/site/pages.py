@@ -53,6 +53,16 @@ def objects(values, where: str) -> list[dict]:
     return values
 
 
+def _items(man: dict | None, path: Path, columns: list[str]) -> list[dict]:
+    """A store's per-item records, only these keys: from its items.parquet (read by column and
+    checked against the manifest's sha256), or from a manifest that holds them as a list."""
+    from mvpdata.core.manifest import manifest_records
+
+    if man is not None and isinstance(man.get("items"), dict):
+        return manifest_records(man, path, "items", columns=columns)
+    return objects((man or {}).get("items", []), f"{path}/manifest.json: items")
+
+
 def _manifest(path: Path) -> dict | None:
     f = Path(path) / contract.MANIFEST_NAME
     return read_json(f, dict, "a manifest") if f.is_file() else None
@@ -148,7 +158,7 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
 
     man = _manifest(path)
     check_input(path, "point store")  # a deleted chunk would show as an all-zero cloud
-    items = objects((man or {}).get("items", []), f"{path}/manifest.json: items")
+    items = _items(man, path, ["uid", "status", "n_points", "points", "license", "source", "path", "reason"])
     store = open_points(path)
     rows, classes = [], []
     for it in items:

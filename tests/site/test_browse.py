@@ -15,6 +15,7 @@ import pytest
 from mvpdata.configs.stages import DemoParams, EvalParams, PointParams, ViewParams
 from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.core.files import LinkRefused
+from mvpdata.core.manifest import read_manifest
 from mvpdata.site.browse import browse
 from mvpdata.site.html import SiteWriter
 from mvpdata.stages.build_points import build_points
@@ -194,7 +195,7 @@ def test_a_store_changed_in_place_makes_the_site_anew_and_a_repaired_one_is_show
     def run() -> dict:  # each browse its own process, as a user runs it again
         subprocess.run([sys.executable, "-m", "mvpdata.cli", "browse", str(store), "--out", str(tmp_path / "site"),
                         "--sample", "0", "--quiet"], capture_output=True, text=True, timeout=300)
-        return json.loads((tmp_path / "site" / "manifest.json").read_text())
+        return read_manifest(tmp_path / "site")
 
     assert run()["summary"]["failed"] == 0
     chunk = next(p for p in sorted((store / "xyz").rglob("*")) if p.is_file() and p.name != "zarr.json")

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 import zarr
 
+from mvpdata.core.manifest import read_manifest
+
 sys.path.insert(0, str(Path(__file__).parents[1]))
 
 import rlbench_fixture as F  # noqa: E402
@@ -66,7 +68,7 @@ def test_store_has_every_episode_with_its_variation_and_instruction(imported):
     root = zarr.open_group(str(imported), mode="r")
     assert list(root.attrs["cameras"]) == list(CAMS)
     assert root.attrs["image_size"] == F.SIZE
-    man = json.loads((imported / "manifest.json").read_text())
+    man = read_manifest(imported)
     assert man["summary"]["ok"] == 5 and man["summary"]["failed"] == 0
     for i in man["items"]:  # the pickles and the 4 cameras' rgb + depth of every frame, hashed
         assert len(i["files"]["sha256"]) == 64

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 import torch
 
+from mvpdata.core.manifest import read_manifest
+
 sys.path.insert(0, str(Path(__file__).parents[1]))
 import rlbench_fixture as F  # noqa: E402
 from cli_helpers import invoke, tree  # noqa: E402
@@ -231,7 +233,7 @@ def rl_dataset(tmp_path_factory):
 
 def _import(root: Path, out: Path, *extra):
     code, msg = invoke("import-rlbench", root, "--out", out, "--quiet", *extra)
-    man = json.loads((out / "manifest.json").read_text()) if (out / "manifest.json").is_file() else None
+    man = read_manifest(out) if (out / "manifest.json").is_file() else None
     return code, msg, man
 
 
