@@ -11,13 +11,15 @@ __all__ = ["Item", "LoadError", "load_item", "resolve", "describe"]
 
 
 def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] | None = None,
-            up: str = "auto", download: bool = False, selection=None, report: dict | None = None) -> list[Item]:
+            up: str = "auto", download: bool = False, selection=None, report: dict | None = None,
+            shard: tuple[int, int] = (0, 1)) -> list[Item]:
     """Items of a source: `builtin:pybullet` (or `builtin:pybullet-textured`, the same meshes under
     pybullet_data's textures), an Objaverse root, or a folder of meshes.
 
     uids restricts the items to those ids (for any source); licenses filters Objaverse objects by
     their annotated licence; selection (objaverse.Selection) picks by the annotations, its report
-    going into `report`."""
+    going into `report`. shard: an Objaverse root lists only that slice's objects (a caller
+    still cuts every source's items by slice: mvpdata.core.parallel.slice_of)."""
     if source in ("builtin:pybullet", "builtin"):
         found = builtin.items()
     elif source == "builtin:pybullet-textured":
@@ -30,7 +32,7 @@ def resolve(source: str, *, uids: list[str] | None = None, licenses: list[str] |
             raise LoadError(f"{source}: no such folder")
         if objaverse.find_base(root) is not None:
             return objaverse.items(root, uids=uids, licenses=licenses, download_missing=download, selection=selection,
-                                   report=report)
+                                   report=report, shard=shard)
         found = meshdir.items(root, up=up)
     if licenses is not None:
         raise LoadError("--license needs an Objaverse root with annotations")

@@ -135,8 +135,14 @@ def load_annotations(base: Path) -> dict[str, dict]:
     meta = base / "metadata"
     if meta.is_dir():
         for shard in sorted(meta.glob("*.json.gz")):
-            with gzip.open(shard, "rt") as fh:
-                out.update(json.load(fh))
+            try:
+                with gzip.open(shard, "rt") as fh:
+                    got = json.load(fh)
+            except (OSError, EOFError, ValueError) as exc:
+                raise LoadError(f"{shard}: not a gzipped JSON annotation shard ({type(exc).__name__}: {exc})") from None
+            if not isinstance(got, dict):
+                raise LoadError(f"{shard}: not an object of uid -> annotation")
+            out.update(got)
     return out
 
 
@@ -152,7 +158,8 @@ def download(uids: list[str], root: Path, processes: int = 1) -> None:
 
 
 def items(root: str | Path, *, uids: list[str] | None = None, licenses: list[str] | None = None,
-          download_missing: bool = False, selection: Selection | None = None, report: dict | None = None) -> list[Item]:
+          download_missing: bool = False, selection: Selection | None = None, report: dict | None = None,
+          shard: tuple[int, int] = (0, 1)) -> list[Item]:
     """Objects of a local Objaverse root, sorted by uid.
 
     uids: select these (a uid not on disk still becomes an item, which fails to load with the
@@ -160,13 +167,22 @@ def items(root: str | Path, *, uids: list[str] | None = None, licenses: list[str
     (needs annotations); without uids, only objects present on disk are listed (with a
     selection, every annotated object is considered, and the selected ones missing on disk are
     fetched with download_missing, else fail as "not downloaded"). report, if given, receives
-    the selection's report."""
+    the selection's report. shard (I, N): only the objects of slice I of N (a `--shard` task), cut
+    before any file is looked at, so a task stats and fetches its own slice only; a selection
+    rule is still applied to the whole pool first (a --limit draws from all of it).
+
+    The annotations (metadata/*.json.gz: 7.7 KB of memory an object once loaded, 77 GB at
+    Objaverse-XL's 10M) are read only when a selection rule or a licence filter needs them; an
+    item then records its licence, and otherwise none."""
+    from mvpdata.core.parallel import slice_of
+
     base = find_base(root)
     if base is None:
         raise LoadError(f"{root}: not an Objaverse root (no {PATHS_FILE})")
     with gzip.open(base / PATHS_FILE, "rt") as fh:
         paths: dict[str, str] = json.load(fh)
-    ann = load_annotations(base)
+    needs = (selection is not None and selection.active()) or licenses is not None
+    ann = load_annotations(base) if needs else {}
     if selection is not None and selection.active():
         if not ann:
             raise LoadError(f"{base}: selecting objects needs annotations under {base / 'metadata'}")
@@ -181,9 +197,9 @@ def items(root: str | Path, *, uids: list[str] | None = None, licenses: list[str
         if report is not None:
             report.update(rep)
     if uids is None:
-        selected = sorted(u for u, rel in paths.items() if (base / rel).is_file())
+        selected = sorted(u for u, rel in paths.items() if slice_of(u, shard) and (base / rel).is_file())
     else:
-        selected = sorted(set(uids))
+        selected = sorted(u for u in set(uids) if slice_of(u, shard))
         if download_missing:
             missing = [u for u in selected if u in paths and not (base / paths[u]).is_file()]
             if missing:

@@ -118,7 +118,7 @@ def build_points(
     chosen: dict = {}
     if items is None:
         items = resolve(source, uids=uids, licenses=licenses, up=up, download=download, selection=selection,
-                        report=chosen)
+                        report=chosen, shard=shard)
         source_info = describe(source)
     items = sorted((it for it in items if slice_of(it.uid, shard)), key=lambda it: it.uid)
     if not items:

@@ -233,7 +233,7 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
         chosen = usable
     if not chosen:
         raise StageError(f"{demos}: no successful episode with camera frames to export")
-    src = read_manifest(demos)
+    src = read_manifest(demos, items=False)
     identity = {**params.identity(), "cameras": cameras, "episodes": chosen, "stage": "export-lerobot",
                 "demos": str(demos.resolve()), "demos_outputs": {k: v["sha256"] for k, v in src["outputs"].items()},
                 "lerobot": LEROBOT_VERSION}

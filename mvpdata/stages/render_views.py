@@ -212,7 +212,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     n_obj = len(pts) if limit is None else min(limit, len(pts))
     if n_obj == 0:
         raise StageError(f"{points}: no objects to render")
-    src_man = read_manifest(points)
+    src_man = read_manifest(points, items=False)  # its outputs: what the identity covers
     samples = [s for s in plan_samples(n_obj, params, scenes) if slice_of(sample_key(*s), shard)]
     if not samples:
         raise StageError(f"--shard {shard[0]}/{shard[1]}: no samples fall in this slice")

@@ -75,7 +75,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     if len(train_idx) == 0:
         raise StageError(f"{views}: every sample is held out; lower --val-fraction")
     train = with_epochs(train, epochs, len(train_idx))
-    src_mans = [read_manifest(p) for p in paths]
+    src_mans = [read_manifest(p, items=False) for p in paths]  # their header and outputs
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train_identity(train),
                 "val_fraction": params.val_fraction,

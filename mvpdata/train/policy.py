@@ -110,7 +110,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     width = instruction_embedder(params)(["a"]).shape[-1]
     if width != cfg.lang_dim:
         raise StageError(f"the {params.text} text encoder gives {width}-wide embeddings; the network takes {cfg.lang_dim}")
-    src_mans = [read_manifest(p) for p in paths]
+    src_mans = [read_manifest(p, items=False) for p in paths]  # their header and outputs
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
     demos_id = loc.identity(demos) if len(paths) == 1 else [loc.identity(p) for p in paths]
     bad = [s for s in snapshots if not 0 < s < train.steps]

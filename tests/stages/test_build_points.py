@@ -390,3 +390,27 @@ def test_a_pipeline_rebuilds_a_build_whose_mesh_was_rewritten_when_asked(tmp_pat
     code, text = invoke("run", pipe, "--rebuild-changed")
     assert code == 0 and "built" in text, text
     assert (dict((u, c) for u, _, c in open_points(tmp_path / "p.zarr"))["b.glb"] == [0, 0, 255]).all()
+
+
+def test_a_shard_task_lists_its_own_slice_and_reads_annotations_only_for_a_rule(tmp_path):
+    """`--shard I/N` on an Objaverse root: each task lists only its slice, before a file is
+    looked at (a missing object of another slice is not even noticed), and the slices are the
+    whole; the annotations (77 GB in memory at 10M objects) are read only when a rule needs them."""
+    from mvpdata.configs.stages import Selection
+    from mvpdata.core.parallel import slice_of
+    from mvpdata.sources.base import LoadError
+    from mvpdata.sources.objaverse import items
+
+    root = _annotated_root(tmp_path)
+    whole = [it.uid for it in items(root)]
+    parts = [[it.uid for it in items(root, shard=(i, 3))] for i in range(3)]
+    assert sorted(u for p in parts for u in p) == whole and all(p for p in parts)
+    assert all(slice_of(u, (i, 3)) for i, p in enumerate(parts) for u in p)
+    a = [it.uid for it in items(root, selection=Selection(limit=6, seed=2))]  # a --limit draws from the whole pool
+    assert sorted(u for i in range(3) for u in (it.uid for it in items(root, selection=Selection(limit=6, seed=2), shard=(i, 3)))) == a
+    for shard in (root / "hf-objaverse-v1" / "metadata").glob("*.json.gz"):
+        shard.write_bytes(b"not gzip")  # unreadable annotations: a build with no rule never opens them
+    assert [it.uid for it in items(root, shard=(1, 3))] == parts[1]
+    assert all(it.license is None for it in items(root))
+    with pytest.raises(LoadError, match="metadata/000-000.json.gz: not a gzipped JSON annotation shard"):
+        items(root, licenses=["by"])
