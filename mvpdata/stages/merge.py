@@ -203,7 +203,13 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     from mvpdata.configs.stages import ViewParams
     from mvpdata.stages.render_views import plan_samples, sample_key
     from mvpdata.store.points import open_points
-    from mvpdata.store.views import GROUP_ARRAYS, create_views_store, finalize_views_store, write_views_group
+    from mvpdata.store.views import (
+        GROUP_ARRAYS,
+        SAMPLE_ARRAYS,
+        create_views_store,
+        finalize_views_store,
+        write_views_group,
+    )
 
     fields = ViewParams.__dataclass_fields__
     params = ViewParams(**{k: (tuple(v) if k == "views" else v) for k, v in identity.items() if k in fields})
@@ -235,6 +241,7 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     readers = [BlockReader(p, names, b) for p in paths]
     protos = {a: roots[0][a] for a in names}
     digests = {a: [] for a in names}
+    per_sample = {a: [] for a in names if a in SAMPLE_ARRAYS}  # written whole by finalize_views_store
     bar = _bar(len(plan), "merge", progress)
     for g in range(-(-len(plan) // b)):
         group = where[g * b:(g + 1) * b]
@@ -245,11 +252,14 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
                 arrays[a][r] = val[0]
         for a, d in write_views_group(out, g, arrays).items():
             digests[a].append(d)
+        for a in per_sample:
+            per_sample[a].append(arrays[a])
         bar.update(len(group))
     bar.close()
     records = [rec for _, _, rec in where]
     status = np.array([r["status"] == "ok" for r in records], np.uint8)
-    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status)
+    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status,
+                                 samples={a: np.concatenate(v) for a, v in per_sample.items()})
     root = zarr.open_group(str(out), mode="r")
     outputs = {a: output_record(root[a], combine_digests(digests[a]), b) for a in names}
     for name, arr in index.items():

@@ -23,10 +23,12 @@ from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.stages.build_points import item_rng
 from mvpdata.store.views import (
     GROUP_ARRAYS,
+    SAMPLE_ARRAYS,
     XYZ_MODES,
     create_views_store,
     encode_sample,
     finalize_views_store,
+    sample_rows,
     write_views_group,
 )
 
@@ -144,8 +146,7 @@ def _process_group(unit: tuple) -> dict:
     p = ViewParams(**{**pdict, "views": tuple(pdict["views"])})
     b, v, s, m = p.samples_per_shard, len(p.views), p.image_size, p.objects_per_scene
     arrays = {"rgb": np.zeros((b, v, 3, s, s), np.uint8), "depth": np.zeros((b, v, s, s), np.uint16),
-              "members": np.full((b, m), -1, np.int64), "aug": np.zeros((b, m, 5), np.float32),
-              "render": np.zeros(b, np.int32)}
+              **sample_rows(b, m)}
     if p.xyz_mode == "composite":
         arrays["xyz"] = np.zeros((b, v, 3, s, s), np.float16)
     records = []
@@ -166,13 +167,35 @@ def _process_group(unit: tuple) -> dict:
             rec.update(status="failed", reason=f"{uid} render {k}: {exc}")
         records.append(rec)
     digests = write_views_group(out, gid, arrays)
+    # the per-sample rows go back through the ledger (floats exact: a float32 is a float64 is
+    # JSON), and the finished render writes each of those arrays once
     return {"unit": gid, "records": records, "digests": {k: d.hex() for k, d in digests.items()},
+            "samples": {k: arrays[k].tolist() for k in SAMPLE_ARRAYS},
             "n_items": len(samples), "n_failed": sum(r["status"] != "ok" for r in records)}
 
 
 def _needed(samples: list[tuple[list[int], int]]) -> list[int]:
     """The point-store indices a unit's samples read, sorted."""
     return sorted({i for members, _ in samples for i in members})
+
+
+def _per_sample_arrays(out: Path, done: dict, n_groups: int, b: int, m: int) -> dict[str, np.ndarray]:
+    """members, aug and render of every unit, padded, in unit order: from each unit's result, or,
+    for a unit an earlier mvpdata finished (its result has none), from the rows it wrote itself."""
+    import zarr
+
+    proto = sample_rows(b, m)
+    old = None
+    parts: dict[str, list] = {k: [] for k in SAMPLE_ARRAYS}
+    for g in range(n_groups):
+        got = done[g].get("samples")
+        for k in SAMPLE_ARRAYS:
+            if got is not None:
+                parts[k].append(np.asarray(got[k], proto[k].dtype).reshape(proto[k].shape))
+            else:
+                old = old if old is not None else zarr.open_group(str(out), mode="r")
+                parts[k].append(np.asarray(old[k][g * b:(g + 1) * b], proto[k].dtype))
+    return {k: np.concatenate(v) for k, v in parts.items()}
 
 
 def plan_samples(n_objects: int, p: ViewParams, scenes: int | None = None) -> list[tuple[list[int], int]]:
@@ -249,7 +272,8 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
                      start="spawn")
     records = [r for g in range(n_groups) for r in done[g]["records"]]
     status = np.array([r["status"] == "ok" for r in records], np.uint8)
-    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status)
+    per_sample = _per_sample_arrays(out, done, n_groups, b, params.objects_per_scene)
+    index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status, samples=per_sample)
 
     import zarr
 

@@ -15,11 +15,16 @@ def codec(level: int = 1, cname: str = "lz4"):
     return BloscCodec(cname=cname, clevel=level, shuffle=BloscShuffle.shuffle)
 
 
+#: chunk keys "c.0.0.0" beside zarr.json instead of "c/0/0/0": no folder a shard per dimension
+#: (0.63 folders a sample in a views store of 16-sample shards), the same bytes
+FLAT_KEYS = {"name": "default", "separator": "."}
+
+
 def create_array(group, name: str, *, shape, dtype, chunks, shards=None, level: int = 1, cname: str = "lz4",
                  fill_value=0):
-    """A zarr v3 array in group, sharded where shards is given."""
+    """A zarr v3 array in group, sharded where shards is given, its chunk keys flat (FLAT_KEYS)."""
     kwargs = dict(name=name, shape=tuple(shape), dtype=dtype, chunks=tuple(chunks), fill_value=fill_value,
-                  compressors=[codec(level, cname)], overwrite=True)
+                  compressors=[codec(level, cname)], overwrite=True, chunk_key_encoding=FLAT_KEYS)
     if shards is not None:
         kwargs["shards"] = tuple(shards)
     return group.create_array(**kwargs)
@@ -30,7 +35,7 @@ def write_strings(group, name: str, values: list[str]):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         arr = group.create_array(name=name, shape=(len(values),), dtype=str, chunks=(max(1, len(values)),),
-                                 overwrite=True)
+                                 overwrite=True, chunk_key_encoding=FLAT_KEYS)
         if values:
             arr[:] = np.array(values, dtype=object)
     return arr

@@ -7,7 +7,9 @@ Layout (zarr v3 group, see docs/views.md), for S samples of V views of H x W pix
   uid     str (S,), object uid ('+'-joined for a scene); render int32 (S,); status uint8 (S,)
   members int64 (S, M) point-store indices of the sample's objects; aug float32 (S, M, 5) yaw (rad),
           scale, translation xyz (m) of each
-One chunk per sample, `samples_per_shard` samples per shard: each writer writes whole shards.
+rgb, depth, xyz: one chunk per sample, `samples_per_shard` samples per shard, each shard written
+whole by the worker that rendered it. members, aug, render: written once when the render
+finishes, shards of whole units (up to 65,536 rows). Chunk keys are flat ("c.0.0.0.0.0").
 What the reader recomputes: the pixel-location channels (constants), the depth channel (depth
 minus its mean over filled pixels, -1 where empty) and, in xyz_mode "depth", channels 0-2 as
 the pixel centres unprojected at the stored depth (`mvpdata.ops.render.depth_to_xyz`).
@@ -115,9 +117,7 @@ def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ..
     if xyz_mode == "composite":
         create_array(root, "xyz", shape=(rows, v, 3, s, s), dtype=np.float16, chunks=(1, v, 3, s, s),
                      shards=(b, v, 3, s, s), level=level, cname="zstd")
-    create_array(root, "members", shape=(rows, members), dtype=np.int64, chunks=(b, members), shards=None, fill_value=-1)
-    create_array(root, "aug", shape=(rows, members, 5), dtype=np.float32, chunks=(b, members, 5), shards=None)
-    create_array(root, "render", shape=(rows,), dtype=np.int32, chunks=(b,), shards=None)
+    # members, aug and render are written once, whole, by finalize_views_store (SAMPLE_ARRAYS)
     root.attrs.update({
         "schema": contract.VIEWS_SCHEMA, "schema_version": contract.VIEWS_SCHEMA_VERSION, "n_samples": n_samples,
         "views": list(views), "image_size": image_size, "channels": list(contract.CHANNELS),
@@ -128,10 +128,22 @@ def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ..
 
 
 GROUP_ARRAYS = ("rgb", "depth", "xyz", "members", "aug", "render")
+#: the small per-sample arrays: a unit returns its rows, and finalize_views_store writes each
+#: array once, in shards of SAMPLE_SHARD_ROWS rows, instead of a file of 16 rows a unit
+SAMPLE_ARRAYS = ("members", "aug", "render")
+SAMPLE_SHARD_ROWS = 1 << 16
+
+
+def sample_rows(samples_per_shard: int, members: int) -> dict[str, np.ndarray]:
+    """One unit's empty per-sample arrays (padded rows: members -1, aug and render 0)."""
+    b, m = samples_per_shard, members
+    return {"members": np.full((b, m), -1, np.int64), "aug": np.zeros((b, m, 5), np.float32),
+            "render": np.zeros(b, np.int32)}
 
 
 def write_views_group(path: str | Path, group_index: int, arrays: dict[str, np.ndarray]) -> dict[str, bytes]:
-    """Write one group's padded arrays (each with samples_per_shard rows) as whole shards."""
+    """Write one group's padded arrays (each with samples_per_shard rows) as whole shards; the
+    per-sample arrays (SAMPLE_ARRAYS) are only hashed here: finalize_views_store writes them."""
     import zarr
 
     root = zarr.open_group(str(path), mode="r+")
@@ -141,17 +153,28 @@ def write_views_group(path: str | Path, group_index: int, arrays: dict[str, np.n
     # them out) cost 6% of the stage, for chunks that are almost never empty
     with zarr.config.set({"array.write_empty_chunks": True}):
         for name, arr in arrays.items():
-            if name not in root:
-                continue
-            root[name][group_index * b:(group_index + 1) * b] = arr
-            digests[name] = block_digest(arr)
+            if name in SAMPLE_ARRAYS:
+                digests[name] = block_digest(arr)
+            elif name in root:
+                root[name][group_index * b:(group_index + 1) * b] = arr
+                digests[name] = block_digest(arr)
     return digests
 
 
-def finalize_views_store(path: str | Path, *, uids: list[str], status: np.ndarray) -> dict:
+def finalize_views_store(path: str | Path, *, uids: list[str], status: np.ndarray,
+                         samples: dict[str, np.ndarray] | None = None) -> dict:
+    """Write the index (uid, status) and the per-sample arrays (samples: members (R, M) int64,
+    aug (R, M, 5) float32, render (R,) int32, R the padded row count), and mark the store complete."""
     import zarr
 
     root = zarr.open_group(str(path), mode="r+")
+    b = int(root.attrs["samples_per_shard"])
+    for name, arr in (samples or {}).items():
+        rows = min(max(b, SAMPLE_SHARD_ROWS // b * b), arr.shape[0])  # whole units a shard
+        a = create_array(root, name, shape=arr.shape, dtype=arr.dtype, chunks=(b, *arr.shape[1:]),
+                         shards=(rows, *arr.shape[1:]), fill_value=-1 if name == "members" else 0)
+        with zarr.config.set({"array.write_empty_chunks": True}):
+            a[:] = arr
     st = np.asarray(status, np.uint8)
     create_array(root, "status", shape=st.shape, dtype=np.uint8, chunks=(max(1, len(st)),))[:] = st
     write_strings(root, "uid", list(uids))

@@ -258,3 +258,27 @@ def test_a_render_unit_reads_its_objects_without_the_store_index(points, tmp_pat
     assert [u for u, _, _ in got] == [pts.uids[i] for i in want]
     for (u1, x1, c1), (u2, x2, c2) in zip(got, expected):
         assert u1 == u2 and np.array_equal(x1, x2) and np.array_equal(c1, c2)
+
+
+def test_a_views_store_is_a_few_files_of_whole_shards(points, views, tmp_path):
+    """At scale the views store is files, not folders: flat chunk keys (no folder a shard per
+    dimension), one file a shard of samples for each image array, and the small per-sample
+    arrays (members, aug, render) written once, whole, not a file of 4 rows a unit. Their values
+    are the ones each sample was rendered with."""
+    import zarr
+
+    out, man = views
+    root = zarr.open_group(str(out), mode="r")
+    for name in ("rgb", "depth", "members", "aug", "render", "uid", "status"):
+        folder = out / name
+        assert all(p.is_file() for p in folder.iterdir()), f"{name} holds a folder"
+        data = [p for p in folder.iterdir() if p.name != "zarr.json"]
+        assert len(data) == (3 if name in ("rgb", "depth") else 1), (name, sorted(p.name for p in data))
+    pts = open_points(points)
+    for row, rec in enumerate(man["items"]):
+        uid = pts.uids[rec["members"][0]]
+        _, aug = augment_object(pts[rec["members"][0]][1], item_rng(0, uid, rec["render"]), SMALL)
+        assert list(root["members"][row]) == rec["members"] and int(root["render"][row]) == rec["render"]
+        assert np.array_equal(root["aug"][row][0], np.float32(aug))
+    padded = root["members"][len(man["items"]):]  # 12 samples in 3 units of 4: no padding here
+    assert padded.size == 0 or (padded == -1).all()

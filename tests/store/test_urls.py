@@ -58,7 +58,7 @@ def test_an_object_store_url_is_read_verified_and_damage_found(local, bucket):
     assert torch.equal(v[0]["views"], open_views(local / "views-a.zarr")[0]["views"])
     assert len(open_views("memory://bucket/views-*.zarr")) == 4
     assert verify("memory://bucket/views-a.zarr") == []
-    chunk = next(p for p in bucket.find("/bucket/views-a.zarr/rgb") if "/c/" in p)
+    chunk = next(p for p in bucket.find("/bucket/views-a.zarr/rgb") if not p.endswith("zarr.json"))
     data = bytearray(bucket.cat_file(chunk))
     data[len(data) // 2] ^= 0xFF
     bucket.pipe_file(chunk, bytes(data))
