@@ -9,7 +9,7 @@ Layout (zarr v3 group, see docs/views.md), for S samples of V views of H x W pix
           scale, translation xyz (m) of each
 rgb, depth, xyz: one chunk per sample, `samples_per_shard` samples per shard, each shard written
 whole by the worker that rendered it. members, aug, render: written once when the render
-finishes, shards of whole units (up to 65,536 rows). Chunk keys are flat ("c.0.0.0.0.0").
+finishes, one shard each. Chunk keys are flat ("c.0.0.0.0.0").
 What the reader recomputes: the pixel-location channels (constants), the depth channel (depth
 minus its mean over filled pixels, -1 where empty) and, in xyz_mode "depth", channels 0-2 as
 the pixel centres unprojected at the stored depth (`mvpdata.ops.render.depth_to_xyz`).
@@ -129,9 +129,9 @@ def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ..
 
 GROUP_ARRAYS = ("rgb", "depth", "xyz", "members", "aug", "render")
 #: the small per-sample arrays: a unit returns its rows, and finalize_views_store writes each
-#: array once, in shards of SAMPLE_SHARD_ROWS rows, instead of a file of 16 rows a unit
+#: array once, as one shard (one file: 20 bytes a sample for aug, 200 MB at 10M samples) of
+#: unit-sized chunks, instead of a file of 16 rows a unit; opening the store reads one file each
 SAMPLE_ARRAYS = ("members", "aug", "render")
-SAMPLE_SHARD_ROWS = 1 << 16
 
 
 def sample_rows(samples_per_shard: int, members: int) -> dict[str, np.ndarray]:
@@ -170,9 +170,8 @@ def finalize_views_store(path: str | Path, *, uids: list[str], status: np.ndarra
     root = zarr.open_group(str(path), mode="r+")
     b = int(root.attrs["samples_per_shard"])
     for name, arr in (samples or {}).items():
-        rows = min(max(b, SAMPLE_SHARD_ROWS // b * b), arr.shape[0])  # whole units a shard
         a = create_array(root, name, shape=arr.shape, dtype=arr.dtype, chunks=(b, *arr.shape[1:]),
-                         shards=(rows, *arr.shape[1:]), fill_value=-1 if name == "members" else 0)
+                         shards=arr.shape, fill_value=-1 if name == "members" else 0)
         with zarr.config.set({"array.write_empty_chunks": True}):
             a[:] = arr
     st = np.asarray(status, np.uint8)
