@@ -323,8 +323,44 @@ def _metadata_problems(store, man: dict) -> list[str]:
     return problems
 
 
-def verify(store: str | Path, *, progress: bool = False) -> list[str]:
-    """Recompute every output hash of a store against its manifest; return what differs."""
+def _hash_blocks(arrays: dict, *, workers: int, progress: bool) -> dict:
+    """{name: content hash, or the exception reading it raised} of (array, block_rows) pairs,
+    every block (a zarr shard of the writers: a group of objects or samples) read and hashed on
+    its own thread: blosc, zstd and sha256 release the GIL, so the blocks of every array overlap."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tqdm import tqdm
+
+    blocks = [(name, i) for name, (arr, rows) in arrays.items() for i in range(0, max(arr.shape[0], 1), rows)]
+    digests: dict = {name: [] for name in arrays}
+    failed: dict = {}
+
+    def one(task):
+        name, i = task
+        arr, rows = arrays[name]
+        try:
+            return name, block_digest(arr[i:i + rows])
+        except Exception as exc:  # noqa: BLE001 - a damaged chunk is a finding, not a crash
+            return name, exc
+
+    bar = tqdm(total=len(blocks), desc="verify", unit="block", disable=not progress, file=sys.stderr)
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        for name, d in pool.map(one, blocks):  # in order: a hash is its blocks' digests in order
+            if isinstance(d, Exception):
+                failed.setdefault(name, d)
+            else:
+                digests[name].append(d)
+            bar.update(1)
+    bar.close()
+    return {name: failed.get(name) or combine_digests(digests[name]) for name in arrays}
+
+
+def verify(store: str | Path, *, progress: bool = False, workers: int | None = None) -> list[str]:
+    """Recompute every output hash of a store against its manifest; return what differs.
+
+    workers: threads reading and hashing blocks (default: the CPUs this process may use, at most 8)."""
+    if workers is None:
+        workers = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
     import zarr
 
     from mvpdata.store import location as loc
@@ -353,15 +389,8 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
         root = zarr.open_group(str(store), mode="r")
     except Exception as exc:
         return problems + [f"{store}: cannot open as a zarr store: {exc}"]
-    names = list(outputs)
-    try:
-        from tqdm import tqdm
-
-        names_iter = tqdm(names, desc="verify", unit="array", disable=not progress)
-    except ImportError:
-        names_iter = names
-    for name in names_iter:
-        rec = outputs[name]
+    arrays = {}
+    for name, rec in outputs.items():
         try:
             arr = root[name]
         except KeyError:
@@ -370,13 +399,12 @@ def verify(store: str | Path, *, progress: bool = False) -> list[str]:
         if list(arr.shape) != rec["shape"]:
             problems.append(f"{name}: shape {list(arr.shape)} != manifest {rec['shape']}")
             continue
-        try:
-            got = array_hash(arr, rec["block_rows"])
-        except Exception as exc:
-            problems.append(f"{name}: unreadable: {type(exc).__name__}: {exc}")
-            continue
-        if got != rec["sha256"]:
-            problems.append(f"{name}: content hash {got[:16]}... != manifest {rec['sha256'][:16]}...")
+        arrays[name] = (arr, max(1, int(rec["block_rows"])))
+    for name, got in _hash_blocks(arrays, workers=workers, progress=progress).items():
+        if isinstance(got, Exception):
+            problems.append(f"{name}: unreadable: {type(got).__name__}: {got}")
+        elif got != outputs[name]["sha256"]:
+            problems.append(f"{name}: content hash {got[:16]}... != manifest {outputs[name]['sha256'][:16]}...")
     for name in root.array_keys():
         if name not in outputs:
             problems.append(f"{name}: in the store but not in the manifest")
