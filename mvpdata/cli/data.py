@@ -21,18 +21,28 @@ def build_objaverse(a: C.BuildObjaverse) -> None:
     area-weighted, filtered for quality, and normalised into the RVT workspace. Kill it at any
     time and rerun the same command: it resumes."""
     from mvpdata.core.parallel import parse_shard
-    from mvpdata.stages.build_points import build_points
+    from mvpdata.stages.build_points import build_points, select_objects
 
     with reported_errors():
-        uids = [u.strip() for u in a.uids.read_text().splitlines() if u.strip()] if a.uids else None
+        table = a.uids if a.uids is not None and a.uids.suffix == ".parquet" else None
+        uids = [u.strip() for u in a.uids.read_text().splitlines() if u.strip()] if a.uids and not table else None
         lv = None if a.lvis is None else (() if a.lvis.strip() == "any" else
                                           tuple(c.strip() for c in a.lvis.split(",") if c.strip()))
         selection = replace(a.selection, lvis=lv, quality=str(a.quality.resolve()) if a.quality else None,
                             seed=a.params.seed)
+        licenses = a.license.split(",") if a.license else None
+        if a.select_to is not None:
+            rep = select_objects(a.source, a.select_to, uids=uids, licenses=licenses, up=a.up, selection=selection,
+                                 overwrite=a.how.overwrite)
+            click.echo(f"{a.select_to}: {rep['objects']} objects selected; build them with --uids {a.select_to} "
+                       "--shard I/N")
+            return
+        if a.out is None:
+            raise ValueError("--out is required (unless --select-to writes a selection)")
         man = build_points(a.source, a.out, params=a.params, workers=a.how.workers, shard=parse_shard(a.shard), uids=uids,
-                           licenses=a.license.split(",") if a.license else None, up=a.up, download=a.download,
-                           max_failures=a.how.max_failures, overwrite=a.how.overwrite, progress=not a.how.quiet,
-                           selection=selection)
+                           licenses=licenses, up=a.up, download=a.download, max_failures=a.how.max_failures,
+                           overwrite=a.how.overwrite, progress=not a.how.quiet, selection=selection,
+                           selection_file=table)
     s = man["summary"]
     if man.get("selection"):
         sel = man["selection"]

@@ -59,14 +59,18 @@ class BuildObjaverse:
     """build-objaverse."""
 
     source: str = setting(None, required=True, help="builtin:pybullet, an Objaverse download root, or a folder of meshes.")
-    out: Path = setting(None, required=True, help=OUT_STORE)
+    out: Path | None = setting(None, help=OUT_STORE + " Required unless --select-to.")
     params: PointParams = nested(PointParams)
     selection: Selection = nested(Selection)
     lvis: str | None = setting(None, help="Objaverse: keep objects in these LVIS categories (comma-separated), or 'any'.")
     quality: Path | None = setting(None, exists=True, dir_okay=False,
                                    help="A CSV or parquet file of uid and score (e.g. Objaverse++'s quality scores).")
     shard: str | None = _shard("objects")
-    uids: Path | None = setting(None, exists=True, dir_okay=False, help="A file with one uid per line: build only these.")
+    uids: Path | None = setting(None, exists=True, dir_okay=False, help="A file with one uid per line: build only "
+                                "these; or a selection written by --select-to (.parquet).")
+    select_to: Path | None = setting(None, help="Write the objects the source and the selection rules give to this "
+                                     ".parquet file and stop: each task of an array then builds its slice with "
+                                     "--uids FILE --shard I/N, reading neither the annotations nor the path index.")
     license: str | None = setting(None, help="Comma-separated Objaverse licences to keep (e.g. by,by-sa,cc0).")
     up: Literal["auto", "y", "z"] = setting("auto", help="Up axis of mesh files (auto: y for glTF/GLB, z otherwise). "
                                                          "Objaverse is y-up.")

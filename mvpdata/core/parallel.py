@@ -25,14 +25,19 @@ class TooManyFailures(RuntimeError):
     """Raised when a stage passes its --max-failures; finished units stay in the ledger."""
 
 
-def slice_of(key: str, shard: tuple[int, int]) -> bool:
-    """Whether key falls in slice I of N (shard = (I, N)): a stable hash of the key, mod N."""
+def slice_key(key: str) -> int:
+    """The stable 64-bit hash that --shard slices by: the first 8 bytes of sha256(key), little-endian."""
     import hashlib
 
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
+
+
+def slice_of(key: str, shard: tuple[int, int]) -> bool:
+    """Whether key falls in slice I of N (shard = (I, N)): slice_key(key) mod N."""
     i, n = shard
     if n == 1:
         return True
-    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little") % n == i
+    return slice_key(key) % n == i
 
 
 def parse_shard(text: str | None) -> tuple[int, int]:

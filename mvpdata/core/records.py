@@ -79,14 +79,17 @@ def to_parquet(records: list[dict], *, row_group: int = ROW_GROUP) -> bytes:
     return buf.getvalue()
 
 
-def _table(source, columns: list[str] | None):
+def _table(source, columns: list[str] | None, rows=None):
     import pyarrow.parquet as pq
 
     f = pq.ParquetFile(io.BytesIO(source) if isinstance(source, bytes) else str(source))
     have = f.schema_arrow.names
     cols = None if columns is None else [c for c in columns if c in have]
     meta = f.schema_arrow.metadata or {}
-    return f.read(columns=cols), set(json.loads(meta.get(_JSON_KEY, b"[]"))), set(json.loads(meta.get(_FULL_KEY, b"[]")))
+    table = f.read(columns=cols)
+    if rows is not None:
+        table = table.take(rows)
+    return table, set(json.loads(meta.get(_JSON_KEY, b"[]"))), set(json.loads(meta.get(_FULL_KEY, b"[]")))
 
 
 _ABSENT = object()
@@ -102,9 +105,10 @@ def _values(table, name: str, json_cols: set, full_cols: set) -> list:
     return [_ABSENT if v is None else v for v in values]
 
 
-def read_records(source: bytes | str | Path, *, columns: list[str] | None = None) -> list[dict]:
-    """The records of a parquet file (bytes or a path), as dicts; columns: only these keys."""
-    table, json_cols, full_cols = _table(source, columns)
+def read_records(source: bytes | str | Path, *, columns: list[str] | None = None, rows=None) -> list[dict]:
+    """The records of a parquet file (bytes or a path), as dicts; columns: only these keys;
+    rows: only the records at these indices (an integer array), in that order."""
+    table, json_cols, full_cols = _table(source, columns, rows)
     names = [n for n in table.column_names if n != "_"]
     cols = {n: _values(table, n, json_cols, full_cols) for n in names}
     return [{n: cols[n][i] for n in names if cols[n][i] is not _ABSENT} for i in range(table.num_rows)]
@@ -116,6 +120,14 @@ def read_column(source: bytes | str | Path, name: str) -> list:
     if name not in table.column_names:
         return [None] * table.num_rows
     return [None if v is _ABSENT else v for v in _values(table, name, json_cols, full_cols)]
+
+
+def read_array(source: bytes | str | Path, name: str):
+    """One typed scalar column as a NumPy array, without a Python object a row (KeyError if absent)."""
+    table, _, _ = _table(source, [name])
+    if name not in table.column_names:
+        raise KeyError(name)
+    return table.column(name).to_numpy()
 
 
 def sha256_of(data: bytes) -> str:

@@ -217,3 +217,62 @@ def items(root: str | Path, *, uids: list[str] | None = None, licenses: list[str
         out.append(Item(uid=u, path=path, kind="mesh", up="y", license=lic,
                         extra={} if rel else {"error": f"uid {u} not in {PATHS_FILE}"}))
     return out
+
+
+# --- a selection written once, read by every task of an array -----------------------------------
+
+#: what `build-objaverse --select-to FILE` writes and `--uids FILE.parquet` reads
+SELECTION_SCHEMA = "mvpdata.selection/1"
+
+
+def selection_records(found: list[Item], root: str | Path | None) -> list[dict]:
+    """The rows of a selection file: each item's uid, its file (relative to the source root when
+    it lies under it, so the file works wherever the root is mounted), kind, up axis, licence,
+    and the 64-bit key --shard slices by (so a task picks its slice without hashing every uid)."""
+    from mvpdata.core.parallel import slice_key
+
+    base = Path(root).resolve() if root is not None else None
+    rows = []
+    for it in found:
+        p = Path(it.path) if it.path else None
+        try:
+            rel = "" if p is None else str(p) if base is None else p.resolve().relative_to(base).as_posix()
+        except ValueError:
+            rel = str(p)
+        row = {"uid": it.uid, "path": rel, "kind": it.kind, "up": it.up, "license": it.license,
+               "slice_key": slice_key(it.uid)}
+        if it.extra.get("error"):
+            row["error"] = it.extra["error"]
+        rows.append(row)
+    return rows
+
+
+def selection_items(file: str | Path, root: str | Path, shard: tuple[int, int] = (0, 1)) -> list[Item]:
+    """The items of slice `shard` of a selection file, its paths resolved against `root`. Reads
+    the slice keys as one column and only the slice's rows; the slice's keys are checked against
+    its uids (every task checks its own, so an edited file cannot drop an object unseen)."""
+    import numpy as np
+
+    from mvpdata.core import records
+    from mvpdata.core.files import read_plain
+    from mvpdata.core.parallel import slice_key
+
+    try:
+        data = read_plain(file, links=True)
+        keys = records.read_array(data, "slice_key").astype(np.uint64)
+    except (OSError, ValueError, KeyError) as exc:
+        raise LoadError(f"{file}: not a selection file written by --select-to ({type(exc).__name__}: {exc})") from None
+    i, n = shard
+    rows = np.nonzero(keys % np.uint64(n) == np.uint64(i))[0] if n > 1 else np.arange(len(keys))
+    base = Path(root)
+    out = []
+    for r in records.read_records(data, rows=rows):
+        uid = r.get("uid")
+        if not isinstance(uid, str) or slice_key(uid) != r.get("slice_key"):
+            raise LoadError(f"{file}: row for {uid!r} has a slice key that is not its uid's (the file was edited)")
+        rel = str(r.get("path") or "")
+        path = str(base / rel) if rel and not Path(rel).is_absolute() else rel
+        extra = {"error": r["error"]} if r.get("error") else {}
+        out.append(Item(uid=uid, path=path, kind=str(r.get("kind") or "mesh"), up=str(r.get("up") or "y"),
+                        license=r.get("license"), extra=extra))
+    return out

@@ -110,13 +110,21 @@ def build_points(
     source_info: dict | None = None,
     inputs: list[Path] | None = None,
     selection=None,
+    selection_file: str | Path | None = None,
 ) -> dict:
     """Build (or resume, or find up to date) a point store from a source; returns its manifest.
 
     items/source_info let other stages (3D-FRONT crops, robot scenes) reuse this writer."""
     out = Path(out)
     chosen: dict = {}
-    if items is None:
+    if items is None and selection_file is not None:  # written once by select_objects: this slice's rows only
+        from mvpdata.core.files import read_plain
+        from mvpdata.sources import objaverse
+
+        items = objaverse.selection_items(selection_file, source, shard)
+        source_info = dict(describe(source), selection_file=str(Path(selection_file).resolve()),
+                           selection_sha256=hashlib.sha256(read_plain(selection_file, links=True)).hexdigest())
+    elif items is None:
         items = resolve(source, uids=uids, licenses=licenses, up=up, download=download, selection=selection,
                         report=chosen, shard=shard)
         source_info = describe(source)
@@ -182,3 +190,32 @@ def build_points(
     man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
                       "points": int((offsets[:, 1] - offsets[:, 0]).sum())}
     return finish_output(out, man)
+
+
+def select_objects(source: str, dest: str | Path, *, uids: list[str] | None = None, licenses: list[str] | None = None,
+                   up: str = "auto", selection=None, overwrite: bool = False) -> dict:
+    """Resolve a source's objects once (annotations, selection rules, licences, what is on disk)
+    and write them to a parquet selection file (uid, path, kind, up axis, licence, slice key)
+    that every task of an array then builds its slice of (`--uids FILE.parquet --shard I/N`)
+    without loading the annotations, the path index or a stat of every file. Returns the
+    selection's report (kept, considered, dropped by each rule) with "objects" and "file"."""
+    from mvpdata.core import records
+    from mvpdata.core.files import atomic_write
+    from mvpdata.sources import objaverse
+
+    dest = Path(dest)
+    if dest.suffix != ".parquet":
+        raise StageError(f"{dest}: a selection file is a .parquet file")
+    chosen: dict = {}
+    found = resolve(source, uids=uids, licenses=licenses, up=up, selection=selection, report=chosen)
+    if not found:
+        raise StageError(f"{source}: no objects to select")
+    root = None if source.startswith("builtin:") else Path(source)  # paths relative to --source
+    rows = objaverse.selection_records(sorted(found, key=lambda it: it.uid), root)
+    data = records.to_parquet(rows)
+    if dest.is_symlink() or (dest.exists() and not dest.is_file()):
+        raise StageError(f"{dest}: not a plain file; choose another path for the selection")
+    if dest.is_file() and dest.read_bytes() != data and not overwrite:
+        raise StageError(f"{dest}: holds another selection; pass --overwrite to replace it, or choose another path")
+    atomic_write(dest, data)
+    return {**(chosen or {}), "objects": len(rows), "file": str(dest)}

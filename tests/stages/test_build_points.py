@@ -414,3 +414,56 @@ def test_a_shard_task_lists_its_own_slice_and_reads_annotations_only_for_a_rule(
     assert all(it.license is None for it in items(root))
     with pytest.raises(LoadError, match="metadata/000-000.json.gz: not a gzipped JSON annotation shard"):
         items(root, licenses=["by"])
+
+
+def test_a_selection_written_once_builds_in_shards_into_the_one_machine_build(tmp_path):
+    """--select-to writes the chosen objects once; each task of an array builds its slice from
+    that file alone (the annotations and the path index deleted after selecting), and the merged
+    shards equal the one-machine build with the same rule, hash for hash."""
+    from mvpdata.core.manifest import read_manifest
+
+    root = _annotated_root(tmp_path, n=16)
+    sel = tmp_path / "sel.parquet"
+    run = lambda *a: CliRunner().invoke(main, [str(x) for x in a])  # noqa: E731
+    res = run("build-objaverse", "--source", root, "--select-to", sel, "--min-likes", 3)
+    assert res.exit_code == 0 and "13 objects selected" in res.output, res.output
+    res = run("build-objaverse", "--source", root, "--out", tmp_path / "whole.zarr", "--points", 200, "--min-likes", 3,
+              "--quiet")
+    assert res.exit_code == 0, res.output
+    res = run("build-objaverse", "--source", root, "--select-to", sel, "--min-likes", 5)
+    assert res.exit_code != 0 and "holds another selection" in res.output  # never replaced unasked
+    res = run("build-objaverse", "--source", root, "--points", 200)
+    assert res.exit_code != 0 and "--out is required" in res.output
+    base = root / "hf-objaverse-v1"
+    (base / "object-paths.json.gz").unlink()
+    shutil.rmtree(base / "metadata")
+    for i in range(3):
+        res = run("build-objaverse", "--source", root, "--out", tmp_path / f"p-{i}.zarr", "--points", 200,
+                  "--uids", sel, "--shard", f"{i}/3", "--quiet")
+        assert res.exit_code == 0, res.output
+    res = run("merge", *(tmp_path / f"p-{i}.zarr" for i in range(3)), "--out", tmp_path / "merged.zarr", "--quiet")
+    assert res.exit_code == 0, res.output
+    whole, merged = read_manifest(tmp_path / "whole.zarr"), read_manifest(tmp_path / "merged.zarr")
+    assert {k: v["sha256"] for k, v in merged["outputs"].items()} == {k: v["sha256"] for k, v in whole["outputs"].items()}
+    assert [it["uid"] for it in merged["items"]] == [it["uid"] for it in whole["items"]]
+    assert {r["license"] for r in merged["inputs"]} <= {"by", "by-nc"}  # the licence travels in the selection
+
+
+def test_an_edited_or_foreign_selection_file_is_refused_by_name(tmp_path):
+    from mvpdata.core import records
+    from mvpdata.sources.base import LoadError
+    from mvpdata.sources.objaverse import selection_items
+    from mvpdata.stages.build_points import select_objects
+
+    root = _annotated_root(tmp_path, n=6)
+    sel = tmp_path / "sel.parquet"
+    select_objects(str(root), sel)
+    assert [it.uid for it in selection_items(sel, root)] == [f"{i:032x}" for i in range(6)]
+    rows = records.read_records(sel)
+    rows[2]["uid"] = "f" * 32  # its slice key is another uid's now
+    (tmp_path / "edited.parquet").write_bytes(records.to_parquet(rows))
+    with pytest.raises(LoadError, match="edited.parquet: row for 'f{32}' has a slice key"):
+        selection_items(tmp_path / "edited.parquet", root)
+    (tmp_path / "other.parquet").write_bytes(records.to_parquet([{"uid": "a"}]))
+    with pytest.raises(LoadError, match="other.parquet: not a selection file"):
+        selection_items(tmp_path / "other.parquet", root)
