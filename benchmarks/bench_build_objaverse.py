@@ -44,9 +44,12 @@ def project(n_workers: int, points: int, tmp: Path, tree: Path | None = None) ->
     uids.write_text("\n".join(f"random_urdfs/{i:03d}" for i in range(1000)))
     cmd = [sys.executable, "-m", "mvpdata.cli", "build-objaverse", "--source", "builtin:pybullet", "--out", str(out),
            "--points", str(points), "--workers", str(n_workers), "--uids", str(uids), "--quiet"]
-    env = dict(os.environ, PYTHONPATH=str(tree)) if tree else None
+    # the tree's mvpdata first on the path, run from a folder that is no checkout: `python -m` puts
+    # its working folder first on sys.path, ahead of PYTHONPATH, so a run from this repository
+    # would import this tree's mvpdata for both sides (as this benchmark did until 2026-12-25)
+    env = dict(os.environ, PYTHONPATH=str(tree or Path(__file__).resolve().parents[1]))
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=tmp)
     return time.perf_counter() - t
 
 

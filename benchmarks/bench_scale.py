@@ -78,9 +78,18 @@ def make_root(root: Path, n: int, seed: int = 0) -> Path:
     return root
 
 
+REPO = Path(__file__).resolve().parents[1]
+NEUTRAL = Path(tempfile.gettempdir())  # the commands' working folder: not a checkout, so sys.path[0] holds no mvpdata
+
+
+def _env(tree: Path | None) -> dict:
+    """The tree's mvpdata first on the path (this checkout's when tree is None)."""
+    return dict(os.environ, PYTHONPATH=str(tree or REPO))
+
+
 def measure(args: list[str], tree: Path | None) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree)) if tree else None
-    out = subprocess.run([sys.executable, "-c", RUN, *args], capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run([sys.executable, "-c", RUN, *args], capture_output=True, text=True, env=_env(tree),
+                         cwd=NEUTRAL, check=True)
     res = json.loads(out.stdout)
     if res["rc"] != 0:
         raise SystemExit(f"{' '.join(args)} failed:\n{res['err']}")
@@ -116,7 +125,7 @@ print(a, b)
 """
 
 
-def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int) -> dict:
+def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int, sps: int) -> dict:
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     row: dict = {}
@@ -127,12 +136,12 @@ def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int) -> 
     row["merge"] = measure(cli("merge", work / "points-0.zarr", work / "points-1.zarr", "--out", work / "points.zarr",
                                "--quiet"), tree)
     row["render"] = measure(cli("render-views", "--points", work / "points.zarr", "--out", work / "views.zarr",
-                                "--renders", 1, "--image-size", 66, "--workers", 2, "--quiet"), tree)
+                                "--renders", 1, "--image-size", 66, "--samples-per-shard", sps, "--workers", 2,
+                                "--quiet"), tree)
     row["verify"] = measure(cli("manifest", "verify", work / "points.zarr"), tree)
     row["show"] = measure(cli("manifest", "show", work / "points.zarr"), tree)
-    env = dict(os.environ, PYTHONPATH=str(tree)) if tree else None
     a, b = map(float, subprocess.run([sys.executable, "-c", OPEN, str(work / "points.zarr"), str(work / "views.zarr")],
-                                     capture_output=True, text=True, env=env, check=True).stdout.split())
+                                     capture_output=True, text=True, env=_env(tree), cwd=NEUTRAL, check=True).stdout.split())
     row["open"] = {"points_s": a, "views_s": b}
     row["points_manifest_b"] = manifest_bytes(work / "points.zarr") / n
     vb, vf, vw = tree_stats(work / "views.zarr")
@@ -180,7 +189,8 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
     for n in (k, big):
         store = work / f"index-{n}.zarr"
         if not store.exists():
-            subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "256"], check=True)
+            subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "256"], check=True, env=_env(None),
+                           cwd=NEUTRAL)
         made[n] = store
     out = {}
     for name, tree in trees.items():
@@ -197,6 +207,7 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="1000,4000")
+    ap.add_argument("--samples-per-shard", type=int, default=16, help="render-views' shard of samples")
     ap.add_argument("--points", type=int, default=1024)
     ap.add_argument("--big-index", type=int, default=1_000_000)
     ap.add_argument("--render-k", type=int, default=320)
@@ -210,11 +221,11 @@ def main() -> None:
         if args.against:
             t = Path(tmp) / "against"
             t.mkdir()
-            archive = subprocess.run(["git", "archive", args.against], check=True, capture_output=True).stdout
+            archive = subprocess.run(["git", "archive", args.against], check=True, capture_output=True, cwd=REPO).stdout
             subprocess.run(["tar", "-x", "-C", str(t)], input=archive, check=True)
             trees[args.against] = t
-        print(f"host: {os.cpu_count()} cores; {args.points} points an object, 66 px, 1 render; 2 shard tasks, 1 worker each",
-              flush=True)
+        print(f"host: {os.cpu_count()} cores; {args.points} points an object, 66 px, 1 render, "
+              f"{args.samples_per_shard} samples a shard; 2 shard tasks, 1 worker each", flush=True)
         head = (f"{'tree':<12} {'N':>6} {'build us/obj':>12} {'merge':>10} {'merge/build':>11} {'render us/obj':>13} "
                 f"{'verify us/obj':>13} {'show s':>7} {'open pts/views s':>17} {'manifest B/obj':>14} "
                 f"{'views files/sample':>18} {'widest dir':>10} {'RAM MB':>7}")
@@ -224,7 +235,7 @@ def main() -> None:
             if not (root / "hf-objaverse-v1" / "object-paths.json.gz").exists():
                 make_root(root, n)
             for name, tree in (list(trees.items()) if n % 2 == 0 else list(trees.items())[::-1]):
-                r = pipeline(root, n, Path(tmp) / f"work-{n}", tree, args.points)
+                r = pipeline(root, n, Path(tmp) / f"work-{n}", tree, args.points, args.samples_per_shard)
                 rows.append((name, n, r))
                 print(json.dumps({"tree": name, "n": n, **{k: v for k, v in r.items()}}, default=str), flush=True)
         print()
