@@ -290,7 +290,7 @@ def test_an_equal_output_made_from_other_inputs_damaged_or_linked_is_not_taken_u
     assert read_manifest(tmp_path / "points-d.zarr")["summary"]["ok"] == 1
     uids.write_text("duck\nmug\n")
     # damaged since it was made: its own stage would rebuild it, so it is nobody's to take up
-    chunk = next(f for f in sorted((tmp_path / "points-a.zarr").rglob("c/*")) if f.is_file())
+    chunk = next(f for f in sorted((tmp_path / "points-a.zarr" / "xyz").iterdir()) if f.name.startswith("c"))
     chunk.write_bytes(b"\0" * chunk.stat().st_size)
     damaged = _files(tmp_path / "points-a.zarr")
     assert _statuses(p, "b") == ["built", "built", "ran"]
