@@ -157,7 +157,7 @@ from mvpdata.core.manifest import array_hash, metadata_hashes, new_manifest, out
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
 from mvpdata.ops.geometry import PointCloud
 out, n, k, pts = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-b = 256
+b = 1024
 create_points_store(out, n_objects=n, points_per_object=pts, objects_per_shard=b, attrs={"stage": "build-objaverse"})
 rng = np.random.default_rng(0)
 offsets = []
@@ -189,7 +189,7 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
     for n in (k, big):
         store = work / f"index-{n}.zarr"
         if not store.exists():
-            subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "256"], check=True, env=_env(None),
+            subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "32"], check=True, env=_env(None),
                            cwd=NEUTRAL)
         made[n] = store
     out = {}
@@ -250,7 +250,7 @@ def main() -> None:
         if args.big_index:
             term = render_term(Path(tmp), args.big_index, args.render_k, trees)
             print()
-            print(f"render-views of {args.render_k} samples (256 points, 66 px, 2 workers), CPU s: "
+            print(f"render-views of {args.render_k} samples (32 points, 66 px, 2 workers), CPU s: "
                   f"from a store indexing {args.render_k} objects | indexing {args.big_index:,}")
             for name in trees:
                 a, b = term[(name, args.render_k)], term[(name, args.big_index)]
