@@ -92,7 +92,8 @@ def manifest_show(a: C.ManifestShow) -> None:
 @settings_command(manifest_group, "verify", C.ManifestVerify)
 def manifest_verify(a: C.ManifestVerify) -> None:
     """Recompute every output hash of each store (paths or quoted globs, e.g. 'data/views-*.zarr');
-    name what differs and exit 1 if anything does.
+    name what differs and exit 1 if anything does. A block whose files are unchanged since the
+    last clean check (its stamp beside the store) is not read again unless --full.
 
     With --against, the store must also reproduce a reference manifest's outputs byte for byte."""
     from mvpdata.core.manifest import compare_outputs, read_manifest, verify
@@ -109,7 +110,7 @@ def manifest_verify(a: C.ManifestVerify) -> None:
         for path in stores:
             if not loc.exists(path):
                 raise FileNotFoundError(f"{path}: no such store")
-            problems = verify(path, progress=True)
+            problems = verify(path, progress=True, reuse=not a.full, record=True)
             if against:
                 problems += [f"against {against}: {p}" for p in compare_outputs(read_manifest(path), read_manifest(against))]
             for p in problems:

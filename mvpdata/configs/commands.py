@@ -333,6 +333,8 @@ class ManifestVerify:
     paths: tuple[str, ...] = setting(None, required=True, positional=True, help="Stores: paths or quoted globs.")
     against: Path | None = setting(None, exists=True, dir_okay=False, help="Also require the outputs to equal those "
                                    "of this (committed) manifest, e.g. manifests/*.json.")
+    full: bool = setting(False, help="Rehash every block, whatever the store's verified stamp says (by default a "
+                         "block whose files are unchanged since the last clean check is not read again).")
 
 
 @dataclass(frozen=True)

@@ -323,49 +323,74 @@ def _metadata_problems(store, man: dict) -> list[str]:
     return problems
 
 
-def _hash_blocks(arrays: dict, *, workers: int, progress: bool) -> dict:
-    """{name: content hash, or the exception reading it raised} of (array, block_rows) pairs,
-    every block (a zarr shard of the writers: a group of objects or samples) read and hashed on
-    its own thread: blosc, zstd and sha256 release the GIL, so the blocks of every array overlap."""
+def _hash_blocks(arrays: dict, *, workers: int, progress: bool, known: dict | None = None) -> tuple[dict, dict]:
+    """({name: content hash, or the exception reading it raised}, {name: [block digest hex]}) of
+    (array, block_rows) pairs. Every block (a zarr shard of the writers: a group of objects or
+    samples) is read and hashed on its own thread (blosc, zstd and sha256 release the GIL, so the
+    blocks of every array overlap), except those in known ({name: {block index: digest hex}}: a
+    stamp vouches for them)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from tqdm import tqdm
 
-    blocks = [(name, i) for name, (arr, rows) in arrays.items() for i in range(0, max(arr.shape[0], 1), rows)]
-    digests: dict = {name: [] for name in arrays}
+    known = known or {}
+    plan = [(name, k, i) for name, (arr, rows) in arrays.items()
+            for k, i in enumerate(range(0, max(arr.shape[0], 1), rows))]
+    todo = [(name, k, i) for name, k, i in plan if k not in known.get(name, {})]
+    got: dict = {}
     failed: dict = {}
 
     def one(task):
-        name, i = task
+        name, k, i = task
         arr, rows = arrays[name]
         try:
-            return name, block_digest(arr[i:i + rows])
+            return task, block_digest(arr[i:i + rows]).hex()
         except Exception as exc:  # noqa: BLE001 - a damaged chunk is a finding, not a crash
-            return name, exc
+            return task, exc
 
-    bar = tqdm(total=len(blocks), desc="verify", unit="block", disable=not progress, file=sys.stderr)
+    bar = tqdm(total=len(todo), desc="verify", unit="block", disable=not progress, file=sys.stderr)
     with ThreadPoolExecutor(max(1, workers)) as pool:
-        for name, d in pool.map(one, blocks):  # in order: a hash is its blocks' digests in order
+        for (name, k, _), d in pool.map(one, todo):
             if isinstance(d, Exception):
                 failed.setdefault(name, d)
             else:
-                digests[name].append(d)
+                got[(name, k)] = d
             bar.update(1)
     bar.close()
-    return {name: failed.get(name) or combine_digests(digests[name]) for name in arrays}
+    hashes, blocks = {}, {}
+    for name in arrays:
+        if name in failed:
+            hashes[name] = failed[name]
+            continue
+        ks = [k for n, k, _ in plan if n == name]
+        blocks[name] = [known.get(name, {}).get(k) or got[(name, k)] for k in ks]
+        hashes[name] = combine_digests([bytes.fromhex(d) for d in blocks[name]])
+    return hashes, blocks
 
 
-def verify(store: str | Path, *, progress: bool = False, workers: int | None = None) -> list[str]:
+def verify(store: str | Path, *, progress: bool = False, workers: int | None = None, reuse: bool = True,
+           record: bool = False, stats: dict | None = None) -> list[str]:
     """Recompute every output hash of a store against its manifest; return what differs.
 
-    workers: threads reading and hashing blocks (default: the CPUs this process may use, at most 8)."""
+    workers: threads reading and hashing blocks (default: the CPUs this process may use, at most
+    8). reuse: for a local store, take from its verified stamp (mvpdata.core.stamps) the digest
+    of every block whose files are unchanged since, and hash only the others; reuse=False hashes
+    every block. record: after a clean check, stamp the store (its files and block digests) for
+    the next one. stats, if given, receives how many blocks were hashed and reused."""
     if workers is None:
         workers = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
     import zarr
 
+    from mvpdata.core import stamps
     from mvpdata.store import location as loc
 
     store = loc.location(store)
+    local = not loc.is_url(store)
+    stamp = stamps.read_stamp(Path(store)) if local and reuse else None
+    if stamp is not None and stamps.all_unchanged(Path(store), stamp):
+        if stats is not None:
+            stats.update(hashed=0, reused="all")
+        return []  # every file as the clean check that wrote the stamp found it
     man = read_manifest(store, items=False)
     problems = record_file_problems(store, man)
     import warnings
@@ -383,6 +408,8 @@ def verify(store: str | Path, *, progress: bool = False, workers: int | None = N
             problems.append(f"{name}: sha256 differs from the manifest")
     outputs = {k: r for k, r in outputs.items() if k not in files}
     if files and not outputs:
+        if record and local and not problems:
+            stamps.write_stamp(Path(store), {})
         return problems
     problems += _metadata_problems(store, man)
     try:
@@ -400,7 +427,13 @@ def verify(store: str | Path, *, progress: bool = False, workers: int | None = N
             problems.append(f"{name}: shape {list(arr.shape)} != manifest {rec['shape']}")
             continue
         arrays[name] = (arr, max(1, int(rec["block_rows"])))
-    for name, got in _hash_blocks(arrays, workers=workers, progress=progress).items():
+    known = {name: stamps.reusable_blocks(Path(store), stamp, name, arr, rows)
+             for name, (arr, rows) in arrays.items()} if stamp is not None else {}
+    hashes, blocks = _hash_blocks(arrays, workers=workers, progress=progress, known=known)
+    if stats is not None:
+        reused = sum(len(v) for v in known.values())
+        stats.update(hashed=sum(len(v) for v in blocks.values()) - reused, reused=reused)
+    for name, got in hashes.items():
         if isinstance(got, Exception):
             problems.append(f"{name}: unreadable: {type(got).__name__}: {got}")
         elif got != outputs[name]["sha256"]:
@@ -408,6 +441,8 @@ def verify(store: str | Path, *, progress: bool = False, workers: int | None = N
     for name in root.array_keys():
         if name not in outputs:
             problems.append(f"{name}: in the store but not in the manifest")
+    if record and local and not problems:
+        stamps.write_stamp(Path(store), blocks)
     return problems
 
 

@@ -145,72 +145,36 @@ def _manifest_stamp(path):
     return (st.st_mtime_ns, st.st_size)
 
 
-_RACY_NS = 2_000_000_000  # wider than any file system's mtime granularity (FAT's is 2 s)
-
-
-def _stamp_path(out: Path) -> Path:
-    o = Path(out).resolve()
-    return o.parent / f".{o.name}.verified.json"
-
-
-def _tree(out: Path) -> list:
-    """Every file below out as [relative path, size, mtime in ns], in a fixed order."""
-    rows = []
-    for root, dirs, files in os.walk(out):
-        dirs.sort()
-        for f in sorted(files):
-            full = os.path.join(root, f)
-            st = os.stat(full)
-            rows.append([os.path.relpath(full, out), st.st_size, st.st_mtime_ns])
-    return rows
-
-
-def record_verified(out: Path) -> None:
+def record_verified(out: Path, blocks: dict[str, list[str]] | None = None) -> None:
     """Note, beside a local store whose every byte was just checked against its manifest, the size
-    and mtime of each of its files, so that a later process can trust it
-    without rehashing it (git's index does the same for a work tree). Best effort: a store on a
-    read-only disk is simply checked in full each time."""
+    and mtime of each of its files (and blocks: each array's block digests), so that a later
+    process can trust it, or the blocks whose files are unchanged, without rehashing them
+    (mvpdata.core.stamps). Best effort: a store on a read-only disk is checked in full each time."""
+    from mvpdata.core import stamps
     from mvpdata.store import location as loc
 
-    if loc.is_url(out):
-        return
-    from mvpdata.core.files import atomic_write
-
-    try:
-        atomic_write(_stamp_path(out), json.dumps({"store": Path(out).name, "taken_ns": time.time_ns(),
-                                                   "files": _tree(Path(out))}))
-    except OSError:
-        pass
+    if not loc.is_url(out):
+        stamps.write_stamp(Path(out), blocks)
 
 
 def unchanged_since_verified(out: Path) -> bool:
     """Whether every file of a local store has the size and mtime it had when record_verified()
-    last vouched for it (none added, none removed). False for a URL, or when nothing was recorded."""
+    last vouched for it (none added, none removed, none racily clean). False for a URL, or when
+    nothing was recorded."""
+    from mvpdata.core import stamps
     from mvpdata.store import location as loc
 
     if loc.is_url(out):
         return False
-    try:
-        rec = json.loads(_stamp_path(out).read_text())
-        files, taken = rec["files"], int(rec["taken_ns"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
-    # a file written just before the record could be rewritten within the same tick of the file
-    # system's clock and keep its mtime ("racily clean", in git's words): such a record vouches for
-    # nothing, and the store is rehashed (and recorded again, later than its files by then)
-    if any(taken - mtime < _RACY_NS for _, _, mtime in files):
-        return False
-    try:
-        return files == _tree(Path(out))
-    except OSError:
-        return False
+    return stamps.all_unchanged(Path(out), stamps.read_stamp(Path(out)))
 
 
 def forget_verified(out: Path) -> None:
+    from mvpdata.core import stamps
     from mvpdata.store import location as loc
 
     if not loc.is_url(out):
-        _stamp_path(out).unlink(missing_ok=True)
+        stamps.stamp_path(out).unlink(missing_ok=True)
 
 
 def check_input(path: Path | str, what: str = "input") -> None:
@@ -386,9 +350,8 @@ def output_damage(out: Path) -> list[str]:
     later (record_verified: a file beside it, never in it), so a rerun does not rehash it."""
     from mvpdata.core.manifest import verify
 
-    damage = [] if unchanged_since_verified(out) else verify(out)
+    damage = verify(out, record=True)  # rehashes only the blocks whose files changed since a stamp
     if not damage:
-        record_verified(out)
         _VERIFIED[str(out.resolve())] = _manifest_stamp(out)
     return damage
 

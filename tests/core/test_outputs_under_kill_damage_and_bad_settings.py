@@ -203,39 +203,43 @@ def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_no
     p = _copy(stores / "p.zarr", tmp_path / "p.zarr")
     build = ("build-objaverse", "--source", "builtin:pybullet", "--out", p, "--points", 500,
              "--objects-per-shard", 2, "--uids", _uids_file(tmp_path, ["duck", "mug", "lego"]))
-    calls = []
-    real = manifest.verify
-    monkeypatch.setattr(manifest, "verify", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
+    hashed = []  # one entry a block read and hashed
+    real = manifest.block_digest
+    monkeypatch.setattr(manifest, "block_digest", lambda *a, **k: hashed.append(1) or real(*a, **k))
+    blocks = 3 * 2 + 3  # xyz, rgb, normals: 2 groups of 2 objects; offsets, status, uids: 1 each
 
     def fresh_check():
         parallel._VERIFIED.clear()  # as a new process
         parallel.check_input(p, "point store")
 
     _age(p, 0)  # written just now (copytree keeps the fixture's older mtimes)
-    assert invoke(*build)[0] == 0 and len(calls) == 1  # the first up-to-date check rehashes...
+    assert invoke(*build)[0] == 0 and len(hashed) == blocks  # the first up-to-date check rehashes...
     fresh_check()
-    assert len(calls) == 2  # ...but its files were written within the last 2 s: racily clean, not trusted
+    assert len(hashed) == 2 * blocks  # ...but its files were written within the last 2 s: racily clean, not trusted
     _age(p)
-    assert invoke(*build)[0] == 0 and len(calls) == 3  # rehashed, and now recorded
+    assert invoke(*build)[0] == 0 and len(hashed) == 3 * blocks  # rehashed, and now recorded
     fresh_check()
-    assert invoke(*build)[0] == 0 and len(calls) == 3  # trusted twice without a hash
-    # a changed chunk (new mtime), an added file and a removed one all send it back to a full check
+    assert invoke(*build)[0] == 0 and len(hashed) == 3 * blocks  # trusted twice without a hash
+    # a changed chunk (new mtime) sends its block, and only its block, back to be hashed
     f = _chunk_files(p, "xyz")[0]
     raw = bytearray(f.read_bytes())
     raw[len(raw) // 2] ^= 0xFF
     f.write_bytes(bytes(raw))
+    os.utime(f, ns=(1, 1))  # old, but not the mtime the stamp recorded
     with pytest.raises(parallel.StageError, match="point store is damaged"):
         fresh_check()
-    assert len(calls) == 4
+    assert len(hashed) == 3 * blocks + 1
     assert invoke(*build)[0] == 0 and invoke("manifest", "verify", p)[0] == 0  # rebuilt
     _age(p)
     assert invoke(*build)[0] == 0
-    n = len(calls)
-    (p / "stray.bin").write_bytes(b"x")
+    n = len(hashed)
+    (p / "stray.bin").write_bytes(b"x")  # a file beside the arrays: checked again array by array, none changed
     fresh_check()
-    assert len(calls) == n + 1
-    # `manifest verify` always rehashes, whatever was recorded
-    assert invoke("manifest", "verify", p)[0] == 0 and len(calls) == n + 2
+    assert len(hashed) == n
+    (p / "stray.bin").unlink()
+    # `manifest verify --full` rehashes every block, whatever was recorded
+    n = len(hashed)
+    assert invoke("manifest", "verify", p, "--full")[0] == 0 and len(hashed) == n + blocks
     # --overwrite forgets the record with the store
     assert (p.parent / ".p.zarr.verified.json").is_file()
     assert invoke(*build, "--overwrite")[0] == 0
