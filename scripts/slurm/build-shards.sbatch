@@ -5,6 +5,9 @@
 # Submit:   sbatch --array=0-31 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp 32
 # Rerun 7:  sbatch --array=7 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp 32
 # Then:     sbatch --dependency=afterok:<job id> scripts/slurm/merge.sbatch /shared/mvp
+# Optional 4th argument: a selection file written once by `build-objaverse --select-to` (a task then
+# reads only its slice of it: no annotations, no path index); SAMPLES_PER_SHARD (default 16) sets
+# render-views' shard of samples (1024 at Objaverse-XL's size: docs/cluster.md).
 # A resubmitted or requeued task resumes its own shard (each stage resumes from its ledger; one
 # writer per output is enforced by a lock beside it, so a duplicate task exits with the holder named).
 #SBATCH --job-name=mvp-shards
@@ -21,7 +24,10 @@ if [ "$I" -ge "$N" ]; then
   echo "build-shards: array task $I is not a slice of $N (slices are 0 to $((N - 1)))" >&2
   exit 2
 fi
+SEL=${4:-}
 MVP=${MVP:-.venv/bin/mvpdata}
 mkdir -p "$DATA"
-$MVP build-objaverse --source "$SRC" --out "$DATA/points-$I.zarr" --shard "$I/$N" --workers "$SLURM_CPUS_PER_TASK" --quiet
-$MVP render-views --points "$DATA/points-$I.zarr" --out "$DATA/views-$I.zarr" --renders 2 --workers "$SLURM_CPUS_PER_TASK" --quiet
+$MVP build-objaverse --source "$SRC" ${SEL:+--uids "$SEL"} --out "$DATA/points-$I.zarr" --shard "$I/$N" \
+  --workers "$SLURM_CPUS_PER_TASK" --quiet
+$MVP render-views --points "$DATA/points-$I.zarr" --out "$DATA/views-$I.zarr" --renders 2 \
+  --samples-per-shard "${SAMPLES_PER_SHARD:-16}" --workers "$SLURM_CPUS_PER_TASK" --quiet

@@ -417,6 +417,13 @@ def test_a_failed_shard_reruns_alone_with_the_builds_own_n(tmp_path):
     r = subprocess.run(["bash", str(script), "builtin:pybullet", str(tmp_path / "d")], capture_output=True, text=True,
                        env={**env, "SLURM_ARRAY_TASK_ID": "3"})
     assert r.returncode != 0 and "number of shards" in r.stderr
+    # with a selection file (written once by --select-to) and shards of 1024 samples
+    r = subprocess.run(["bash", str(script), "/shared/objaverse", str(tmp_path / "d"), "100", "/shared/sel.parquet"],
+                       capture_output=True, text=True,
+                       env={**env, "SLURM_ARRAY_TASK_ID": "42", "SAMPLES_PER_SHARD": "1024"})
+    assert r.returncode == 0, r.stderr
+    assert "--uids /shared/sel.parquet" in r.stdout and "--shard 42/100" in r.stdout
+    assert "--samples-per-shard 1024" in r.stdout
 
 
 def test_the_torchrun_job_keeps_the_global_batch_passes_cpus_to_srun_and_has_a_port_of_its_own(tmp_path):
