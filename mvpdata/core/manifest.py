@@ -47,6 +47,13 @@ def combine_digests(digests: list[bytes]) -> str:
     return h.hexdigest()
 
 
+def block_digests(arr, block_rows: int) -> list[str]:
+    """The block digests (hex) that array_hash combines, in block order."""
+    n = arr.shape[0]
+    block_rows = max(1, int(block_rows))
+    return [block_digest(arr[i: i + block_rows]).hex() for i in range(0, n, block_rows)] or [block_digest(arr[:0]).hex()]
+
+
 def array_hash(arr, block_rows: int) -> str:
     """Content hash of an array (numpy or zarr) read in blocks of block_rows rows."""
     n = arr.shape[0]

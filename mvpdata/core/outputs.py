@@ -519,8 +519,13 @@ def mark_kept(out: Path) -> None:
         atomic_write(Path(out) / CLOCK_FILE, json.dumps({"kept_s": round(prior + time.monotonic() - start, 3)}))
 
 
-def finish_output(out: Path, manifest: dict) -> dict:
+def finish_output(out: Path, manifest: dict, *, blocks: dict[str, list[str]] | None = None) -> dict:
     """Write the manifest, then drop the resume ledger, the clock and the build file.
+
+    blocks: each output array's block digests (hex) as the writer hashed them while writing: the
+    output is stamped with them (mvpdata.core.stamps), so the first check of it (a merge of its
+    shards, the next stage's take-up) rehashes only the blocks whose files changed since, or
+    were written within 2 s of the stamp, instead of every block.
 
     The manifest's earlier_seconds: the wall seconds that killed runs before this one spent on the
     output, up to their last kept work (0 when one process did it all); with created/finished
@@ -537,5 +542,7 @@ def finish_output(out: Path, manifest: dict) -> dict:
     shutil.rmtree(out / contract.LEDGER_DIR, ignore_errors=True)
     (out / CLOCK_FILE).unlink(missing_ok=True)
     (out / BUILD_FILE).unlink(missing_ok=True)
+    if blocks is not None:
+        record_verified(out, blocks)
     unlock_output(out, remove=True)
     return manifest

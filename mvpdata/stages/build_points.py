@@ -15,7 +15,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.configs.stages import PointParams
-from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record
+from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record
 from mvpdata.core.outputs import StageError, finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.ops import geometry
@@ -171,12 +171,13 @@ def build_points(
 
     root = zarr.open_group(str(out), mode="r")
     region = params.points * b
-    outputs = {}
+    outputs, blocks = {}, {}
     for name in POINT_ARRAYS:
-        digest = combine_digests([bytes.fromhex(done[g]["digests"][name]) for g in range(len(units))])
-        outputs[name] = output_record(root[name], digest, region)
+        blocks[name] = [done[g]["digests"][name] for g in range(len(units))]
+        outputs[name] = output_record(root[name], combine_digests([bytes.fromhex(d) for d in blocks[name]]), region)
     for name, arr in index.items():
-        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+        blocks[name] = block_digests(arr, len(arr))
+        outputs[name] = output_record(root[name], combine_digests([bytes.fromhex(d) for d in blocks[name]]), len(arr))
 
     man = new_manifest(stage, pdict, seed=params.seed, source=source_info)
     man["identity"] = identity
@@ -189,7 +190,7 @@ def build_points(
     n_ok = int(status.sum())
     man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
                       "points": int((offsets[:, 1] - offsets[:, 0]).sum())}
-    return finish_output(out, man)
+    return finish_output(out, man, blocks=blocks)
 
 
 def select_objects(source: str, dest: str | Path, *, uids: list[str] | None = None, licenses: list[str] | None = None,

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
+from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record, read_manifest
 from mvpdata.core.outputs import StageError, finish_output, output_damage, prepare_output
 
 POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
@@ -176,9 +176,10 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
     status = np.array([r["status"] == "ok" for r in records], np.uint8)
     index = finalize_points_store(out, uids=uids, offsets=offsets, status=status)
     root = zarr.open_group(str(out), mode="r")
-    outputs = {name: output_record(root[name], combine_digests(digests[name]), n * b) for name in POINT_ARRAYS}
-    for name, arr in index.items():
-        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+    blocks = {name: [d.hex() for d in digests[name]] for name in POINT_ARRAYS}
+    blocks.update({name: block_digests(arr, len(arr)) for name, arr in index.items()})
+    outputs = {name: output_record(root[name], combine_digests([bytes.fromhex(d) for d in blocks[name]]),
+                                   n * b if name in POINT_ARRAYS else len(index[name])) for name in blocks}
     man = new_manifest(stage, mans[0]["params"], seed=mans[0].get("seed"), source=mans[0].get("source"))
     man["params"] = dict(man["params"], shard="0/1", merged_from=[str(p) for p in paths])
     man["identity"] = identity
@@ -192,7 +193,7 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
     n_ok = int(status.sum())
     man["summary"] = {"objects": len(records), "ok": n_ok, "failed": len(records) - n_ok,
                       "points": int((offsets[:, 1] - offsets[:, 0]).sum()), "shards": len(paths)}
-    return finish_output(out, man)
+    return finish_output(out, man, blocks=blocks)
 
 
 # --- views stores -------------------------------------------------------------------------------
@@ -261,9 +262,10 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     index = finalize_views_store(out, uids=[r["uid"] for r in records], status=status,
                                  samples={a: np.concatenate(v) for a, v in per_sample.items()})
     root = zarr.open_group(str(out), mode="r")
-    outputs = {a: output_record(root[a], combine_digests(digests[a]), b) for a in names}
-    for name, arr in index.items():
-        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+    blocks = {a: [d.hex() for d in digests[a]] for a in names}
+    blocks.update({name: block_digests(arr, len(arr)) for name, arr in index.items()})
+    outputs = {a: output_record(root[a], combine_digests([bytes.fromhex(d) for d in blocks[a]]),
+                                b if a in names else len(index[a])) for a in blocks}
     man = new_manifest(stage, dict(mans[0]["params"], merged_from=[str(p) for p in paths]), seed=mans[0].get("seed"),
                        source=mans[0].get("source"))
     man["params"].pop("shard", None)
@@ -273,7 +275,7 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     man["items"] = records
     n_ok = int(status.sum())
     man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok, "shards": len(paths)}
-    return finish_output(out, man)
+    return finish_output(out, man, blocks=blocks)
 
 
 # --- demos stores -------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.configs.stages import ViewParams
-from mvpdata.core.manifest import array_hash, combine_digests, new_manifest, output_record, read_manifest
+from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.stages.build_points import item_rng
@@ -278,13 +278,14 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     import zarr
 
     root = zarr.open_group(str(out), mode="r")
-    outputs = {}
+    outputs, blocks = {}, {}
     for name in GROUP_ARRAYS:
         if name in root:
-            digest = combine_digests([bytes.fromhex(done[g]["digests"][name]) for g in range(n_groups)])
-            outputs[name] = output_record(root[name], digest, b)
+            blocks[name] = [done[g]["digests"][name] for g in range(n_groups)]
+            outputs[name] = output_record(root[name], combine_digests([bytes.fromhex(d) for d in blocks[name]]), b)
     for name, arr in index.items():
-        outputs[name] = output_record(root[name], array_hash(arr, len(arr)), len(arr))
+        blocks[name] = block_digests(arr, len(arr))
+        outputs[name] = output_record(root[name], combine_digests([bytes.fromhex(d) for d in blocks[name]]), len(arr))
     man = new_manifest("render-views", pdict, seed=params.seed,
                        source={"kind": "points", "path": loc.identity(points), "stage": src_man.get("stage")})
     man["identity"] = identity
@@ -296,4 +297,4 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     man["items"] = records
     n_ok = int(status.sum())
     man["summary"] = {"samples": len(records), "ok": n_ok, "failed": len(records) - n_ok}
-    return finish_output(out, man)
+    return finish_output(out, man, blocks=blocks)

@@ -2,6 +2,7 @@
 careless or hostile user would, reproduced on real small data and pinned. Each case asserts the
 exit code, the message, and that nothing outside the output changed."""
 
+import json
 import os
 import signal
 import subprocess
@@ -240,10 +241,11 @@ def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_no
     # `manifest verify --full` rehashes every block, whatever was recorded
     n = len(hashed)
     assert invoke("manifest", "verify", p, "--full")[0] == 0 and len(hashed) == n + blocks
-    # --overwrite forgets the record with the store
-    assert (p.parent / ".p.zarr.verified.json").is_file()
+    # --overwrite forgets the record with the store; the rebuild is stamped anew by its writer
+    stamp = p.parent / ".p.zarr.verified.json"
+    before = json.loads(stamp.read_text())["taken_ns"]
     assert invoke(*build, "--overwrite")[0] == 0
-    assert not (p.parent / ".p.zarr.verified.json").exists()
+    assert json.loads(stamp.read_text())["taken_ns"] > before
 
 
 def _uids_file(tmp: Path, uids: list[str]) -> Path:
