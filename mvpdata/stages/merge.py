@@ -141,7 +141,7 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
     import zarr
 
     from mvpdata.ops.geometry import PointCloud
-    from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
+    from mvpdata.store.points import POINT_ARRAYS, PointsWriter, create_points_store, finalize_points_store
 
     recs = sorted(((rec["uid"], j, rec) for j, m in enumerate(mans) for rec in m["items"]), key=lambda r: r[0])
     uids = [u for u, _, _ in recs]
@@ -154,10 +154,14 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
         out, n_objects=len(recs), points_per_object=n, objects_per_shard=b, attrs={"stage": stage}))
     if done is not None:
         return done
+    from concurrent.futures import ThreadPoolExecutor
+
     readers = [BlockReader(p, POINT_ARRAYS, n * b) for p in paths]  # a shard's group region: n * b rows
+    writer = PointsWriter(out)
     records, digests = [], {name: [] for name in POINT_ARRAYS}
     bar = _bar(len(recs), "merge", progress)
-    for g in range(-(-len(recs) // b)):
+
+    def assemble(g: int) -> list:
         clouds = []
         for uid, j, rec in recs[g * b:(g + 1) * b]:
             if rec["status"] == "ok":
@@ -165,12 +169,23 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
                 clouds.append(PointCloud(rows["xyz"], rows["rgb"], rows["normals"]))
             else:
                 clouds.append(None)
-        offsets, dg = write_points_group(out, g, clouds)
-        for name in POINT_ARRAYS:
-            digests[name].append(dg[name])
-        for (uid, j, rec), off in zip(recs[g * b:(g + 1) * b], offsets):
-            records.append(dict(rec, offsets=list(off)))
-        bar.update(len(clouds))
+        return clouds
+
+    # group g is written (compressed, hashed) on a thread while group g + 1 is read: zarr's codecs
+    # and sha256 release the GIL; groups are written to distinct shards, and taken back in order
+    with ThreadPoolExecutor(1) as pool:
+        pending = None
+        for g in range(-(-len(recs) // b) + 1):
+            nxt = pool.submit(writer.write, g, assemble(g)) if g < -(-len(recs) // b) else None
+            if pending is not None:
+                offsets, dg = pending.result()
+                done_g = g - 1
+                for name in POINT_ARRAYS:
+                    digests[name].append(dg[name])
+                for (uid, j, rec), off in zip(recs[done_g * b:(done_g + 1) * b], offsets):
+                    records.append(dict(rec, offsets=list(off)))
+                bar.update(len(offsets))
+            pending = nxt
     bar.close()
     offsets = np.array([r["offsets"] for r in records], np.int64)
     status = np.array([r["status"] == "ok" for r in records], np.uint8)

@@ -64,15 +64,32 @@ def create_points_store(path: str | Path, *, n_objects: int, points_per_object: 
     return root
 
 
+class PointsWriter:
+    """A point store opened once for writing many groups (merge writes every group of a store:
+    opening the group and its three arrays again for each cost milliseconds a group)."""
+
+    def __init__(self, path: str | Path):
+        import zarr
+
+        root = zarr.open_group(str(path), mode="r+")
+        self.points_per_object = int(root.attrs["points_per_object"])
+        self.objects_per_shard = int(root.attrs["objects_per_shard"])
+        self.arrays = {name: root[name] for name in POINT_ARRAYS}
+
+    def write(self, group_index: int, clouds: list) -> tuple[list[tuple[int, int]], dict[str, bytes]]:
+        """write_points_group through the arrays opened once."""
+        return _write_group(self.arrays, self.points_per_object, self.objects_per_shard, group_index, clouds)
+
+
 def write_points_group(path: str | Path, group_index: int, clouds: list) -> tuple[list[tuple[int, int]], dict[str, bytes]]:
     """Write one group's clouds (PointCloud or None for a failed object) as whole shards.
 
     Returns each object's [start, stop) rows and the block digest of each array's region."""
-    import zarr
+    w = PointsWriter(path)
+    return w.write(group_index, clouds)
 
-    root = zarr.open_group(str(path), mode="r+")
-    n = int(root.attrs["points_per_object"])
-    b = int(root.attrs["objects_per_shard"])
+
+def _write_group(arrays: dict, n: int, b: int, group_index: int, clouds: list):
     region = n * b
     base = group_index * region
     bufs = {name: np.zeros((region, 3), _DTYPES[name]) for name in POINT_ARRAYS}
@@ -90,7 +107,7 @@ def write_points_group(path: str | Path, group_index: int, clouds: list) -> tupl
         pos += k
     digests = {}
     for name in POINT_ARRAYS:
-        root[name][base:base + region] = bufs[name]
+        arrays[name][base:base + region] = bufs[name]
         digests[name] = block_digest(bufs[name])
     return offsets, digests
 
