@@ -214,7 +214,7 @@ def main() -> None:
     ap.add_argument("--against", default=None, help="a git revision to run beside this tree")
     ap.add_argument("--keep", default=None, help="a folder for the roots (kept between runs) instead of a temporary one")
     args = ap.parse_args()
-    sizes = [int(s) for s in args.sizes.split(",")]
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]  # --sizes "": the render term alone
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(args.keep or tmp)
         trees: dict[str, Path | None] = {"this tree": None}
