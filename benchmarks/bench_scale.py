@@ -194,6 +194,12 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
         made[n] = store
     out = {}
     for name, tree in trees.items():
+        # a first run of a tree compiles its numba kernels and writes its .pyc files (tens of CPU
+        # seconds): a warm-up, not measured
+        warm = work / f"views-{name}-warm.zarr"
+        measure(cli("render-views", "--points", made[k], "--out", warm, "--renders", 1, "--image-size", 66,
+                    "--limit", 16, "--workers", 2, "--quiet"), tree)
+        shutil.rmtree(warm, ignore_errors=True)
         for n, store in made.items():
             views = work / f"views-{name}-{n}.zarr"
             shutil.rmtree(views, ignore_errors=True)
