@@ -191,6 +191,10 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
         if not store.exists():
             subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "32"], check=True, env=_env(None),
                            cwd=NEUTRAL)
+            # checked once and stamped, as its writer would have: each render's input check then
+            # trusts its unchanged files, and what is measured is the work, not a rehash
+            time.sleep(2.5)
+            subprocess.run(cli("manifest", "verify", store), check=True, env=_env(None), cwd=NEUTRAL, capture_output=True)
         made[n] = store
     out = {}
     for name, tree in trees.items():
