@@ -31,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -191,9 +192,19 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
         if not store.exists():
             subprocess.run([sys.executable, "-c", BIG, str(store), str(n), str(k), "32"], check=True, env=_env(None),
                            cwd=NEUTRAL)
+            # checked once and stamped, as its writer would have: each render's input check then
+            # trusts its unchanged files, and what is measured is the work, not a rehash
+            time.sleep(2.5)
+            subprocess.run(cli("manifest", "verify", store), check=True, env=_env(None), cwd=NEUTRAL, capture_output=True)
         made[n] = store
     out = {}
     for name, tree in trees.items():
+        # a first run of a tree compiles its numba kernels and writes its .pyc files (tens of CPU
+        # seconds): a warm-up, not measured
+        warm = work / f"views-{name}-warm.zarr"
+        measure(cli("render-views", "--points", made[k], "--out", warm, "--renders", 1, "--image-size", 66,
+                    "--limit", 16, "--workers", 2, "--quiet"), tree)
+        shutil.rmtree(warm, ignore_errors=True)
         for n, store in made.items():
             views = work / f"views-{name}-{n}.zarr"
             shutil.rmtree(views, ignore_errors=True)
@@ -214,7 +225,7 @@ def main() -> None:
     ap.add_argument("--against", default=None, help="a git revision to run beside this tree")
     ap.add_argument("--keep", default=None, help="a folder for the roots (kept between runs) instead of a temporary one")
     args = ap.parse_args()
-    sizes = [int(s) for s in args.sizes.split(",")]
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]  # --sizes "": the render term alone
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(args.keep or tmp)
         trees: dict[str, Path | None] = {"this tree": None}
