@@ -171,21 +171,25 @@ def _merge_points(stage, paths, mans, identity, out, overwrite, progress) -> dic
                 clouds.append(None)
         return clouds
 
+    def take(g: int, written) -> None:
+        offsets, dg = written.result()
+        for name in POINT_ARRAYS:
+            digests[name].append(dg[name])
+        for (uid, j, rec), off in zip(recs[g * b:(g + 1) * b], offsets):
+            records.append(dict(rec, offsets=list(off)))
+        bar.update(len(offsets))
+
     # group g is written (compressed, hashed) on a thread while group g + 1 is read: zarr's codecs
     # and sha256 release the GIL; groups are written to distinct shards, and taken back in order
     with ThreadPoolExecutor(1) as pool:
-        pending = None
-        for g in range(-(-len(recs) // b) + 1):
-            nxt = pool.submit(writer.write, g, assemble(g)) if g < -(-len(recs) // b) else None
-            if pending is not None:
-                offsets, dg = pending.result()
-                done_g = g - 1
-                for name in POINT_ARRAYS:
-                    digests[name].append(dg[name])
-                for (uid, j, rec), off in zip(recs[done_g * b:(done_g + 1) * b], offsets):
-                    records.append(dict(rec, offsets=list(off)))
-                bar.update(len(offsets))
-            pending = nxt
+        prev = None
+        for g in range(-(-len(recs) // b)):
+            written = pool.submit(writer.write, g, assemble(g))
+            if prev is not None:
+                take(*prev)
+            prev = (g, written)
+        if prev is not None:
+            take(*prev)
     bar.close()
     offsets = np.array([r["offsets"] for r in records], np.int64)
     status = np.array([r["status"] == "ok" for r in records], np.uint8)

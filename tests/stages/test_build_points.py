@@ -467,3 +467,17 @@ def test_an_edited_or_foreign_selection_file_is_refused_by_name(tmp_path):
     (tmp_path / "other.parquet").write_bytes(records.to_parquet([{"uid": "a"}]))
     with pytest.raises(LoadError, match="other.parquet: not a selection file"):
         selection_items(tmp_path / "other.parquet", root)
+
+
+def test_a_link_planted_at_the_selection_name_is_refused_and_its_target_kept(tmp_path):
+    root = _annotated_root(tmp_path, n=4)
+    target = tmp_path / "elsewhere.parquet"
+    target.write_bytes(b"not yours")
+    sel = tmp_path / "sel.parquet"
+    sel.symlink_to(target)
+    res = CliRunner().invoke(main, ["build-objaverse", "--source", str(root), "--select-to", str(sel)])
+    assert res.exit_code != 0 and "sel.parquet: not a plain file" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+    assert target.read_bytes() == b"not yours" and sel.is_symlink()
+    res = CliRunner().invoke(main, ["build-objaverse", "--source", str(root), "--select-to", str(tmp_path / "sel.txt")])
+    assert res.exit_code != 0 and "sel.txt: a selection file is a .parquet file" in res.output
