@@ -126,7 +126,7 @@ print(a, b)
 """
 
 
-def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int, sps: int) -> dict:
+def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int, sps: int | None) -> dict:
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     row: dict = {}
@@ -137,8 +137,8 @@ def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int, sps
     row["merge"] = measure(cli("merge", work / "points-0.zarr", work / "points-1.zarr", "--out", work / "points.zarr",
                                "--quiet"), tree)
     row["render"] = measure(cli("render-views", "--points", work / "points.zarr", "--out", work / "views.zarr",
-                                "--renders", 1, "--image-size", 66, "--samples-per-shard", sps, "--workers", 2,
-                                "--quiet"), tree)
+                                "--renders", 1, "--image-size", 66, "--workers", 2, "--quiet",
+                                *(["--samples-per-shard", sps] if sps else [])), tree)
     row["verify"] = measure(cli("manifest", "verify", work / "points.zarr"), tree)
     row["show"] = measure(cli("manifest", "show", work / "points.zarr"), tree)
     a, b = map(float, subprocess.run([sys.executable, "-c", OPEN, str(work / "points.zarr"), str(work / "views.zarr")],
@@ -218,7 +218,8 @@ def render_term(work: Path, big: int, k: int, trees: dict) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="1000,4000")
-    ap.add_argument("--samples-per-shard", type=int, default=16, help="render-views' shard of samples")
+    ap.add_argument("--samples-per-shard", type=int, default=None,
+                    help="render-views' shard of samples (default: each tree's own default)")
     ap.add_argument("--points", type=int, default=1024)
     ap.add_argument("--big-index", type=int, default=1_000_000)
     ap.add_argument("--render-k", type=int, default=320)
@@ -236,7 +237,8 @@ def main() -> None:
             subprocess.run(["tar", "-x", "-C", str(t)], input=archive, check=True)
             trees[args.against] = t
         print(f"host: {os.cpu_count()} cores; {args.points} points an object, 66 px, 1 render, "
-              f"{args.samples_per_shard} samples a shard; 2 shard tasks, 1 worker each", flush=True)
+              f"{args.samples_per_shard or 'default'} samples a shard; 2 shard tasks, 1 worker each",
+              flush=True)
         head = (f"{'tree':<12} {'N':>6} {'build us/obj':>12} {'merge':>10} {'merge/build':>11} {'render us/obj':>13} "
                 f"{'verify us/obj':>13} {'show s':>7} {'open pts/views s':>17} {'manifest B/obj':>14} "
                 f"{'views files/sample':>18} {'widest dir':>10} {'RAM MB':>7}")

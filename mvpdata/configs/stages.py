@@ -5,7 +5,8 @@ lerobot)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, replace
 from typing import Literal
 
 from mvpdata import contract
@@ -43,6 +44,22 @@ class PointParams:
             raise ValueError(f"--min-faces {self.min_faces} exceeds --max-faces {self.max_faces}")
 
 
+#: a views store of up to this many samples keeps 16 samples a shard (its files number at most
+#: ~1,000 whatever the shard, and small units keep the bar and the workers busy)
+SMALL_VIEWS_STORE = 8192
+
+
+def auto_samples_per_shard(n_samples: int) -> int:
+    """The default samples a zarr shard (and a work unit) of a views store of n_samples samples:
+    16 up to SMALL_VIEWS_STORE; past it, the power of two nearest n_samples / 8192 (about 8,192
+    shards, so a folder of the flat-keyed store holds under ~10K files) clamped to 64..1,024, so
+    that a store is at most 3/64 = 0.047 files a sample (rgb, depth, xyz) and a shard of 220 px
+    samples stays within zarr's recommended 100 MB-1 GB (1,024 x 5 views x 145 KB of rgb)."""
+    if n_samples <= SMALL_VIEWS_STORE:
+        return 16
+    return min(1024, max(64, 2 ** round(math.log2(n_samples / 8192))))
+
+
 @dataclass(frozen=True)
 class ViewParams:
     """Everything that decides a views store's bytes."""
@@ -59,12 +76,22 @@ class ViewParams:
     xyz_mode: Literal["depth", "composite"] = setting(
         "depth", flag="xyz", help="depth: xyz channels recomputed from stored depth (compact); composite: store "
                                   "RVT's composited xyz as float16 (about 4x larger).")
-    samples_per_shard: int = setting(16, min=1, help="Samples per zarr shard (one worker task).")
+    samples_per_shard: int | None = setting(
+        None, min=1, help="Samples per zarr shard (one worker task); default: 16 up to 8,192 samples, then about "
+                          "8,192 shards a store of 64 to 1,024 samples each (auto_samples_per_shard).")
     keep_pose: bool = setting(False, help="No augmentation: render clouds where they are (robot scenes).")
 
     def identity(self) -> dict:
-        """What these settings put in a views store's identity (IDENTITY_VERSION)."""
+        """What these settings put in a views store's identity (IDENTITY_VERSION): samples_per_shard
+        as resolved (for_samples), so that a store keeps the identity it had when 16 was fixed."""
         return {**asdict(self), "views": list(self.views)}
+
+    def for_samples(self, n_samples: int) -> "ViewParams":
+        """These settings with samples_per_shard resolved for a store of n_samples samples (the whole
+        plan's, not a --shard slice's, so that every task of an array and merge agree)."""
+        if self.samples_per_shard is not None:
+            return self
+        return replace(self, samples_per_shard=auto_samples_per_shard(n_samples))
 
     def __post_init__(self):
         check_ranges(self)

@@ -236,7 +236,9 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     if n_obj == 0:
         raise StageError(f"{points}: no objects to render")
     src_man = read_manifest(points, items=False)  # its outputs: what the identity covers
-    samples = [s for s in plan_samples(n_obj, params, scenes) if slice_of(sample_key(*s), shard)]
+    plan = plan_samples(n_obj, params, scenes)
+    params = params.for_samples(len(plan))  # the whole plan's count: every --shard task agrees
+    samples = [s for s in plan if slice_of(sample_key(*s), shard)]
     if not samples:
         raise StageError(f"--shard {shard[0]}/{shard[1]}: no samples fall in this slice")
     pdict = params.identity()

@@ -6,8 +6,8 @@
 # Rerun 7:  sbatch --array=7 scripts/slurm/build-shards.sbatch /shared/objaverse /shared/mvp 32
 # Then:     sbatch --dependency=afterok:<job id> scripts/slurm/merge.sbatch /shared/mvp
 # Optional 4th argument: a selection file written once by `build-objaverse --select-to` (a task then
-# reads only its slice of it: no annotations, no path index); SAMPLES_PER_SHARD (default 16) sets
-# render-views' shard of samples (1024 at Objaverse-XL's size: docs/cluster.md).
+# reads only its slice of it: no annotations, no path index); SAMPLES_PER_SHARD, if set, fixes
+# render-views' shard of samples (by default it grows with the store: docs/views.md).
 # A resubmitted or requeued task resumes its own shard (each stage resumes from its ledger; one
 # writer per output is enforced by a lock beside it, so a duplicate task exits with the holder named).
 #SBATCH --job-name=mvp-shards
@@ -30,4 +30,4 @@ mkdir -p "$DATA"
 $MVP build-objaverse --source "$SRC" ${SEL:+--uids "$SEL"} --out "$DATA/points-$I.zarr" --shard "$I/$N" \
   --workers "$SLURM_CPUS_PER_TASK" --quiet
 $MVP render-views --points "$DATA/points-$I.zarr" --out "$DATA/views-$I.zarr" --renders 2 \
-  --samples-per-shard "${SAMPLES_PER_SHARD:-16}" --workers "$SLURM_CPUS_PER_TASK" --quiet
+  ${SAMPLES_PER_SHARD:+--samples-per-shard "$SAMPLES_PER_SHARD"} --workers "$SLURM_CPUS_PER_TASK" --quiet

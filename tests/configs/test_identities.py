@@ -24,8 +24,11 @@ def test_the_default_pipelines_settings_give_the_committed_stores_identity(stage
     st = {s.name: s for s in load_pipeline("pipelines/default.toml", main)}[stage]
     cmd = main.commands[st.command[0]]
     settings = stage_settings(stage, cmd, st.options, st.args)
-    committed = json.loads((ROOT / "manifests" / manifest).read_text())["identity"]
-    mine = settings.params.identity()
+    man = json.loads((ROOT / "manifests" / manifest).read_text())
+    committed, params = man["identity"], settings.params
+    if stage == "views":  # the shard size resolves from the store's sample count (2,026: 16)
+        params = params.for_samples(man["summary"]["samples"])
+    mine = params.identity()
     assert mine == {k: committed[k] for k in mine}, stages.IDENTITY_VERSION
 
 
@@ -35,3 +38,14 @@ def test_every_stage_settings_identity_is_json_and_round_trips():
         assert json.loads(json.dumps(ident)) == ident, cls.__name__
         restored = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in ident.items()})
         assert restored.identity() == ident, cls.__name__
+
+
+def test_the_default_shard_size_is_16_for_small_stores_and_bounds_files_and_folders_at_scale():
+    # what a user relies on: stores up to 8,192 samples keep the layout (and identity) they had;
+    # past it, at most 0.05 files a sample (3 shard files with xyz) and ~10K files a folder to 10M
+    for n in (1, 2026, 8104, 8192):
+        assert stages.ViewParams().for_samples(n).samples_per_shard == 16
+    for n in (8193, 16_000, 200_000, 800_000, 10_000_000):
+        b = stages.ViewParams().for_samples(n).samples_per_shard
+        assert b & (b - 1) == 0 and 3 / b <= 0.05 and -(-n // b) <= 10_240, (n, b)
+    assert stages.ViewParams(samples_per_shard=4).for_samples(10**6).samples_per_shard == 4

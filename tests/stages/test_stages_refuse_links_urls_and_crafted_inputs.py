@@ -411,6 +411,7 @@ def test_a_failed_shard_reruns_alone_with_the_builds_own_n(tmp_path):
                            text=True, env={**env, "SLURM_ARRAY_TASK_ID": task, "SLURM_ARRAY_TASK_COUNT": count})
         assert r.returncode == 0, r.stderr
         assert f"--shard {task}/32" in r.stdout and f"points-{task}.zarr" in r.stdout
+        assert "--samples-per-shard" not in r.stdout  # unset: render-views sizes shards by the store
     r = subprocess.run(["bash", str(script), "builtin:pybullet", str(tmp_path / "d"), "32"], capture_output=True,
                        text=True, env={**env, "SLURM_ARRAY_TASK_ID": "32"})
     assert r.returncode == 2 and "not a slice of 32" in r.stderr
