@@ -8,6 +8,7 @@ the `mvpdata` command in its own process and measures it:
   merge   merge of the 2 shards (wall beside the build's; issue 70 asks for at most half)
   render  render-views of the merged store (1 render, 66 px)
   verify  manifest verify of the points store; show: manifest show
+  browse  a site of the merged points and the views store (--sample 6)
   open    opening the points and views stores in Python (their index read)
 
 plus the render term that grows with the store, not the work: rendering the same K samples from
@@ -141,6 +142,8 @@ def pipeline(root: Path, n: int, work: Path, tree: Path | None, points: int, sps
                                 *(["--samples-per-shard", sps] if sps else [])), tree)
     row["verify"] = measure(cli("manifest", "verify", work / "points.zarr"), tree)
     row["show"] = measure(cli("manifest", "show", work / "points.zarr"), tree)
+    row["browse"] = measure(cli("browse", work / "points.zarr", work / "views.zarr", "--out", work / "site", "--sample", 6,
+                                "--quiet"), tree)
     a, b = map(float, subprocess.run([sys.executable, "-c", OPEN, str(work / "points.zarr"), str(work / "views.zarr")],
                                      capture_output=True, text=True, env=_env(tree), cwd=NEUTRAL, check=True).stdout.split())
     row["open"] = {"points_s": a, "views_s": b}
@@ -240,7 +243,7 @@ def main() -> None:
               f"{args.samples_per_shard or 'default'} samples a shard; 2 shard tasks, 1 worker each",
               flush=True)
         head = (f"{'tree':<12} {'N':>6} {'build us/obj':>12} {'merge':>10} {'merge/build':>11} {'render us/obj':>13} "
-                f"{'verify us/obj':>13} {'show s':>7} {'open pts/views s':>17} {'manifest B/obj':>14} "
+                f"{'verify us/obj':>13} {'show s':>7} {'browse CPU s':>12} {'open pts/views s':>17} {'manifest B/obj':>14} "
                 f"{'views files/sample':>18} {'widest dir':>10} {'RAM MB':>7}")
         rows = []
         for n in sizes:
@@ -254,10 +257,10 @@ def main() -> None:
         print()
         print(head)
         for name, n, r in rows:
-            ram = max(r["build"]["rss_mb"], r["merge"]["rss_mb"], r["render"]["rss_mb"])
+            ram = max(r[k]["rss_mb"] for k in ("build", "merge", "render", "browse"))
             print(f"{name[:12]:<12} {n:>6} {1e6 * r['build']['cpu'] / n:>12.0f} {r['merge']['wall']:>8.1f} s "
                   f"{r['merge']['wall'] / r['build']['wall']:>11.2f} {1e6 * r['render']['cpu'] / n:>13.0f} "
-                  f"{1e6 * r['verify']['cpu'] / n:>13.0f} {r['show']['wall']:>7.2f} "
+                  f"{1e6 * r['verify']['cpu'] / n:>13.0f} {r['show']['wall']:>7.2f} {r['browse']['cpu']:>12.1f} "
                   f"{r['open']['points_s']:>8.2f}/{r['open']['views_s']:<8.2f} {r['points_manifest_b']:>14.0f} "
                   f"{r['views']['files_per_sample']:>18.3f} {r['views']['widest_folder']:>10} {ram:>7.0f}")
         if args.big_index:
