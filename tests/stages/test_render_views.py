@@ -282,3 +282,49 @@ def test_a_views_store_is_a_few_files_of_whole_shards(points, views, tmp_path):
         assert np.array_equal(root["aug"][row][0], np.float32(aug))
     padded = root["members"][len(man["items"]):]  # 12 samples in 3 units of 4: no padding here
     assert padded.size == 0 or (padded == -1).all()
+
+
+def test_a_render_left_half_done_by_the_layout_before_resumes_to_the_same_bytes(points, views, tmp_path):
+    # before members, aug and render came back with each unit's result, each unit wrote its own
+    # rows of them into the store (16-row chunks) and its ledger entry held no "samples": a store
+    # half rendered then must finish with the bytes of one rendered at once
+    import json
+
+    import zarr
+
+    import mvpdata.stages.render_views as rv
+    from mvpdata.store.common import create_array
+
+    out, _ = views
+    ref = {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()}
+    partial = tmp_path / "old.zarr"
+    calls = {"n": 0}
+    original = rv._process_group
+
+    def dying(unit):
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise KeyboardInterrupt
+        return original(unit)
+
+    rv._process_group = dying
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
+    finally:
+        rv._process_group = original
+    (entry,) = (partial / contract.LEDGER_DIR).glob("*.json")
+    result = json.loads(entry.read_text())
+    rows = result.pop("samples")
+    entry.write_text(json.dumps(result))  # the ledger entry as the layout before wrote it
+    root = zarr.open_group(str(partial), mode="r+")
+    n, b = root["rgb"].shape[0], SMALL.samples_per_shard
+    g = int(entry.stem)
+    for name, dtype, fill in (("members", np.int64, -1), ("aug", np.float32, 0), ("render", np.int32, 0)):
+        row = np.asarray(rows[name], dtype)
+        arr = create_array(root, name, shape=(-(-n // b) * b, *row.shape[1:]), dtype=dtype,
+                           chunks=(b, *row.shape[1:]), fill_value=fill)
+        arr[g * b:(g + 1) * b] = row.reshape(b, *row.shape[1:])
+    render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
+    assert {k: v["sha256"] for k, v in read_manifest(partial)["outputs"].items()} == ref
+    assert verify(partial) == []
