@@ -94,7 +94,8 @@ def study_cmd(a: C.Study) -> None:
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
     from mvpdata.configs.indices import parse_indices
-    from mvpdata.experiments.pipeline import HOW_KEYS, PipelineError, parse_override, run_pipeline
+    from mvpdata.configs.commands import ALL_HOW
+    from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
     from mvpdata.experiments.study import (
         StudyError,
         check_record_path,
@@ -110,9 +111,9 @@ def study_cmd(a: C.Study) -> None:
     with reported_errors(StudyError, PipelineError):
         how = [parse_override(t) for t in sets]
         for stage, key, _ in how:
-            if key not in HOW_KEYS:
+            if key not in ALL_HOW:
                 raise StudyError(f"--set {stage}.{key}: study --set changes only how a stage runs "
-                                 f"({', '.join(sorted(HOW_KEYS))}); a setting of what it computes belongs in a row")
+                                 f"({', '.join(sorted(ALL_HOW))}); a setting of what it computes belongs in a row")
         st = _load(study_file, results)
         chosen = st.runs(_names((rows,)) if rows else None, list(parse_indices(seeds, "--seeds")) if seeds else None)
         # the records read, every run resolved and its record's place checked before anything

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from mvpdata.configs.fields import nested, setting
+from mvpdata.configs.fields import how_keys, nested, setting
 from mvpdata.configs.stages import (
     DemoParams,
     EvalParams,
@@ -27,7 +27,7 @@ OUT_STORE = "Output zarr store (a folder)."
 
 
 def _workers(default: int = 1, what: str = "Worker processes") -> object:
-    return setting(default, min=0, help=f"{what} (the output does not depend on it).")
+    return setting(default, min=0, how=True, help=f"{what} (the output does not depend on it).")
 
 
 def _shard(what: str) -> object:
@@ -36,11 +36,12 @@ def _shard(what: str) -> object:
 
 
 def _overwrite() -> object:
-    return setting(False, help="Replace an output made with other settings or inputs (only one mvpdata wrote).")
+    return setting(False, how=True, help="Replace an output made with other settings or inputs (only one mvpdata "
+                                         "wrote).")
 
 
 def _quiet() -> object:
-    return setting(False, help="No progress bar.")
+    return setting(False, how=True, help="No progress bar.")
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class HowItBuilds:
     """How a store's build runs, not what it holds: none of these enters its identity."""
 
     workers: int = _workers()
-    max_failures: int | None = setting(None, min=0, help="Stop once more items than this have failed (what "
+    max_failures: int | None = setting(None, min=0, how=True, help="Stop once more items than this have failed (what "
                                                          "finished is kept; rerun to resume).")
     overwrite: bool = _overwrite()
     quiet: bool = _quiet()
@@ -168,10 +169,10 @@ class RenderViews:
 class HowItTrains:
     """How a training runs, not what it computes: none of these enters a run's settings hash."""
 
-    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, help="A checkpoint every this many steps.")
-    log_every: int = setting(TrainConfig.log_every, min=1, help="A log line every this many steps.")
+    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, how=True, help="A checkpoint every this many steps.")
+    log_every: int = setting(TrainConfig.log_every, min=1, how=True, help="A log line every this many steps.")
     workers: int = _workers(2, "DataLoader workers")
-    device: str = setting("cpu", help="cpu, cuda, cuda:1, ...")
+    device: str = setting("cpu", how=True, help="cpu, cuda, cuda:1, ...")
     overwrite: bool = _overwrite()
     quiet: bool = _quiet()
 
@@ -289,11 +290,11 @@ class Eval:
                                        "seeds, of the train split): does the policy reproduce what it was trained "
                                        "on? --tasks then selects among them.")
     params: EvalParams = nested(EvalParams)
-    device: str = setting("cpu", help="cpu, cuda, cuda:1, ...")
+    device: str = setting("cpu", how=True, help="cpu, cuda, cuda:1, ...")
     clip_weights: Path | None = setting(None, exists=True, dir_okay=False, help="For a policy trained with --text "
                                         "clip: its CLIP weights file, if no longer where training read it.")
     clip_vocab: Path | None = setting(None, exists=True, dir_okay=False, help="... and its BPE vocabulary.")
-    workers: int = setting(1, min=1, help="Episodes run in this many processes (one thread each); the results do "
+    workers: int = setting(1, min=1, how=True, help="Episodes run in this many processes (one thread each); the results do "
                                           "not depend on it.")
     batch: int = setting(1, min=1, max=64, help="A policy's episodes run this many at a time in lockstep, one forward "
                                                 "for all (composes with --workers). A forward of B rows differs from "
@@ -484,3 +485,14 @@ COMMANDS = {"build-objaverse": BuildObjaverse, "build-3dfront": Build3DFront, "b
             "render-views": RenderViews, "train mae": TrainMae, "train policy": TrainPolicy,
             "export lerobot": ExportLeRobot, "export rvt": ExportRVT, "eval": Eval, "preview": Preview,
             "manifest show": ManifestShow, "manifest verify": ManifestVerify, "browse": Browse}
+
+
+def how_of(command: str) -> frozenset[str]:
+    """The options of a command (its words, as COMMANDS names it) that say how it runs, not what it
+    computes (setting(..., how=True)): none for a word COMMANDS does not know."""
+    cls = COMMANDS.get(command)
+    return how_keys(cls) if cls is not None else frozenset()
+
+
+#: every command's how options: what `study --set` may change
+ALL_HOW = frozenset().union(*(how_keys(c) for c in COMMANDS.values()))

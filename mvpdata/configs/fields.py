@@ -28,17 +28,20 @@ from mvpdata.configs.indices import parse_indices
 def setting(default: Any = dataclasses.MISSING, *, help: str = "", flag: str | None = None,
             min: float | None = None, max: float | None = None, min_open: bool = False, max_open: bool = False,
             metavar: str | None = None, positional: bool = False, exists: bool = False, file_okay: bool = True,
-            dir_okay: bool = True, option: bool = True, required: bool = False, repeat: bool = False) -> Any:
+            dir_okay: bool = True, option: bool = True, required: bool = False, repeat: bool = False,
+            how: bool = False) -> Any:
     """A field of a settings dataclass. flag: the option's name without "--" (default: the field's
     name with "-" for "_"); min/max: its range (min_open/max_open: excluded); positional: a
     command-line argument (a pipeline file's `args`); exists/file_okay/dir_okay: the command
     line checks the path (a pipeline cannot: earlier stages make it); option=False: not an option
     (set by the command from others); required: no default, the option must be given; repeat: a
-    tuple option given once per item on the command line (`--set a=1 --set b=2`)."""
+    tuple option given once per item on the command line (`--set a=1 --set b=2`); how: says how
+    the command runs, not what it computes (workers, device, a progress bar): a change of it
+    renames no output and enters no settings hash, and `study --set` may change it (how_keys)."""
     meta = {"help": help, "flag": flag, "min": min, "max": max, "min_open": min_open, "max_open": max_open,
             "metavar": metavar, "positional": positional, "exists": exists, "file_okay": file_okay,
             "dir_okay": dir_okay, "option": option, "required": required or default is dataclasses.MISSING,
-            "repeat": repeat}
+            "repeat": repeat, "how": how}
     if default is dataclasses.MISSING:
         return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -100,6 +103,12 @@ def options(cls: type) -> tuple[Option, ...]:
             raise TypeError(f"{cls.__name__}: --{o.flag} is both {'.'.join(seen[o.key].path)} and {'.'.join(o.path)}")
         seen[o.key] = o
     return tuple(out)
+
+
+@functools.cache
+def how_keys(cls: type) -> frozenset[str]:
+    """The options of settings dataclass cls that say how it runs (setting(..., how=True)), by key."""
+    return frozenset(o.key for o in options(cls) if o.meta.get("how"))
 
 
 def plain_type(tp: Any) -> tuple[Any, bool]:

@@ -54,6 +54,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from mvpdata.configs.commands import how_of
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -588,14 +590,9 @@ class Resolved:
                 "settings_sha256": self.settings_sha256(), "settings_hash_version": SETTINGS_HASH_VERSION}
 
 
-#: options that say how a stage runs, not what it makes: a change of one renames no output, and
-#: (but out and enabled) none enters the settings hash (settings_hash)
-RUNTIME_KEYS = frozenset({"out", "device", "workers", "quiet", "overwrite", "log_every", "ckpt_every", "enabled"})
-
-
-
-HOW_KEYS = RUNTIME_KEYS - {"out", "enabled"}
-
+#: a stage table's own keys, not its command's options: where its output goes and whether it runs;
+#: neither enters the settings hash, and a change of either names no output after itself
+TABLE_KEYS = frozenset({"out", "enabled"})
 
 
 #: the version of what settings_hash covers: 2 leaves out how a stage runs and where outputs go; 3
@@ -623,7 +620,7 @@ def _positive(command: str, options: dict) -> dict:
 def settings_hash(settings: dict) -> str:
     """sha256 of what a run computes, from its settings ({stage: {"command", "args", "options"}},
     as Resolved.settings() gives them and a study record keeps them): every stage's command,
-    arguments and options, less how it runs (HOW_KEYS) and where its output goes (`out`), with
+    arguments and options, less how it runs (its command's how options) and where its output goes (`out`), with
     each earlier stage's out written back as the "${name}" it was filled from. So a record stays
     current when output names change or a run moves to a GPU, and goes stale when anything it
     computes does."""
@@ -640,7 +637,7 @@ def settings_hash(settings: dict) -> str:
 
     norm = {n: {"command": s["command"], "args": unfill(list(s["args"])),
                 "options": {k: unfill(v) for k, v in _positive(s["command"], s["options"]).items()
-                            if k not in HOW_KEYS and k != "out"}}
+                            if k not in how_of(s["command"]) and k != "out"}}
             for n, s in settings.items()}
     return hashlib.sha256(json.dumps(norm, sort_keys=True, default=str).encode()).hexdigest()
 

@@ -9,9 +9,10 @@ import json
 import re
 from pathlib import Path
 
+from mvpdata.configs.commands import how_of
 from mvpdata.experiments.pipeline import (
     REF,
-    RUNTIME_KEYS,
+    TABLE_KEYS,
     Change,
     PipelineError,
     Resolved,
@@ -144,8 +145,8 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
     5demos and policy's seed 3 becomes "runs/policy-5demos-seed3.policy" ("x.zarr" ->
     "x-5demos-seed3.policy.zarr"); a --set names itself by set_label ("policy.steps2400"). Two
     runs with different settings never share an output name, a rerun finds its own outputs, and
-    the stages upstream are shared. A change of how a stage runs (RUNTIME_KEYS: device, workers,
-    ...) renames nothing, nor does a change that leaves a setting as it was (seed 0 of a file whose
+    the stages upstream are shared. A change of how a stage runs (its command's how options: device,
+    workers, ...) renames nothing, nor does a change that leaves a setting as it was (seed 0 of a file whose
     seed is 0: the file's own outputs), nor a change of a stage that does not run. An explicit out
     is taken as given. Unknown variants, stages and options, values of the wrong type and a
     setting changed twice by --set or --reseed are refused before anything runs."""
@@ -183,7 +184,8 @@ def resolve(path: str | Path, commands, *, variants=(), sets=(), reseeds=()) -> 
             continue
         got = []
         for c in final.values():
-            if c.stage == name and c.key in overrides.get(name, {}) and c.key not in RUNTIME_KEYS \
+            if c.stage == name and c.key in overrides.get(name, {}) and c.key not in TABLE_KEYS \
+                    and c.key not in how_of(str(table.get("command", ""))) \
                     and c.label is not None and (c.by == "--reseed" or c.label not in got):
                 got.append((name, c.value) if c.by == "--reseed" else c.label)
         for r in _reads(table, overrides.get(name, {})):

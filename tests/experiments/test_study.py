@@ -53,7 +53,8 @@ def test_a_variant_renames_what_it_changes_and_what_reads_it_and_shares_what_com
     assert outs["views"] == f"{tmp_path}/views-big-r2-views.imagesize48-seed3.views.zarr"
     assert r.labels["look"] == ["big", "r2", "views.imagesize48", "seed3.views"]
     # a change that changes nothing names nothing: the file's own outputs
-    r = resolve(p, main, sets=[("points", "points", 500), ("views", "workers", 2)], reseeds=[("views", 0)])
+    r = resolve(p, main, sets=[("points", "points", 500), ("views", "workers", 2), ("views", "max_failures", 3)],
+                reseeds=[("views", 0)])
     assert [s.out for s in r.stages] == [f"{tmp_path}/points.zarr", f"{tmp_path}/views.zarr", f"{tmp_path}/v.png"]
     assert r.settings_sha256() == resolve(p, main).settings_sha256()  # how a stage runs enters no hash
     assert resolve(p, main).settings_sha256() == resolve(p, main, reseeds=[("views", 0)]).settings_sha256()
