@@ -30,7 +30,7 @@ import torch
 from mvpdata.configs.models import arch_config
 from mvpdata.configs.stages import DemoParams
 from mvpdata.configs.train import rvt_train_config
-from mvpdata.core.runtime import seed_for
+from mvpdata.core.seeds import seed_for
 from mvpdata.models.language import hashed_embeddings
 from mvpdata.models.rvt import RVTMVT, count_parameters, model_flops
 from mvpdata.ops import actions

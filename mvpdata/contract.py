@@ -11,6 +11,9 @@ Frames and units
 
 from __future__ import annotations
 
+import hashlib
+import json
+
 import numpy as np
 
 # --------------------------------------------------------------------------- workspace
@@ -179,3 +182,12 @@ MANIFEST_NAME = "manifest.json"
 RECORD_FILES = {"items": "items.parquet", "inputs": "inputs.parquet"}
 #: Folder inside a store where finished work units are recorded (the resume ledger).
 LEDGER_DIR = "_ledger"
+
+
+# --------------------------------------------------------------------------- seeds
+def key_digest(*parts) -> bytes:
+    """The one rule that turns keys into draws: sha256 of the JSON list of parts (numbers and
+    strings as JSON writes them). Every seed of the project derives from it (core.seeds.seed_for,
+    core.seeds.item_rng, sim.episode.episode_seed), so the same keys give the same draws in any
+    worker, order or machine."""
+    return hashlib.sha256(json.dumps(list(parts)).encode()).digest()

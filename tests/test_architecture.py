@@ -8,6 +8,8 @@ import ast
 import functools
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).parent.parent
 
 
@@ -107,37 +109,69 @@ def test_contract_is_the_floor_and_click_stays_in_the_cli():
         assert not uses_click or name == "mvpdata.cli" or name.startswith("mvpdata.cli."), name
 
 
-def test_the_simulator_knows_no_model_and_eval_no_trainer():
-    g = _graph()
-    for name in g:
-        if name.startswith("mvpdata.sim"):
-            bad = {d for d in g[name] if d.startswith(("mvpdata.models", "mvpdata.train", "mvpdata.stages",
-                                                       "mvpdata.policies"))}
-            assert not bad, (name, bad)
-        if name.startswith(("mvpdata.models", "mvpdata.policies")):
-            assert not {d for d in g[name] if d.startswith(("mvpdata.train", "mvpdata.stages"))}, name
-        if name.startswith("mvpdata.analyze"):  # analyses read outputs, never a stage's internals
-            assert not {d for d in g[name] if d.startswith("mvpdata.stages")}, name
-    assert not {d for d in g["mvpdata.stages.eval"] if d.startswith("mvpdata.train")}
+#: (the room, the rooms it may not import, why): each rule of docs/architecture.md's table that
+#: runs against the flow, checked on the import graph (lazy imports count)
+ROOM_RULES = [
+    ("mvpdata.sim", ("mvpdata.models", "mvpdata.train", "mvpdata.stages", "mvpdata.policies"),
+     "the simulator knows no model, trainer or stage"),
+    ("mvpdata.models", ("mvpdata.train", "mvpdata.stages"), "networks know no trainer or stage"),
+    ("mvpdata.policies", ("mvpdata.train", "mvpdata.stages"), "the policy knows no trainer or stage"),
+    ("mvpdata.analyze", ("mvpdata.stages",), "analyses read outputs, never a stage's internals"),
+    ("mvpdata.stages.eval", ("mvpdata.train",), "eval meets a policy through policies/, not the trainer"),
+    ("mvpdata.train", ("mvpdata.analyze", "mvpdata.stages", "mvpdata.site", "mvpdata.experiments"),
+     "training takes its pictures and parts from the rooms below it"),
+    ("mvpdata.site", ("mvpdata.stages", "mvpdata.train", "mvpdata.sim", "mvpdata.cli"),
+     "browse shows what the stages wrote; it runs nothing"),
+    ("mvpdata.core", ("mvpdata.configs", "mvpdata.ops", "mvpdata.sources", "mvpdata.store", "mvpdata.sim",
+                      "mvpdata.models", "mvpdata.policies", "mvpdata.train", "mvpdata.stages", "mvpdata.experiments",
+                      "mvpdata.analyze", "mvpdata.site", "mvpdata.cli"),
+     "infrastructure stands on the contract alone"),
+    ("mvpdata.ops", ("mvpdata.core", "mvpdata.store", "mvpdata.stages", "mvpdata.cli", "mvpdata.experiments"),
+     "the maths holds no files, processes or command line"),
+]
 
 
-def test_the_site_reads_outputs_and_runs_nothing():
-    """browse shows what the stages wrote; it never runs a stage, a trainer or the simulator."""
-    g = _graph()
-    site = [name for name in g if name.startswith("mvpdata.site")]
-    assert site
-    for name in site:
-        bad = {d for d in g[name] if d.startswith(("mvpdata.stages", "mvpdata.train", "mvpdata.sim", "mvpdata.cli"))}
-        assert not bad, (name, bad)
+def _in(name: str, room: str) -> bool:
+    return name == room or name.startswith(room + ".")
+
+
+def _violations(graph: dict[str, set[str]]) -> list[str]:
+    """Every import in graph that a room rule, or the stage rule (no stage imports another: what
+    two stages share lives a floor down), forbids."""
+    bad = []
+    for name, targets in sorted(graph.items()):
+        for room, forbidden, why in ROOM_RULES:
+            if _in(name, room):
+                bad += [f"{name} imports {t}: {why}" for t in sorted(targets) if any(_in(t, f) for f in forbidden)]
+        if _in(name, "mvpdata.stages") and name != "mvpdata.stages":
+            bad += [f"{name} imports {t}: a stage never imports another" for t in sorted(targets)
+                    if _in(t, "mvpdata.stages") and t not in (name, "mvpdata.stages")]
+    return bad
+
+
+def test_every_room_imports_only_what_its_rules_allow():
+    assert _violations(_graph()) == []
+
+
+@pytest.mark.parametrize("planted", [
+    ("mvpdata.stages.merge", "mvpdata.stages.render_views"),
+    ("mvpdata.core.manifest", "mvpdata.store.common"),
+    ("mvpdata.train.mae", "mvpdata.analyze.preview"),
+    ("mvpdata.ops.render", "mvpdata.core.parallel"),
+    ("mvpdata.sim.episode", "mvpdata.policies.rvt.actor"),
+])
+def test_the_room_rules_find_a_planted_import(planted):
+    # a test of the test: the real graph with one forbidden arrow added fails, naming it
+    g = {k: set(v) for k, v in _graph().items()}
+    g[planted[0]].add(planted[1])
+    bad = _violations(g)
+    assert len(bad) == 1 and bad[0].startswith(f"{planted[0]} imports {planted[1]}"), bad
 
 
 def test_the_maths_holds_no_files_processes_or_command_line():
     """ops/ is arrays in, arrays out: it imports no infrastructure room, store, zarr or process pool."""
-    g = _graph()
-    for name, p in _modules().items():
+    for name, p in _modules().items():  # its rooms: ROOM_RULES
         if name.startswith("mvpdata.ops"):
-            assert not {d for d in g[name] if d.startswith(("mvpdata.core", "mvpdata.store", "mvpdata.stages",
-                                                            "mvpdata.cli", "mvpdata.experiments"))}, name
             assert _forbidden_in_maths(p.read_text()) == [], name
 
 

@@ -93,8 +93,8 @@ def study_cmd(a: C.Study) -> None:
 
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
-    from mvpdata.configs.indices import parse_indices
     from mvpdata.configs.commands import ALL_HOW
+    from mvpdata.configs.indices import parse_indices
     from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
     from mvpdata.experiments.study import (
         StudyError,

@@ -105,7 +105,7 @@ def manifest_verify(a: C.ManifestVerify) -> None:
         stores = expand_stores(list(paths), "store")
         if against and len(stores) > 1:
             raise ValueError("--against compares one store; give one path")
-        from mvpdata.store import location as loc
+        from mvpdata.core import location as loc
 
         for path in stores:
             if not loc.exists(path):

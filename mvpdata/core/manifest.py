@@ -133,7 +133,7 @@ def read_manifest(path, *, items: bool = True) -> dict:
     items: load the per-item records ("items", "inputs") from their parquet files into lists,
     as version 1 manifests hold them; items=False leaves each as its reference ({file, rows,
     sha256}: what the header-only readers want, e.g. a stage reading its input's "outputs")."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     path = loc.location(path) if loc.is_url(path) else Path(path)
     if loc.is_dir(path):
@@ -154,7 +154,7 @@ def read_manifest(path, *, items: bool = True) -> dict:
 
 def manifest_folder(path):
     """The store folder of a store path or of its manifest.json path (local or a URL)."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     path = loc.location(path) if loc.is_url(path) else Path(path)
     if loc.name(path) == contract.MANIFEST_NAME and not loc.is_dir(path):
@@ -167,8 +167,8 @@ def manifest_records(man: dict, store, field: str = "items", *, columns: list[st
     holds them (version 1, or a manifest in memory) or names their parquet file in `store`
     (version 2); columns: only these keys. A file whose bytes differ from the manifest's sha256
     (damaged, replaced) is refused: ValueError naming it."""
+    from mvpdata.core import location as loc
     from mvpdata.core import records
-    from mvpdata.store import location as loc
 
     ref = man.get(field)
     if ref is None:
@@ -237,7 +237,7 @@ def manifest_head(path: Path, field: str, *, limit: int = 1 << 20):
 
 def file_sha256(path) -> str:
     """The sha256 of a file's bytes (a local path or a URL)."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     h = hashlib.sha256()
     with loc.open_binary(path) as f:
@@ -308,7 +308,7 @@ def metadata_hashes(store: str | Path) -> dict[str, str]:
 def _metadata_problems(store, man: dict) -> list[str]:
     """What differs between a local store's zarr.json files and its manifest's "metadata" (a
     manifest from before it was kept: each zarr.json must at least be zarr v3 metadata)."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     if loc.is_url(store) or not (Path(store) / "zarr.json").exists():
         return []
@@ -388,8 +388,8 @@ def verify(store: str | Path, *, progress: bool = False, workers: int | None = N
         workers = min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
     import zarr
 
+    from mvpdata.core import location as loc
     from mvpdata.core import stamps
-    from mvpdata.store import location as loc
 
     store = loc.location(store)
     local = not loc.is_url(store)
@@ -456,8 +456,8 @@ def verify(store: str | Path, *, progress: bool = False, workers: int | None = N
 def record_file_problems(store, man: dict) -> list[str]:
     """What differs between the parquet files of a manifest's per-item records and the manifest
     (missing, another size or sha256)."""
+    from mvpdata.core import location as loc
     from mvpdata.core import records
-    from mvpdata.store import location as loc
 
     problems = []
     for field, name in contract.RECORD_FILES.items():

@@ -86,7 +86,7 @@ def is_mvpdata_output(out: Path) -> bool:
 def check_output_path(out: Path, inputs: Sequence[Path | str] = ()) -> None:
     """Refuse an output that is, contains or lies inside one of the command's inputs, or that is
     the current directory, an ancestor of it, the home folder or a file system root."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     try:
         loc.refuse_url_output(out)
@@ -136,7 +136,7 @@ _VERIFIED: dict[str, tuple] = {}
 
 def _manifest_stamp(path):
     from mvpdata import contract
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     if loc.is_url(path):  # no reliable mtime on every object store: the manifest's own bytes
         return hashlib.sha256(loc.read_bytes(loc.join(path, contract.MANIFEST_NAME))).hexdigest()
@@ -150,8 +150,8 @@ def record_verified(out: Path, blocks: dict[str, list[str]] | None = None) -> No
     and mtime of each of its files (and blocks: each array's block digests), so that a later
     process can trust it, or the blocks whose files are unchanged, without rehashing them
     (mvpdata.core.stamps). Best effort: a store on a read-only disk is checked in full each time."""
+    from mvpdata.core import location as loc
     from mvpdata.core import stamps
-    from mvpdata.store import location as loc
 
     if not loc.is_url(out):
         stamps.write_stamp(Path(out), blocks)
@@ -161,8 +161,8 @@ def unchanged_since_verified(out: Path) -> bool:
     """Whether every file of a local store has the size and mtime it had when record_verified()
     last vouched for it (none added, none removed, none racily clean). False for a URL, or when
     nothing was recorded."""
+    from mvpdata.core import location as loc
     from mvpdata.core import stamps
-    from mvpdata.store import location as loc
 
     if loc.is_url(out):
         return False
@@ -170,8 +170,8 @@ def unchanged_since_verified(out: Path) -> bool:
 
 
 def forget_verified(out: Path) -> None:
+    from mvpdata.core import location as loc
     from mvpdata.core import stamps
-    from mvpdata.store import location as loc
 
     if not loc.is_url(out):
         stamps.stamp_path(out).unlink(missing_ok=True)
@@ -184,8 +184,8 @@ def check_input(path: Path | str, what: str = "input") -> None:
     and not rehashed at all while its files keep the sizes and mtimes they had when a full check by
     its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
     manifest verify` always rehashes."""
+    from mvpdata.core import location as loc
     from mvpdata.core.manifest import verify
-    from mvpdata.store import location as loc
 
     path = loc.location(path)
     key = loc.identity(path)

@@ -1,9 +1,6 @@
-"""What every room that runs torch shares: stable seeds from parts, and the device check."""
+"""What every room that runs torch shares: the device check (seeds: core.seeds)."""
 
 from __future__ import annotations
-
-import hashlib
-import json
 
 import torch
 
@@ -22,9 +19,3 @@ def check_device(device: str | torch.device) -> torch.device:
     elif dev.type not in ("cpu", "mps", "xpu"):
         raise ValueError(f"--device {device}: choose cpu or cuda")
     return dev
-
-
-def seed_for(*parts) -> int:
-    """A 63-bit seed from any parts (stable across runs and machines)."""
-    h = hashlib.sha256(json.dumps([str(p) for p in parts]).encode()).digest()
-    return int.from_bytes(h[:8], "little") >> 1

@@ -7,12 +7,11 @@ frame are rendered, after the episode, by putting the robot and the objects back
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 
 import numpy as np
 
+from mvpdata.contract import key_digest
 from mvpdata.ops.keyframes import keyframes
 from mvpdata.sim import cameras
 from mvpdata.sim.controller import ActionError, Recorder, execute
@@ -25,8 +24,7 @@ def episode_seed(seed: int, split: str, task: str, variation: int, index: int, a
     task, the variation, the episode's index and the attempt (collect-demos retries a failed
     one); eval draws its val and test episodes from the same function. The split's name is part
     of the hash, so the splits' seeds are disjoint streams (contract.SPLITS)."""
-    h = hashlib.sha256(json.dumps([seed, split, task, variation, index, attempt]).encode()).digest()
-    return int.from_bytes(h[:8], "little") % (2 ** 63)
+    return int.from_bytes(key_digest(seed, split, task, variation, index, attempt)[:8], "little") % (2 ** 63)
 
 
 @dataclass

@@ -128,7 +128,7 @@ def channel_grid(views: np.ndarray, names, *, scale: int = 1):
     composited cube xyz (channels 0-2 as colours) and the pixel-location channels (7-9)."""
     from PIL import Image, ImageDraw
 
-    from mvpdata.analyze.preview import depth_grey
+    from mvpdata.ops.pictures import depth_grey
 
     v, _, h, w = views.shape
     pad, top = 4, 14

@@ -6,7 +6,6 @@ Callable from Python: ``build_points("builtin:pybullet", "data/points.zarr", poi
 from __future__ import annotations
 
 import hashlib
-import json
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -18,15 +17,10 @@ from mvpdata.configs.stages import PointParams
 from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record
 from mvpdata.core.outputs import StageError, finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
+from mvpdata.core.seeds import item_rng
 from mvpdata.ops import geometry
 from mvpdata.sources import Item, describe, load_item, resolve
 from mvpdata.store.points import POINT_ARRAYS, create_points_store, finalize_points_store, write_points_group
-
-
-def item_rng(seed: int, *keys: str | int) -> np.random.Generator:
-    """An RNG seeded by (seed, keys...): the same object gets the same draws in any worker or order."""
-    h = hashlib.sha256(json.dumps([seed, *keys]).encode()).digest()
-    return np.random.default_rng([int.from_bytes(h[i:i + 8], "little") for i in range(0, 32, 8)])
 
 
 def object_to_cloud(subs: list[geometry.SubMesh], uid: str, p: PointParams) -> tuple[geometry.PointCloud, dict]:

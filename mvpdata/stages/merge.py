@@ -84,7 +84,7 @@ def check_shards(shards: list[Path]) -> tuple[str, list[dict]]:
 
 def merge(shards, out: str | Path, *, overwrite: bool = False, progress: bool = True) -> dict:
     """Merge shards (paths, or a glob) into out; returns out's manifest."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
     from mvpdata.store.common import expand_stores
 
     paths = []
@@ -221,13 +221,14 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     import zarr
 
     from mvpdata.configs.stages import ViewParams
-    from mvpdata.stages.render_views import plan_samples, sample_key
     from mvpdata.store.points import open_points
     from mvpdata.store.views import (
         GROUP_ARRAYS,
         SAMPLE_ARRAYS,
         create_views_store,
         finalize_views_store,
+        plan_samples,
+        sample_key,
         write_views_group,
     )
 
@@ -235,7 +236,8 @@ def _merge_views(stage, paths, mans, identity, out, overwrite, progress) -> dict
     params = ViewParams(**{k: (tuple(v) if k == "views" else v) for k, v in identity.items() if k in fields})
     pts = open_points(identity["points"])
     n_obj = len(pts) if identity.get("limit") is None else min(identity["limit"], len(pts))
-    plan = plan_samples(n_obj, params, identity.get("scenes"))
+    plan = plan_samples(n_obj, renders=params.renders, objects_per_scene=params.objects_per_scene, seed=params.seed,
+                        scenes=identity.get("scenes"))
     slots: dict[str, list[int]] = {}
     for pos, (members, k) in enumerate(plan):
         slots.setdefault(sample_key(members, k), []).append(pos)

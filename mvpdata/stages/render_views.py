@@ -20,7 +20,7 @@ from mvpdata.configs.stages import ViewParams
 from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
-from mvpdata.stages.build_points import item_rng
+from mvpdata.core.seeds import item_rng
 from mvpdata.store.views import (
     GROUP_ARRAYS,
     SAMPLE_ARRAYS,
@@ -28,6 +28,8 @@ from mvpdata.store.views import (
     create_views_store,
     encode_sample,
     finalize_views_store,
+    plan_samples,
+    sample_key,
     sample_rows,
     write_views_group,
 )
@@ -198,24 +200,6 @@ def _per_sample_arrays(out: Path, done: dict, n_groups: int, b: int, m: int) -> 
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
-def plan_samples(n_objects: int, p: ViewParams, scenes: int | None = None) -> list[tuple[list[int], int]]:
-    """(member object indices, render index) of every sample, in store order."""
-    if p.objects_per_scene <= 1:
-        return [([i], k) for i in range(n_objects) for k in range(p.renders)]
-    n_scenes = scenes if scenes is not None else -(-n_objects // p.objects_per_scene)
-    out = []
-    for j in range(n_scenes):
-        rng = item_rng(p.seed, "scene", j)
-        members = sorted(rng.choice(n_objects, size=p.objects_per_scene, replace=n_objects < p.objects_per_scene).tolist())
-        out += [(members, k) for k in range(p.renders)]
-    return out
-
-
-def sample_key(members: list[int], k: int) -> str:
-    """What --shard slices render-views' samples by: member object indices and render index."""
-    return f"{','.join(str(i) for i in members)}/{k}"
-
-
 def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParams = ViewParams(), workers: int = 1,
                        scenes: int | None = None, limit: int | None = None, overwrite: bool = False,
                        progress: bool = True, max_failures: int | None = None, shard: tuple[int, int] = (0, 1)) -> dict:
@@ -227,7 +211,7 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
 
     if params.xyz_mode not in XYZ_MODES:
         raise StageError(f"--xyz must be one of {XYZ_MODES}")
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     points, out = loc.location(str(points)), Path(out)  # the points may be at a URL
     check_input(points, "point store")
@@ -236,7 +220,8 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
     if n_obj == 0:
         raise StageError(f"{points}: no objects to render")
     src_man = read_manifest(points, items=False)  # its outputs: what the identity covers
-    plan = plan_samples(n_obj, params, scenes)
+    plan = plan_samples(n_obj, renders=params.renders, objects_per_scene=params.objects_per_scene,
+                        seed=params.seed, scenes=scenes)
     params = params.for_samples(len(plan))  # the whole plan's count: every --shard task agrees
     samples = [s for s in plan if slice_of(sample_key(*s), shard)]
     if not samples:

@@ -62,11 +62,11 @@ class StoreReadError(ValueError):
 
 
 def open_group_read(path, kind: str):
-    """A store's zarr group opened read-only (a local folder or a URL, mvpdata.store.location), or a
+    """A store's zarr group opened read-only (a local folder or a URL, mvpdata.core.location), or a
     clear error naming the store and what is wrong."""
     import zarr
 
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     path = loc.location(path)
     if not loc.exists(path):
@@ -88,9 +88,9 @@ def read_error(path: Path, what: str, exc: Exception) -> StoreReadError:
 def expand_stores(spec, kind: str = "store") -> list:
     """Store locations from a path or URL, a glob pattern ('data/views-*.zarr',
     's3://bucket/views-*.zarr') or a list of either, in the order given (a pattern's matches
-    sorted): Paths for local stores, URL strings for the others (mvpdata.store.location). Many
+    sorted): Paths for local stores, URL strings for the others (mvpdata.core.location). Many
     stores made in shards read as one data set."""
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     items = list(spec) if isinstance(spec, (list, tuple)) else [spec]
     out: list = []

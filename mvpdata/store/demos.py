@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from mvpdata import contract
+from mvpdata.core.location import location
 from mvpdata.store.common import ConcatStores, check_schema, expand_stores, open_group_read, read_error, read_strings
-from mvpdata.store.location import location
 
 FRAME_FIELDS = ("joints", "velocities", "gripper_pos", "gripper_quat", "gripper_open", "ignore_collisions")
 CAMERA_FIELDS = ("rgb", "depth", "intrinsics", "extrinsics")

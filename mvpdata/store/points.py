@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
+from mvpdata.core.location import location
 from mvpdata.core.manifest import block_digest
 from mvpdata.store.common import (
     ConcatStores,
@@ -31,7 +32,6 @@ from mvpdata.store.common import (
     read_strings,
     write_strings,
 )
-from mvpdata.store.location import location
 
 POINT_ARRAYS = ("xyz", "rgb", "normals")
 _DTYPES = {"xyz": np.float32, "rgb": np.uint8, "normals": np.float32}
@@ -256,7 +256,7 @@ def read_spans(spans: list[tuple[str, str, int, int]], *, arrays: dict | None = 
 def _open_arrays(store: str, names: tuple[str, ...]) -> dict:
     import zarr
 
-    from mvpdata.store import location as loc
+    from mvpdata.core import location as loc
 
     try:
         return {name: zarr.open_array(str(loc.join(loc.location(store), name)), mode="r") for name in names}

@@ -23,7 +23,9 @@ import numpy as np
 import torch
 
 from mvpdata import contract
+from mvpdata.core.location import location
 from mvpdata.core.manifest import block_digest
+from mvpdata.core.seeds import item_rng
 from mvpdata.store.common import (
     ConcatStores,
     check_schema,
@@ -34,7 +36,6 @@ from mvpdata.store.common import (
     read_strings,
     write_strings,
 )
-from mvpdata.store.location import location
 
 DEPTH_SCALE = 32767.0
 XYZ_MODES = ("depth", "composite")
@@ -98,6 +99,28 @@ def decode_sample(rgb: torch.Tensor, depth: torch.Tensor, xyz: torch.Tensor | No
         out[..., contract.CH_XYZ, :, :] = xyz.to(torch.float32)
     out[..., contract.CH_LOC, :, :] = location_channels(views, s, dev)
     return out
+
+
+def plan_samples(n_objects: int, *, renders: int, objects_per_scene: int, seed: int,
+                 scenes: int | None = None) -> list[tuple[list[int], int]]:
+    """(member object indices, render index) of every sample of a views store, in store order:
+    each object's renders in turn, or (objects_per_scene M > 1) `scenes` scenes (default
+    objects / M) of M objects drawn by (seed, "scene", j). render-views renders this plan and merge
+    puts shards back into it."""
+    if objects_per_scene <= 1:
+        return [([i], k) for i in range(n_objects) for k in range(renders)]
+    n_scenes = scenes if scenes is not None else -(-n_objects // objects_per_scene)
+    out = []
+    for j in range(n_scenes):
+        rng = item_rng(seed, "scene", j)
+        members = sorted(rng.choice(n_objects, size=objects_per_scene, replace=n_objects < objects_per_scene).tolist())
+        out += [(members, k) for k in range(renders)]
+    return out
+
+
+def sample_key(members: list[int], k: int) -> str:
+    """What --shard slices render-views' samples by: member object indices and render index."""
+    return f"{','.join(str(i) for i in members)}/{k}"
 
 
 def create_views_store(path: str | Path, *, n_samples: int, views: tuple[str, ...], image_size: int, members: int,

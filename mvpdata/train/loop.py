@@ -42,7 +42,7 @@ from mvpdata.configs.train import TrainConfig
 from mvpdata.core.checkpoint import safe_load, save_checkpoint
 from mvpdata.core.files import atomic_write, open_append, write_figure
 from mvpdata.core.outputs import mark_kept
-from mvpdata.core.runtime import seed_for
+from mvpdata.core.seeds import seed_for
 from mvpdata.train.dist import barrier, init_distributed, world
 from mvpdata.train.flops import recent_peak
 from mvpdata.train.optim import lr_at, make_optimizer

@@ -19,12 +19,13 @@ import torch
 from mvpdata import contract
 from mvpdata.configs.models import arch_config
 from mvpdata.configs.train import MaeParams, TrainConfig
+from mvpdata.core import location as loc
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
-from mvpdata.core.runtime import check_device, seed_for
+from mvpdata.core.runtime import check_device
+from mvpdata.core.seeds import seed_for
 from mvpdata.models.mae import MVTMAE
 from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
-from mvpdata.store import location as loc
 from mvpdata.train.dist import init_distributed, on_main
 from mvpdata.train.flops import forward_flops
 from mvpdata.train.loop import fit
@@ -154,7 +155,8 @@ def _finish_mae(model, ds, out, identity, params, train, res, paths, src_mans, u
 def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cpu", seed: int = 0) -> Path:
     """PNG of one sample: per view, the masked input, the reconstruction and the original (RGB;
     depth rows too when every channel was masked)."""
-    from mvpdata.analyze.preview import save_rows_png
+    from mvpdata.core.files import write_image
+    from mvpdata.ops.pictures import rows_grid
     from mvpdata.store.views import collate_stored, decode_batch
 
     item = ds[index]
@@ -188,4 +190,5 @@ def save_reconstruction(model: MVTMAE, ds, index: int, path: Path, *, device="cp
 
         rows += [("depth reconstructed", grey(rec[:, d_at])), ("depth original", grey(x[:, contract.CH_DEPTH]))]
     title = f"{item['uid']} (render {item['render']}), masking {model.cfg.masking}, ratio {model.cfg.mask_ratio}"
-    return save_rows_png(rows, ds.views, path, title=title, scale=max(1, 160 // x.shape[-1]))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return write_image(rows_grid(rows, ds.views, title=title, scale=max(1, 160 // x.shape[-1])), path)

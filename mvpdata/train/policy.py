@@ -27,6 +27,7 @@ import torch
 
 from mvpdata import contract
 from mvpdata.configs.train import PolicyParams, TrainConfig, rvt_train_config
+from mvpdata.core import location as loc
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
 from mvpdata.core.runtime import check_device
@@ -35,7 +36,6 @@ from mvpdata.ops import actions
 from mvpdata.policies.rvt.files import POLICY_NAME, build_policy, save_policy
 from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
-from mvpdata.store import location as loc
 from mvpdata.train.dist import init_distributed, on_main
 from mvpdata.train.loop import fit
 from mvpdata.train.optim import train_identity, with_epochs
@@ -202,7 +202,8 @@ def snapshot_name(step: int) -> str:
 
 def save_heatmaps(model: RVTMVT, ds, path: Path, params: PolicyParams, device="cpu") -> Path:
     """PNG of sample 0: per view, the rendered RGB with the target pixel marked, and the predicted heatmap."""
-    from mvpdata.analyze.preview import save_rows_png
+    from mvpdata.core.files import write_image
+    from mvpdata.ops.pictures import rows_grid
 
     s = params.image_size
     batch = collate([ds[0]])
@@ -217,5 +218,6 @@ def save_heatmaps(model: RVTMVT, ds, path: Path, params: PolicyParams, device="c
         rgb[v, r0:r1, c0:c1] = (255, 255, 0)
     h = (heat / heat.amax(dim=(1, 2), keepdim=True).clamp_min(1e-12)).numpy()
     hm = np.stack([255 * h, 80 * h, 255 * (1 - h)], axis=-1).astype(np.uint8)
-    return save_rows_png([("views, target in yellow", rgb), ("predicted heatmap", hm)], contract.VIEWS, path,
-                         title=f"{batch['instruction'][0]}", scale=max(1, 160 // s))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return write_image(rows_grid([("views, target in yellow", rgb), ("predicted heatmap", hm)], contract.VIEWS,
+                          title=f"{batch['instruction'][0]}", scale=max(1, 160 // s)), path)

@@ -9,9 +9,10 @@ from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.core.seeds import item_rng
 from mvpdata.ops.geometry import PointCloud
 from mvpdata.ops.render import render_views_and_means
-from mvpdata.stages.build_points import build_points, item_rng
+from mvpdata.stages.build_points import build_points
 from mvpdata.stages.render_views import augment_object, render_sample, render_views_stage
 from mvpdata.store import open_points, open_views
 from mvpdata.store.points import create_points_store, finalize_points_store, write_points_group

@@ -13,7 +13,7 @@ from mvpdata import contract
 from mvpdata.configs.models import RVTConfig
 from mvpdata.configs.train import PolicyParams
 from mvpdata.core.checkpoint import read_model_file, save_checkpoint
-from mvpdata.core.runtime import seed_for
+from mvpdata.core.seeds import seed_for
 from mvpdata.models.rvt import RVTMVT, RVTEncoder
 
 POLICY_NAME = "policy.pt"

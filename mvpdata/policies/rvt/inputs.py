@@ -9,7 +9,7 @@ import torch
 
 from mvpdata import contract
 from mvpdata.configs.train import PolicyParams
-from mvpdata.core.runtime import seed_for
+from mvpdata.core.seeds import seed_for
 from mvpdata.models.language import text_encoder
 from mvpdata.ops import actions
 
