@@ -18,16 +18,6 @@ def train() -> None:
     `train policy` finetunes it, with an action decoder, on demonstrations."""
 
 
-def _precision(spec: str, device: str, quiet: bool) -> str:
-    """--precision as the run trains in it: auto measured here (and said)."""
-    from mvpdata.train.flops import resolve_precision
-
-    chosen = resolve_precision(spec, device)
-    if spec == "auto" and not quiet:
-        click.echo(f"--precision auto: {chosen} (the faster matmul on {device} here)", err=True)
-    return chosen
-
-
 def _stores(text: str) -> str | list[str]:
     """One store, a glob, or a comma list of them."""
     return text.split(",") if "," in text else text
@@ -38,18 +28,15 @@ def train_mae_cmd(a: C.TrainMae) -> None:
     """Pretrain the multi-view encoder as a masked autoencoder (3D-MVP) on a views store.
 
     Resumes from the run folder's last checkpoint; a finished run is left as it is."""
-    from mvpdata.configs.train import MaeParams, TrainConfig, mae_config
+    from mvpdata.configs.train import MaeParams, mae_config
     from mvpdata.train.mae import train_mae
 
     with reported_errors():
         mae = mae_config(a.arch, masking=a.masking, mask_ratio=a.mask_ratio, loss_on=a.loss_on, decoder_dim=a.decoder_dim,
                          decoder_depth=a.decoder_depth, decoder_heads=a.decoder_heads)
-        cfg = TrainConfig(steps=a.steps, batch_size=a.batch_size, lr=a.lr, min_lr=a.min_lr, warmup=a.warmup,
-                          weight_decay=a.weight_decay, seed=a.seed, eval_every=a.eval_every, ckpt_every=a.how.ckpt_every,
-                          log_every=a.how.log_every, precision=_precision(a.precision, a.how.device, a.how.quiet))
         man = train_mae(_stores(a.views), a.out, params=MaeParams(arch=a.arch, mae=mae, val_fraction=a.val_fraction),
-                        train=cfg, epochs=a.epochs, workers=a.how.workers, device=a.how.device, overwrite=a.how.overwrite,
-                        progress=not a.how.quiet)
+                        train=a.train, epochs=a.epochs, workers=a.how.workers, device=a.how.device,
+                        overwrite=a.how.overwrite, progress=not a.how.quiet)
     s = man["summary"]
     val = f", validation loss {s['final_val_loss']:.4f}" if s.get("final_val_loss") is not None else ""
     click.echo(f"{a.out}: {s['steps']} steps, loss {s['final_loss']:.4f}{val}; encoder in {a.out / 'encoder.pt'}")
@@ -60,22 +47,13 @@ def train_policy_cmd(a: C.TrainPolicy) -> None:
     """Train RVT's network on demonstrations as RVT trains it (from scratch, from a 3D-MVP encoder,
     or from an RVT checkpoint), rendering its views on the fly. Resumes from the run folder's last
     checkpoint. Defaults: RVT-1's recipe (docs/policy.md lists each and every difference)."""
-    from mvpdata.configs.train import NO_VALIDATION, rvt_steps, rvt_train_config
-    from mvpdata.train.dist import world
     from mvpdata.train.policy import train_policy
 
     with reported_errors():
-        params = replace(a.params, text="clip") if a.params.clip_weights else a.params
-        steps = a.steps if a.steps is not None else rvt_steps(a.batch_size, world()[1])
-        cfg = rvt_train_config(steps=steps, batch_size=a.batch_size, optimizer=a.optimizer, lr=a.lr, min_lr=a.min_lr,
-                               lr_scale="absolute" if a.lr_absolute else "per_sample", warmup=a.warmup,
-                               cosine_span=a.cosine_span, pretrained_lr_scale=a.encoder_lr_scale,
-                               weight_decay=a.weight_decay, grad_clip=a.grad_clip, seed=a.seed,
-                               ckpt_every=a.how.ckpt_every, log_every=a.how.log_every, eval_every=NO_VALIDATION,
-                               precision=_precision(a.precision, a.how.device, a.how.quiet))
-        man = train_policy(_stores(a.demos), a.out, params=params, encoder=a.encoder, init_rvt=a.init_rvt, train=cfg,
-                           epochs=a.epochs, workers=a.how.workers, device=a.how.device, overwrite=a.how.overwrite,
-                           progress=not a.how.quiet, snapshots=a.snapshots, pretrained_proprio=a.pretrained_proprio)
+        man = train_policy(_stores(a.demos), a.out, params=a.params, encoder=a.encoder, init_rvt=a.init_rvt,
+                           train=a.train, epochs=a.epochs, workers=a.how.workers, device=a.how.device,
+                           overwrite=a.how.overwrite, progress=not a.how.quiet, snapshots=a.snapshots,
+                           pretrained_proprio=a.pretrained_proprio)
     s = man["summary"]
     click.echo(f"{a.out}: {s['steps']} steps on {s['samples']} samples of {', '.join(s['tasks'])}, loss "
                f"{s['final_loss']:.4f}; policy in {a.out / 'policy.pt'}")

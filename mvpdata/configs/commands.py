@@ -2,7 +2,7 @@
 are the command's options), the rest (inputs, outputs, how it runs) beside them. The command line
 is generated from these (mvpdata.cli.options) and a pipeline file's stage table is built into
 them; each field's default is its only statement. Defaults that another settings class owns are
-read from it (TrainConfig.steps, RVT_RECIPE["lr"]), never restated."""
+read from it (MaeConfig.masking; a nested TrainConfig with POLICY_TRAIN's defaults), never restated."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from mvpdata.configs.stages import (
     Selection,
     ViewParams,
 )
-from mvpdata.configs.train import RVT_RECIPE, MaeConfig, MaeParams, PolicyParams, TrainConfig
+from mvpdata.configs.train import POLICY_TRAIN, MaeConfig, MaeParams, PolicyParams, TrainConfig
 
 OUT_STORE = "Output zarr store (a folder)."
 
@@ -167,18 +167,13 @@ class RenderViews:
 
 @dataclass(frozen=True)
 class HowItTrains:
-    """How a training runs, not what it computes: none of these enters a run's settings hash."""
+    """How a training runs, not what it computes: none of these enters a run's settings hash (nor
+    do TrainConfig's ckpt_every and log_every, marked how there)."""
 
-    ckpt_every: int = setting(TrainConfig.ckpt_every, min=1, how=True, help="A checkpoint every this many steps.")
-    log_every: int = setting(TrainConfig.log_every, min=1, how=True, help="A log line every this many steps.")
     workers: int = _workers(2, "DataLoader workers")
     device: str = setting("cpu", how=True, help="cpu, cuda, cuda:1, ...")
     overwrite: bool = _overwrite()
     quiet: bool = _quiet()
-
-
-PRECISION_HELP = ("bf16: the forward pass under autocast (fast only where the CPU or GPU has bf16 units; not "
-                  "bit-equal to fp32). auto: whichever a matmul measures faster here (docs/benchmarks.md).")
 
 
 @dataclass(frozen=True)
@@ -200,19 +195,12 @@ class TrainMae:
     decoder_dim: int | None = setting(None, min=1, help="MAE decoder width [MaeConfig's; small: SMALL_DECODER's].")
     decoder_depth: int = setting(MaeConfig.decoder_depth, min=0, help="MAE decoder layers.")
     decoder_heads: int | None = setting(None, min=1, help="MAE decoder heads [MaeConfig's; small: SMALL_DECODER's].")
-    steps: int = setting(TrainConfig.steps, min=1, help="Optimiser steps.")
     epochs: float | None = setting(None, min=0, min_open=True, help="Passes over the training samples instead of "
                                                                     "--steps (the paper: 15).")
-    batch_size: int = setting(TrainConfig.batch_size, min=1, help="Samples a step.")
-    lr: float = setting(TrainConfig.lr, help="Learning rate.")
-    min_lr: float = setting(TrainConfig.min_lr, help="Where the cosine ends.")
-    warmup: int = setting(TrainConfig.warmup, min=0, help="Linear warm-up steps, then cosine decay.")
-    weight_decay: float = setting(TrainConfig.weight_decay, help="AdamW's weight decay (matrices only).")
-    precision: Literal["fp32", "bf16", "auto"] = setting(TrainConfig.precision, help=PRECISION_HELP)
+    # the pretraining's optimisation: TrainConfig's own defaults (no pretrained weights to scale)
+    train: TrainConfig = nested(TrainConfig, hide=("pretrained_lr_scale",))
     val_fraction: float = setting(MaeParams.val_fraction, min=0, max=1, max_open=True,
                                   help="Share of objects held out (by uid) for validation.")
-    eval_every: int = setting(TrainConfig.eval_every, min=1, help="Validation every this many steps.")
-    seed: int = setting(TrainConfig.seed, help="Seeds the initialisation, the masks and the batch order.")
     how: HowItTrains = nested(HowItTrains)
 
 
@@ -230,27 +218,11 @@ class TrainPolicy:
     pretrained_proprio: bool = setting(False, help="With --encoder: load fc_bef_attn's proprio-half columns too, as "
                                                    "pretraining left them; by default they start fresh. docs/policy.md.")
     params: PolicyParams = nested(PolicyParams)
-    steps: int | None = setting(None, min=1, help="Optimiser steps [RVT's schedule: 15 epochs of 160,000 samples, "
-                                                  "i.e. 2,400,000 / --batch-size].")
     epochs: float | None = setting(None, min=0, min_open=True, help="Passes over the samples instead of --steps.")
-    batch_size: int = setting(RVT_RECIPE["batch_size"], min=1, help="Samples a step (RVT: 3 a GPU).")
     snapshots: tuple[int, ...] = setting((), help="Comma-separated steps at which a policy file is also kept "
                                                   "(policy-<step>.pt), for learning curves.")
-    optimizer: Literal["lamb", "adamw"] = setting(RVT_RECIPE["optimizer"], help="RVT's LAMB, or AdamW.")
-    lr: float = setting(RVT_RECIPE["lr"], help="Learning rate (per sample: times the batch size, as RVT).")
-    min_lr: float = setting(RVT_RECIPE["min_lr"], help="Where the cosine heads (per sample too).")
-    lr_absolute: bool = setting(False, help="Take --lr and --min-lr as they are, not per sample.")
-    warmup: int = setting(RVT_RECIPE["warmup"], min=0, help="Linear warm-up steps.")
-    cosine_span: Literal["total", "after_warmup"] = setting(
-        RVT_RECIPE["cosine_span"], help="total: RVT's cosine period of all steps (it stops short of --min-lr); "
-                                        "after_warmup: reach it.")
-    encoder_lr_scale: float = setting(TrainConfig.pretrained_lr_scale, min=0, min_open=True,
-                                      help="Multiply --lr and --min-lr by this for the pretrained weights (with "
-                                           "--encoder or --init-rvt); 1: one rate for all, as RVT and the paper.")
-    weight_decay: float = setting(RVT_RECIPE["weight_decay"], help="RVT's lambda_weight_l2 (every parameter with LAMB).")
-    grad_clip: float = setting(RVT_RECIPE["grad_clip"], help="Clip the gradient norm (0: never, as RVT).")
-    precision: Literal["fp32", "bf16", "auto"] = setting(TrainConfig.precision, help=PRECISION_HELP)
-    seed: int = setting(TrainConfig.seed, help="Seeds the initialisation, the augmentation and the batch order.")
+    # RVT's recipe (POLICY_TRAIN), the same defaults train_policy() takes; no validation pass
+    train: TrainConfig = nested(TrainConfig, hide=("eval_every",), **POLICY_TRAIN)
     how: HowItTrains = nested(HowItTrains)
 
 

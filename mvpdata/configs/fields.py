@@ -47,11 +47,15 @@ def setting(default: Any = dataclasses.MISSING, *, help: str = "", flag: str | N
     return dataclasses.field(default=default, metadata=meta)
 
 
-def nested(cls: type, **replace) -> Any:
+def nested(cls: type, *, hide: tuple[str, ...] = (), **replace) -> Any:
     """A settings dataclass inside another, its fields flattened into the outer one's options
-    (replace: field defaults it takes here instead of its own)."""
+    (replace: field defaults it takes here instead of its own; hide: its fields that are no
+    option here, which keep those defaults: a setting that does not apply to this command)."""
+    unknown = [n for n in (*hide, *replace) if n not in {f.name for f in dataclasses.fields(cls)}]
+    if unknown:
+        raise TypeError(f"nested({cls.__name__}): no field {unknown[0]!r}")
     return dataclasses.field(default_factory=lambda: cls(**replace) if replace else cls(),
-                             metadata={"nested": cls, "replace": replace})
+                             metadata={"nested": cls, "replace": replace, "hide": tuple(hide)})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +90,8 @@ def options(cls: type) -> tuple[Option, ...]:
         if f.metadata.get("nested"):
             inner = f.metadata["nested"]
             for o in options(inner):
+                if len(o.path) == 1 and o.path[0] in f.metadata.get("hide", ()):
+                    continue
                 default = f.metadata["replace"].get(o.path[0], o.default) if len(o.path) == 1 else o.default
                 out.append(dataclasses.replace(o, path=(f.name, *o.path), default=default))
             continue
@@ -283,13 +289,23 @@ def _make(cls: type, tree: dict) -> Any:
 
 
 def check_ranges(obj: Any) -> None:
-    """The range of every field of settings dataclass obj that declares one (its __post_init__
-    calls this), as the command line would check it."""
+    """The range of every field of settings dataclass obj that declares one, and the choice of
+    every Literal field (its __post_init__ calls this), as the command line would check them: so
+    a dataclass's own __post_init__ keeps only the rules that tie fields together."""
+    hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
+        if f.metadata.get("nested"):
+            continue
         value = getattr(obj, f.name)
+        flag = f.metadata.get("flag") or f.name.replace("_", "-")
+        tp, optional = plain_type(hints[f.name])
+        if get_origin(tp) is Literal and not (value is None and optional) and value not in get_args(tp):
+            raise ValueError(f"--{flag} {value!r}: choose {', '.join(map(str, get_args(tp)))}")
         floats = isinstance(value, float) or (isinstance(value, tuple) and any(isinstance(v, float) for v in value))
-        if not f.metadata.get("nested") and (floats or f.metadata.get("min") is not None
-                                             or f.metadata.get("max") is not None):
-            flag = f.metadata.get("flag") or f.name.replace("_", "-")
-            _check_range(Option(flag.replace("-", "_"), flag, (f.name,), None, None, dict(f.metadata)),
-                         getattr(obj, f.name))
+        if floats or f.metadata.get("min") is not None or f.metadata.get("max") is not None:
+            _check_range(Option(flag.replace("-", "_"), flag, (f.name,), None, None, dict(f.metadata)), value)
+
+
+@functools.cache
+def _hints(cls: type) -> dict:
+    return typing.get_type_hints(cls)

@@ -36,54 +36,59 @@ IMG_AUG = 0.1
 
 
 
+Optimizer = Literal["adamw", "lamb"]
+LrScale = Literal["absolute", "per_sample"]
+CosineSpan = Literal["after_warmup", "total"]
+#: auto: whichever a matmul measures faster on the run's device (train.flops.resolve_precision),
+#: resolved before training; a run's identity records what it resolved to
+Precision = Literal["fp32", "bf16", "auto"]
+
+PRECISION_HELP = ("bf16: the forward pass under autocast (fast only where the CPU or GPU has bf16 units; not "
+                  "bit-equal to fp32). auto: whichever a matmul measures faster here (docs/benchmarks.md).")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings. Defaults: 3D-MVP's pretraining (AdamW, lr 1e-4, weight decay 0.01,
-    batch 3); warm-up and decay as RVT's (warm-up then cosine)."""
+    """The optimisation, each setting once, nested whole into the training commands (train mae
+    with these defaults: 3D-MVP's pretraining, AdamW, lr 1e-4, weight decay 0.01, batch 3; train
+    policy with POLICY_TRAIN's: RVT-1's recipe). Warm-up then cosine, as RVT's."""
 
-    steps: int = 1000
-    batch_size: int = 3
-    lr: float = 1e-4
-    min_lr: float = 1e-6
-    warmup: int = 100
-    weight_decay: float = 0.01
-    beta1: float = 0.9
-    beta2: float = 0.95
-    grad_clip: float = 1.0
-    optimizer: str = "adamw"  # or "lamb" (RVT)
-    #: "absolute", or "per_sample": lr and min_lr are multiplied by the batch size (RVT's rule)
-    lr_scale: str = "absolute"
-    #: the cosine's period: "after_warmup" (ends at min_lr on the last step) or "total" (RVT:
-    #: CosineAnnealingLR with T_max = all steps, started after the warm-up)
-    cosine_span: str = "after_warmup"
-    seed: int = 0
-    eval_every: int = 100
-    eval_batches: int = 4
-    ckpt_every: int = 100
-    log_every: int = 10
-    precision: str = "fp32"  # or "bf16": the loss under torch.autocast (AMX on recent Xeons, tensor cores on GPUs)
+    steps: int | None = setting(1000, min=1, help="Optimiser steps [train policy: RVT's schedule, 15 epochs of "
+                                                  "160,000 samples, i.e. 2,400,000 / --batch-size].")
+    batch_size: int = setting(3, min=1, help="Samples a step (RVT: 3 a GPU).")
+    lr: float = setting(1e-4, min=0, min_open=True, help="Learning rate (with --lr-scale per_sample, per sample: "
+                                                         "times the batch size, as RVT).")
+    min_lr: float = setting(1e-6, min=0, help="Where the cosine heads (per sample too with --lr-scale per_sample).")
+    warmup: int = setting(100, min=0, help="Linear warm-up steps, then cosine decay.")
+    weight_decay: float = setting(0.01, min=0, help="AdamW's weight decay (matrices only); with LAMB RVT's "
+                                                    "lambda_weight_l2 (every parameter).")
+    beta1: float = setting(0.9, min=0, max=1, max_open=True, option=False)
+    beta2: float = setting(0.95, min=0, max=1, max_open=True, option=False)
+    grad_clip: float = setting(1.0, min=0, help="Clip the gradient norm (0: never, as RVT).")
+    optimizer: Optimizer = setting("adamw", help="AdamW, or RVT's LAMB.")
+    lr_scale: LrScale = setting("absolute", help="absolute: --lr and --min-lr as they are; per_sample: times the "
+                                                 "batch size (RVT's rule).")
+    cosine_span: CosineSpan = setting(
+        "after_warmup", help="after_warmup: the cosine reaches --min-lr on the last step; total: RVT's "
+                             "CosineAnnealingLR with T_max = all steps, started after the warm-up (it stops short).")
+    seed: int = setting(0, help="Seeds the initialisation, the masks (mae) or the augmentation (policy), and the "
+                                "batch order.")
+    eval_every: int = setting(100, min=1, help="Validation every this many steps.")
+    eval_batches: int = setting(4, min=1, option=False)
+    ckpt_every: int = setting(100, min=1, how=True, help="A checkpoint every this many steps.")
+    log_every: int = setting(10, min=1, how=True, help="A log line every this many steps.")
+    precision: Precision = setting("fp32", help=PRECISION_HELP)
     #: multiplies lr and min_lr for the parameters fit() is told are pretrained (a finetuned encoder's),
     #: so that they move more gently than the freshly drawn ones; 1: one rate for all
-    pretrained_lr_scale: float = 1.0
+    pretrained_lr_scale: float = setting(
+        1.0, min=0, min_open=True, flag="encoder-lr-scale",
+        help="Multiply --lr and --min-lr by this for the pretrained weights (with --encoder or --init-rvt); 1: one "
+             "rate for all, as RVT and the paper.")
 
     def __post_init__(self):
-        for name in ("steps", "batch_size", "eval_every", "ckpt_every", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
-        if self.optimizer not in ("adamw", "lamb"):
-            raise ValueError(f"optimizer {self.optimizer!r}: choose adamw or lamb")
-        if self.lr_scale not in ("absolute", "per_sample"):
-            raise ValueError(f"lr_scale {self.lr_scale!r}: choose absolute or per_sample")
-        if self.cosine_span not in ("after_warmup", "total"):
-            raise ValueError(f"cosine_span {self.cosine_span!r}: choose after_warmup or total")
-        if self.warmup < 0 or self.grad_clip < 0 or self.weight_decay < 0:
-            raise ValueError("warmup, grad_clip and weight_decay must not be negative")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision {self.precision!r}: choose fp32 or bf16")
-        if self.lr <= 0 or self.min_lr < 0 or self.min_lr > self.lr:
-            raise ValueError(f"need 0 <= min_lr <= lr and lr > 0 (got lr {self.lr}, min_lr {self.min_lr})")
-        if not self.pretrained_lr_scale > 0:
-            raise ValueError(f"pretrained_lr_scale must be positive (got {self.pretrained_lr_scale})")
+        check_ranges(self)  # every field's range and choice, as the command line checks them
+        if self.min_lr > self.lr:
+            raise ValueError(f"need --min-lr <= --lr (got lr {self.lr}, min_lr {self.min_lr})")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -91,6 +96,11 @@ class TrainConfig:
             del d["pretrained_lr_scale"]
         return d
 
+
+#: train policy's defaults of TrainConfig: RVT's recipe, RVT's schedule (steps None: rvt_steps at
+#: the run's global batch) and no validation pass (RVT's training has none). The command's
+#: defaults and train_policy()'s are these, stated once.
+POLICY_TRAIN = {**RVT_RECIPE, "steps": None, "eval_every": NO_VALIDATION}
 
 
 def rvt_steps(batch_size: int, processes: int = 1) -> int:
@@ -101,9 +111,9 @@ def rvt_steps(batch_size: int, processes: int = 1) -> int:
 
 
 def rvt_train_config(**overrides) -> TrainConfig:
-    """TrainConfig with RVT's recipe (RVT_RECIPE), fields replaced by overrides."""
-    return TrainConfig(**{**RVT_RECIPE, **overrides})
-
+    """TrainConfig with train policy's defaults (POLICY_TRAIN: RVT's recipe), fields replaced by
+    overrides."""
+    return TrainConfig(**{**POLICY_TRAIN, **overrides})
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from mvpdata.policies.rvt.files import ENCODER_NAME, save_encoder
 from mvpdata.train.dist import init_distributed, on_main
 from mvpdata.train.flops import forward_flops
 from mvpdata.train.loop import fit
-from mvpdata.train.optim import train_identity, with_epochs
+from mvpdata.train.optim import resolve_train, train_identity
 
 RECON_NAME = "recon.png"
 
@@ -75,7 +75,7 @@ def train_mae(views, out: str | Path, *, params: MaeParams = MaeParams(), train:
     train_idx, val_idx = split_by_uid(uids, params.val_fraction)
     if len(train_idx) == 0:
         raise StageError(f"{views}: every sample is held out; lower --val-fraction")
-    train = with_epochs(train, epochs, len(train_idx))
+    train = resolve_train(train, epochs, len(train_idx), device, say=progress)
     src_mans = [read_manifest(p, items=False) for p in paths]  # their header and outputs
     outputs = src_mans[0]["outputs"] if len(paths) == 1 else [m["outputs"] for m in src_mans]
     identity = {"model": enc_cfg.to_dict(), "mae": params.mae.to_dict(), "train": train_identity(train),

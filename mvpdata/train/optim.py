@@ -5,13 +5,15 @@ settings its identity records."""
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Collection
 from dataclasses import replace
 
 import torch
 
-from mvpdata.configs.train import TrainConfig
+from mvpdata.configs.train import TrainConfig, rvt_steps
 from mvpdata.train.dist import world
+from mvpdata.train.flops import resolve_precision
 
 
 def lr_at(step: int, cfg: TrainConfig, processes: int = 1) -> float:
@@ -116,3 +118,16 @@ def with_epochs(cfg: TrainConfig, epochs: float | None, n_samples: int, processe
         raise ValueError(f"epochs must be positive (got {epochs})")
     w = world()[1] if processes is None else processes
     return replace(cfg, steps=max(1, math.ceil(epochs * n_samples / (cfg.batch_size * w))))
+
+
+def resolve_train(cfg: TrainConfig, epochs: float | None, n_samples: int, device, *, say: bool = True) -> TrainConfig:
+    """cfg as the run trains and its identity records it: --precision auto measured on device
+    (and said on stderr when say), steps from epochs when given (with_epochs), else, where steps
+    is None (train policy's default), RVT's schedule at the run's global batch (rvt_steps)."""
+    precision = resolve_precision(cfg.precision, device)
+    if cfg.precision == "auto" and say:
+        print(f"--precision auto: {precision} (the faster matmul on {device} here)", file=sys.stderr)
+    cfg = with_epochs(replace(cfg, precision=precision), epochs, n_samples)
+    if cfg.steps is None:
+        cfg = replace(cfg, steps=rvt_steps(cfg.batch_size, world()[1]))
+    return cfg

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from mvpdata import contract
-from mvpdata.configs.train import PolicyParams, TrainConfig, rvt_train_config
+from mvpdata.configs.train import POLICY_TRAIN, PolicyParams, TrainConfig
 from mvpdata.core import location as loc
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
 from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
@@ -38,13 +39,13 @@ from mvpdata.policies.rvt.heads import policy_loss, targets
 from mvpdata.policies.rvt.inputs import collate, instruction_embedder, prepare_batch
 from mvpdata.train.dist import init_distributed, on_main
 from mvpdata.train.loop import fit
-from mvpdata.train.optim import train_identity, with_epochs
+from mvpdata.train.optim import resolve_train, train_identity
 
 HEATMAPS_NAME = "heatmaps.png"
 
 def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(),
                  encoder: str | Path | None = None, init_rvt: str | Path | None = None,
-                 train: TrainConfig | None = None, epochs: float | None = None, workers: int = 2,
+                 train: TrainConfig = TrainConfig(**POLICY_TRAIN), epochs: float | None = None, workers: int = 2,
                  device: str = "cpu", overwrite: bool = False, progress: bool = True,
                  stop_after: int | None = None, snapshots: tuple[int, ...] = (),
                  pretrained_proprio: bool = False) -> dict | None:
@@ -52,9 +53,9 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
 
     The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
     (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
-    checkpoint, e.g. one of RVT's released models). train: RVT's recipe when None. snapshots: steps
-    at which a policy file is also kept (`policy-<step>.pt`, loadable by eval like policy.pt), for
-    learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
+    checkpoint, e.g. one of RVT's released models). train: by default the command's (POLICY_TRAIN:
+    RVT's recipe and schedule). snapshots: steps at which a policy file is also kept
+    (`policy-<step>.pt`, loadable by eval like policy.pt), for learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
     pretrained_proprio (build_policy)."""
     from mvpdata.policies.rvt.files import ENCODER_NAME, load_encoder
     from mvpdata.policies.rvt.rvt_io import read_rvt_checkpoint
@@ -70,7 +71,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     demos = paths[0]
     check_device(device)
     device = init_distributed(device)  # under torchrun: this rank's device
-    train = rvt_train_config() if train is None else train
+    if params.clip_weights and params.text != "clip":  # --clip-weights implies --text clip
+        params = replace(params, text="clip")
     instruction_embedder(params)  # an unknown name or a missing CLIP file fails before any work
     for p in paths:
         check_input(p, "demos store")
@@ -83,7 +85,7 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     ds = open_demos(paths)
     if len(ds) == 0:
         raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
-    train = with_epochs(train, epochs, len(ds))
+    train = resolve_train(train, epochs, len(ds), device, say=progress)
     enc_state = init_state = None
     start = None
     if encoder is not None:

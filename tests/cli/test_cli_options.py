@@ -72,11 +72,71 @@ def test_no_option_argument_or_default_is_written_by_hand_in_the_cli():
                                for k in node.keywords), f"{path.name}:{node.lineno}: a literal default"
 
 
-def test_a_default_has_one_home_the_command_reads_the_stage_settings_own():
-    flags = {o.key: o.default for o in options(C.RenderViews)}
-    assert flags["image_size"] == ViewParams().image_size and flags["yaw"] is True
-    assert {o.key: o.default for o in options(C.BuildObjaverse)}["points"] == PointParams().points
-    assert {o.key: o.default for o in options(C.TrainPolicy)}["aug_yaw"] == PolicyParams().aug_yaw
+#: what a user types and gets, written out by hand for two commands: a renamed flag or a changed
+#: default fails here (and says which), whatever the dataclasses say
+EXPECTED = {
+    "render-views": {"--image-size": 220, "--views": "top,front,back,left,right", "--renders": 1, "--seed": 0,
+                     "--objects-per-scene": 1, "--yaw": True, "--scale-min": 0.75, "--scale-max": 1.0,
+                     "--table-points": 20000, "--xyz": "depth", "--samples-per-shard": None, "--keep-pose": False,
+                     "--scenes": None, "--limit": None, "--shard": None, "--workers": 1, "--max-failures": None,
+                     "--overwrite": False, "--quiet": False},
+    "train policy": {"--steps": None, "--batch-size": 3, "--lr": 1e-4, "--min-lr": 1e-6, "--warmup": 2000,
+                     "--weight-decay": 1e-6, "--grad-clip": 0.0, "--optimizer": "lamb", "--lr-scale": "per_sample",
+                     "--cosine-span": "total", "--seed": 0, "--ckpt-every": 100, "--log-every": 10,
+                     "--precision": "fp32", "--encoder-lr-scale": 1.0, "--arch": "rvt", "--image-size": 220,
+                     "--augment": True, "--aug-yaw": 45.0, "--aug-translation": 0.125, "--text": "hashed",
+                     "--time": True, "--epochs": None, "--workers": 2, "--device": "cpu"},
+}
+
+
+@pytest.mark.parametrize("command", sorted(EXPECTED))
+def test_the_flags_and_defaults_a_user_relies_on(command):
+    cmd = dict(_leaves(main))[command]
+    got = {}
+    for p in cmd.params:
+        if isinstance(p, click.Option):
+            got[p.opts[0]] = p.default
+    want = {flag: (",".join(v) if isinstance(v, tuple) else v) for flag, v in EXPECTED[command].items()}
+    assert {f: got.get(f, "absent") for f in want} == want
+
+
+def test_train_policy_from_python_trains_as_the_command_does(monkeypatch, tmp_path):
+    # the command hands train_policy exactly train_policy's own default settings: one default
+    import inspect
+
+    import mvpdata.train.policy as tp
+    from mvpdata.configs.train import POLICY_TRAIN, TrainConfig
+
+    defaults = inspect.signature(tp.train_policy).parameters
+    seen = {}
+
+    def record(demos, out, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(tp, "train_policy", record)
+    CliRunner().invoke(main, ["train", "policy", "--demos", "d.zarr", "--out", str(tmp_path / "run")])
+    assert seen["train"] == defaults["train"].default == TrainConfig(**POLICY_TRAIN)
+    assert seen["params"] == defaults["params"].default
+    assert seen["train"].steps is None and seen["train"].optimizer == "lamb"  # RVT's schedule and optimiser
+
+
+def test_train_mae_from_python_trains_as_the_command_does(monkeypatch, tmp_path):
+    import inspect
+
+    import mvpdata.train.mae as tm
+    from mvpdata.configs.train import TrainConfig
+
+    original = tm.train_mae
+    seen = {}
+
+    def record(views, out, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(tm, "train_mae", record)
+    CliRunner().invoke(main, ["train", "mae", "--views", "v.zarr", "--out", str(tmp_path / "run")])
+    assert seen["train"] == inspect.signature(original).parameters["train"].default == TrainConfig()
 
 
 def test_build_reads_a_pipeline_table_and_a_command_line_alike():

@@ -146,7 +146,7 @@ def test_pretrained_parameters_get_their_own_rate(optimizer):
     assert "pretrained_lr_scale" not in TrainConfig().to_dict()
     with pytest.raises(ValueError, match="lacks"):
         make_optimizer(model, cfg, pretrained=["2.weight"])
-    with pytest.raises(ValueError, match="pretrained_lr_scale"):
+    with pytest.raises(ValueError, match="--encoder-lr-scale must be above 0"):
         TrainConfig(pretrained_lr_scale=0)
 
 
@@ -263,7 +263,7 @@ def test_bf16_training_learns_too(views, tmp_path, monkeypatch):
     rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     losses = [r["loss"] for r in rows if "loss" in r]
     assert losses[-1] < 0.6 * losses[0] and np.isfinite(man["summary"]["final_val_loss"])
-    with pytest.raises(ValueError, match="precision 'fp16'"):
+    with pytest.raises(ValueError, match="--precision 'fp16': choose fp32, bf16, auto"):
         TrainConfig(precision="fp16")
 
 
