@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -97,16 +98,33 @@ def cube_to_pixel(cube: np.ndarray, view: str, image_size: int = IMAGE_SIZE) -> 
     return col, row, 1.0 + abd[:, 2]
 
 
+# --------------------------------------------------------------------------- views store
+#: How a views store keeps channels 0-2 (docs/views.md): recomputed from depth, or RVT's
+#: composited xyz as float16.
+XyzMode = Literal["depth", "composite"]
+XYZ_MODES: tuple[str, ...] = get_args(XyzMode)
+
+
+# --------------------------------------------------------------------------- 3D-FRONT
+#: How build-3dfront crops a room into objects (mvpdata.sources.front3d): a cube around each
+#: furniture item, random cubes, or the whole room.
+FrontCrop = Literal["furniture", "random", "room"]
+FRONT_CROPS: tuple[str, ...] = get_args(FrontCrop)
+
+
 # --------------------------------------------------------------------------- episode splits
 #: The simulator's episode splits: demonstrations are collected on train; every choice (recipe,
 #: steps, checkpoint, augmentation, a default) is made on val; test reports a finished choice.
 #: Each split's episode seeds are a hash of its name (mvpdata.sim.episode.episode_seed).
-SPLITS: tuple[str, ...] = ("train", "val", "test")
+Split = Literal["train", "val", "test"]
+SPLITS: tuple[str, ...] = get_args(Split)
 #: the splits eval draws its episodes from (train's episodes are evaluated with --episodes-of)
-EVAL_SPLITS: tuple[str, ...] = ("val", "test")
+EvalSplit = Literal["val", "test"]
+EVAL_SPLITS: tuple[str, ...] = get_args(EvalSplit)
 #: What an evaluation's actor is told: each episode's own instruction, or another variation's
 #: (mvpdata.stages.eval.swapped_variation), to measure whether the chosen target follows the words.
-INSTRUCTIONS: tuple[str, ...] = ("own", "swapped")
+Instruction = Literal["own", "swapped"]
+INSTRUCTIONS: tuple[str, ...] = get_args(Instruction)
 
 
 # --------------------------------------------------------------------------- demo cameras
@@ -130,7 +148,8 @@ MAX_KEYFRAMES = 25
 LANG_LEN = 77
 LANG_DIM = 512
 #: The text encoders that fill it (mvpdata.models.language).
-TEXT_ENCODERS: tuple[str, ...] = ("hashed", "context", "lexicon", "clip")
+TextEncoder = Literal["hashed", "context", "lexicon", "clip"]
+TEXT_ENCODERS: tuple[str, ...] = get_args(TextEncoder)
 #: RLBench's colour names and RGB values in [0, 1] (rlbench/const.py `colors`), the words of the
 #: suite's colour variations; the lexicon text encoder reads the RGB of each.
 COLOURS: dict[str, tuple[float, float, float]] = {

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 from mvpdata.configs.fields import how_keys, nested, setting
+from mvpdata.configs.models import Arch
 from mvpdata.configs.stages import (
     DemoParams,
     EvalParams,
@@ -21,7 +22,7 @@ from mvpdata.configs.stages import (
     Selection,
     ViewParams,
 )
-from mvpdata.configs.train import POLICY_TRAIN, MaeConfig, MaeParams, PolicyParams, TrainConfig
+from mvpdata.configs.train import POLICY_TRAIN, LossOn, MaeConfig, MaeParams, Masking, PolicyParams, TrainConfig
 
 OUT_STORE = "Output zarr store (a folder)."
 
@@ -183,14 +184,14 @@ class TrainMae:
     views: str = setting(None, required=True, help="A views store from render-views; several as one: a glob "
                                                    "('data/views-*.zarr') or a comma list.")
     out: Path = setting(None, required=True, help="Run folder (checkpoints, logs, encoder.pt).")
-    arch: Literal["small", "rvt", "3dmvp"] = setting(
+    arch: Arch = setting(
         MaeParams.arch, help="Network whose encoder is pretrained: small (RVT's at a CPU size), rvt (RVT-1), 3dmvp "
                              "(the paper's: 8 encoder layers of 1024, patch 10).")
-    masking: Literal["rgb", "all"] = setting(MaeConfig.masking, help="Hide only the RGB of masked patches (the "
+    masking: Masking = setting(MaeConfig.masking, help="Hide only the RGB of masked patches (the "
                                                                      "paper's best) or every channel.")
     mask_ratio: float = setting(MaeConfig.mask_ratio, min=0, max=1, min_open=True, max_open=True,
                                 help="Share of each view's patches masked.")
-    loss_on: Literal["masked", "all"] = setting(MaeConfig.loss_on, help="Average the squared error over masked "
+    loss_on: LossOn = setting(MaeConfig.loss_on, help="Average the squared error over masked "
                                                                         "patches (MAE) or over every patch.")
     decoder_dim: int | None = setting(None, min=1, help="MAE decoder width [MaeConfig's; small: SMALL_DECODER's].")
     decoder_depth: int = setting(MaeConfig.decoder_depth, min=0, help="MAE decoder layers.")

@@ -5,6 +5,7 @@ the network from one)."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from typing import Literal
 
 from mvpdata import contract
 
@@ -71,6 +72,7 @@ class RVTConfig:
 #: size (4 layers of 128, 32 image channels, no attention dropout, which costs 5x on CPU).
 #: "3dmvp": the paper's encoder (8 layers, 8 heads, hidden 1024, patch 10) followed by a 2-layer
 #: decoder with language, and RVT's heads.
+Arch = Literal["rvt", "small", "3dmvp"]  # ARCHS' names (a test holds them equal)
 ARCHS: dict[str, RVTConfig] = {
     "rvt": RVTConfig(),
     "small": RVTConfig(depth=4, im_channels=32, final_dim=32, attn_dim=128, attn_heads=4, attn_dim_head=32,

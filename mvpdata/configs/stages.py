@@ -73,7 +73,7 @@ class ViewParams:
     scale_min: float = setting(0.75, min=0, min_open=True, help="Object scale augmentation, lower end.")
     scale_max: float = setting(1.0, min=0, min_open=True, help="Object scale augmentation, upper end.")
     table_points: int = setting(20000, min=0, help="Points on the table plane of a scene.")
-    xyz_mode: Literal["depth", "composite"] = setting(
+    xyz_mode: contract.XyzMode = setting(
         "depth", flag="xyz", help="depth: xyz channels recomputed from stored depth (compact); composite: store "
                                   "RVT's composited xyz as float16 (about 4x larger).")
     samples_per_shard: int | None = setting(
@@ -102,8 +102,6 @@ class ViewParams:
             raise ValueError(f"--views: unknown view(s) {unknown}; known: {contract.VIEWS}")
         if not 0 < self.scale_min <= self.scale_max:
             raise ValueError(f"need 0 < --scale-min <= --scale-max (got {self.scale_min}, {self.scale_max})")
-        if self.xyz_mode not in ("depth", "composite"):
-            raise ValueError(f"--xyz {self.xyz_mode!r}: choose depth or composite")
 
 
 @dataclass(frozen=True)
@@ -112,7 +110,7 @@ class DemoParams:
 
     episodes: int = setting(20, min=1, help="Episodes per task.")
     seed: int = setting(0, help="With the split, seeds every episode (sim.episode.episode_seed).")
-    split: Literal["train", "val", "test"] = setting(
+    split: contract.Split = setting(
         "train", help="train, val or test: each derives its own episode seeds (demonstrations train on train).")
     camera_every: int = setting(10, min=1, help="Render the cameras every Nth frame (and at keyframes).")
     max_retries: int = setting(5, min=0, help="Retries of a failed expert episode, with the next seed.")
@@ -136,8 +134,6 @@ class DemoParams:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.split not in contract.SPLITS:
-            raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.SPLITS)}")
 
 
 @dataclass(frozen=True)
@@ -166,6 +162,7 @@ class ImportParams:
 
 #: LeRobot's codec names (video_utils VALID_VIDEO_CODECS) -> the encoder PyAV opens.
 CODECS = {"libsvtav1": "libsvtav1", "h264": "libx264"}
+VideoCodec = Literal["libsvtav1", "h264"]  # CODECS' keys (a test holds them equal)
 #: the canonical names get_video_info records
 CANONICAL = {"libsvtav1": "av1", "h264": "h264"}
 
@@ -178,7 +175,7 @@ class ExportParams:
     cameras: tuple[str, ...] | None = setting(None, help="Comma-separated cameras to export as videos [all of the store's].")
     episodes: tuple[int, ...] | None = setting(
         None, help="Store episode indices to export, e.g. 0,3,5-9 [every successful one].")
-    vcodec: Literal["libsvtav1", "h264"] = setting("libsvtav1", help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
+    vcodec: VideoCodec = setting("libsvtav1", help="Video codec (LeRobot's default: libsvtav1, i.e. AV1).")
     crf: int = setting(30, min=0, max=63, help="Video quality (LeRobot's: 30).")
     robot_type: str = setting("panda", option=False)
 
@@ -188,8 +185,6 @@ class ExportParams:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.vcodec not in CODECS:
-            raise ValueError(f"--vcodec {self.vcodec!r}: choose {' or '.join(CODECS)}")
         for name, values in (("cameras", self.cameras), ("episodes", self.episodes)):
             if values is not None:
                 twice = sorted({v for v in values if list(values).count(v) > 1}, key=str)
@@ -236,7 +231,7 @@ class Selection:
 class FrontCrops:
     """How build-3dfront cuts rooms into crops."""
 
-    crop: Literal["furniture", "random", "room"] = setting(
+    crop: contract.FrontCrop = setting(
         "furniture", help="furniture: a cube around each furniture item; random: --crops-per-room random cubes; "
                           "room: the whole room.")
     crop_size: float = setting(1.0, min=0, min_open=True, help="Side of a crop cube in metres (mapped onto the 1 m workspace).")
@@ -256,7 +251,7 @@ class EvalParams:
     protocol: 25 episodes a task, at most 25 keyframe actions each)."""
 
     episodes: int = setting(25, min=1, help="Episodes per task (seeds of --split).")
-    split: Literal["val", "test"] = setting(
+    split: contract.EvalSplit = setting(
         "test", help="Whose episodes: val for every choice (recipe, steps, checkpoint), test for the final table of "
                      "a finished one.")
     seed: int = setting(0, help="With the split, seeds every episode.")
@@ -265,7 +260,7 @@ class EvalParams:
     oracle_size: int | None = setting(None, min=1, help="With --expert: pass the experts' actions through the "
                                       "policy's action representation at this view size (the success a perfect "
                                       "policy would reach).")
-    instruction: Literal["own", "swapped"] = setting(
+    instruction: contract.Instruction = setting(
         "own", help="swapped: tell each episode another variation's instruction (half its task's variations on) and "
                     "judge it by its own, to measure grounding: the drop from own is how far the words are followed.")
     time: Literal["own", "zero"] = setting(
@@ -274,9 +269,3 @@ class EvalParams:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.split not in contract.EVAL_SPLITS:
-            raise ValueError(f"--split {self.split!r}: choose {', '.join(contract.EVAL_SPLITS)}")
-        if self.instruction not in contract.INSTRUCTIONS:
-            raise ValueError(f"--instruction {self.instruction!r}: choose {', '.join(contract.INSTRUCTIONS)}")
-        if self.time not in ("own", "zero"):
-            raise ValueError(f"--time {self.time!r}: choose own, zero")

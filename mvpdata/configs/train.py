@@ -5,11 +5,11 @@ RVT_RECIPE (RVT-1's finetuning), MaeConfig and MaeParams (the masked autoencoder
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from mvpdata import contract
 from mvpdata.configs.fields import check_ranges, setting
-from mvpdata.configs.models import RVTConfig, arch_config
+from mvpdata.configs.models import Arch, RVTConfig, arch_config
 
 #: RVT-1's optimisation (rvt/configs/rvt.yaml over rvt/config.py, rvt/train.py, models/rvt_agent.py):
 #: LAMB, lr 1e-4 per sample (times batch size x GPUs), 2000 warm-up steps, cosine with T_max = all
@@ -120,7 +120,7 @@ def rvt_train_config(**overrides) -> TrainConfig:
 class PolicyParams:
     """What train policy takes beyond the optimiser settings."""
 
-    arch: Literal["rvt", "small", "3dmvp"] = setting(
+    arch: Arch = setting(
         "rvt", help="Network when starting from scratch (mvpdata.configs.models.ARCHS): rvt (RVT-1), small (RVT's at a "
                     "CPU size), 3dmvp (the paper's).")
     image_size: int = setting(contract.IMAGE_SIZE, min=1, help="Virtual view size in pixels.")
@@ -134,7 +134,7 @@ class PolicyParams:
     aug_yaw: float = setting(45.0, min=0, max=180, help="SE(3) augmentation: largest yaw in degrees "
                                                         "(RVT's transform_augmentation_rpy: 45).")
     img_aug: float = setting(IMG_AUG, help="RVT's image noise: its largest amplitude (0: none).")
-    text: Literal["hashed", "context", "lexicon", "clip"] = setting(
+    text: contract.TextEncoder = setting(
         "hashed", help="Instruction embeddings for RVT's (77, 512) language slot: hashed words (offline), context "
                        "(the hashed words with the sentence at every token, as CLIP's outputs have it; offline), "
                        "lexicon (context whose colour words carry their RGB; offline), or clip (RVT's: CLIP RN50's "
@@ -155,30 +155,28 @@ class PolicyParams:
 
     def __post_init__(self):
         check_ranges(self)
-        if self.text not in contract.TEXT_ENCODERS:
-            raise ValueError(f"--text {self.text!r}: choose {', '.join(contract.TEXT_ENCODERS)}")
 
 
-MASKINGS = ("rgb", "all")
-
+#: what the MAE hides of a masked patch: its RGB only (the paper's best) or every channel
+Masking = Literal["rgb", "all"]
+MASKINGS: tuple[str, ...] = get_args(Masking)
+#: where the MAE's squared error is averaged: the masked patches (MAE's) or every patch
+LossOn = Literal["masked", "all"]
 
 
 @dataclass(frozen=True)
 class MaeConfig:
-    masking: str = "rgb"
-    mask_ratio: float = 0.75
-    decoder_dim: int = 512
-    decoder_depth: int = 2
-    decoder_heads: int = 8
-    loss_on: str = "masked"
+    masking: Masking = setting("rgb", help="Hide only the RGB of masked patches (the paper's best) or every channel.")
+    mask_ratio: float = setting(0.75, min=0, max=1, min_open=True, max_open=True,
+                                help="Share of each view's patches masked.")
+    decoder_dim: int = setting(512, min=1, help="MAE decoder width.")
+    decoder_depth: int = setting(2, min=0, help="MAE decoder layers.")
+    decoder_heads: int = setting(8, min=1, help="MAE decoder heads.")
+    loss_on: LossOn = setting("masked", help="Average the squared error over masked patches (MAE) or over every "
+                                             "patch.")
 
     def __post_init__(self):
-        if self.masking not in MASKINGS:
-            raise ValueError(f"unknown masking {self.masking!r} (choose from {', '.join(MASKINGS)})")
-        if not 0.0 < self.mask_ratio < 1.0:
-            raise ValueError(f"mask ratio {self.mask_ratio} must lie strictly between 0 and 1")
-        if self.loss_on not in ("masked", "all"):
-            raise ValueError(f"loss_on {self.loss_on!r}: choose masked or all")
+        check_ranges(self)  # every field's range and choice
 
     def to_dict(self) -> dict:
         return asdict(self)

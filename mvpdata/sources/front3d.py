@@ -25,7 +25,6 @@ from mvpdata.sources.base import Item, LoadError, file_record, load_mesh_file
 
 ARCH_KINDS = {"floor": ("Floor",), "wall": ("WallInner", "WallOuter", "Front", "Back", "WallTop", "WallBottom"),
               "ceiling": ("Ceiling",), "other": ()}
-CROPS = ("furniture", "random", "room")
 
 
 def quat_matrix(q) -> np.ndarray:
@@ -61,8 +60,8 @@ def read_house(path: str | Path) -> dict:
 def items(front: str | Path, future: str | Path, *, crop: str = "furniture", crops_per_room: int = 4,
           arch: tuple[str, ...] = ("floor", "wall"), crop_size: float = 1.0) -> list[Item]:
     """One Item per crop of every room of every house JSON under front (sorted by uid)."""
-    if crop not in CROPS:
-        raise LoadError(f"unknown crop {crop!r} (one of {', '.join(CROPS)})")
+    if crop not in contract.FRONT_CROPS:
+        raise LoadError(f"unknown crop {crop!r} (one of {', '.join(contract.FRONT_CROPS)})")
     front, future = Path(front), Path(future)
     if not front.is_dir():
         raise LoadError(f"{front}: no such 3D-FRONT folder")

@@ -24,7 +24,6 @@ from mvpdata.core.seeds import item_rng
 from mvpdata.store.views import (
     GROUP_ARRAYS,
     SAMPLE_ARRAYS,
-    XYZ_MODES,
     create_views_store,
     encode_sample,
     finalize_views_store,
@@ -207,11 +206,8 @@ def render_views_stage(points: str | Path, out: str | Path, *, params: ViewParam
 
     shard (I, N): only the samples whose sample_key falls in slice I of N, in store order;
     `mvpdata merge` puts the N shards together into the store one machine would have written."""
-    from mvpdata.store.points import open_points
-
-    if params.xyz_mode not in XYZ_MODES:
-        raise StageError(f"--xyz must be one of {XYZ_MODES}")
     from mvpdata.core import location as loc
+    from mvpdata.store.points import open_points
 
     points, out = loc.location(str(points)), Path(out)  # the points may be at a URL
     check_input(points, "point store")

@@ -38,7 +38,6 @@ from mvpdata.store.common import (
 )
 
 DEPTH_SCALE = 32767.0
-XYZ_MODES = ("depth", "composite")
 
 
 def encode_sample(views: np.ndarray, means: np.ndarray, filled: np.ndarray, xyz_mode: str) -> dict[str, np.ndarray]:

@@ -16,8 +16,7 @@ from click.testing import CliRunner
 from mvpdata.cli import main
 from mvpdata.configs import commands as C
 from mvpdata.configs.fields import build, kind, options
-from mvpdata.configs.stages import PointParams, ViewParams
-from mvpdata.configs.train import PolicyParams
+from mvpdata.configs.stages import ViewParams
 
 ROOT = Path(__file__).parents[2]
 
