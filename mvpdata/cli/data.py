@@ -110,15 +110,16 @@ def collect_demos_cmd(a: C.CollectDemos) -> None:
     """Collect seeded expert demonstrations in pybullet into a demos store.
 
     The same command regenerates the same bytes, for any worker count."""
+    from mvpdata.configs.indices import parse_names
     from mvpdata.core.parallel import parse_shard
     from mvpdata.sim.tasks import TASKS
     from mvpdata.stages.collect_demos import collect_demos
 
     with reported_errors():
-        names = sorted(TASKS) if a.tasks == "all" else [t.strip() for t in a.tasks.split(",") if t.strip()]
+        names = parse_names(a.tasks, TASKS)
         params = replace(a.params, perturb=perturbation(a.params.perturb))
         man = collect_demos(names, a.out, params=params, workers=a.workers, overwrite=a.overwrite, progress=not a.quiet,
-                            skip_inapplicable=a.tasks == "all", shard=parse_shard(a.shard))
+                            skip_inapplicable=a.tasks.strip() == "all", shard=parse_shard(a.shard))
     s = man["summary"]
     for name, why in s.get("skipped_tasks", {}).items():
         click.echo(f"skipped {name}: {why}")
@@ -131,11 +132,12 @@ def import_rlbench_cmd(a: C.ImportRLBench) -> None:
     """Import RLBench demonstrations (RLBench's generator, PerAct's, RVT's or COLOSSEUM's data:
     ROOT/<task>/variation<N>/episodes/episode<K>/ or ROOT/<task>/all_variations/episodes/...)
     into a demos store with collect-demos' schema. docs/rlbench.md."""
+    from mvpdata.configs.indices import parse_names
     from mvpdata.core.manifest import manifest_records
     from mvpdata.stages.import_rlbench import import_rlbench
 
     with reported_errors():
-        names = [t.strip() for t in a.tasks.split(",") if t.strip()] if a.tasks else None
+        names = parse_names(a.tasks)
         man = import_rlbench(a.root, a.out, tasks=names, params=a.params, workers=a.workers, overwrite=a.overwrite,
                              progress=not a.quiet, follow_symlinks=a.follow_symlinks)
     s = man["summary"]

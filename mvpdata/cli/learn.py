@@ -100,6 +100,7 @@ def eval_cmd(a: C.Eval) -> None:
     """Run a policy closed loop in the simulator; write success rates (results.json, success.png).
 
     An interrupted evaluation resumes: episodes already in out/results.jsonl are not run again."""
+    from mvpdata.configs.indices import parse_names
     from mvpdata.sim.tasks import TASKS
     from mvpdata.stages.eval import evaluate
 
@@ -108,10 +109,8 @@ def eval_cmd(a: C.Eval) -> None:
     with reported_errors():
         if a.tasks is None and a.episodes_of is None:
             raise ValueError("give --tasks (or --episodes-of)")
-        if a.tasks is None or a.tasks.strip() == "all":
-            names = [] if a.episodes_of is not None else sorted(TASKS)
-        else:
-            names = [t.strip() for t in a.tasks.split(",")]
+        # no --tasks with --episodes-of: every task of that store
+        names = parse_names(a.tasks or "all", () if a.episodes_of is not None else TASKS)
         if a.episodes_of is not None and a.params.split != "test":
             raise ValueError("--split and --episodes-of: the episodes of a demos store are its own (train split)")
         params = replace(a.params, perturb=perturbation(a.params.perturb))

@@ -24,3 +24,14 @@ def parse_indices(text: str, option: str) -> tuple[int, ...]:
             seen.add(i)
             out.append(i)
     return tuple(out)
+
+
+def parse_names(text: str | None, every=None) -> list[str] | None:
+    """A comma list of names as an option takes it ('open_drawer, turn_tap' -> ['open_drawer',
+    'turn_tap']: stripped, empty items dropped, in the order written); 'all' -> sorted(every)
+    for an option that takes it (every: all the names); None stays None (the option not given)."""
+    if text is None:
+        return None
+    if every is not None and text.strip() == "all":
+        return sorted(every)
+    return [t.strip() for t in text.split(",") if t.strip()]

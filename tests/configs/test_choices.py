@@ -71,3 +71,12 @@ def test_the_derived_tuples_and_tables_match_their_literals():
 def test_a_value_outside_a_choice_is_refused_by_the_one_check(make, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(")):
         make()
+
+
+def test_one_parser_for_every_commands_tasks():
+    from mvpdata.configs.indices import parse_names
+
+    assert parse_names(" open_drawer, turn_tap ,", ["x"]) == ["open_drawer", "turn_tap"]
+    assert parse_names(" all ", ["b", "a"]) == ["a", "b"]
+    assert parse_names("all") == ["all"]  # an option that takes no 'all' reads it as a name
+    assert parse_names(None, ["a"]) is None
