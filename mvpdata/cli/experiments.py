@@ -31,12 +31,6 @@ def parse_reseeds(values: tuple[str, ...]) -> list[tuple[str, int]]:
     return out
 
 
-def _print_runs(label, runs) -> None:
-    click.echo(f"{label}:")
-    for r in runs:
-        click.echo(f"  {r.name:<20} {r.status:<11} {r.seconds:8.1f} s  {r.message}".rstrip())
-
-
 @settings_command(main, "run", C.Run)
 def run_cmd(a: C.Run) -> None:
     """Run the stages of a pipeline file in order, skipping those whose output is up to date.
@@ -56,6 +50,7 @@ def run_cmd(a: C.Run) -> None:
         record_identity,
         write_record,
     )
+    from mvpdata.experiments.study_runs import print_runs
     from mvpdata.experiments.variants import resolve
 
     pipeline_file, record, measure, only, dry_run = a.pipeline_file, a.record, a.measure, a.only, a.dry_run
@@ -71,7 +66,7 @@ def run_cmd(a: C.Run) -> None:
     if dry_run:
         click.echo(f"settings sha256 {resolved.settings_sha256()}")
         return
-    _print_runs(pipeline_file, runs)
+    print_runs(pipeline_file, runs, click.echo)
     if any(r.status == "failed" for r in runs):
         sys.exit(1)
     if record is not None:
@@ -93,68 +88,14 @@ def study_cmd(a: C.Study) -> None:
 
     A run whose record exists with the settings the study resolves to now is skipped; a stopped
     run resumes (each stage resumes its output). See docs/pipelines.md for the file."""
-    from mvpdata.configs.commands import ALL_HOW
-    from mvpdata.configs.indices import parse_indices
-    from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
-    from mvpdata.experiments.study import (
-        StudyError,
-        check_record_path,
-        command_line,
-        load_records,
-        make_record,
-        record_current,
-        resolve_run,
-        write_record,
-    )
+    from mvpdata.experiments.pipeline import PipelineError
+    from mvpdata.experiments.study import StudyError
+    from mvpdata.experiments.study_runs import run_study
 
-    study_file, rows, seeds, results, sets = a.study_file, a.rows, a.seeds, a.results, a.set
     with reported_errors(StudyError, PipelineError):
-        how = [parse_override(t) for t in sets]
-        for stage, key, _ in how:
-            if key not in ALL_HOW:
-                raise StudyError(f"--set {stage}.{key}: study --set changes only how a stage runs "
-                                 f"({', '.join(sorted(ALL_HOW))}); a setting of what it computes belongs in a row")
-        st = _load(study_file, results)
-        chosen = st.runs(_names((rows,)) if rows else None, list(parse_indices(seeds, "--seeds")) if seeds else None)
-        # the records read, every run resolved and its record's place checked before anything
-        # prints or runs: a Slurm array submits what --print-commands prints
-        records = load_records(st)
-        resolved_runs = []
-        for row, seed in chosen:
-            resolved = resolve_run(st, row, seed, main, how=how)
-            check_record_path(st.record_path(row, seed), resolved)
-            resolved_runs.append((row, seed, resolved))
-        if a.print_commands:
-            for row, seed, _ in resolved_runs:
-                click.echo(command_line(st, row, seed, main, how=sets))
-            return
-        todo = []
-        for row, seed, resolved in resolved_runs:
-            rec = records.get((row.label, seed))
-            state = ("done" if rec is not None and record_current(rec, resolved.settings_sha256())
-                     else "stale" if rec is not None else "missing")
-            click.echo(f"  {row.label:<28} seed {seed:<3} {state:<8} {st.record_path(row, seed)}")
-            if state != "done":
-                todo.append((row, seed, resolved))
-        if a.dry_run:
-            for row, seed, resolved in todo:
-                click.echo(f"[{row.label} seed {seed}]")
-                run_pipeline(row.pipeline, main, dry_run=True, resolved=resolved, reuse=a.reuse,
-                             echo=lambda s: click.echo("  " + s))
-            return
-        failed = []
-        for row, seed, resolved in todo:
-            click.echo(f"== {row.label} seed {seed}")
-            runs = run_pipeline(row.pipeline, main, rebuild_changed=a.rebuild_changed, resolved=resolved, reuse=a.reuse,
-                                echo=click.echo)
-            _print_runs(f"{row.label} seed {seed}", runs)
-            if any(r.status == "failed" for r in runs):
-                failed.append(f"{row.label} seed {seed}")
-                continue
-            path = write_record(st.record_path(row, seed), make_record(resolved, st.measure, study=st.name,
-                                                                       row=row.label, seed=seed, also=st.also),
-                                below=results)
-            click.echo(f"wrote {path}")
+        failed = run_study(a.study_file, main, rows=a.rows, seeds=a.seeds, sets=a.set, results=a.results,
+                           print_commands=a.print_commands, dry_run=a.dry_run, rebuild_changed=a.rebuild_changed,
+                           reuse=a.reuse, echo=click.echo)
         if failed:
             raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (the others' records are written)")
 
