@@ -99,6 +99,19 @@ def test_the_flags_and_defaults_a_user_relies_on(command):
     assert {f: got.get(f, "absent") for f in want} == want
 
 
+def _handed(monkeypatch, module, name: str, argv: list[str]) -> dict:
+    """The keyword arguments the command argv hands module.name (replaced by a recorder)."""
+    seen = {}
+
+    def record(src, out, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(module, name, record)
+    CliRunner().invoke(main, argv)
+    return seen
+
+
 def test_train_policy_from_python_trains_as_the_command_does(monkeypatch, tmp_path):
     # the command hands train_policy exactly train_policy's own default settings: one default
     import inspect
@@ -107,14 +120,7 @@ def test_train_policy_from_python_trains_as_the_command_does(monkeypatch, tmp_pa
     from mvpdata.configs.train import POLICY_TRAIN, TrainConfig
 
     defaults = inspect.signature(tp.train_policy).parameters
-    seen = {}
-
-    def record(demos, out, **kw):
-        seen.update(kw)
-        raise SystemExit(0)
-
-    monkeypatch.setattr(tp, "train_policy", record)
-    CliRunner().invoke(main, ["train", "policy", "--demos", "d.zarr", "--out", str(tmp_path / "run")])
+    seen = _handed(monkeypatch, tp, "train_policy", ["train", "policy", "--demos", "d.zarr", "--out", str(tmp_path)])
     assert seen["train"] == defaults["train"].default == TrainConfig(**POLICY_TRAIN)
     assert seen["params"] == defaults["params"].default
     assert seen["train"].steps is None and seen["train"].optimizer == "lamb"  # RVT's schedule and optimiser
@@ -126,16 +132,9 @@ def test_train_mae_from_python_trains_as_the_command_does(monkeypatch, tmp_path)
     import mvpdata.train.mae as tm
     from mvpdata.configs.train import TrainConfig
 
-    original = tm.train_mae
-    seen = {}
-
-    def record(views, out, **kw):
-        seen.update(kw)
-        raise SystemExit(0)
-
-    monkeypatch.setattr(tm, "train_mae", record)
-    CliRunner().invoke(main, ["train", "mae", "--views", "v.zarr", "--out", str(tmp_path / "run")])
-    assert seen["train"] == inspect.signature(original).parameters["train"].default == TrainConfig()
+    defaults = inspect.signature(tm.train_mae).parameters
+    seen = _handed(monkeypatch, tm, "train_mae", ["train", "mae", "--views", "v.zarr", "--out", str(tmp_path)])
+    assert seen["train"] == defaults["train"].default == TrainConfig()
 
 
 def test_build_reads_a_pipeline_table_and_a_command_line_alike():

@@ -76,14 +76,8 @@ def test_composite_mode_keeps_rvt_xyz(points, tmp_path):
     assert (item["views"][:, :3] - ref[:, :3]).abs().max() < 2 ** -11
 
 
-def test_same_bytes_for_any_worker_count_and_resume(points, views, tmp_path):
-    out, _ = views
-    two = tmp_path / "two.zarr"
-    render_views_stage(points, two, params=SMALL, workers=2, progress=False)
-    ref = {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()}
-    assert {k: v["sha256"] for k, v in read_manifest(two)["outputs"].items()} == ref
-    # a half-finished render (ledger of the first group only) resumes to the same bytes
-    partial = tmp_path / "partial.zarr"
+def _killed_after_one_unit(points, out):
+    """A render of SMALL into out interrupted (KeyboardInterrupt) once its first unit is done."""
     import mvpdata.stages.render_views as rv
 
     calls = {"n": 0}
@@ -98,9 +92,20 @@ def test_same_bytes_for_any_worker_count_and_resume(points, views, tmp_path):
     rv._process_group = dying
     try:
         with pytest.raises(KeyboardInterrupt):
-            render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
+            render_views_stage(points, out, params=SMALL, workers=1, progress=False)
     finally:
         rv._process_group = original
+    return out
+
+
+def test_same_bytes_for_any_worker_count_and_resume(points, views, tmp_path):
+    out, _ = views
+    two = tmp_path / "two.zarr"
+    render_views_stage(points, two, params=SMALL, workers=2, progress=False)
+    ref = {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()}
+    assert {k: v["sha256"] for k, v in read_manifest(two)["outputs"].items()} == ref
+    # a half-finished render (ledger of the first group only) resumes to the same bytes
+    partial = _killed_after_one_unit(points, tmp_path / "partial.zarr")
     assert len(list((partial / contract.LEDGER_DIR).glob("*.json"))) == 1
     render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
     assert {k: v["sha256"] for k, v in read_manifest(partial)["outputs"].items()} == ref
@@ -293,27 +298,11 @@ def test_a_render_left_half_done_by_the_layout_before_resumes_to_the_same_bytes(
 
     import zarr
 
-    import mvpdata.stages.render_views as rv
     from mvpdata.store.common import create_array
 
     out, _ = views
     ref = {k: v["sha256"] for k, v in read_manifest(out)["outputs"].items()}
-    partial = tmp_path / "old.zarr"
-    calls = {"n": 0}
-    original = rv._process_group
-
-    def dying(unit):
-        calls["n"] += 1
-        if calls["n"] > 1:
-            raise KeyboardInterrupt
-        return original(unit)
-
-    rv._process_group = dying
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            render_views_stage(points, partial, params=SMALL, workers=1, progress=False)
-    finally:
-        rv._process_group = original
+    partial = _killed_after_one_unit(points, tmp_path / "old.zarr")
     (entry,) = (partial / contract.LEDGER_DIR).glob("*.json")
     result = json.loads(entry.read_text())
     rows = result.pop("samples")
