@@ -443,7 +443,7 @@ class Browse:
     """browse."""
 
     paths: tuple[str, ...] = setting(None, required=True, positional=True, help="Stores, run folders, eval folders "
-                                     "and study files to show.")
+                                     "and study files to show; a folder that is none of them is searched for them.")
     out: Path = setting(None, required=True, help="The site's folder (index.html and its pages).")
     sample: int = setting(6, min=0, help="Items of each input shown with pictures and 3D views (the first ones; a "
                                          "demos store's first episode of each task; an evaluation's saved rollouts, "

@@ -67,6 +67,41 @@ def kind_of(path: Path) -> str:
     raise ValueError(f"{path}: neither a store, a run folder, an eval folder nor a study file")
 
 
+def find_inside(folder: Path, *, skip: Path | None = None, depth: int = 4) -> list[tuple[Path, str, None]]:
+    """The stores, runs, evaluations and study files inside a folder that is none of them itself,
+    (path, kind, None) in sorted order, at most depth folders down: no link is followed, nothing
+    inside a found one is looked at, and neither skip (the site being written) nor a hidden folder
+    is entered."""
+    import os
+
+    out: list[tuple[Path, str, None]] = []
+    top = len(folder.parts)
+    skip_at = skip.resolve() if skip is not None else None
+    for here, dirs, files in os.walk(folder, followlinks=False):
+        here_p = Path(here)
+        dirs.sort()
+        keep = []
+        for d in dirs:
+            q = here_p / d
+            if d.startswith((".", "_")) or q.is_symlink() or q.resolve() == skip_at:
+                continue
+            try:
+                out.append((q, kind_of(q), None))
+            except (OSError, ValueError):
+                if len(q.parts) - top < depth:
+                    keep.append(d)
+        dirs[:] = keep
+        for f in sorted(files):
+            q = here_p / f
+            if f.endswith(".toml") and not q.is_symlink():
+                try:
+                    if kind_of(q) == "study":
+                        out.append((q, "study", None))
+                except (OSError, ValueError):
+                    pass
+    return out
+
+
 def _fingerprint(path: Path) -> str:
     """What a page is made from: the study file and its records, or the input's manifest, its
     results and log, and every file of its folder by name, size and mtime (cheap: a stat a file),
@@ -124,7 +159,13 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
         try:
             found.append((p, kind_of(p), None))
         except (OSError, ValueError) as exc:
-            found.append((p, None, str(exc)))
+            inside = find_inside(p, skip=out) if p.is_dir() and not p.is_symlink() else []
+            if inside:  # a folder such as data/ or runs/: what it holds
+                found += inside
+            else:
+                found.append((p, None, str(exc) + (" (nor holds one)" if p.is_dir() else "")))
+    seen: set[Path] = set()
+    found = [f for f in found if not (f[0].resolve() in seen or seen.add(f[0].resolve()))]  # once each
     if all(k is None for _, k, _ in found):  # an empty "0 pages" site helps no one: nothing is written
         raise ValueError("nothing to show: " + "; ".join(e for _, _, e in found))
     identity = {"stage": "browse", "sample": sample, "site_version": 1,

@@ -228,3 +228,17 @@ def test_a_study_says_what_it_is_once_and_settings_read_as_numbers_are_written(m
     words = about.split(": ", 1)[1]  # past the apostrophe, which each renderer escapes its own way
     assert study.count(words) == 1
     assert "[0.45, 1e-09]" in pairs({"pose": [0.44999998807907104, 1e-9]})  # float32 noise is not shown
+
+
+def test_a_folder_given_is_searched_for_what_it_holds(made, tmp_path):
+    # `browse data/` as a user types it: the stores, runs and evaluations inside get their pages;
+    # an earlier site inside it and a file that is none of them are left alone
+    d, _, _ = made
+    man = browse([d], tmp_path / "site-of-folder", sample=0, progress=False)
+    kinds = sorted(it["kind"] for it in man["items"] if it["status"] == "ok")
+    assert kinds == ["demos store", "eval", "point store", "run", "views store"], man["items"]
+    assert len(man["items"]) == 5
+    empty = tmp_path / "empty"
+    (empty / "sub").mkdir(parents=True)
+    with pytest.raises(ValueError, match="nor holds one"):
+        browse([empty], tmp_path / "s", progress=False)
