@@ -26,13 +26,23 @@ figcaption{font-size:12px;color:#555}pre{background:#f7f7f7;padding:.6em;overflo
 .plot3d{width:460px;height:380px;display:inline-block;border:1px solid #ddd;margin:.3em}.muted{color:#777}
 """
 
-#: sorts a table by the column whose header is clicked (numbers as numbers); marks the page ready
+#: sorts a table by the column whose header is clicked (numbers as numbers); draws each 3D view
+#: while it is on screen (within 300 px) and frees it after; marks the page ready
 JS = """document.querySelectorAll("table.sortable").forEach(function(t){
   t.querySelectorAll("th").forEach(function(th,i){th.classList.add("sortable");th.addEventListener("click",function(){
     var body=t.tBodies[0],rows=Array.prototype.slice.call(body.rows),up=th.dataset.dir!=="up";th.dataset.dir=up?"up":"down";
     rows.sort(function(a,b){var x=a.cells[i].dataset.v||a.cells[i].textContent,y=b.cells[i].dataset.v||b.cells[i].textContent,
       p=parseFloat(x),q=parseFloat(y),c=(!isNaN(p)&&!isNaN(q))?p-q:x.localeCompare(y);return up?c:-c;});
     rows.forEach(function(r){body.appendChild(r);});});});});
+(function(){var plots=document.querySelectorAll("div.plot3d[data-plot]");
+  if(!plots.length||typeof Plotly==="undefined")return;
+  function draw(el){if(el.dataset.drawn)return;var a=JSON.parse(el.dataset.plot);el.dataset.drawn="1";
+    Plotly.newPlot(el,a[0],a[1],a[2]);}
+  function free(el){if(!el.dataset.drawn)return;Plotly.purge(el);delete el.dataset.drawn;}
+  if(!("IntersectionObserver" in window)){plots.forEach(draw);return;}
+  var io=new IntersectionObserver(function(es){es.forEach(function(e){if(e.isIntersecting)draw(e.target);
+    else free(e.target);});},{rootMargin:"300px"});
+  plots.forEach(function(el){io.observe(el);});})();
 document.documentElement.setAttribute("data-ready","1");
 """
 
@@ -185,8 +195,8 @@ def link(href: str, text: str) -> str:
 
 def scatter3d(div_id: str, xyz: np.ndarray, rgb: np.ndarray, *, most: int = 1500, seed: int = 0) -> str:
     """An interactive 3D view of coloured points (plotly's Scatter3d, drawn by the site's copy of
-    plotly): at most `most` points, drawn evenly (a seeded choice), coordinates rounded to 0.1 mm.
-    xyz (N, 3) metres, rgb (N, 3) uint8. -> the div and its script."""
+    plotly when it scrolls into view, freed when it leaves): at most `most` points, drawn evenly (a
+    seeded choice), coordinates rounded to 0.1 mm. xyz (N, 3) metres, rgb (N, 3) uint8. -> the div."""
     xyz, rgb = np.asarray(xyz, np.float64), np.asarray(rgb, np.uint8)
     if len(xyz) > most:
         keep = np.sort(np.random.default_rng(seed).choice(len(xyz), most, replace=False))
@@ -199,9 +209,11 @@ def scatter3d(div_id: str, xyz: np.ndarray, rgb: np.ndarray, *, most: int = 1500
                         "zaxis": {"title": {"text": "z"}}}}
     config = {"displaylogo": False, "responsive": True, "showLink": False, "showSendToCloud": False,
               "showEditInChartStudio": False}
-    args = ",".join(json.dumps(x, separators=(",", ":"), sort_keys=True) for x in (data, layout, config))
-    return (f'<div class="plot3d" id="{esc(div_id)}"></div>'
-            f'<script>Plotly.newPlot("{esc(div_id)}",{args});</script>')
+    # the plot's data in an attribute, drawn by site.js when the div scrolls into view and freed
+    # when it leaves: a browser keeps about 16 WebGL contexts a page and drops the oldest, and a
+    # page that drew every plot at load stalled for seconds
+    args = json.dumps([data, layout, config], separators=(",", ":"), sort_keys=True)
+    return f'<div class="plot3d" id="{esc(div_id)}" data-plot="{esc(args)}"></div>'
 
 
 def markdown(text: str) -> str:

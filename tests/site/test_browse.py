@@ -242,3 +242,29 @@ def test_a_folder_given_is_searched_for_what_it_holds(made, tmp_path):
     (empty / "sub").mkdir(parents=True)
     with pytest.raises(ValueError, match="nor holds one"):
         browse([empty], tmp_path / "s", progress=False)
+
+
+def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_path):
+    # a browser keeps about 16 WebGL contexts a page and drops the oldest: a page of 40 views
+    # draws those on screen (and within 300 px) and frees the others, so none vanishes
+    import numpy as np
+
+    from mvpdata.site.html import scatter3d
+
+    exe = _browser()
+    if exe is None:
+        pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
+    rng = np.random.default_rng(0)
+    body = "".join(scatter3d(f"p{i}", rng.random((100, 3)), rng.integers(0, 255, (100, 3), dtype=np.uint8))
+                   for i in range(40))
+    (tmp_path / "site").mkdir()
+    site = SiteWriter(tmp_path / "site")
+    site.page("pages/many.html", "forty views", "test", body, plotly=True)
+    site.assets(plotly=True)
+    page = (tmp_path / "site" / "pages" / "many.html").resolve()
+    flags = browser_flags(exe, tmp_path / "profile", budget_ms=8000) + ["--window-size=1200,900"]
+    dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    assert 'data-ready="1"' in dom and 'data-js-errors="' not in dom, dom[:500]
+    drawn = dom.count('data-drawn="1"')
+    assert 1 <= drawn <= 12, drawn  # the views in the window's 900 px (and 300 px beyond), not all 40
+    assert "plot-container" in dom
