@@ -205,12 +205,13 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
             continue
         site.page(page.rel, page.title, page.kind, page.body, plotly=page.plotly)
         built.append(page)
-    site.assets(plotly=any(pg.plotly for pg in built))
+    site.assets(plotly=site.wants_plotly)
     built.sort(key=lambda pg: (KINDS.index(pg.kind) if pg.kind in KINDS else len(KINDS), pg.rel))
     sizes = {}
     for pg in built:
         stem = Path(pg.rel).stem
-        sizes[pg.rel] = site.sizes[pg.rel] + sum(v for k, v in site.sizes.items() if k.startswith(f"img/{stem}/"))
+        sizes[pg.rel] = site.sizes[pg.rel] + sum(v for k, v in site.sizes.items()
+                                                 if k.startswith((f"img/{stem}/", f"pages/{stem}/")))
     rows = [[pg.kind, ("html", link(pg.rel, pg.title)), pg.summary, f"{sizes[pg.rel] / 1e6:.2f} MB"] for pg in built]
     body = ("<p>Every page opens from disk, offline. Made by <code>mvpdata browse</code>.</p>"
             + table(["kind", "page", "what it holds", "size (page and pictures)"], rows))

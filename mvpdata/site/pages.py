@@ -13,7 +13,7 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.core.outputs import check_input
-from mvpdata.site.html import SiteWriter, esc, img, link, markdown, pairs, relative, scatter3d, slug, table
+from mvpdata.site.html import SiteWriter, esc, img, link, markdown, pairs, plot2d, relative, scatter3d, slug, table
 
 
 @dataclass
@@ -61,6 +61,13 @@ def _items(man: dict | None, path: Path, columns: list[str]) -> list[dict]:
     if man is not None and isinstance(man.get("items"), dict):
         return manifest_records(man, path, "items", columns=columns)
     return objects((man or {}).get("items", []), f"{path}/manifest.json: items")
+
+
+def _number(v) -> bool:
+    """v is a finite JSON number (not a bool)."""
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _manifest(path: Path) -> dict | None:
@@ -225,48 +232,32 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     return Page(rel, f"views store {path.name}", "views store", f"{len(ds)} samples", "".join(parts))
 
 
-def _episode_plot(root, meta: dict, episode: int):
-    """Gripper opening, arm joints and the keyframe actions' position over an episode's frames."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    f0 = int(root["episode_ends"][episode - 1]) if episode else 0
-    f1 = int(root["episode_ends"][episode])
-    k0 = int(root["keyframe_ends"][episode - 1]) if episode else 0
-    k1 = int(root["keyframe_ends"][episode])
-    joints = np.asarray(root["joints"][f0:f1])
-    grip = np.asarray(root["gripper_open"][f0:f1])
-    kf = np.asarray(root["keyframe"][k0:k1]) - f0
-    act = np.asarray(root["action"][k0:k1])
-    fig, ax = plt.subplots(1, 3, figsize=(11, 2.6), dpi=80)
-    ax[0].plot(grip, color="k")
-    ax[0].set_title("gripper open", fontsize=9)
-    for j in range(7):
-        ax[1].plot(joints[:, j], lw=1)
-    ax[1].set_title("arm joints (rad)", fontsize=9)
-    for k, c in zip(range(3), "rgb"):
-        ax[2].plot(kf, act[:, k], marker="o", color=c, label="xyz"[k])
-    ax[2].set_title("keyframe actions' position (m)", fontsize=9)
-    ax[2].legend(fontsize=7)
-    for a in ax:
-        for k in kf:
-            a.axvline(k, color="#ccc", lw=0.7, zorder=0)
-        a.set_xlabel("frame", fontsize=8)
-        a.tick_params(labelsize=7)
-    fig.tight_layout()
-    return fig
+def chosen_episodes(metas: list[dict], sample: int) -> list[int]:
+    """The episodes a demos page makes players of: up to `sample`, the first of each task, then the
+    second of each, and so on (tasks in the order they first appear), in store order."""
+    by_task: dict[str, list[int]] = {}
+    for e, m in enumerate(metas):
+        by_task.setdefault(str(m.get("task")), []).append(e)
+    out: list[int] = []
+    depth = 0
+    while len(out) < sample and any(depth < len(v) for v in by_task.values()):
+        for eps in by_task.values():
+            if depth < len(eps) and len(out) < sample:
+                out.append(eps[depth])
+        depth += 1
+    return sorted(out)
 
 
 def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
-    """A demos store: every episode in a sortable table (task, variation, instruction, success,
-    retries, frames, keyframes); for the first episode of each task, up to `sample` in all, the
-    instruction and its variations, the four cameras at each keyframe, an animation of the
-    episode, and its gripper, joint and action plots."""
+    """A demos store: every episode in a sortable, filterable table (task, variation, instruction,
+    success, retries, frames, keyframes), and for up to `sample` of them (the first of each task in
+    turn) a page of its own, linked from its row: the episode player (every camera in sync, plots
+    with a cursor), the policy's virtual views and target heatmaps at each keyframe observation, the
+    cameras at each keyframe and a 3D view of the scene (site/episode.py)."""
     import zarr
 
-    from mvpdata.analyze.preview import save_episode_gif, save_episode_png
+    from mvpdata.analyze.preview import save_episode_png
+    from mvpdata.site.episode import episode_body
     from mvpdata.store.common import read_strings
 
     man = _manifest(path)
@@ -274,38 +265,37 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     root = zarr.open_group(str(path), mode="r")
     metas = objects([json.loads(m) for m in read_strings(root["episodes"])], f"{path}: episodes")
     stem = Path(rel).stem
-    rows = [[m["task"], m.get("index"), m["variation"], m["instruction"], "yes" if m["success"] else "no",
-             m.get("retries", 0), m.get("n_frames"), m.get("n_keyframes"), m.get("reason", "")] for m in metas]
-    chosen, seen = [], set()
-    for e, m in enumerate(metas):
-        if m["task"] not in seen and len(chosen) < sample:
-            seen.add(m["task"])
-            chosen.append(e)
-    parts = [f"<p>{len(metas)} episodes of {len({m['task'] for m in metas})} tasks, "
-             f"{sum(m['success'] for m in metas)} successful.</p>"]
+    chosen = chosen_episodes(metas, sample)
+    pages: dict[int, str] = {}
     for e in chosen:
         m = metas[e]
-        png = f"img/{stem}/episode-{e}.png"
-        save_episode_png(path, e, site.place(png))
-        site.added(png)
-        gif_rel = None
-        if m.get("n_camera_frames", 1):
-            gif_rel = f"img/{stem}/episode-{e}.gif"
-            save_episode_gif(path, e, site.place(gif_rel), fps=8)
-            site.added(gif_rel)
-        plot = site.figure(f"img/{stem}/episode-{e}-plots.png", _episode_plot(root, m, e))
-        desc = "".join(f"<li>{esc(d)}</li>" for d in m.get("descriptions", []))
-        parts.append(f"<h2 id=ep{e}>{esc(m['task'])} #{esc(m.get('index'))}: {esc(m['instruction'])}</h2>"
-                     f"<p>variation {esc(m['variation'])}, seed {esc(m['seed'])}, "
-                     f"{'<b>success</b>' if m['success'] else '<b>failed</b>: ' + esc(m.get('reason', ''))}, "
-                     f"{esc(m.get('retries', 0))} retries. Its variation's instructions:</p><ul>{desc}</ul>"
-                     + img(relative(png, rel), "cameras at each keyframe", caption="the four cameras at each keyframe; "
-                           "the keyframe path over the first front view")
-                     + (img(relative(gif_rel, rel), "the episode", caption="the episode (keyframes framed in magenta)")
-                        if gif_rel else "")
-                     + img(relative(plot, rel), "plots", caption="gripper, joints and keyframe actions over the frames"))
-    parts.append("<h2>Episodes</h2>" + capped_table(["task", "index", "variation", "instruction", "success", "retries",
-                                                     "frames", "keyframes", "reason"], rows,
+        sub = f"pages/{stem}/episode-{e}.html"
+        body = episode_body(root, m, e, site, sub, stem)
+        if m.get("n_camera_frames", 1) and int(root["cam_ends"][e]) > (int(root["cam_ends"][e - 1]) if e else 0):
+            png = f"img/{stem}/episode-{e}.png"
+            save_episode_png(path, e, site.place(png))
+            site.added(png)
+            body += "<h3>The cameras at each keyframe</h3>" + img(relative(png, sub), "cameras at each keyframe", caption=(
+                "the four cameras at each keyframe; the keyframe path over the first front view"))
+        site.page(sub, f"{m['task']} #{m.get('index')}: {m['instruction']}", "episode", body, plotly=True,
+                  parent=(relative(rel, sub), f"demos store {path.name}"))
+        pages[e] = sub
+    rows = [[("html", link(relative(pages[e], rel), "player")) if e in pages else "", e, m["task"], m.get("index"),
+             m["variation"], m["instruction"], "yes" if m["success"] else "no", m.get("retries", 0), m.get("n_frames"),
+             m.get("n_keyframes"), m.get("reason", "")] for e, m in enumerate(metas)]
+    parts = [f"<p>{len(metas)} episodes of {len({m['task'] for m in metas})} tasks, "
+             f"{sum(m['success'] for m in metas)} successful.</p>"]
+    if pages:
+        parts.append(f"<h2>Players ({len(pages)} of {len(metas)} episodes)</h2><p class=muted>"
+                     f"<code>--sample {sample}</code> chooses which episodes get a page: the first of each task, then "
+                     "the second, and so on. The others are listed below by their index in the store "
+                     f"(<code>open_demos(&quot;{esc(path)}&quot;).episodes[e]</code>); browse again with a larger "
+                     "<code>--sample</code> to see them.</p><ul>" + "".join(
+                         f"<li>{link(relative(pages[e], rel), metas[e]['task'] + ' #' + str(metas[e].get('index')))}: "
+                         f"{esc(metas[e]['instruction'])} ({'success' if metas[e]['success'] else 'failed'})</li>"
+                         for e in chosen) + "</ul>")
+    parts.append("<h2>Episodes</h2>" + capped_table(["page", "episode", "task", "index", "variation", "instruction",
+                                                     "success", "retries", "frames", "keyframes", "reason"], rows,
                                                     ["" if m["success"] else "failed" for m in metas], what="episodes"))
     parts.append(_manifest_section(man))
     return Page(rel, f"demos store {path.name}", "demos store",
@@ -323,8 +313,10 @@ def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
         copied = site.data(f"img/{stem}/{slug(p.name)}", p.read_bytes())
         parts.append(img(relative(copied, rel), p.stem, caption=p.name))
     log = path / "log.jsonl"
+    curve = False
     if log.is_file():
         last, val = None, None
+        steps, losses, vsteps, vlosses = [], [], [], []
         for line in log.read_text().splitlines():
             try:
                 row = json.loads(line)
@@ -334,20 +326,36 @@ def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                 continue
             if "val_loss" in row:
                 val = row
+                if _number(row.get("step")) and _number(row["val_loss"]):
+                    vsteps.append(row["step"])
+                    vlosses.append(float(f"{row['val_loss']:.5g}"))
             elif "loss" in row:
                 last = row
+                if _number(row.get("step")) and _number(row["loss"]):
+                    steps.append(row["step"])
+                    losses.append(float(f"{row['loss']:.5g}"))
+        if steps:
+            traces = [{"x": steps, "y": losses, "name": "training loss", "mode": "lines+markers" if len(steps) < 30
+                       else "lines"}]
+            if vsteps:
+                traces.append({"x": vsteps, "y": vlosses, "name": "validation loss", "mode": "lines+markers"})
+            positive = all(v > 0 for v in losses + vlosses)
+            parts.insert(0, plot2d(f"curve-{stem}", traces, "loss by step (hover for values, drag to zoom)",
+                                   x_title="step", y_log=positive and len(steps) > 2))
+            curve = True
         if last is not None:
             parts.append("<h2>Last logged step</h2>" + pairs({k: v for k, v in last.items() if k != "terms"}))
             if isinstance(last.get("terms"), dict) and last["terms"]:
                 parts.append(pairs(last["terms"]))
         if val is not None:
             v = val["val_loss"]
-            shown = f"{v:.4g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+            shown = f"{v:.4g}" if _number(v) else str(v)
             parts.append(f"<p>validation loss {esc(shown)} at step {esc(val.get('step'))}.</p>")
     parts.append(_manifest_section(man))
     stage = (man or {}).get("stage", "run")
     steps = ((man or {}).get("summary") or {}).get("steps")
-    return Page(rel, f"{stage} {path.name}", "run", f"{stage}" + (f", {steps} steps" if steps else ""), "".join(parts))
+    return Page(rel, f"{stage} {path.name}", "run", f"{stage}" + (f", {steps} steps" if steps else ""), "".join(parts),
+                plotly=curve)
 
 
 def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:

@@ -85,7 +85,7 @@ def test_every_link_and_asset_resolves_inside_the_site_and_no_page_names_an_outs
     d, _, _ = made
     site = (d / "site").resolve()
     pages = _pages(site)
-    assert len(pages) == 7
+    assert len(pages) == 8  # the index, 6 inputs' pages and the demos store's one episode
     for page in pages:
         text = page.read_text()
         assert "http://" not in text and "https://" not in text and "//cdn" not in text, page
@@ -130,13 +130,9 @@ def test_the_site_writes_through_no_planted_link(tmp_path):
 
 
 def _browser() -> str | None:
-    for name in ("chromium-headless-shell", "chromium", "chromium-browser", "google-chrome"):
-        if shutil.which(name):
-            return shutil.which(name)
-    for p in ("/usr/lib/chromium/chromium-headless-shell", "/usr/lib/chromium/headless_shell"):
-        if os.access(p, os.X_OK):
-            return p
-    return None
+    from cdp import find_browser
+
+    return find_browser()
 
 
 def browser_flags(exe: str, profile: Path, *, budget_ms: int) -> list[str]:
@@ -145,27 +141,86 @@ def browser_flags(exe: str, profile: Path, *, budget_ms: int) -> list[str]:
             "--allow-file-access-from-files", f"--virtual-time-budget={budget_ms}", f"--user-data-dir={profile}"]
 
 
-def test_a_real_browser_opens_every_kind_of_page_without_a_script_error(made, tmp_path):
-    """Debian's chromium-headless-shell (.ci/run installs it) loads the index and one page of each
-    kind from disk: every script ran (the page marks itself ready), none raised (the pages' error
-    hook writes any onto the root element), plotly drew the 3D views; and saves a screenshot."""
+#: what the browser may say that is not the site's fault: software GL's own performance notes
+#: (swiftshader stalls on a readback; plotly reads its canvas back without willReadFrequently)
+HARMLESS = ("GPU stall due to ReadPixels", "willReadFrequently")
+
+
+def serious(problems: list[str]) -> list[str]:
+    return [p for p in problems if not any(h in p for h in HARMLESS)]
+
+
+def test_a_real_browser_opens_every_page_of_a_sample_40_site_without_an_error(made, tmp_path):
+    """Debian's chromium-headless-shell (.ci/run installs it), driven over the DevTools protocol,
+    opens the index and every page of a `--sample 40` site from disk: each is ready (its script
+    ran to the end) with no uncaught exception, console error or lost WebGL context; the point
+    store's 3D views are drawn; the demos store's episode player steps frames and keyframes and
+    moves the cursor of its plots; a table filters its rows; and a screenshot of each is taken."""
+    from cdp import Browser
+
+    exe = _browser()
+    if exe is None:
+        pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
+    d, paths, _ = made
+    site = tmp_path / "site40"
+    browse(paths, site, sample=40, progress=False)
+    pages = sorted(site.rglob("*.html"))
+    assert any(p.parent.name.startswith("demos-store-") for p in pages), pages  # an episode's own page
+    with Browser(exe, tmp_path / "profile") as b:
+        for page in pages:
+            ready = b.open(page)
+            assert ready < 10, (page.name, ready)  # the script ran; the tight bound is the points page's, below
+            if "plot3d" in page.read_text():  # the first 3D view scrolled into the window is drawn
+                b.js("document.querySelector('div.plot3d').scrollIntoView()")
+                b.wait_for("document.querySelector('div.plot3d[data-shown]') !== null", timeout=90)
+            if "data-episode=" in page.read_text():
+                b.js("window.scrollTo(0, 0)")
+                b.wait_for("document.documentElement.dataset.plots === '1'", timeout=90)
+                assert b.js("mvpPlayers[0].state().cursor") == 0
+                st = b.js("mvpPlayers[0].step(3)")
+                assert st["frame"] == 3 and st["cursor"] == 3, st
+                assert b.js("document.querySelector('div.player').dataset.frame") == "3"
+                st = b.js("mvpPlayers[0].key(1)")  # to the first keyframe after frame 3
+                keys = json.loads(b.js("document.querySelector('div.player').dataset.episode"))["keyframes"]
+                assert st["frame"] == min(k for k in keys if k > 3) and st["cursor"] == st["frame"], (st, keys)
+                assert b.js("mvpPlayers[0].step(-1000)")["frame"] == 0
+                # the camera canvases show the recorded frame at or before the current one
+                assert b.js("mvpPlayers[0].step(1)")["camera_frame"] == 0
+                assert b.js("mvpPlayers[0].play()")["playing"] is True
+                b.wait_for("mvpPlayers[0].state().frame > 3", timeout=30)
+                assert b.js("mvpPlayers[0].pause()")["playing"] is False
+            assert serious(b.problems()) == [], page
+            shot = b.call("Page.captureScreenshot", format="png")["data"]
+            assert len(shot) > 10_000, page.name
+        # a table of more than 10 rows filters: the demos store's episode table is short, so one is made
+        rows = "".join(f"<tr><td>{'duck' if i % 3 else 'mug'}</td><td>{i}</td></tr>" for i in range(12))
+        (site / "pages" / "filter.html").write_text(
+            (site / "pages" / "point-store-points.html").read_text().split("<h1>")[0]
+            + f"<table class=sortable><thead><tr><th>uid</th><th>n</th></tr></thead><tbody>{rows}</tbody></table>")
+        b.open(site / "pages" / "filter.html")
+        b.js("var f=document.querySelector('input.filter');f.value='mug';f.dispatchEvent(new Event('input'));")
+        assert b.js("Array.prototype.filter.call(document.querySelectorAll('tbody tr'),"
+                    "function(r){return r.style.display!=='none';}).length") == 4
+
+
+def test_the_points_page_is_interactive_within_2_s_by_the_browsers_own_clock(made, tmp_path):
+    """The page is up (scrolls, sorts, filters) within 2 s of navigation start, plotly's library
+    loaded after it, only once a 3D view is on screen; and the first view is drawn (cold cache)."""
+    from cdp import Browser
+
     exe = _browser()
     if exe is None:
         pytest.skip("no chromium-headless-shell or chromium on this machine (apt-get install chromium-headless-shell)")
     d, _, _ = made
-    site = (d / "site").resolve()
-    flags = browser_flags(exe, tmp_path / "profile", budget_ms=8000) + ["--run-all-compositor-stages-before-draw"]
-    for page in [site / "index.html"] + sorted(site.glob("pages/*.html")):
-        r = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
-        dom = r.stdout
-        assert 'data-ready="1"' in dom, (page.name, r.stderr[-2000:])
-        assert 'data-js-errors="' not in dom, (page.name, dom[dom.find('data-js-errors="'):][:300])
-        if "points-0" in page.read_text():
-            assert "plot-container" in dom, page.name  # plotly drew into the page
-        shot = tmp_path / f"{page.stem}.png"
-        subprocess.run(flags + ["--window-size=1200,900", f"--screenshot={shot}", page.as_uri()], capture_output=True,
-                       timeout=120)
-        assert shot.is_file() and shot.stat().st_size > 10_000, page.name
+    site = tmp_path / "site"
+    browse([d / "points.zarr"], site, sample=6, progress=False)
+    page = next(site.glob("pages/point-store-*.html"))
+    assert '<script src="../assets/plotly.min.js"' not in page.read_text()  # no tag that blocks the page
+    with Browser(exe, tmp_path / "profile") as b:
+        ready = b.open(page)
+        b.wait_for("performance.getEntriesByName('mvp-3d').length > 0", timeout=120)
+        assert ready < 2.0, ready
+        assert serious(b.problems()) == []
 
 
 def test_a_page_lists_at_most_table_rows_items_and_says_where_the_rest_are(made, tmp_path, monkeypatch):
@@ -246,8 +301,11 @@ def test_a_folder_given_is_searched_for_what_it_holds(made, tmp_path):
 
 def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_path):
     # a browser keeps about 16 WebGL contexts a page and drops the oldest: a page of 40 views
-    # draws those on screen (and within 300 px) and frees the others, so none vanishes
+    # draws those on screen (and within 300 px) and frees the others, so none vanishes. Scrolled
+    # from top to bottom, every view is drawn when it is in the window, never more than 12 at once,
+    # and the browser warns of no lost context.
     import numpy as np
+    from cdp import Browser
 
     from mvpdata.site.html import scatter3d
 
@@ -261,10 +319,20 @@ def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_p
     site = SiteWriter(tmp_path / "site")
     site.page("pages/many.html", "forty views", "test", body, plotly=True)
     site.assets(plotly=True)
-    page = (tmp_path / "site" / "pages" / "many.html").resolve()
-    flags = browser_flags(exe, tmp_path / "profile", budget_ms=8000) + ["--window-size=1200,900"]
-    dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120).stdout
-    assert 'data-ready="1"' in dom and 'data-js-errors="' not in dom, dom[:500]
-    drawn = dom.count('data-drawn="1"')
-    assert 1 <= drawn <= 12, drawn  # the views in the window's 900 px (and 300 px beyond), not all 40
-    assert "plot-container" in dom
+    seen: set[str] = set()
+    with Browser(exe, tmp_path / "profile", width=1200, height=900) as b:
+        b.open(tmp_path / "site" / "pages" / "many.html")
+        height = b.js("document.body.scrollHeight")
+        for y in range(0, height, 450):
+            b.js(f"window.scrollTo(0, {y})")
+            b.js("new Promise(function(r){setTimeout(r, 300);})")  # the observer's callbacks come after a frame
+            b.wait_for("Array.prototype.every.call(document.querySelectorAll('div.plot3d[data-drawn]'),"
+                       "function(e){return e.dataset.shown==='1';})", timeout=120)
+            drawn = b.js("Array.prototype.map.call(document.querySelectorAll('div.plot3d[data-shown]'),"
+                         "function(e){return e.id;})")
+            assert 1 <= len(drawn) <= 12, (y, drawn)
+            seen.update(drawn)
+        problems = b.problems()
+    assert seen == {f"p{i}" for i in range(40)}
+    assert not [p for p in problems if "context" in p.lower()], problems
+    assert serious(problems) == [], problems

@@ -183,7 +183,7 @@ def test_no_page_holds_a_script_handler_or_outside_url_of_the_data(hostile):
     d, _, _ = hostile
     site = (d / "site").resolve()
     pages = sorted(site.rglob("*.html"))
-    assert len(pages) == 6  # the index and the five hostile inputs that are well-formed
+    assert len(pages) == 7  # the index, the five hostile inputs that are well-formed and the demos' episode
     for page in pages:
         text = page.read_text()
         t = Tags()
@@ -191,9 +191,9 @@ def test_no_page_holds_a_script_handler_or_outside_url_of_the_data(hostile):
         assert t.handlers == [], (page.name, t.handlers)
         for attrs, body in t.scripts:
             if "src" in attrs:
-                assert attrs["src"].endswith(("assets/plotly.min.js", "assets/site.js")), (page.name, attrs)
+                assert attrs["src"].endswith("assets/site.js"), (page.name, attrs)  # plotly: loaded by it
             else:
-                assert body == ERROR_HOOK or body.startswith("Plotly.newPlot("), (page.name, body[:120])
+                assert body == ERROR_HOOK, (page.name, body[:120])
                 assert "</" not in body and "data-pwned" not in body, page.name
         for ref in t.refs:
             url = urlparse(ref)
@@ -231,7 +231,7 @@ def test_a_real_browser_runs_no_script_of_the_data(hostile, tmp_path):
     d, _, _ = hostile
     site = (d / "site").resolve()
     flags = browser_flags(exe, tmp_path / "profile", budget_ms=4000)
-    for page in [site / "index.html"] + sorted(site.glob("pages/*.html")):
+    for page in [site / "index.html"] + sorted(site.rglob("pages/**/*.html")):
         dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120).stdout
         assert 'data-ready="1"' in dom, page.name  # the site's own scripts ran
         root = dom[dom.find("<html"):dom.find(">", dom.find("<html")) + 1]  # where the payloads would mark
