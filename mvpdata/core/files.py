@@ -44,6 +44,24 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         raise
 
 
+def write_npz(path: str | Path, arrays: dict) -> None:
+    """numpy arrays as one compressed .npz (np.load reads it), written atomically and the same bytes
+    for the same arrays: every member dated 1980-01-01 (numpy's savez dates them now)."""
+    import io
+    import zipfile
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name in sorted(arrays):
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with z.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asarray(arrays[name]), allow_pickle=False)
+    atomic_write(path, buf.getvalue())
+
+
 @contextlib.contextmanager
 def replaced(path: str | Path):
     """For writers that need a file name (torch.save, a video muxer): yields a name in a fresh

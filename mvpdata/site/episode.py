@@ -16,7 +16,7 @@ import json
 import numpy as np
 
 from mvpdata import contract
-from mvpdata.site.html import esc, plot2d, relative, scatter3d
+from mvpdata.site.html import esc, plot2d, relative, scatter3d, slug, tidy
 
 #: the virtual views' size on the page (px): RVT renders 220 for its policy and this project's
 #: policies 66-220; 96 shows the scene's parts and keeps a keyframe's picture near 60 KB
@@ -60,26 +60,33 @@ def keyframe_inputs(rgb: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray, 
     return views.astype(np.float32), heat.astype(np.float32), xyz, col
 
 
-def heat_overlay(views: np.ndarray, heat: np.ndarray, *, scale: int = 1):
-    """(5, 10, S, S) views and (5, S, S) heatmaps -> a PIL image: a row of each view's rgb, and
-    below it the same with the heatmap over it in magenta (its peak opaque), the views' names on top."""
+def heat_overlay(rgb: np.ndarray, heat: np.ndarray, *, scale: int = 1, label: str = "target"):
+    """Five virtual views' rgb (5, S, S, 3) uint8 and heatmaps (5, S, S) -> a PIL image: a row of
+    each view's rgb, and below it the same with the heatmap over it in magenta (its peak opaque),
+    the views' names on top."""
     from PIL import Image, ImageDraw
 
-    v, _, s, _ = views.shape
+    v, s = rgb.shape[:2]
     pad, top = 3, 12
     cw = s * scale
     im = Image.new("RGB", (v * (cw + pad) + pad, 2 * (cw + top) + pad), (255, 255, 255))
     draw = ImageDraw.Draw(im)
     for i in range(v):
-        rgb = np.clip(views[i, contract.CH_RGB].transpose(1, 2, 0) * 255, 0, 255)
-        h = heat[i] / max(float(heat[i].max()), 1e-12)
-        over = rgb * (1 - h[..., None]) + np.array([255.0, 0.0, 255.0]) * h[..., None]
+        base = rgb[i].astype(np.float64)
+        h = np.asarray(heat[i], np.float64)
+        h = h / max(float(h.max()), 1e-12)
+        over = base * (1 - h[..., None]) + np.array([255.0, 0.0, 255.0]) * h[..., None]
         x = pad + i * (cw + pad)
-        for r, tile in enumerate((rgb, over)):
+        for r, tile in enumerate((base, over)):
             y = r * (cw + top) + top
             im.paste(Image.fromarray(tile.round().astype(np.uint8)).resize((cw, cw), Image.NEAREST), (x, y))
-            draw.text((x, y - 11), f"{contract.VIEWS[i]}" + (" target" if r else ""), fill=(0, 0, 0))
+            draw.text((x, y - 11), f"{contract.VIEWS[i]}" + (f" {label}" if r else ""), fill=(0, 0, 0))
     return im
+
+
+def views_rgb(views: np.ndarray) -> np.ndarray:
+    """(5, 10, S, S) float views -> their rgb (5, S, S, 3) uint8."""
+    return np.clip(views[:, contract.CH_RGB].transpose(0, 2, 3, 1) * 255, 0, 255).round().astype(np.uint8)
 
 
 def _sprite(frames: np.ndarray, columns: int = SPRITE_COLUMNS):
@@ -93,6 +100,32 @@ def _sprite(frames: np.ndarray, columns: int = SPRITE_COLUMNS):
     for i in range(n):
         sheet.paste(Image.fromarray(frames[i]), ((i % cols) * w, (i // cols) * h))
     return sheet
+
+
+def player_html(pid: str, data: dict, names: list[str], size: int, plots: str, *, cams_note: str,
+                policy_note: str | None, frame_word: str = "frame", key_word: str = "keyframe") -> str:
+    """The player (the site's script drives it from data, written into an attribute): controls,
+    a canvas a camera, the policy's picture of the current moment (policy_note: what it shows;
+    None: none) and the plots (their divs)."""
+    obs = data.get("observations") or []
+    return (f'<div class="player" id="{esc(pid)}" data-frame="0" '
+            f'data-episode="{esc(json.dumps(data, separators=(",", ":"), sort_keys=True))}">'
+            f'<div class="controls"><button data-act="key-" title="previous {key_word}">&laquo; {key_word}</button>'
+            f'<button data-act="prev" title="previous {frame_word} (left arrow)">&#x25C0; {frame_word}</button>'
+            '<button data-act="play" title="play or pause (space)">play</button>'
+            f'<button data-act="next" title="next {frame_word} (right arrow)">{frame_word} &#x25B6;</button>'
+            f'<button data-act="key+" title="next {key_word}">{key_word} &raquo;</button>'
+            f'<input type="range" class="scrub" min="0" max="{data["frames"] - 1}" value="0" step="1" '
+            f'aria-label="{frame_word}"><span class="readout"></span></div>'
+            '<div class="cams">' + "".join(
+                f'<figure><canvas width="{size}" height="{size}" data-cam="{v}"></canvas>'
+                f'<figcaption>{esc(n)}</figcaption></figure>' for v, n in enumerate(names))
+            + f'</div><p class="muted">{esc(cams_note)}</p>'
+            + (f'<h3>What the policy sees and is asked</h3><p class="muted">{esc(policy_note)}</p>'
+               '<figure><img class="policy-view" alt="the virtual views at the current moment" '
+               f'src="{esc(obs[0]["src"])}"><figcaption class="policy-caption"></figcaption></figure>'
+               if policy_note and obs else "")
+            + f'<div class="plots">{plots}</div></div>')
 
 
 def _r(a, digits: int) -> list:
@@ -158,7 +191,7 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
         views, heat, xyz, col = keyframe_inputs(rgb[c], depth[c], intr[c], extr[c], act[nxt, :3])
         if cloud is None:
             cloud = (xyz, col)
-        pic = site.image(f"img/{stem}/episode-{e}-policy-{len(obs)}.png", heat_overlay(views, heat, scale=2))
+        pic = site.image(f"img/{stem}/episode-{e}-policy-{len(obs)}.png", heat_overlay(views_rgb(views), heat, scale=2))
         obs.append({"frame": f, "keyframe": nxt, "src": relative(pic, rel)})
         a = act[nxt]
         obs_pics.append(f"frame {f} &rarr; keyframe {nxt + 1} (frame {int(kf[nxt])}): position "
@@ -182,27 +215,13 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
     data = {"frames": n_frames, "cam_frame": cam_frame.tolist(), "keyframes": kf.tolist(), "cams": cams,
             "observations": obs, "plots": [f"ep{e}-{key}" for key, _, _ in plots],
             "gripper_cm": _r(grip_pos * 100, 1), "open": [int(x > 0.5) for x in grip_open]}
-    player = (f'<div class="player" id="player-{e}" data-frame="0" '
-              f'data-episode="{esc(json.dumps(data, separators=(",", ":"), sort_keys=True))}">'
-              '<div class="controls"><button data-act="key-" title="previous keyframe">&laquo; keyframe</button>'
-              '<button data-act="prev" title="previous frame (left arrow)">&#x25C0; frame</button>'
-              '<button data-act="play" title="play or pause (space)">play</button>'
-              '<button data-act="next" title="next frame (right arrow)">frame &#x25B6;</button>'
-              '<button data-act="key+" title="next keyframe">keyframe &raquo;</button>'
-              f'<input type="range" class="scrub" min="0" max="{n_frames - 1}" value="0" step="1" aria-label="frame">'
-              '<span class="readout"></span></div>'
-              '<div class="cams">' + "".join(
-                  f'<figure><canvas width="{size}" height="{size}" data-cam="{v}"></canvas>'
-                  f'<figcaption>{esc(n)}</figcaption></figure>' for v, n in enumerate(names))
-              + '</div><p class="muted">The camera frame shown is the last one recorded at or before the current '
-              'frame. Cyan: the gripper now; magenta: where the next keyframe puts it.</p>'
-              + (f'<h3>What the policy sees and is asked</h3><p class="muted">At the observation before each keyframe '
-                 f'(frame 0 and every keyframe but the last): the four cameras fused into one cloud in the scene bounds, '
-                 f'rendered into RVT\'s five virtual views ({VIEW_SIZE} px; top), and the target heatmap of the next '
-                 f'keyframe\'s position over them (bottom): RVT\'s input and its translation label.</p>'
-                 '<figure><img class="policy-view" alt="the virtual views at the current observation" '
-                 f'src="{esc(obs[0]["src"])}"><figcaption class="policy-caption"></figcaption></figure>' if obs else "")
-              + f'<div class="plots">{plot_divs}</div></div>')
+    player = player_html(f"player-{e}", data, names, size, plot_divs, cams_note=(
+        "The camera frame shown is the last one recorded at or before the current frame. Cyan: the gripper now; "
+        "magenta: where the next keyframe puts it."), policy_note=(
+        "At the observation before each keyframe (frame 0 and every keyframe but the last): the four cameras fused "
+        "into one cloud in the scene bounds, rendered into RVT's five virtual views "
+        f"({VIEW_SIZE} px; top), and the target heatmap of the next keyframe's position over them (bottom): RVT's "
+        "input and its translation label.") if obs else None)
     captions = "".join(f"<li>{c}</li>" for c in obs_pics)
     scene = ""
     if cloud is not None:
@@ -217,3 +236,83 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
                  "path (cyan) and the keyframe actions (magenta). Drag to turn.</p>"
                  + scatter3d(f"scene-{e}", cloud[0], cloud[1], most=3000, seed=e, extra=extra))
     return head + player + (f"<ul class=muted>{captions}</ul>" if captions else "") + scene
+
+
+def _euler_deg(quat: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions xyzw -> (N, 3) xyz Euler angles in degrees (RVT's rotation bins' angles)."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(quat, np.float64).reshape(-1, 4)
+    n = np.linalg.norm(q, axis=1, keepdims=True)
+    return Rotation.from_quat(q / np.where(n > 1e-8, n, 1)).as_euler("xyz", degrees=True)
+
+
+def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
+    """The body of the page of one saved rollout (eval --save-frames: the arrays of its .npz, as
+    stages/eval.py save_rollout_record writes them; name: the file's stem): the instruction; a
+    player of every camera over the steps, the gripper (cyan) and the policy's predicted position
+    (magenta) drawn into each; what the policy saw and said at each step, its five virtual views
+    and its translation heatmaps over them; the predicted position, rotation and gripper by step.
+    Pictures under img/<stem>/rollout-<name>-*. -> HTML."""
+    meta = json.loads(bytes(np.asarray(z["meta"], np.uint8)).decode("utf-8"))
+    if not isinstance(meta, dict):
+        raise ValueError(f"{name}.npz: meta must be a JSON object")
+    rgb = np.asarray(z["rgb"])
+    if rgb.ndim != 5 or rgb.dtype != np.uint8:
+        raise ValueError(f"{name}.npz: rgb must be (T, cameras, H, W, 3) uint8, not {rgb.shape} {rgb.dtype}")
+    t, n_cams, size = rgb.shape[0], rgb.shape[1], rgb.shape[2]
+    intr, extr = np.asarray(z["intrinsics"], np.float64), np.asarray(z["extrinsics"], np.float64)
+    grip = np.asarray(z["gripper"], np.float64)
+    act = np.asarray(z["actions"], np.float64).reshape(-1, 9)
+    names = [str(c) for c in meta.get("cameras", [])][:n_cams] or [f"camera {i}" for i in range(n_cams)]
+    sname = slug(name)
+    cams = []
+    for v, cam in enumerate(names):
+        src = site.image(f"img/{stem}/rollout-{sname}-{v}.png", _sprite(rgb[:, v]))
+        now = np.stack([camera_pixels(grip[i][None], intr[i, v], extr[i, v])[0] for i in range(t)])
+        goal = np.stack([camera_pixels(act[i, :3][None], intr[i, v], extr[i, v])[0] if i < len(act)
+                         else np.full(2, np.nan) for i in range(t)])
+        cams.append({"name": cam, "src": relative(src, rel), "cols": min(SPRITE_COLUMNS, t), "size": size,
+                     "gripper": _r(now, 1), "target": _r(goal, 1)})
+    euler = _euler_deg(act[:, 3:7]) if len(act) else np.zeros((0, 3))
+    notes = [f"predicted ({', '.join(f'{x * 100:.1f}' for x in act[i, :3])}) cm, rotation "
+             f"({', '.join(f'{x:.0f}' for x in euler[i])}) deg, {'open' if act[i, 7] > 0.5 else 'close'}"
+             f"{', ignoring collisions' if act[i, 8] > 0.5 else ''}" if i < len(act) else "the end" for i in range(t)]
+    obs = []
+    if "views" in z and "heatmaps" in z:
+        views, heat = np.asarray(z["views"]), np.asarray(z["heatmaps"], np.float32)
+        for i in range(min(len(views), len(act))):
+            pic = site.image(f"img/{stem}/rollout-{sname}-policy-{i}.png",
+                             heat_overlay(views[i].transpose(0, 2, 3, 1), heat[i], scale=2, label="predicted"))
+            obs.append({"frame": i, "keyframe": i, "src": relative(pic, rel),
+                        "caption": f"step {i}: the policy's virtual views and its heatmaps; {notes[i]}"})
+    steps = list(range(t))
+    plots = [
+        ("position", [{"x": steps, "y": _r(grip[:, k], 4), "name": f"gripper {'xyz'[k]}", "mode": "lines",
+                       "line": {"color": c}} for k, c in zip(range(3), ("#d62728", "#2ca02c", "#1f77b4"))]
+         + [{"x": list(range(len(act))), "y": _r(act[:, k], 4), "name": f"predicted {'xyz'[k]}", "mode": "markers",
+             "marker": {"color": c, "size": 8, "symbol": "x"}} for k, c in zip(range(3), ("#d62728", "#2ca02c", "#1f77b4"))],
+         "gripper position and the predicted position (m)"),
+        ("rotation", [{"x": list(range(len(act))), "y": _r(euler[:, k], 1), "name": f"predicted {'xyz'[k]} (deg)",
+                       "mode": "lines+markers"} for k in range(3)], "predicted rotation (xyz Euler, degrees)"),
+        ("gripper", [{"x": list(range(len(act))), "y": _r(act[:, 7], 0), "name": "open", "mode": "lines+markers",
+                      "line": {"color": "#000"}},
+                     {"x": list(range(len(act))), "y": _r(act[:, 8], 0), "name": "ignore collisions",
+                      "mode": "lines+markers", "line": {"color": "#999", "dash": "dot"}}],
+         "predicted gripper open and ignore collisions (0/1)"),
+    ]
+    pid = f"ro-{sname}"
+    divs = "".join(plot2d(f"{pid}-{key}", traces, title, x_title="step", cursor=True) for key, traces, title in plots)
+    data = {"frames": t, "cam_frame": steps, "keyframes": list(range(1, t)), "cams": cams, "observations": obs,
+            "plots": [f"{pid}-{key}" for key, _, _ in plots], "gripper_cm": _r(grip * 100, 1),
+            "notes": notes, "words": {"frame": "step", "key": "step"}}
+    outcome = "<b>success</b>" if meta.get("success") else "<b>failed</b>" + (f": {esc(tidy(meta['error']))}" if meta.get("error") else "")
+    head = (f"<p>{esc(meta.get('task'))}, variation {esc(meta.get('variation'))}, seed {esc(meta.get('seed'))}, split "
+            f"{esc(meta.get('split'))}: {outcome} in {esc(meta.get('steps'))} steps.</p>"
+            f"<p>Instruction (what the policy was told): <b>{esc(meta.get('instruction'))}</b></p>")
+    return head + player_html(pid, data, names, size, divs, frame_word="step", key_word="step", cams_note=(
+        "Each step's observation, and the end. Cyan: the gripper now; magenta: the position the policy predicts "
+        "from this observation (where the next action sends the gripper)."), policy_note=(
+        "At each step: the four cameras fused into one cloud, rendered into RVT's five virtual views (top) as the "
+        "policy saw them, and its translation heatmaps over them (bottom; the softmax of each view)."
+        if obs else None))

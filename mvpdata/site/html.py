@@ -90,13 +90,13 @@ function Player(el){
       g.drawImage(im,(c%cam.cols)*s,Math.floor(c/cam.cols)*s,s,s,0,0,s,s);
       mark(g,cam.gripper[c],"#00e5ff",false);mark(g,cam.target[c],"#ff00ff",true);});
     var k=0;while(k<d.keyframes.length&&d.keyframes[k]<=frame)k++;
-    var g=d.gripper_cm[frame]||[];
-    out.textContent=" frame "+frame+" of "+(d.frames-1)+" \u00b7 camera frame "+d.cam_frame[c]+" \u00b7 "+
-      (k<d.keyframes.length?"next keyframe "+(k+1)+" at frame "+d.keyframes[k]:"past the last keyframe")+
-      " \u00b7 gripper ("+g.join(", ")+") cm, "+(d.open[frame]?"open":"closed");
+    var g=d.gripper_cm[frame]||[],w=d.words||{frame:"frame",key:"keyframe"};
+    out.textContent=" "+w.frame+" "+frame+" of "+(d.frames-1)+(w.frame==="frame"?" \u00b7 camera frame "+d.cam_frame[c]:"")+
+      " \u00b7 "+(k<d.keyframes.length?"next "+w.key+" "+(k+1)+" at "+w.frame+" "+d.keyframes[k]:"past the last "+w.key)+
+      " \u00b7 gripper ("+g.join(", ")+") cm"+(d.open?", "+(d.open[frame]?"open":"closed"):"")+(d.notes&&d.notes[frame]?" \u00b7 "+d.notes[frame]:"");
     if(pv&&d.observations.length){var o=0;for(var i=0;i<d.observations.length;i++){if(d.observations[i].frame<=frame)o=i;}
       var ob=d.observations[o];if(pv.getAttribute("src")!==ob.src)pv.setAttribute("src",ob.src);
-      pc.textContent="the observation at frame "+ob.frame+", asked for keyframe "+(ob.keyframe+1)+"'s position";}
+      pc.textContent=ob.caption||("the observation at frame "+ob.frame+", asked for keyframe "+(ob.keyframe+1)+"'s position");}
     if(P)d.plots.forEach(function(id){var p=document.getElementById(id);
       if(p&&p.layout)P.relayout(p,{"shapes[0].x0":frame,"shapes[0].x1":frame});});
     return self.state();};
@@ -238,6 +238,14 @@ def table(headers: list[str], rows: list[list], *, sortable: bool = True, classe
         body.append(f"<tr{cls}>{''.join(cells)}</tr>")
     return (f'<table{" class=sortable" if sortable else ""}><thead><tr>{head}</tr></thead>'
             f"<tbody>{''.join(body)}</tbody></table>")
+
+
+def tidy(text) -> str:
+    """A message with the float32 noise of its numbers cut (`pose [0.3479999899864197, ...]` reads
+    `pose [0.348, ...]`): every decimal of 5 or more places to 4 significant digits."""
+    import re
+
+    return re.sub(r"-?\d+\.\d{5,}(?:e-?\d+)?", lambda m: f"{float(m.group()):.4g}", str(text))
 
 
 def _num(v) -> str:

@@ -13,7 +13,20 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.core.outputs import check_input
-from mvpdata.site.html import SiteWriter, esc, img, link, markdown, pairs, plot2d, relative, scatter3d, slug, table
+from mvpdata.site.html import (
+    SiteWriter,
+    esc,
+    img,
+    link,
+    markdown,
+    pairs,
+    plot2d,
+    relative,
+    scatter3d,
+    slug,
+    table,
+    tidy,
+)
 
 
 @dataclass
@@ -61,6 +74,20 @@ def _items(man: dict | None, path: Path, columns: list[str]) -> list[dict]:
     if man is not None and isinstance(man.get("items"), dict):
         return manifest_records(man, path, "items", columns=columns)
     return objects((man or {}).get("items", []), f"{path}/manifest.json: items")
+
+
+def _npz(path: Path) -> dict:
+    """A rollout record's arrays (eval --save-frames), read through no link and no FIFO, no pickles:
+    ValueError naming the file where it is not an .npz of arrays."""
+    import io
+
+    from mvpdata.core.files import read_plain
+
+    try:
+        with np.load(io.BytesIO(read_plain(path)), allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"{path}: not a rollout record ({str(exc)[:120]})") from None
 
 
 def _number(v) -> bool:
@@ -360,7 +387,10 @@ def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
 
 def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     """An eval folder: the success table per task, every episode (outcome, steps, error), and the
-    camera frames of the episodes eval saved (`eval --save-frames N`), failures first."""
+    camera frames of the episodes eval saved (`eval --save-frames N`), failures first, each of the
+    first `sample` with a page of its own where eval saved its record (a player: site/episode.py)."""
+    from mvpdata.site.episode import rollout_body
+
     man = _manifest(path)
     res = read_json(path / "results.json", dict, "eval's results")
     table_ = res.get("table")
@@ -383,14 +413,23 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
         for p in saved[:max(sample, 0)]:
             copied = site.data(f"img/{stem}/frames-{slug(p.name)}", p.read_bytes())
             e = outcome.get(p.stem, {})
-            shown.append(img(relative(copied, rel), p.stem, caption=f"{e.get('task', p.stem)} seed {e.get('seed', '?')}: "
-                             f"{'success' if e.get('success') else 'failed'} in {e.get('steps', '?')} steps"
-                             + (f" ({e['error']})" if e.get("error") else "")))
+            caption = (f"{e.get('task', p.stem)} seed {e.get('seed', '?')}: {'success' if e.get('success') else 'failed'} "
+                       f"in {e.get('steps', '?')} steps" + (f" ({tidy(e['error'])})" if e.get("error") else ""))
+            record = p.with_suffix(".npz")
+            page_link = ""
+            if record.is_file() and not record.is_symlink():
+                sub = f"pages/{stem}/rollout-{slug(p.stem)}.html"
+                body = rollout_body(_npz(record), p.stem, site, sub, stem)
+                site.page(sub, f"rollout {p.stem}", "rollout", body, plotly=True,
+                          parent=(relative(rel, sub), f"evaluation {path.name}"))
+                page_link = "<p>" + link(relative(sub, rel), f"play {p.stem}: every camera, the policy's views and "
+                                         "heatmaps") + "</p>"
+            shown.append(img(relative(copied, rel), p.stem, caption=caption) + page_link)
         parts.append(f"<h2>Rollouts ({len(shown)} of {len(saved)} saved; failures first)</h2>" + "".join(shown))
     parts.append("<h2>Episodes</h2>" + capped_table(
         ["task", "variation", "seed", "split", "success", "steps", "error"],
         [[e["task"], e["variation"], str(e["seed"]), e.get("split"), "yes" if e["success"] else "no", e["steps"],
-          e.get("error") or ""] for e in eps], ["ok" if e["success"] else "failed" for e in eps], what="episodes"))
+          tidy(e.get("error") or "")] for e in eps], ["ok" if e["success"] else "failed" for e in eps], what="episodes"))
     parts.append(_manifest_section(man))
     mean = table_.get("mean", {})
     rate = mean.get("success_rate", 0)

@@ -65,7 +65,9 @@ class LiveEpisode:
         self.task = get_task(task_name)
         self.scene = make_scene(robot_visuals=robot_visuals)
         self.step, self.taken, self.outcome = 0, [], None
-        self.keep_frames, self.frames = keep_frames, []  # the front camera at each step and at the end
+        # keep_frames: at each step and at the end, every camera (rgb, intrinsics, extrinsics) and the
+        # gripper's position; `inputs`, what the policy saw and said at each step (note())
+        self.keep_frames, self.frames, self.inputs = keep_frames, [], []
         try:
             self.ep, _ = setup_episode(self.scene, self.task, seed, variation, perturb)
             if on_setup is not None:
@@ -92,15 +94,27 @@ class LiveEpisode:
             obs.update(rgb=np.stack([f.rgb for f in frames.values()]), points=np.stack([f.points for f in frames.values()]),
                        depth=np.stack([f.depth for f in frames.values()]))
             if self.keep_frames:
-                self.frames.append(obs["rgb"][0])
+                self._keep(frames)
         elif self.keep_frames:
-            self.frames.append(self._front())
+            self._keep()
         return obs
 
-    def _front(self) -> np.ndarray:
+    def _keep(self, frames: dict | None = None) -> None:
+        """Keep this moment's cameras (rendered here if the actor did not observe) and gripper."""
         from mvpdata.sim import cameras
+        from mvpdata.sim.scene import gripper_pose
 
-        return cameras.render_all(self.scene, names=("front",), size=self.image_size, points=False)["front"].rgb
+        if frames is None:
+            frames = cameras.render_all(self.scene, size=self.image_size, points=False)
+        self.frames.append({"rgb": np.stack([f.rgb for f in frames.values()]),
+                            "intrinsics": np.stack([f.intrinsics for f in frames.values()]).astype(np.float32),
+                            "extrinsics": np.stack([f.extrinsics for f in frames.values()]).astype(np.float32),
+                            "gripper": np.asarray(gripper_pose(self.scene)[0], np.float32)})
+
+    def note(self, inputs: dict) -> None:
+        """What the policy saw and said at this step (PolicyActor.explain), kept with the frames."""
+        if self.keep_frames:
+            self.inputs.append(inputs)
 
     def act(self, action: np.ndarray) -> EpisodeOutcome | None:
         """Execute a (9,) action; the outcome if the episode ended with it (success, an action the
@@ -123,7 +137,7 @@ class LiveEpisode:
             done = (False, "no success within the step limit")
         if done is not None:
             if self.keep_frames:
-                self.frames.append(self._front())
+                self._keep()
             self.outcome = EpisodeOutcome(self.task_name, self.variation, self.seed, done[0], self.step, done[1], self.taken)
         return self.outcome
 
@@ -134,36 +148,42 @@ class LiveEpisode:
 def closed_loop(task_name: str, seed: int, variation: int, act: Callable[[dict, int], np.ndarray], *,
                 max_steps: int = EvalParams.max_steps, image_size: int = 128, robot_visuals: str = "lowpoly",
                 perturb: str | None = None, on_setup: Callable | None = None,
-                instruction: str | None = None, frames: list | None = None) -> EpisodeOutcome:
+                instruction: str | None = None, record: dict | None = None) -> EpisodeOutcome:
     """One episode: act(observation, step) -> (9,) action, until success or max_steps.
 
     observation: see LiveEpisode.observation. on_setup(scene, task, episode) is called once after
     set-up (a scripted actor reads the expert's plan there). An act with observes = False gets
     only proprio and instruction: the cameras are not rendered; one with cloud_only = True sees no
     floor (LiveEpisode). instruction, if given, is what the actor is told instead of the
-    episode's own (a grounding test); success is still the episode's. frames, if a list, gets the
-    front camera's (H, W, 3) uint8 frame at each step and at the end."""
+    episode's own (a grounding test); success is still the episode's. record, if a dict, gets
+    "frames" (LiveEpisode's: every camera and the gripper at each step and at the end), "inputs"
+    (what an act with keep_inputs saw and said at each step) and "instruction" (what it was told)."""
     live = LiveEpisode(task_name, seed, variation, max_steps=max_steps, image_size=image_size,
                        robot_visuals=robot_visuals, perturb=perturb, on_setup=on_setup, instruction=instruction,
                        observes=getattr(act, "observes", True), cloud_only=getattr(act, "cloud_only", False),
-                       keep_frames=frames is not None)
+                       keep_frames=record is not None)
     try:
         while live.outcome is None:
-            live.act(act(live.observation(), live.step))
-        if frames is not None:
-            frames.extend(live.frames)
+            a = act(live.observation(), live.step)
+            if live.keep_frames and getattr(act, "keep_inputs", False):
+                live.note(act.explain(0))
+            live.act(a)
+        if record is not None:
+            record.update(frames=live.frames, inputs=live.inputs, instruction=live.instruction)
         return live.outcome
     finally:
         live.close()
 
 
 def run_lockstep(starts: list[Callable[[], LiveEpisode]], act_batch: Callable[[list[dict], list[int]], np.ndarray],
-                 batch: int, on_done: Callable[[int, LiveEpisode], None]) -> None:
+                 batch: int, on_done: Callable[[int, LiveEpisode], None],
+                 explain: Callable[[int], dict] | None = None) -> None:
     """Run episodes `batch` at a time in lockstep: every live episode is observed, one call of
     act_batch(observations, steps) -> (n, 9) acts for all of them, each executes its action; an
     episode that ends hands its place to the next of starts (callables that set one up).
     on_done(index into starts, the episode, closed, its outcome set) is called as each ends, in
-    the order they end.
+    the order they end. explain(row), if given, is called after each act_batch for the rows of
+    episodes that keep frames: what the policy saw and said there (PolicyActor.explain), noted.
 
     What an episode does depends on no other: act_batch must make each row's action from its own
     observation alone (PolicyActor.act_batch pads every forward to the same number of rows)."""
@@ -176,7 +196,9 @@ def run_lockstep(starts: list[Callable[[], LiveEpisode]], act_batch: Callable[[l
                 live.append((i, start()))
             acts = act_batch([e.observation() for _, e in live], [e.step for _, e in live])
             still = []
-            for (i, e), a in zip(live, acts):
+            for r, ((i, e), a) in enumerate(zip(live, acts)):
+                if explain is not None and e.keep_frames:
+                    e.note(explain(r))
                 if e.act(a) is None:
                     still.append((i, e))
                 else:
@@ -365,21 +387,31 @@ class EpisodeRunner:
     def keeps_frames(self, key: tuple) -> bool:
         return list(key) in self.spec.get("frame_keys", [])
 
-    def save_frames(self, key: tuple, frames: list[np.ndarray]) -> None:
-        """The front camera's frames of episode key as one PNG, out/frames/<task>-<seed>.png."""
+    def save_frames(self, key: tuple, frames: list[dict], inputs: list[dict], outcome: EpisodeOutcome,
+                    instruction: str) -> None:
+        """Episode key's rollout: the front camera's frames as one PNG, out/frames/<task>-<seed>.png,
+        and everything of it as out/frames/<task>-<seed>.npz (save_rollout_record)."""
         if frames:
-            save_rollout(frames, Path(self.spec["frames_dir"]) / f"{key[0]}-{key[2]}.png")
+            base = Path(self.spec["frames_dir"]) / f"{key[0]}-{key[2]}"
+            save_rollout([f["rgb"][0] for f in frames], base.with_suffix(".png"))
+            save_rollout_record(base.with_suffix(".npz"), frames, inputs, outcome, instruction)
+
+    def new_actor(self):
+        actor = self.new()
+        if hasattr(actor, "keep_inputs"):
+            actor.keep_inputs = bool(self.spec.get("frame_keys"))
+        return actor
 
     def __call__(self, key: tuple) -> EpisodeOutcome:
         t, var, s = key
-        spec, actor = self.spec, self.new()
-        frames = [] if self.keeps_frames(key) else None
+        spec, actor = self.spec, self.new_actor()
+        record = {} if self.keeps_frames(key) else None
         o = closed_loop(t, s, var, actor, max_steps=spec["max_steps"], perturb=spec["perturb"],
                         image_size=self.camera_size, on_setup=getattr(actor, "on_setup", None), instruction=self.told(key),
-                        frames=frames)
-        if frames is not None:
-            self.save_frames(key, frames)
+                        record=record)
         o.split = spec["split"]
+        if record is not None:
+            self.save_frames(key, record["frames"], record["inputs"], o, record["instruction"])
         return o
 
     def run(self, keys: list[tuple], on_done: Callable[[tuple, EpisodeOutcome], None]) -> None:
@@ -388,7 +420,7 @@ class EpisodeRunner:
             for key in keys:
                 on_done(key, self(key))
             return
-        spec, actor = self.spec, self.new()
+        spec, actor = self.spec, self.new_actor()
 
         def start(key):
             t, var, s = key
@@ -397,12 +429,13 @@ class EpisodeRunner:
                                        keep_frames=self.keeps_frames(key))
 
         def done(i: int, e: LiveEpisode) -> None:
-            if e.keep_frames:
-                self.save_frames(keys[i], e.frames)
             e.outcome.split = spec["split"]
+            if e.keep_frames:
+                self.save_frames(keys[i], e.frames, e.inputs, e.outcome, e.instruction)
             on_done(keys[i], e.outcome)
 
-        run_lockstep([start(k) for k in keys], actor.act_batch, self.batch, done)
+        run_lockstep([start(k) for k in keys], actor.act_batch, self.batch, done,
+                     explain=actor.explain if getattr(actor, "keep_inputs", False) else None)
 
 
 def save_rollout(frames: list[np.ndarray], path: Path, columns: int = 6) -> Path:
@@ -421,6 +454,32 @@ def save_rollout(frames: list[np.ndarray], path: Path, columns: int = 6) -> Path
         draw.text((x + 3, y + 2), "end" if i == len(frames) - 1 else f"step {i}", fill=(255, 0, 255))
     return write_image(im, path)
 
+
+
+def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outcome: EpisodeOutcome,
+                        instruction: str) -> Path:
+    """One rollout as a .npz that `mvpdata browse` plays (core.files.write_npz: the same bytes for
+    the same rollout). T moments (each step's observation and the end), A actions (A = T - 1):
+    rgb (T, 4, H, W, 3) uint8, intrinsics (T, 4, 3, 3), extrinsics (T, 4, 4, 4) camera-to-world,
+    gripper (T, 3) world m; actions (A, 9) as executed (position m, quaternion xyzw, open,
+    ignore collisions); for a policy, views (A, 5, 3, S, S) uint8, its virtual views' rgb, and
+    heatmaps (A, 5, S, S) float16, its translation heatmaps (softmax per view); meta: JSON of the
+    task, variation, seed, split, success, steps, error, instruction and camera names."""
+    from mvpdata import contract
+    from mvpdata.core.files import write_npz
+
+    arrays = {"rgb": np.stack([f["rgb"] for f in frames]), "intrinsics": np.stack([f["intrinsics"] for f in frames]),
+              "extrinsics": np.stack([f["extrinsics"] for f in frames]), "gripper": np.stack([f["gripper"] for f in frames]),
+              "actions": np.asarray(outcome.actions, np.float32).reshape(-1, 9)}
+    if inputs:
+        arrays["views"] = np.stack([x["views"] for x in inputs])
+        arrays["heatmaps"] = np.stack([x["heatmaps"] for x in inputs])
+    meta = {"task": outcome.task, "variation": outcome.variation, "seed": outcome.seed, "split": outcome.split,
+            "success": outcome.success, "steps": outcome.steps, "error": outcome.error, "instruction": instruction,
+            "cameras": list(contract.DEMO_CAMERAS), "views": list(contract.VIEWS)}
+    arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
+    write_npz(path, arrays)
+    return path
 
 def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutcome]]:
     """A worker process's share of an evaluation: the actor built once for all of keys."""
@@ -604,7 +663,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     man["summary"] = {"table": table}
     man["outputs"] = {"results.json": file_record(out / "results.json")}
     for key in frame_keys:
-        name = f"frames/{key[0]}-{key[2]}.png"
-        if (out / name).is_file():
-            man["outputs"][name] = file_record(out / name, name)
+        for name in (f"frames/{key[0]}-{key[2]}.png", f"frames/{key[0]}-{key[2]}.npz"):
+            if (out / name).is_file():
+                man["outputs"][name] = file_record(out / name, name)
     return finish_output(out, man)

@@ -45,7 +45,7 @@ class Browser:
             [self.exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
              "--use-angle=swiftshader", "--allow-file-access-from-files", "--remote-debugging-port=0",
              f"--user-data-dir={self.profile}", f"--window-size={self.size[0]},{self.size[1]}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
         port, t0 = None, time.monotonic()
         while port is None and time.monotonic() - t0 < 60:
             line = self.proc.stderr.readline()
@@ -72,10 +72,19 @@ class Browser:
         self.close()
 
     def close(self) -> None:
+        """Close the socket and kill the browser's whole process group: its renderer and GPU
+        processes too, which outlive a killed parent and go on drawing (they loaded a 2-core host
+        to 29 before this)."""
+        import os
+        import signal
+
         if self.ws is not None:
             self.ws.close()
         if self.proc is not None:
-            self.proc.kill()
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
             self.proc.wait(timeout=30)
 
     def call(self, method: str, timeout: float = 60, **params) -> dict:

@@ -85,7 +85,7 @@ def test_every_link_and_asset_resolves_inside_the_site_and_no_page_names_an_outs
     d, _, _ = made
     site = (d / "site").resolve()
     pages = _pages(site)
-    assert len(pages) == 8  # the index, 6 inputs' pages and the demos store's one episode
+    assert len(pages) == 9  # the index, 6 inputs' pages, the demos store's one episode and the eval's rollout
     for page in pages:
         text = page.read_text()
         assert "http://" not in text and "https://" not in text and "//cdn" not in text, page
@@ -166,6 +166,7 @@ def test_a_real_browser_opens_every_page_of_a_sample_40_site_without_an_error(ma
     browse(paths, site, sample=40, progress=False)
     pages = sorted(site.rglob("*.html"))
     assert any(p.parent.name.startswith("demos-store-") for p in pages), pages  # an episode's own page
+    assert any(p.name.startswith("rollout-") for p in pages), pages  # a saved rollout's
     with Browser(exe, tmp_path / "profile") as b:
         for page in pages:
             ready = b.open(page)
@@ -177,18 +178,23 @@ def test_a_real_browser_opens_every_page_of_a_sample_40_site_without_an_error(ma
                 b.js("window.scrollTo(0, 0)")
                 b.wait_for("document.documentElement.dataset.plots === '1'", timeout=90)
                 assert b.js("mvpPlayers[0].state().cursor") == 0
-                st = b.js("mvpPlayers[0].step(3)")
-                assert st["frame"] == 3 and st["cursor"] == 3, st
-                assert b.js("document.querySelector('div.player').dataset.frame") == "3"
-                st = b.js("mvpPlayers[0].key(1)")  # to the first keyframe after frame 3
-                keys = json.loads(b.js("document.querySelector('div.player').dataset.episode"))["keyframes"]
-                assert st["frame"] == min(k for k in keys if k > 3) and st["cursor"] == st["frame"], (st, keys)
+                d = json.loads(b.js("document.querySelector('div.player').dataset.episode"))
+                f = min(3, d["frames"] - 1)
+                st = b.js(f"mvpPlayers[0].step({f})")
+                assert st["frame"] == f and st["cursor"] == f, st
+                assert b.js("document.querySelector('div.player').dataset.frame") == str(f)
+                st = b.js("mvpPlayers[0].key(1)")  # to the first keyframe (a rollout: step) after f
+                assert st["frame"] == min([k for k in d["keyframes"] if k > f] or [d["frames"] - 1]), (st, d["keyframes"])
+                assert st["cursor"] == st["frame"]
                 assert b.js("mvpPlayers[0].step(-1000)")["frame"] == 0
                 # the camera canvases show the recorded frame at or before the current one
-                assert b.js("mvpPlayers[0].step(1)")["camera_frame"] == 0
+                assert b.js("mvpPlayers[0].step(1)")["camera_frame"] == max(c for c in d["cam_frame"] if c <= 1)
+                b.js("mvpPlayers[0].step(-1)")
                 assert b.js("mvpPlayers[0].play()")["playing"] is True
-                b.wait_for("mvpPlayers[0].state().frame > 3", timeout=30)
+                b.wait_for("mvpPlayers[0].state().frame >= 1", timeout=30)
                 assert b.js("mvpPlayers[0].pause()")["playing"] is False
+                if d["observations"]:  # the policy's picture follows the player
+                    assert b.js("document.querySelector('img.policy-view').complete")
             assert serious(b.problems()) == [], page
             shot = b.call("Page.captureScreenshot", format="png")["data"]
             assert len(shot) > 10_000, page.name

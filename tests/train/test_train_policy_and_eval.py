@@ -218,6 +218,33 @@ def test_an_evaluation_gives_the_same_results_for_any_number_of_workers(demos, t
     assert len((tmp_path / "two" / "results.jsonl").read_text().splitlines()) == 2
 
 
+def test_a_saved_rollout_holds_what_the_policy_saw_and_said_the_same_bytes_for_any_batch(demos, tmp_path):
+    """eval --save-frames keeps each saved episode's record (frames/<task>-<seed>.npz): every camera
+    at each step and the end, the actions as executed, and the policy's five virtual views and
+    heatmaps at each step; the same bytes whether the episodes were acted one at a time or in a
+    lockstep batch (the heatmaps come from a forward of the row alone)."""
+    pol = tmp_path / "pol"
+    train_policy(demos, pol, params=SMALL, train=rvt_train_config(steps=2, batch_size=2, warmup=1, ckpt_every=2,
+                                                                   log_every=1), workers=0, progress=False)
+    kw = dict(tasks=["close_jar", "open_drawer"], params=EvalParams(episodes=2, max_steps=3), save_frames=2, progress=False)
+    evaluate(pol, tmp_path / "one", **kw)
+    man = evaluate(pol, tmp_path / "two", batch=2, **kw)
+    records = sorted((tmp_path / "one" / "frames").glob("*.npz"))
+    assert len(records) == 4 and all(f"frames/{r.name}" in man["outputs"] for r in records)
+    for r in records:
+        assert r.read_bytes() == (tmp_path / "two" / "frames" / r.name).read_bytes(), r.name
+    eps = {f"{e['task']}-{e['seed']}": e for e in json.loads((tmp_path / "one" / "results.json").read_text())["episodes"]}
+    with np.load(records[0]) as z:
+        e = eps[records[0].stem]
+        a = len(e["actions"])
+        assert z["rgb"].shape[:2] == (a + 1, 4) and z["rgb"].dtype == np.uint8 and z["gripper"].shape == (a + 1, 3)
+        assert np.allclose(z["actions"], np.array(e["actions"]), atol=1e-4)
+        assert z["views"].shape == (a, 5, 3, S, S) and z["heatmaps"].shape == (a, 5, S, S)
+        assert np.allclose(z["heatmaps"].astype(np.float32).sum(axis=(2, 3)), 1, atol=1e-2)  # a softmax per view
+        meta = json.loads(bytes(z["meta"]))
+        assert meta["instruction"] and meta["task"] == e["task"] and meta["success"] == e["success"]
+
+
 def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
     kw = dict(tasks=["close_jar"], expert=True, progress=False)
     raw = evaluate(None, tmp_path / "expert", params=EvalParams(episodes=2), **kw)

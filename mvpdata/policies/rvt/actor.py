@@ -31,6 +31,9 @@ class PolicyActor:
         if rows < 1:
             raise ValueError(f"rows must be at least 1, got {rows}")
         self.rows = rows
+        # keep_inputs: each act_batch keeps its rows' inputs, so that explain(i) can say what row i
+        # saw and said (eval --save-frames); off, nothing is kept
+        self.keep_inputs, self._last = False, None
 
     def __call__(self, obs: dict, step: int) -> np.ndarray:
         return self.act_batch([obs], [step])[0]
@@ -49,5 +52,23 @@ class PolicyActor:
         lang = self.embed([o["instruction"] for o in observations])
         if pad:  # repeat the first row: a row's output does not depend on the others
             img, prop, lang = img[[*range(n), *pad]], prop[[*range(n), *pad]], lang[[*range(n), *pad]]
-        out = self.model(img, model_proprio(prop, self.time_input).to(self.device), lang.to(self.device))
+        prop = model_proprio(prop, self.time_input).to(self.device)
+        out = self.model(img, prop, lang.to(self.device))
+        if self.keep_inputs:
+            self._last = (img, prop, lang)
         return decode_action({k: v[:n] for k, v in out.items()})
+
+    @torch.no_grad()
+    def explain(self, i: int) -> dict:
+        """What row i of the last act_batch saw and said: its five virtual views' rgb (5, 3, S, S)
+        uint8 and translation heatmaps (5, S, S) float16 (softmax over each view). The heatmaps come
+        from a forward of that row alone, so that they are the same bits whatever the batch it was
+        acted in (a forward of more rows differs in the last bits; its action does not)."""
+        if self._last is None:
+            raise RuntimeError("explain() needs keep_inputs set before act_batch")
+        img, prop, lang = (x[i:i + 1] for x in self._last)
+        out = self.model(img, prop, lang.to(self.device))
+        rgb = (img[0, :, contract.CH_RGB].clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
+        v, s = out["trans"].shape[1], out["trans"].shape[-1]
+        heat = torch.softmax(out["trans"][0].reshape(v, -1).float(), dim=-1).reshape(v, s, s)
+        return {"views": rgb, "heatmaps": heat.cpu().numpy().astype(np.float16)}
