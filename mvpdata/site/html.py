@@ -351,7 +351,7 @@ def markdown(text: str) -> str:
 
     md = MarkdownIt("commonmark", {"html": False}).enable("table")
     md.disable(["link", "image", "autolink", "reference", "html_inline", "html_block"])
-    return md.render(text)
+    return md.render(text).replace("<table>", '<table class="sortable">')  # the site's tables sort
 
 
 def slug(text: str) -> str:

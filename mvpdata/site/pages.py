@@ -474,5 +474,60 @@ def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[
         rows.append([row.label, seed, f"{ok}/{len(eps)}", ("html", link(relative(copy, rel), "record")),
                      ("html", ", ".join(runs))])
     parts.append("<h2>Runs</h2>" + table(["row", "seed", "successes", "record", "stages (a link where in this site)"], rows))
+    curves = _study_curves(st, records, stem)
+    parts.append(curves or "<p class=muted>No training curves: none of the records' run folders is on this disk (their "
+                 "log.jsonl is what the curves are drawn from).</p>")
     done = sum(1 for r in rows if r[2] != "not run")
-    return Page(rel, f"study {st.name}", "study", f"{done} of {len(rows)} declared runs recorded", "".join(parts))
+    return Page(rel, f"study {st.name}", "study", f"{done} of {len(rows)} declared runs recorded", "".join(parts),
+                plotly=bool(curves))
+
+
+def _log_curve(folder: Path) -> tuple[list, list]:
+    """(steps, losses) of a run folder's log.jsonl (read through no link); empty where it has none."""
+    from mvpdata.core.files import read_plain
+
+    log = folder / "log.jsonl"
+    if not log.is_file() or log.is_symlink():
+        return [], []
+    steps, losses = [], []
+    for line in read_plain(log).decode("utf-8", "replace").splitlines():
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(row, dict) and "val_loss" not in row and _number(row.get("step")) and _number(row.get("loss")):
+            steps.append(row["step"])
+            losses.append(float(f"{row['loss']:.5g}"))
+    return steps, losses
+
+
+def _study_curves(st, records: dict, stem: str) -> str:
+    """Each training stage's loss curves, every recorded run overlaid (a colour a row, a line a
+    seed; click a row in the legend to hide it), from the run folders the records name where they
+    are on this disk. -> HTML ('' where none is)."""
+    palette = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
+    by_stage: dict[str, list[dict]] = {}
+    labels = [r.label for r in st.rows]
+    for (label, seed), rec in sorted(records.items(), key=lambda kv: (labels.index(kv[0][0]) if kv[0][0] in labels
+                                                                      else len(labels), kv[0][1])):
+        for name, s in (rec.get("settings") or {}).items():
+            out = (s.get("options") or {}).get("out") if isinstance(s, dict) else None
+            if not isinstance(out, str):
+                continue
+            steps, losses = _log_curve(Path(out))
+            if not steps:
+                continue
+            colour = palette[(labels.index(label) if label in labels else 0) % len(palette)]
+            traces = by_stage.setdefault(name, [])
+            # plotly draws a trace's name as its own markup (<a href>, <b>): a row's label, from the study
+            # file, is shown with its angle brackets replaced, so it stays text
+            shown = str(label).replace("<", "\u2039").replace(">", "\u203a").replace("&", "+")
+            first = not any(t["legendgroup"] == shown for t in traces)
+            traces.append({"x": steps, "y": losses, "name": f"{shown} seed {seed}", "mode": "lines",
+                           "legendgroup": shown, "showlegend": first, "line": {"color": colour, "width": 1}})
+    if not by_stage:
+        return ""
+    return "<h2>Training curves</h2>" + "".join(
+        plot2d(f"curves-{slug(stem)}-{slug(name)}", traces, f"{name}: training loss by step, every run (a colour a row)",
+               x_title="step", y_log=all(y > 0 for t in traces for y in t["y"]))
+        for name, traces in by_stage.items())

@@ -342,3 +342,25 @@ def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_p
     assert seen == {f"p{i}" for i in range(40)}
     assert not [p for p in problems if "context" in p.lower()], problems
     assert serious(problems) == [], problems
+
+
+def test_a_studys_training_curves_overlay_every_run_whose_folder_is_here_and_labels_stay_text(made):
+    # the records name their run folders; those on this disk are drawn, one trace a run, a colour a
+    # row; a row label of markup reaches plotly (which draws <a>, <b> in names) without brackets
+    from types import SimpleNamespace
+
+    from mvpdata.site.pages import _study_curves
+
+    d, _, _ = made
+    evil = '<a href="http://example.invalid">x</a>'
+    st = SimpleNamespace(rows=[SimpleNamespace(label="rvt-scratch"), SimpleNamespace(label=evil)])
+    rec = {"settings": {"policy": {"options": {"out": str(d / "policy")}}, "demos": {"options": {"out": str(d / "gone")}}}}
+    html = _study_curves(st, {("rvt-scratch", 0): rec, (evil, 0): rec, (evil, 1): rec}, "study-x")
+    assert html.count('class="plot2d"') == 1  # the policy stage's; the demos folder is no run, "gone" is not here
+    plot = json.loads(html.split('data-plot="')[1].split('"')[0].replace("&#34;", '"').replace("&quot;", '"')
+                      .replace("&amp;", "&").replace("&lt;", "<").replace("&gt;", ">").replace("&#39;", "'"))
+    traces = plot[0]
+    assert len(traces) == 3 and [t["showlegend"] for t in traces] == [True, True, False]
+    assert traces[0]["x"] == [1, 2] and all("<" not in t["name"] and ">" not in t["name"] for t in traces)
+    assert traces[1]["line"]["color"] != traces[0]["line"]["color"] == "#1f77b4"
+    assert _study_curves(st, {}, "study-x") == ""
