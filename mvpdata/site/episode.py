@@ -275,7 +275,7 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
         cams.append({"name": cam, "src": relative(src, rel), "cols": min(SPRITE_COLUMNS, t), "size": size,
                      "gripper": _r(now, 1), "target": _r(goal, 1)})
     euler = _euler_deg(act[:, 3:7]) if len(act) else np.zeros((0, 3))
-    notes = [f"predicted ({', '.join(f'{x * 100:.1f}' for x in act[i, :3])}) cm, rotation "
+    notes = [f"next action ({', '.join(f'{x * 100:.1f}' for x in act[i, :3])}) cm, rotation "
              f"({', '.join(f'{x:.0f}' for x in euler[i])}) deg, {'open' if act[i, 7] > 0.5 else 'close'}"
              f"{', ignoring collisions' if act[i, 8] > 0.5 else ''}" if i < len(act) else "the end" for i in range(t)]
     obs = []
@@ -290,16 +290,16 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
     plots = [
         ("position", [{"x": steps, "y": _r(grip[:, k], 4), "name": f"gripper {'xyz'[k]}", "mode": "lines",
                        "line": {"color": c}} for k, c in zip(range(3), ("#d62728", "#2ca02c", "#1f77b4"))]
-         + [{"x": list(range(len(act))), "y": _r(act[:, k], 4), "name": f"predicted {'xyz'[k]}", "mode": "markers",
+         + [{"x": list(range(len(act))), "y": _r(act[:, k], 4), "name": f"action {'xyz'[k]}", "mode": "markers",
              "marker": {"color": c, "size": 8, "symbol": "x"}} for k, c in zip(range(3), ("#d62728", "#2ca02c", "#1f77b4"))],
-         "gripper position and the predicted position (m)"),
-        ("rotation", [{"x": list(range(len(act))), "y": _r(euler[:, k], 1), "name": f"predicted {'xyz'[k]} (deg)",
-                       "mode": "lines+markers"} for k in range(3)], "predicted rotation (xyz Euler, degrees)"),
+         "gripper position and each action's position (m)"),
+        ("rotation", [{"x": list(range(len(act))), "y": _r(euler[:, k], 1), "name": f"{'xyz'[k]} (deg)",
+                       "mode": "lines+markers"} for k in range(3)], "each action's rotation (xyz Euler, degrees)"),
         ("gripper", [{"x": list(range(len(act))), "y": _r(act[:, 7], 0), "name": "open", "mode": "lines+markers",
                       "line": {"color": "#000"}},
                      {"x": list(range(len(act))), "y": _r(act[:, 8], 0), "name": "ignore collisions",
                       "mode": "lines+markers", "line": {"color": "#999", "dash": "dot"}}],
-         "predicted gripper open and ignore collisions (0/1)"),
+         "each action's gripper open and ignore collisions (0/1)"),
     ]
     pid = f"ro-{sname}"
     divs = "".join(plot2d(f"{pid}-{key}", traces, title, x_title="step", cursor=True) for key, traces, title in plots)
@@ -309,9 +309,11 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
     outcome = "<b>success</b>" if meta.get("success") else "<b>failed</b>" + (f": {esc(tidy(meta['error']))}" if meta.get("error") else "")
     head = (f"<p>{esc(meta.get('task'))}, variation {esc(meta.get('variation'))}, seed {esc(meta.get('seed'))}, split "
             f"{esc(meta.get('split'))}: {outcome} in {esc(meta.get('steps'))} steps.</p>"
-            f"<p>Instruction (what the policy was told): <b>{esc(meta.get('instruction'))}</b></p>")
+            f"<p>Actor: {esc(meta.get('actor', 'policy'))}. Instruction (what it was told): "
+            f"<b>{esc(meta.get('instruction'))}</b></p>")
+    actor = str(meta.get("actor", "policy"))
     return head + player_html(pid, data, names, size, divs, frame_word="step", key_word="step", cams_note=(
-        "Each step's observation, and the end. Cyan: the gripper now; magenta: the position the policy predicts "
+        f"Each step's observation, and the end. Cyan: the gripper now; magenta: the position the {actor} chose "
         "from this observation (where the next action sends the gripper)."), policy_note=(
         "At each step: the four cameras fused into one cloud, rendered into RVT's five virtual views (top) as the "
         "policy saw them, and its translation heatmaps over them (bottom; the softmax of each view)."

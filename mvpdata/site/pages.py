@@ -315,9 +315,9 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     if pages:
         parts.append(f"<h2>Players ({len(pages)} of {len(metas)} episodes)</h2><p class=muted>"
                      f"<code>--sample {sample}</code> chooses which episodes get a page: the first of each task, then "
-                     "the second, and so on. The others are listed below by their index in the store "
+                     "the second, and so on." + (" The others are listed below by their index in the store "
                      f"(<code>open_demos(&quot;{esc(path)}&quot;).episodes[e]</code>); browse again with a larger "
-                     "<code>--sample</code> to see them.</p><ul>" + "".join(
+                     "<code>--sample</code> to see them." if len(pages) < len(metas) else "") + "</p><ul>" + "".join(
                          f"<li>{link(relative(pages[e], rel), metas[e]['task'] + ' #' + str(metas[e].get('index')))}: "
                          f"{esc(metas[e]['instruction'])} ({'success' if metas[e]['success'] else 'failed'})</li>"
                          for e in chosen) + "</ul>")
