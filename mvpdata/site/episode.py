@@ -168,7 +168,7 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
     size = int(rgb.shape[2])
     cams = []
     for v, name in enumerate(names):
-        src = site.image(f"img/{stem}/episode-{e}-{v}-{name}.png", _sprite(rgb[:, v]))
+        src = site.image(f"img/{stem}/episode-{e}-{v}-{slug(name)}.png", _sprite(rgb[:, v]))
         # where the gripper is now (cyan) and where the next keyframe puts it (magenta), per camera frame
         nxt = np.minimum(np.searchsorted(kf, cam_frame, side="right"), len(kf) - 1) if len(kf) else None
         now = np.stack([camera_pixels(grip_pos[cam_frame[c]][None], intr[c, v], extr[c, v])[0] for c in range(len(cam_frame))])
@@ -243,8 +243,12 @@ def _euler_deg(quat: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     q = np.asarray(quat, np.float64).reshape(-1, 4)
-    n = np.linalg.norm(q, axis=1, keepdims=True)
-    return Rotation.from_quat(q / np.where(n > 1e-8, n, 1)).as_euler("xyz", degrees=True)
+    n = np.linalg.norm(q, axis=1)
+    ok = np.isfinite(n) & (n > 1e-8)  # a zero or broken quaternion has no angles: NaN, shown as a gap
+    out = np.full((len(q), 3), np.nan)
+    if ok.any():
+        out[ok] = Rotation.from_quat(q[ok] / n[ok, None]).as_euler("xyz", degrees=True)
+    return out
 
 
 def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:

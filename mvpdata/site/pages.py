@@ -419,11 +419,16 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
             page_link = ""
             if record.is_file() and not record.is_symlink():
                 sub = f"pages/{stem}/rollout-{slug(p.stem)}.html"
-                body = rollout_body(_npz(record), p.stem, site, sub, stem)
-                site.page(sub, f"rollout {p.stem}", "rollout", body, plotly=True,
-                          parent=(relative(rel, sub), f"evaluation {path.name}"))
-                page_link = "<p>" + link(relative(sub, rel), f"play {p.stem}: every camera, the policy's views and "
-                                         "heatmaps") + "</p>"
+                try:
+                    body = rollout_body(_npz(record), p.stem, site, sub, stem)
+                except (ValueError, KeyError, IndexError, TypeError) as exc:  # this record is not shown; the rest are
+                    why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+                    page_link = f"<p class=failed>{esc(record.name)}: cannot be played ({esc(why)})</p>"
+                else:
+                    site.page(sub, f"rollout {p.stem}", "rollout", body, plotly=True,
+                              parent=(relative(rel, sub), f"evaluation {path.name}"))
+                    page_link = "<p>" + link(relative(sub, rel), f"play {p.stem}: every camera, the policy's views "
+                                             "and heatmaps") + "</p>"
             shown.append(img(relative(copied, rel), p.stem, caption=caption) + page_link)
         parts.append(f"<h2>Rollouts ({len(shown)} of {len(saved)} saved; failures first)</h2>" + "".join(shown))
     parts.append("<h2>Episodes</h2>" + capped_table(

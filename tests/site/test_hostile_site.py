@@ -87,6 +87,24 @@ def hostile(tmp_path_factory):
                   "mean": {"episodes": 1, "successes": 0, "success_rate": XSS[1]}},
         "episodes": [{"task": XSS[0], "variation": XSS[1], "seed": XSS[2], "split": XSS[3], "success": False,
                       "steps": XSS[0], "error": XSS[1]}]}))
+    # its saved rollouts: a record whose every text is markup (cameras named by it too), and one
+    # whose arrays are of the wrong shape (named on the page, the rest still shown)
+    import numpy as np
+
+    from mvpdata.core.files import write_npz
+
+    (ev / "frames").mkdir()
+    meta = {"actor": XSS[0], "task": XSS[1], "variation": XSS[2], "seed": XSS[3], "split": XSS[0], "success": False,
+            "steps": XSS[1], "error": XSS[2], "instruction": XSS[3], "cameras": XSS, "views": XSS[:1] * 5}
+    rng = np.random.default_rng(0)
+    good = {"rgb": rng.integers(0, 255, (2, 4, 8, 8, 3), dtype=np.uint8), "intrinsics": np.tile(np.eye(3), (2, 4, 1, 1)),
+            "extrinsics": np.tile(np.eye(4), (2, 4, 1, 1)), "gripper": np.zeros((2, 3)), "actions": np.zeros((1, 9)),
+            "views": rng.integers(0, 255, (1, 5, 3, 8, 8), dtype=np.uint8), "heatmaps": np.ones((1, 5, 8, 8), np.float16),
+            "meta": np.frombuffer(json.dumps(meta).encode(), np.uint8)}
+    for name, arrays in ((f"{XSS[0]}-1", good), ("bad-2", {**good, "rgb": np.zeros((8, 8), np.uint8)})):
+        safe = name.replace("/", "_")
+        write_npz(ev / "frames" / f"{safe}.npz", arrays)
+        (ev / "frames" / f"{safe}.png").write_bytes(b"\x89PNG not a picture: copied as it is, shown by name")
     inputs.append(ev)
     # a study whose about and references are markdown links, pictures, raw HTML and table breakers
     st = d / "evil.toml"
@@ -133,7 +151,7 @@ values = {{ {json.dumps("t|" + XSS[0])} = 50.0 }}
     (lz / "zarr.json").write_text("[]")
     inputs.append(lz)
     inputs.append(d / "points.zarr")
-    man = browse(inputs, d / "site", sample=1, progress=False)
+    man = browse(inputs, d / "site", sample=2, progress=False)
     return d, inputs, man
 
 
@@ -183,7 +201,10 @@ def test_no_page_holds_a_script_handler_or_outside_url_of_the_data(hostile):
     d, _, _ = hostile
     site = (d / "site").resolve()
     pages = sorted(site.rglob("*.html"))
-    assert len(pages) == 7  # the index, the five hostile inputs that are well-formed and the demos' episode
+    # the index, the five hostile inputs that are well-formed, the demos' episode and the good rollout
+    assert len(pages) == 8
+    evil_eval = next(p for p in pages if p.name.startswith("eval-evil-eval")).read_text()
+    assert "bad-2.npz: cannot be played" in evil_eval
     for page in pages:
         text = page.read_text()
         t = Tags()
@@ -215,7 +236,7 @@ def test_a_table_cell_cannot_break_the_reports_table(hostile):
     # the reference's label with a '|' is one header cell: the per-task table has task + 1 column,
     # and the task named 't|...' one cell of its row
     at = study.index("<th>ref | [x](http://example.invalid)")
-    table = study[study.rindex("<table>", 0, at):study.index("</table>", at)]
+    table = study[study.rindex("<table", 0, at):study.index("</table>", at)]
     head, body = table[:table.index("</tr>")], table[table.index("<tbody>"):]
     assert head.count("<th>") == 2
     first = body[:body.index("</tr>")]
