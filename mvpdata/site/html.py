@@ -330,15 +330,18 @@ def scatter3d(div_id: str, xyz: np.ndarray, rgb: np.ndarray, *, most: int = 1500
 
 
 def plot2d(div_id: str, traces: list[dict], title: str, *, x_title: str = "", y_log: bool = False,
-           shapes: list[dict] | None = None, cursor: bool = False) -> str:
+           shapes: list[dict] | None = None, cursor: bool = False, y_range: tuple[float, float] | None = None) -> str:
     """An interactive line chart (plotly's scatter traces, SVG: no WebGL context), hover and zoom,
     with a legend; cursor: the first shape is a line at x = 0 that the episode player moves.
     traces: plotly scatter traces, their numbers already rounded. -> the div."""
     line = [{"type": "line", "x0": 0, "x1": 0, "yref": "paper", "y0": 0, "y1": 1,
              "line": {"color": "#e53935", "width": 2}}] if cursor else []
     layout = {"title": {"text": title, "font": {"size": 13}}, "margin": {"l": 50, "r": 10, "t": 30, "b": 35},
-              "xaxis": {"title": {"text": x_title}}, "yaxis": {"type": "log" if y_log else "linear"},
+              "xaxis": {"title": {"text": x_title}}, "yaxis": {"type": "log" if y_log else "linear", "rangemode": "tozero"
+                                                                if not y_log else "normal"},
               "legend": {"font": {"size": 10}}, "hovermode": "x unified", "shapes": line + list(shapes or [])}
+    if y_range is not None:
+        layout["yaxis"]["range"] = [float(y_range[0]), float(y_range[1])]
     return _plot_div("plot2d", div_id, [{"type": "scatter", **t} for t in traces], layout)
 
 

@@ -194,29 +194,33 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     check_input(path, "point store")  # a deleted chunk would show as an all-zero cloud
     items = _items(man, path, ["uid", "status", "n_points", "points", "license", "source", "path", "reason"])
     store = open_points(path)
-    rows, classes = [], []
-    for it in items:
-        rows.append([it.get("uid"), it.get("status"), it.get("n_points", it.get("points")), it.get("license"),
-                     it.get("source") or it.get("path")])
-        classes.append("failed" if it.get("status") not in (None, "ok") else "")
     licences: dict[str, int] = {}
     for it in items:
         licences[str(it.get("license"))] = licences.get(str(it.get("license")), 0) + 1
     body = [f"<p>{len(store)} objects stored, {len(items)} in the manifest. Licences: "
             + ", ".join(f"{esc(k)} ({v})" for k, v in sorted(licences.items())) + ".</p>"]
-    shown = []
+    shown, anchors = [], {}
     stem = Path(rel).stem
     for i in range(min(sample, len(store))):
         uid, xyz, rgb = store[i]
         views = render_views(xyz, rgb, image_size=96)
         views = views.numpy() if hasattr(views, "numpy") else views
         pic = site.image(f"img/{stem}/object-{i}.png", channel_grid(views[0] if views.ndim == 5 else views, contract.VIEWS))
-        shown.append(f"<h3>{esc(uid)}</h3>" + img(relative(pic, rel), f"{uid}: the five views", caption=f"{uid}: the five "
-                     "views (rgb, depth, xyz, location)") + scatter3d(f"points-{i}", np.asarray(xyz), np.asarray(rgb),
-                                                                        seed=i))
-    body.append(f"<h2>The first {len(shown)} objects</h2>" + "".join(shown))
+        anchors[str(uid)] = f"obj-{i}"
+        shown.append(f"<h3 id=obj-{i}>{esc(uid)}</h3>" + img(relative(pic, rel), f"{uid}: the five views",
+                     caption=f"{uid}: the five views (rgb, depth, xyz, location)")
+                     + scatter3d(f"points-{i}", np.asarray(xyz), np.asarray(rgb), seed=i))
+    rows, classes = [], []
+    for it in items:  # a row of an object shown above links to it; the others are in the store by uid
+        at = anchors.get(str(it.get("uid")))
+        rows.append([("html", f'<a href="#{at}">shown</a>') if at else "", it.get("uid"), it.get("status"),
+                     it.get("n_points", it.get("points")), it.get("license"), it.get("source") or it.get("path")])
+        classes.append("failed" if it.get("status") not in (None, "ok") else "")
+    body.append(f"<h2>The first {len(shown)} objects</h2><p class=muted><code>--sample {sample}</code>: the first "
+                "objects of the store are drawn here; every other is listed below by its uid "
+                f"(<code>open_points(&quot;{esc(path)}&quot;)</code>).</p>" + "".join(shown))
     body.append(_failures(items))
-    body.append("<h2>Items</h2>" + capped_table(["uid", "status", "points", "licence", "source"], rows, classes,
+    body.append("<h2>Items</h2>" + capped_table(["view", "uid", "status", "points", "licence", "source"], rows, classes,
                                                  what="items"))
     body.append(_manifest_section(man))
     ok = sum(it.get("status") == "ok" for it in items)
@@ -401,9 +405,19 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     parts = ["<h2>Success per task</h2>" + table(
         ["task", "episodes", "successes", "success rate (%)"],
         [[k, r["episodes"], r["successes"], r["success_rate"]] for k, r in table_.items()])]
-    if (path / "success.png").is_file() and not (path / "success.png").is_symlink():
-        pic = site.data(f"img/{stem}/success.png", (path / "success.png").read_bytes())
-        parts.append(img(relative(pic, rel), "success per task"))
+    # the success per task as bars that say their value (a task at 0% is a labelled empty bar, not a
+    # chart that looks broken); eval's success.png stays in its folder
+    tasks = [(str(k).replace("<", "\u2039").replace(">", "\u203a"), r) for k, r in table_.items()
+             if _number(r.get("success_rate"))]
+    if tasks:
+        bars = [{"type": "bar", "x": [k for k, _ in tasks], "y": [round(float(r["success_rate"]), 1) for _, r in tasks],
+                 "text": [f"{r.get('successes')}/{r.get('episodes')} ({float(r['success_rate']):.0f}%)" for _, r in tasks],
+                 "textposition": "outside", "name": "success rate (%)", "marker": {"color": "#4c78a8"},
+                 "cliponaxis": False}]
+        parts.append(plot2d(f"success-{stem}", bars, "success rate per task (%)", y_range=(0, 112)))
+        plots = True
+    else:
+        plots = False
     frames = path / "frames"
     if frames.is_dir() and not frames.is_symlink():
         saved = sorted(p for p in frames.iterdir() if p.suffix == ".png" and p.is_file() and not p.is_symlink())
@@ -440,7 +454,7 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     rate = mean.get("success_rate", 0)
     rate = f"{rate:.1f}" if isinstance(rate, (int, float)) and not isinstance(rate, bool) else str(rate)
     return Page(rel, f"evaluation {path.name}", "eval", f"{mean.get('successes', 0)}/{mean.get('episodes', 0)} episodes "
-                f"succeeded ({rate}% mean over tasks)", "".join(parts))
+                f"succeeded ({rate}% mean over tasks)", "".join(parts), plotly=plots)
 
 
 def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[str, str]) -> Page:
