@@ -63,7 +63,11 @@ function withPlotly(cb){if(P){cb(P);return;}if(waiting){waiting.push(cb);return;
     if(!el.dataset.drawn)return;var a=JSON.parse(el.dataset.plot);
     P.newPlot(el,a[0],a[1],a[2]).then(function(){el.dataset.shown="1";
       if(first){first=false;performance.mark("mvp-3d");}});});}
-  function free(el){if(!el.dataset.drawn)return;delete el.dataset.drawn;delete el.dataset.shown;if(P)P.purge(el);}
+  // a view that leaves gives its WebGL context back at once: purged, a context lives on until it is
+  // collected, and a fast scroll past 16 views made Chrome drop the oldest one still on screen
+  function free(el){if(!el.dataset.drawn)return;delete el.dataset.drawn;delete el.dataset.shown;
+    el.querySelectorAll("canvas").forEach(function(c){var g=null;try{g=c.getContext("webgl")||c.getContext("webgl2");}
+      catch(e){}var x=g&&g.getExtension("WEBGL_lose_context");if(x)x.loseContext();});if(P)P.purge(el);}
   if(!("IntersectionObserver" in window)){plots.forEach(draw);return;}
   var io=new IntersectionObserver(function(es){es.forEach(function(e){if(e.isIntersecting)draw(e.target);
     else free(e.target);});},{rootMargin:"300px"});

@@ -93,6 +93,9 @@ def test_every_link_and_asset_resolves_inside_the_site_and_no_page_names_an_outs
         parser.feed(text)
         assert parser.refs, page
         for ref in parser.refs:
+            if ref.startswith("#"):  # a link within the page: to an element it holds
+                assert f'id={ref[1:]}>' in text or f'id="{ref[1:]}"' in text, (page, ref)
+                continue
             url = urlparse(ref)
             assert not url.scheme and not url.netloc, (page, ref)
             target = (page.parent / unquote(url.path)).resolve()
@@ -150,6 +153,7 @@ def serious(problems: list[str]) -> list[str]:
     return [p for p in problems if not any(h in p for h in HARMLESS)]
 
 
+@pytest.mark.heavy
 def test_a_real_browser_opens_every_page_of_a_sample_40_site_without_an_error(made, tmp_path):
     """Debian's chromium-headless-shell (.ci/run installs it), driven over the DevTools protocol,
     opens the index and every page of a `--sample 40` site from disk: each is ready (its script
@@ -305,6 +309,7 @@ def test_a_folder_given_is_searched_for_what_it_holds(made, tmp_path):
         browse([empty], tmp_path / "s", progress=False)
 
 
+@pytest.mark.heavy
 def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_path):
     # a browser keeps about 16 WebGL contexts a page and drops the oldest: a page of 40 views
     # draws those on screen (and within 300 px) and frees the others, so none vanishes. Scrolled
@@ -329,7 +334,7 @@ def test_forty_3d_views_on_a_page_draw_only_those_in_view_and_none_is_lost(tmp_p
     with Browser(exe, tmp_path / "profile", width=1200, height=900) as b:
         b.open(tmp_path / "site" / "pages" / "many.html")
         height = b.js("document.body.scrollHeight")
-        for y in range(0, height, 450):
+        for y in range(0, height, 800):  # the window is 900 px: every view is in it at one of these
             b.js(f"window.scrollTo(0, {y})")
             b.js("new Promise(function(r){setTimeout(r, 300);})")  # the observer's callbacks come after a frame
             b.wait_for("Array.prototype.every.call(document.querySelectorAll('div.plot3d[data-drawn]'),"

@@ -216,7 +216,7 @@ def test_no_page_holds_a_script_handler_or_outside_url_of_the_data(hostile):
             else:
                 assert body == ERROR_HOOK, (page.name, body[:120])
                 assert "</" not in body and "data-pwned" not in body, page.name
-        for ref in t.refs:
+        for ref in (r for r in t.refs if not r.startswith("#")):  # a link within the page stays in it
             url = urlparse(ref)
             assert not url.scheme and not url.netloc, (page.name, ref)
             target = (page.parent / unquote(url.path)).resolve()
