@@ -39,6 +39,7 @@ import mvpdata.sim.scene
 from mvpdata.configs.models import arch_config
 from mvpdata.models.language import context_embeddings
 from mvpdata.policies.rvt.files import build_policy
+from mvpdata.sim.rollout import ExpertActor, closed_loop
 from mvpdata.stages import eval as ev
 
 TIMES: dict[str, float] = defaultdict(float)
@@ -54,7 +55,7 @@ def timed(name: str, fn):
     return wrapper
 
 
-class PolicyWorkExpertActs(ev.ExpertActor):
+class PolicyWorkExpertActs(ExpertActor):
     observes = True  # it does a policy's work on every observation, so the cameras render
 
     def __init__(self, policy: ev.PolicyActor, cloud_only: bool):
@@ -131,7 +132,7 @@ def main() -> None:
         for task, var, seed in ev.episode_plan(tasks, a.episodes, 0, "val"):
             actor = PolicyWorkExpertActs(policy, cloud_only)
             t = time.perf_counter()
-            o = ev.closed_loop(task, seed, var, actor, on_setup=actor.on_setup, image_size=a.camera_size)
+            o = closed_loop(task, seed, var, actor, on_setup=actor.on_setup, image_size=a.camera_size)
             wall += time.perf_counter() - t
             steps += o.steps
             ok += o.success

@@ -14,11 +14,12 @@ from __future__ import annotations
 import argparse
 import time
 
+from mvpdata.sim.rollout import ExpertActor, closed_loop
 from mvpdata.sim.tasks import TASKS
 from mvpdata.stages import eval as ev
 
 
-class LookingExpert(ev.ExpertActor):
+class LookingExpert(ExpertActor):
     observes = True
 
 
@@ -32,10 +33,10 @@ def main() -> None:
     ok = {k: 0 for k in wall}
     plan = ev.episode_plan(tasks, a.episodes, 0, "val")
     for task, var, seed in plan:
-        for name, cls in (("without cameras", ev.ExpertActor), ("with the cameras (baseline)", LookingExpert)):
+        for name, cls in (("without cameras", ExpertActor), ("with the cameras (baseline)", LookingExpert)):
             actor = cls()
             t = time.perf_counter()
-            o = ev.closed_loop(task, seed, var, actor, on_setup=actor.on_setup)
+            o = closed_loop(task, seed, var, actor, on_setup=actor.on_setup)
             wall[name] += time.perf_counter() - t
             ok[name] += o.success
     n = len(plan)

@@ -12,8 +12,9 @@ from mvpdata.configs.stages import DemoParams, EvalParams
 from mvpdata.configs.train import PolicyParams, rvt_train_config
 from mvpdata.policies.rvt.actor import PolicyActor
 from mvpdata.policies.rvt.files import build_policy
+from mvpdata.sim.rollout import LiveEpisode
 from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.stages.eval import LiveEpisode, evaluate
+from mvpdata.stages.eval import evaluate
 from mvpdata.train.policy import train_policy
 
 S = 44

@@ -18,9 +18,10 @@ from mvpdata.models.language import hashed_embeddings
 from mvpdata.ops import actions
 from mvpdata.policies.rvt.files import build_policy, load_encoder, load_policy
 from mvpdata.policies.rvt.inputs import collate, prepare_batch
+from mvpdata.sim.rollout import EpisodeOutcome
 from mvpdata.stages.build_points import build_points
 from mvpdata.stages.collect_demos import collect_demos
-from mvpdata.stages.eval import EpisodeOutcome, evaluate, success_table
+from mvpdata.stages.eval import evaluate, success_table
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.demos import open_demos
 from mvpdata.train.mae import train_mae
@@ -398,8 +399,9 @@ def test_lexicon_embeddings_make_colour_words_as_alike_as_their_colours():
 
 def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by_its_own(tmp_path):
     from mvpdata.sim.episode import episode_seed
+    from mvpdata.sim.rollout import ExpertActor, closed_loop
     from mvpdata.sim.tasks import TASKS, get_task
-    from mvpdata.stages.eval import ExpertActor, closed_loop, swapped_variation, variation_instruction
+    from mvpdata.stages.eval import swapped_variation, variation_instruction
 
     for name in sorted(TASKS):
         n = get_task(name).n_variations
