@@ -94,6 +94,7 @@ class LiveEpisode:
         if frames is None:
             frames = cameras.render_all(self.scene, size=self.image_size, points=False)
         self.frames.append({"rgb": np.stack([f.rgb for f in frames.values()]),
+                            "depth": np.stack([f.depth for f in frames.values()]).astype(np.float16),
                             "intrinsics": np.stack([f.intrinsics for f in frames.values()]).astype(np.float32),
                             "extrinsics": np.stack([f.extrinsics for f in frames.values()]).astype(np.float32),
                             "gripper": np.asarray(gripper_pose(self.scene)[0], np.float32)})

@@ -166,6 +166,7 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
     intr = np.asarray(root["intrinsics"][c0:c1])
     extr = np.asarray(root["extrinsics"][c0:c1])
     size = int(rgb.shape[2])
+    axis_end = approach_points(act[:, :3], act[:, 3:7]) if len(act) else np.zeros((0, 3))
     cams = []
     for v, name in enumerate(names):
         src = site.image(f"img/{stem}/episode-{e}-{v}-{slug(name)}.png", _sprite(rgb[:, v]))
@@ -174,8 +175,10 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
         now = np.stack([camera_pixels(grip_pos[cam_frame[c]][None], intr[c, v], extr[c, v])[0] for c in range(len(cam_frame))])
         goal = (np.stack([camera_pixels(act[nxt[c], :3][None], intr[c, v], extr[c, v])[0]
                           for c in range(len(cam_frame))]) if nxt is not None else np.full_like(now, np.nan))
+        tip = (np.stack([camera_pixels(axis_end[nxt[c]][None], intr[c, v], extr[c, v])[0]
+                         for c in range(len(cam_frame))]) if nxt is not None else np.full_like(now, np.nan))
         cams.append({"name": name, "src": relative(src, rel), "cols": min(SPRITE_COLUMNS, len(cam_frame)), "size": size,
-                     "gripper": _r(now, 1), "target": _r(goal, 1)})
+                     "gripper": _r(now, 1), "target": _r(goal, 1), "axis": _r(tip, 1)})
     # the policy's view at each keyframe observation: frame 0 and every keyframe but the last, each
     # paired with the next keyframe's action (store.demos.DemosDataset's samples)
     depth = np.asarray(root["depth"][c0:c1])
@@ -238,6 +241,24 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
     return head + player + (f"<ul class=muted>{captions}</ul>" if captions else "") + scene
 
 
+#: how far the drawn approach axis reaches from a target position (m): about the fingers' length
+AXIS = 0.06
+
+
+def approach_points(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """(N, 3) positions and (N, 4) quaternions xyzw -> (N, 3) points AXIS metres along each pose's
+    approach axis (the gripper frame's z, the way the fingers point); NaN for a zero quaternion."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(quat, np.float64).reshape(-1, 4)
+    n = np.linalg.norm(q, axis=1)
+    ok = np.isfinite(n) & (n > 1e-8)
+    out = np.full((len(q), 3), np.nan)
+    if ok.any():
+        out[ok] = np.asarray(pos, np.float64).reshape(-1, 3)[ok] + Rotation.from_quat(q[ok] / n[ok, None]).apply([0, 0, AXIS])
+    return out
+
+
 def _euler_deg(quat: np.ndarray) -> np.ndarray:
     """(N, 4) quaternions xyzw -> (N, 3) xyz Euler angles in degrees (RVT's rotation bins' angles)."""
     from scipy.spatial.transform import Rotation
@@ -270,14 +291,17 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
     act = np.asarray(z["actions"], np.float64).reshape(-1, 9)
     names = [str(c) for c in meta.get("cameras", [])][:n_cams] or [f"camera {i}" for i in range(n_cams)]
     sname = slug(name)
+    axis_end = approach_points(act[:, :3], act[:, 3:7]) if len(act) else np.zeros((0, 3))
     cams = []
     for v, cam in enumerate(names):
         src = site.image(f"img/{stem}/rollout-{sname}-{v}.png", _sprite(rgb[:, v]))
         now = np.stack([camera_pixels(grip[i][None], intr[i, v], extr[i, v])[0] for i in range(t)])
         goal = np.stack([camera_pixels(act[i, :3][None], intr[i, v], extr[i, v])[0] if i < len(act)
                          else np.full(2, np.nan) for i in range(t)])
+        tip = np.stack([camera_pixels(axis_end[i][None], intr[i, v], extr[i, v])[0] if i < len(act)
+                        else np.full(2, np.nan) for i in range(t)])
         cams.append({"name": cam, "src": relative(src, rel), "cols": min(SPRITE_COLUMNS, t), "size": size,
-                     "gripper": _r(now, 1), "target": _r(goal, 1)})
+                     "gripper": _r(now, 1), "target": _r(goal, 1), "axis": _r(tip, 1)})
     euler = _euler_deg(act[:, 3:7]) if len(act) else np.zeros((0, 3))
     notes = [f"next action ({', '.join(f'{x * 100:.1f}' for x in act[i, :3])}) cm, rotation "
              f"({', '.join(f'{x:.0f}' for x in euler[i])}) deg, {'open' if act[i, 7] > 0.5 else 'close'}"
@@ -316,9 +340,29 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
             f"<p>Actor: {esc(meta.get('actor', 'policy'))}. Instruction (what it was told): "
             f"<b>{esc(meta.get('instruction'))}</b></p>")
     actor = str(meta.get("actor", "policy"))
-    return head + player_html(pid, data, names, size, divs, frame_word="step", key_word="step", cams_note=(
+    player = player_html(pid, data, names, size, divs, frame_word="step", key_word="step", cams_note=(
         f"Each step's observation, and the end. Cyan: the gripper now; magenta: the position the {actor} chose "
-        "from this observation (where the next action sends the gripper)."), policy_note=(
-        "At each step: the four cameras fused into one cloud, rendered into RVT's five virtual views (top) as the "
-        "policy saw them, and its translation heatmaps over them (bottom; the softmax of each view)."
-        if obs else None))
+        "from this observation (where the next action sends the gripper), its line the way the fingers point."),
+        policy_note=("At each step: the four cameras fused into one cloud, rendered into RVT's five virtual views "
+                     "(top) as the policy saw them, and its translation heatmaps over them (bottom; the softmax of "
+                     "each view)." if obs else None))
+    scene = ""
+    if "depth" in z and len(act):  # the cloud the actor saw first, and where its actions sent the gripper
+        from mvpdata.ops.actions import observation_cloud
+        from mvpdata.ops.geometry import unproject
+
+        depth = np.asarray(z["depth"][0], np.float32)
+        points = np.stack([unproject(depth[c], intr[0, c], extr[0, c]) for c in range(n_cams)])
+        xyz, col = observation_cloud(rgb[0], points, depth, contract.CAMERA_FAR)
+        if len(xyz):
+            extra = [{"type": "scatter3d", "mode": "lines+markers", "name": f"{actor}'s actions",
+                      "x": _r(act[:, 0], 4), "y": _r(act[:, 1], 4), "z": _r(act[:, 2], 4),
+                      "marker": {"size": 5, "color": "#ff00ff"}, "line": {"color": "#ff00ff", "width": 4},
+                      "text": [f"step {i}" for i in range(len(act))], "hoverinfo": "text"},
+                     {"type": "scatter3d", "mode": "lines", "name": "gripper", "x": _r(grip[:, 0], 4),
+                      "y": _r(grip[:, 1], 4), "z": _r(grip[:, 2], 4), "hoverinfo": "none",
+                      "line": {"color": "#00bcd4", "width": 3}}]
+            scene = ("<h3>The scene in 3D</h3><p class=muted>The cloud fused from the four cameras at step 0 (3,000 "
+                     f"of its points), the gripper's path (cyan) and the {esc(actor)}'s action positions (magenta). "
+                     "Drag to turn.</p>" + scatter3d(f"scene-{sname}", xyz, col, most=3000, seed=0, extra=extra))
+    return head + player + scene

@@ -92,7 +92,10 @@ function Player(el){
     canv.forEach(function(cv,v){var cam=d.cams[v],im=sheets[v],g=cv.getContext("2d"),s=cam.size;
       if(!im.complete||!im.naturalWidth)return;
       g.drawImage(im,(c%cam.cols)*s,Math.floor(c/cam.cols)*s,s,s,0,0,s,s);
-      mark(g,cam.gripper[c],"#00e5ff",false);mark(g,cam.target[c],"#ff00ff",true);});
+      mark(g,cam.gripper[c],"#00e5ff",false);mark(g,cam.target[c],"#ff00ff",true);
+      var a=cam.axis&&cam.axis[c],t=cam.target[c];  // the target's approach axis: the way the fingers point
+      if(a&&t&&a[0]!==null&&t[0]!==null){g.strokeStyle="#ff00ff";g.lineWidth=2;g.beginPath();g.moveTo(t[0],t[1]);
+        g.lineTo(a[0],a[1]);g.stroke();}});
     var k=0;while(k<d.keyframes.length&&d.keyframes[k]<=frame)k++;
     var g=d.gripper_cm[frame]||[],w=d.words||{frame:"frame",key:"keyframe"};
     out.textContent=" "+w.frame+" "+frame+" of "+(d.frames-1)+(w.frame==="frame"?" \u00b7 camera frame "+d.cam_frame[c]:"")+

@@ -264,7 +264,8 @@ def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outc
                         instruction: str, actor: str = "policy") -> Path:
     """One rollout as a .npz that `mvpdata browse` plays (core.files.write_npz: the same bytes for
     the same rollout). T moments (each step's observation and the end), A actions (A = T - 1):
-    rgb (T, 4, H, W, 3) uint8, intrinsics (T, 4, 3, 3), extrinsics (T, 4, 4, 4) camera-to-world,
+    rgb (T, 4, H, W, 3) uint8, depth (T, 4, H, W) float16 m, intrinsics (T, 4, 3, 3), extrinsics
+    (T, 4, 4, 4) camera-to-world,
     gripper (T, 3) world m; actions (A, 9) as executed (position m, quaternion xyzw, open,
     ignore collisions); for a policy, views (A, 5, 3, S, S) uint8, its virtual views' rgb, and
     heatmaps (A, 5, S, S) float16, its translation heatmaps (softmax per view); meta: JSON of the
@@ -273,7 +274,8 @@ def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outc
     from mvpdata import contract
     from mvpdata.core.files import write_npz
 
-    arrays = {"rgb": np.stack([f["rgb"] for f in frames]), "intrinsics": np.stack([f["intrinsics"] for f in frames]),
+    arrays = {"rgb": np.stack([f["rgb"] for f in frames]), "depth": np.stack([f["depth"] for f in frames]),
+              "intrinsics": np.stack([f["intrinsics"] for f in frames]),
               "extrinsics": np.stack([f["extrinsics"] for f in frames]), "gripper": np.stack([f["gripper"] for f in frames]),
               "actions": np.asarray(outcome.actions, np.float32).reshape(-1, 9)}
     if inputs:

@@ -239,6 +239,8 @@ def test_a_saved_rollout_holds_what_the_policy_saw_and_said_the_same_bytes_for_a
         e = eps[records[0].stem]
         a = len(e["actions"])
         assert z["rgb"].shape[:2] == (a + 1, 4) and z["rgb"].dtype == np.uint8 and z["gripper"].shape == (a + 1, 3)
+        assert z["depth"].shape == z["rgb"].shape[:4] and z["depth"].dtype == np.float16
+        assert 0.1 < float(np.median(z["depth"])) < contract.CAMERA_FAR  # metres: the scene, not zeros
         assert np.allclose(z["actions"], np.array(e["actions"]), atol=1e-4)
         assert z["views"].shape == (a, 5, 3, S, S) and z["heatmaps"].shape == (a, 5, S, S)
         assert np.allclose(z["heatmaps"].astype(np.float32).sum(axis=(2, 3)), 1, atol=1e-2)  # a softmax per view
