@@ -10,7 +10,9 @@ loop itself, LiveEpisode, closed_loop and run_lockstep, is sim/rollout.py's).
 
 Out: results.json (per episode: task, variation, simulator seed, split, success, steps, error,
 the actions taken), a success-rate
-table per task, success.png (a bar per task) and manifest.json.
+table per task, success.png (a bar per task) and manifest.json; with --save-frames, each kept
+rollout's front camera grid (frames/<task>-<seed>.png) and record (frames/<task>-<seed>.npz:
+save_rollout_record).
 """
 
 from __future__ import annotations
