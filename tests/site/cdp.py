@@ -63,7 +63,10 @@ class Browser:
         threading.Thread(target=lambda: [None for _ in self.proc.stderr], daemon=True).start()
         tabs = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=30).read())
         tab = next(t for t in tabs if t.get("type") == "page")
-        self.ws = connect(tab["webSocketDebuggerUrl"], max_size=None, open_timeout=30)
+        import contextlib
+
+        self._stack = contextlib.ExitStack()  # websockets wants its connection used as a context manager
+        self.ws = self._stack.enter_context(connect(tab["webSocketDebuggerUrl"], max_size=None, open_timeout=30))
         for domain in ("Page", "Runtime", "Log"):
             self.call(f"{domain}.enable")
         return self
@@ -79,7 +82,8 @@ class Browser:
         import signal
 
         if self.ws is not None:
-            self.ws.close()
+            self._stack.close()
+            self.ws = None
         if self.proc is not None:
             try:
                 os.killpg(self.proc.pid, signal.SIGKILL)
