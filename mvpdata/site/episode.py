@@ -336,7 +336,9 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
             "notes": notes, "words": {"frame": "step", "key": "step"}}
     outcome = "<b>success</b>" if meta.get("success") else "<b>failed</b>" + (f": {esc(tidy(meta['error']))}" if meta.get("error") else "")
     head = (f"<p>{esc(meta.get('task'))}, variation {esc(meta.get('variation'))}, seed {esc(meta.get('seed'))}, split "
-            f"{esc(meta.get('split'))}: {outcome} in {esc(meta.get('steps'))} steps.</p>"
+            f"{esc(meta.get('split'))}"
+            + (f", under COLOSSEUM's <b>{esc(meta['perturb'])}</b>" if meta.get("perturb") else ", unperturbed")
+            + f": {outcome} in {esc(meta.get('steps'))} steps.</p>"
             f"<p>Actor: {esc(meta.get('actor', 'policy'))}. Instruction (what it was told): "
             f"<b>{esc(meta.get('instruction'))}</b></p>")
     actor = str(meta.get("actor", "policy"))

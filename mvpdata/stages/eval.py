@@ -200,7 +200,8 @@ class EpisodeRunner:
             base = Path(self.spec["frames_dir"]) / f"{key[0]}-{key[2]}"
             save_rollout([f["rgb"][0] for f in frames], base.with_suffix(".png"))
             actor = "policy" if not self.spec.get("expert") else ("oracle" if self.spec.get("oracle_size") else "expert")
-            save_rollout_record(base.with_suffix(".npz"), frames, inputs, outcome, instruction, actor)
+            save_rollout_record(base.with_suffix(".npz"), frames, inputs, outcome, instruction, actor,
+                                perturb=self.spec.get("perturb"))
 
     def new_actor(self):
         actor = self.new()
@@ -263,7 +264,7 @@ def save_rollout(frames: list[np.ndarray], path: Path, columns: int = 6) -> Path
 
 
 def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outcome: EpisodeOutcome,
-                        instruction: str, actor: str = "policy") -> Path:
+                        instruction: str, actor: str = "policy", perturb: str | None = None) -> Path:
     """One rollout as a .npz that `mvpdata browse` plays (core.files.write_npz: the same bytes for
     the same rollout). T moments (each step's observation and the end), A actions (A = T - 1):
     rgb (T, 4, H, W, 3) uint8, depth (T, 4, H, W) float16 m, intrinsics (T, 4, 3, 3), extrinsics
@@ -271,8 +272,8 @@ def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outc
     gripper (T, 3) world m; actions (A, 9) as executed (position m, quaternion xyzw, open,
     ignore collisions); for a policy, views (A, 5, 3, S, S) uint8, its virtual views' rgb, and
     heatmaps (A, 5, S, S) float16, its translation heatmaps (softmax per view); meta: JSON of the
-    actor (policy, expert, oracle), task, variation, seed, split, success, steps, error, the
-    instruction and the camera and view names."""
+    actor (policy, expert, oracle), task, variation, seed, split, the COLOSSEUM perturbation (or
+    null), success, steps, error, the instruction and the camera and view names."""
     from mvpdata import contract
     from mvpdata.core.files import write_npz
 
@@ -283,7 +284,7 @@ def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outc
     if inputs:
         arrays["views"] = np.stack([x["views"] for x in inputs])
         arrays["heatmaps"] = np.stack([x["heatmaps"] for x in inputs])
-    meta = {"actor": actor, "task": outcome.task, "variation": outcome.variation, "seed": outcome.seed, "split": outcome.split,
+    meta = {"actor": actor, "perturb": perturb, "task": outcome.task, "variation": outcome.variation, "seed": outcome.seed, "split": outcome.split,
             "success": outcome.success, "steps": outcome.steps, "error": outcome.error, "instruction": instruction,
             "cameras": list(contract.DEMO_CAMERAS), "views": list(contract.VIEWS)}
     arrays["meta"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)

@@ -246,6 +246,7 @@ def test_a_saved_rollout_holds_what_the_policy_saw_and_said_the_same_bytes_for_a
         assert np.allclose(z["heatmaps"].astype(np.float32).sum(axis=(2, 3)), 1, atol=1e-2)  # a softmax per view
         meta = json.loads(bytes(z["meta"]))
         assert meta["instruction"] and meta["task"] == e["task"] and meta["success"] == e["success"]
+        assert meta["actor"] == "policy" and meta["perturb"] is None
 
 
 def test_the_experts_actions_survive_the_policys_action_representation(tmp_path):
@@ -300,9 +301,14 @@ def test_success_table_averages_over_tasks():
 
 def test_the_harness_evaluates_under_a_colosseum_perturbation(tmp_path):
     man = evaluate(None, tmp_path / "ev", tasks=["close_jar"], params=EvalParams(episodes=1, perturb="table_color"), expert=True,
-                   progress=False)
+                   save_frames=1, progress=False)
     assert man["summary"]["table"]["close_jar"]["success_rate"] == 100.0
     assert man["identity"]["perturb"] == "table_color"
+    # the kept rollout says which factor it ran under, and that an expert acted (no views, no heatmaps)
+    with np.load(next((tmp_path / "ev" / "frames").glob("*.npz"))) as z:
+        meta = json.loads(bytes(z["meta"]))
+        assert meta["perturb"] == "table_color" and meta["actor"] == "expert" and meta["success"] is True
+        assert "heatmaps" not in z.files and z["rgb"].shape[0] == meta["steps"] + 1
 
 
 def test_a_no_time_policy_never_sees_the_keyframe_index(demos, tmp_path, monkeypatch):
