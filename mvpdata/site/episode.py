@@ -128,6 +128,17 @@ def player_html(pid: str, data: dict, names: list[str], size: int, plots: str, *
             + f'<div class="plots">{plots}</div></div>')
 
 
+def path_traces(targets: np.ndarray, gripper: np.ndarray, name: str, labels: list[str]) -> list[dict]:
+    """Two plotly 3D traces drawn with a scene's cloud: the action targets (N, 3) m as magenta points
+    on a line, each labelled on hover, and the gripper's path (T, 3) m in cyan."""
+    return [{"type": "scatter3d", "mode": "lines+markers", "name": name, "x": _r(targets[:, 0], 4),
+             "y": _r(targets[:, 1], 4), "z": _r(targets[:, 2], 4), "marker": {"size": 5, "color": "#ff00ff"},
+             "line": {"color": "#ff00ff", "width": 4}, "text": labels, "hoverinfo": "text"},
+            {"type": "scatter3d", "mode": "lines", "name": "gripper", "x": _r(gripper[:, 0], 4),
+             "y": _r(gripper[:, 1], 4), "z": _r(gripper[:, 2], 4), "hoverinfo": "none",
+             "line": {"color": "#00bcd4", "width": 3}}]
+
+
 def _r(a, digits: int) -> list:
     """An array as a JSON list, rounded; NaN as null."""
     a = np.round(np.asarray(a, np.float64), digits)
@@ -228,13 +239,7 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
     captions = "".join(f"<li>{c}</li>" for c in obs_pics)
     scene = ""
     if cloud is not None:
-        extra = [{"type": "scatter3d", "mode": "lines+markers", "name": "keyframes",
-                  "x": _r(act[:, 0], 4), "y": _r(act[:, 1], 4), "z": _r(act[:, 2], 4),
-                  "marker": {"size": 5, "color": "#ff00ff"}, "line": {"color": "#ff00ff", "width": 4},
-                  "text": [f"keyframe {i + 1}" for i in range(len(act))], "hoverinfo": "text"},
-                 {"type": "scatter3d", "mode": "lines", "name": "gripper", "x": _r(grip_pos[:, 0], 4),
-                  "y": _r(grip_pos[:, 1], 4), "z": _r(grip_pos[:, 2], 4), "hoverinfo": "none",
-                  "line": {"color": "#00bcd4", "width": 3}}]
+        extra = path_traces(act[:, :3], grip_pos, "keyframes", [f"keyframe {i + 1}" for i in range(len(act))])
         scene = ("<h3>The scene in 3D</h3><p class=muted>The fused cloud at frame 0 (3,000 of its points), the gripper's "
                  "path (cyan) and the keyframe actions (magenta). Drag to turn.</p>"
                  + scatter3d(f"scene-{e}", cloud[0], cloud[1], most=3000, seed=e, extra=extra))
@@ -357,13 +362,7 @@ def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:
         points = np.stack([unproject(depth[c], intr[0, c], extr[0, c]) for c in range(n_cams)])
         xyz, col = observation_cloud(rgb[0], points, depth, contract.CAMERA_FAR)
         if len(xyz):
-            extra = [{"type": "scatter3d", "mode": "lines+markers", "name": f"{actor}'s actions",
-                      "x": _r(act[:, 0], 4), "y": _r(act[:, 1], 4), "z": _r(act[:, 2], 4),
-                      "marker": {"size": 5, "color": "#ff00ff"}, "line": {"color": "#ff00ff", "width": 4},
-                      "text": [f"step {i}" for i in range(len(act))], "hoverinfo": "text"},
-                     {"type": "scatter3d", "mode": "lines", "name": "gripper", "x": _r(grip[:, 0], 4),
-                      "y": _r(grip[:, 1], 4), "z": _r(grip[:, 2], 4), "hoverinfo": "none",
-                      "line": {"color": "#00bcd4", "width": 3}}]
+            extra = path_traces(act[:, :3], grip, f"{actor}'s actions", [f"step {i}" for i in range(len(act))])
             scene = ("<h3>The scene in 3D</h3><p class=muted>The cloud fused from the four cameras at step 0 (3,000 "
                      f"of its points), the gripper's path (cyan) and the {esc(actor)}'s action positions (magenta). "
                      "Drag to turn.</p>" + scatter3d(f"scene-{sname}", xyz, col, most=3000, seed=0, extra=extra))
