@@ -250,31 +250,30 @@ def episode_body(root, meta: dict, episode: int, site, rel: str, stem: str) -> s
 AXIS = 0.06
 
 
-def approach_points(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    """(N, 3) positions and (N, 4) quaternions xyzw -> (N, 3) points AXIS metres along each pose's
-    approach axis (the gripper frame's z, the way the fingers point); NaN for a zero quaternion."""
+def _per_pose(quat: np.ndarray, width: int, f) -> np.ndarray:
+    """f(rotations, ok) of the finite, nonzero quaternions (N, 4) xyzw, NaN (N, width) elsewhere: a
+    zero or broken quaternion has no rotation and is drawn as a gap."""
     from scipy.spatial.transform import Rotation
 
     q = np.asarray(quat, np.float64).reshape(-1, 4)
     n = np.linalg.norm(q, axis=1)
     ok = np.isfinite(n) & (n > 1e-8)
-    out = np.full((len(q), 3), np.nan)
+    out = np.full((len(q), width), np.nan)
     if ok.any():
-        out[ok] = np.asarray(pos, np.float64).reshape(-1, 3)[ok] + Rotation.from_quat(q[ok] / n[ok, None]).apply([0, 0, AXIS])
+        out[ok] = f(Rotation.from_quat(q[ok] / n[ok, None]), ok)
     return out
+
+
+def approach_points(pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """(N, 3) positions and (N, 4) quaternions xyzw -> (N, 3) points AXIS metres along each pose's
+    approach axis (the gripper frame's z, the way the fingers point); NaN for a zero quaternion."""
+    pos = np.asarray(pos, np.float64).reshape(-1, 3)
+    return _per_pose(quat, 3, lambda r, ok: pos[ok] + r.apply([0, 0, AXIS]))
 
 
 def _euler_deg(quat: np.ndarray) -> np.ndarray:
     """(N, 4) quaternions xyzw -> (N, 3) xyz Euler angles in degrees (RVT's rotation bins' angles)."""
-    from scipy.spatial.transform import Rotation
-
-    q = np.asarray(quat, np.float64).reshape(-1, 4)
-    n = np.linalg.norm(q, axis=1)
-    ok = np.isfinite(n) & (n > 1e-8)  # a zero or broken quaternion has no angles: NaN, shown as a gap
-    out = np.full((len(q), 3), np.nan)
-    if ok.any():
-        out[ok] = Rotation.from_quat(q[ok] / n[ok, None]).as_euler("xyz", degrees=True)
-    return out
+    return _per_pose(quat, 3, lambda r, ok: r.as_euler("xyz", degrees=True))
 
 
 def rollout_body(z: dict, name: str, site, rel: str, stem: str) -> str:

@@ -247,6 +247,12 @@ def table(headers: list[str], rows: list[list], *, sortable: bool = True, classe
             f"<tbody>{''.join(body)}</tbody></table>")
 
 
+def plot_text(text) -> str:
+    """text as plotly may show it: plotly draws a name or label as its own markup (<a href>, <b>), so
+    a value from data has its angle brackets replaced (with single guillemets) and & with +."""
+    return str(text).replace("<", "\u2039").replace(">", "\u203a").replace("&", "+")
+
+
 def tidy(text) -> str:
     """A message with the float32 noise of its numbers cut (`pose [0.3479999899864197, ...]` reads
     `pose [0.348, ...]`): every decimal of 5 or more places to 4 significant digits."""

@@ -21,6 +21,7 @@ from mvpdata.site.html import (
     markdown,
     pairs,
     plot2d,
+    plot_text,
     relative,
     scatter3d,
     slug,
@@ -407,7 +408,7 @@ def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
         [[k, r["episodes"], r["successes"], r["success_rate"]] for k, r in table_.items()])]
     # the success per task as bars that say their value (a task at 0% is a labelled empty bar, not a
     # chart that looks broken); eval's success.png stays in its folder
-    tasks = [(str(k).replace("<", "\u2039").replace(">", "\u203a"), r) for k, r in table_.items()
+    tasks = [(plot_text(k), r) for k, r in table_.items()
              if _number(r.get("success_rate"))]
     if tasks:
         bars = [{"type": "bar", "x": [k for k, _ in tasks], "y": [round(float(r["success_rate"]), 1) for _, r in tasks],
@@ -538,9 +539,7 @@ def _study_curves(st, records: dict, stem: str) -> str:
                 continue
             colour = palette[(labels.index(label) if label in labels else 0) % len(palette)]
             traces = by_stage.setdefault(name, [])
-            # plotly draws a trace's name as its own markup (<a href>, <b>): a row's label, from the study
-            # file, is shown with its angle brackets replaced, so it stays text
-            shown = str(label).replace("<", "\u2039").replace(">", "\u203a").replace("&", "+")
+            shown = plot_text(label)  # a row's label, from the study file, stays text in plotly
             first = not any(t["legendgroup"] == shown for t in traces)
             traces.append({"x": steps, "y": losses, "name": f"{shown} seed {seed}", "mode": "lines",
                            "legendgroup": shown, "showlegend": first, "line": {"color": colour, "width": 1}})

@@ -474,6 +474,6 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     man["outputs"] = {"results.json": file_record(out / "results.json")}
     for key in frame_keys:
         for name in (f"frames/{key[0]}-{key[2]}.png", f"frames/{key[0]}-{key[2]}.npz"):
-            if (out / name).is_file():
+            if (out / name).is_file() and not (out / name).is_symlink():  # a planted link is no output of ours
                 man["outputs"][name] = file_record(out / name, name)
     return finish_output(out, man)

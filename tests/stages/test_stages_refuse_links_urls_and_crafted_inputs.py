@@ -520,3 +520,29 @@ def test_eval_saves_no_rollout_frames_through_a_link_planted_at_its_frames_folde
     assert code == 1 and len(text.strip().splitlines()) == 1, text
     assert "frames" in text and "link" in text and "Traceback" not in text
     assert tree(outside) == before
+
+
+def test_eval_writes_no_rollout_file_through_a_link_planted_at_its_name(tmp_path):
+    """A link planted where a kept rollout's picture and record go (frames/<task>-<seed>.png, .npz)
+    is replaced by the file, never written through: the files it points to are left as they were."""
+    from mvpdata.core.outputs import BUILD_FILE
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    out = tmp_path / "eval"
+    args = ("eval", "--expert", "--tasks", "open_drawer", "--episodes", "1", "--save-frames", "1", "--out", out, "--quiet")
+    assert invoke(*args)[0] == 0
+    names = sorted(p.name for p in (out / "frames").iterdir())
+    assert [n.rsplit(".", 1)[1] for n in names] == ["npz", "png"]
+    man = json.loads((out / "manifest.json").read_text())
+    (out / BUILD_FILE).write_text(json.dumps(man["identity"]))  # as a run killed before its first episode
+    (out / "manifest.json").unlink()
+    (out / "results.jsonl").unlink()
+    for n in names:
+        (outside / n).write_bytes(b"keep")
+        (out / "frames" / n).unlink()
+        (out / "frames" / n).symlink_to(outside / n)
+    before = tree(outside)
+    assert invoke(*args)[0] == 0
+    assert tree(outside) == before
+    assert all((out / "frames" / n).is_file() and not (out / "frames" / n).is_symlink() for n in names)
