@@ -41,7 +41,8 @@ def run_cmd(a: C.Run) -> None:
     renamed after the change (runs/policy -> runs/policy-5demos-seed3), so runs never collide and
     a rerun finds its own outputs; the stages upstream are shared, and a stage whose output another
     run made alike under another name takes that one up (docs/pipelines.md)."""
-    from mvpdata.experiments.pipeline import PipelineError, parse_override, run_pipeline
+    from mvpdata.experiments.pipeline import PipelineError, parse_override
+    from mvpdata.experiments.runner import run_pipeline
     from mvpdata.experiments.study import (
         StudyError,
         check_measures,

@@ -20,7 +20,7 @@ called name, which makes the order of the data explicit:
 
 Every stage already knows when its output is up to date (its manifest records the settings and
 the content hashes of its inputs), resumes an unfinished output, and by default refuses an
-output made with other settings; run_pipeline(rebuild_changed=True) rebuilds those instead, so
+output made with other settings; runner.run_pipeline(rebuild_changed=True) rebuilds those instead, so
 a change upstream flows down. A stage whose out does not exist yet takes up an equal output that
 another run made under another name beside it (run_pipeline(reuse=True), the default: the same
 stage_sha256, and the stage's own command finds it up to date). Paths are taken relative to the
@@ -46,15 +46,10 @@ never through an argument vector: this module imports no command-line code.
 
 from __future__ import annotations
 
-import os
 import re
-import shlex
 import sys
-import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-
-from mvpdata.configs.commands import how_of
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -229,7 +224,7 @@ def parse_override(text: str) -> tuple[str, str, object]:
     return stage, key, value
 
 
-def _find_command(where: str, main, command: str):
+def find_command(where: str, main, command: str):
     """The click command `command` ("train policy") names in the group main, or PipelineError."""
     cmd = main
     for w in command.split():
@@ -312,7 +307,7 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
         if not isinstance(command, str) or not command.split():
             raise PipelineError(f"{where}: needs a command (e.g. command = \"render-views\")")
         words = command.split()
-        cmd = _find_command(where, main, command)
+        cmd = find_command(where, main, command)
         if words[0] == "run":
             raise PipelineError(f"{where}: a pipeline cannot run another pipeline")
         args = table.pop("args", [])
@@ -348,311 +343,3 @@ def read_pipeline_file(path: Path) -> dict:
         raise PipelineError(f"{path}: not valid TOML: {exc}") from None
     except OSError as exc:
         raise PipelineError(f"{path}: cannot be read ({exc.strerror})") from None
-
-
-@dataclass
-class StageRun:
-    name: str
-    status: str  # "up to date", "built", "ran", "failed", "skipped"
-    seconds: float
-    message: str = ""
-
-
-def _manifest_state(stage: Stage) -> str | None:
-    from mvpdata import contract
-
-    if stage.out is None:
-        return None
-    m = Path(stage.out) / contract.MANIFEST_NAME
-    return m.read_text() if m.is_file() else None
-
-
-def run_pipeline(path: str | Path, commands, *, only: list[str] | None = None, rebuild_changed: bool = False,
-                 dry_run: bool = False, overrides: dict[str, dict] | None = None, resolved: Resolved | None = None,
-                 reuse: bool = True, echo=print) -> list[StageRun]:
-    """Run the stages of a pipeline file in order with the click group `commands`; stop at the
-    first that fails.
-
-    only: run just these stages (their inputs must exist). rebuild_changed: rebuild outputs made
-    with other settings or inputs instead of stopping at them. overrides: as load_pipeline's;
-    resolved: the file as resolve() gave it (variants, --set, reseeds), whose description every
-    output's manifest records under "pipeline". reuse: a stage whose out does not exist yet takes
-    up a finished output beside it (same folder) that an earlier run made with the same settings
-    from the same inputs under another name (status "reused"; its path replaces the stage's out in
-    `resolved` and in every later stage that reads it). Returns one record per stage."""
-    from mvpdata.core.outputs import held_stage
-
-    main = commands
-    if resolved is None:
-        resolved = Resolved(Path(path), load_pipeline(path, commands, overrides=overrides), [], [], {})
-    stages = resolved.stages
-    if only:
-        unknown = sorted(set(only) - {s.name for s in stages})
-        if unknown:
-            raise PipelineError(f"{path}: no stage called {', '.join(unknown)}")
-    described = resolved.describe()
-    changed = {}
-    for c in resolved.changes:
-        changed.setdefault(c.stage, {})[c.key] = c.by
-    runs: list[StageRun] = []
-    failed = False
-    if dry_run and resolved.dropped:
-        echo(f"(not run: {', '.join(resolved.dropped)}: no stage reads them under these changes)")
-    for st in stages:
-        if (only and st.name not in only) or failed:
-            runs.append(StageRun(st.name, "skipped", 0.0))
-            continue
-        argv = st.argv()
-        echo(f"[{st.name}] mvpdata {shlex.join(argv)}")
-        if dry_run:
-            notes = [f"{k} ({by})" for k, by in changed.get(st.name, {}).items()]
-            if resolved.labels.get(st.name) and st.out:
-                notes.append(f"out {st.out} ({', '.join(resolved.labels[st.name])})")
-            held = held_stage(Path(st.out)) if st.out and st.command != ["merge"] else None
-            if held is not None and held != "-".join(st.command):  # what the stage would refuse
-                notes.append(f"refused: {st.out} holds the output of {held} (an output belongs to the stage that made it)")
-            if reuse and st.out and not os.path.lexists(st.out):
-                equal = _equal_outputs(st, resolved.stage_sha256(st.name))
-                if equal:  # what a run would check first; it takes it up only if it is up to date
-                    notes.append(f"an equal output: {equal[0]}, taken up if up to date")
-            if notes:
-                echo("    changed: " + "; ".join(notes))
-            runs.append(StageRun(st.name, "skipped", 0.0, "dry run"))
-            continue
-        context = dict(described, stage=st.name, stage_sha256=resolved.stage_sha256(st.name),
-                       started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-        t = time.perf_counter()
-        if reuse:
-            found = _take_up_equal(main, resolved, st, context)
-            if found is not None:
-                echo(f"[{st.name}] reusing {found}: made with these settings from these inputs")
-                runs.append(StageRun(st.name, "reused", time.perf_counter() - t, found))
-                continue
-        before = _manifest_state(st)
-        code = _run_stage(main, st, rebuild_changed, context, echo)
-        dt = time.perf_counter() - t
-        if code:
-            echo(f"[{st.name}] failed (exit status {code}); the stages after it were not run"
-                 + ("" if rebuild_changed else "; an output made with other settings is rebuilt with --rebuild-changed"))
-            runs.append(StageRun(st.name, "failed", dt, f"exit status {code}"))
-            failed = True
-            continue
-        after = _manifest_state(st)
-        if after is None:  # a command without a manifest (preview, verify) simply ran
-            status = "ran"
-        else:
-            status = "up to date" if before is not None and before == after else "built"
-        runs.append(StageRun(st.name, status, dt))
-    return runs
-
-
-def _run_stage(main, st: Stage, rebuild_changed: bool, described: dict, echo) -> int:
-    """Run one stage: its command's body called with the settings built from the stage's table
-    (no argument vector); manifests record the stage's command line and the run's description.
-    Returns the exit status."""
-    from mvpdata.core.manifest import command_line, pipeline_context
-    from mvpdata.core.outputs import replace_changed
-
-    cmd = _find_command(st.name, main, " ".join(st.command))
-    tokens = (command_line.set(["mvpdata", *st.argv()]), pipeline_context.set(described))
-    try:
-        if rebuild_changed:
-            with replace_changed():
-                cmd.run(st.settings)
-        else:
-            cmd.run(st.settings)
-        return 0
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 1
-    finally:
-        command_line.reset(tokens[0])
-        pipeline_context.reset(tokens[1])
-
-
-def _equal_outputs(st: Stage, key: str) -> list[str]:
-    """The finished outputs beside st's out (its folder, in name order) whose manifests say a
-    pipeline stage with this stage_sha256 made them: folders and manifests that are links are
-    passed over (a planted link is never taken up as an output)."""
-    from mvpdata import contract
-    from mvpdata.core.manifest import manifest_pipeline
-
-    parent = Path(st.out).parent
-    found = []
-    try:
-        entries = sorted(os.scandir(parent), key=lambda e: e.name)
-    except OSError:
-        return []
-    for e in entries:
-        if e.name.startswith(".") or not e.is_dir(follow_symlinks=False):
-            continue
-        made_by = manifest_pipeline(Path(e.path) / contract.MANIFEST_NAME) or {}
-        if made_by.get("stage_sha256") == key and made_by.get("settings_hash_version") == SETTINGS_HASH_VERSION:
-            found.append(str(parent / e.name))
-    return found
-
-
-def _take_up_equal(main, resolved: Resolved, st: Stage, context: dict) -> str | None:
-    """Where st's out does not exist yet, the first equal output beside it (_equal_outputs) that
-    st's own command finds up to date (the same identity: settings and input hashes; intact): st
-    and every later stage then read that path (Resolved.move_out). None (and nothing changed)
-    when there is none."""
-    from mvpdata.core.outputs import NotFinishedHere, only_if_finished
-
-    if st.out is None or os.path.lexists(st.out):
-        return None
-    for candidate in _equal_outputs(st, context["stage_sha256"]):
-        trial = resolved.with_out(main, st, candidate)
-        try:
-            with only_if_finished():
-                if _run_stage(main, trial, False, context, lambda _: None):
-                    return None  # it failed before looking at an output: the run itself says why, once
-        except NotFinishedHere:
-            continue
-        resolved.move_out(main, st.name, candidate)
-        return candidate
-    return None
-
-
-@dataclass
-class Change:
-    """One setting a run changes: stage.key = value, given by `by` ("variant NAME", "--set",
-    "--reseed"), naming the outputs it touches with `label` (None: renames nothing)."""
-    stage: str
-    key: str
-    value: object
-    by: str
-    label: str | None
-
-
-
-@dataclass
-class Resolved:
-    """A pipeline file with variants, --set changes and reseeds applied: the stages as they run."""
-    path: Path
-    stages: list[Stage]
-    variants: list[str]
-    changes: list[Change]
-    labels: dict[str, list[str]]  # per stage: the labels its output name carries
-    dropped: list[str] = field(default_factory=list)  # stages nothing reads under these changes
-
-    def settings(self) -> dict:
-        """{stage: {"command", "args", "options"}}: everything the run's outputs depend on, as run."""
-        return {s.name: {"command": " ".join(s.command), "args": list(s.args), "options": dict(s.options)}
-                for s in self.stages}
-
-    def settings_sha256(self) -> str:
-        """settings_hash of this run's settings."""
-        return settings_hash(self.settings())
-
-    def stage_sha256(self, name: str) -> str:
-        """settings_hash of what one stage's output depends on: its settings and those of every
-        stage it reads, directly or not (not the rest of the run): equal for an output two runs
-        compute alike under two names."""
-        by_name = {s.name: s for s in self.stages}
-        keep, todo = set(), [name]
-        while todo:
-            n = todo.pop()
-            if n not in keep:
-                keep.add(n)
-                todo += by_name[n].needs
-        return settings_hash({n: v for n, v in self.settings().items() if n in keep})
-
-    def with_out(self, main, st: Stage, out: str) -> Stage:
-        """A copy of stage st writing to out (its settings rebuilt with the click group main)."""
-        copy = replace(st, options=dict(st.options, out=out))
-        copy.settings = _rebuilt_settings(main, f"{self.path}: stage {st.name}", copy)
-        return copy
-
-    def move_out(self, main, name: str, out: str) -> None:
-        """Stage `name` now has its output at out: it and every stage that reads its old out (as
-        "${name}" filled it) read out instead."""
-        by_name = {s.name: s for s in self.stages}
-        old = by_name[name].out
-        for st in self.stages:
-            if st.name == name:
-                st.options["out"] = out
-            elif name in st.needs:
-                st.args = [_sub_out(a, old, out) for a in st.args]
-                st.options = {k: (v if k == "out" else _sub_out(v, old, out)) for k, v in st.options.items()}
-            else:
-                continue
-            st.settings = _rebuilt_settings(main, f"{self.path}: stage {st.name}", st)
-
-    def describe(self) -> dict:
-        """What a manifest records of the run that made it (the file, its variants, the changes)."""
-        import hashlib
-
-        return {"file": str(self.path), "file_sha256": hashlib.sha256(self.path.read_bytes()).hexdigest(),
-                "variants": list(self.variants),
-                "changes": [{"stage": c.stage, "key": c.key, "value": c.value, "by": c.by} for c in self.changes
-                            if c.stage not in self.dropped],
-                "dropped": list(self.dropped),
-                "settings_sha256": self.settings_sha256(), "settings_hash_version": SETTINGS_HASH_VERSION}
-
-
-#: a stage table's own keys, not its command's options: where its output goes and whether it runs;
-#: neither enters the settings hash, and a change of either names no output after itself
-TABLE_KEYS = frozenset({"out", "enabled"})
-
-
-#: the version of what settings_hash covers: 2 leaves out how a stage runs and where outputs go; 3
-#: reads the negative flags of older files and records as the positive options they became
-SETTINGS_HASH_VERSION = 3
-
-#: (command, old key) -> the option that replaced it, whose value is the old one's negation
-NEGATED_KEYS = {("train policy", "no_augment"): "augment", ("train policy", "no_time"): "time",
-                ("render-views", "no_yaw"): "yaw"}
-
-
-def _positive(command: str, options: dict) -> dict:
-    """options with the negative flags of older files written as the options that replaced them."""
-    out = {}
-    for k, v in options.items():
-        new = NEGATED_KEYS.get((command, k))
-        if new is None:
-            out[k] = v
-        elif v is not None:
-            out[new] = not v
-    return out
-
-
-
-def settings_hash(settings: dict) -> str:
-    """sha256 of what a run computes, from its settings ({stage: {"command", "args", "options"}},
-    as Resolved.settings() gives them and a study record keeps them): every stage's command,
-    arguments and options, less how it runs (its command's how options) and where its output goes (`out`), with
-    each earlier stage's out written back as the "${name}" it was filled from. So a record stays
-    current when output names change or a run moves to a GPU, and goes stale when anything it
-    computes does."""
-    import hashlib
-    import json
-
-    outs = sorted(((s["options"]["out"], n) for n, s in settings.items() if isinstance(s["options"].get("out"), str)),
-                  key=lambda x: -len(x[0]))
-
-    def unfill(v):
-        for out, name in outs:  # longest first: runs/x-seed1 before runs/x
-            v = _sub_out(v, out, "${" + name + "}")
-        return v
-
-    norm = {n: {"command": s["command"], "args": unfill(list(s["args"])),
-                "options": {k: unfill(v) for k, v in _positive(s["command"], s["options"]).items()
-                            if k not in how_of(s["command"]) and k != "out"}}
-            for n, s in settings.items()}
-    return hashlib.sha256(json.dumps(norm, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _sub_out(value, old: str, new: str):
-    """value (a string, or a list of them) with the output path old, where it stands whole, as the
-    start of a path inside it (old/policy.pt) or as one item of a comma list, written new; not
-    where it ends a longer path (/elsewhere/old)."""
-    if isinstance(value, list):
-        return [_sub_out(v, old, new) for v in value]
-    if not isinstance(value, str):
-        return value
-    return re.sub(r"(?<![^,\s])" + re.escape(old) + r"(?=/|,|\s|\Z)", lambda _: new, value)
-
-
-def _rebuilt_settings(main, where: str, st: Stage):
-    """st's command's settings dataclass built again from its changed options (with_out, move_out)."""
-    return stage_settings(where, _find_command(where, main, " ".join(st.command)), st.options, st.args)

@@ -294,7 +294,7 @@ def run_changes(study: Study, row: Row, seed: int, stage_names: list[str], how=(
 
 
 def resolve_run(study: Study, row: Row, seed: int, commands, how=()):
-    """The pipeline of one run as it runs (mvpdata.experiments.pipeline.Resolved)."""
+    """The pipeline of one run as it runs (mvpdata.experiments.resolved.Resolved)."""
     from mvpdata.experiments.pipeline import load_pipeline
     from mvpdata.experiments.variants import resolve
 
@@ -408,7 +408,7 @@ def _outcomes(resolved, stage: str) -> dict:
 
 def make_record(resolved, measure: str, *, study: str | None = None, row: str | None = None,
                 seed: int | None = None, also: list[str] | tuple = ()) -> dict:
-    """The record of a finished run of `resolved` (mvpdata.experiments.pipeline.Resolved): its measure
+    """The record of a finished run of `resolved` (mvpdata.experiments.resolved.Resolved): its measure
     stage's per-episode outcomes (from its results.json), each `also` stage's, and what made them."""
     from mvpdata.core.manifest import git_commit, read_manifest
 
@@ -428,9 +428,9 @@ def make_record(resolved, measure: str, *, study: str | None = None, row: str | 
 def record_current(rec: dict, settings_sha256: str | None) -> bool:
     """Whether a record is of the run a study resolves to now (settings_sha256; None: taken as
     such) and judged under the task suite's current version. The settings are hashed again from
-    those the record keeps (mvpdata.experiments.pipeline.settings_hash), so a record made before the hash
+    those the record keeps (mvpdata.experiments.resolved.settings_hash), so a record made before the hash
     left out how a stage runs and where outputs go stays current."""
-    from mvpdata.experiments.pipeline import settings_hash
+    from mvpdata.experiments.resolved import settings_hash
     from mvpdata.sim.tasks import SUITE_VERSION
 
     if rec["measure"].get("suite", 1) != SUITE_VERSION:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from mvpdata.configs.commands import ALL_HOW
 from mvpdata.configs.indices import parse_indices, parse_names
-from mvpdata.experiments.pipeline import parse_override, run_pipeline
+from mvpdata.experiments.pipeline import parse_override
+from mvpdata.experiments.runner import run_pipeline
 from mvpdata.experiments.study import (
     StudyError,
     check_record_path,

@@ -10,16 +10,8 @@ import re
 from pathlib import Path
 
 from mvpdata.configs.commands import how_of
-from mvpdata.experiments.pipeline import (
-    REF,
-    TABLE_KEYS,
-    Change,
-    PipelineError,
-    Resolved,
-    load_pipeline,
-    read_pipeline_file,
-    stage_tables,
-)
+from mvpdata.experiments.pipeline import REF, PipelineError, load_pipeline, read_pipeline_file, stage_tables
+from mvpdata.experiments.resolved import TABLE_KEYS, Change, Resolved
 
 _SUFFIXED = (".zarr", ".png", ".json", ".jsonl", ".pt", ".npz")
 

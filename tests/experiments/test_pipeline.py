@@ -14,7 +14,9 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.core.manifest import read_manifest
-from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override, run_pipeline, settings_hash
+from mvpdata.experiments.pipeline import PipelineError, load_pipeline, parse_override
+from mvpdata.experiments.resolved import settings_hash
+from mvpdata.experiments.runner import run_pipeline
 from mvpdata.experiments.variants import reseed, resolve
 
 
