@@ -42,15 +42,9 @@ def run_cmd(a: C.Run) -> None:
     a rerun finds its own outputs; the stages upstream are shared, and a stage whose output another
     run made alike under another name takes that one up (docs/pipelines.md)."""
     from mvpdata.experiments.pipeline import PipelineError, parse_override
+    from mvpdata.experiments.records import check_record_path, make_record, record_identity, write_record
     from mvpdata.experiments.runner import run_pipeline
-    from mvpdata.experiments.study import (
-        StudyError,
-        check_measures,
-        check_record_path,
-        make_record,
-        record_identity,
-        write_record,
-    )
+    from mvpdata.experiments.study import StudyError, check_measures
     from mvpdata.experiments.study_runs import print_runs
     from mvpdata.experiments.variants import resolve
 
@@ -108,8 +102,9 @@ def report_cmd(a: C.Report) -> None:
     difference of means, a seed-level permutation test and a paired McNemar test on the same
     episodes, Holm-adjusted."""
     from mvpdata.experiments.pipeline import PipelineError
+    from mvpdata.experiments.records import load_records
     from mvpdata.experiments.report import embedded, plot_colosseum, plot_study, report_markdown, write_into
-    from mvpdata.experiments.study import StudyError, load_records
+    from mvpdata.experiments.study import StudyError
 
     study_file, png_dir, page, check_page = a.study_file, a.png, a.write_into, a.check
     with reported_errors(StudyError, PipelineError):

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from mvpdata.core.files import atomic_write, write_figure
 from mvpdata.experiments import stats
-from mvpdata.experiments.study import Study, load_records, record_current
+from mvpdata.experiments.records import load_records, record_current
+from mvpdata.experiments.study import Study
 
 BEGIN = "<!-- report {path} -->"
 END = "<!-- end report -->"

@@ -9,18 +9,9 @@ from pathlib import Path
 from mvpdata.configs.commands import ALL_HOW
 from mvpdata.configs.indices import parse_indices, parse_names
 from mvpdata.experiments.pipeline import parse_override
+from mvpdata.experiments.records import check_record_path, load_records, make_record, record_current, write_record
 from mvpdata.experiments.runner import run_pipeline
-from mvpdata.experiments.study import (
-    StudyError,
-    check_record_path,
-    command_line,
-    load_records,
-    load_study,
-    make_record,
-    record_current,
-    resolve_run,
-    write_record,
-)
+from mvpdata.experiments.study import StudyError, command_line, load_study, resolve_run
 
 
 def print_runs(label: str, runs, echo: Callable[[str], None]) -> None:

@@ -10,6 +10,7 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
+from mvpdata.experiments.records import ISA_FLAGS, load_records
 from mvpdata.experiments.report import (
     embedded,
     other_evaluations,
@@ -18,7 +19,7 @@ from mvpdata.experiments.report import (
     seed_paths,
     study_tables,
 )
-from mvpdata.experiments.study import ISA_FLAGS, StudyError, command_line, load_records, load_study, resolve_run
+from mvpdata.experiments.study import StudyError, command_line, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
 ROOT = Path(__file__).parents[2]
@@ -183,7 +184,7 @@ b = "one"
 def test_a_records_stage_time_counts_the_killed_runs_before_a_resume():
     """stage_seconds: the last process's span (from `mvpdata run`'s start) plus the manifest's
     earlier_seconds (what killed runs before it spent up to their last kept work)."""
-    from mvpdata.experiments.study import _seconds
+    from mvpdata.experiments.records import _seconds
 
     man = {"created": "2026-12-24T10:00:30Z", "finished": "2026-12-24T10:10:00Z",
            "pipeline": {"started": "2026-12-24T10:00:00Z"}}
