@@ -1,6 +1,6 @@
 """What does refusing damaged inputs cost? A consumer checks its input store against the store's
 manifest before it reads anything (mvpdata.core.outputs.check_input: every output array's content
-hash recomputed, mvpdata.core.manifest.verify). Side by side in one process, on builtin objects:
+hash recomputed, mvpdata.core.verify.verify). Side by side in one process, on builtin objects:
 
   * the check of a point store against render-views of that store (the stage it guards), and
   * the check of the views store against one pass of the views reader over it (what a training
@@ -25,8 +25,8 @@ from pathlib import Path
 import torch
 
 from mvpdata.configs.stages import PointParams, ViewParams
-from mvpdata.core.manifest import verify
 from mvpdata.core.outputs import record_verified, unchanged_since_verified
+from mvpdata.core.verify import verify
 from mvpdata.stages.build_points import build_points
 from mvpdata.stages.render_views import render_views_stage
 from mvpdata.store.views import collate_stored, open_views

@@ -96,7 +96,8 @@ def manifest_verify(a: C.ManifestVerify) -> None:
     last clean check (its stamp beside the store) is not read again unless --full.
 
     With --against, the store must also reproduce a reference manifest's outputs byte for byte."""
-    from mvpdata.core.manifest import compare_outputs, read_manifest, verify
+    from mvpdata.core.manifest import read_manifest
+    from mvpdata.core.verify import compare_outputs, verify
     from mvpdata.store.common import expand_stores
 
     paths, against = a.paths, a.against

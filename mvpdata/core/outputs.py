@@ -179,13 +179,13 @@ def forget_verified(out: Path) -> None:
 
 def check_input(path: Path | str, what: str = "input") -> None:
     """Refuse to read a damaged or unfinished store: its manifest must exist and every output hash
-    must match it (mvpdata.core.manifest.verify: a deleted chunk reads as zeros, a flipped byte as other
+    must match it (mvpdata.core.verify.verify: a deleted chunk reads as zeros, a flipped byte as other
     data, and both change the content hash). Verified once per process unless its manifest changes,
     and not rehashed at all while its files keep the sizes and mtimes they had when a full check by
     its own stage (finding it up to date) last vouched for them (record_verified); `mvpdata
     manifest verify` always rehashes."""
     from mvpdata.core import location as loc
-    from mvpdata.core.manifest import verify
+    from mvpdata.core.verify import verify
 
     path = loc.location(path)
     key = loc.identity(path)
@@ -348,7 +348,7 @@ def output_damage(out: Path) -> list[str]:
     """What differs between a finished local output and its manifest (verify), or [] when a
     recorded verification still vouches for its files; an intact output is stamped verified for
     later (record_verified: a file beside it, never in it), so a rerun does not rehash it."""
-    from mvpdata.core.manifest import verify
+    from mvpdata.core.verify import verify
 
     damage = verify(out, record=True)  # rehashes only the blocks whose files changed since a stamp
     if not damage:

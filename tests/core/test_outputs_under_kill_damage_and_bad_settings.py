@@ -198,15 +198,15 @@ def _age(store: Path, seconds: float = 60) -> None:
 
 
 def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_not(stores, tmp_path, monkeypatch):
-    import mvpdata.core.manifest as manifest
     import mvpdata.core.outputs as parallel
+    import mvpdata.core.verify as verify
 
     p = _copy(stores / "p.zarr", tmp_path / "p.zarr")
     build = ("build-objaverse", "--source", "builtin:pybullet", "--out", p, "--points", 500,
              "--objects-per-shard", 2, "--uids", _uids_file(tmp_path, ["duck", "mug", "lego"]))
     hashed = []  # one entry a block read and hashed
-    real = manifest.block_digest
-    monkeypatch.setattr(manifest, "block_digest", lambda *a, **k: hashed.append(1) or real(*a, **k))
+    real = verify.block_digest
+    monkeypatch.setattr(verify, "block_digest", lambda *a, **k: hashed.append(1) or real(*a, **k))
     blocks = 3 * 2 + 3  # xyz, rgb, normals: 2 groups of 2 objects; offsets, status, uids: 1 each
 
     def fresh_check():

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from mvpdata.core import records
-from mvpdata.core.manifest import manifest_records, new_manifest, read_manifest, verify, write_manifest
+from mvpdata.core.manifest import manifest_records, new_manifest, read_manifest, write_manifest
+from mvpdata.core.verify import verify
 
 ODD = [
     {"uid": "a", "status": "ok", "offsets": [0, 10], "scale": 0.5, "seed": None, "ok": True},

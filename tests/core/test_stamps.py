@@ -9,7 +9,7 @@ import pytest
 
 from mvpdata.configs.stages import PointParams
 from mvpdata.core import stamps
-from mvpdata.core.manifest import verify
+from mvpdata.core.verify import verify
 from mvpdata.stages.build_points import build_points
 
 OLD = 1_600_000_000  # seconds: a time far older than any stamp

@@ -9,7 +9,8 @@ from click.testing import CliRunner
 
 from mvpdata import contract
 from mvpdata.cli import main
-from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.core.manifest import read_manifest
+from mvpdata.core.verify import verify
 from mvpdata.ops.geometry import Y_UP_TO_Z_UP
 from mvpdata.sources import builtin, front3d
 from mvpdata.store import open_points

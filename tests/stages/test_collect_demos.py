@@ -9,7 +9,8 @@ from click.testing import CliRunner
 
 from mvpdata.cli import main
 from mvpdata.configs.stages import DemoParams
-from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.core.manifest import read_manifest
+from mvpdata.core.verify import verify
 from mvpdata.sim.episode import run_episode
 from mvpdata.sim.tasks import get_task
 from mvpdata.stages.collect_demos import collect_demos

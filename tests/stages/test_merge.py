@@ -11,8 +11,8 @@ import sys
 import pytest
 
 from mvpdata.configs.stages import DemoParams, PointParams, ViewParams
-from mvpdata.core.manifest import verify
 from mvpdata.core.outputs import StageError
+from mvpdata.core.verify import verify
 from mvpdata.stages.build_points import build_points
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.stages.merge import merge

@@ -8,8 +8,9 @@ from click.testing import CliRunner
 from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.configs.stages import PointParams, ViewParams
-from mvpdata.core.manifest import read_manifest, verify
+from mvpdata.core.manifest import read_manifest
 from mvpdata.core.seeds import item_rng
+from mvpdata.core.verify import verify
 from mvpdata.ops.geometry import PointCloud
 from mvpdata.ops.render import render_views_and_means
 from mvpdata.stages.build_points import build_points
