@@ -16,7 +16,7 @@ import stat
 import tempfile
 from pathlib import Path
 
-#: what mvpdata writes into its lock files (outputs.lock_output)
+#: what mvpdata writes into its lock files (core.locks.lock_output)
 LOCK_TEXT = re.compile(r"pid \d+ on \S* since \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 
 

@@ -14,8 +14,9 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.configs.stages import PointParams
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record
-from mvpdata.core.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.outputs import finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.core.seeds import item_rng
 from mvpdata.ops import geometry

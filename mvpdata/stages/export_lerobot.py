@@ -36,9 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata.configs.stages import CANONICAL, CODECS, ExportParams
+from mvpdata.core.errors import StageError
 from mvpdata.core.files import atomic_write
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
-from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.outputs import check_input, finish_output, prepare_output
 
 CODEBASE_VERSION = "v3.0"
 LEROBOT_VERSION = "0.4.4"

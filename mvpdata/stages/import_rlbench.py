@@ -19,8 +19,9 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.configs.stages import ImportParams
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import new_manifest
-from mvpdata.core.outputs import StageError, finish_output, prepare_output
+from mvpdata.core.outputs import finish_output, prepare_output
 from mvpdata.core.parallel import run_units
 from mvpdata.sources.rlbench import RLBenchError, printable, read_episode, scan_episodes
 from mvpdata.store.demos import write_demos

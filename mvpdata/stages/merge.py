@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from mvpdata import contract
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.core.outputs import StageError, finish_output, output_damage, prepare_output
+from mvpdata.core.outputs import finish_output, output_damage, prepare_output
 
 POINT_STAGES = ("build-objaverse", "build-3dfront", "build-scenes")
 MERGEABLE = POINT_STAGES + ("render-views", "collect-demos")

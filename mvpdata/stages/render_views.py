@@ -17,8 +17,9 @@ import numpy as np
 
 from mvpdata import contract
 from mvpdata.configs.stages import ViewParams
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import block_digests, combine_digests, new_manifest, output_record, read_manifest
-from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.outputs import check_input, finish_output, prepare_output
 from mvpdata.core.parallel import run_units, slice_of
 from mvpdata.core.seeds import item_rng
 from mvpdata.store.views import (

@@ -20,8 +20,9 @@ from mvpdata import contract
 from mvpdata.configs.models import arch_config
 from mvpdata.configs.train import MaeParams, TrainConfig
 from mvpdata.core import location as loc
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
-from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.outputs import check_input, finish_output, prepare_output
 from mvpdata.core.runtime import check_device
 from mvpdata.core.seeds import seed_for
 from mvpdata.models.mae import MVTMAE

@@ -29,8 +29,9 @@ import torch
 from mvpdata import contract
 from mvpdata.configs.train import POLICY_TRAIN, PolicyParams, TrainConfig
 from mvpdata.core import location as loc
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import file_record, new_manifest, read_manifest
-from mvpdata.core.outputs import StageError, check_input, finish_output, prepare_output
+from mvpdata.core.outputs import check_input, finish_output, prepare_output
 from mvpdata.core.runtime import check_device
 from mvpdata.models.rvt import RVTMVT
 from mvpdata.ops import actions

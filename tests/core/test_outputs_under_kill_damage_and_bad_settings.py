@@ -15,6 +15,7 @@ import torch
 from click.testing import CliRunner
 
 from mvpdata.cli import main
+from mvpdata.core.errors import StageError
 
 PY = sys.executable
 
@@ -227,7 +228,7 @@ def test_an_unchanged_store_is_trusted_without_rehashing_and_a_changed_one_is_no
     raw[len(raw) // 2] ^= 0xFF
     f.write_bytes(bytes(raw))
     os.utime(f, ns=(1, 1))  # old, but not the mtime the stamp recorded
-    with pytest.raises(parallel.StageError, match="point store is damaged"):
+    with pytest.raises(StageError, match="point store is damaged"):
         fresh_check()
     assert len(hashed) == 3 * blocks + 1
     assert invoke(*build)[0] == 0 and invoke("manifest", "verify", p)[0] == 0  # rebuilt
@@ -269,7 +270,7 @@ def test_a_damaged_sample_read_directly_names_the_store_and_the_sample(stores, t
 LOCKER = """
 import sys, time
 from pathlib import Path
-from mvpdata.core.outputs import lock_output
+from mvpdata.core.locks import lock_output
 lock_output(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(120)

@@ -335,7 +335,7 @@ def test_an_equal_output_another_process_is_writing_is_not_taken_up(tmp_path):
 
     assert _statuses(p, "a") == ["built", "built", "ran"]
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
-                               "from mvpdata.core.outputs import lock_output; lock_output(Path(sys.argv[1])); "
+                               "from mvpdata.core.locks import lock_output; lock_output(Path(sys.argv[1])); "
                                "print('locked', flush=True); time.sleep(120)", str(tmp_path / "points-a.zarr")],
                               stdout=subprocess.PIPE, text=True)
     try:

@@ -18,8 +18,8 @@ from meshes import quad, write_glb
 from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.configs.stages import PointParams
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import read_manifest
-from mvpdata.core.outputs import StageError
 from mvpdata.core.verify import verify
 from mvpdata.stages.build_points import build_points
 from mvpdata.store import open_points

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from mvpdata.configs.stages import DemoParams, PointParams, ViewParams
-from mvpdata.core.outputs import StageError
+from mvpdata.core.errors import StageError
 from mvpdata.core.verify import verify
 from mvpdata.stages.build_points import build_points
 from mvpdata.stages.collect_demos import collect_demos

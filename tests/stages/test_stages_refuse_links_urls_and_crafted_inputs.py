@@ -190,22 +190,22 @@ def test_the_lock_is_an_error_where_the_file_system_takes_none_and_a_warning_whe
     import errno
     import fcntl
 
-    from mvpdata.core import files
-    from mvpdata.core import outputs as parallel
+    from mvpdata.core import files, locks
+    from mvpdata.core.errors import StageError
 
     real = fcntl.flock
 
     def no_flock(fd, op):
         raise OSError(errno.ENOLCK, "No locks available")
 
-    monkeypatch.setattr(parallel.fcntl, "flock", no_flock)
-    with pytest.raises(parallel.StageError, match="cannot be taken on this file system .*mount with -o flock"):
-        parallel.lock_output(tmp_path / "o.zarr")
+    monkeypatch.setattr(locks.fcntl, "flock", no_flock)
+    with pytest.raises(StageError, match="cannot be taken on this file system .*mount with -o flock"):
+        locks.lock_output(tmp_path / "o.zarr")
     assert not (tmp_path / ".o.zarr.lock").exists()
-    monkeypatch.setattr(parallel.fcntl, "flock", real)
+    monkeypatch.setattr(locks.fcntl, "flock", real)
     monkeypatch.setattr(files, "mount_options", lambda p: ("lustre", "rw,localflock"))
-    parallel.lock_output(tmp_path / "o.zarr")
-    parallel.unlock_output(tmp_path / "o.zarr", remove=True)
+    locks.lock_output(tmp_path / "o.zarr")
+    locks.unlock_output(tmp_path / "o.zarr", remove=True)
     assert "localflock" in capsys.readouterr().err
     assert files.mount_options(tmp_path) is not None  # /proc/self/mountinfo names the mount
 

@@ -14,8 +14,8 @@ from store_helpers import two_view_stores
 from mvpdata.cli import main
 from mvpdata.configs.stages import DemoParams, ViewParams
 from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import read_manifest
-from mvpdata.core.outputs import StageError
 from mvpdata.core.verify import verify
 from mvpdata.stages.collect_demos import collect_demos
 from mvpdata.stages.render_views import render_views_stage

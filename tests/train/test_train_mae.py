@@ -12,8 +12,9 @@ from mvpdata.cli import main
 from mvpdata.configs.models import arch_config
 from mvpdata.configs.stages import PointParams, ViewParams
 from mvpdata.configs.train import MaeConfig, MaeParams, TrainConfig
+from mvpdata.core.errors import StageError
 from mvpdata.core.manifest import read_manifest
-from mvpdata.core.outputs import CLOCK_FILE, StageError
+from mvpdata.core.outputs import CLOCK_FILE
 from mvpdata.core.verify import verify
 from mvpdata.models.mae import MVTMAE, patchify, random_masking, unpatchify
 from mvpdata.models.rvt import RVTEncoder
