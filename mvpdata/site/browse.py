@@ -16,6 +16,7 @@ from pathlib import Path
 
 from mvpdata import contract
 from mvpdata.site import pages as P
+from mvpdata.site import result_pages as R
 from mvpdata.site.html import SiteWriter, link, slug, table
 
 KINDS = ("point store", "views store", "demos store", "run", "eval", "study")
@@ -193,10 +194,10 @@ def browse(paths: list[str | Path], out: str | Path, *, sample: int = 6, overwri
     for p, k, rel in tqdm(order, desc="browse", unit="page", disable=not progress):
         try:
             if k == "study":
-                page = P.study_page(p, site, rel, sample, names)
+                page = R.study_page(p, site, rel, sample, names)
             else:
                 build = {"point store": P.points_page, "views store": P.views_page, "demos store": P.demos_page,
-                         "run": P.run_page, "eval": P.eval_page}[k]
+                         "run": R.run_page, "eval": R.eval_page}[k]
                 page = build(p, site, rel, sample)
         except (OSError, ValueError, RuntimeError, KeyError, IndexError, TypeError, AttributeError) as exc:
             # a malformed input of a shape no check above names: its page is not shown, the others are

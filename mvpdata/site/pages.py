@@ -1,7 +1,8 @@
-"""One page builder per kind of thing mvpdata makes: point, views and demos stores, training run
-folders, evaluation folders and studies. Each reads its input (never writes it), writes its
-pictures through the SiteWriter and returns the page's body; `sample` bounds how many items get
-pictures, so that a page stays light whatever the size of the store (docs/browse.md)."""
+"""One page builder per kind of store mvpdata makes: point, views and demos stores (the pages of
+training runs, evaluations and studies are in site.result_pages), and the helpers both share.
+Each reads its input (never writes it), writes its pictures through the SiteWriter and returns
+the page's body; `sample` bounds how many items get pictures, so that a page stays light
+whatever the size of the store (docs/browse.md)."""
 
 from __future__ import annotations
 
@@ -18,15 +19,10 @@ from mvpdata.site.html import (
     esc,
     img,
     link,
-    markdown,
     pairs,
-    plot2d,
-    plot_text,
     relative,
     scatter3d,
-    slug,
     table,
-    tidy,
 )
 
 
@@ -77,7 +73,7 @@ def _items(man: dict | None, path: Path, columns: list[str]) -> list[dict]:
     return objects((man or {}).get("items", []), f"{path}/manifest.json: items")
 
 
-def _npz(path: Path) -> dict:
+def read_npz(path: Path) -> dict:
     """A rollout record's arrays (eval --save-frames), read through no link and no FIFO, no pickles:
     ValueError naming the file where it is not an .npz of arrays."""
     import io
@@ -91,19 +87,19 @@ def _npz(path: Path) -> dict:
         raise ValueError(f"{path}: not a rollout record ({str(exc)[:120]})") from None
 
 
-def _number(v) -> bool:
+def is_number(v) -> bool:
     """v is a finite JSON number (not a bool)."""
     import math
 
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _manifest(path: Path) -> dict | None:
+def manifest_of(path: Path) -> dict | None:
     f = Path(path) / contract.MANIFEST_NAME
     return read_json(f, dict, "a manifest") if f.is_file() else None
 
 
-def _manifest_section(man: dict | None) -> str:
+def manifest_section(man: dict | None) -> str:
     if man is None:
         return "<p class=muted>no manifest.json</p>"
     keep = {k: man.get(k) for k in ("stage", "mvpdata_version", "git_commit", "command", "seed", "source")
@@ -191,7 +187,7 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.ops.render import render_views
     from mvpdata.store.points import open_points
 
-    man = _manifest(path)
+    man = manifest_of(path)
     check_input(path, "point store")  # a deleted chunk would show as an all-zero cloud
     items = _items(man, path, ["uid", "status", "n_points", "points", "license", "source", "path", "reason"])
     store = open_points(path)
@@ -223,7 +219,7 @@ def points_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     body.append(_failures(items))
     body.append("<h2>Items</h2>" + capped_table(["view", "uid", "status", "points", "licence", "source"], rows, classes,
                                                  what="items"))
-    body.append(_manifest_section(man))
+    body.append(manifest_section(man))
     ok = sum(it.get("status") == "ok" for it in items)
     return Page(rel, f"point store {path.name}", "point store", f"{len(store)} objects ({ok} ok of {len(items)})",
                 "".join(body), plotly=bool(shown))
@@ -236,7 +232,7 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
 
     from mvpdata.store.views import open_views
 
-    man = _manifest(path)
+    man = manifest_of(path)
     check_input(path, "views store")
     ds = open_views(path)
     root = zarr.open_group(str(path), mode="r")
@@ -260,7 +256,7 @@ def views_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
                      + img(relative(pic, rel), f"sample {i}", caption=f"{item['uid']}: rgb, depth, xyz and location "
                            "channels of each view")
                      + table(["point-store index", "yaw (deg)", "scale", "x (m)", "y (m)", "z (m)"], rows, sortable=False))
-    parts.append(_manifest_section(man))
+    parts.append(manifest_section(man))
     return Page(rel, f"views store {path.name}", "views store", f"{len(ds)} samples", "".join(parts))
 
 
@@ -292,7 +288,7 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     from mvpdata.site.episode import episode_body
     from mvpdata.store.common import read_strings
 
-    man = _manifest(path)
+    man = manifest_of(path)
     check_input(path, "demos store")
     root = zarr.open_group(str(path), mode="r")
     metas = objects([json.loads(m) for m in read_strings(root["episodes"])], f"{path}: episodes")
@@ -329,224 +325,6 @@ def demos_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
     parts.append("<h2>Episodes</h2>" + capped_table(["page", "episode", "task", "index", "variation", "instruction",
                                                      "success", "retries", "frames", "keyframes", "reason"], rows,
                                                     ["" if m["success"] else "failed" for m in metas], what="episodes"))
-    parts.append(_manifest_section(man))
+    parts.append(manifest_section(man))
     return Page(rel, f"demos store {path.name}", "demos store",
                 f"{len(metas)} episodes, {sum(m['success'] for m in metas)} successful", "".join(parts))
-
-
-def run_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
-    """A train mae / train policy run folder: its pictures (curve, reconstructions, heatmaps), the
-    last logged values, the resolved settings and the manifest."""
-    man = _manifest(path)
-    stem = Path(rel).stem
-    parts = []
-    pics = sorted(p for p in path.iterdir() if p.suffix == ".png" and p.is_file() and not p.is_symlink())
-    for p in pics:
-        copied = site.data(f"img/{stem}/{slug(p.name)}", p.read_bytes())
-        parts.append(img(relative(copied, rel), p.stem, caption=p.name))
-    log = path / "log.jsonl"
-    curve = False
-    if log.is_file():
-        last, val = None, None
-        steps, losses, vsteps, vlosses = [], [], [], []
-        for line in log.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except ValueError:
-                continue
-            if not isinstance(row, dict):  # not a line train wrote: skipped, as a line that is not JSON
-                continue
-            if "val_loss" in row:
-                val = row
-                if _number(row.get("step")) and _number(row["val_loss"]):
-                    vsteps.append(row["step"])
-                    vlosses.append(float(f"{row['val_loss']:.5g}"))
-            elif "loss" in row:
-                last = row
-                if _number(row.get("step")) and _number(row["loss"]):
-                    steps.append(row["step"])
-                    losses.append(float(f"{row['loss']:.5g}"))
-        if steps:
-            traces = [{"x": steps, "y": losses, "name": "training loss", "mode": "lines+markers" if len(steps) < 30
-                       else "lines"}]
-            if vsteps:
-                traces.append({"x": vsteps, "y": vlosses, "name": "validation loss", "mode": "lines+markers"})
-            positive = all(v > 0 for v in losses + vlosses)
-            parts.insert(0, plot2d(f"curve-{stem}", traces, "loss by step (hover for values, drag to zoom)",
-                                   x_title="step", y_log=positive and len(steps) > 2))
-            curve = True
-        if last is not None:
-            parts.append("<h2>Last logged step</h2>" + pairs({k: v for k, v in last.items() if k != "terms"}))
-            if isinstance(last.get("terms"), dict) and last["terms"]:
-                parts.append(pairs(last["terms"]))
-        if val is not None:
-            v = val["val_loss"]
-            shown = f"{v:.4g}" if _number(v) else str(v)
-            parts.append(f"<p>validation loss {esc(shown)} at step {esc(val.get('step'))}.</p>")
-    parts.append(_manifest_section(man))
-    stage = (man or {}).get("stage", "run")
-    steps = ((man or {}).get("summary") or {}).get("steps")
-    return Page(rel, f"{stage} {path.name}", "run", f"{stage}" + (f", {steps} steps" if steps else ""), "".join(parts),
-                plotly=curve)
-
-
-def eval_page(path: Path, site: SiteWriter, rel: str, sample: int) -> Page:
-    """An eval folder: the success table per task, every episode (outcome, steps, error), and the
-    camera frames of the episodes eval saved (`eval --save-frames N`), failures first, each of the
-    first `sample` with a page of its own where eval saved its record (a player: site/episode.py)."""
-    from mvpdata.site.episode import rollout_body
-
-    man = _manifest(path)
-    res = read_json(path / "results.json", dict, "eval's results")
-    table_ = res.get("table")
-    if not isinstance(table_, dict) or not all(isinstance(r, dict) for r in table_.values()):
-        raise ValueError(f"{path}/results.json: table must be a JSON object of per-task objects")
-    eps = objects(res.get("episodes"), f"{path}/results.json: episodes")
-    stem = Path(rel).stem
-    parts = ["<h2>Success per task</h2>" + table(
-        ["task", "episodes", "successes", "success rate (%)"],
-        [[k, r["episodes"], r["successes"], r["success_rate"]] for k, r in table_.items()])]
-    # the success per task as bars that say their value (a task at 0% is a labelled empty bar, not a
-    # chart that looks broken); eval's success.png stays in its folder
-    tasks = [(plot_text(k), r) for k, r in table_.items()
-             if _number(r.get("success_rate"))]
-    if tasks:
-        bars = [{"type": "bar", "x": [k for k, _ in tasks], "y": [round(float(r["success_rate"]), 1) for _, r in tasks],
-                 "text": [f"{r.get('successes')}/{r.get('episodes')} ({float(r['success_rate']):.0f}%)" for _, r in tasks],
-                 "textposition": "outside", "name": "success rate (%)", "marker": {"color": "#4c78a8"},
-                 "cliponaxis": False}]
-        parts.append(plot2d(f"success-{stem}", bars, "success rate per task (%)", y_range=(0, 112)))
-        plots = True
-    else:
-        plots = False
-    frames = path / "frames"
-    if frames.is_dir() and not frames.is_symlink():
-        saved = sorted(p for p in frames.iterdir() if p.suffix == ".png" and p.is_file() and not p.is_symlink())
-        outcome = {f"{e['task']}-{e['seed']}": e for e in eps}
-        saved.sort(key=lambda p: (bool(outcome.get(p.stem, {}).get("success")), p.name))  # failures first
-        shown = []
-        for p in saved[:max(sample, 0)]:
-            copied = site.data(f"img/{stem}/frames-{slug(p.name)}", p.read_bytes())
-            e = outcome.get(p.stem, {})
-            caption = (f"{e.get('task', p.stem)} seed {e.get('seed', '?')}: {'success' if e.get('success') else 'failed'} "
-                       f"in {e.get('steps', '?')} steps" + (f" ({tidy(e['error'])})" if e.get("error") else ""))
-            record = p.with_suffix(".npz")
-            page_link = ""
-            if record.is_file() and not record.is_symlink():
-                sub = f"pages/{stem}/rollout-{slug(p.stem)}.html"
-                try:
-                    body = rollout_body(_npz(record), p.stem, site, sub, stem)
-                except (ValueError, KeyError, IndexError, TypeError) as exc:  # this record is not shown; the rest are
-                    why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-                    page_link = f"<p class=failed>{esc(record.name)}: cannot be played ({esc(why)})</p>"
-                else:
-                    site.page(sub, f"rollout {p.stem}", "rollout", body, plotly=True,
-                              parent=(relative(rel, sub), f"evaluation {path.name}"))
-                    page_link = "<p>" + link(relative(sub, rel), f"play {p.stem}: every camera, the policy's views "
-                                             "and heatmaps") + "</p>"
-            shown.append(img(relative(copied, rel), p.stem, caption=caption) + page_link)
-        parts.append(f"<h2>Rollouts ({len(shown)} of {len(saved)} saved; failures first)</h2>" + "".join(shown))
-    parts.append("<h2>Episodes</h2>" + capped_table(
-        ["task", "variation", "seed", "split", "success", "steps", "error"],
-        [[e["task"], e["variation"], str(e["seed"]), e.get("split"), "yes" if e["success"] else "no", e["steps"],
-          tidy(e.get("error") or "")] for e in eps], ["ok" if e["success"] else "failed" for e in eps], what="episodes"))
-    parts.append(_manifest_section(man))
-    mean = table_.get("mean", {})
-    rate = mean.get("success_rate", 0)
-    rate = f"{rate:.1f}" if isinstance(rate, (int, float)) and not isinstance(rate, bool) else str(rate)
-    return Page(rel, f"evaluation {path.name}", "eval", f"{mean.get('successes', 0)}/{mean.get('episodes', 0)} episodes "
-                f"succeeded ({rate}% mean over tasks)", "".join(parts), plotly=plots)
-
-
-def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[str, str]) -> Page:
-    """A study: the report's tables from its records, its figure, and each row and seed linked to a
-    copy of its record and, where the run's outputs are also in the site, to their pages.
-    pages: resolved input path -> its page (relative to the site)."""
-    from mvpdata.experiments.records import load_records
-    from mvpdata.experiments.report import plot_study, report_markdown
-    from mvpdata.experiments.study import load_study
-
-    st = load_study(path)
-    records = load_records(st)
-    stem = Path(rel).stem
-    parts = [markdown(report_markdown(st))]  # the report's first line is the study's name and about
-    if records:
-        fig_rel = f"img/{stem}/{slug(st.name)}.png"
-        plot_study(st, records, site.place(fig_rel))
-        site.added(fig_rel)
-        parts.append(img(relative(fig_rel, rel), f"{st.name}: per row and task"))
-    rows = []
-    for row, seed in st.runs():
-        rec = records.get((row.label, seed))
-        if rec is None:
-            rows.append([row.label, seed, "not run", "", ""])
-            continue
-        copy = site.text(f"records/{slug(st.name)}/{slug(row.label)}/seed-{seed}.json", json.dumps(rec, indent=1))
-        m = rec.get("measure", {})
-        runs = []
-        for name, s in (rec.get("settings") or {}).items():
-            out = (s.get("options") or {}).get("out")
-            if isinstance(out, str):
-                target = pages.get(str(Path(out).resolve()))
-                runs.append(link(relative(target, rel), name) if target else f"{esc(name)}: <span class=muted>"
-                            f"{esc(out)}</span>")
-        eps = m.get("episodes") or []
-        ok = sum(bool(e.get("success")) for e in eps)
-        rows.append([row.label, seed, f"{ok}/{len(eps)}", ("html", link(relative(copy, rel), "record")),
-                     ("html", ", ".join(runs))])
-    parts.append("<h2>Runs</h2>" + table(["row", "seed", "successes", "record", "stages (a link where in this site)"], rows))
-    curves = _study_curves(st, records, stem)
-    parts.append(curves or "<p class=muted>No training curves: none of the records' run folders is on this disk (their "
-                 "log.jsonl is what the curves are drawn from).</p>")
-    done = sum(1 for r in rows if r[2] != "not run")
-    return Page(rel, f"study {st.name}", "study", f"{done} of {len(rows)} declared runs recorded", "".join(parts),
-                plotly=bool(curves))
-
-
-def _log_curve(folder: Path) -> tuple[list, list]:
-    """(steps, losses) of a run folder's log.jsonl (read through no link); empty where it has none."""
-    from mvpdata.core.files import read_plain
-
-    log = folder / "log.jsonl"
-    if not log.is_file() or log.is_symlink():
-        return [], []
-    steps, losses = [], []
-    for line in read_plain(log).decode("utf-8", "replace").splitlines():
-        try:
-            row = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(row, dict) and "val_loss" not in row and _number(row.get("step")) and _number(row.get("loss")):
-            steps.append(row["step"])
-            losses.append(float(f"{row['loss']:.5g}"))
-    return steps, losses
-
-
-def _study_curves(st, records: dict, stem: str) -> str:
-    """Each training stage's loss curves, every recorded run overlaid (a colour a row, a line a
-    seed; click a row in the legend to hide it), from the run folders the records name where they
-    are on this disk. -> HTML ('' where none is)."""
-    palette = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
-    by_stage: dict[str, list[dict]] = {}
-    labels = [r.label for r in st.rows]
-    for (label, seed), rec in sorted(records.items(), key=lambda kv: (labels.index(kv[0][0]) if kv[0][0] in labels
-                                                                      else len(labels), kv[0][1])):
-        for name, s in (rec.get("settings") or {}).items():
-            out = (s.get("options") or {}).get("out") if isinstance(s, dict) else None
-            if not isinstance(out, str):
-                continue
-            steps, losses = _log_curve(Path(out))
-            if not steps:
-                continue
-            colour = palette[(labels.index(label) if label in labels else 0) % len(palette)]
-            traces = by_stage.setdefault(name, [])
-            shown = plot_text(label)  # a row's label, from the study file, stays text in plotly
-            first = not any(t["legendgroup"] == shown for t in traces)
-            traces.append({"x": steps, "y": losses, "name": f"{shown} seed {seed}", "mode": "lines",
-                           "legendgroup": shown, "showlegend": first, "line": {"color": colour, "width": 1}})
-    if not by_stage:
-        return ""
-    return "<h2>Training curves</h2>" + "".join(
-        plot2d(f"curves-{slug(stem)}-{slug(name)}", traces, f"{name}: training loss by step, every run (a colour a row)",
-               x_title="step", y_log=all(y > 0 for t in traces for y in t["y"]))
-        for name, traces in by_stage.items())

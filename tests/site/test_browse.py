@@ -354,7 +354,7 @@ def test_a_studys_training_curves_overlay_every_run_whose_folder_is_here_and_lab
     # row; a row label of markup reaches plotly (which draws <a>, <b> in names) without brackets
     from types import SimpleNamespace
 
-    from mvpdata.site.pages import _study_curves
+    from mvpdata.site.result_pages import _study_curves
 
     d, _, _ = made
     evil = '<a href="http://example.invalid">x</a>'
