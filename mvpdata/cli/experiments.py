@@ -101,9 +101,10 @@ def report_cmd(a: C.Report) -> None:
     mean over seeds with its t-interval, the pooled Wilson interval; per declared contrast the
     difference of means, a seed-level permutation test and a paired McNemar test on the same
     episodes, Holm-adjusted."""
+    from mvpdata.experiments.figures import plot_colosseum, plot_study
     from mvpdata.experiments.pipeline import PipelineError
     from mvpdata.experiments.records import load_records
-    from mvpdata.experiments.report import embedded, plot_colosseum, plot_study, report_markdown, write_into
+    from mvpdata.experiments.report import embedded, report_markdown, write_into
     from mvpdata.experiments.study import StudyError
 
     study_file, png_dir, page, check_page = a.study_file, a.png, a.write_into, a.check

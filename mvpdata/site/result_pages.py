@@ -162,8 +162,9 @@ def study_page(path: Path, site: SiteWriter, rel: str, sample: int, pages: dict[
     """A study: the report's tables from its records, its figure, and each row and seed linked to a
     copy of its record and, where the run's outputs are also in the site, to their pages.
     pages: resolved input path -> its page (relative to the site)."""
+    from mvpdata.experiments.figures import plot_study
     from mvpdata.experiments.records import load_records
-    from mvpdata.experiments.report import plot_study, report_markdown
+    from mvpdata.experiments.report import report_markdown
     from mvpdata.experiments.study import load_study
 
     st = load_study(path)

@@ -9,16 +9,10 @@ from cli_helpers import write_pipeline
 from click.testing import CliRunner
 
 from mvpdata.cli import main
+from mvpdata.experiments.figures import plot_study, seed_paths
 from mvpdata.experiments.pipeline import PipelineError, load_pipeline
 from mvpdata.experiments.records import ISA_FLAGS, load_records
-from mvpdata.experiments.report import (
-    embedded,
-    other_evaluations,
-    plot_study,
-    report_markdown,
-    seed_paths,
-    study_tables,
-)
+from mvpdata.experiments.report import embedded, other_evaluations, report_markdown, study_tables
 from mvpdata.experiments.study import StudyError, command_line, load_study, resolve_run
 from mvpdata.experiments.variants import resolve, variant_names
 
@@ -424,7 +418,7 @@ def test_the_report_tables_colosseum_factors_beside_the_unperturbed_episodes(tmp
     """also stages whose record names a COLOSSEUM factor: a line a row, a column a factor (mean
     over seeds), the measure's own outcomes on the same episodes as 'no perturbation', the mean
     over factors, and the fixed-sequence test, not tested while the first contrast is not rejected."""
-    from mvpdata.experiments.report import plot_colosseum
+    from mvpdata.experiments.figures import plot_colosseum
 
     monkeypatch.chdir(tmp_path)
     Path("p.toml").write_text("[[stage]]\nname='eval'\ncommand='eval'\nexpert=true\ntasks='open_drawer'\nout='e'\n")
