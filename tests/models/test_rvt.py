@@ -14,8 +14,8 @@ from mvpdata.configs.models import ARCHS, arch_config
 from mvpdata.configs.train import TrainConfig
 from mvpdata.models.rvt import RVTMVT, RVTEncoder, count_parameters, model_flops, upsample_conv
 from mvpdata.ops import actions
-from mvpdata.ops.render import augment_views
 from mvpdata.policies.rvt.heads import targets
+from mvpdata.policies.rvt.inputs import augment_views
 from mvpdata.train.optim import Lamb, lr_at
 
 TABLE = Path(__file__).parents[1] / "data" / "rvt1_state_dict.txt"

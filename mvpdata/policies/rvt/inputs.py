@@ -78,9 +78,30 @@ def prepare_batch(batch: dict, step: int, seed: int, params: PolicyParams, devic
         acts.append(a)
     img = render_batch(xyz, batch["rgb"], params.image_size, device)
     if training:
-        from mvpdata.ops.render import augment_views
-
         img = augment_views(img, params.img_aug, generator=torch.Generator().manual_seed(seed_for("img-aug", seed, step)),
                             sample_seeds=[seed_for("img-noise", seed, step, first + i) for i in range(len(xyz))])
     lang = instruction_embedder(params)(batch["instruction"]).to(device)
     return img, model_proprio(batch["proprio"], params.time_input).to(device), lang, torch.from_numpy(np.stack(acts))
+
+
+def augment_views(views: torch.Tensor, img_aug: float = 0.1, *, generator: torch.Generator | None = None,
+                  sample_seeds: list[int] | None = None) -> torch.Tensor:
+    """RVT's training-time image noise (rvt/mvt/mvt.py `render`) on a batch (B, V, 10, H, W):
+    stdv = img_aug x U(0, 1) drawn once for the batch, noise uniform in [-stdv, stdv] on channels
+    0-6 of every view, those channels then clamped to [-1, 1]; the pixel-location channels untouched.
+    Random numbers are drawn on the CPU from generator (the same on any device); with
+    sample_seeds, each sample's noise from its own seed (a batch split over processes then gets
+    the noise it gets whole)."""
+    if img_aug == 0:
+        return views
+    stdv = img_aug * torch.rand(1, generator=generator)
+    feat = views[:, :, : contract.CH_DEPTH + 1]
+    if sample_seeds is None:
+        unit = torch.rand(feat.shape, generator=generator)
+    else:
+        unit = torch.stack([torch.rand(feat.shape[1:], generator=torch.Generator().manual_seed(int(s)))
+                            for s in sample_seeds])
+    noise = stdv * (2 * unit - 1)
+    out = views.clone()
+    out[:, :, : contract.CH_DEPTH + 1] = torch.clamp(feat + noise.to(views.device), -1, 1)
+    return out
