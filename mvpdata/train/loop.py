@@ -156,6 +156,124 @@ class FitResult:
     mfu: float | None = None
 
 
+def _start(model: torch.nn.Module, cfg: TrainConfig, out: Path, device, pretrained: Collection[str]):
+    """(device, rank, processes, the network a step runs, its optimiser): torchrun's process group
+    joined where there is one, the model on the device (wrapped for data-parallel steps), the
+    run folder made."""
+    device = init_distributed(device)
+    rank, nproc = world()
+    out.mkdir(parents=True, exist_ok=True)
+    model.to(device)
+    net = model
+    if nproc > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    return device, rank, nproc, net, make_optimizer(model, cfg, pretrained)
+
+
+def _resume(model: torch.nn.Module, opt, ckpt_path: Path, cfg: TrainConfig, nproc: int, device) -> int:
+    """The step a run starts at: its checkpoint's (the model's, the optimiser's and the RNGs' state
+    restored), else 0 with torch's RNG seeded from cfg.seed (the initialisation's draws)."""
+    if not ckpt_path.is_file():
+        torch.manual_seed(seed_for("init-rng", cfg.seed))
+        return 0
+    ck = safe_load(ckpt_path, map_location=device)
+    # step s's global batch is positions [s G, (s + 1) G) of the data sequence (G = B x W): a
+    # resume under another G would skip or repeat samples and change the per-sample rate
+    prev_w = int(ck.get("processes", 1))
+    prev_b = int((ck.get("train_config") or {}).get("batch_size", cfg.batch_size))
+    if prev_w * prev_b != nproc * cfg.batch_size:
+        g = prev_w * prev_b
+        raise ValueError(f"{ckpt_path}: trained with a global batch of {g} ({prev_w} process(es) x --batch-size "
+                         f"{prev_b}); resuming as {nproc} x {cfg.batch_size} = {nproc * cfg.batch_size} would "
+                         "change the training (the samples each step sees, the per-sample learning rate). "
+                         f"Resume with processes x --batch-size = {g}, or start again with --overwrite")
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    _set_rng_state(ck["rng"])
+    return int(ck["step"])
+
+
+def _optimiser_step(net, model: torch.nn.Module, opt, batch, loss_fn, step: int, first: int, cfg: TrainConfig,
+                    nproc: int, device: torch.device) -> tuple[float, dict | None, float]:
+    """One step: the learning rate set, the loss (under bf16 autocast where cfg says so), its
+    gradient clipped and applied. Returns (loss, its named terms or None, learning rate)."""
+    lr = lr_at(step, cfg, nproc)
+    for g in opt.param_groups:
+        g["lr"] = lr * g.get("lr_scale", 1.0)
+    if cfg.precision == "bf16":
+        with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16):
+            loss = loss_fn(net, batch, step, first)
+    else:
+        loss = loss_fn(net, batch, step, first)
+    loss, parts = loss if isinstance(loss, tuple) else (loss, None)
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if cfg.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+    opt.step()
+    return loss.item(), parts, lr
+
+
+def _log_row(step: int, lr: float, losses: list[float], terms: list[dict], seconds: float, cfg: TrainConfig,
+             nproc: int, flops_per_sample: float | None, peak: float | None) -> dict:
+    """A log row of the steps since the last: the mean loss and named terms (over the processes
+    too: the global batch's), the learning rate, samples a second and, given a peak FLOP/s,
+    model FLOPs utilisation."""
+    names = sorted(terms[0]) if terms else []
+    means = [float(np.mean(losses))] + [float(np.mean([t[k] for t in terms])) for k in names]
+    if nproc > 1:  # the global batch's losses: the mean of the processes' means
+        import torch.distributed as dist
+
+        t = torch.tensor(means, dtype=torch.float64)
+        dist.all_reduce(t)
+        means = [float(x) / nproc for x in t]
+    row = {"step": step, "loss": means[0], "lr": lr,
+           "samples_per_s": len(losses) * cfg.batch_size * nproc / max(seconds, 1e-9)}
+    if names:
+        row["terms"] = dict(zip(names, means[1:]))
+    if peak:
+        row["mfu"] = flops_per_sample * row["samples_per_s"] / nproc / peak
+    return row
+
+
+def _loader(dataset, train_indices: np.ndarray, cfg: TrainConfig, step: int, stop: int, part: tuple[int, int],
+            workers: int, collate) -> torch.utils.data.DataLoader:
+    """The batches of steps [step, stop) of this process's part (StepBatches), workers loading."""
+    sampler = StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop, part=part)
+    return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, num_workers=workers, collate_fn=collate,
+                                       # its own generator: the loader's seed draw must not move torch's RNG
+                                       generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
+                                       prefetch_factor=4 if workers else None)
+
+
+def _validate(evaluate: Callable[[torch.nn.Module], float], model: torch.nn.Module, step: int, log) -> float:
+    """The validation loss at step, logged (model back in training mode); a diverged one raises."""
+    val = evaluate(model)
+    model.train()
+    if not math.isfinite(val):  # the weights diverged in the last steps
+        raise FloatingPointError(f"validation loss is {val} at step {step}; lower --lr or check the data")
+    log.write(json.dumps({"step": step, "val_loss": val}) + "\n")
+    log.flush()
+    return val
+
+
+def _result(out: Path, step: int, resumed_from: int, cfg: TrainConfig, nproc: int, wait: float, busy: float,
+            peak: float | None, flops_per_sample: float | None, last_val: float | None) -> FitResult:
+    rows = read_log(out)
+    losses = [r["loss"] for r in rows if "loss" in r]
+    done = step - resumed_from
+    rate = done * cfg.batch_size * nproc / (wait + busy) if done else None
+    return FitResult(step=step, resumed_from=resumed_from, peak_flops=peak,
+                     mfu=flops_per_sample * rate / nproc / peak if (peak and rate) else None,
+                     train_samples_per_s=rate,
+                     data_wait_fraction=wait / (wait + busy) if done else None,
+                     last_loss=losses[-1] if losses else None, last_val_loss=last_val)
+
+
 def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Callable[[torch.nn.Module, dict, int], torch.Tensor],
         cfg: TrainConfig, out: Path, *, evaluate: Callable[[torch.nn.Module], float] | None = None, workers: int = 0,
         device: str | torch.device = "cpu", collate=None, progress: bool = True, title: str = "",
@@ -181,38 +299,10 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
     cfg.pretrained_lr_scale times the rate (make_optimizer). stop_after: return after that many steps of this call (tests use it to simulate a kill)."""
     from tqdm import tqdm
 
-    device = init_distributed(device)
-    rank, nproc = world()
+    device, rank, nproc, net, opt = _start(model, cfg, out, device, pretrained)
     main = rank == 0
-    out.mkdir(parents=True, exist_ok=True)
-    model.to(device)
-    net = model
-    if nproc > 1:
-        from torch.nn.parallel import DistributedDataParallel
-
-        net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    opt = make_optimizer(model, cfg, pretrained)
-    step = 0
     ckpt_path = out / CKPT_NAME
-    if ckpt_path.is_file():
-        ck = safe_load(ckpt_path, map_location=device)
-        # step s's global batch is positions [s G, (s + 1) G) of the data sequence (G = B x W): a
-        # resume under another G would skip or repeat samples and change the per-sample rate
-        prev_w = int(ck.get("processes", 1))
-        prev_b = int((ck.get("train_config") or {}).get("batch_size", cfg.batch_size))
-        if prev_w * prev_b != nproc * cfg.batch_size:
-            g = prev_w * prev_b
-            raise ValueError(f"{ckpt_path}: trained with a global batch of {g} ({prev_w} process(es) x --batch-size "
-                             f"{prev_b}); resuming as {nproc} x {cfg.batch_size} = {nproc * cfg.batch_size} would "
-                             "change the training (the samples each step sees, the per-sample learning rate). "
-                             f"Resume with processes x --batch-size = {g}, or start again with --overwrite")
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        step = int(ck["step"])
-        _set_rng_state(ck["rng"])
-    else:
-        torch.manual_seed(seed_for("init-rng", cfg.seed))
-    resumed_from = step
+    step = resumed_from = _resume(model, opt, ckpt_path, cfg, nproc, device)
     barrier()  # every rank has read the checkpoint before rank 0 may write the next one
     if main:
         rows = [r for r in read_log(out) if r["step"] <= step]  # what came after the checkpoint is redone
@@ -225,12 +315,7 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             mark_kept(out)  # a resume after a kill counts the time up to here (the manifest's earlier_seconds)
 
     stop = cfg.steps if stop_after is None else min(cfg.steps, step + stop_after)
-    sampler = StepBatches(train_indices, cfg.batch_size, cfg.seed, step, stop, part=(rank, nproc))
-    loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler,
-                                         num_workers=workers, collate_fn=collate,
-                                         # its own generator: the loader's seed draw must not move torch's RNG
-                                         generator=torch.Generator().manual_seed(seed_for("loader", cfg.seed, step)),
-                                         prefetch_factor=4 if workers else None)
+    loader = _loader(dataset, train_indices, cfg, step, stop, (rank, nproc), workers, collate)
     peak = recent_peak(cfg.precision, device) if flops_per_sample else None
     log = open_append(out / LOG_NAME) if main else open(os.devnull, "w")
     bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or not main,
@@ -247,24 +332,9 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             t0 = time.perf_counter()
             batch = next(it)
             t1 = time.perf_counter()
-            lr = lr_at(step, cfg, nproc)
-            for g in opt.param_groups:
-                g["lr"] = lr * g.get("lr_scale", 1.0)
-            first = rank * cfg.batch_size
-            if cfg.precision == "bf16":
-                with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16):
-                    loss = loss_fn(net, batch, step, first)
-            else:
-                loss = loss_fn(net, batch, step, first)
-            loss, parts = loss if isinstance(loss, tuple) else (loss, None)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"loss is {loss.item()} at step {step}; lower --lr or check the data")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            opt.step()
-            window_loss.append(loss.item())
+            loss, parts, lr = _optimiser_step(net, model, opt, batch, loss_fn, step, rank * cfg.batch_size, cfg, nproc,
+                                             device)
+            window_loss.append(loss)
             if parts:
                 window_terms.append(parts)
             t2 = time.perf_counter()
@@ -274,32 +344,15 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
             bar.update(1)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 now = time.perf_counter()
-                names = sorted(window_terms[0]) if window_terms else []
-                means = [float(np.mean(window_loss))] + [float(np.mean([t[k] for t in window_terms])) for k in names]
-                if nproc > 1:  # the global batch's losses: the mean of the processes' means
-                    import torch.distributed as dist
-
-                    t = torch.tensor(means, dtype=torch.float64)
-                    dist.all_reduce(t)
-                    means = [float(x) / nproc for x in t]
-                row = {"step": step, "loss": means[0], "lr": lr,
-                       "samples_per_s": len(window_loss) * cfg.batch_size * nproc / max(now - t_mark, 1e-9)}
-                if names:
-                    row["terms"] = dict(zip(names, means[1:]))
-                if peak:
-                    row["mfu"] = flops_per_sample * row["samples_per_s"] / nproc / peak
+                row = _log_row(step, lr, window_loss, window_terms, now - t_mark, cfg, nproc,
+                               flops_per_sample, peak)
                 log.write(json.dumps(row) + "\n")
                 log.flush()
                 bar.set_postfix(loss=f"{row['loss']:.4f}")
                 window_loss, window_terms, t_mark = [], [], now
             if evaluate is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
                 if main:
-                    last_val = evaluate(model)
-                    model.train()
-                    if not math.isfinite(last_val):  # the weights diverged in the last steps
-                        raise FloatingPointError(f"validation loss is {last_val} at step {step}; lower --lr or check the data")
-                    log.write(json.dumps({"step": step, "val_loss": last_val}) + "\n")
-                    log.flush()
+                    last_val = _validate(evaluate, model, step, log)
                 barrier()
                 t_mark = time.perf_counter()
             if on_step is not None and main:
@@ -315,14 +368,6 @@ def fit(model: torch.nn.Module, dataset, train_indices: np.ndarray, loss_fn: Cal
         bar.close()
         log.close()
     barrier()
-    rows = read_log(out)
     if main:
-        plot_curve(rows, out / CURVE_NAME, title)
-    losses = [r["loss"] for r in rows if "loss" in r]
-    done = step - resumed_from
-    rate = done * cfg.batch_size * nproc / (wait + busy) if done else None
-    return FitResult(step=step, resumed_from=resumed_from, peak_flops=peak,
-                     mfu=flops_per_sample * rate / nproc / peak if (peak and rate) else None,
-                     train_samples_per_s=rate,
-                     data_wait_fraction=wait / (wait + busy) if done else None,
-                     last_loss=losses[-1] if losses else None, last_val_loss=last_val)
+        plot_curve(read_log(out), out / CURVE_NAME, title)
+    return _result(out, step, resumed_from, cfg, nproc, wait, busy, peak, flops_per_sample, last_val)
