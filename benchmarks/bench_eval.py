@@ -38,9 +38,10 @@ import mvpdata.sim.episode
 import mvpdata.sim.scene
 from mvpdata.configs.models import arch_config
 from mvpdata.models.language import context_embeddings
+from mvpdata.policies.rvt.actor import PolicyActor
 from mvpdata.policies.rvt.files import build_policy
+from mvpdata.sim.plan import episode_plan
 from mvpdata.sim.rollout import ExpertActor, closed_loop
-from mvpdata.stages import eval as ev
 
 TIMES: dict[str, float] = defaultdict(float)
 
@@ -58,7 +59,7 @@ def timed(name: str, fn):
 class PolicyWorkExpertActs(ExpertActor):
     observes = True  # it does a policy's work on every observation, so the cameras render
 
-    def __init__(self, policy: ev.PolicyActor, cloud_only: bool):
+    def __init__(self, policy: PolicyActor, cloud_only: bool):
         super().__init__()
         self.policy, self.cloud_only = policy, cloud_only
 
@@ -117,7 +118,7 @@ def main() -> None:
     mvpdata.policies.rvt.actor.render_batch = timed("virtual views (5)", mvpdata.policies.rvt.actor.render_batch)
     mvpdata.policies.rvt.actor.decode_action = timed("decode", mvpdata.policies.rvt.actor.decode_action)
     model = build_policy(arch_config(a.arch, img_size=a.image_size)).eval()
-    policy = ev.PolicyActor(model, a.image_size, embed=timed("instruction embedding", context_embeddings))
+    policy = PolicyActor(model, a.image_size, embed=timed("instruction embedding", context_embeddings))
     policy.model = timed("network forward", model)
     from mvpdata.sim.tasks import TASKS
 
@@ -129,7 +130,7 @@ def main() -> None:
         TIMES.clear()
         CLOUDS.clear()
         wall, steps, ok = 0.0, 0, 0
-        for task, var, seed in ev.episode_plan(tasks, a.episodes, 0, "val"):
+        for task, var, seed in episode_plan(tasks, a.episodes, 0, "val"):
             actor = PolicyWorkExpertActs(policy, cloud_only)
             t = time.perf_counter()
             o = closed_loop(task, seed, var, actor, on_setup=actor.on_setup, image_size=a.camera_size)

@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 import time
 
+from mvpdata.sim.plan import episode_plan
 from mvpdata.sim.rollout import ExpertActor, closed_loop
 from mvpdata.sim.tasks import TASKS
-from mvpdata.stages import eval as ev
 
 
 class LookingExpert(ExpertActor):
@@ -31,7 +31,7 @@ def main() -> None:
     tasks = sorted(TASKS) if a.tasks == "all" else a.tasks.split(",")
     wall = {"without cameras": 0.0, "with the cameras (baseline)": 0.0}
     ok = {k: 0 for k in wall}
-    plan = ev.episode_plan(tasks, a.episodes, 0, "val")
+    plan = episode_plan(tasks, a.episodes, 0, "val")
     for task, var, seed in plan:
         for name, cls in (("without cameras", ExpertActor), ("with the cameras (baseline)", LookingExpert)):
             actor = cls()

@@ -122,7 +122,7 @@ SPLITS: tuple[str, ...] = get_args(Split)
 EvalSplit = Literal["val", "test"]
 EVAL_SPLITS: tuple[str, ...] = get_args(EvalSplit)
 #: What an evaluation's actor is told: each episode's own instruction, or another variation's
-#: (mvpdata.stages.eval.swapped_variation), to measure whether the chosen target follows the words.
+#: (mvpdata.sim.plan.swapped_variation), to measure whether the chosen target follows the words.
 Instruction = Literal["own", "swapped"]
 INSTRUCTIONS: tuple[str, ...] = get_args(Instruction)
 

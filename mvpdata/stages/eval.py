@@ -31,6 +31,7 @@ from mvpdata.ops import actions
 from mvpdata.policies.rvt.actor import PolicyActor
 from mvpdata.policies.rvt.files import policy_text_encoder
 from mvpdata.policies.rvt.heads import decode_action
+from mvpdata.sim.plan import demo_episodes, episode_plan, swapped_variation, variation_instruction
 from mvpdata.sim.rollout import EpisodeOutcome, ExpertActor, LiveEpisode, closed_loop, run_lockstep
 
 
@@ -53,66 +54,6 @@ class OracleActor(ExpertActor):
         feat = torch.cat([hot(tgt["rot"], actions.ROT_BINS).float().flatten(1), hot(tgt["grip"], 2).float(),
                           hot(tgt["collide"], 2).float()], dim=1)
         return decode_action({"trans": torch.log(tgt["trans"].clamp_min(1e-30)), "feat": feat})[0]
-
-
-def swapped_variation(variation: int, n_variations: int) -> int:
-    """The variation whose instruction a swapped episode is told: half the variations on, so that
-    it names another target (another colour in every colour task, another triple of buttons,
-    another count of blocks' colour) rather than a neighbour that may share the first word."""
-    return (variation + max(1, n_variations // 2)) % n_variations
-
-
-def variation_instruction(task_name: str, seed: int, variation: int) -> str:
-    """The instruction episode `seed` would have at `variation` (its scene set up and discarded)."""
-    from mvpdata.sim.episode import setup_episode
-    from mvpdata.sim.scene import make_scene
-    from mvpdata.sim.tasks import get_task
-
-    scene = make_scene()
-    try:
-        return setup_episode(scene, get_task(task_name), seed, variation)[0].instruction
-    finally:
-        scene.close()
-
-
-def episode_plan(tasks: list[str], episodes: int, seed: int, split: str = "test") -> list[tuple[str, int, int]]:
-    """(task, variation, simulator seed) of each evaluation episode: seeds of `split` ("val" for
-    choosing, "test" for reporting; contract.EVAL_SPLITS), episode i of a task in variation
-    i % its variations."""
-    from mvpdata import contract
-
-    if split not in contract.EVAL_SPLITS:
-        raise ValueError(f"split {split!r}: eval draws from {' or '.join(contract.EVAL_SPLITS)} "
-                         "(a demos store's own episodes: --episodes-of)")
-    from mvpdata.sim.episode import episode_seed
-    from mvpdata.sim.tasks import get_task
-
-    plan = []
-    for t in tasks:
-        n_var = get_task(t).n_variations
-        for i in range(episodes):
-            plan.append((t, i % n_var, episode_seed(seed, split, t, i % n_var, i, 0)))
-    return plan
-
-
-def demo_episodes(demos: str | Path, tasks: list[str], most: int) -> list[tuple[str, int, int]]:
-    """(task, variation, seed) of the successful episodes stored in a demos store (those a policy
-    trains on), in store order: of the given tasks (all if empty), at most `most` per task."""
-    from mvpdata.store.demos import open_demos
-
-    plan, per_task = [], {}
-    for meta in open_demos(demos).episodes:
-        if meta.get("origin") == "rlbench":
-            raise ValueError(f"{demos}: imported from RLBench ({meta.get('source')}): its episodes cannot be replayed "
-                             "in mvpdata's pybullet suite")
-        t = meta["task"]
-        if not meta.get("success", False) or (tasks and t not in tasks) or per_task.get(t, 0) >= most:
-            continue
-        per_task[t] = per_task.get(t, 0) + 1
-        plan.append((t, int(meta["variation"]), int(meta["seed"])))
-    if not plan:
-        raise ValueError(f"{demos}: no episodes of {', '.join(tasks) if tasks else 'any task'}")
-    return plan
 
 
 def success_table(outcomes: list[EpisodeOutcome]) -> dict[str, dict]:
@@ -262,7 +203,6 @@ def save_rollout(frames: list[np.ndarray], path: Path, columns: int = 6) -> Path
     return write_image(im, path)
 
 
-
 def save_rollout_record(path: Path, frames: list[dict], inputs: list[dict], outcome: EpisodeOutcome,
                         instruction: str, actor: str = "policy", perturb: str | None = None) -> Path:
     """One rollout as a .npz that `mvpdata browse` plays (core.files.write_npz: the same bytes for
@@ -301,6 +241,122 @@ def run_episodes(spec: dict, keys: list[tuple]) -> list[tuple[tuple, EpisodeOutc
     return out
 
 
+def _check_settings(tasks: list[str], params: EvalParams, expert: bool, batch: int, save_frames: int) -> str | None:
+    """Refuse settings that cannot run before any work (an unknown task or factor, one that does
+    not apply to a task, a task named twice, a policy's setting given to the experts); returns
+    the COLOSSEUM factor as collect-demos' parser reads it."""
+    from mvpdata.sim import perturb as perturbations
+    from mvpdata.sim.tasks import get_task
+
+    perturb = perturbations.parse(params.perturb)  # collect-demos' parser: an unknown factor is refused
+    for t in tasks:
+        if perturb is not None:
+            perturbations.factors_for(get_task(t), perturb)  # so is one that does not apply to a task
+        get_task(t)  # unknown names fail before any work
+    dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
+    if dup:
+        raise ValueError(f"--tasks names {', '.join(dup)} more than once")
+    if params.oracle_size is not None and not expert:
+        raise ValueError("oracle_size applies to the experts' actions (expert=True)")
+    if params.time != "own" and expert:
+        raise ValueError("time zero applies to a policy's time input; the experts read none")
+    if params.instruction != "own" and expert:
+        raise ValueError(f"instruction {params.instruction} applies to a policy's instruction input; the experts read none")
+    if batch < 1:
+        raise ValueError(f"batch must be at least 1, got {batch}")
+    if save_frames < 0:
+        raise ValueError(f"save_frames must be at least 0, got {save_frames}")
+    return perturb
+
+
+def eval_identity(params: EvalParams, perturb: str | None, policy_sha256: str | None, expert: bool,
+                  tasks: list[str], plan: list[tuple[str, int, int]], episodes_of, batch: int,
+                  save_frames: int) -> dict:
+    """What an evaluation's results depend on (its output's identity). A setting at its old
+    value (batch 1, no frames, own instruction and time) is left out, so earlier evaluations keep
+    their identity."""
+    from mvpdata.sim.tasks import SUITE_VERSION
+
+    identity = {"policy": policy_sha256, "expert": expert, "tasks": list(tasks), "episodes": params.episodes,
+                "seed": params.seed, "max_steps": params.max_steps, "perturb": perturb,
+                "split": "train" if episodes_of is not None else params.split, "suite": SUITE_VERSION}
+    if params.oracle_size is not None:
+        identity["oracle_size"] = params.oracle_size
+    if batch != 1:
+        identity["batch"] = batch
+    if save_frames:
+        identity["save_frames"] = save_frames
+    if params.instruction != "own":
+        identity["instruction"] = params.instruction
+    if params.time != "own":
+        identity["time"] = params.time
+    if episodes_of is not None:
+        identity["episodes_of"] = [list(k) for k in plan]
+    return identity
+
+
+def frame_episodes(plan: list[tuple[str, int, int]], save_frames: int) -> list[list]:
+    """The episodes whose frames are kept: the first save_frames of each task, in plan order."""
+    keys, per_task = [], {}
+    for key in plan:
+        if per_task.get(key[0], 0) < save_frames:
+            per_task[key[0]] = per_task.get(key[0], 0) + 1
+            keys.append(list(key))
+    return keys
+
+
+def _finished_episodes(log: Path) -> dict[tuple, EpisodeOutcome]:
+    """The episodes an interrupted evaluation already ran (out/results.jsonl): not run again."""
+    done = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            try:
+                o = EpisodeOutcome(**json.loads(line))
+            except (ValueError, TypeError):
+                continue  # a line cut short by a kill: that episode runs again
+            done[(o.task, o.variation, o.seed)] = o
+    return done
+
+
+def _run_in_processes(spec: dict, todo: list[tuple], workers: int, batch: int,
+                      record: Callable[[tuple, EpisodeOutcome], None]) -> None:
+    """The episodes todo run by `workers` processes, each outcome recorded as it comes (episodes
+    are independent and seeded: any number of workers gives the same results.json)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from mvpdata.core.parallel import process_context
+
+    # workers take small chunks, so that a kill loses little and each loads the actor a few
+    # times; in lockstep, a few batches' worth, so that the batches stay full
+    per = max(1, -(-len(todo) // (workers * 8)))
+    size = min(8, per) if batch == 1 else min(4 * batch, max(batch, per))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn")) as pool:
+        for fut in as_completed([pool.submit(run_episodes, spec, chunk) for chunk in chunks]):
+            for key, o in fut.result():
+                record(key, o)
+
+
+def _eval_manifest(out: Path, actor_name: str, identity: dict, policy_rec: dict | None, table: dict, device: str,
+                   frame_keys: list) -> dict:
+    """The finished evaluation's manifest: its identity, the policy file, the table, and its
+    outputs (results.json and each saved episode's frames and record)."""
+    from mvpdata.core.manifest import file_record, new_manifest
+
+    man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=identity["seed"],
+                       source={"kind": "policy", "path": actor_name})
+    man["identity"] = identity
+    if policy_rec is not None:
+        man["inputs"] = [{"path": actor_name, **policy_rec}]
+    man["summary"] = {"table": table}
+    man["outputs"] = {"results.json": file_record(out / "results.json")}
+    for key in frame_keys:
+        for name in (f"frames/{key[0]}-{key[2]}.png", f"frames/{key[0]}-{key[2]}.npz"):
+            if (out / name).is_file() and not (out / name).is_symlink():  # a planted link is no output of ours
+                man["outputs"][name] = file_record(out / name, name)
+    return man
+
+
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], params: EvalParams = EvalParams(),
              expert: bool = False, episodes_of: str | Path | None = None, device: str = "cpu", overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
@@ -337,35 +393,18 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
     with another policy or settings is refused without overwrite."""
     from tqdm import tqdm
 
-    from mvpdata.core.manifest import file_record, new_manifest
+    from mvpdata.core.manifest import file_record
     from mvpdata.core.outputs import check_input, finish_output, mark_kept, prepare_output
     from mvpdata.core.runtime import check_device
-    from mvpdata.sim.tasks import SUITE_VERSION, get_task
 
-    episodes, seed, split, max_steps = params.episodes, params.seed, params.split, params.max_steps
-    perturb, oracle_size, instruction = params.perturb, params.oracle_size, params.instruction
-    time = params.time
     out = Path(out)
     check_device(device)
-    from mvpdata.sim import perturb as perturbations
-
-    perturb = perturbations.parse(perturb)  # collect-demos' parser: an unknown factor is refused
-    for t in tasks:
-        if perturb is not None:
-            perturbations.factors_for(get_task(t), perturb)  # so is one that does not apply to a task
-        get_task(t)  # unknown names fail before any work
-    dup = sorted({t for t in tasks if list(tasks).count(t) > 1})
-    if dup:
-        raise ValueError(f"--tasks names {', '.join(dup)} more than once")
+    perturb = _check_settings(tasks, params, expert, batch, save_frames)
     info: dict = {}
-    if oracle_size is not None and not expert:
-        raise ValueError("oracle_size applies to the experts' actions (expert=True)")
-    if time != "own" and expert:
-        raise ValueError("time zero applies to a policy's time input; the experts read none")
-    if instruction != "own" and expert:
-        raise ValueError(f"instruction {instruction} applies to a policy's instruction input; the experts read none")
     if expert:
-        actor_name, policy_rec = "expert" if oracle_size is None else f"expert through {oracle_size} px actions", None
+        actor_name, policy_rec = "expert" if params.oracle_size is None else \
+            f"expert through {params.oracle_size} px actions", None
+        batch = 1  # the experts read no cameras and have no forward to share
     else:
         from mvpdata.policies.rvt.files import POLICY_NAME, load_policy
 
@@ -376,37 +415,13 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         policy_rec = file_record(path if path.is_file() else path / POLICY_NAME)
     if episodes_of is not None:
         check_input(episodes_of, "demos store")  # its episodes are replayed: a damaged store is refused
-        plan = demo_episodes(episodes_of, tasks, episodes)
+        plan = demo_episodes(episodes_of, tasks, params.episodes)
         tasks = sorted({t for t, _, _ in plan})
     else:
-        plan = episode_plan(tasks, episodes, seed, split)
-    identity = {"policy": None if policy_rec is None else policy_rec["sha256"], "expert": expert, "tasks": list(tasks),
-                "episodes": episodes, "seed": seed, "max_steps": max_steps, "perturb": perturb,
-                "split": "train" if episodes_of is not None else split, "suite": SUITE_VERSION}
-    if oracle_size is not None:
-        identity["oracle_size"] = oracle_size
-    if batch < 1:
-        raise ValueError(f"batch must be at least 1, got {batch}")
-    if expert:
-        batch = 1  # the experts read no cameras and have no forward to share
-    if batch != 1:  # absent when 1: earlier evaluations keep their identity
-        identity["batch"] = batch
-    if save_frames < 0:
-        raise ValueError(f"save_frames must be at least 0, got {save_frames}")
-    frame_keys: list = []
-    if save_frames:
-        identity["save_frames"] = save_frames
-        per_task: dict = {}
-        for key in plan:
-            if per_task.get(key[0], 0) < save_frames:
-                per_task[key[0]] = per_task.get(key[0], 0) + 1
-                frame_keys.append(list(key))
-    if instruction != "own":  # absent when own: earlier evaluations keep their identity
-        identity["instruction"] = instruction
-    if time != "own":  # absent when own, likewise
-        identity["time"] = time
-    if episodes_of is not None:
-        identity["episodes_of"] = [list(k) for k in plan]
+        plan = episode_plan(tasks, params.episodes, params.seed, params.split)
+    identity = eval_identity(params, perturb, None if policy_rec is None else policy_rec["sha256"], expert, tasks, plan,
+                             episodes_of, batch, save_frames)
+    frame_keys = frame_episodes(plan, save_frames) if save_frames else []
     inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
     done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage="eval", create=lambda: out.mkdir(parents=True))
     if done_man is not None:
@@ -417,18 +432,12 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         if frames_dir.is_symlink() or (frames_dir.exists() and not frames_dir.is_dir()):
             raise ValueError(f"{frames_dir}: is a link or a file, where eval keeps its frames; remove it")
         frames_dir.mkdir(exist_ok=True)
-    done = {}
-    if log.is_file():
-        for line in log.read_text().splitlines():
-            try:
-                o = EpisodeOutcome(**json.loads(line))
-            except (ValueError, TypeError):
-                continue  # a line cut short by a kill: that episode runs again
-            done[(o.task, o.variation, o.seed)] = o
-    outcomes = []
-    spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": oracle_size, "device": str(device),
-            "max_steps": max_steps, "perturb": perturb, "split": identity["split"], "instruction": instruction, "time": time,
-            "batch": batch, "frame_keys": frame_keys, "frames_dir": str(out / "frames"), "clip_weights": clip_weights and str(clip_weights), "clip_vocab": clip_vocab and str(clip_vocab)}
+    done = _finished_episodes(log)
+    spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": params.oracle_size,
+            "device": str(device), "max_steps": params.max_steps, "perturb": perturb, "split": identity["split"],
+            "instruction": params.instruction, "time": params.time, "batch": batch, "frame_keys": frame_keys,
+            "frames_dir": str(out / "frames"), "clip_weights": clip_weights and str(clip_weights),
+            "clip_vocab": clip_vocab and str(clip_vocab)}
     todo = [key for key in plan if key not in done]
     with open_append(log) as f, tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="episode",
                                    disable=not progress) as bar:
@@ -442,38 +451,14 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
             bar.update(1)
 
         if workers > 1 and len(todo) > 1:
-            # episodes are independent and seeded: any number of workers gives the same results.json
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            from mvpdata.core.parallel import process_context
-
-            # workers take small chunks, so that a kill loses little and each loads the actor a few
-            # times; in lockstep, a few batches' worth, so that the batches stay full
-            per = max(1, -(-len(todo) // (workers * 8)))
-            size = min(8, per) if batch == 1 else min(4 * batch, max(batch, per))
-            chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
-            with ProcessPoolExecutor(max_workers=workers, mp_context=process_context("spawn")) as pool:
-                for fut in as_completed([pool.submit(run_episodes, spec, chunk) for chunk in chunks]):
-                    for key, o in fut.result():
-                        record(key, o)
+            _run_in_processes(spec, todo, workers, batch, record)
         else:
-            runner = EpisodeRunner(spec, model if not expert else None, info, embed if not expert else None)
-            runner.run(todo, record)
+            EpisodeRunner(spec, model if not expert else None, info, embed if not expert else None).run(todo, record)
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
-    plot_success(table, out / "success.png", title=f"{actor_name}: {episodes} episodes per task" + (f", {perturb}" if perturb else "")
-                 + (", told another variation's instruction" if instruction == "swapped" else "")
-                 + (", the time input held at 0" if time == "zero" else ""))
-    man = new_manifest("eval", {"policy": actor_name, **identity, "device": str(device)}, seed=seed,
-                       source={"kind": "policy", "path": actor_name})
-    man["identity"] = identity
-    if policy_rec is not None:
-        man["inputs"] = [{"path": actor_name, **policy_rec}]
-    man["summary"] = {"table": table}
-    man["outputs"] = {"results.json": file_record(out / "results.json")}
-    for key in frame_keys:
-        for name in (f"frames/{key[0]}-{key[2]}.png", f"frames/{key[0]}-{key[2]}.npz"):
-            if (out / name).is_file() and not (out / name).is_symlink():  # a planted link is no output of ours
-                man["outputs"][name] = file_record(out / name, name)
-    return finish_output(out, man)
+    plot_success(table, out / "success.png", title=f"{actor_name}: {params.episodes} episodes per task"
+                 + (f", {perturb}" if perturb else "")
+                 + (", told another variation's instruction" if params.instruction == "swapped" else "")
+                 + (", the time input held at 0" if params.time == "zero" else ""))
+    return finish_output(out, _eval_manifest(out, actor_name, identity, policy_rec, table, device, frame_keys))

@@ -138,8 +138,8 @@ def test_train_grasps_are_the_first_closing_actions_of_a_real_store(gf, tmp_path
 
 
 def test_variation_grasps_are_the_experts_grasps_of_each_target_in_one_scene(gf):
+    from mvpdata.sim.plan import episode_plan
     from mvpdata.sim.rollout import ExpertActor, closed_loop
-    from mvpdata.stages.eval import episode_plan
 
     task, variation, seed = episode_plan(["turn_tap"], 2, seed=0)[1]
     grasps = gf.variation_grasps(task, seed)

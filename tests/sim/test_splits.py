@@ -8,8 +8,8 @@ from mvpdata import contract
 from mvpdata.cli import main
 from mvpdata.configs.stages import DemoParams
 from mvpdata.sim.episode import episode_seed
+from mvpdata.sim.plan import episode_plan
 from mvpdata.sim.tasks import TASKS, get_task
-from mvpdata.stages.eval import episode_plan
 
 
 def test_the_splits_are_disjoint_over_every_task_and_variation_at_100_episodes():

@@ -200,7 +200,7 @@ def test_train_policy_reads_imported_demos(tmp_path, imported):
 
 
 def test_eval_refuses_to_replay_imported_episodes(imported):
-    from mvpdata.stages.eval import demo_episodes
+    from mvpdata.sim.plan import demo_episodes
 
     with pytest.raises(ValueError, match="imported from RLBench"):
         demo_episodes(imported, [], 10)

@@ -407,9 +407,9 @@ def test_lexicon_embeddings_make_colour_words_as_alike_as_their_colours():
 
 def test_a_swapped_instruction_names_another_target_and_the_episode_is_judged_by_its_own(tmp_path):
     from mvpdata.sim.episode import episode_seed
+    from mvpdata.sim.plan import swapped_variation, variation_instruction
     from mvpdata.sim.rollout import ExpertActor, closed_loop
     from mvpdata.sim.tasks import TASKS, get_task
-    from mvpdata.stages.eval import swapped_variation, variation_instruction
 
     for name in sorted(TASKS):
         n = get_task(name).n_variations
