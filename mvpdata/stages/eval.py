@@ -357,6 +357,20 @@ def _eval_manifest(out: Path, actor_name: str, identity: dict, policy_rec: dict 
     return man
 
 
+def _title(actor_name: str, params: EvalParams, perturb: str | None) -> str:
+    """success.png's title: the actor, the episodes, and what was changed."""
+    return (f"{actor_name}: {params.episodes} episodes per task" + (f", {perturb}" if perturb else "")
+            + (", told another variation's instruction" if params.instruction == "swapped" else "")
+            + (", the time input held at 0" if params.time == "zero" else ""))
+
+
+def _frames_folder(frames_dir: Path) -> None:
+    """out/frames made, refused where a link or a file stands at its name."""
+    if frames_dir.is_symlink() or (frames_dir.exists() and not frames_dir.is_dir()):
+        raise ValueError(f"{frames_dir}: is a link or a file, where eval keeps its frames; remove it")
+    frames_dir.mkdir(exist_ok=True)
+
+
 def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], params: EvalParams = EvalParams(),
              expert: bool = False, episodes_of: str | Path | None = None, device: str = "cpu", overwrite: bool = False,
              progress: bool = True, clip_weights: str | Path | None = None, clip_vocab: str | Path | None = None,
@@ -428,10 +442,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         return done_man
     log = out / "results.jsonl"
     if frame_keys:
-        frames_dir = out / "frames"
-        if frames_dir.is_symlink() or (frames_dir.exists() and not frames_dir.is_dir()):
-            raise ValueError(f"{frames_dir}: is a link or a file, where eval keeps its frames; remove it")
-        frames_dir.mkdir(exist_ok=True)
+        _frames_folder(out / "frames")
     done = _finished_episodes(log)
     spec = {"policy": None if expert else str(policy), "expert": expert, "oracle_size": params.oracle_size,
             "device": str(device), "max_steps": params.max_steps, "perturb": perturb, "split": identity["split"],
@@ -457,8 +468,5 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         outcomes = [done[key] if key in done else fresh[key] for key in plan]
     table = success_table(outcomes)
     atomic_write(out / "results.json", json.dumps({"table": table, "episodes": [asdict(o) for o in outcomes]}, indent=1))
-    plot_success(table, out / "success.png", title=f"{actor_name}: {params.episodes} episodes per task"
-                 + (f", {perturb}" if perturb else "")
-                 + (", told another variation's instruction" if params.instruction == "swapped" else "")
-                 + (", the time input held at 0" if params.time == "zero" else ""))
+    plot_success(table, out / "success.png", title=_title(actor_name, params, perturb))
     return finish_output(out, _eval_manifest(out, actor_name, identity, policy_rec, table, device, frame_keys))

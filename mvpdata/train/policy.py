@@ -44,49 +44,12 @@ from mvpdata.train.optim import resolve_train, train_identity
 
 HEATMAPS_NAME = "heatmaps.png"
 
-def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(),
-                 encoder: str | Path | None = None, init_rvt: str | Path | None = None,
-                 train: TrainConfig = TrainConfig(**POLICY_TRAIN), epochs: float | None = None, workers: int = 2,
-                 device: str = "cpu", overwrite: bool = False, progress: bool = True,
-                 stop_after: int | None = None, snapshots: tuple[int, ...] = (),
-                 pretrained_proprio: bool = False) -> dict | None:
-    """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early.
-
-    The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
-    (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
-    checkpoint, e.g. one of RVT's released models). train: by default the command's (POLICY_TRAIN:
-    RVT's recipe and schedule). snapshots: steps at which a policy file is also kept
-    (`policy-<step>.pt`, loadable by eval like policy.pt), for learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
-    pretrained_proprio (build_policy)."""
+def _starting_weights(params: PolicyParams, encoder, init_rvt):
+    """(network config, encoder E's state or None, an RVT checkpoint's whole state or None, what
+    the run starts from as its identity names it: None from scratch, else the file's sha256)."""
     from mvpdata.policies.rvt.files import ENCODER_NAME, load_encoder
     from mvpdata.policies.rvt.rvt_io import read_rvt_checkpoint
-    from mvpdata.store.demos import open_demos
 
-    if encoder is not None and init_rvt is not None:
-        raise StageError("give --encoder or --init-rvt, not both")
-    if pretrained_proprio and encoder is None:
-        raise StageError("--pretrained-proprio applies to a pretrained encoder: give --encoder")
-    from mvpdata.store.common import expand_stores
-
-    paths, out = expand_stores(demos, "demos store"), Path(out)
-    demos = paths[0]
-    check_device(device)
-    device = init_distributed(device)  # under torchrun: this rank's device
-    if params.clip_weights and params.text != "clip":  # --clip-weights implies --text clip
-        params = replace(params, text="clip")
-    instruction_embedder(params)  # an unknown name or a missing CLIP file fails before any work
-    for p in paths:
-        check_input(p, "demos store")
-    text_files = {}
-    if params.text == "clip":
-        vocab = params.clip_vocab or str(Path(params.clip_weights).with_name("bpe_simple_vocab_16e6.txt.gz"))
-        text_files = {"clip_weights": {"path": str(Path(params.clip_weights).resolve()),
-                                       "sha256": file_record(Path(params.clip_weights))["sha256"]},
-                      "clip_vocab": {"path": str(Path(vocab).resolve()), "sha256": file_record(Path(vocab))["sha256"]}}
-    ds = open_demos(paths)
-    if len(ds) == 0:
-        raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
-    train = resolve_train(train, epochs, len(ds), device, say=progress)
     enc_state = init_state = None
     start = None
     if encoder is not None:
@@ -108,6 +71,75 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
             cfg = params.network()
         except ValueError as exc:
             raise StageError(str(exc)) from None
+    return cfg, enc_state, init_state, start
+
+
+def _text_files(params: PolicyParams) -> dict:
+    """{"clip_weights", "clip_vocab": {path, sha256}} of a CLIP text encoder's files; {} for the others."""
+    if params.text != "clip":
+        return {}
+    vocab = params.clip_vocab or str(Path(params.clip_weights).with_name("bpe_simple_vocab_16e6.txt.gz"))
+    return {"clip_weights": {"path": str(Path(params.clip_weights).resolve()),
+                              "sha256": file_record(Path(params.clip_weights))["sha256"]},
+            "clip_vocab": {"path": str(Path(vocab).resolve()), "sha256": file_record(Path(vocab))["sha256"]}}
+
+
+def policy_identity(params: PolicyParams, cfg, start: dict | None, fresh_proprio: bool, text_files: dict,
+                    train: TrainConfig, demos_id, snapshots, outputs) -> dict:
+    """What a policy run's weights depend on (its output's identity): the network, its start,
+    the augmentation, the text encoder's files, the schedule, the demonstrations and their
+    content hashes. A setting at its old value is left out, so earlier runs keep their identity."""
+    return {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
+            "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
+            **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
+               {"aug_translation": params.aug_translation if isinstance(params.aug_translation, (int, float))
+                else [float(v) for v in params.aug_translation], "aug_yaw": params.aug_yaw}),
+            **({} if params.time_input else {"time_input": False}),
+            # absent for runs that loaded every encoder weight, as all did before the option
+            **({"fresh_proprio": True} if fresh_proprio else {}),
+            "text_files": {k: v["sha256"] for k, v in text_files.items()},
+            "image_size": params.image_size, "train": train_identity(train), "demos": demos_id,
+            "snapshots": sorted(snapshots),
+            "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
+
+
+def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(),
+                 encoder: str | Path | None = None, init_rvt: str | Path | None = None,
+                 train: TrainConfig = TrainConfig(**POLICY_TRAIN), epochs: float | None = None, workers: int = 2,
+                 device: str = "cpu", overwrite: bool = False, progress: bool = True,
+                 stop_after: int | None = None, snapshots: tuple[int, ...] = (),
+                 pretrained_proprio: bool = False) -> dict | None:
+    """Train (or resume, or find finished) a policy run; returns its manifest, None if stopped early.
+
+    The network: params.arch at params.image_size from scratch; or its encoder E from `encoder`
+    (train mae's encoder.pt: the 3D-MVP finetuning); or every weight from `init_rvt` (an RVT
+    checkpoint, e.g. one of RVT's released models). train: by default the command's (POLICY_TRAIN:
+    RVT's recipe and schedule). snapshots: steps at which a policy file is also kept
+    (`policy-<step>.pt`, loadable by eval like policy.pt), for learning curves. With `encoder`, fc_bef_attn's proprio-half columns start fresh unless
+    pretrained_proprio (build_policy)."""
+    from mvpdata.store.demos import open_demos
+
+    if encoder is not None and init_rvt is not None:
+        raise StageError("give --encoder or --init-rvt, not both")
+    if pretrained_proprio and encoder is None:
+        raise StageError("--pretrained-proprio applies to a pretrained encoder: give --encoder")
+    from mvpdata.store.common import expand_stores
+
+    paths, out = expand_stores(demos, "demos store"), Path(out)
+    demos = paths[0]
+    check_device(device)
+    device = init_distributed(device)  # under torchrun: this rank's device
+    if params.clip_weights and params.text != "clip":  # --clip-weights implies --text clip
+        params = replace(params, text="clip")
+    instruction_embedder(params)  # an unknown name or a missing CLIP file fails before any work
+    for p in paths:
+        check_input(p, "demos store")
+    text_files = _text_files(params)
+    ds = open_demos(paths)
+    if len(ds) == 0:
+        raise StageError(f"{demos}: no samples (no successful episode with a keyframe after a camera frame)")
+    train = resolve_train(train, epochs, len(ds), device, say=progress)
+    cfg, enc_state, init_state, start = _starting_weights(params, encoder, init_rvt)
     if train.pretrained_lr_scale != 1.0 and start is None:
         raise StageError("--encoder-lr-scale applies to pretrained weights: give --encoder or --init-rvt")
     width = instruction_embedder(params)(["a"]).shape[-1]
@@ -119,18 +151,8 @@ def train_policy(demos, out: str | Path, *, params: PolicyParams = PolicyParams(
     bad = [s for s in snapshots if not 0 < s < train.steps]
     if bad:
         raise StageError(f"--snapshots {bad}: must lie between 0 and the {train.steps} steps (the last is policy.pt)")
-    identity = {"network": cfg.to_dict(), "arch": params.arch if start is None else None, "start": start,
-                "augment": params.augment, "img_aug": params.img_aug, "text": params.text,
-                **({} if (params.aug_translation, params.aug_yaw) == (0.125, 45.0) else
-                   {"aug_translation": params.aug_translation if isinstance(params.aug_translation, (int, float))
-                    else [float(v) for v in params.aug_translation], "aug_yaw": params.aug_yaw}),
-                **({} if params.time_input else {"time_input": False}),
-                # absent for runs that loaded every encoder weight, as all did before the option
-                **({"fresh_proprio": True} if encoder is not None and not pretrained_proprio else {}),
-                "text_files": {k: v["sha256"] for k, v in text_files.items()},
-                "image_size": params.image_size, "train": train_identity(train), "demos": demos_id,
-                "snapshots": sorted(snapshots),
-                "demos_hashes": hashlib.sha256(json.dumps(outputs, sort_keys=True).encode()).hexdigest()}
+    identity = policy_identity(params, cfg, start, encoder is not None and not pretrained_proprio, text_files, train,
+                               demos_id, snapshots, outputs)
     inputs = list(paths) + [Path(p) for p in (encoder, init_rvt, params.clip_weights, params.clip_vocab) if p]
     done = on_main(prepare_output, out, identity, overwrite=overwrite, inputs=inputs, stage="train-policy",
                    create=lambda: out.mkdir(parents=True))
