@@ -325,6 +325,74 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _camera_parameters(misc: dict, cam: str, low: Path, f: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(intrinsics (3, 3), extrinsics (4, 4), near, far in metres) of camera cam at observation f,
+    as RLBench's misc dict holds them; RLBenchError where they are missing or cannot be a camera."""
+    try:
+        k = np.asarray(misc[f"{cam}_camera_intrinsics"], np.float64).reshape(3, 3)
+        e = np.asarray(misc[f"{cam}_camera_extrinsics"], np.float64).reshape(4, 4)
+        near, far = float(misc[f"{cam}_camera_near"]), float(misc[f"{cam}_camera_far"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters unreadable ({exc})") from None
+    if not (np.isfinite(k).all() and np.isfinite(e).all() and np.isfinite([near, far]).all()):
+        raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters hold NaN or infinity")
+    if not 0 <= near < far:
+        raise RLBenchError(f"{low}: observation {f}: camera {cam}'s near {near} and far {far} planes: "
+                           "need 0 <= near < far")
+    if k[0, 0] == 0 or k[1, 1] == 0 or abs(np.linalg.det(e[:3, :3])) < 1e-6:
+        raise RLBenchError(f"{low}: observation {f}: camera {cam}'s intrinsics have a zero focal length or "
+                           "its extrinsics a singular rotation")
+    return k, e, near, far
+
+
+def _robot_frames(obs: list, low: Path) -> tuple[dict, np.ndarray, np.ndarray]:
+    """The robot's state at every observation as the demos store keeps it (joints and fingers,
+    velocities, gripper pose and opening, ignore_collisions), with the opening and the joint
+    velocities the keyframes are found from."""
+    t = len(obs)
+    jp = np.stack([_field(o, "joint_positions", i, low, (7,)) for i, o in enumerate(obs)])
+    jv = np.stack([_field(o, "joint_velocities", i, low, (7,)) for i, o in enumerate(obs)])
+    fingers = np.stack([_field(o, "gripper_joint_positions", i, low, (2,)) for i, o in enumerate(obs)])
+    pose = np.stack([_field(o, "gripper_pose", i, low, (7,)) for i, o in enumerate(obs)])
+    grip = np.array([_flag(o, "gripper_open", i, low) for i, o in enumerate(obs)])
+    # PerAct's fork records ignore_collisions per observation; RLBench's own Observation has none (then 0)
+    ignore = np.array([_flag(o, "ignore_collisions", i, low, default=0) for i, o in enumerate(obs)])
+    frames = {"joints": np.concatenate([jp, fingers], 1).astype(np.float32),
+              "velocities": np.concatenate([jv, np.zeros((t, 2))], 1).astype(np.float32),
+              "gripper_pos": pose[:, :3].astype(np.float32), "gripper_quat": pose[:, 3:7].astype(np.float32),
+              "gripper_open": grip.astype(np.uint8), "ignore_collisions": ignore.astype(np.uint8)}
+    return frames, grip, jv
+
+
+def _read_png(p: Path, t: int) -> np.ndarray:
+    """An episode's PNG as RGB (h, w, 3) uint8; RLBenchError where it is missing or damaged."""
+    from PIL import Image
+
+    if not p.is_file():
+        raise RLBenchError(f"{p}: missing (the episode has {t} observations)")
+    try:
+        with Image.open(p) as im:
+            return np.asarray(im.convert("RGB"))
+    except Exception as exc:  # PIL raises many kinds on a damaged file
+        raise RLBenchError(f"{p}: unreadable PNG ({exc})") from None
+
+
+def _files_digest(files: list[Path], root: Path) -> str:
+    """sha256 over every file an episode was read from: its path under the data set and its sha256."""
+    digest = hashlib.sha256()
+    for p in files:
+        digest.update(f"{p.relative_to(root)} {_sha256(p)}\n".encode())
+    return digest.hexdigest()
+
+
+def _instruction(descriptions: list[str], seed: int, uid: str) -> str:
+    """The one of an episode's instructions the store keeps, drawn from (seed, uid). This draw
+    predates contract.key_digest and keeps its own key ("seed/uid"), so imported stores keep
+    their bytes."""
+    rng = np.random.default_rng(int.from_bytes(hashlib.sha256(f"{seed}/{uid}".encode()).digest()[:8], "little"))
+    return descriptions[int(rng.integers(len(descriptions)))]
+
+
 def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int = 1, seed: int = 0,
                  follow_symlinks: bool = False) -> tuple[dict, dict]:
     """(arrays, meta) of one episode in the demos store's staging layout
@@ -333,7 +401,6 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
     Every file read must lie under the data set's root (<root>/<task>/<variation>/episodes/
     episode<K>) once links are followed, unless follow_symlinks: a link planted in a data set
     cannot bring a file from elsewhere into a store."""
-    from PIL import Image
 
     from mvpdata.ops.keyframes import keyframes
 
@@ -372,17 +439,7 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
             raise RLBenchError(f"{vfile}: expected an integer, got {type(v).__name__}")
         variation = int(v)
     t = len(obs)
-    jp = np.stack([_field(o, "joint_positions", i, low, (7,)) for i, o in enumerate(obs)])
-    jv = np.stack([_field(o, "joint_velocities", i, low, (7,)) for i, o in enumerate(obs)])
-    fingers = np.stack([_field(o, "gripper_joint_positions", i, low, (2,)) for i, o in enumerate(obs)])
-    pose = np.stack([_field(o, "gripper_pose", i, low, (7,)) for i, o in enumerate(obs)])
-    grip = np.array([_flag(o, "gripper_open", i, low) for i, o in enumerate(obs)])
-    # PerAct's fork records ignore_collisions per observation; RLBench's own Observation has none (then 0)
-    ignore = np.array([_flag(o, "ignore_collisions", i, low, default=0) for i, o in enumerate(obs)])
-    frames = {"joints": np.concatenate([jp, fingers], 1).astype(np.float32),
-              "velocities": np.concatenate([jv, np.zeros((t, 2))], 1).astype(np.float32),
-              "gripper_pos": pose[:, :3].astype(np.float32), "gripper_quat": pose[:, 3:7].astype(np.float32),
-              "gripper_open": grip.astype(np.uint8), "ignore_collisions": ignore.astype(np.uint8)}
+    frames, grip, jv = _robot_frames(obs, low)
     kf = np.asarray(keyframes(grip, jv), np.int64)
     if len(kf) == 0:
         raise RLBenchError(f"{low}: {t} observation(s) and no keyframe (the gripper never changes and the arm never "
@@ -398,31 +455,11 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
             raise RLBenchError(f"{low}: observation {f} has no misc (the cameras' parameters)")
         row_rgb, row_depth, row_k, row_e = [], [], [], []
         for cam in cameras:
-            try:
-                k = np.asarray(misc[f"{cam}_camera_intrinsics"], np.float64).reshape(3, 3)
-                e = np.asarray(misc[f"{cam}_camera_extrinsics"], np.float64).reshape(4, 4)
-                near, far = float(misc[f"{cam}_camera_near"]), float(misc[f"{cam}_camera_far"])
-            except (KeyError, ValueError, TypeError) as exc:
-                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters unreadable ({exc})") from None
-            if not (np.isfinite(k).all() and np.isfinite(e).all() and np.isfinite([near, far]).all()):
-                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s parameters hold NaN or infinity")
-            if not 0 <= near < far:
-                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s near {near} and far {far} planes: "
-                                   "need 0 <= near < far")
-            if k[0, 0] == 0 or k[1, 1] == 0 or abs(np.linalg.det(e[:3, :3])) < 1e-6:
-                raise RLBenchError(f"{low}: observation {f}: camera {cam}'s intrinsics have a zero focal length or "
-                                   "its extrinsics a singular rotation")
+            k, e, near, far = _camera_parameters(misc, cam, low, f)
             imgs = []
             for kind in ("rgb", "depth"):
                 p = ref.path / f"{cam}_{kind}" / f"{f}.png"
-                if not p.is_file():
-                    raise RLBenchError(f"{p}: missing (the episode has {t} observations)")
-                check(p)
-                try:
-                    with Image.open(p) as im:
-                        a = np.asarray(im.convert("RGB"))
-                except Exception as exc:  # PIL raises many kinds on a damaged file
-                    raise RLBenchError(f"{p}: unreadable PNG ({exc})") from None
+                a = _read_png(check(p) if p.is_file() else p, t)
                 if size is None:
                     size = a.shape[:2]
                 if a.shape[:2] != size or size[0] != size[1]:
@@ -445,15 +482,11 @@ def read_episode(ref: EpisodeRef, *, cameras: tuple[str, ...], camera_every: int
               "cam_rgb": np.stack(rgbs).astype(np.uint8), "cam_depth": np.stack(depths).astype(np.float32),
               "cam_intrinsics": np.stack(intrs), "cam_extrinsics": np.stack(extrs),
               "cam_frame": chosen, "keyframe": kf, "action": keyframe_actions(frames, kf)}
-    rng = np.random.default_rng(int.from_bytes(hashlib.sha256(f"{seed}/{ref.uid}".encode()).digest()[:8], "little"))
-    instruction = descriptions[int(rng.integers(len(descriptions)))]
-    digest = hashlib.sha256()
-    for p in files:
-        digest.update(f"{p.relative_to(root)} {_sha256(p)}\n".encode())
+    instruction = _instruction(descriptions, seed, ref.uid)
     meta = {"task": ref.task, "variation": variation, "index": ref.index, "seed": None, "origin": "rlbench",
             "source": str(ref.path), "instruction": instruction, "success": True, "retries": 0,
             "split": None, "perturbation": None, "n_frames": t, "n_camera_frames": int(len(chosen)),
             "n_keyframes": int(len(kf)), "image_size": int(size[0]) if size else None,
-            "files": {"count": len(files), "sha256": digest.hexdigest(),
+            "files": {"count": len(files), "sha256": _files_digest(files, root),
                       "low_dim_obs.pkl": _sha256(low), "variation_descriptions.pkl": _sha256(ref.descriptions)}}
     return arrays, meta

@@ -201,11 +201,66 @@ def _arrow_table(cols: dict, feats: dict):
     return pa.Table.from_arrays(arrays, names=names)
 
 
+def _chosen_episodes(demos: Path, params: ExportParams, metas: list[dict], cam_ends: np.ndarray) -> list[int]:
+    """The demos store's episodes exported: params.episodes (each a successful episode with
+    camera frames), else every such episode."""
+    usable = [e for e, m in enumerate(metas) if m.get("success") and cam_ends[e] > (cam_ends[e - 1] if e else 0)]
+    if params.episodes is not None:
+        missing = [e for e in params.episodes if e not in usable]
+        if missing:
+            raise StageError(f"{demos}: episodes {missing} are not successful episodes with camera frames "
+                             f"(there are {len(metas)}; usable: {len(usable)})")
+        chosen = list(params.episodes)
+    else:
+        chosen = usable
+    if not chosen:
+        raise StageError(f"{demos}: no successful episode with camera frames to export")
+    return chosen
+
+
+def _write_meta(out: Path, params: ExportParams, ep_rows: list[dict], ep_stats: list[tuple[dict, int]],
+                tasks: dict[str, int], episodes: int, total: int, feats: dict) -> None:
+    """LeRobot's meta/ folder: the episodes' parquet, tasks.parquet, info.json and stats.json
+    (each feature's statistics merged over the episodes, weighted by their frames)."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    meta = out / "meta"
+    (meta / "episodes" / "chunk-000").mkdir(parents=True, exist_ok=True)
+    cols = {k: [r[k] for r in ep_rows] for k in ep_rows[0]}
+    pq.write_table(pa.Table.from_pydict(cols), str(out / EPISODES_PATH.format(chunk_index=0, file_index=0)),
+                   compression="snappy")
+    pd.DataFrame({"task_index": list(tasks.values())}, index=list(tasks)).to_parquet(meta / "tasks.parquet")
+    names = list(ep_stats[0][0])
+    stats = {k: _merge_stats([s[k] for s, _ in ep_stats], [c for _, c in ep_stats]) for k in names}
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": params.robot_type, "total_episodes": episodes,
+            "total_frames": total, "total_tasks": len(tasks), "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": params.fps,
+            "splits": {"train": f"0:{episodes}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH, "features": feats}
+    atomic_write(meta / "info.json", json.dumps(info, indent=4))
+    atomic_write(meta / "stats.json", json.dumps(stats, indent=4))
+
+
+def _lerobot_manifest(out: Path, params: ExportParams, cameras: list[str], demos: Path, identity: dict, src: dict,
+                      episodes: int, total: int, tasks: int) -> dict:
+    """The export's manifest: its identity, the demos store's outputs it read, and every file of
+    meta/, data/ and videos/ with its sha256."""
+    man = new_manifest("export-lerobot", {**asdict(params), "cameras": cameras}, seed=0,
+                       source={"kind": "demos", "path": str(demos.resolve())})
+    man["identity"] = identity
+    man["inputs"] = [{"path": str(demos / "manifest.json"), "outputs": src["outputs"]}]
+    man["outputs"] = {str(p.relative_to(out)): {**file_record(p), "file": str(p.relative_to(out))}
+                      for p in sorted(out.rglob("*")) if p.is_file() and p.parts[len(out.parts)] in ("meta", "data", "videos")}
+    man["summary"] = {"episodes": episodes, "frames": total, "tasks": tasks, "cameras": cameras,
+                      "codebase_version": CODEBASE_VERSION, "lerobot": LEROBOT_VERSION}
+    return man
+
+
 def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams = ExportParams(),
                    overwrite: bool = False, progress: bool = True) -> dict:
     """Write the demos store's successful episodes (or params.episodes) as a LeRobot v3.0 dataset
     at out (a folder, written whole again on a rerun after a kill). Returns the manifest."""
-    import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
     from tqdm import tqdm
@@ -223,17 +278,7 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
         raise StageError(f"{demos}: no camera {', '.join(bad)} (it has {', '.join(store_cams)})")
     cam_ends = root["cam_ends"][:]
     kf_ends = root["keyframe_ends"][:]
-    usable = [e for e, m in enumerate(metas) if m.get("success") and cam_ends[e] > (cam_ends[e - 1] if e else 0)]
-    if params.episodes is not None:
-        missing = [e for e in params.episodes if e not in usable]
-        if missing:
-            raise StageError(f"{demos}: episodes {missing} are not successful episodes with camera frames "
-                             f"(there are {len(metas)}; usable: {len(usable)})")
-        chosen = list(params.episodes)
-    else:
-        chosen = usable
-    if not chosen:
-        raise StageError(f"{demos}: no successful episode with camera frames to export")
+    chosen = _chosen_episodes(demos, params, metas, cam_ends)
     src = read_manifest(demos, items=False)
     identity = {**params.identity(), "cameras": cameras, "episodes": chosen, "stage": "export-lerobot",
                 "demos": str(demos.resolve()), "demos_outputs": {k: v["sha256"] for k, v in src["outputs"].items()},
@@ -307,27 +352,7 @@ def export_lerobot(demos: str | Path, out: str | Path, *, params: ExportParams =
     for w in videos.values():
         w.close()
 
-    meta = out / "meta"
-    (meta / "episodes" / "chunk-000").mkdir(parents=True, exist_ok=True)
-    cols = {k: [r[k] for r in ep_rows] for k in ep_rows[0]}
-    pq.write_table(pa.Table.from_pydict(cols), str(out / EPISODES_PATH.format(chunk_index=0, file_index=0)),
-                   compression="snappy")
-    pd.DataFrame({"task_index": list(tasks.values())}, index=list(tasks)).to_parquet(meta / "tasks.parquet")
-    names = list(ep_stats[0][0])
-    stats = {k: _merge_stats([s[k] for s, _ in ep_stats], [c for _, c in ep_stats]) for k in names}
-    info = {"codebase_version": CODEBASE_VERSION, "robot_type": params.robot_type, "total_episodes": len(chosen),
-            "total_frames": total, "total_tasks": len(tasks), "chunks_size": CHUNKS_SIZE,
-            "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": params.fps,
-            "splits": {"train": f"0:{len(chosen)}"}, "data_path": DATA_PATH, "video_path": VIDEO_PATH, "features": feats}
-    atomic_write(meta / "info.json", json.dumps(info, indent=4))
-    atomic_write(meta / "stats.json", json.dumps(stats, indent=4))
+    _write_meta(out, params, ep_rows, ep_stats, tasks, len(chosen), total, feats)
 
-    man = new_manifest("export-lerobot", {**asdict(params), "cameras": cameras}, seed=0,
-                       source={"kind": "demos", "path": str(demos.resolve())})
-    man["identity"] = identity
-    man["inputs"] = [{"path": str(demos / "manifest.json"), "outputs": src["outputs"]}]
-    man["outputs"] = {str(p.relative_to(out)): {**file_record(p), "file": str(p.relative_to(out))}
-                      for p in sorted(out.rglob("*")) if p.is_file() and p.parts[len(out.parts)] in ("meta", "data", "videos")}
-    man["summary"] = {"episodes": len(chosen), "frames": total, "tasks": len(tasks), "cameras": cameras,
-                      "codebase_version": CODEBASE_VERSION, "lerobot": LEROBOT_VERSION}
-    return finish_output(out, man)
+    return finish_output(out, _lerobot_manifest(out, params, cameras, demos, identity, src, len(chosen), total,
+                                                len(tasks)))
