@@ -217,6 +217,39 @@ def test_the_package_root_shows_the_layers():
     assert len(root) <= 8, root
 
 
+#: a module past this many lines holds two roles; a function past MAX_FUNCTION_LINES, several steps
+#: a reader cannot hold at once (docstring included): each is split by what its parts do
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 500, 100
+
+
+def _too_long(files: dict[str, str]) -> list[str]:
+    """The modules (name -> source) over MAX_MODULE_LINES lines and the functions over
+    MAX_FUNCTION_LINES, each with its length."""
+    bad = []
+    for name, text in sorted(files.items()):
+        if text.count("\n") > MAX_MODULE_LINES:
+            bad.append(f"{name}: {text.count(chr(10))} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    bad.append(f"{name}.{node.name}: {n} lines")
+    return bad
+
+
+def test_no_module_or_function_outgrows_one_role():
+    assert _too_long({name: p.read_text() for name, p in _modules().items()}) == []
+
+
+def test_the_size_rule_finds_a_long_module_and_a_long_function():
+    # a test of the test: a module one line over, and a function one line over, are both named
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES - 1))
+    long_fn = f"def f():\n{body}\n    return x0\n"
+    assert _too_long({"m": long_fn}) == ["m.f: 101 lines"]
+    assert _too_long({"m": "x = 1\n" * (MAX_MODULE_LINES + 1)}) == [f"m: {MAX_MODULE_LINES + 1} lines"]
+    assert _too_long({"m": "x = 1\n" * MAX_MODULE_LINES}) == []
+
+
 def test_every_name_is_imported_from_the_module_that_defines_it():
     """No re-export shims: a name imported from a module (package __init__ aside) is defined
     there, so each name has one home, and moving it breaks its users loudly."""
