@@ -1,7 +1,7 @@
 """`mvpdata report`: a study's tables, from its committed records alone (its figures: experiments.figures).
 
 The tables are markdown, deterministic (the same records give the same bytes), so that
-docs/results.md can hold them between markers and a test can hold the page to the records:
+docs/results/<study>.md can hold them between markers and a test can hold the page to the records:
 
     <!-- report studies/NAME.toml -->
     ...what report_markdown prints...

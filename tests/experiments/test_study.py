@@ -395,18 +395,20 @@ def test_every_variant_of_every_committed_pipeline_resolves(path):
         assert all(name in r.labels[s] for s in changed if s in r.labels), name
 
 
-def test_the_results_page_holds_exactly_what_the_report_prints_from_the_committed_records(monkeypatch):
+def test_each_study_page_holds_exactly_what_the_report_prints_from_the_committed_records(monkeypatch):
+    """docs/results/<study>.md embeds its study's report block, equal to what `mvpdata report`
+    prints from the committed records; docs/results.md keeps the verdicts under 200 lines and
+    links every study's page."""
     monkeypatch.chdir(ROOT)
-    page = (ROOT / "docs" / "results.md").read_text()
-    found = 0
+    index = (ROOT / "docs" / "results.md").read_text()
+    assert index.count("\n") < 200 and embedded(index, "studies/table1.toml") is None
     for path in STUDIES:
         rel = path.relative_to(ROOT)
-        block = embedded(page, rel)
-        if block is None:
-            continue
-        found += 1
-        assert block == report_markdown(load_study(rel), main), f"mvpdata report {rel} --write-into docs/results.md"
-    assert found, "docs/results.md embeds no study report"
+        page = ROOT / "docs" / "results" / f"{path.stem}.md"
+        assert f"(results/{path.stem}.md)" in index, f"docs/results.md links no page of {rel}"
+        block = embedded(page.read_text(), rel)
+        assert block is not None, f"{page} embeds no report block of {rel}"
+        assert block == report_markdown(load_study(rel), main), f"mvpdata report {rel} --write-into {page}"
 
 
 def test_study_toml_is_valid_toml_for_every_committed_study():
