@@ -4,7 +4,8 @@ its output is up to date.
 A pipeline file lists stages; each names an mvpdata command and its options, the fields of the
 command's settings dataclass (mvpdata.configs.commands: `points = 20000` is `--points 20000`; a
 flag is true or false; a list is a comma list; `args` holds positional arguments). A value "${name}" stands for the `out` of the earlier stage
-called name, which makes the order of the data explicit:
+called name, which makes the order of the data explicit; a value "${vars.NAME}" stands for the
+file's [vars] table's NAME (fill_vars: one setting several stages share, written once):
 
     [[stage]]
     name = "points"
@@ -106,7 +107,7 @@ def stage_tables(path: Path, doc: dict) -> list[dict]:
         raise PipelineError(f"{path}: no [[stage]] tables" + (f" (unknown top-level key(s) {', '.join(extra)})" if extra else ""))
     if extra:
         raise PipelineError(f"{path}: unknown top-level key(s) {', '.join(extra)} "
-                            "(a pipeline holds [[stage]] and [variant.NAME] tables only)")
+                            "(a pipeline holds [[stage]], [variant.NAME] and [vars] tables only)")
     for i, t in enumerate(raw):
         if not isinstance(t, dict):
             raise PipelineError(f"{path}: stage {i + 1} is {t!r}, not a table (write [[stage]] tables with "
@@ -333,13 +334,59 @@ def load_pipeline(path: str | Path, commands, *, overrides: dict[str, dict] | No
 
 
 def read_pipeline_file(path: Path) -> dict:
+    """A pipeline file parsed, its [vars] written into its stage and variant tables (fill_vars)."""
     if path.is_dir():
         raise PipelineError(f"{path}: is a folder, not a pipeline file (e.g. pipelines/default.toml)")
     try:
-        return tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise PipelineError(f"{path}: no such pipeline file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise PipelineError(f"{path}: not valid TOML: {exc}") from None
     except OSError as exc:
         raise PipelineError(f"{path}: cannot be read ({exc.strerror})") from None
+    return fill_vars(path, doc)
+
+
+#: "${vars.NAME}": a value of the file's [vars] table
+VAR = re.compile(r"\$\{vars\.([^}]*)\}")
+_VAR_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+
+
+def fill_vars(path: Path, doc: dict) -> dict:
+    """doc with its [vars] table (NAME = a string, number or true/false) written into every stage
+    and variant value that names one: a value that is "${vars.NAME}" alone becomes the value itself
+    (66 stays a number), one inside a longer string its text. So one setting shared by several
+    stages (the views' size: render-views and train policy) is written once. The table is the
+    file's alone: nothing changes it for one run (a variant or --set changes a stage's option),
+    so every output name still follows the stage settings it was made with."""
+    table = doc.pop("vars", {})
+    if not isinstance(table, dict):
+        raise PipelineError(f"{path}: vars = {table!r}: write a [vars] table of NAME = value lines")
+    for name, value in table.items():
+        if not _VAR_NAME.match(name):
+            raise PipelineError(f"{path}: [vars] {name!r}: a name is a letter, then letters, digits or '_'")
+        if not isinstance(value, (str, int, float, bool)):
+            raise PipelineError(f"{path}: [vars] {name} = {value!r}: a string, a number, true or false")
+
+    def value_of(m: re.Match):
+        if m.group(1) not in table:
+            known = ", ".join(table) or "none"
+            raise PipelineError(f"{path}: ${{vars.{m.group(1)}}}: no such value in its [vars] table (its values: {known})")
+        return table[m.group(1)]
+
+    def fill(value):
+        if isinstance(value, list):
+            return [fill(v) for v in value]
+        if isinstance(value, dict):
+            return {k: fill(v) for k, v in value.items()}
+        if not isinstance(value, str) or "${vars." not in value:
+            return value
+        whole = VAR.fullmatch(value)
+        return value_of(whole) if whole else VAR.sub(lambda m: _text(value_of(m)), value)
+
+    return {k: fill(v) if k in ("stage", "variant") else v for k, v in doc.items()}
+
+
+def _text(value) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)  # as TOML writes it

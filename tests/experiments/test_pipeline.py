@@ -52,6 +52,71 @@ def test_bad_files_are_refused_before_anything_runs(tmp_path, text, message):
     assert str(p) in str(err.value) and message in str(err.value)
 
 
+VARS_FILE = """
+[vars]
+size = 44
+tag = "r8"
+
+[variant.big]
+"views.image_size" = 88
+
+[[stage]]
+name = "points"
+command = "build-objaverse"
+source = "builtin:pybullet"
+out = "points.zarr"
+
+[[stage]]
+name = "views"
+command = "render-views"
+points = "${points}"
+out = "views-${vars.size}-${vars.tag}.zarr"
+image_size = "${vars.size}"
+
+[[stage]]
+name = "policy"
+command = "train policy"
+demos = "demos.zarr"
+out = "runs/p"
+image_size = "${vars.size}"
+"""
+
+
+def test_a_vars_value_is_written_once_and_read_by_every_stage_as_its_own_type(tmp_path):
+    from mvpdata.experiments.variants import resolve
+
+    p = tmp_path / "vars.toml"
+    p.write_text(VARS_FILE)
+    literal = tmp_path / "literal.toml"
+    literal.write_text(VARS_FILE.split("[variant.big]")[0].replace("[vars]\nsize = 44\ntag = \"r8\"\n", "")
+                       + "[variant.big]" + VARS_FILE.split("[variant.big]")[1]
+                       .replace('"${vars.size}"', "44").replace("${vars.size}-${vars.tag}", "44-r8"))
+    by_name = {s.name: s for s in load_pipeline(p, main)}
+    assert by_name["views"].options["image_size"] == 44 and by_name["policy"].settings.params.image_size == 44
+    assert by_name["views"].out == "views-44-r8.zarr"
+    # the same run as the file with the literals written in: the same settings, the same hash
+    assert resolve(p, main).settings() == resolve(literal, main).settings()
+    assert resolve(p, main).settings_sha256() == resolve(literal, main).settings_sha256()
+    # a variant changes a stage's option, and renames what it changes, as ever
+    big = resolve(p, main, variants=["big"])
+    assert big.stages[1].options["image_size"] == 88 and big.stages[1].out == "views-44-r8-big.zarr"
+    assert big.stages[2].options["image_size"] == 44
+
+
+@pytest.mark.parametrize("vars_text, message", [
+    ("[vars]\nsize = [1, 2]\n", "[vars] size = [1, 2]: a string, a number, true or false"),
+    ('[vars]\n"9x" = 1\n', "[vars] '9x': a name is a letter"),
+    ("vars = 3\n", "vars = 3: write a [vars] table"),
+    ("[vars]\nother = 1\n", "${vars.size}: no such value in its [vars] table (its values: other)"),
+])
+def test_a_bad_vars_table_is_refused_naming_the_file(tmp_path, vars_text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(vars_text + VARS_FILE.split("[variant.big]", 1)[1].split("\n", 2)[2])
+    with pytest.raises(PipelineError) as err:
+        load_pipeline(p, main)
+    assert str(p) in str(err.value) and message in str(err.value)
+
+
 def test_a_second_run_skips_everything_and_a_change_rebuilds_what_follows(tmp_path):
     p = _write(tmp_path)
     runs = run_pipeline(p, main, echo=lambda *_: None)
