@@ -435,7 +435,7 @@ def evaluate(policy: str | Path | None, out: str | Path, *, tasks: list[str], pa
         plan = episode_plan(tasks, params.episodes, params.seed, params.split)
     identity = eval_identity(params, perturb, None if policy_rec is None else policy_rec["sha256"], expert, tasks, plan,
                              episodes_of, batch, save_frames)
-    frame_keys = frame_episodes(plan, save_frames) if save_frames else []
+    frame_keys = frame_episodes(plan, save_frames)
     inputs = [Path(p) for p in (policy, episodes_of, clip_weights, clip_vocab) if p]
     done_man = prepare_output(out, identity, overwrite=overwrite, inputs=inputs, stage="eval", create=lambda: out.mkdir(parents=True))
     if done_man is not None:
